@@ -1,0 +1,42 @@
+"""dubins_jax: batched JAX rollouts, planning and statistics for the constant-speed
+Dubins vehicle joining a loiter circle (a study tool built around the paper
+"Underactuated Trajectory Tracking with Control Lyapunov Functions").
+
+Public API (everything else is private or reachable through its module):
+    Vehicle, step, clip_rate, wrap_angle                      (dynamics)
+    Orbit, body_frame, shifted_frame, error_coordinates, ...  (frames)
+    ClfGains, kbar, loiter_clf; TrackerGains, tracking_law    (controllers)
+    Reference, lookahead_target, extend_on_orbit              (reference)
+    Disturbance, study_keys, sample_keys, disturbed_starts    (disturbances)
+    SimParams, rollout, rollout_jit, rollout_batch, as_params (rollout)
+    Metrics                                                   (metrics)
+    Plan, PlannerOptions, plan, plan_jit, plan_batch          (planning)
+    Config, load_toml, from_dict                              (config)
+"""
+__version__ = "0.1.0"
+
+from .dynamics import Vehicle, clip_rate, step, wrap_angle
+from .frames import (Orbit, body_frame, error_coordinates, from_shifted_frame, orbit_distance,
+                     orbit_pose, shifted_frame, tangent_heading_error)
+from .controllers import (CONTROLLERS, ClfGains, TrackerGains, escape_time, kbar, loiter_clf,
+                          lyapunov, lyapunov_rate, open_loop, tracking_law)
+from .reference import Reference, extend_on_orbit, lookahead_init, lookahead_target
+from .disturbances import Disturbance, disturbed_starts, sample_keys, study_keys
+from .metrics import Metrics
+from .rollout import Rollout, SimParams, as_params, dummy_reference, rollout, rollout_batch, rollout_jit
+from .planning import Plan, PlannerOptions, plan, plan_batch, plan_jit
+from .config import Config, ConfigError, from_dict, load_toml
+
+__all__ = [
+    "Vehicle", "clip_rate", "step", "wrap_angle",
+    "Orbit", "body_frame", "error_coordinates", "from_shifted_frame", "orbit_distance",
+    "orbit_pose", "shifted_frame", "tangent_heading_error",
+    "CONTROLLERS", "ClfGains", "TrackerGains", "escape_time", "kbar", "loiter_clf", "lyapunov",
+    "lyapunov_rate", "open_loop", "tracking_law",
+    "Reference", "extend_on_orbit", "lookahead_init", "lookahead_target",
+    "Disturbance", "disturbed_starts", "sample_keys", "study_keys",
+    "Metrics", "Rollout", "SimParams", "as_params", "dummy_reference", "rollout",
+    "rollout_batch", "rollout_jit",
+    "Plan", "PlannerOptions", "plan", "plan_batch", "plan_jit",
+    "Config", "ConfigError", "from_dict", "load_toml",
+]

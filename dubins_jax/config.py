@@ -1,0 +1,304 @@
+"""Configuration: nested frozen dataclasses with defaults, validation and overrides.
+
+This module is the edge where user input becomes parameters: every value is checked
+here, before any work starts, and a bad one raises `ConfigError` naming the field,
+the value and what is allowed (the command line turns that into one line and exit 2).
+
+Sections and keys (every key has a default; see README "Configuration"):
+    seed, samples, horizon, dt, delta, controllers, chunk
+    vehicle.speed, vehicle.turn_radius
+    orbit.center, orbit.radius
+    start.nominal
+    disturbance.kind, .start_sigma, .control_sigma, .process_sigma, .drift
+    clf.a, clf.eps
+    tracker.lookahead, .closeness, .k_y, .k_theta, .heading_sign, .window
+    planner.n_intervals, .iterations, .learning_rate, .penalty_start, .penalty_end,
+            .effort_weight
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from typing import Any
+
+from .controllers import CONTROLLERS
+
+
+class ConfigError(ValueError):
+    """A bad configuration value: `str(err)` is the one line shown to the user."""
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    speed: float = 1.0
+    turn_radius: float = 2.0
+
+
+@dataclass(frozen=True)
+class OrbitConfig:
+    center: tuple = (0.0, 0.0)
+    radius: float = 2.0
+
+
+@dataclass(frozen=True)
+class StartConfig:
+    nominal: tuple = (10.0, 1.0, math.pi - 0.2)
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    kind: str = "gaussian"
+    start_sigma: tuple = (1.0, 1.0, 0.2)
+    control_sigma: float = 0.0
+    process_sigma: tuple = (0.0, 0.0, 0.0)
+    drift: tuple = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ClfConfig:
+    a: float = 0.0
+    eps: float = 1.0
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    lookahead: int = 5
+    closeness: float = 0.25
+    k_y: float = 2.0
+    k_theta: float = 1.0
+    heading_sign: str = "corrected"
+    window: int = 20
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    n_intervals: int = 100
+    iterations: int = 4000
+    learning_rate: float = 0.1
+    penalty_start: float = 10.0
+    penalty_end: float = 1.0e4
+    effort_weight: float = 1.0e-3
+
+
+@dataclass(frozen=True)
+class Config:
+    seed: int = 0
+    samples: int = 4096
+    horizon: float = 60.0
+    dt: float = 0.05
+    delta: float = 0.5
+    chunk: int = 4096
+    controllers: tuple = ("clf", "open_loop", "mclf", "mclf_paper")
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    orbit: OrbitConfig = field(default_factory=OrbitConfig)
+    start: StartConfig = field(default_factory=StartConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    clf: ClfConfig = field(default_factory=ClfConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of rollout steps, round(horizon / dt)."""
+        return int(round(self.horizon / self.dt))
+
+    def to_dict(self) -> dict:
+        """Nested plain-Python dict (tuples as lists), as stored in results files."""
+        return _plain(dataclasses.asdict(self))
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+
+def _plain(x):
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    return x
+
+
+# ---------------------------------------------------------------- type coercion
+
+def _fail(name, value, allowed):
+    raise ConfigError(f"{name} = {value!r}: {allowed}")
+
+
+def _as_float(name, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        _fail(name, v, "must be a number")
+    v = float(v)
+    if math.isnan(v):
+        _fail(name, v, "must not be NaN")
+    return v
+
+
+def _as_int(name, v):
+    if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, float) and v.is_integer():
+            return int(v)
+        _fail(name, v, "must be an integer")
+    return int(v)
+
+
+def _as_vector(n):
+    def conv(name, v):
+        if not isinstance(v, (list, tuple)) or len(v) != n:
+            _fail(name, v, f"must be a list of {n} numbers")
+        return tuple(_as_float(name, x) for x in v)
+    return conv
+
+
+def _as_str(name, v):
+    if not isinstance(v, str):
+        _fail(name, v, "must be a string")
+    return v
+
+
+def _as_str_list(name, v):
+    if not isinstance(v, (list, tuple)) or not all(isinstance(x, str) for x in v):
+        _fail(name, v, "must be a list of strings")
+    return tuple(v)
+
+
+_TYPES = {float: _as_float, int: _as_int, str: _as_str}
+
+
+def _converter(section_cls, key):
+    default = getattr(section_cls(), key)
+    if key == "controllers":
+        return _as_str_list
+    if isinstance(default, tuple):
+        return _as_vector(len(default))
+    return _TYPES[type(default)]
+
+
+_SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(Config)
+             if f.default_factory is not dataclasses.MISSING}
+
+
+def from_dict(data: dict, base: Config | None = None) -> Config:
+    """Build and validate a `Config` from a nested dict; unknown keys are errors."""
+    base = base or Config()
+    top = {}
+    sections = {name: {} for name in _SECTIONS}
+    for key, value in data.items():
+        if key in _SECTIONS:
+            if not isinstance(value, dict):
+                _fail(key, value, "must be a table of keys")
+            cls = _SECTIONS[key]
+            known = {f.name for f in dataclasses.fields(cls)}
+            for sub, v in value.items():
+                if sub not in known:
+                    _fail(f"{key}.{sub}", v, f"unknown key; {key} has {', '.join(sorted(known))}")
+                sections[key][sub] = _converter(cls, sub)(f"{key}.{sub}", v)
+        elif key in {f.name for f in dataclasses.fields(Config)}:
+            top[key] = _converter(Config, key)(key, value)
+        else:
+            _fail(key, value, "unknown key; see README 'Configuration' for the keys")
+    replaced = {name: dataclasses.replace(getattr(base, name), **sections[name])
+                for name in _SECTIONS}
+    cfg = dataclasses.replace(base, **top, **replaced)
+    validate(cfg)
+    return cfg
+
+
+def parse_override(text: str) -> dict:
+    """`section.key=value` (value read as a TOML value) → nested dict."""
+    if "=" not in text:
+        raise ConfigError(f"--set {text!r}: expected KEY=VALUE, e.g. vehicle.turn_radius=1.5")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word such as paper is read as a string
+    parts = key.split(".")
+    if len(parts) > 2 or not all(parts):
+        raise ConfigError(f"--set {key} = {raw!r}: KEY must be 'key' or 'section.key'")
+    return {parts[0]: {parts[1]: value}} if len(parts) == 2 else {parts[0]: value}
+
+
+def with_overrides(cfg: Config, overrides: list[str]) -> Config:
+    """Apply `--set` overrides in order and validate the result."""
+    for text in overrides:
+        cfg = from_dict(parse_override(text), base=cfg)
+    return cfg
+
+
+# ---------------------------------------------------------------- validation
+
+def _require(ok, name, value, allowed):
+    if not ok:
+        _fail(name, value, allowed)
+
+
+def validate(cfg: Config) -> None:
+    """Check every range; raise `ConfigError` on the first bad value."""
+    for name in ("horizon", "dt", "delta"):
+        v = getattr(cfg, name)
+        _require(v > 0 and math.isfinite(v), name, v, "must be a finite number > 0")
+    _require(cfg.samples > 0, "samples", cfg.samples, "must be an integer > 0")
+    _require(cfg.chunk > 0, "chunk", cfg.chunk, "must be an integer > 0")
+    _require(cfg.seed >= 0, "seed", cfg.seed, "must be an integer ≥ 0")
+    _require(cfg.n_steps >= 1, "horizon", cfg.horizon, f"must be at least one step of dt = {cfg.dt}")
+    unknown = [c for c in cfg.controllers if c not in CONTROLLERS]
+    _require(not unknown and cfg.controllers, "controllers", list(cfg.controllers),
+             f"must be a non-empty list from {sorted(CONTROLLERS)}")
+    v = cfg.vehicle
+    _require(v.speed > 0 and math.isfinite(v.speed), "vehicle.speed", v.speed, "must be a finite number > 0")
+    _require(v.turn_radius > 0 and math.isfinite(v.turn_radius), "vehicle.turn_radius", v.turn_radius,
+             "must be a finite number > 0")
+    o = cfg.orbit
+    _require(o.radius > 0 and math.isfinite(o.radius), "orbit.radius", o.radius, "must be a finite number > 0")
+    _require(all(math.isfinite(c) for c in o.center), "orbit.center", list(o.center), "must be finite")
+    _require(all(math.isfinite(c) for c in cfg.start.nominal), "start.nominal", list(cfg.start.nominal),
+             "must be 3 finite numbers (x, y, theta)")
+    d = cfg.disturbance
+    _require(d.kind in ("gaussian",), "disturbance.kind", d.kind, "must be 'gaussian'")
+    for name in ("start_sigma", "process_sigma"):
+        vals = getattr(d, name)
+        _require(all(s >= 0 and math.isfinite(s) for s in vals), f"disturbance.{name}", list(vals),
+                 "must be 3 finite numbers ≥ 0")
+    _require(d.control_sigma >= 0 and math.isfinite(d.control_sigma), "disturbance.control_sigma",
+             d.control_sigma, "must be a finite number ≥ 0")
+    _require(all(math.isfinite(s) for s in d.drift), "disturbance.drift", list(d.drift), "must be finite")
+    u_max = v.speed / v.turn_radius
+    u_top = min(u_max, v.speed / o.radius)
+    _require(-u_max <= cfg.clf.a < u_top, "clf.a", cfg.clf.a,
+             f"must satisfy -u_max <= a < min(u_max, v/R), i.e. [{-u_max:g}, {u_top:g})")
+    _require(cfg.clf.eps > 0 and math.isfinite(cfg.clf.eps), "clf.eps", cfg.clf.eps, "must be a finite number > 0")
+    t = cfg.tracker
+    _require(t.lookahead >= 0, "tracker.lookahead", t.lookahead, "must be an integer ≥ 0")
+    _require(t.closeness > 0, "tracker.closeness", t.closeness, "must be a number > 0")
+    _require(t.k_y > 0, "tracker.k_y", t.k_y, "must be a number > 0")
+    _require(t.k_theta > 0, "tracker.k_theta", t.k_theta, "must be a number > 0")
+    _require(t.heading_sign in ("corrected", "paper"), "tracker.heading_sign", t.heading_sign,
+             "must be 'corrected' or 'paper'")
+    _require(t.window >= 1, "tracker.window", t.window, "must be an integer ≥ 1")
+    p = cfg.planner
+    for name in ("n_intervals", "iterations"):
+        _require(getattr(p, name) >= 1, f"planner.{name}", getattr(p, name), "must be an integer ≥ 1")
+    for name in ("learning_rate", "penalty_start", "penalty_end"):
+        _require(getattr(p, name) > 0, f"planner.{name}", getattr(p, name), "must be a number > 0")
+    _require(p.effort_weight >= 0, "planner.effort_weight", p.effort_weight, "must be a number ≥ 0")
+
+
+def load_toml(path) -> Config:
+    """Read a TOML config file (every key optional) into a validated `Config`."""
+    try:
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+    except OSError as err:
+        raise ConfigError(f"config file {str(path)!r}: cannot be read ({err.strerror})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"config file {str(path)!r}: malformed TOML ({err})") from None
+    return from_dict(data)
+
+
+def config_from_json(text: str) -> Config:
+    """Inverse of `Config.to_json` (used to read a results file's config back)."""
+    return from_dict(json.loads(text))

@@ -1,0 +1,210 @@
+"""Figures drawn from a results file alone (never re-simulated).
+
+`paper_figures(path, out_dir)` writes one PNG for each of the paper's figures 2–12:
+    fig02_clf_trajectory      CLF from the nominal start (paper Fig. 2)
+    fig03_clf_control         its yaw rate (Fig. 3)
+    fig04_optimal_trajectory  the shooting plan (Fig. 4)
+    fig05_optimal_control     its bang-off-bang rate (Fig. 5)
+    fig06_disturbed_suboptimal  every controller from one disturbed start (Fig. 6)
+    fig07_mclf_disturbed      robust mCLF on the 10 alternate starts (Fig. 7)
+    fig08_open_loop_disturbed open loop on the 10 alternate starts (Fig. 8)
+    fig09_control_cost        control-cost distributions over the N samples (Fig. 9)
+    fig10_time_cost           t_reach distributions over the N samples (Fig. 10)
+    fig11_time_cost_ecdf      empirical CDF of t_reach, never-reached mass shown (Fig. 11)
+    fig12_control_cost_ecdf   empirical CDF of the control cost (Fig. 12)
+and success_rates (reached and captured rates with Wilson 95% intervals).
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .results import read_results  # noqa: E402
+
+COLORS = {"clf": "tab:blue", "open_loop": "tab:red", "mclf": "tab:green", "mclf_paper": "tab:orange"}
+
+
+def _color(name):
+    return COLORS.get(name, "tab:gray")
+
+
+def _save(fig, out_dir: Path, name: str) -> Path:
+    path = out_dir / f"{name}.png"
+    tmp = out_dir / f".{name}.partial-{os.getpid()}.png"
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+def _orbit_axes(ax, cfg):
+    c, radius = cfg["orbit"]["center"], cfg["orbit"]["radius"]
+    phi = np.linspace(0, 2 * np.pi, 400)
+    ax.plot(c[0] + radius * np.cos(phi), c[1] + radius * np.sin(phi), "k--", lw=1, label="C")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.grid(alpha=0.3)
+
+
+def _path(ax, states, **kw):
+    ax.plot(states[:, 0], states[:, 1], **kw)
+
+
+def _start(ax, x0, color="k"):
+    ax.plot(x0[0], x0[1], "o", color=color, ms=4)
+    ax.arrow(x0[0], x0[1], 0.8 * np.cos(x0[2]), 0.8 * np.sin(x0[2]), color=color, width=0.03,
+             length_includes_head=True)
+
+
+def _controllers(res):
+    skip = {"attrs", "plan", "nominal", "alternates", "cells", "summary"}
+    return [k for k in res if k not in skip]
+
+
+def _time(n, dt):
+    return np.arange(n) * dt
+
+
+def paper_figures(path, out_dir) -> list:
+    """Draw the paper's figures 2–12 from a `reproduce` results file into `out_dir`."""
+    res = read_results(path)
+    cfg = json.loads(res["attrs"]["config"])
+    out_dir = Path(out_dir)
+    dt = cfg["dt"]
+    names = _controllers(res)
+    plan = res["plan"]
+    t_join = float(plan["attrs"]["time_to_orbit"])
+    n_show = min(len(plan["states"]), int(np.ceil(t_join / dt)) + int(2 * np.pi * cfg["orbit"]["radius"] / (cfg["vehicle"]["speed"] * dt)))
+    u_max = cfg["vehicle"]["speed"] / cfg["vehicle"]["turn_radius"]
+    written = []
+
+    if "clf" in res.get("nominal", {}):
+        nom = res["nominal"]["clf"]
+        fig, ax = plt.subplots(figsize=(6, 5))
+        _orbit_axes(ax, cfg)
+        _path(ax, nom["states"], color=_color("clf"), label="loiter CLF")
+        _start(ax, nom["states"][0])
+        ax.set_title(f"Fig. 2: loiter CLF from x0 (t_reach = {nom['t_reach']:.2f} s)")
+        ax.legend()
+        written.append(_save(fig, out_dir, "fig02_clf_trajectory"))
+        fig, ax = plt.subplots(figsize=(7, 3))
+        ax.plot(_time(len(nom["controls"]), dt), nom["controls"], color=_color("clf"))
+        ax.axhline(u_max, color="k", lw=0.5, ls=":")
+        ax.axhline(-u_max, color="k", lw=0.5, ls=":")
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel("u (rad/s)")
+        ax.set_title("Fig. 3: loiter CLF control")
+        ax.grid(alpha=0.3)
+        written.append(_save(fig, out_dir, "fig03_clf_control"))
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    _orbit_axes(ax, cfg)
+    j = int(plan["attrs"]["join_index"])
+    _path(ax, plan["states"][: j + 1], color="k", lw=2, label=f"plan, T = {t_join:.3f} s")
+    _path(ax, plan["states"][j:n_show], color="k", lw=1, alpha=0.5, label="then on C")
+    _start(ax, plan["x0"])
+    ax.set_title("Fig. 4: shooting plan from x0")
+    ax.legend()
+    written.append(_save(fig, out_dir, "fig04_optimal_trajectory"))
+
+    fig, ax = plt.subplots(figsize=(7, 3))
+    knots = plan["knots_controls"]
+    tk = np.arange(len(knots) + 1) * t_join / len(knots)
+    ax.stairs(knots, tk, color="k", lw=2, label="planned u (optimiser intervals)")
+    ax.step(_time(n_show, dt), plan["controls"][:n_show], where="post", color="tab:gray", lw=1,
+            label="on the rollout grid, then v/R on C")
+    ax.axhline(u_max, color="k", lw=0.5, ls=":")
+    ax.axhline(-u_max, color="k", lw=0.5, ls=":")
+    ax.axvline(t_join, color="tab:purple", lw=0.8, ls="--", label="joins C")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("u (rad/s)")
+    ax.set_title("Fig. 5: optimal control (bang-off-bang)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    written.append(_save(fig, out_dir, "fig05_optimal_control"))
+
+    alts = res.get("alternates", {})
+    if alts:
+        fig, ax = plt.subplots(figsize=(6, 5))
+        _orbit_axes(ax, cfg)
+        _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan")
+        for name in names:
+            if name in alts:
+                _path(ax, alts[name]["states"][0], color=_color(name), lw=1, label=name)
+        _start(ax, alts[names[0]]["x0"][0])
+        ax.set_title("Fig. 6: one disturbed start, every controller")
+        ax.legend(fontsize=8)
+        written.append(_save(fig, out_dir, "fig06_disturbed_suboptimal"))
+        for fig_no, name, title in ((7, "mclf", "robust mCLF"), (8, "open_loop", "open-loop plan")):
+            if name not in alts:
+                continue
+            a = alts[name]
+            fig, ax = plt.subplots(figsize=(6, 5))
+            _orbit_axes(ax, cfg)
+            _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan")
+            for i in range(len(a["x0"])):
+                _path(ax, a["states"][i], color=_color(name), lw=0.8, alpha=0.8,
+                      label=title if i == 0 else None)
+                _start(ax, a["x0"][i], color=_color(name))
+            cap = int(np.sum(a["captured"]))
+            ax.set_title(f"Fig. {fig_no}: {title} on 10 disturbed starts ({cap}/10 captured)")
+            ax.legend(fontsize=8)
+            stem = "fig07_mclf_disturbed" if fig_no == 7 else "fig08_open_loop_disturbed"
+            written.append(_save(fig, out_dir, stem))
+
+    n = res[names[0]]["attrs"]["n"]
+    for fig_no, metric, label in ((9, "control_cost", "control cost ∫u² dt"),
+                                  (10, "t_reach", "time to reach the δ-band (s)")):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        data = [res[c][metric][np.isfinite(res[c][metric])] for c in names]
+        parts = ax.violinplot([d if d.size else [np.nan] for d in data], showmedians=True)
+        for body, c in zip(parts["bodies"], names):
+            body.set_color(_color(c))
+        ticks = [f"{c}\n({np.mean(res[c]['reached']):.1%} reached)" for c in names]
+        ax.set_xticks(np.arange(1, len(names) + 1), ticks, fontsize=8)
+        ax.set_ylabel(label)
+        ax.set_title(f"Fig. {fig_no}: {label} over {n} disturbed starts")
+        ax.grid(alpha=0.3, axis="y")
+        stem = "fig09_control_cost" if fig_no == 9 else "fig10_time_cost"
+        written.append(_save(fig, out_dir, stem))
+
+    for fig_no, metric, label in ((11, "t_reach", "t_reach (s)"), (12, "control_cost", "control cost")):
+        fig, ax = plt.subplots(figsize=(7, 4))
+        for c in names:
+            v = np.sort(res[c][metric][np.isfinite(res[c][metric])])
+            ax.step(v, np.arange(1, v.size + 1) / n, where="post", color=_color(c), label=c)
+        ax.set_xlabel(label)
+        ax.set_ylabel("fraction of samples (never reached: missing mass)")
+        ax.set_ylim(0, 1.02)
+        if metric == "control_cost":
+            ax.set_xscale("log")
+        ax.set_title(f"Fig. {fig_no}: empirical CDF of {label}, {n} disturbed starts")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        stem = "fig11_time_cost_ecdf" if fig_no == 11 else "fig12_control_cost_ecdf"
+        written.append(_save(fig, out_dir, stem))
+
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    x = np.arange(len(names))
+    for off, rate, hatch in ((-0.18, "reached", ""), (0.18, "captured", "//")):
+        a = [res[c]["attrs"] for c in names]
+        val = np.array([s[f"{rate}_rate"] for s in a])
+        err = np.array([[v - s[f"{rate}_rate_lo"] for v, s in zip(val, a)],
+                        [s[f"{rate}_rate_hi"] - v for v, s in zip(val, a)]]).clip(min=0.0)
+        ax.bar(x + off, val, 0.36, yerr=err, capsize=3, color=[_color(c) for c in names],
+               hatch=hatch, edgecolor="k", label=rate)
+    ax.set_xticks(x, names)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("rate (Wilson 95% interval)")
+    ax.set_title(f"reached (plain) and captured (hatched), {n} disturbed starts")
+    ax.legend(loc="lower left")
+    written.append(_save(fig, out_dir, "success_rates"))
+    return written

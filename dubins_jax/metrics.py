@@ -1,0 +1,97 @@
+"""Metrics accumulated inside the rollout's scan (no (samples × steps) array).
+
+Notation: H steps of length dt, states s_0..s_H; band B = {| ‖p − c‖ − R | ≤ δ}.
+
+    t_reach      first t = i·dt with s_i ∈ B, NaN if never;            reached = t_reach finite
+    control_cost Σ u_i² dt over steps i < i_reach (the whole horizon if never reached)
+    t_capture    time from which s stays in B up to s_H, NaN if s_H ∉ B;  captured
+    final_error  | ‖p_H − c‖ − R |
+    lag          mean |x̃| against the synchronous reference point over the steps whose end
+                 state lies in the last quarter of the horizon (NaN for controllers
+                 without a reference)
+    finite       no state became inf/NaN (failure is data: nothing raises)
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from .frames import Orbit, orbit_distance
+
+
+class Metrics(NamedTuple):
+    """Per-sample results of one rollout (scalars; batched: (S,))."""
+
+    t_reach: jnp.ndarray
+    control_cost: jnp.ndarray
+    reached: jnp.ndarray
+    t_capture: jnp.ndarray
+    captured: jnp.ndarray
+    final_error: jnp.ndarray
+    lag: jnp.ndarray
+    finite: jnp.ndarray
+
+
+METRIC_NAMES = Metrics._fields
+
+
+class MetricsCarry(NamedTuple):
+    """Running sums and indices carried through the scan."""
+
+    reach_index: jnp.ndarray  # int32, -1 until reached
+    last_out: jnp.ndarray  # int32, index of the last state outside the band, -1 if none
+    cost: jnp.ndarray
+    lag_sum: jnp.ndarray
+    lag_count: jnp.ndarray
+    finite: jnp.ndarray
+
+
+def in_band(state, orbit: Orbit, delta):
+    """Whether | ‖p − c‖ − R | ≤ δ (bool scalar)."""
+    return jnp.abs(orbit_distance(state, orbit)) <= delta
+
+
+def metrics_init(s0, orbit: Orbit, delta) -> MetricsCarry:
+    """The carry before the first step, with s_0 already checked against the band."""
+    inb = in_band(s0, orbit, delta)
+    zero = jnp.zeros((), s0.dtype)
+    return MetricsCarry(
+        reach_index=jnp.where(inb, 0, -1).astype(jnp.int32),
+        last_out=jnp.where(inb, -1, 0).astype(jnp.int32),
+        cost=zero, lag_sum=zero, lag_count=zero,
+        finite=jnp.all(jnp.isfinite(s0)),
+    )
+
+
+def metrics_update(m: MetricsCarry, i, s_next, u, lag_error, orbit: Orbit, delta, dt,
+                   n_steps: int) -> MetricsCarry:
+    """Account for step i (from s_i to s_next = s_{i+1} under the applied rate u)."""
+    inb = in_band(s_next, orbit, delta)
+    not_yet = m.reach_index < 0
+    in_last_quarter = (i + 1) > (n_steps - n_steps // 4)
+    return MetricsCarry(
+        reach_index=jnp.where(not_yet & inb, i + 1, m.reach_index).astype(jnp.int32),
+        last_out=jnp.where(inb, m.last_out, i + 1).astype(jnp.int32),
+        cost=m.cost + jnp.where(not_yet, u * u * dt, 0.0),
+        lag_sum=m.lag_sum + jnp.where(in_last_quarter, jnp.abs(lag_error), 0.0),
+        lag_count=m.lag_count + jnp.where(in_last_quarter, 1.0, 0.0),
+        finite=m.finite & jnp.all(jnp.isfinite(s_next)),
+    )
+
+
+def metrics_finalize(m: MetricsCarry, s_final, orbit: Orbit, delta, dt, n_steps: int) -> Metrics:
+    """Turn the carry into `Metrics` at the horizon."""
+    nan = jnp.asarray(jnp.nan, s_final.dtype)
+    reached = m.reach_index >= 0
+    captured = m.last_out < n_steps
+    return Metrics(
+        t_reach=jnp.where(reached, m.reach_index * dt, nan),
+        control_cost=m.cost,
+        reached=reached,
+        t_capture=jnp.where(captured, (m.last_out + 1) * dt, nan),
+        captured=captured,
+        final_error=jnp.abs(orbit_distance(s_final, orbit)),
+        lag=jnp.where(m.lag_count > 0, m.lag_sum / jnp.maximum(m.lag_count, 1.0), nan),
+        finite=m.finite,
+    )

@@ -1,0 +1,106 @@
+"""The paper's Section VI as a batched study (computation only; `cli` writes it out).
+
+Runs, for every controller of the config, on the same draws:
+  * the nominal start x0 (no disturbance), trajectories kept   → /nominal/<c>
+  * the paper's "10 alternate starts": 10 draws with the study's start σ from the
+    `alternates` subkey, trajectories kept                      → /alternates/<c>
+  * N disturbed starts, metrics only                            → /<c>
+The paper does not list its 10 starts; these are a fixed, seeded stand-in.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .config import Config, DisturbanceConfig
+from .disturbances import disturbed_starts, sample_keys, study_keys
+from .planning import Plan
+from .statistics import summarize
+from .study import nominal_plan, run_batch, run_samples, sim_params
+
+N_ALTERNATES = 10
+
+
+class PaperResults(NamedTuple):
+    """Everything `reproduce` stores (NumPy arrays and plain dicts)."""
+
+    plan: dict
+    plan_attrs: dict
+    disturbed: dict  # controller → {"x0": (S, 3), metric: (S,)}
+    summaries: dict  # controller → summary attributes
+    nominal: dict  # controller → {"states", "controls", metrics...}
+    alternates: dict  # controller → {"x0", "states", "controls", metrics...}
+
+
+def plan_record(p: Plan, dt: float):
+    """The /plan datasets and attributes of a plan."""
+    arrays = {"x0": np.asarray(p.x0), "controls": np.asarray(p.controls),
+              "states": np.asarray(p.states), "knots_controls": np.asarray(p.knots_controls),
+              "loss_history": np.asarray(p.loss_history),
+              "grad_norm_history": np.asarray(p.grad_norm_history)}
+    attrs = {"dt": float(dt), "time_to_orbit": float(p.time_to_orbit),
+             "join_index": int(p.join_index), "converged": bool(p.converged),
+             "final_loss": float(p.final_loss), "direction": np.asarray(p.direction),
+             "method": "shooting"}
+    return arrays, attrs
+
+
+def _trajectories(cfg, controller, params, ref, x0s, keys):
+    out = run_batch(cfg, controller, params, ref, x0s, keys, keep_trajectory=True)
+    rec = {k: np.asarray(v) for k, v in out.metrics._asdict().items()}
+    rec.update(x0=np.asarray(x0s), states=np.asarray(out.states), controls=np.asarray(out.controls))
+    return rec
+
+
+def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None) -> PaperResults:
+    """Plan, then roll every controller out on the nominal, alternate and disturbed starts.
+
+    Args:
+        cfg: validated `Config` (the paper's defaults unless overridden).
+        progress: called as progress(stage, n) with n samples just finished.
+    """
+    tick = (lambda stage, n: progress(stage, n)) if progress else (lambda stage, n: None)
+    keys = study_keys(cfg.seed)
+    p = nominal_plan(cfg)
+    tick("plan", 0)
+    ref = p.reference()
+    params = sim_params(cfg)
+    x_nom = jnp.asarray(cfg.start.nominal, jnp.float32)
+
+    quiet = dataclasses.replace(cfg, disturbance=DisturbanceConfig(start_sigma=(0.0, 0.0, 0.0)))
+    nominal = {}
+    for c in cfg.controllers:
+        rec = _trajectories(quiet, c, sim_params(quiet), ref, x_nom[None], sample_keys(keys.noise, [0]))
+        nominal[c] = {k: v[0] for k, v in rec.items()}
+    tick("nominal", 0)
+
+    alt_start, alt_noise = jax.random.split(keys.alternates)
+    alt_idx = np.arange(N_ALTERNATES)
+    alt_x0 = disturbed_starts(alt_start, alt_idx, x_nom, params.disturbance)
+    alternates = {c: _trajectories(cfg, c, params, ref, alt_x0, sample_keys(alt_noise, alt_idx))
+                  for c in cfg.controllers}
+    tick("alternates", 0)
+
+    batches = run_samples(cfg, ref, keys, progress=lambda n: tick("samples", n))
+    disturbed = {c: {"x0": b.x0, **b.metrics} for c, b in batches.items()}
+    summaries = {c: summarize(b.metrics) for c, b in batches.items()}
+    arrays, attrs = plan_record(p, cfg.dt)
+    return PaperResults(plan=arrays, plan_attrs=attrs, disturbed=disturbed, summaries=summaries,
+                        nominal=nominal, alternates=alternates)
+
+
+def format_table(summaries: dict) -> str:
+    """The per-controller table `reproduce` prints."""
+    cols = [("reached", "reached_rate", "{:.1%}"), ("captured", "captured_rate", "{:.1%}"),
+            ("t_reach med", "t_reach_median", "{:.2f}"), ("t_reach p95", "t_reach_p95", "{:.2f}"),
+            ("cost med", "control_cost_median", "{:.3f}"), ("cost p95", "control_cost_p95", "{:.3f}"),
+            ("err med", "final_error_median", "{:.3f}"), ("err p95", "final_error_p95", "{:.3f}")]
+    head = f"{'controller':<12}" + "".join(f"{c:>13}" for c, _, _ in cols)
+    lines = [head, "-" * len(head)]
+    for name, s in summaries.items():
+        lines.append(f"{name:<12}" + "".join(f"{f.format(s[k]):>13}" for _, k, f in cols))
+    return "\n".join(lines)
