@@ -198,7 +198,7 @@ def paper_figures(path, out_dir) -> list:
         a = [res[c]["attrs"] for c in names]
         val = np.array([s[f"{rate}_rate"] for s in a])
         err = np.array([[v - s[f"{rate}_rate_lo"] for v, s in zip(val, a)],
-                        [s[f"{rate}_rate_hi"] - v for v, s in zip(val, a)]]).clip(min=0.0)
+                        [s[f"{rate}_rate_hi"] - v for v, s in zip(val, a)]])
         ax.bar(x + off, val, 0.36, yerr=err, capsize=3, color=[_color(c) for c in names],
                hatch=hatch, edgecolor="k", label=rate)
     ax.set_xticks(x, names)

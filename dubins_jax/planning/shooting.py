@@ -104,8 +104,12 @@ def _loss(z, x0, mu, vehicle, orbit, opts: PlannerOptions):
 
 def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
     n = opts.n_intervals
-    ramp = jnp.linspace(0.0, 1.0, n)
-    w0 = jnp.where(ramp < 0.3, direction[0], jnp.where(ramp > 0.7, direction[1], 0.0))
+    # A smooth turn-straight-turn guess.  The loss is nearly flat along wiggles of the
+    # straight part (their time cost is second order), so the optimiser keeps whatever
+    # kinks the initial guess has: a step-shaped guess leaves visible steps behind.
+    r = jnp.linspace(0.0, 1.0, n)
+    w0 = (direction[0] * jnp.clip(1.0 - r / 0.4, 0.0, 1.0) ** 2
+          + direction[1] * jnp.clip((r - 0.6) / 0.4, 0.0, 1.0) ** 2)
     c = jnp.asarray(orbit.center)
     t0 = jnp.hypot(x0[0] - c[0], x0[1] - c[1]) / vehicle.speed + jnp.pi * vehicle.turn_radius / vehicle.speed
     z = (w0.astype(x0.dtype), jnp.log(t0).astype(x0.dtype))
@@ -117,7 +121,7 @@ def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
         mu = opts.penalty_start * ratio ** (k / opts.iterations)
         loss, g = jax.value_and_grad(_loss)(z, x0, mu, vehicle, orbit, opts)
         updates, st = optimizer.update(g, st, z)
-        gnorm = optax.global_norm(g)
+        gnorm = optax.tree.norm(g)
         return (optax.apply_updates(z, updates), st), (loss, gnorm)
 
     (z, _), (losses, gnorms) = jax.lax.scan(it, (z, optimizer.init(z)),

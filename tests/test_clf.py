@@ -1,0 +1,97 @@
+"""Loiter CLF: Lyapunov decrease, escape time, capture from the paper's start, gradients."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dubins_jax import (ClfGains, Orbit, SimParams, Vehicle, as_params, dummy_reference, escape_time,
+                        from_shifted_frame, kbar, loiter_clf, lyapunov, lyapunov_rate, rollout_jit,
+                        shifted_frame)
+from dubins_jax.dynamics import vector_field
+from dubins_jax.reference import simulate_controls
+
+from conftest import PAPER_X0
+
+VEH, ORB = Vehicle(1.0, 2.0), Orbit((0.5, -1.0), 2.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.floats(-15, 15), st.floats(-15, 15), st.floats(-np.pi, np.pi),
+       st.floats(-0.5, 0.49), st.floats(0.05, 3.0))
+def test_vdot_closed_form_and_nonpositive_under_clf(x, y, th, a, eps):
+    with jax.enable_x64(True):
+        s = jnp.array([x, y, th])
+        gains = ClfGains(a, eps)
+        u = loiter_clf(gains, s, ORB, VEH)
+        vdot = lyapunov_rate(s, u, ORB, VEH)
+        chain = jnp.dot(jax.grad(lyapunov)(s, ORB), vector_field(s, u, VEH))
+        np.testing.assert_allclose(vdot, chain, atol=1e-9 * (1 + abs(float(chain))))
+        xbar = shifted_frame(s, ORB)[0]
+        np.testing.assert_allclose(vdot, 2 * xbar * (1 - 2.0 * u), atol=1e-9 * (1 + abs(float(vdot))))
+        assert float(vdot) <= 1e-12
+
+
+def test_v_does_not_grow_along_closed_loop(x64):
+    params = as_params(SimParams(vehicle=VEH, orbit=ORB, dt=0.05), jnp.float64)
+    for x0 in ([10.0, 1.0, np.pi - 0.2], [-6.0, 4.0, 0.3], [1.0, -1.5, 2.0]):
+        out = rollout_jit("clf", params, jnp.array(x0), jax.random.PRNGKey(0), dummy_reference(2, jnp.float64),
+                          800, keep_trajectory=True)
+        v = jax.vmap(lambda s: lyapunov(s, ORB))(out.states)
+        # V̇ ≤ 0 in continuous time; the held-over-a-step rate allows O(dt²) growth per step.
+        assert float(jnp.max(jnp.diff(v))) <= 2e-3
+        assert float(v[-1]) < float(v[0])
+
+
+@pytest.mark.parametrize("ybar0", [-2.0, 0.0, 1.5])
+def test_escape_time_of_section_3c(x64, ybar0):
+    veh, orb = Vehicle(1.0, 2.0), Orbit((0.0, 0.0), 2.0)
+    xbar0 = 1.2
+    s = from_shifted_frame(jnp.asarray(xbar0), jnp.asarray(ybar0), jnp.asarray(0.4), orb)
+    np.testing.assert_allclose(shifted_frame(s, orb), [xbar0, ybar0], atol=1e-12)
+    if ybar0 < 0:  # the three cases as printed in Section III-C
+        expected = -np.arctan(xbar0 / ybar0) / veh.u_max
+    elif ybar0 == 0:
+        expected = np.pi / (2 * veh.u_max)
+    else:
+        expected = (np.pi - np.arctan(xbar0 / ybar0)) / veh.u_max
+    np.testing.assert_allclose(escape_time(xbar0, ybar0, veh), expected, rtol=1e-12)
+    dt = 1e-3
+    states = simulate_controls(s, jnp.full(int(expected / dt) + 200, veh.u_max), veh, dt)
+    xbar = jax.vmap(lambda q: shifted_frame(q, orb)[0])(states)
+    t = float(jnp.argmax(xbar < 0.0)) * dt
+    assert abs(t - expected) <= 2 * dt
+
+
+def test_clf_captures_the_paper_start_with_default_gains():
+    params = as_params(SimParams())
+    out = rollout_jit("clf", params, jnp.array(PAPER_X0, jnp.float32), jax.random.PRNGKey(0),
+                      dummy_reference(), 1200)
+    assert bool(out.metrics.captured)
+    assert float(out.metrics.t_capture) < 30.0
+    assert float(out.metrics.final_error) < 0.05
+
+
+def test_gradients_finite_at_blend_edges(x64):
+    gains = ClfGains(a=-0.2, eps=0.7)
+    for xbar in (0.0, -0.7, -0.35, 0.3, -2.0):
+        g = jax.grad(lambda x, a, e: kbar(x, ClfGains(a, e), 0.5), argnums=(0, 1, 2))(
+            jnp.asarray(xbar), jnp.asarray(gains.a), jnp.asarray(gains.eps))
+        assert all(np.isfinite(float(v)) for v in g), (xbar, g)
+    # Inside the blend the gradient matches central finite differences.
+    f = lambda x: kbar(x, gains, 0.5)
+    for xbar in (-0.1, -0.35, -0.6):
+        fd = (f(xbar + 1e-6) - f(xbar - 1e-6)) / 2e-6
+        np.testing.assert_allclose(jax.grad(f)(jnp.asarray(xbar)), fd, rtol=1e-6)
+
+
+def test_kbar_values():
+    gains = ClfGains(a=-0.2, eps=1.0)
+    assert float(kbar(0.0, gains, 0.5)) == pytest.approx(0.5)
+    assert float(kbar(-1.0, gains, 0.5)) == pytest.approx(-0.2)
+    assert float(kbar(-5.0, gains, 0.5)) == pytest.approx(-0.2)
+    # The blend is symmetric about its midpoint: exponent 1/(x+ε) + 1/x = 0 at x = −ε/2.
+    assert float(kbar(-0.5, gains, 0.5)) == pytest.approx(0.15, abs=1e-6)
+    xs = jnp.linspace(-1.0, 0.0, 101)
+    assert bool(jnp.all(jnp.diff(jax.vmap(lambda x: kbar(x, gains, 0.5))(xs)) >= -1e-6))

@@ -1,0 +1,60 @@
+"""Known answers for the exact arc step."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dubins_jax import Vehicle, clip_rate, step, wrap_angle
+from dubins_jax.dynamics import vector_field
+from dubins_jax.reference import simulate_controls
+
+from conftest import rk4
+
+
+def test_zero_control_is_a_straight_line_of_length_vt(x64):
+    veh = Vehicle(speed=1.5, turn_radius=2.0)
+    x0 = jnp.array([1.0, -2.0, 0.7])
+    states = simulate_controls(x0, jnp.zeros(200), veh, 0.05)
+    t = np.arange(201) * 0.05
+    np.testing.assert_allclose(states[:, 0], 1.0 + 1.5 * t * np.cos(0.7), atol=1e-12)
+    np.testing.assert_allclose(states[:, 1], -2.0 + 1.5 * t * np.sin(0.7), atol=1e-12)
+    np.testing.assert_allclose(states[:, 2], 0.7, atol=1e-12)
+
+
+def test_saturated_turn_traces_a_circle_of_radius_r(x64):
+    veh = Vehicle(speed=1.0, turn_radius=2.5)
+    x0 = jnp.array([3.0, 4.0, 1.1])
+    for sign in (1.0, -1.0):
+        states = np.asarray(simulate_controls(x0, jnp.full(500, sign * veh.u_max), veh, 0.05))
+        centre = np.array([3.0, 4.0]) + sign * 2.5 * np.array([-np.sin(1.1), np.cos(1.1)])
+        radius = np.hypot(states[:, 0] - centre[0], states[:, 1] - centre[1])
+        np.testing.assert_allclose(radius, 2.5, atol=1e-10)
+        np.testing.assert_allclose(states[-1, 2] - 1.1, sign * 500 * 0.05 / 2.5, atol=1e-10)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-1.0, 1.0), st.floats(-np.pi, np.pi), st.floats(0.01, 1.0))
+def test_exact_step_agrees_with_fine_rk4(frac, theta, dt):
+    with jax.enable_x64(True):
+        veh = Vehicle(speed=1.3, turn_radius=1.7)
+        u = frac * veh.u_max
+        s = jnp.array([0.3, -0.4, theta])
+        exact = step(s, u, veh, dt)
+        ref = rk4(lambda x, w: vector_field(x, w, veh), s, u, dt, 200)
+        np.testing.assert_allclose(exact, ref, atol=1e-10)
+
+
+def test_step_is_smooth_at_zero_rate(x64):
+    veh = Vehicle()
+    s = jnp.array([0.0, 0.0, 0.3])
+    g = jax.jacfwd(lambda u: step(s, u, veh, 0.1))(0.0)
+    # d/du at u = 0: position moves by -v dt²/2 sin θ, v dt²/2 cos θ; heading by dt.
+    np.testing.assert_allclose(g, [-0.005 * np.sin(0.3), 0.005 * np.cos(0.3), 0.1], atol=1e-12)
+
+
+def test_clip_and_wrap():
+    veh = Vehicle(1.0, 2.0)
+    np.testing.assert_allclose(clip_rate(jnp.array([-3.0, 0.2, 3.0]), veh), [-0.5, 0.2, 0.5])
+    a = wrap_angle(jnp.array([np.pi, -np.pi, 3 * np.pi + 0.1, -0.1]))
+    np.testing.assert_allclose(a, [-np.pi, -np.pi, -np.pi + 0.1, -0.1], atol=1e-6)

@@ -1,0 +1,41 @@
+"""Shooting planner against the exact minimum time of the paper's start."""
+import jax.numpy as jnp
+import numpy as np
+
+from dubins_jax import Orbit, Vehicle, orbit_distance, tangent_heading_error
+from dubins_jax.planning import resample
+
+from conftest import EXACT_TIME
+
+
+def test_plan_joins_within_two_percent_of_the_exact_time(paper_plan):
+    p = paper_plan
+    assert bool(p.converged)
+    gap = (float(p.time_to_orbit) - EXACT_TIME) / EXACT_TIME
+    assert -1e-3 <= gap <= 0.02, gap  # it cannot beat the optimum (up to float32 noise)
+
+
+def test_plan_is_feasible_and_ends_on_the_orbit(paper_plan):
+    p = paper_plan
+    assert float(jnp.max(jnp.abs(p.controls))) <= 0.5 + 1e-6
+    orbit = Orbit()
+    j = int(p.join_index)
+    after = p.states[j:]
+    d = np.abs(np.asarray(jnp.hypot(after[:, 0], after[:, 1])) - 2.0)
+    assert d.max() < 1e-3
+    # the grid state just before the projection is already on C (within the tolerances)
+    s = p.states[j - 1]
+    assert abs(float(orbit_distance(s, orbit))) < 0.04
+    assert abs(float(tangent_heading_error(s, orbit))) < 0.05
+    np.testing.assert_allclose(p.controls[j:], 0.5, atol=1e-6)
+    # the rollout grid replays the plan: the grid's heading at the join matches the optimiser's
+    T = float(p.time_to_orbit)
+    assert abs(float(jnp.sum(p.knots_controls) * T / p.knots_controls.shape[0])
+               - float(jnp.sum(p.controls[:j]) * 0.05 - 0.5 * (j * 0.05 - T))) < 1e-3
+
+
+def test_resample_preserves_the_heading_integral():
+    knots = jnp.array([0.5, 0.0, -0.5, 0.25])
+    grid = resample(knots, 1.3, 0.1, 20, 0.5)
+    np.testing.assert_allclose(np.sum(grid[:13]) * 0.1, float(jnp.sum(knots)) * 1.3 / 4, atol=1e-6)
+    np.testing.assert_allclose(grid[14:], 0.5, atol=1e-6)

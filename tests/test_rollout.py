@@ -1,0 +1,139 @@
+"""Rollouts and metrics: known answers, vmap = loop, seeds, chunk invariance."""
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dubins_jax import (Disturbance, Orbit, Reference, SimParams, Vehicle, as_params, dummy_reference,
+                        orbit_pose, rollout_batch, rollout_jit, sample_keys, study_keys)
+from dubins_jax.config import Config
+from dubins_jax.study import run_samples
+
+from conftest import PAPER_X0
+
+
+def orbit_reference(n, orbit=Orbit(), dt=0.05, v=1.0):
+    phase = jnp.arange(n) * dt * v / orbit.radius
+    states = jax.vmap(lambda p: orbit_pose(p, orbit))(phase)
+    return Reference(states=states, controls=jnp.full(n, v / orbit.radius))
+
+
+def test_on_the_orbit_the_open_loop_stays_captured():
+    ref = orbit_reference(700)
+    params = as_params(SimParams())
+    out = rollout_jit("open_loop", params, ref.states[0], jax.random.PRNGKey(0), ref, 600)
+    m = out.metrics
+    assert float(m.t_reach) == 0.0 and bool(m.captured) and float(m.t_capture) == 0.0
+    assert float(m.final_error) < 1e-4 and float(m.control_cost) == 0.0
+    assert float(m.lag) < 1e-3
+
+
+def test_never_reached_is_nan_and_costs_the_whole_horizon():
+    ref = Reference(states=jnp.zeros((300, 3)), controls=jnp.zeros(300))
+    params = as_params(SimParams())
+    x0 = jnp.array([10.0, 0.0, 0.0])  # heading straight away from C
+    out = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 200)
+    m = out.metrics
+    assert not bool(m.reached) and np.isnan(float(m.t_reach))
+    assert not bool(m.captured) and np.isnan(float(m.t_capture))
+    assert float(m.final_error) == pytest.approx(10.0 + 200 * 0.05 - 2.0, abs=1e-4)
+    assert float(m.control_cost) == 0.0
+
+    # Same start, turning at +0.1 rad/s for the whole horizon: cost = u² · H · dt.
+    ref = ref._replace(controls=jnp.full(300, 0.1))
+    m = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 200).metrics
+    assert float(m.control_cost) == pytest.approx(0.01 * 200 * 0.05, rel=1e-5)
+
+
+def test_reach_then_leave_is_reached_but_not_captured():
+    # Straight through the band and out again: reached, never captured.
+    ref = Reference(states=jnp.zeros((400, 3)), controls=jnp.zeros(400))
+    params = as_params(SimParams())
+    x0 = jnp.array([-10.0, 2.0, 0.0])  # passes tangent to C at (0, 2)
+    m = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 400).metrics
+    assert bool(m.reached) and not bool(m.captured)
+    # the band |‖p‖ − 2| ≤ 0.5 is entered at x = −sqrt(2.5² − 4) = −1.5
+    assert float(m.t_reach) == pytest.approx(10.0 - 1.5, abs=0.051)
+
+
+def test_capture_time_is_the_last_entry():
+    params = as_params(SimParams())
+    x0 = jnp.array(PAPER_X0, jnp.float32)
+    m = rollout_jit("clf", params, x0, jax.random.PRNGKey(0), dummy_reference(), 1200,
+                    keep_trajectory=True)
+    d = np.abs(np.hypot(m.states[:, 0], m.states[:, 1]) - 2.0)
+    inside = d <= 0.5
+    last_out = np.max(np.nonzero(~inside)[0])
+    assert float(m.metrics.t_capture) == pytest.approx((last_out + 1) * 0.05)
+    assert float(m.metrics.t_reach) == pytest.approx(np.argmax(inside) * 0.05)
+
+
+@pytest.mark.parametrize("controller", ["clf", "open_loop", "mclf", "mclf_paper"])
+def test_vmap_equals_python_loop(controller, paper_plan):
+    cfg = Config()
+    params = as_params(SimParams(disturbance=Disturbance(control_sigma=0.02, process_sigma=(0.01, 0.01, 0.0))))
+    keys = study_keys(3)
+    x0s = jnp.asarray(PAPER_X0, jnp.float32) + 0.5 * jax.random.normal(keys.start, (5, 3))
+    nkeys = sample_keys(keys.noise, np.arange(5))
+    ref = paper_plan.reference()
+    batch = rollout_batch(controller, params, x0s, nkeys, ref, 400, noisy=True)
+    for i in range(5):
+        one = rollout_jit(controller, params, x0s[i], nkeys[i], ref, 400, noisy=True)
+        for name in one.metrics._fields:
+            np.testing.assert_allclose(np.asarray(getattr(batch.metrics, name))[i],
+                                       np.asarray(getattr(one.metrics, name)), rtol=1e-5, atol=1e-6,
+                                       err_msg=f"{controller}.{name}[{i}]")
+
+
+def test_noise_depends_on_keys_only(paper_plan):
+    params = as_params(SimParams(disturbance=Disturbance(control_sigma=0.05)))
+    x0 = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (3, 1))
+    k = sample_keys(jax.random.PRNGKey(1), [0, 0, 1])
+    out = rollout_batch("mclf", params, x0, k, paper_plan.reference(), 300, noisy=True)
+    fe = np.asarray(out.metrics.control_cost)
+    assert fe[0] == fe[1] and fe[0] != fe[2]
+
+
+def _small_cfg(**kw):
+    base = Config(samples=37, horizon=15.0)
+    return dataclasses.replace(base, **kw)
+
+
+def test_same_seed_same_results_and_chunk_invariance(paper_plan):
+    cfg = _small_cfg(disturbance=dataclasses.replace(Config().disturbance, control_sigma=0.03))
+    ref = paper_plan.reference()
+    a = run_samples(cfg, ref, study_keys(7), chunk=37)
+    b = run_samples(cfg, ref, study_keys(7), chunk=10)
+    c = run_samples(cfg, ref, study_keys(8), chunk=37)
+    for name in cfg.controllers:
+        np.testing.assert_array_equal(a[name].x0, b[name].x0)
+        for m in a[name].metrics:
+            np.testing.assert_array_equal(a[name].metrics[m], b[name].metrics[m], err_msg=f"{name}.{m}")
+    assert not np.array_equal(a["clf"].x0, c["clf"].x0)
+    # every controller saw the same starts
+    np.testing.assert_array_equal(a["clf"].x0, a["mclf"].x0)
+
+
+def test_second_call_with_new_numbers_does_not_recompile(paper_plan):
+    ref = paper_plan.reference()
+    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (4, 1))
+    keys = sample_keys(jax.random.PRNGKey(0), np.arange(4))
+    p1 = as_params(SimParams())
+    rollout_batch("mclf", p1, x0s, keys, ref, 100)
+    size = rollout_batch._cache_size()
+    p2 = as_params(SimParams(vehicle=Vehicle(1.0, 1.0), tracker=p1.tracker._replace(lookahead=2)))
+    rollout_batch("mclf", p2, x0s, keys, ref, 100)
+    assert rollout_batch._cache_size() == size
+
+
+def test_metrics_only_mode_returns_no_trajectory(paper_plan):
+    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (2, 1))
+    keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
+    out = rollout_batch("clf", as_params(SimParams()), x0s, keys, paper_plan.reference(), 50)
+    assert out.states is None and out.controls is None
+    jaxpr = jax.make_jaxpr(lambda x: rollout_batch("clf", as_params(SimParams()), x, keys,
+                                                   paper_plan.reference(), 50).metrics)(x0s)
+    shapes = [v.aval.shape for eqn in jaxpr.eqns for v in eqn.outvars]
+    assert not any(len(s) >= 2 and 50 in s for s in shapes)

@@ -1,0 +1,84 @@
+"""Tracking law and the lookahead rule of Algorithm 1."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dubins_jax import (Reference, SimParams, TrackerGains, Vehicle, as_params, error_coordinates,
+                        lookahead_init, lookahead_target, rollout_jit, tracking_law)
+from dubins_jax.controllers import CORRECTED, PAPER
+
+
+def straight_reference(n, dt=0.05, v=1.0):
+    t = jnp.arange(n) * dt
+    states = jnp.stack([v * t, jnp.zeros(n), jnp.zeros(n)], axis=1)
+    return Reference(states=states, controls=jnp.zeros(n))
+
+
+def test_error_coordinates_signs():
+    # Vehicle 1 behind the reference on the x axis, heading +x: x̃ = −1.
+    e = error_coordinates(jnp.array([0.0, 0.0, 0.0]), jnp.array([1.0, 0.0, 0.0]))
+    np.testing.assert_allclose(e, [-1.0, 0.0, 0.0], atol=1e-7)
+    # Vehicle left of the reference: ỹ > 0, the law turns right (u < 0).
+    s = jnp.array([0.0, 0.3, 0.0])
+    u = tracking_law(TrackerGains(), s, jnp.array([0.0, 0.0, 0.0]), 0.0, Vehicle(1.0, 0.5))
+    assert float(u) == pytest.approx(-0.6)
+
+
+def _straight_run(sign, lookahead, x0=(0.0, 0.4, 0.3), n=1200):
+    ref = straight_reference(n + 50)
+    params = as_params(SimParams(vehicle=Vehicle(1.0, 0.5),
+                                 tracker=TrackerGains(heading_sign=sign, lookahead=lookahead)))
+    x0 = jnp.array(x0)
+    name = "mclf" if sign == CORRECTED else "mclf_paper"
+    return rollout_jit(name, params, x0, jax.random.PRNGKey(0), ref, n, keep_trajectory=True)
+
+
+def test_corrected_law_is_stable_on_a_straight_reference_with_k0():
+    out = _straight_run(CORRECTED, 0)
+    s = np.asarray(out.states)
+    assert abs(s[-1, 1]) < 1e-3 and abs(s[-1, 2]) < 1e-3
+    # cross-track error decays: the last quarter is far smaller than the start
+    assert np.max(np.abs(s[-300:, 1])) < 0.01 * 0.4
+
+
+def test_paper_sign_needs_the_aim_point_half_a_unit_ahead():
+    # Linearised, the printed law (σ = −1) is stable iff −K_θ > K_y x̃, i.e. only with the
+    # aim point more than K_θ/K_y = 0.5 ahead.  Started close to the reference it aims one
+    # step (0.05) ahead: the cross-track error grows until the vehicle has fallen more than
+    # 0.5 behind, and only then decays.  The corrected law decays from the start.
+    x0 = (0.0, 0.1, 0.0)
+    paper = np.asarray(_straight_run(PAPER, 5, x0).states)
+    corrected = np.asarray(_straight_run(CORRECTED, 5, x0).states)
+    assert np.max(np.abs(paper[:, 1])) > 3 * 0.1
+    assert 60.0 - paper[-1, 0] > 0.5
+    assert np.max(np.abs(corrected[:, 1])) <= 0.1 + 1e-6
+    assert abs(60.0 - corrected[-1, 0]) < 0.05 and np.max(np.abs(corrected[-300:, 1])) < 1e-3
+
+
+def test_lookahead_rule_reading():
+    ref = straight_reference(200)
+    la = lookahead_init()
+    far = jnp.array([0.0, 2.0, 0.0])  # 2 away from the reference: not close
+    tgt, la = lookahead_target(ref, la, far, 10, 5, 0.25, window=20)
+    np.testing.assert_allclose(tgt.pose, ref.states[15])  # aims at i + k
+    assert int(tgt.sync_index) == 10 and not bool(la.close)
+    # Becomes close near reference index 30 while the time index is 12.
+    near = jnp.array([30 * 0.05 + 0.01, 0.1, 0.0])
+    la = la._replace(j=jnp.asarray(25, jnp.int32))
+    tgt, la = lookahead_target(ref, la, near, 12, 5, 0.25, window=20)
+    assert bool(la.close)
+    np.testing.assert_allclose(tgt.pose, ref.states[31])  # nearest + 1
+    assert int(tgt.sync_index) == 30 and int(la.j) == 31
+    # Latched: from then on aims at j + 1 and advances by one each step, wherever it is.
+    tgt, la = lookahead_target(ref, la, far, 13, 5, 0.25, window=20)
+    np.testing.assert_allclose(tgt.pose, ref.states[32])
+    assert bool(la.close) and int(la.j) == 32
+
+
+def test_nearest_search_is_windowed():
+    ref = straight_reference(400)
+    la = lookahead_init()  # j = 0
+    # The true nearest point is index 300; the search only sees [0, 2W] around j = 0.
+    tgt, la = lookahead_target(ref, la, jnp.array([15.0, 0.0, 0.0]), 0, 5, 0.25, window=20)
+    assert int(la.j) == 40 and not bool(la.close)
