@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from .config import Config, ConfigError, from_dict, with_overrides
+from .config import ConfigError, from_dict, with_overrides
 
 
 class _Parser(argparse.ArgumentParser):

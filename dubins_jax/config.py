@@ -22,7 +22,6 @@ import json
 import math
 import tomllib
 from dataclasses import dataclass, field
-from typing import Any
 
 from .controllers import CONTROLLERS
 

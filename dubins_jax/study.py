@@ -11,12 +11,11 @@ from __future__ import annotations
 
 from typing import Callable, NamedTuple, Optional
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .config import Config
-from .controllers import CONTROLLERS, ClfGains, TrackerGains
+from .controllers import ClfGains, TrackerGains
 from .controllers.tracking import CORRECTED, PAPER
 from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_keys
 from .dynamics import Vehicle

@@ -39,3 +39,20 @@ def test_resample_preserves_the_heading_integral():
     grid = resample(knots, 1.3, 0.1, 20, 0.5)
     np.testing.assert_allclose(np.sum(grid[:13]) * 0.1, float(jnp.sum(knots)) * 1.3 / 4, atol=1e-6)
     np.testing.assert_allclose(grid[14:], 0.5, atol=1e-6)
+
+
+def test_plan_batch_respects_the_orbit_symmetry():
+    # A rotation by π about c maps the counter-clockwise circle onto itself, so the start
+    # (x, y, θ) and its image (−x, −y, θ + π) have the same minimum time and opposite
+    # join points: the planner must find the mirrored side by itself.
+    from dubins_jax import plan_batch, plan_jit
+    veh, orb = Vehicle(), Orbit()
+    x0s = jnp.array([[8.0, 2.0, np.pi], [-8.0, -2.0, 0.0], [10.0, 1.0, np.pi - 0.2]])
+    plans = plan_batch(x0s, veh, orb, 0.05, 400)
+    assert plans.states.shape == (3, 401, 3) and plans.controls.shape == (3, 400)
+    assert bool(jnp.all(plans.converged))
+    np.testing.assert_allclose(plans.time_to_orbit[0], plans.time_to_orbit[1], rtol=5e-3)
+    j0, j1 = int(plans.join_index[0]), int(plans.join_index[1])
+    np.testing.assert_allclose(plans.states[0, j0, :2], -plans.states[1, j1, :2], atol=0.1)
+    one = plan_jit(x0s[2], veh, orb, 0.05, 400)
+    np.testing.assert_allclose(plans.time_to_orbit[2], one.time_to_orbit, rtol=1e-5)

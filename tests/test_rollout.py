@@ -72,7 +72,6 @@ def test_capture_time_is_the_last_entry():
 
 @pytest.mark.parametrize("controller", ["clf", "open_loop", "mclf", "mclf_paper"])
 def test_vmap_equals_python_loop(controller, paper_plan):
-    cfg = Config()
     params = as_params(SimParams(disturbance=Disturbance(control_sigma=0.02, process_sigma=(0.01, 0.01, 0.0))))
     keys = study_keys(3)
     x0s = jnp.asarray(PAPER_X0, jnp.float32) + 0.5 * jax.random.normal(keys.start, (5, 3))
@@ -137,3 +136,24 @@ def test_metrics_only_mode_returns_no_trajectory(paper_plan):
                                                    paper_plan.reference(), 50).metrics)(x0s)
     shapes = [v.aval.shape for eqn in jaxpr.eqns for v in eqn.outvars]
     assert not any(len(s) >= 2 and 50 in s for s in shapes)
+
+
+def test_drift_moves_the_vehicle_with_the_medium():
+    ref = Reference(states=jnp.zeros((300, 3)), controls=jnp.zeros(300))
+    params = as_params(SimParams(disturbance=Disturbance(drift=(0.2, -0.1))))
+    out = rollout_jit("open_loop", params, jnp.array([20.0, 5.0, 0.0]), jax.random.PRNGKey(0), ref, 200,
+                      keep_trajectory=True)
+    np.testing.assert_allclose(out.states[-1], [20.0 + 1.2 * 10.0, 5.0 - 0.1 * 10.0, 0.0], atol=1e-3)
+
+
+def test_process_noise_is_a_diffusion():
+    # Straight flight with only process noise: Var(x_T) = σ² T whatever dt is.
+    ref = Reference(states=jnp.zeros((300, 3)), controls=jnp.zeros(300))
+    n = 4000
+    keys = sample_keys(jax.random.PRNGKey(5), np.arange(n))
+    x0s = jnp.tile(jnp.array([30.0, 0.0, 0.0]), (n, 1))
+    for dt, steps in ((0.05, 100), (0.1, 50)):
+        params = as_params(SimParams(dt=dt, disturbance=Disturbance(process_sigma=(0.3, 0.3, 0.0))))
+        out = rollout_batch("open_loop", params, x0s, keys, ref, steps, noisy=True, keep_trajectory=True)
+        var = float(jnp.var(out.states[:, -1, 1]))
+        assert var == pytest.approx(0.09 * 5.0, rel=0.1)
