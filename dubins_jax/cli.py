@@ -1,17 +1,22 @@
-"""Command line: `dubins-jax reproduce` (also `python -m dubins_jax`).
+"""Command line: `dubins-jax reproduce | study | sweep | plot` (also `python -m dubins_jax`).
 
-Bad input (a flag, a config value) is reported as one line naming the field, the value
-and what is allowed, with exit status 2, before any work starts and before any file
-is written.
+Bad input (a flag, a config file or value, a grid, an output path) is reported as one
+line naming the field, the value and what is allowed, with exit status 2, before any
+work starts and before any file is written.
+
+On a CPU the commands use every core: unless XLA_FLAGS already sets it, they ask XLA
+for one host device per core, and the sample axis is sharded over them.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
 import time
 from pathlib import Path
 
-from .config import ConfigError, from_dict, with_overrides
+from .config import ConfigError, from_dict, load_toml, with_overrides
 
 
 class _Parser(argparse.ArgumentParser):
@@ -21,26 +26,14 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _positive_int(name):
+def _int_arg(name, minimum):
     def conv(text):
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer > 0") from None
-        if v <= 0:
-            raise argparse.ArgumentTypeError(f"{name} = {v}: must be an integer > 0")
-        return v
-    return conv
-
-
-def _nonneg_int(name):
-    def conv(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer ≥ 0") from None
-        if v < 0:
-            raise argparse.ArgumentTypeError(f"{name} = {v}: must be an integer ≥ 0")
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer ≥ {minimum}") from None
+        if v < minimum:
+            raise argparse.ArgumentTypeError(f"{name} = {v}: must be an integer ≥ {minimum}")
         return v
     return conv
 
@@ -48,14 +41,41 @@ def _nonneg_int(name):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="dubins-jax", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def common(p):
+        p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a config key, e.g. --set vehicle.turn_radius=1.5 (a TOML value)")
+        p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     rep = sub.add_parser("reproduce", help="the paper's Section VI as a batched study")
     rep.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
-    rep.add_argument("--samples", type=_positive_int("--samples"), default=4096,
+    rep.add_argument("--samples", type=_int_arg("--samples", 1), default=4096,
                      help="disturbed starts (default 4096)")
-    rep.add_argument("--seed", type=_nonneg_int("--seed"), default=0, help="root seed (default 0)")
-    rep.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                     help="override a config key, e.g. --set vehicle.turn_radius=1.5 (TOML value)")
-    rep.add_argument("--no-progress", action="store_true", help="no progress bar")
+    rep.add_argument("--seed", type=_int_arg("--seed", 0), default=0, help="root seed (default 0)")
+    common(rep)
+
+    st = sub.add_parser("study", help="one Monte-Carlo study from a TOML config")
+    st.add_argument("config", help="TOML file")
+    st.add_argument("--out", help="results file (default runs/<config name>.h5)")
+    st.add_argument("--chunk", type=_int_arg("--chunk", 1), help="samples per batch")
+    st.add_argument("--keep-trajectories", type=_int_arg("--keep-trajectories", 0), default=0,
+                    metavar="K", help="also store K full trajectories per controller")
+    st.add_argument("--force", action="store_true", help="replace an output made from another config")
+    common(st)
+
+    sw = sub.add_parser("sweep", help="a Cartesian grid of studies, resumable")
+    sw.add_argument("config", help="TOML file (may hold a [grid] table)")
+    sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="a grid axis, e.g. --grid vehicle.turn_radius=0.5,1,2")
+    sw.add_argument("--out", help="results file (default runs/<config name>.h5)")
+    sw.add_argument("--chunk", type=_int_arg("--chunk", 1), help="samples per batch")
+    sw.add_argument("--force", action="store_true",
+                    help="replace an output (or discard unfinished work) made from another sweep")
+    common(sw)
+
+    pl = sub.add_parser("plot", help="figures from a results file")
+    pl.add_argument("file", help="a results file written by reproduce, study or sweep")
+    pl.add_argument("--out", help="output folder (default: next to the file, <name>_figures)")
     return parser
 
 
@@ -64,30 +84,82 @@ def _fail(message: str) -> int:
     return 2
 
 
-def cmd_reproduce(args) -> int:
+class _Refused(Exception):
+    pass
+
+
+def _use_all_cores():
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        n = os.cpu_count() or 1
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
+def _load_config(args, allow_grid=False):
+    loaded = load_toml(args.config, allow_grid=allow_grid)
+    cfg, grid = loaded if allow_grid else (loaded, None)
+    return with_overrides(cfg, args.overrides), grid
+
+
+def _output_path(args) -> Path:
+    if args.out:
+        out = Path(args.out)
+        if not out.parent.exists():
+            raise _Refused(f"--out = {args.out!r}: folder {str(out.parent)!r} does not exist")
+    else:
+        out = Path("runs") / (Path(args.config).stem + ".h5")
+    if out.exists() and out.is_dir():
+        raise _Refused(f"--out = {str(out)!r}: is a folder, expected a .h5 file path")
+    return out
+
+
+def _identity_of(path: Path):
+    import h5py
     try:
-        cfg = with_overrides(from_dict({"samples": args.samples, "seed": args.seed}), args.overrides)
-    except ConfigError as err:
-        return _fail(str(err))
+        with h5py.File(path, "r") as fh:
+            return fh.attrs.get("identity", fh.attrs.get("config"))
+    except OSError:
+        return None
+
+
+def _check_existing(out: Path, identity: str, force: bool) -> bool:
+    """Refuse to replace a file made from something else; True if `out` is already this."""
+    if not out.exists():
+        return False
+    old = _identity_of(out)
+    if old == identity:
+        return True
+    if not force:
+        what = "is not a dubins-jax results file" if old is None else "was made from a different config"
+        raise _Refused(f"--out = {str(out)!r}: exists and {what}; pass --force to replace it")
+    return False
+
+
+def _bar(total, disable, desc):
+    from tqdm import tqdm
+    return tqdm(total=total, unit="sample", desc=desc, disable=disable, dynamic_ncols=True,
+                smoothing=0.1)
+
+
+# ---------------------------------------------------------------- reproduce
+
+def cmd_reproduce(args) -> int:
+    cfg = with_overrides(from_dict({"samples": args.samples, "seed": args.seed}), args.overrides)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
-        return _fail(f"--out = {str(out)!r}: exists and is not a folder")
-
-    # Heavy imports only after the input is known to be good.
-    from tqdm import tqdm
+        raise _Refused(f"--out = {str(out)!r}: exists and is not a folder")
 
     from .figures import paper_figures
     from .paper import format_table, run_paper
     from .results import atomic_h5, write_arrays, write_provenance
 
     t0 = time.perf_counter()
-    total = cfg.samples * len(cfg.controllers)
-    bar = tqdm(total=total, unit="sample", desc="planning", disable=args.no_progress,
-               dynamic_ncols=True)
+    bar = _bar(cfg.samples, args.no_progress, "planning")
+    stages = {"plan": "nominal runs", "nominal": "alternate starts", "alternates": "disturbed starts",
+              "samples": "disturbed starts"}
 
     def progress(stage, n):
-        bar.set_description({"plan": "nominal runs", "nominal": "alternate starts",
-                             "alternates": "disturbed starts", "samples": "disturbed starts"}[stage])
+        bar.set_description(stages[stage])
         bar.update(n)
 
     res = run_paper(cfg, progress)
@@ -111,9 +183,177 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- study
+
+def _run_study_into(fh, cfg, bar, keep_trajectories=0, plan=None, plan_steps=None, chunk=None):
+    """Plan (unless given), then stream the study's chunks into `fh` (None: compute only)."""
+    from .disturbances import study_keys
+    from .paper import plan_record
+    from .results import write_study
+    from .study import iter_chunks, nominal_plan
+
+    plan = plan if plan is not None else nominal_plan(cfg, n_steps=plan_steps)
+    arrays, attrs = plan_record(plan, cfg.dt)
+    chunks = iter_chunks(cfg, plan.reference(), study_keys(cfg.seed), chunk=chunk,
+                         keep_trajectories=keep_trajectories)
+    if fh is None:
+        for ch in chunks:
+            bar.update(ch.n)
+        return None
+    return write_study(fh, cfg.to_json(), cfg.seed, arrays, attrs, chunks, cfg.controllers,
+                       cfg.samples, cfg.n_steps, keep_trajectories, progress=bar.update)
+
+
+def cmd_study(args) -> int:
+    cfg, _ = _load_config(args)
+    if args.keep_trajectories > cfg.samples:
+        raise _Refused(f"--keep-trajectories = {args.keep_trajectories}: must be ≤ samples = {cfg.samples}")
+    out = _output_path(args)
+    _check_existing(out, cfg.to_json(), args.force)
+
+    from .devices import initialize_distributed, is_writer
+    from .paper import format_table
+    from .results import atomic_h5
+
+    initialize_distributed()
+    t0 = time.perf_counter()
+    bar = _bar(cfg.samples, args.no_progress or not is_writer(), "study")
+    if not is_writer():
+        _run_study_into(None, cfg, bar, chunk=args.chunk)
+        return 0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_h5(out) as fh:
+        summaries = _run_study_into(fh, cfg, bar, args.keep_trajectories, chunk=args.chunk)
+    bar.close()
+    print(format_table(summaries))
+    print(f"wrote {out} ({cfg.samples} samples × {len(cfg.controllers)} controllers × "
+          f"{cfg.n_steps} steps) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+# ---------------------------------------------------------------- sweep
+
+def cmd_sweep(args) -> int:
+    from .sweep import cell_configs, make_grid, sweep_identity, WorkDir
+
+    base, file_grid = _load_config(args, allow_grid=True)
+    grid = make_grid(file_grid, args.grid)
+    configs = cell_configs(base, grid)
+    out = _output_path(args)
+    identity = sweep_identity(base, grid)
+    if _check_existing(out, identity, args.force):
+        print(f"{out} is already complete for this sweep; nothing to do")
+        return 0
+    work = WorkDir.for_output(out)
+    old = work.identity()
+    if old is not None and old != identity:
+        if not args.force:
+            raise _Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in "
+                           f"{str(work.path)!r}; pass --force to discard it")
+        work.remove()
+
+    import h5py
+
+    from .devices import initialize_distributed, is_writer
+    from .results import atomic_h5, write_provenance
+    from .study import nominal_plan, reference_steps
+    from .sweep import read_cell_summaries, summary_table
+
+    initialize_distributed()
+    writer = is_writer()
+    if writer:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        work.start(identity)
+    n_cells = len(configs)
+    done = set(work.done(n_cells))
+    t0 = time.perf_counter()
+    total = sum(c.samples for c in configs)
+    bar = _bar(total, args.no_progress or not writer, f"sweep ({len(done)}/{n_cells} cells done)")
+    bar.update(sum(configs[i].samples for i in done))
+    # One reference length for the whole sweep, so that plans of equal cells are equal.
+    max_k = max(c.tracker.lookahead for c in configs)
+    plans = {}
+    for i, cfg in enumerate(configs):
+        if i in done:
+            continue
+        plan_key = json.dumps([cfg.to_dict()[k] for k in ("vehicle", "orbit", "start", "planner")]
+                              + [cfg.dt, cfg.horizon, cfg.tracker.window])
+        if plan_key not in plans:
+            plans[plan_key] = nominal_plan(cfg, n_steps=reference_steps(cfg, max_k))
+        bar.set_description(f"sweep cell {i + 1}/{n_cells}")
+        if writer:
+            with atomic_h5(work.cell_path(i)) as fh:
+                _run_study_into(fh, cfg, bar, plan=plans[plan_key], chunk=args.chunk)
+        else:
+            _run_study_into(None, cfg, bar, plan=plans[plan_key], chunk=args.chunk)
+    bar.close()
+    if not writer:
+        return 0
+
+    cells = grid.cells()
+    summaries = [read_cell_summaries(work.cell_path(i), configs[i].controllers) for i in range(n_cells)]
+    with atomic_h5(out) as fh:
+        write_provenance(fh, base.to_json(), base.seed)
+        fh.attrs["grid"] = grid.to_json()
+        fh.attrs["identity"] = identity
+        for i in range(n_cells):
+            g = fh.create_group(f"cells/{i}")
+            with h5py.File(work.cell_path(i), "r") as src:
+                for name in src:
+                    src.copy(src[name], g, name=name)
+                g.attrs["config"] = src.attrs["config"]
+            for k, v in cells[i].items():
+                g.attrs[k] = v
+        fh.create_dataset("summary", data=summary_table(grid, summaries))
+    work.remove()
+    print(_sweep_table(grid, cells, summaries))
+    print(f"wrote {out} ({n_cells} cells) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _sweep_table(grid, cells, summaries) -> str:
+    keys = list(grid.keys)
+    head = "".join(f"{k:>22}" for k in keys) + f"{'controller':>12}{'captured':>10}{'t_reach med':>13}" \
+        f"{'cost med':>10}{'err med':>10}{'lag med':>10}"
+    lines = [head, "-" * len(head)]
+    for cell, summ in zip(cells, summaries):
+        for c, s in summ.items():
+            lines.append("".join(f"{str(cell[k]):>22}" for k in keys) + f"{c:>12}"
+                         f"{s['captured_rate']:>10.1%}{s['t_reach_median']:>13.2f}"
+                         f"{s['control_cost_median']:>10.3f}{s['final_error_median']:>10.3f}"
+                         f"{s['lag_median']:>10.3f}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- plot
+
+def cmd_plot(args) -> int:
+    import h5py
+    path = Path(args.file)
+    try:
+        with h5py.File(path, "r") as fh:
+            if "config" not in fh.attrs:
+                raise _Refused(f"FILE = {args.file!r}: not a dubins-jax results file (no config attribute)")
+    except OSError:
+        raise _Refused(f"FILE = {args.file!r}: cannot be read as an HDF5 file") from None
+    out = Path(args.out) if args.out else path.with_name(path.stem + "_figures")
+    if out.exists() and not out.is_dir():
+        raise _Refused(f"--out = {str(out)!r}: exists and is not a folder")
+    from .figures import plot_file
+    out.mkdir(parents=True, exist_ok=True)
+    written = plot_file(path, out)
+    print(f"wrote {len(written)} figures to {out}")
+    return 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    return {"reproduce": cmd_reproduce}[args.command](args)
+    _use_all_cores()
+    try:
+        return {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep,
+                "plot": cmd_plot}[args.command](args)
+    except (ConfigError, _Refused) as err:
+        return _fail(str(err))
 
 
 if __name__ == "__main__":

@@ -5,11 +5,12 @@ here, before any work starts, and a bad one raises `ConfigError` naming the fiel
 the value and what is allowed (the command line turns that into one line and exit 2).
 
 Sections and keys (every key has a default; see README "Configuration"):
-    seed, samples, horizon, dt, delta, controllers, chunk
+    seed, samples, horizon, dt, delta, controllers
     vehicle.speed, vehicle.turn_radius
     orbit.center, orbit.radius
     start.nominal
-    disturbance.kind, .start_sigma, .control_sigma, .process_sigma, .drift
+    disturbance.kind, .scale, .start_sigma, .control_sigma, .process_sigma, .drift
+        (scale multiplies every σ, not the drift: a one-number disturbance magnitude)
     clf.a, clf.eps
     tracker.lookahead, .closeness, .k_y, .k_theta, .heading_sign, .window
     planner.n_intervals, .iterations, .learning_rate, .penalty_start, .penalty_end,
@@ -50,6 +51,7 @@ class StartConfig:
 @dataclass(frozen=True)
 class DisturbanceConfig:
     kind: str = "gaussian"
+    scale: float = 1.0
     start_sigma: tuple = (1.0, 1.0, 0.2)
     control_sigma: float = 0.0
     process_sigma: tuple = (0.0, 0.0, 0.0)
@@ -89,7 +91,6 @@ class Config:
     horizon: float = 60.0
     dt: float = 0.05
     delta: float = 0.5
-    chunk: int = 4096
     controllers: tuple = ("clf", "open_loop", "mclf", "mclf_paper")
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
@@ -205,6 +206,17 @@ def from_dict(data: dict, base: Config | None = None) -> Config:
     return cfg
 
 
+def known_keys() -> set:
+    """Every configuration key, dotted: "samples", "vehicle.turn_radius", ..."""
+    keys = set()
+    for f in dataclasses.fields(Config):
+        if f.name in _SECTIONS:
+            keys |= {f"{f.name}.{g.name}" for g in dataclasses.fields(_SECTIONS[f.name])}
+        else:
+            keys.add(f.name)
+    return keys
+
+
 def parse_override(text: str) -> dict:
     """`section.key=value` (value read as a TOML value) → nested dict."""
     if "=" not in text:
@@ -241,7 +253,6 @@ def validate(cfg: Config) -> None:
         v = getattr(cfg, name)
         _require(v > 0 and math.isfinite(v), name, v, "must be a finite number > 0")
     _require(cfg.samples > 0, "samples", cfg.samples, "must be an integer > 0")
-    _require(cfg.chunk > 0, "chunk", cfg.chunk, "must be an integer > 0")
     _require(cfg.seed >= 0, "seed", cfg.seed, "must be an integer ≥ 0")
     _require(cfg.n_steps >= 1, "horizon", cfg.horizon, f"must be at least one step of dt = {cfg.dt}")
     unknown = [c for c in cfg.controllers if c not in CONTROLLERS]
@@ -257,7 +268,10 @@ def validate(cfg: Config) -> None:
     _require(all(math.isfinite(c) for c in cfg.start.nominal), "start.nominal", list(cfg.start.nominal),
              "must be 3 finite numbers (x, y, theta)")
     d = cfg.disturbance
-    _require(d.kind in ("gaussian",), "disturbance.kind", d.kind, "must be 'gaussian'")
+    _require(d.kind in ("gaussian", "uniform"), "disturbance.kind", d.kind,
+             "must be 'gaussian' or 'uniform'")
+    _require(d.scale >= 0 and math.isfinite(d.scale), "disturbance.scale", d.scale,
+             "must be a finite number ≥ 0")
     for name in ("start_sigma", "process_sigma"):
         vals = getattr(d, name)
         _require(all(s >= 0 and math.isfinite(s) for s in vals), f"disturbance.{name}", list(vals),
@@ -286,16 +300,31 @@ def validate(cfg: Config) -> None:
     _require(p.effort_weight >= 0, "planner.effort_weight", p.effort_weight, "must be a number ≥ 0")
 
 
-def load_toml(path) -> Config:
-    """Read a TOML config file (every key optional) into a validated `Config`."""
+def read_toml(path) -> dict:
+    """The raw table of a TOML file; a missing or malformed file is a `ConfigError`."""
     try:
         with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except OSError as err:
         raise ConfigError(f"config file {str(path)!r}: cannot be read ({err.strerror})") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"config file {str(path)!r}: malformed TOML ({err})") from None
-    return from_dict(data)
+
+
+def load_toml(path, allow_grid: bool = False):
+    """Read a TOML config file (every key optional) into a validated `Config`.
+
+    With `allow_grid`, an optional `[grid]` table (dotted config keys → lists of values,
+    used by `dubins-jax sweep`) is split off and returned too: (Config, grid dict).
+    """
+    data = read_toml(path)
+    grid = data.pop("grid", None)
+    if grid is not None and not allow_grid:
+        raise ConfigError(f"grid = {grid!r}: this file defines a sweep; run it with `dubins-jax sweep`")
+    if grid is not None and not isinstance(grid, dict):
+        _fail("grid", grid, "must be a table of KEY = [values]")
+    cfg = from_dict(data)
+    return (cfg, grid or {}) if allow_grid else cfg
 
 
 def config_from_json(text: str) -> Config:

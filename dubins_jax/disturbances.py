@@ -2,11 +2,14 @@
 
 Notation: state s = (x, y, θ), shape (3,); time index i; dt the step.
 
-    s_0       = x0 + start_sigma ⊙ ξ_0,                  ξ_0 ~ N(0, I_3)
-    u_applied = clip(u_cmd + control_sigma · η_i)          η_i ~ N(0, 1)
+    s_0       = x0 + start_sigma ⊙ ξ_0
+    u_applied = clip(u_cmd + control_sigma · η_i)
     s_{i+1}   = step(s_i, u_applied) + (drift·dt, 0) + process_sigma ⊙ √dt · ζ_i
 
-process_sigma is a diffusion (units per √s), so its effect does not depend on dt.
+ξ, η, ζ are standardised draws (zero mean, unit variance) of the static `kind`:
+"gaussian" (N(0, 1)) or "uniform" (U(−√3, √3)), so a σ means the same standard
+deviation for both.  process_sigma is a diffusion (units per √s), so its effect does
+not depend on dt.
 Keys: sample n uses `fold_in(key, n)`; step i of that sample uses `fold_in(sample_key, i)`.
 Results therefore do not depend on how samples are chunked or sharded.
 """
@@ -53,20 +56,32 @@ def sample_keys(key, indices):
     return jax.vmap(lambda n: jax.random.fold_in(key, n))(jnp.asarray(indices, jnp.uint32))
 
 
-def perturb_start(key, x0, dist: Disturbance):
+KINDS = ("gaussian", "uniform")
+
+
+def standard_draws(key, shape, kind: str = "gaussian", dtype=jnp.float32):
+    """Zero-mean, unit-variance draws of `kind` ("gaussian" or "uniform"; static)."""
+    if kind == "gaussian":
+        return jax.random.normal(key, shape, dtype)
+    if kind == "uniform":
+        return jax.random.uniform(key, shape, dtype, -jnp.sqrt(3.0), jnp.sqrt(3.0))
+    raise ValueError(f"disturbance kind {kind!r} is not one of {KINDS}")
+
+
+def perturb_start(key, x0, dist: Disturbance, kind: str = "gaussian"):
     """One disturbed start x0 + start_sigma ⊙ ξ, shape (3,)."""
-    xi = jax.random.normal(key, (3,), dtype=jnp.result_type(x0, jnp.float32))
+    xi = standard_draws(key, (3,), kind, jnp.result_type(x0, jnp.float32))
     return x0 + jnp.asarray(dist.start_sigma) * xi
 
 
-def disturbed_starts(key, indices, x0, dist: Disturbance):
+def disturbed_starts(key, indices, x0, dist: Disturbance, kind: str = "gaussian"):
     """Disturbed starts (S, 3) for sample `indices` (S,): sample n from fold_in(key, n)."""
-    return jax.vmap(lambda k: perturb_start(k, x0, dist))(sample_keys(key, indices))
+    return jax.vmap(lambda k: perturb_start(k, x0, dist, kind))(sample_keys(key, indices))
 
 
-def step_noise(key, i, dist: Disturbance, dt):
+def step_noise(key, i, dist: Disturbance, dt, kind: str = "gaussian"):
     """Noise of step i: (control noise scalar, state noise (3,))."""
-    n = jax.random.normal(jax.random.fold_in(key, i), (4,))
+    n = standard_draws(jax.random.fold_in(key, i), (4,), kind)
     du = dist.control_sigma * n[0]
     ds = jnp.asarray(dist.process_sigma) * jnp.sqrt(dt) * n[1:]
     return du, ds

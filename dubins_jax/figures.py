@@ -16,6 +16,7 @@ and success_rates (reached and captured rates with Wilson 95% intervals).
 """
 from __future__ import annotations
 
+import itertools
 import json
 import os
 from pathlib import Path
@@ -71,6 +72,64 @@ def _controllers(res):
 
 def _time(n, dt):
     return np.arange(n) * dt
+
+
+LABELS = {"control_cost": "control cost ∫u² dt", "t_reach": "time to reach the δ-band (s)",
+          "final_error": "final distance to C", "t_capture": "capture time (s)", "lag": "along-track lag"}
+
+
+def _violins(res, names, metric, prefix=""):
+    n = res[names[0]]["attrs"]["n"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    data = [res[c][metric][np.isfinite(res[c][metric])] for c in names]
+    parts = ax.violinplot([d if d.size else [np.nan] for d in data], showmedians=True)
+    for body, c in zip(parts["bodies"], names):
+        body.set_color(_color(c))
+    ticks = [f"{c}\n({np.mean(res[c]['reached']):.1%} reached)" for c in names]
+    ax.set_xticks(np.arange(1, len(names) + 1), ticks, fontsize=8)
+    ax.set_ylabel(LABELS[metric])
+    if metric == "final_error":
+        ax.set_yscale("log")
+    ax.set_title(f"{prefix}{LABELS[metric]} over {n} disturbed starts")
+    ax.grid(alpha=0.3, axis="y")
+    return fig
+
+
+def _ecdf(res, names, metric, prefix=""):
+    n = res[names[0]]["attrs"]["n"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for c in names:
+        v = np.sort(res[c][metric][np.isfinite(res[c][metric])])
+        ax.step(v, np.arange(1, v.size + 1) / n, where="post", color=_color(c), label=c)
+    ax.set_xlabel(LABELS[metric])
+    ax.set_ylabel("fraction of samples")
+    ax.set_ylim(0, 1.02)
+    if metric in ("control_cost", "final_error"):
+        ax.set_xscale("log")
+    ax.set_title(f"{prefix}empirical CDF of {LABELS[metric]}, {n} starts (never reached: gap below 1)",
+                 fontsize=10)
+    ax.legend()
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _rates(res, names):
+    n = res[names[0]]["attrs"]["n"]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    x = np.arange(len(names))
+    for off, rate, hatch in ((-0.18, "reached", ""), (0.18, "captured", "//")):
+        a = [res[c]["attrs"] for c in names]
+        val = np.array([s[f"{rate}_rate"] for s in a])
+        err = np.array([[v - s[f"{rate}_rate_lo"] for v, s in zip(val, a)],
+                        [s[f"{rate}_rate_hi"] - v for v, s in zip(val, a)]])
+        ax.bar(x + off, val, 0.36, yerr=err, capsize=3, color=[_color(c) for c in names],
+               hatch=hatch, edgecolor="k", label=rate)
+    ax.set_xticks(x, names)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("rate (Wilson 95% interval)")
+    ax.set_title(f"reached (plain) and captured (hatched), {n} disturbed starts")
+    ax.legend(loc="lower left")
+    return fig
 
 
 def paper_figures(path, out_dir) -> list:
@@ -160,51 +219,130 @@ def paper_figures(path, out_dir) -> list:
             stem = "fig07_mclf_disturbed" if fig_no == 7 else "fig08_open_loop_disturbed"
             written.append(_save(fig, out_dir, stem))
 
-    n = res[names[0]]["attrs"]["n"]
-    for fig_no, metric, label in ((9, "control_cost", "control cost ∫u² dt"),
-                                  (10, "t_reach", "time to reach the δ-band (s)")):
-        fig, ax = plt.subplots(figsize=(7, 4))
-        data = [res[c][metric][np.isfinite(res[c][metric])] for c in names]
-        parts = ax.violinplot([d if d.size else [np.nan] for d in data], showmedians=True)
-        for body, c in zip(parts["bodies"], names):
-            body.set_color(_color(c))
-        ticks = [f"{c}\n({np.mean(res[c]['reached']):.1%} reached)" for c in names]
-        ax.set_xticks(np.arange(1, len(names) + 1), ticks, fontsize=8)
-        ax.set_ylabel(label)
-        ax.set_title(f"Fig. {fig_no}: {label} over {n} disturbed starts")
-        ax.grid(alpha=0.3, axis="y")
-        stem = "fig09_control_cost" if fig_no == 9 else "fig10_time_cost"
-        written.append(_save(fig, out_dir, stem))
+    for fig_no, metric, stem in ((9, "control_cost", "fig09_control_cost"),
+                                 (10, "t_reach", "fig10_time_cost")):
+        written.append(_save(_violins(res, names, metric, f"Fig. {fig_no}: "), out_dir, stem))
+    for fig_no, metric, stem in ((11, "t_reach", "fig11_time_cost_ecdf"),
+                                 (12, "control_cost", "fig12_control_cost_ecdf")):
+        written.append(_save(_ecdf(res, names, metric, f"Fig. {fig_no}: "), out_dir, stem))
+    written.append(_save(_rates(res, names), out_dir, "success_rates"))
+    return written
 
-    for fig_no, metric, label in ((11, "t_reach", "t_reach (s)"), (12, "control_cost", "control cost")):
-        fig, ax = plt.subplots(figsize=(7, 4))
-        for c in names:
-            v = np.sort(res[c][metric][np.isfinite(res[c][metric])])
-            ax.step(v, np.arange(1, v.size + 1) / n, where="post", color=_color(c), label=c)
-        ax.set_xlabel(label)
-        ax.set_ylabel("fraction of samples (never reached: missing mass)")
-        ax.set_ylim(0, 1.02)
-        if metric == "control_cost":
-            ax.set_xscale("log")
-        ax.set_title(f"Fig. {fig_no}: empirical CDF of {label}, {n} disturbed starts")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        stem = "fig11_time_cost_ecdf" if fig_no == 11 else "fig12_control_cost_ecdf"
-        written.append(_save(fig, out_dir, stem))
 
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    x = np.arange(len(names))
-    for off, rate, hatch in ((-0.18, "reached", ""), (0.18, "captured", "//")):
-        a = [res[c]["attrs"] for c in names]
-        val = np.array([s[f"{rate}_rate"] for s in a])
-        err = np.array([[v - s[f"{rate}_rate_lo"] for v, s in zip(val, a)],
-                        [s[f"{rate}_rate_hi"] - v for v, s in zip(val, a)]])
-        ax.bar(x + off, val, 0.36, yerr=err, capsize=3, color=[_color(c) for c in names],
-               hatch=hatch, edgecolor="k", label=rate)
-    ax.set_xticks(x, names)
-    ax.set_ylim(0, 1.05)
-    ax.set_ylabel("rate (Wilson 95% interval)")
-    ax.set_title(f"reached (plain) and captured (hatched), {n} disturbed starts")
-    ax.legend(loc="lower left")
-    written.append(_save(fig, out_dir, "success_rates"))
+def _trajectory_figure(res, cfg, names):
+    fig, ax = plt.subplots(figsize=(6, 5))
+    _orbit_axes(ax, cfg)
+    plan = res.get("plan")
+    if plan is not None:
+        j = int(plan["attrs"]["join_index"])
+        _path(ax, plan["states"][: j + 1], color="k", lw=1.5, label="plan")
+    for c in names:
+        t = res[c].get("trajectories")
+        if t is None:
+            continue
+        for i, states in enumerate(t["states"]):
+            _path(ax, states, color=_color(c), lw=0.7, alpha=0.7, label=c if i == 0 else None)
+    ax.set_title("stored sample trajectories")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def study_figures(path, out_dir, res=None) -> list:
+    """Distributions, success rates and stored trajectories of a study (or reproduce) file."""
+    res = res if res is not None else read_results(path)
+    cfg = json.loads(res["attrs"]["config"])
+    out_dir = Path(out_dir)
+    names = _controllers(res)
+    written = [_save(_violins(res, names, m), out_dir, f"distribution_{m}")
+               for m in ("t_reach", "control_cost", "final_error")]
+    written += [_save(_ecdf(res, names, m), out_dir, f"ecdf_{m}")
+                for m in ("t_reach", "control_cost", "final_error")]
+    written.append(_save(_rates(res, names), out_dir, "success_rates"))
+    if any("trajectories" in res[c] for c in names):
+        written.append(_save(_trajectory_figure(res, cfg, names), out_dir, "trajectories"))
+    return written
+
+
+def _axes_of(keys):
+    """The two heat-map axes: the main axes if the sweep has them, else its first two keys."""
+    main = [k for k in ("vehicle.turn_radius", "tracker.lookahead") if k in keys]
+    rest = [k for k in keys if k not in main]
+    return (main + rest)[:2]
+
+
+def _decode(col):
+    return np.array([v.decode() if isinstance(v, bytes) else v for v in col])
+
+
+def _fmt(v):
+    return f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
+
+
+def sweep_figures(path, out_dir) -> list:
+    """Heat maps (or lines, for one grid key) of captured rate and median cost per controller."""
+    import h5py
+    with h5py.File(path, "r") as fh:
+        grid = json.loads(fh.attrs["grid"])
+        table = fh["summary"][()]
+    keys = grid["keys"]
+    out_dir = Path(out_dir)
+    controllers = list(dict.fromkeys(_decode(table["controller"])))
+    axes = _axes_of(keys)
+    others = [k for k in keys if k not in axes]
+    other_values = [list(dict.fromkeys(_decode(table[k]))) for k in others]
+    written = []
+    for combo in itertools.product(*other_values) if others else [()]:
+        mask = np.ones(len(table), bool)
+        for k, v in zip(others, combo):
+            mask &= _decode(table[k]) == v
+        suffix = "".join(f"_{k.split('.')[-1]}={_fmt(v)}" for k, v in zip(others, combo))
+        for metric, label, cmap in (("captured_rate", "captured rate", "viridis"),
+                                    ("control_cost_median", "median control cost", "magma")):
+            fig, axs = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.6),
+                                    squeeze=False)
+            for ax, c in zip(axs[0], controllers):
+                rows = table[mask & (_decode(table["controller"]) == c)]
+                if len(axes) == 1:
+                    xv = _decode(rows[axes[0]])
+                    ax.plot(np.arange(len(xv)), rows[metric], "o-", color=_color(c))
+                    ax.set_xticks(np.arange(len(xv)), [_fmt(v) for v in xv])
+                    ax.set_xlabel(axes[0])
+                    ax.set_ylabel(label)
+                else:
+                    xs = list(dict.fromkeys(_decode(rows[axes[0]])))
+                    ys = list(dict.fromkeys(_decode(rows[axes[1]])))
+                    z = np.full((len(ys), len(xs)), np.nan)
+                    for r in rows:
+                        xi = xs.index(_decode([r[axes[0]]])[0])
+                        yi = ys.index(_decode([r[axes[1]]])[0])
+                        z[yi, xi] = r[metric]
+                    vmax = 1.0 if metric == "captured_rate" else np.nanmax(z) if np.isfinite(z).any() else 1.0
+                    im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, vmin=0.0, vmax=vmax)
+                    for yi in range(len(ys)):
+                        for xi in range(len(xs)):
+                            if np.isfinite(z[yi, xi]):
+                                ax.text(xi, yi, f"{z[yi, xi]:.2f}", ha="center", va="center", fontsize=7,
+                                        color="w" if z[yi, xi] < 0.6 * vmax else "k")
+                    ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs])
+                    ax.set_yticks(np.arange(len(ys)), [_fmt(v) for v in ys])
+                    ax.set_xlabel(axes[0])
+                    ax.set_ylabel(axes[1])
+                    fig.colorbar(im, ax=ax, shrink=0.8)
+                ax.set_title(c)
+            fig.suptitle(f"{label}{' (' + suffix.strip('_') + ')' if suffix else ''}")
+            fig.tight_layout()
+            written.append(_save(fig, out_dir, f"sweep_{metric}{suffix}"))
+    return written
+
+
+def plot_file(path, out_dir) -> list:
+    """Every figure a results file supports: sweep heat maps, or study / paper figures."""
+    import h5py
+    with h5py.File(path, "r") as fh:
+        kind = "sweep" if "cells" in fh else "paper" if "alternates" in fh else "study"
+    if kind == "sweep":
+        return sweep_figures(path, out_dir)
+    written = study_figures(path, out_dir)
+    if kind == "paper":
+        written += paper_figures(path, out_dir)
     return written

@@ -80,7 +80,7 @@ def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None
 
     alt_start, alt_noise = jax.random.split(keys.alternates)
     alt_idx = np.arange(N_ALTERNATES)
-    alt_x0 = disturbed_starts(alt_start, alt_idx, x_nom, params.disturbance)
+    alt_x0 = disturbed_starts(alt_start, alt_idx, x_nom, params.disturbance, cfg.disturbance.kind)
     alternates = {c: _trajectories(cfg, c, params, ref, alt_x0, sample_keys(alt_noise, alt_idx))
                   for c in cfg.controllers}
     tick("alternates", 0)

@@ -85,3 +85,75 @@ def read_results(path) -> dict:
     """The whole results file as nested dicts of NumPy arrays (small files only)."""
     with h5py.File(path, "r") as fh:
         return read_group(fh)
+
+
+# ---------------------------------------------------------------- study files
+
+METRIC_DTYPES = {"t_reach": "f4", "control_cost": "f4", "reached": "?", "t_capture": "f4",
+                 "captured": "?", "final_error": "f4", "lag": "f4", "finite": "?"}
+
+
+def write_study(fh: h5py.File, config_json: str, seed: int, plan_arrays: dict, plan_attrs: dict,
+                chunks, controllers, n_samples: int, n_steps: int, keep_trajectories: int = 0,
+                progress=None) -> dict:
+    """Stream a study's chunks into an open file (the study layout) and add the summaries.
+
+    Per-sample datasets are preallocated and filled chunk by chunk, so memory holds one
+    chunk at a time; the summaries are computed from the stored datasets at the end,
+    so the quantiles are exact.
+
+    Args:
+        fh: an open, empty file (from `atomic_h5`).
+        chunks: an iterable of `study.Chunk`.
+        controllers: names, one group each.
+        n_samples: S; n_steps: H (for the trajectory datasets).
+        keep_trajectories: K trajectories stored per controller under `trajectories/`.
+        progress: called with the number of samples of each chunk.
+
+    Returns:
+        controller → summary dict.
+    """
+    from .statistics import summarize
+
+    write_provenance(fh, config_json, seed)
+    write_arrays(fh.create_group("plan"), plan_arrays, plan_attrs)
+    groups = {}
+    for c in controllers:
+        g = fh.create_group(c)
+        g.create_dataset("x0", shape=(n_samples, 3), dtype="f4")
+        for name, dt in METRIC_DTYPES.items():
+            g.create_dataset(name, shape=(n_samples,), dtype=dt)
+        if keep_trajectories:
+            t = g.create_group("trajectories")
+            t.create_dataset("states", shape=(keep_trajectories, n_steps + 1, 3), dtype="f4")
+            t.create_dataset("controls", shape=(keep_trajectories, n_steps), dtype="f4")
+        groups[c] = g
+    for ch in chunks:
+        sl = slice(ch.start, ch.start + ch.n)
+        for c in controllers:
+            g = groups[c]
+            g["x0"][sl] = ch.x0
+            for name in METRIC_DTYPES:
+                g[name][sl] = ch.metrics[c][name]
+            if c in ch.states:
+                k = ch.states[c].shape[0]
+                g["trajectories/states"][ch.start:ch.start + k] = ch.states[c]
+                g["trajectories/controls"][ch.start:ch.start + k] = ch.controls[c]
+        if progress:
+            progress(ch.n)
+    summaries = {}
+    for c in controllers:
+        g = groups[c]
+        summaries[c] = summarize({name: g[name][()] for name in METRIC_DTYPES})
+        for k, v in summaries[c].items():
+            g.attrs[k] = v
+    return summaries
+
+
+def read_config_json(path) -> str | None:
+    """The `config` attribute of an existing results file, or None if it has none."""
+    try:
+        with h5py.File(path, "r") as fh:
+            return fh.attrs.get("config")
+    except OSError:
+        return None

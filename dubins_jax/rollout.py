@@ -5,7 +5,7 @@ A reference (see `reference`) of M ≥ H + k + 2 points is needed by `open_loop`
 the trackers; the loiter CLF ignores it (pass any `Reference`, e.g. `dummy_reference`).
 
 Static settings (hashable Python values): controller name, n_steps, window,
-noisy (whether per-step noise is drawn), keep_trajectory.  Everything numeric lives
+noisy (whether per-step noise is drawn), noise_kind, keep_trajectory.  Everything numeric lives
 in the `SimParams` pytree, so sweeping a gain or a radius does not recompile.
 """
 from __future__ import annotations
@@ -66,7 +66,7 @@ def as_params(params: SimParams, dtype=jnp.float32) -> SimParams:
 
 def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps: int,
             window: int = DEFAULT_WINDOW, noisy: bool = False,
-            keep_trajectory: bool = False) -> Rollout:
+            keep_trajectory: bool = False, noise_kind: str = "gaussian") -> Rollout:
     """Simulate one closed loop for `n_steps` steps and return its metrics.
 
     Args:
@@ -79,6 +79,7 @@ def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps
         window: nearest-point search half-width (static).
         noisy: draw control and process noise each step (static).
         keep_trajectory: also return states (H+1, 3) and controls (H,) (static).
+        noise_kind: "gaussian" or "uniform" per-step noise (static).
 
     Returns:
         `Rollout`.
@@ -91,7 +92,7 @@ def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps
         s, c, m = carry
         u_cmd, c, lag = ctrl.act(params, c, s, ref, i, window)
         if noisy:
-            du, ds = step_noise(key, i, dist, dt)
+            du, ds = step_noise(key, i, dist, dt, noise_kind)
             u = clip_rate(u_cmd + du, vehicle)
         else:
             u, ds = u_cmd, 0.0
@@ -108,7 +109,7 @@ def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps
     return Rollout(metrics, None, None)
 
 
-_STATIC = ("controller", "n_steps", "window", "noisy", "keep_trajectory")
+_STATIC = ("controller", "n_steps", "window", "noisy", "keep_trajectory", "noise_kind")
 
 rollout_jit = jax.jit(rollout, static_argnames=_STATIC)
 rollout_jit.__doc__ = "`rollout`, jitted (static: " + ", ".join(_STATIC) + ")."
@@ -117,7 +118,7 @@ rollout_jit.__doc__ = "`rollout`, jitted (static: " + ", ".join(_STATIC) + ")."
 @partial(jax.jit, static_argnames=_STATIC)
 def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference, n_steps: int,
                   window: int = DEFAULT_WINDOW, noisy: bool = False,
-                  keep_trajectory: bool = False) -> Rollout:
+                  keep_trajectory: bool = False, noise_kind: str = "gaussian") -> Rollout:
     """`rollout` vmapped over starts and keys, jitted.
 
     Args:
@@ -133,5 +134,5 @@ def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference,
         >>> out.metrics.captured.mean()
     """
     f = lambda x0, k: rollout(controller, params, x0, k, ref, n_steps, window, noisy,
-                              keep_trajectory)
+                              keep_trajectory, noise_kind)
     return jax.vmap(f, in_axes=(0, 0))(x0s, keys)

@@ -1,15 +1,16 @@
-"""From a `Config` to results: parameters, the nominal plan and chunked batches.
+"""From a `Config` to results: parameters, the nominal plan and streamed chunks.
 
-Everything here is computation (no files); progress is reported through an optional
-callback so that the command line can drive a progress bar.
+Everything here is computation (no files); the caller consumes chunks as they come
+(`iter_chunks`) or all at once (`run_samples`).
 
 Sample n of a study always uses the keys fold_in(keys.start, n) (its start offset)
 and fold_in(keys.noise, n) (its per-step noise), and every controller sees the same
-draws, so the per-sample results do not depend on the chunk size.
+draws, so per-sample results depend neither on the chunk size nor on the number of
+devices the chunk is sharded over.
 """
 from __future__ import annotations
 
-from typing import Callable, NamedTuple, Optional
+from typing import Iterator, NamedTuple, Optional
 
 import jax.numpy as jnp
 import numpy as np
@@ -17,6 +18,7 @@ import numpy as np
 from .config import Config
 from .controllers import ClfGains, TrackerGains
 from .controllers.tracking import CORRECTED, PAPER
+from .devices import gather, round_chunk, shard_samples
 from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_keys
 from .dynamics import Vehicle
 from .frames import Orbit
@@ -26,18 +28,21 @@ from .reference import Reference
 from .rollout import SimParams, as_params, rollout_batch
 
 
+DEFAULT_CHUNK = 16384  # samples per batch; results do not depend on it
+
+
 def sim_params(cfg: Config, dtype=jnp.float32) -> SimParams:
-    """The numeric pytree of a config."""
-    t = cfg.tracker
-    d = cfg.disturbance
+    """The numeric pytree of a config (`disturbance.scale` already applied to the σ's)."""
+    t, d = cfg.tracker, cfg.disturbance
+    k = d.scale
     params = SimParams(
         vehicle=Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius),
         orbit=Orbit(tuple(cfg.orbit.center), cfg.orbit.radius),
         clf=ClfGains(cfg.clf.a, cfg.clf.eps),
         tracker=TrackerGains(t.k_y, t.k_theta, CORRECTED if t.heading_sign == "corrected" else PAPER,
                              t.lookahead, t.closeness),
-        disturbance=Disturbance(tuple(d.start_sigma), d.control_sigma, tuple(d.process_sigma),
-                                tuple(d.drift)),
+        disturbance=Disturbance(tuple(k * s for s in d.start_sigma), k * d.control_sigma,
+                                tuple(k * s for s in d.process_sigma), tuple(d.drift)),
         dt=cfg.dt, delta=cfg.delta)
     return as_params(params, dtype)
 
@@ -49,17 +54,76 @@ def planner_options(cfg: Config) -> PlannerOptions:
                           penalty_end=p.penalty_end, effort_weight=p.effort_weight)
 
 
-def reference_steps(cfg: Config) -> int:
+def reference_steps(cfg: Config, max_lookahead: Optional[int] = None) -> int:
     """Grid length of the plan: the horizon plus the lookahead and search margins."""
-    return cfg.n_steps + cfg.tracker.lookahead + cfg.tracker.window + 2
+    k = cfg.tracker.lookahead if max_lookahead is None else max_lookahead
+    return cfg.n_steps + k + cfg.tracker.window + 2
 
 
-def nominal_plan(cfg: Config, dtype=jnp.float32) -> Plan:
+def nominal_plan(cfg: Config, dtype=jnp.float32, n_steps: Optional[int] = None) -> Plan:
     """The shooting plan from the nominal start, on the rollout grid."""
     params = sim_params(cfg, dtype)
     x0 = jnp.asarray(cfg.start.nominal, dtype)
-    return plan_jit(x0, params.vehicle, params.orbit, params.dt, reference_steps(cfg),
+    return plan_jit(x0, params.vehicle, params.orbit, params.dt, n_steps or reference_steps(cfg),
                     planner_options(cfg))
+
+
+def run_batch(cfg: Config, controller: str, params: SimParams, ref: Reference, x0s, keys,
+              keep_trajectory: bool = False):
+    """Roll one controller out on given starts (S, 3) and noise keys (S, 2)."""
+    return rollout_batch(controller, params, x0s, keys, ref, cfg.n_steps, cfg.tracker.window,
+                         has_step_noise(params.disturbance), keep_trajectory, cfg.disturbance.kind)
+
+
+class Chunk(NamedTuple):
+    """Results of samples [start, start + n) for every controller."""
+
+    start: int
+    n: int
+    x0: np.ndarray  # (n, 3)
+    metrics: dict  # controller → {metric: (n,)}
+    states: dict  # controller → (k, H+1, 3) for the kept trajectories in this chunk, else {}
+    controls: dict  # controller → (k, H)
+
+
+def iter_chunks(cfg: Config, ref: Reference, keys, controllers=None, n_samples: Optional[int] = None,
+                chunk: Optional[int] = None, first: int = 0, keep_trajectories: int = 0,
+                dtype=jnp.float32) -> Iterator[Chunk]:
+    """Yield the results of `n_samples` disturbed starts, one chunk at a time.
+
+    Args:
+        cfg: the configuration (nominal start, disturbance, gains, horizon).
+        ref: the reference (the nominal plan) for open_loop and the trackers.
+        keys: `StudyKeys` (start and noise subkeys).
+        controllers: names (default cfg.controllers).
+        n_samples: S (default cfg.samples).
+        chunk: samples per batch (default `DEFAULT_CHUNK`), rounded up to a multiple of the
+            device count; the last chunk is padded so every chunk compiles once.
+        first: index of the first sample (to resume or to split a study).
+        keep_trajectories: the first K samples (of the whole study) also return their
+            trajectories.
+    """
+    controllers = tuple(controllers or cfg.controllers)
+    n = int(n_samples or cfg.samples)
+    chunk = round_chunk(int(min(chunk or DEFAULT_CHUNK, n)))
+    params = sim_params(cfg, dtype)
+    x_nom = jnp.asarray(cfg.start.nominal, dtype)
+    for lo in range(first, first + n, chunk):
+        idx = np.arange(lo, lo + chunk)
+        valid = min(chunk, first + n - lo)
+        x0s = disturbed_starts(keys.start, idx, x_nom, params.disturbance, cfg.disturbance.kind)
+        nkeys = sample_keys(keys.noise, idx)
+        x0_sh, keys_sh = shard_samples(x0s), shard_samples(nkeys)
+        metrics, states, controls = {}, {}, {}
+        for c in controllers:
+            out = run_batch(cfg, c, params, ref, x0_sh, keys_sh)
+            metrics[c] = {k: gather(v)[:valid] for k, v in out.metrics._asdict().items()}
+            n_keep = max(0, min(keep_trajectories - lo, valid))
+            if n_keep:
+                traj = run_batch(cfg, c, params, ref, x0s[:n_keep], nkeys[:n_keep], keep_trajectory=True)
+                states[c], controls[c] = np.asarray(traj.states), np.asarray(traj.controls)
+        yield Chunk(start=lo, n=valid, x0=np.asarray(x0s)[:valid], metrics=metrics, states=states,
+                    controls=controls)
 
 
 class Batch(NamedTuple):
@@ -69,54 +133,23 @@ class Batch(NamedTuple):
     metrics: dict
 
 
-def run_batch(cfg: Config, controller: str, params: SimParams, ref: Reference, x0s, keys,
-              keep_trajectory: bool = False):
-    """Roll one controller out on given starts (S, 3) and noise keys (S, 2)."""
-    return rollout_batch(controller, params, x0s, keys, ref, cfg.n_steps, cfg.tracker.window,
-                         has_step_noise(cfg.disturbance), keep_trajectory)
-
-
 def run_samples(cfg: Config, ref: Reference, keys, controllers=None, n_samples: Optional[int] = None,
-                chunk: Optional[int] = None, dtype=jnp.float32,
-                progress: Optional[Callable[[int], None]] = None) -> dict:
-    """Run `n_samples` disturbed starts through each controller, in chunks.
+                chunk: Optional[int] = None, dtype=jnp.float32, progress=None) -> dict:
+    """All of `iter_chunks` gathered in memory: controller → `Batch` of length S.
 
-    Args:
-        cfg: the configuration (nominal start, disturbance, gains, horizon).
-        ref: the reference (the nominal plan) for open_loop and the trackers.
-        keys: `StudyKeys` (start and noise subkeys).
-        controllers: names (default cfg.controllers).
-        n_samples: S (default cfg.samples).
-        chunk: samples per batch (default cfg.chunk); the last chunk is padded so that
-            every chunk has one shape and compiles once.
-        progress: called with the number of samples done after each chunk and controller.
-
-    Returns:
-        name → `Batch` with arrays of length S.
+    `progress`, if given, is called with the number of samples of each chunk.
     """
     controllers = tuple(controllers or cfg.controllers)
-    n = int(n_samples or cfg.samples)
-    chunk = int(min(chunk or cfg.chunk, n))
-    params = sim_params(cfg, dtype)
-    x_nom = jnp.asarray(cfg.start.nominal, dtype)
-    parts = {c: [] for c in controllers}
-    starts = []
-    for lo in range(0, n, chunk):
-        idx = np.arange(lo, lo + chunk)
-        x0s = disturbed_starts(keys.start, idx, x_nom, params.disturbance)
-        nkeys = sample_keys(keys.noise, idx)
-        valid = min(chunk, n - lo)
-        starts.append(np.asarray(x0s)[:valid])
-        for c in controllers:
-            out = run_batch(cfg, c, params, ref, x0s, nkeys)
-            parts[c].append({k: np.asarray(v)[:valid] for k, v in out.metrics._asdict().items()})
-            if progress:
-                progress(valid)
-    x0_all = np.concatenate(starts)
-    return {c: Batch(x0=x0_all, metrics={k: np.concatenate([p[k] for p in parts[c]])
+    chunks = []
+    for ch in iter_chunks(cfg, ref, keys, controllers, n_samples, chunk, dtype=dtype):
+        chunks.append(ch)
+        if progress:
+            progress(ch.n)
+    x0_all = np.concatenate([ch.x0 for ch in chunks])
+    return {c: Batch(x0=x0_all, metrics={k: np.concatenate([ch.metrics[c][k] for ch in chunks])
                                          for k in METRIC_NAMES})
             for c in controllers}
 
 
-__all__ = ["Batch", "nominal_plan", "planner_options", "reference_steps", "run_batch",
-           "run_samples", "sim_params"]
+__all__ = ["Batch", "Chunk", "iter_chunks", "nominal_plan", "planner_options", "reference_steps",
+           "run_batch", "run_samples", "sim_params"]

@@ -2,7 +2,7 @@ import jax
 import numpy as np
 import pytest
 
-from dubins_jax import Orbit, Vehicle
+from dubins_jax import Orbit, Vehicle  # noqa: E402
 
 PAPER_X0 = (10.0, 1.0, np.pi - 0.2)
 EXACT_TIME = 8.6895  # exact minimum time to join C from PAPER_X0 (r = R = 2, v = 1)

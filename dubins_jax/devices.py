@@ -1,0 +1,68 @@
+"""Spreading the sample axis over every JAX device (and every host under jax.distributed).
+
+A chunk of samples (S, ...) is laid out with a `NamedSharding` over a one-axis mesh of
+all devices, so the jitted, vmapped rollout runs on every device at once; XLA does
+the partitioning, we write no scheduler.  Under `jax.distributed` each process builds
+the same global chunk (the draws depend only on the sample index) and contributes its
+addressable shards; the results are gathered back to every process.
+
+On a CPU, `XLA_FLAGS=--xla_force_host_platform_device_count=N` gives N host devices.
+"""
+from __future__ import annotations
+
+import os
+
+import jax
+import numpy as np
+from jax.experimental import multihost_utils
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+AXIS = "samples"
+
+
+def initialize_distributed() -> bool:
+    """Call `jax.distributed.initialize()` when the environment asks for it.
+
+    Set DUBINS_JAX_DISTRIBUTED=1 (plus JAX's own coordinator variables, or a cluster
+    JAX detects by itself, e.g. SLURM) on every host.  Returns whether it initialised.
+    """
+    if os.environ.get("DUBINS_JAX_DISTRIBUTED", "") not in ("1", "true", "yes"):
+        return False
+    jax.distributed.initialize()
+    return True
+
+
+def device_count() -> int:
+    return jax.device_count()
+
+
+def is_writer() -> bool:
+    """Only process 0 writes files."""
+    return jax.process_index() == 0
+
+
+def _sharding():
+    mesh = Mesh(np.asarray(jax.devices()), (AXIS,))
+    return NamedSharding(mesh, PartitionSpec(AXIS))
+
+
+def round_chunk(chunk: int) -> int:
+    """The chunk size rounded up to a multiple of the device count."""
+    n = jax.device_count()
+    return -(-chunk // n) * n
+
+
+def shard_samples(x):
+    """Lay a global (S, ...) array out over all devices along the sample axis."""
+    if jax.device_count() == 1:
+        return x
+    x = np.asarray(x)
+    sharding = _sharding()
+    return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
+
+
+def gather(x) -> np.ndarray:
+    """A (possibly sharded, possibly multi-host) array as a NumPy array on this process."""
+    if jax.process_count() > 1:
+        return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+    return np.asarray(x)

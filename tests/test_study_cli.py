@@ -1,0 +1,209 @@
+"""`study`, `sweep` and `plot`: invariances, resume after kill -9, bad input."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from dubins_jax.cli import main
+
+SMALL = """
+samples = 300
+horizon = 20.0
+controllers = ["clf", "open_loop", "mclf"]
+[planner]
+iterations = 300
+[disturbance]
+control_sigma = 0.02
+process_sigma = [0.01, 0.01, 0.0]
+"""
+
+
+def run_cli(*args, env=None, timeout=600):
+    full_env = {**os.environ, **(env or {})}
+    return subprocess.run([sys.executable, "-m", "dubins_jax", *args, "--no-progress"],
+                          capture_output=True, text=True, timeout=timeout, env=full_env)
+
+
+def assert_same_groups(a, b, skip_root_attrs=()):
+    """Recursively equal datasets and attributes (NaN equal to NaN)."""
+    assert sorted(a.keys()) == sorted(b.keys()), (a.name, list(a.keys()), list(b.keys()))
+    for k in set(a.attrs) | set(b.attrs):
+        if a.name == "/" and k in skip_root_attrs:
+            continue
+        va, vb = a.attrs[k], b.attrs[k]
+        if isinstance(va, (float, np.floating)) and np.isnan(va):
+            assert np.isnan(vb), (a.name, k)
+        else:
+            assert np.array_equal(np.asarray(va), np.asarray(vb)), (a.name, k, va, vb)
+    for k in a:
+        if isinstance(a[k], h5py.Group):
+            assert_same_groups(a[k], b[k])
+        else:
+            x, y = a[k][()], b[k][()]
+            for f in x.dtype.names or [None]:
+                xf, yf = (x, y) if f is None else (x[f], y[f])
+                if xf.dtype.kind == "f":
+                    np.testing.assert_array_equal(xf, yf, err_msg=f"{a.name}/{k}.{f}")
+                else:
+                    assert np.array_equal(xf, yf), f"{a.name}/{k}.{f}"
+
+
+@pytest.fixture
+def cfg_file(tmp_path):
+    p = tmp_path / "small.toml"
+    p.write_text(SMALL)
+    return p
+
+
+def test_study_is_chunk_and_device_invariant(tmp_path, cfg_file):
+    one = tmp_path / "one.h5"
+    four = tmp_path / "four.h5"
+    r1 = run_cli("study", str(cfg_file), "--out", str(one), "--chunk", "300", "--keep-trajectories", "3",
+                 env={"XLA_FLAGS": "--xla_force_host_platform_device_count=1"})
+    assert r1.returncode == 0, r1.stderr
+    r4 = run_cli("study", str(cfg_file), "--out", str(four), "--chunk", "64", "--keep-trajectories", "3",
+                 env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
+    assert r4.returncode == 0, r4.stderr
+    with h5py.File(one) as a, h5py.File(four) as b:
+        assert a.attrs["device_count"] == 1 and b.attrs["device_count"] == 4
+        assert_same_groups(a, b, skip_root_attrs=("device_count",))
+        assert a["mclf/trajectories/states"].shape == (3, 401, 3)
+        assert a["clf/x0"].shape == (300, 3)
+        cfg = json.loads(a.attrs["config"])
+        assert cfg["samples"] == 300 and cfg["planner"]["iterations"] == 300
+
+
+SWEEP = SMALL + """
+[grid]
+"vehicle.turn_radius" = [1.0, 2.0]
+"""
+
+
+def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path):
+    cfg = tmp_path / "sweep.toml"
+    cfg.write_text(SWEEP.replace("samples = 300", "samples = 3000"))
+    args = ["sweep", str(cfg), "--grid", "tracker.lookahead=0,5,10"]
+    clean = tmp_path / "clean.h5"
+    r = run_cli(*args, "--out", str(clean))
+    assert r.returncode == 0, r.stderr
+
+    out = tmp_path / "killed.h5"
+    work = tmp_path / ".killed.h5.cells"
+    proc = subprocess.Popen([sys.executable, "-m", "dubins_jax", *args, "--out", str(out), "--no-progress"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline and not list(work.glob("cell-*.h5")):
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = sorted(work.glob("cell-*.h5"))
+    assert 1 <= len(finished) < 6, finished
+    assert not out.exists()  # nothing looks complete
+    r = run_cli(*args, "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert not work.exists()
+    with h5py.File(clean) as a, h5py.File(out) as b:
+        assert_same_groups(a, b)
+        assert len(a["cells"]) == 6
+        assert a["cells/3"].attrs["vehicle.turn_radius"] == 2.0 and a["cells/3"].attrs["tracker.lookahead"] == 0
+        table = a["summary"][()]
+        assert len(table) == 6 * 3
+        assert set(table.dtype.names) >= {"cell", "controller", "vehicle.turn_radius", "tracker.lookahead",
+                                          "captured_rate", "control_cost_median"}
+    # Running the finished sweep again does nothing and keeps the file.
+    r = run_cli(*args, "--out", str(out))
+    assert r.returncode == 0 and "already complete" in r.stdout
+
+
+def test_plot_draws_from_the_file_alone(tmp_path, cfg_file):
+    study = tmp_path / "s.h5"
+    assert run_cli("study", str(cfg_file), "--out", str(study), "--keep-trajectories", "2").returncode == 0
+    assert main(["plot", str(study), "--out", str(tmp_path / "fig")]) == 0
+    names = {p.name for p in (tmp_path / "fig").iterdir()}
+    assert {"distribution_t_reach.png", "distribution_control_cost.png", "distribution_final_error.png",
+            "success_rates.png", "trajectories.png"} <= names
+
+
+BAD_FILES = {
+    "malformed": ("samples = [", "malformed TOML"),
+    "unknown": ("wingspan = 3", "wingspan"),
+    "unknown_section_key": ("[vehicle]\nwingspan = 3", "vehicle.wingspan"),
+    "wrong_type": ("samples = \"many\"", "samples"),
+    "wrong_type_vector": ("[orbit]\ncenter = 3", "orbit.center"),
+    "out_of_range": ("[vehicle]\nturn_radius = -1", "vehicle.turn_radius"),
+    "kind": ("[disturbance]\nkind = \"cauchy\"", "disturbance.kind"),
+    "grid_in_study": ("[grid]\n\"vehicle.turn_radius\" = [1, 2]", "grid"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_FILES))
+def test_bad_config_files(tmp_path, capsys, name):
+    text, field = BAD_FILES[name]
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    out = tmp_path / "out.h5"
+    assert main(["study", str(cfg), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0], err
+    assert not out.exists()
+
+
+BAD_ARGS = [
+    (["study", "{cfg}", "--out", "{tmp}/missing/out.h5"], "does not exist"),
+    (["study", "{tmp}/nope.toml", "--out", "{tmp}/o.h5"], "cannot be read"),
+    (["study", "{cfg}", "--out", "{tmp}/o.h5", "--chunk", "0"], "--chunk"),
+    (["study", "{cfg}", "--out", "{tmp}/o.h5", "--keep-trajectories", "301"], "--keep-trajectories"),
+    (["study", "{cfg}", "--out", "{tmp}/o.h5", "--set", "clf.eps=-1"], "clf.eps"),
+    (["sweep", "{cfg}", "--out", "{tmp}/o.h5", "--grid", "vehicle.wingspan=1,2"], "vehicle.wingspan"),
+    (["sweep", "{cfg}", "--out", "{tmp}/o.h5", "--grid", "vehicle.turn_radius=1,-2"], "vehicle.turn_radius"),
+    (["sweep", "{cfg}", "--out", "{tmp}/o.h5", "--grid", "tracker.lookahead="], "tracker.lookahead"),
+    (["sweep", "{cfg}", "--out", "{tmp}/o.h5"], "--grid"),
+    (["plot", "{tmp}/nope.h5"], "FILE"),
+]
+
+
+@pytest.mark.parametrize("args,field", BAD_ARGS, ids=[" ".join(a[:1] + a[3:]) for a, _ in BAD_ARGS])
+def test_bad_arguments(tmp_path, cfg_file, capsys, args, field):
+    argv = [a.format(cfg=cfg_file, tmp=tmp_path) for a in args]
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0], err
+    assert not (tmp_path / "o.h5").exists()
+
+
+def test_existing_output_from_another_config_is_refused_unless_forced(tmp_path, cfg_file, capsys):
+    out = tmp_path / "o.h5"
+    with h5py.File(out, "w") as fh:
+        fh.attrs["config"] = json.dumps({"samples": 1})
+    before = out.read_bytes()
+    assert main(["study", str(cfg_file), "--out", str(out), "--no-progress", "--set", "samples=8"]) == 2
+    assert "different config" in capsys.readouterr().err
+    assert out.read_bytes() == before
+    assert main(["study", str(cfg_file), "--out", str(out), "--no-progress", "--set", "samples=8",
+                 "--force"]) == 0
+    with h5py.File(out) as fh:
+        assert fh["clf/x0"].shape == (8, 3)
+
+
+def test_summary_reads_into_a_dataframe_layout(tmp_path, cfg_file):
+    # pandas is not a dependency; the compound dataset is a structured array it reads as is.
+    out = tmp_path / "sw.h5"
+    r = run_cli("sweep", str(cfg_file), "--out", str(out), "--grid", "tracker.heading_sign=corrected,paper",
+                "--set", "samples=32", "--set", 'controllers=["mclf"]')
+    assert r.returncode == 0, r.stderr
+    with h5py.File(out) as fh:
+        t = fh["summary"][()]
+    assert list(t["tracker.heading_sign"]) == [b"corrected", b"paper"]
+    assert list(t["controller"]) == [b"mclf", b"mclf"]
+    assert Path(str(out) + "").exists()
