@@ -253,8 +253,9 @@ def cmd_sweep(args) -> int:
         work.remove()
 
     import h5py
+    import numpy as np
 
-    from .devices import initialize_distributed, is_writer
+    from .devices import from_writer, initialize_distributed, is_writer
     from .results import atomic_h5, write_provenance
     from .study import nominal_plan, reference_steps
     from .sweep import read_cell_summaries, summary_table
@@ -265,7 +266,9 @@ def cmd_sweep(args) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         work.start(identity)
     n_cells = len(configs)
-    done = set(work.done(n_cells))
+    finished = np.zeros(n_cells, bool)
+    finished[work.done(n_cells) if writer else []] = True
+    done = set(np.nonzero(from_writer(finished))[0].tolist())
     t0 = time.perf_counter()
     total = sum(c.samples for c in configs)
     bar = _bar(total, args.no_progress or not writer, f"sweep ({len(done)}/{n_cells} cells done)")

@@ -61,6 +61,14 @@ def shard_samples(x):
     return jax.make_array_from_callback(x.shape, sharding, lambda idx: x[idx])
 
 
+def from_writer(x) -> np.ndarray:
+    """Process 0's value of a small array, on every process (every host must agree on the
+    work to do, e.g. which sweep cells are finished, or the collectives would not match)."""
+    if jax.process_count() > 1:
+        return np.asarray(multihost_utils.broadcast_one_to_all(np.asarray(x)))
+    return np.asarray(x)
+
+
 def gather(x) -> np.ndarray:
     """A (possibly sharded, possibly multi-host) array as a NumPy array on this process."""
     if jax.process_count() > 1:

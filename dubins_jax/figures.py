@@ -278,6 +278,26 @@ def _fmt(v):
     return f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
 
 
+def _heatmap(fig, ax, rows, axes, metric, cmap):
+    xs = list(dict.fromkeys(_decode(rows[axes[0]])))
+    ys = list(dict.fromkeys(_decode(rows[axes[1]])))
+    z = np.full((len(ys), len(xs)), np.nan)
+    for r in rows:
+        z[ys.index(_decode([r[axes[1]]])[0]), xs.index(_decode([r[axes[0]]])[0])] = r[metric]
+    vmax = 1.0 if metric == "captured_rate" else (np.nanmax(z) if np.isfinite(z).any() else 1.0)
+    im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, vmin=0.0, vmax=vmax)
+    for yi in range(len(ys)):
+        for xi in range(len(xs)):
+            if np.isfinite(z[yi, xi]):
+                ax.text(xi, yi, f"{z[yi, xi]:.2f}", ha="center", va="center", fontsize=7,
+                        color="w" if z[yi, xi] < 0.6 * vmax else "k")
+    ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs])
+    ax.set_yticks(np.arange(len(ys)), [_fmt(v) for v in ys])
+    ax.set_xlabel(axes[0])
+    ax.set_ylabel(axes[1])
+    fig.colorbar(im, ax=ax, shrink=0.8)
+
+
 def sweep_figures(path, out_dir) -> list:
     """Heat maps (or lines, for one grid key) of captured rate and median cost per controller."""
     import h5py
@@ -298,37 +318,25 @@ def sweep_figures(path, out_dir) -> list:
         suffix = "".join(f"_{k.split('.')[-1]}={_fmt(v)}" for k, v in zip(others, combo))
         for metric, label, cmap in (("captured_rate", "captured rate", "viridis"),
                                     ("control_cost_median", "median control cost", "magma")):
-            fig, axs = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.6),
-                                    squeeze=False)
-            for ax, c in zip(axs[0], controllers):
-                rows = table[mask & (_decode(table["controller"]) == c)]
-                if len(axes) == 1:
+            if len(axes) == 1:  # one panel, a line per controller
+                fig, ax = plt.subplots(figsize=(6.5, 4))
+                for c in controllers:
+                    rows = table[mask & (_decode(table["controller"]) == c)]
                     xv = _decode(rows[axes[0]])
-                    ax.plot(np.arange(len(xv)), rows[metric], "o-", color=_color(c))
-                    ax.set_xticks(np.arange(len(xv)), [_fmt(v) for v in xv])
-                    ax.set_xlabel(axes[0])
-                    ax.set_ylabel(label)
-                else:
-                    xs = list(dict.fromkeys(_decode(rows[axes[0]])))
-                    ys = list(dict.fromkeys(_decode(rows[axes[1]])))
-                    z = np.full((len(ys), len(xs)), np.nan)
-                    for r in rows:
-                        xi = xs.index(_decode([r[axes[0]]])[0])
-                        yi = ys.index(_decode([r[axes[1]]])[0])
-                        z[yi, xi] = r[metric]
-                    vmax = 1.0 if metric == "captured_rate" else np.nanmax(z) if np.isfinite(z).any() else 1.0
-                    im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, vmin=0.0, vmax=vmax)
-                    for yi in range(len(ys)):
-                        for xi in range(len(xs)):
-                            if np.isfinite(z[yi, xi]):
-                                ax.text(xi, yi, f"{z[yi, xi]:.2f}", ha="center", va="center", fontsize=7,
-                                        color="w" if z[yi, xi] < 0.6 * vmax else "k")
-                    ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs])
-                    ax.set_yticks(np.arange(len(ys)), [_fmt(v) for v in ys])
-                    ax.set_xlabel(axes[0])
-                    ax.set_ylabel(axes[1])
-                    fig.colorbar(im, ax=ax, shrink=0.8)
-                ax.set_title(c)
+                    ax.plot(np.arange(len(xv)), rows[metric], "o-", color=_color(c), label=c)
+                ax.set_xticks(np.arange(len(xv)), [_fmt(v) for v in xv])
+                ax.set_xlabel(axes[0])
+                ax.set_ylabel(label)
+                if metric == "captured_rate":
+                    ax.set_ylim(0, 1.05)
+                ax.grid(alpha=0.3)
+                ax.legend(fontsize=8)
+            else:
+                fig, axs = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.6),
+                                        squeeze=False)
+                for ax, c in zip(axs[0], controllers):
+                    _heatmap(fig, ax, table[mask & (_decode(table["controller"]) == c)], axes, metric, cmap)
+                    ax.set_title(c)
             fig.suptitle(f"{label}{' (' + suffix.strip('_') + ')' if suffix else ''}")
             fig.tight_layout()
             written.append(_save(fig, out_dir, f"sweep_{metric}{suffix}"))

@@ -56,3 +56,16 @@ def test_plan_batch_respects_the_orbit_symmetry():
     np.testing.assert_allclose(plans.states[0, j0, :2], -plans.states[1, j1, :2], atol=0.1)
     one = plan_jit(x0s[2], veh, orb, 0.05, 400)
     np.testing.assert_allclose(plans.time_to_orbit[2], one.time_to_orbit, rtol=1e-5)
+
+
+def test_more_turn_authority_is_never_slower():
+    # Any path flyable with turn radius r is flyable with r' < r: T(r) is non-decreasing in r.
+    from dubins_jax import plan_batch
+    x0s = jnp.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5]])
+    times = []
+    for r in (0.5, 1.0, 2.0):
+        p = plan_batch(x0s, Vehicle(1.0, r), Orbit(), 0.05, 400)
+        assert bool(jnp.all(p.converged))
+        times.append(np.asarray(p.time_to_orbit))
+    times = np.array(times)
+    assert np.all(np.diff(times, axis=0) >= -1e-3 * times[1:]), times

@@ -12,9 +12,12 @@ exact arc step gives the states s_0..s_n.  The loss is
 with d = ‖p − c‖ − R and e the heading error to the tangent.  μ grows geometrically
 from `penalty_start` to `penalty_end` (a continuation), Adam with a cosine-decayed
 step runs inside `lax.scan`, and loss and gradient-norm histories are kept.
-To find "above or below" without the paper's Δθ trick, four starts are solved at
-once: first turn left or right × last turn left or right; the feasible one with the
-smallest T wins.
+To find "above or below" without the paper's Δθ trick, eight starts are solved at
+once: first turn left or right × last turn left or right × two turn amplitudes (tanh
+argument 1, and the one giving 0.9·min(u_max, v/R)); the feasible start with the
+smallest T wins.  The second amplitude matters when r ≪ R: a guess turning at a fixed
+fraction of a large u_max spirals and leads to a poor local optimum (r = 0.5, R = 2:
+10.87 s instead of 8.33 s).
 
 The result is resampled onto the rollout's grid dt (each grid interval gets the
 mean planned rate over it, so headings agree at the grid points) and continued on C
@@ -58,7 +61,8 @@ class Plan(NamedTuple):
         join_index: ceil(T/dt), first grid index on C.
         converged: terminal distance ≤ tol_distance·R and heading error ≤ tol_heading.
         final_loss: the optimiser's last loss.
-        direction: (2,) signs of the first and last turn of the winning start.
+        direction: (3,) first-turn sign, last-turn sign and tanh amplitude of the
+            winning start's initial guess.
         loss_history: (iterations,) loss of the winning start.
         grad_norm_history: (iterations,) gradient norm of the winning start.
         knots_controls: (n,) the optimiser's own controls, each held for T/n.
@@ -82,7 +86,15 @@ class Plan(NamedTuple):
             [self.controls, self.controls[-1:]]))
 
 
-_DIRECTIONS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+_SIGNS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+
+
+def _initial_guesses(vehicle: Vehicle, orbit: Orbit, dtype):
+    """(8, 3) rows (first-turn sign, last-turn sign, tanh amplitude) of the multi-start."""
+    physical = jnp.arctanh(0.9 * jnp.minimum(1.0, vehicle.speed / orbit.radius / vehicle.u_max))
+    rows = [jnp.stack([jnp.asarray(s1, dtype), jnp.asarray(s3, dtype), jnp.asarray(amp, dtype)])
+            for amp in (1.0, physical) for s1, s3 in _SIGNS]
+    return jnp.stack(rows)
 
 
 def _terminal(x0, w, log_t, vehicle, n):
@@ -108,8 +120,8 @@ def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
     # straight part (their time cost is second order), so the optimiser keeps whatever
     # kinks the initial guess has: a step-shaped guess leaves visible steps behind.
     r = jnp.linspace(0.0, 1.0, n)
-    w0 = (direction[0] * jnp.clip(1.0 - r / 0.4, 0.0, 1.0) ** 2
-          + direction[1] * jnp.clip((r - 0.6) / 0.4, 0.0, 1.0) ** 2)
+    w0 = direction[2] * (direction[0] * jnp.clip(1.0 - r / 0.4, 0.0, 1.0) ** 2
+                         + direction[1] * jnp.clip((r - 0.6) / 0.4, 0.0, 1.0) ** 2)
     c = jnp.asarray(orbit.center)
     t0 = jnp.hypot(x0[0] - c[0], x0[1] - c[1]) / vehicle.speed + jnp.pi * vehicle.turn_radius / vehicle.speed
     z = (w0.astype(x0.dtype), jnp.log(t0).astype(x0.dtype))
@@ -165,7 +177,7 @@ def plan(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
         >>> p = plan(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 1300)
         >>> p.time_to_orbit   # ≈ 8.71 (exact optimum 8.6895)
     """
-    dirs = jnp.asarray(_DIRECTIONS, x0.dtype)
+    dirs = _initial_guesses(vehicle, orbit, x0.dtype)
     u, t_final, ok, losses, gnorms = jax.vmap(
         lambda d: _solve_one(x0, d, vehicle, orbit, options))(dirs)
     score = jnp.where(ok, t_final, jnp.inf)
