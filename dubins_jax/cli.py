@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", help="results file (default runs/<config name>.h5)")
     sw.add_argument("--chunk", type=_int_arg("--chunk", 1), help="samples per batch")
     sw.add_argument("--force", action="store_true",
-                    help="replace an output (or discard unfinished work) made from another sweep")
+                    help="recompute from scratch: replace the output and discard unfinished work")
     common(sw)
 
     pl = sub.add_parser("plot", help="figures from a results file")
@@ -241,15 +241,15 @@ def cmd_sweep(args) -> int:
     configs = cell_configs(base, grid)
     out = _output_path(args)
     identity = sweep_identity(base, grid)
-    if _check_existing(out, identity, args.force):
-        print(f"{out} is already complete for this sweep; nothing to do")
+    if _check_existing(out, identity, args.force) and not args.force:
+        print(f"{out} is already complete for this sweep; nothing to do (--force recomputes it)")
         return 0
     work = WorkDir.for_output(out)
     old = work.identity()
-    if old is not None and old != identity:
-        if not args.force:
-            raise _Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in "
-                           f"{str(work.path)!r}; pass --force to discard it")
+    if old is not None and old != identity and not args.force:
+        raise _Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in "
+                       f"{str(work.path)!r}; pass --force to discard it")
+    if args.force:
         work.remove()
 
     import h5py
