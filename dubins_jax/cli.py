@@ -73,6 +73,26 @@ def build_parser() -> argparse.ArgumentParser:
                     help="recompute from scratch: replace the output and discard unfinished work")
     common(sw)
 
+    pn = sub.add_parser("plan", help="plan minimum-time joins of C for a file of starts")
+    pn.add_argument("--starts", required=True, help=".npy array (B, 3) or .csv with columns x, y, theta")
+    pn.add_argument("--method", default="shooting", choices=("shooting", "exact", "dense"))
+    pn.add_argument("--turn-radius", type=float, default=2.0, help="r (default 2)")
+    pn.add_argument("--orbit-radius", type=float, default=2.0, help="R (default 2)")
+    pn.add_argument("--center", default="0,0", help="x,y of the orbit centre (default 0,0)")
+    pn.add_argument("--speed", type=float, default=1.0, help="v (default 1)")
+    pn.add_argument("--dt", type=float, default=0.05, help="grid step of the output (default 0.05)")
+    pn.add_argument("--out", required=True, help="results file (.h5)")
+
+    bn = sub.add_parser("bench", help="benchmarks, ratios measured side by side")
+    bn.add_argument("what", choices=("planner",), help="what to benchmark")
+    bn.add_argument("--starts", type=_int_arg("--starts", 1), default=1024, help="random starts (default 1024)")
+    bn.add_argument("--nlp-starts", type=_int_arg("--nlp-starts", 1),
+                    help="how many of them the NLP solves (default: all)")
+    bn.add_argument("--turn-radius", type=float, default=2.0)
+    bn.add_argument("--orbit-radius", type=float, default=2.0)
+    bn.add_argument("--seed", type=_int_arg("--seed", 0), default=0)
+    bn.add_argument("--json", action="store_true", help="print one JSON object")
+
     pl = sub.add_parser("plot", help="figures from a results file")
     pl.add_argument("file", help="a results file written by reproduce, study or sweep")
     pl.add_argument("--out", help="output folder (default: next to the file, <name>_figures)")
@@ -193,7 +213,7 @@ def _run_study_into(fh, cfg, bar, keep_trajectories=0, plan=None, plan_steps=Non
     from .study import iter_chunks, nominal_plan
 
     plan = plan if plan is not None else nominal_plan(cfg, n_steps=plan_steps)
-    arrays, attrs = plan_record(plan, cfg.dt)
+    arrays, attrs = plan_record(plan, cfg.dt, cfg.planner.method)
     chunks = iter_chunks(cfg, plan.reference(), study_keys(cfg.seed), chunk=chunk,
                          keep_trajectories=keep_trajectories)
     if fh is None:
@@ -349,12 +369,113 @@ def cmd_plot(args) -> int:
     return 0
 
 
+# ---------------------------------------------------------------- plan
+
+def _read_starts(text: str):
+    import numpy as np
+    path = Path(text)
+    try:
+        if path.suffix == ".npy":
+            arr = np.load(path, allow_pickle=False)
+        elif path.suffix == ".csv":
+            import csv
+            with open(path, newline="") as fh:
+                rows = list(csv.DictReader(fh))
+            if not rows or not {"x", "y", "theta"} <= set(rows[0]):
+                raise _Refused(f"--starts = {text!r}: a .csv needs a header with columns x, y, theta")
+            arr = np.array([[float(r["x"]), float(r["y"]), float(r["theta"])] for r in rows])
+        else:
+            raise _Refused(f"--starts = {text!r}: must be a .npy or .csv file")
+    except (OSError, ValueError) as err:
+        raise _Refused(f"--starts = {text!r}: cannot be read ({err})") from None
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] == 0:
+        raise _Refused(f"--starts = {text!r}: shape {arr.shape}, expected (B, 3) with B ≥ 1")
+    if not np.all(np.isfinite(arr)):
+        raise _Refused(f"--starts = {text!r}: contains non-finite values")
+    return arr.astype(np.float32)
+
+
+def _positive(name, value):
+    import math
+    if not (value > 0 and math.isfinite(value)):
+        raise _Refused(f"{name} = {value}: must be a finite number > 0")
+
+
+def cmd_plan(args) -> int:
+    import math
+    for name, value in (("--turn-radius", args.turn_radius), ("--orbit-radius", args.orbit_radius),
+                        ("--speed", args.speed), ("--dt", args.dt)):
+        _positive(name, value)
+    try:
+        center = tuple(float(v) for v in args.center.split(","))
+    except ValueError:
+        center = ()
+    if len(center) != 2 or not all(math.isfinite(c) for c in center):
+        raise _Refused(f"--center = {args.center!r}: expected two finite numbers x,y")
+    out = Path(args.out)
+    if not out.parent.exists():
+        raise _Refused(f"--out = {args.out!r}: folder {str(out.parent)!r} does not exist")
+    starts = _read_starts(args.starts)
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .devices import gather, shard_samples
+    from .dynamics import Vehicle
+    from .frames import Orbit
+    from .planning import WORDS, PlannerOptions, exact_join_batch, plan_batch
+    from .results import atomic_h5, write_arrays, write_provenance
+
+    vehicle = Vehicle(args.speed, args.turn_radius)
+    orbit = Orbit(center, args.orbit_radius)
+    t0 = time.perf_counter()
+    exact = exact_join_batch(jnp.asarray(starts), vehicle, orbit, 720, 48)
+    exact_t = np.asarray(exact.time)
+    # Grid long enough for the slowest plan: 1.5× its exact time, plus 2 s on C.
+    n_steps = int(math.ceil((1.5 * float(np.max(exact_t)) + 2.0) / args.dt))
+    b = starts.shape[0]
+    pad = -b % jax.device_count()
+    x0s = shard_samples(np.concatenate([starts, np.repeat(starts[-1:], pad, axis=0)]))
+    p = plan_batch(x0s, vehicle, orbit, args.dt, n_steps, PlannerOptions(method=args.method))
+    p = jax.tree_util.tree_map(lambda a: gather(a)[:b], p)
+    seconds = time.perf_counter() - t0
+    gap = (np.asarray(p.time_to_orbit) - exact_t) / exact_t
+    config = {"method": args.method, "vehicle": {"speed": args.speed, "turn_radius": args.turn_radius},
+              "orbit": {"center": list(center), "radius": args.orbit_radius}, "dt": args.dt,
+              "starts": str(args.starts)}
+    iters = np.full(b, p.loss_history.shape[-1], np.int32)
+    with atomic_h5(out) as fh:
+        write_provenance(fh, json.dumps(config, sort_keys=True), 0)
+        write_arrays(fh.create_group("plan"), {
+            "x0": starts, "controls": p.controls, "states": p.states, "time_to_orbit": p.time_to_orbit,
+            "join_index": p.join_index, "final_loss": p.final_loss, "iterations": iters,
+            "converged": p.converged, "knots_controls": p.knots_controls,
+            "knots_durations": p.knots_durations,
+            "word": np.array([WORDS[w].encode() if w >= 0 else b"" for w in np.asarray(p.word)]),
+            "exact_time": exact_t, "gap": gap}, {"dt": args.dt, "method": args.method})
+    print(f"planned {b} starts with {args.method} in {seconds:.1f} s: converged {np.mean(p.converged):.1%}, "
+          f"gap to the exact time median {np.median(gap):.3%}, p95 {np.quantile(gap, 0.95):.3%}; wrote {out}")
+    return 0
+
+
+# ---------------------------------------------------------------- bench
+
+def cmd_bench(args) -> int:
+    _positive("--turn-radius", args.turn_radius)
+    _positive("--orbit-radius", args.orbit_radius)
+    from .bench import bench_planner, format_planner
+    report = bench_planner(args.starts, args.nlp_starts, args.turn_radius, args.orbit_radius, args.seed)
+    print(json.dumps(report, indent=1) if args.json else format_planner(report))
+    return 0
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _use_all_cores()
     try:
-        return {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep,
-                "plot": cmd_plot}[args.command](args)
+        return {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep, "plan": cmd_plan,
+                "bench": cmd_bench, "plot": cmd_plot}[args.command](args)
     except (ConfigError, _Refused) as err:
         return _fail(str(err))
 

@@ -13,8 +13,8 @@ Sections and keys (every key has a default; see README "Configuration"):
         (scale multiplies every σ, not the drift: a one-number disturbance magnitude)
     clf.a, clf.eps
     tracker.lookahead, .closeness, .k_y, .k_theta, .heading_sign, .window
-    planner.n_intervals, .iterations, .learning_rate, .penalty_start, .penalty_end,
-            .effort_weight
+    planner.method, .n_intervals, .iterations, .learning_rate, .penalty_start,
+            .penalty_end, .effort_weight
 """
 from __future__ import annotations
 
@@ -76,9 +76,10 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class PlannerConfig:
+    method: str = "shooting"
     n_intervals: int = 100
-    iterations: int = 4000
-    learning_rate: float = 0.1
+    iterations: int = 0  # 0: the method's default (shooting 200, dense 4000)
+    learning_rate: float = 0.0  # 0: the method's default (shooting 0.07, dense 0.1)
     penalty_start: float = 10.0
     penalty_end: float = 1.0e4
     effort_weight: float = 1.0e-3
@@ -293,9 +294,14 @@ def validate(cfg: Config) -> None:
              "must be 'corrected' or 'paper'")
     _require(t.window >= 1, "tracker.window", t.window, "must be an integer ≥ 1")
     p = cfg.planner
-    for name in ("n_intervals", "iterations"):
-        _require(getattr(p, name) >= 1, f"planner.{name}", getattr(p, name), "must be an integer ≥ 1")
-    for name in ("learning_rate", "penalty_start", "penalty_end"):
+    _require(p.method in ("shooting", "dense", "exact"), "planner.method", p.method,
+             "must be 'shooting', 'dense' or 'exact'")
+    _require(p.n_intervals >= 1, "planner.n_intervals", p.n_intervals, "must be an integer ≥ 1")
+    _require(p.iterations >= 0, "planner.iterations", p.iterations,
+             "must be an integer ≥ 1, or 0 for the method's default")
+    _require(p.learning_rate >= 0, "planner.learning_rate", p.learning_rate,
+             "must be a number > 0, or 0 for the method's default")
+    for name in ("penalty_start", "penalty_end"):
         _require(getattr(p, name) > 0, f"planner.{name}", getattr(p, name), "must be a number > 0")
     _require(p.effort_weight >= 0, "planner.effort_weight", p.effort_weight, "must be a number ≥ 0")
 

@@ -176,8 +176,9 @@ def paper_figures(path, out_dir) -> list:
 
     fig, ax = plt.subplots(figsize=(7, 3))
     knots = plan["knots_controls"]
-    tk = np.arange(len(knots) + 1) * t_join / len(knots)
-    ax.stairs(knots, tk, color="k", lw=2, label="planned u (optimiser intervals)")
+    tk = np.concatenate([[0.0], np.cumsum(plan["knots_durations"])])
+    word = plan["attrs"].get("word", "")
+    ax.stairs(knots, tk, color="k", lw=2, label=f"planned u{' (' + word + ')' if word else ''}")
     ax.step(_time(n_show, dt), plan["controls"][:n_show], where="post", color="tab:gray", lw=1,
             label="on the rollout grid, then v/R on C")
     ax.axhline(u_max, color="k", lw=0.5, ls=":")
@@ -185,7 +186,7 @@ def paper_figures(path, out_dir) -> list:
     ax.axvline(t_join, color="tab:purple", lw=0.8, ls="--", label="joins C")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("u (rad/s)")
-    ax.set_title("Fig. 5: optimal control (bang-off-bang)")
+    ax.set_title(f"Fig. 5: optimal control ({plan['attrs'].get('method', 'shooting')} plan)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     written.append(_save(fig, out_dir, "fig05_optimal_control"))

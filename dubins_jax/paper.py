@@ -18,7 +18,7 @@ import numpy as np
 
 from .config import Config, DisturbanceConfig
 from .disturbances import disturbed_starts, sample_keys, study_keys
-from .planning import Plan
+from .planning import WORDS, Plan
 from .statistics import summarize
 from .study import nominal_plan, run_batch, run_samples, sim_params
 
@@ -36,16 +36,17 @@ class PaperResults(NamedTuple):
     alternates: dict  # controller → {"x0", "states", "controls", metrics...}
 
 
-def plan_record(p: Plan, dt: float):
+def plan_record(p: Plan, dt: float, method: str = "shooting"):
     """The /plan datasets and attributes of a plan."""
     arrays = {"x0": np.asarray(p.x0), "controls": np.asarray(p.controls),
               "states": np.asarray(p.states), "knots_controls": np.asarray(p.knots_controls),
+              "knots_durations": np.asarray(p.knots_durations),
               "loss_history": np.asarray(p.loss_history),
               "grad_norm_history": np.asarray(p.grad_norm_history)}
     attrs = {"dt": float(dt), "time_to_orbit": float(p.time_to_orbit),
              "join_index": int(p.join_index), "converged": bool(p.converged),
              "final_loss": float(p.final_loss), "direction": np.asarray(p.direction),
-             "method": "shooting"}
+             "word": WORDS[int(p.word)] if int(p.word) >= 0 else "", "method": method}
     return arrays, attrs
 
 
@@ -88,7 +89,7 @@ def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None
     batches = run_samples(cfg, ref, keys, progress=lambda n: tick("samples", n))
     disturbed = {c: {"x0": b.x0, **b.metrics} for c, b in batches.items()}
     summaries = {c: summarize(b.metrics) for c, b in batches.items()}
-    arrays, attrs = plan_record(p, cfg.dt)
+    arrays, attrs = plan_record(p, cfg.dt, cfg.planner.method)
     return PaperResults(plan=arrays, plan_attrs=attrs, disturbed=disturbed, summaries=summaries,
                         nominal=nominal, alternates=alternates)
 

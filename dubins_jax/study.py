@@ -49,8 +49,8 @@ def sim_params(cfg: Config, dtype=jnp.float32) -> SimParams:
 
 def planner_options(cfg: Config) -> PlannerOptions:
     p = cfg.planner
-    return PlannerOptions(n_intervals=p.n_intervals, iterations=p.iterations,
-                          learning_rate=p.learning_rate, penalty_start=p.penalty_start,
+    return PlannerOptions(method=p.method, n_intervals=p.n_intervals, iterations=p.iterations or None,
+                          learning_rate=p.learning_rate or None, penalty_start=p.penalty_start,
                           penalty_end=p.penalty_end, effort_weight=p.effort_weight)
 
 

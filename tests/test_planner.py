@@ -1,6 +1,7 @@
 """Shooting planner against the exact minimum time of the paper's start."""
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from dubins_jax import Orbit, Vehicle, orbit_distance, tangent_heading_error
 from dubins_jax.planning import resample
@@ -12,7 +13,42 @@ def test_plan_joins_within_two_percent_of_the_exact_time(paper_plan):
     p = paper_plan
     assert bool(p.converged)
     gap = (float(p.time_to_orbit) - EXACT_TIME) / EXACT_TIME
-    assert -1e-3 <= gap <= 0.02, gap  # it cannot beat the optimum (up to float32 noise)
+    assert -1e-4 <= gap <= 0.02, gap  # it cannot beat the optimum (up to float32 noise)
+    # the default (switching-time) plan is the exact bang-off-bang LSR
+    assert abs(gap) < 1e-4
+    np.testing.assert_allclose(np.abs(np.asarray(p.knots_controls)), [0.5, 0.0, 0.5], atol=1e-6)
+
+
+def test_dense_planner_is_within_one_percent(paper_model):
+    from dubins_jax import PlannerOptions, plan_jit
+    veh, orb = paper_model
+    p = plan_jit(jnp.array([10.0, 1.0, np.pi - 0.2]), veh, orb, 0.05, 400, PlannerOptions(method="dense"))
+    assert bool(p.converged)
+    assert 0.0 <= (float(p.time_to_orbit) - EXACT_TIME) / EXACT_TIME < 0.01
+
+
+FIXED_STARTS = np.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5], [-9.0, 4.0, 2.0], [0.0, 11.0, -1.0],
+                         [-4.0, -10.0, 3.0], [11.0, -11.0, -2.5], [-11.5, 0.5, 0.0], [3.5, 3.5, 0.8],
+                         [-3.0, 4.0, -2.0], [7.0, 8.0, 1.5], [-8.0, -8.0, -0.7], [12.0, 6.0, 2.2]])
+
+
+@pytest.mark.parametrize("r", [2.0, 1.0])
+def test_shooting_gap_on_fixed_starts(r):
+    # Measured as the planner issue defines it: flown with the exact arc step, joined within
+    # 2% of R and 0.02 rad and staying there 2 s, against the exact plan measured the same way.
+    import jax
+    from dubins_jax import PlannerOptions, plan_batch
+    from dubins_jax.planning.evaluate import join_time
+    veh, orb = Vehicle(1.0, r), Orbit()
+    x0s = jnp.asarray(FIXED_STARTS, jnp.float32)
+    measure = jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb))
+    shoot = plan_batch(x0s, veh, orb, 0.05, 20)
+    exact = plan_batch(x0s, veh, orb, 0.05, 20, PlannerOptions(method="exact"))
+    js = np.asarray(measure(x0s, shoot.knots_controls, shoot.knots_durations))
+    je = np.asarray(measure(x0s, exact.knots_controls, exact.knots_durations))
+    assert np.all(np.isfinite(js)) and np.all(np.isfinite(je))
+    gap = (js - je) / np.asarray(exact.time_to_orbit)
+    assert np.median(gap) <= 0.005 and np.max(gap) <= 0.02, gap
 
 
 def test_plan_is_feasible_and_ends_on_the_orbit(paper_plan):
@@ -30,13 +66,13 @@ def test_plan_is_feasible_and_ends_on_the_orbit(paper_plan):
     np.testing.assert_allclose(p.controls[j:], 0.5, atol=1e-6)
     # the rollout grid replays the plan: the grid's heading at the join matches the optimiser's
     T = float(p.time_to_orbit)
-    assert abs(float(jnp.sum(p.knots_controls) * T / p.knots_controls.shape[0])
+    assert abs(float(jnp.sum(p.knots_controls * p.knots_durations))
                - float(jnp.sum(p.controls[:j]) * 0.05 - 0.5 * (j * 0.05 - T))) < 1e-3
 
 
 def test_resample_preserves_the_heading_integral():
     knots = jnp.array([0.5, 0.0, -0.5, 0.25])
-    grid = resample(knots, 1.3, 0.1, 20, 0.5)
+    grid = resample(knots, jnp.full(4, 1.3 / 4), 0.1, 20, 0.5)
     np.testing.assert_allclose(np.sum(grid[:13]) * 0.1, float(jnp.sum(knots)) * 1.3 / 4, atol=1e-6)
     np.testing.assert_allclose(grid[14:], 0.5, atol=1e-6)
 

@@ -1,32 +1,31 @@
-"""Gradient-based single-shooting planner on optax (replaces the paper's NLP).
+"""Switching-time shooting on optax: the default planner (method "shooting").
 
-Notation: start x0 (3,); n optimiser intervals of equal length h = T/n with T the free
-final time; controls u_k = u_max · tanh(w_k) (bounded by construction), k < n; the
-exact arc step gives the states s_0..s_n.  The loss is
+Notation: start x0 (3,); a word is three constant-rate segments with signs
+(s₁, s₂, s₃) ∈ {−1, 0, +1}³ (L = +u_max, S = 0, R = −u_max) and durations
+τ_k = (r/v)·softplus(z_k) > 0, so the controls are bounded by construction and the
+terminal state is three exact arcs (no discretisation, no scan over time).  The loss
 
-    L(w, log T) = T                                   (time)
-                + μ/2 · [ d(s_n)² + 2 (1 − cos e(s_n)) ]   (distance to C, heading error
-                                                        to C's counter-clockwise tangent)
-                + w_u · h · Σ u_k²                     (control effort)
+    L(z) = T + μ/2 · [ d(s_T)² + 2 (1 − cos e(s_T)) ] + w_u · u_max² · Σ_{turns} τ_k
 
-with d = ‖p − c‖ − R and e the heading error to the tangent.  μ grows geometrically
-from `penalty_start` to `penalty_end` (a continuation), Adam with a cosine-decayed
-step runs inside `lax.scan`, and loss and gradient-norm histories are kept.
-To find "above or below" without the paper's Δθ trick, eight starts are solved at
-once: first turn left or right × last turn left or right × two turn amplitudes (tanh
-argument 1, and the one giving 0.9·min(u_max, v/R)); the feasible start with the
-smallest T wins.  The second amplitude matters when r ≪ R: a guess turning at a fixed
-fraction of a large u_max spirals and leads to a poor local optimum (r = 0.5, R = 2:
-10.87 s instead of 8.33 s).
+covers the time T = Στ_k, the distance d to C, the heading error e to C's
+counter-clockwise tangent and the control effort.  μ grows geometrically from
+`penalty_start` to `penalty_end` while Adam (cosine-decayed step) runs inside
+`lax.scan`, keeping the loss and gradient-norm histories.
 
-The result is resampled onto the rollout's grid dt (each grid interval gets the
-mean planned rate over it, so headings agree at the grid points) and continued on C
-at u = v/R, which makes the reference of `open_loop` and the trackers.
+Adam gets close quickly but converges slowly at the end, so 200 iterations are
+followed by 8 Newton steps on the KKT system of min T s.t. d = 0, sin e = 0 (three
+unknowns, two constraints; multipliers started from μ·residual).
+
+Multi-start: the six Dubins sign patterns (LSL, RSR, LSR, RSL, RLR, LRL) × three initial
+turn durations (0.25, 1.5, 3.5 in units of r/v, around a middle part as long as the
+distance to C) = 18 starts per plan; the feasible one (terminal residuals within the
+tolerances) with the smallest T wins.  Time-optimal paths to C are bang-off-bang with at most
+three segments (Dubins), so this parameterisation contains the optimum; what the
+optimiser adds is finding the joining point on C by itself, with no Δθ trick.
 """
 from __future__ import annotations
 
 from functools import partial
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -34,134 +33,118 @@ import optax
 
 from ..dynamics import Vehicle, step
 from ..frames import Orbit, orbit_distance, tangent_heading_error
-from ..reference import Reference, extend_on_orbit, simulate_controls
+from .exact import WORD_SIGNS
+from .plan import Plan, PlannerOptions, plan_on_grid
+
+DEFAULT_ITERATIONS = 200
+DEFAULT_LEARNING_RATE = 0.07
+NEWTON_STEPS = 8
+_TURNS = (0.25, 1.5, 3.5)  # initial turn durations, in units of r/v
 
 
-class PlannerOptions(NamedTuple):
-    """Static options of the shooting planner (hashable)."""
-
-    n_intervals: int = 100
-    iterations: int = 4000
-    learning_rate: float = 0.1
-    penalty_start: float = 10.0
-    penalty_end: float = 1.0e4
-    effort_weight: float = 1.0e-3
-    tol_distance: float = 0.02  # times R
-    tol_heading: float = 0.02  # rad
+def _softplus_inv(y):
+    return y + jnp.log(-jnp.expm1(-y))
 
 
-class Plan(NamedTuple):
-    """A plan on the rollout grid, continued on the orbit.
+def _arcs(x0, tau, signs, vehicle):
+    s = x0
+    for k in range(3):
+        s = step(s, signs[k] * vehicle.u_max, vehicle, tau[k])
+    return s
 
-    Attributes:
-        x0: (3,) start.
-        controls: (N,) rates on the dt grid (plan, then v/R on C).
-        states: (N+1, 3) states on the dt grid (plan, then poses on C).
-        time_to_orbit: T, the time at which the plan joins C.
-        join_index: ceil(T/dt), first grid index on C.
-        converged: terminal distance ≤ tol_distance·R and heading error ≤ tol_heading.
-        final_loss: the optimiser's last loss.
-        direction: (3,) first-turn sign, last-turn sign and tanh amplitude of the
-            winning start's initial guess.
-        loss_history: (iterations,) loss of the winning start.
-        grad_norm_history: (iterations,) gradient norm of the winning start.
-        knots_controls: (n,) the optimiser's own controls, each held for T/n.
+
+def _terminal(x0, z, signs, vehicle):
+    tau = jax.nn.softplus(z) * vehicle.turn_radius / vehicle.speed
+    return _arcs(x0, tau, signs, vehicle), tau
+
+
+def _residual(tau, x0, signs, vehicle, orbit):
+    s = _arcs(x0, tau, signs, vehicle)
+    return jnp.stack([orbit_distance(s, orbit), jnp.sin(tangent_heading_error(s, orbit))])
+
+
+def _polish(x0, tau, signs, vehicle, orbit, opts: PlannerOptions, steps: int = NEWTON_STEPS):
+    """Newton steps on the KKT system of min Στ s.t. residual(τ) = 0 (τ ≥ 0 kept by clipping).
+
+    Adam on the penalty gets close quickly but converges slowly at the end; with only
+    three unknowns and two constraints, a few exact Newton-KKT steps finish the job.
+    A step that is not finite is not taken.
     """
+    def lagrangian(tau, lam):
+        return jnp.sum(tau) + jnp.dot(lam, _residual(tau, x0, signs, vehicle, orbit))
 
-    x0: jnp.ndarray
-    controls: jnp.ndarray
-    states: jnp.ndarray
-    time_to_orbit: jnp.ndarray
-    join_index: jnp.ndarray
-    converged: jnp.ndarray
-    final_loss: jnp.ndarray
-    direction: jnp.ndarray
-    loss_history: jnp.ndarray
-    grad_norm_history: jnp.ndarray
-    knots_controls: jnp.ndarray
+    # At a minimum of the penalty, 1 + μ Jᵀg = 0: μ·g estimates the multipliers.
+    lam = opts.penalty_end * _residual(tau, x0, signs, vehicle, orbit)
 
-    def reference(self) -> Reference:
-        """The plan as a `Reference` for the rollouts."""
-        return Reference(states=self.states, controls=jnp.concatenate(
-            [self.controls, self.controls[-1:]]))
+    def newton(carry, _):
+        tau, lam = carry
+        g = _residual(tau, x0, signs, vehicle, orbit)
+        jac = jax.jacfwd(_residual)(tau, x0, signs, vehicle, orbit)
+        hess = jax.hessian(lagrangian)(tau, lam)
+        kkt = jnp.block([[hess + 1e-6 * jnp.eye(3, dtype=tau.dtype), jac.T],
+                         [jac, jnp.zeros((2, 2), tau.dtype)]])
+        rhs = -jnp.concatenate([jnp.ones(3, tau.dtype) + jac.T @ lam, g])
+        sol = jnp.linalg.solve(kkt, rhs)
+        new_tau = jnp.maximum(tau + sol[:3], 0.0)
+        good = jnp.all(jnp.isfinite(sol))
+        return (jnp.where(good, new_tau, tau), jnp.where(good, lam + sol[3:], lam)), None
 
-
-_SIGNS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
-
-
-def _initial_guesses(vehicle: Vehicle, orbit: Orbit, dtype):
-    """(8, 3) rows (first-turn sign, last-turn sign, tanh amplitude) of the multi-start."""
-    physical = jnp.arctanh(0.9 * jnp.minimum(1.0, vehicle.speed / orbit.radius / vehicle.u_max))
-    rows = [jnp.stack([jnp.asarray(s1, dtype), jnp.asarray(s3, dtype), jnp.asarray(amp, dtype)])
-            for amp in (1.0, physical) for s1, s3 in _SIGNS]
-    return jnp.stack(rows)
-
-
-def _terminal(x0, w, log_t, vehicle, n):
-    t_final = jnp.exp(log_t)
-    u = vehicle.u_max * jnp.tanh(w)
-    h = t_final / n
-    s_n, _ = jax.lax.scan(lambda s, uk: (step(s, uk, vehicle, h), None), x0, u)
-    return s_n, u, t_final
+    (tau_new, _), _ = jax.lax.scan(newton, (tau, lam), None, length=steps)
+    # Keep the polished point only if it is feasible and near where Adam ended (Newton may
+    # also find another stationary point; a penalty minimum is slightly infeasible with a
+    # slightly smaller T, so "near" is a relative 5%).
+    res_new = _residual(tau_new, x0, signs, vehicle, orbit)
+    ok = (jnp.all(jnp.isfinite(tau_new)) & (jnp.abs(res_new[0]) <= 1e-3 * orbit.radius)
+          & (jnp.abs(res_new[1]) <= 1e-3) & (jnp.sum(tau_new) <= 1.05 * jnp.sum(tau)))
+    return jnp.where(ok, tau_new, tau)
 
 
-def _loss(z, x0, mu, vehicle, orbit, opts: PlannerOptions):
-    w, log_t = z
-    s_n, u, t_final = _terminal(x0, w, log_t, vehicle, opts.n_intervals)
-    d = orbit_distance(s_n, orbit)
-    e = tangent_heading_error(s_n, orbit)
-    return (t_final + 0.5 * mu * (d * d + 2.0 * (1.0 - jnp.cos(e)))
-            + opts.effort_weight * t_final / opts.n_intervals * jnp.sum(u * u))
+def _loss(z, x0, signs, mu, vehicle, orbit, opts: PlannerOptions):
+    s, tau = _terminal(x0, z, signs, vehicle)
+    d = orbit_distance(s, orbit)
+    e = tangent_heading_error(s, orbit)
+    effort = vehicle.u_max ** 2 * jnp.sum(jnp.abs(signs) * tau)
+    return jnp.sum(tau) + 0.5 * mu * (d * d + 2.0 * (1.0 - jnp.cos(e))) + opts.effort_weight * effort
 
 
-def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
-    n = opts.n_intervals
-    # A smooth turn-straight-turn guess.  The loss is nearly flat along wiggles of the
-    # straight part (their time cost is second order), so the optimiser keeps whatever
-    # kinks the initial guess has: a step-shaped guess leaves visible steps behind.
-    r = jnp.linspace(0.0, 1.0, n)
-    w0 = direction[2] * (direction[0] * jnp.clip(1.0 - r / 0.4, 0.0, 1.0) ** 2
-                         + direction[1] * jnp.clip((r - 0.6) / 0.4, 0.0, 1.0) ** 2)
+def _solve_one(x0, signs, turn, vehicle, orbit, opts: PlannerOptions):
+    iterations = opts.iterations or DEFAULT_ITERATIONS
     c = jnp.asarray(orbit.center)
-    t0 = jnp.hypot(x0[0] - c[0], x0[1] - c[1]) / vehicle.speed + jnp.pi * vehicle.turn_radius / vehicle.speed
-    z = (w0.astype(x0.dtype), jnp.log(t0).astype(x0.dtype))
-    optimizer = optax.adam(optax.cosine_decay_schedule(opts.learning_rate, opts.iterations, 0.01))
+    dist = jnp.maximum(jnp.hypot(x0[0] - c[0], x0[1] - c[1]) - orbit.radius, 0.1 * orbit.radius)
+    # Middle segment: as long as the distance to C when straight, a half turn when curved.
+    middle = jnp.where(signs[1] == 0, dist / vehicle.turn_radius, jnp.pi)
+    z = _softplus_inv(jnp.stack([turn, middle, turn]).astype(x0.dtype))
+    optimizer = optax.adam(optax.cosine_decay_schedule(opts.learning_rate or DEFAULT_LEARNING_RATE,
+                                                       iterations, 0.01))
     ratio = opts.penalty_end / opts.penalty_start
 
     def it(carry, k):
         z, st = carry
-        mu = opts.penalty_start * ratio ** (k / opts.iterations)
-        loss, g = jax.value_and_grad(_loss)(z, x0, mu, vehicle, orbit, opts)
+        mu = opts.penalty_start * ratio ** (k / iterations)
+        loss, g = jax.value_and_grad(_loss)(z, x0, signs, mu, vehicle, orbit, opts)
         updates, st = optimizer.update(g, st, z)
-        gnorm = optax.tree.norm(g)
-        return (optax.apply_updates(z, updates), st), (loss, gnorm)
+        return (optax.apply_updates(z, updates), st), (loss, optax.tree.norm(g))
 
     (z, _), (losses, gnorms) = jax.lax.scan(it, (z, optimizer.init(z)),
-                                            jnp.arange(opts.iterations, dtype=x0.dtype))
-    s_n, u, t_final = _terminal(x0, z[0], z[1], vehicle, n)
-    ok = ((jnp.abs(orbit_distance(s_n, orbit)) <= opts.tol_distance * orbit.radius)
-          & (jnp.abs(tangent_heading_error(s_n, orbit)) <= opts.tol_heading))
-    return u, t_final, ok, losses, gnorms
+                                            jnp.arange(iterations, dtype=x0.dtype))
+    tau = _polish(x0, jax.nn.softplus(z) * vehicle.turn_radius / vehicle.speed, signs, vehicle, orbit,
+                  opts)
+    s = _arcs(x0, tau, signs, vehicle)
+    ok = ((jnp.abs(orbit_distance(s, orbit)) <= opts.tol_distance * orbit.radius)
+          & (jnp.abs(tangent_heading_error(s, orbit)) <= opts.tol_heading))
+    return tau, ok, losses, gnorms
 
 
-def resample(knots_controls, t_final, dt, n_steps: int, omega):
-    """Rates on the dt grid (n_steps,) from rates held for t_final/n each, then omega.
-
-    Each grid interval gets the mean of the planned rate over it, so the heading at
-    every grid point equals the planned one.
-    """
-    n = knots_controls.shape[0]
-    h = t_final / n
-    cum = jnp.concatenate([jnp.zeros((1,), knots_controls.dtype), jnp.cumsum(knots_controls) * h])
-    knots = jnp.arange(n + 1, dtype=knots_controls.dtype) * h
-    t = jnp.arange(n_steps + 1, dtype=knots_controls.dtype) * dt
-    big_u = jnp.where(t <= t_final, jnp.interp(t, knots, cum), cum[-1] + (t - t_final) * omega)
-    return jnp.diff(big_u) / dt
+def _starts(dtype):
+    signs = jnp.asarray([w for w in WORD_SIGNS for _ in _TURNS], dtype)
+    turns = jnp.asarray([t for _ in WORD_SIGNS for t in _TURNS], dtype)
+    words = jnp.asarray([i for i in range(len(WORD_SIGNS)) for _ in _TURNS], jnp.int32)
+    return signs, turns, words
 
 
-def plan(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
-         options: PlannerOptions = PlannerOptions()) -> Plan:
-    """Plan the (near) minimum-time join of C from x0 by multi-start shooting.
+def plan_shooting(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
+                  options: PlannerOptions = PlannerOptions()) -> Plan:
+    """Plan the minimum-time join of C from x0 by multi-start switching-time shooting.
 
     Args:
         x0: (3,) start.
@@ -171,34 +154,24 @@ def plan(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
         options: `PlannerOptions` (static).
 
     Returns:
-        `Plan` with controls (N,) and states (N+1, 3).
+        `Plan` with controls (N,) and states (N+1, 3); knots (3,) are the segments;
+        `direction` holds the winning start's signs (3,); `word` its word index.
 
     Example:
-        >>> p = plan(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 1300)
-        >>> p.time_to_orbit   # ≈ 8.71 (exact optimum 8.6895)
+        >>> p = plan_shooting(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 1300)
+        >>> p.time_to_orbit   # 8.6895, the exact optimum
     """
-    dirs = _initial_guesses(vehicle, orbit, x0.dtype)
-    u, t_final, ok, losses, gnorms = jax.vmap(
-        lambda d: _solve_one(x0, d, vehicle, orbit, options))(dirs)
-    score = jnp.where(ok, t_final, jnp.inf)
-    best = jnp.where(jnp.any(ok), jnp.argmin(score), jnp.argmin(losses[:, -1]))
-    omega = vehicle.speed / orbit.radius
-    grid_u = resample(u[best], t_final[best], dt, n_steps, omega)
-    join = jnp.ceil(t_final[best] / dt - 1e-6).astype(jnp.int32)
-    states = simulate_controls(x0, grid_u, vehicle, dt)
-    ref = extend_on_orbit(states, grid_u, join, n_steps + 1, orbit, vehicle, dt)
-    return Plan(x0=x0, controls=ref.controls[:-1], states=ref.states,
-                time_to_orbit=t_final[best], join_index=join, converged=ok[best],
-                final_loss=losses[best, -1], direction=dirs[best],
-                loss_history=losses[best], grad_norm_history=gnorms[best],
-                knots_controls=u[best])
-
-
-plan_jit = jax.jit(plan, static_argnames=("n_steps", "options"))
+    signs, turns, words = _starts(x0.dtype)
+    tau, ok, losses, gnorms = jax.vmap(
+        lambda s, t: _solve_one(x0, s, t, vehicle, orbit, options))(signs, turns)
+    total = jnp.sum(tau, axis=1)
+    best = jnp.where(jnp.any(ok), jnp.argmin(jnp.where(ok, total, jnp.inf)), jnp.argmin(losses[:, -1]))
+    return plan_on_grid(x0, signs[best] * vehicle.u_max, tau[best], vehicle, orbit, dt, n_steps,
+                        converged=ok[best], final_loss=losses[best, -1], direction=signs[best],
+                        loss_history=losses[best], grad_norm_history=gnorms[best], word=words[best])
 
 
 @partial(jax.jit, static_argnames=("n_steps", "options"))
-def plan_batch(x0s, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
-               options: PlannerOptions = PlannerOptions()) -> Plan:
-    """`plan` vmapped over starts x0s (B, 3); every field gains a leading B axis."""
-    return jax.vmap(lambda x0: plan(x0, vehicle, orbit, dt, n_steps, options))(x0s)
+def plan_shooting_batch(x0s, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()):
+    """`plan_shooting` vmapped over starts (B, 3)."""
+    return jax.vmap(lambda x0: plan_shooting(x0, vehicle, orbit, dt, n_steps, options))(x0s)

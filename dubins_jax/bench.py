@@ -1,0 +1,187 @@
+"""Benchmarks (not tests): ratios measured side by side in one run.
+
+`bench_planner` times, on the same random starts, the switching-time shooting planner,
+the exact solver, and the paper's method: an NLP by direct transcription (implicit
+Euler, 100 intervals, free final time, control bounds, terminal condition on C) solved
+by IPOPT through CasADi, an optional benchmark dependency (`pip install '.[bench]'`).
+Every plan is flown with the exact arc step and its join time measured the same way
+(`planning.evaluate.join_time`), and compared with the exact solution measured the same way.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .dynamics import Vehicle
+from .frames import Orbit
+from .planning import PlannerOptions, exact_join_batch, plan_batch
+from .devices import shard_samples
+from .planning.evaluate import join_time
+
+
+def random_starts(n: int, seed: int = 0, half_width: float = 12.0, orbit: Orbit = Orbit()):
+    """n starts uniform in [−w, w]² × [−π, π) with ‖p − c‖ > R + 1, shape (n, 3)."""
+    rng = np.random.default_rng(seed)
+    c = np.asarray(orbit.center)
+    out = []
+    while sum(len(o) for o in out) < n:
+        p = rng.uniform(-half_width, half_width, (4 * n, 2)) + c
+        th = rng.uniform(-np.pi, np.pi, 4 * n)
+        keep = np.hypot(*(p - c).T) > orbit.radius + 1.0
+        out.append(np.column_stack([p[keep], th[keep]]))
+    return np.concatenate(out)[:n]
+
+
+def _measure(x0s, knots_u, knots_t, vehicle, orbit):
+    f = jax.jit(jax.vmap(lambda a, b, c: join_time(a, b, c, vehicle, orbit)))
+    return np.array(f(jnp.asarray(x0s, jnp.float32), jnp.asarray(knots_u, jnp.float32),
+                        jnp.asarray(knots_t, jnp.float32)))
+
+
+def _time(fn, repeats=1):
+    out = fn()  # compile / warm up
+    jax.block_until_ready(out)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        out = fn()
+        jax.block_until_ready(out)
+    return out, (time.perf_counter() - t0) / repeats
+
+
+def nlp_plan(casadi, vehicle: Vehicle, orbit: Orbit, n: int = 100):
+    """The paper's NLP, built once and solved per start; returns a solve(x0) function."""
+    opti = casadi.Opti()
+    X = opti.variable(3, n + 1)
+    U = opti.variable(1, n)
+    T = opti.variable()
+    P = opti.parameter(3)
+    h = T / n
+    u_max = vehicle.u_max
+    v = vehicle.speed
+    cx, cy = orbit.center
+    for k in range(n):
+        nxt = X[:, k + 1]
+        f = casadi.vertcat(v * casadi.cos(nxt[2]), v * casadi.sin(nxt[2]), U[0, k])
+        opti.subject_to(X[:, k + 1] == X[:, k] + h * f)  # implicit Euler
+    opti.subject_to(X[:, 0] == P)
+    opti.subject_to(opti.bounded(-u_max, U, u_max))
+    opti.subject_to(T >= 0.05)
+    xn = X[:, n]
+    dx, dy = xn[0] - cx, xn[1] - cy
+    opti.subject_to(dx * casadi.cos(xn[2]) + dy * casadi.sin(xn[2]) == 0)  # tangent ...
+    opti.subject_to(dx * casadi.sin(xn[2]) - dy * casadi.cos(xn[2]) == orbit.radius)  # ... CCW, on C
+    opti.minimize(T + 1e-3 * h * casadi.sumsqr(U))
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "max_iter": 1000, "sb": "yes"})
+
+    def solve(x0):
+        # The paper's initial guess: a straight line to the bottom of the circle.
+        goal = np.array([cx, cy - orbit.radius])
+        dist = max(float(np.hypot(*(goal - x0[:2]))), 0.1)
+        s = np.linspace(0.0, 1.0, n + 1)
+        heading = math.atan2(goal[1] - x0[1], goal[0] - x0[0])
+        opti.set_value(P, x0)
+        opti.set_initial(X, np.vstack([x0[0] + s * (goal[0] - x0[0]), x0[1] + s * (goal[1] - x0[1]),
+                                       np.full(n + 1, heading)]))
+        opti.set_initial(U, np.zeros((1, n)))
+        opti.set_initial(T, dist / v)
+        try:
+            sol = opti.solve()
+            return float(sol.value(T)), np.asarray(sol.value(U)).reshape(n), True
+        except RuntimeError:
+            return float(opti.debug.value(T)), np.asarray(opti.debug.value(U)).reshape(n), False
+    return solve
+
+
+def _stats(name, n, seconds, join, exact_join_t, exact_time, planned_time=None):
+    """Plans/s and the gap (measured join − measured exact join) / exact time.
+
+    `claimed_gap_*` use the planner's own T instead of the measured join time.
+    """
+    gap = (join - exact_join_t) / exact_time
+    ok = np.isfinite(gap)
+    g = gap[ok]
+    return {"plans_per_s": n / seconds, "seconds": seconds, "n": int(n), "failed": int((~ok).sum()),
+            "gap_median": float(np.median(g)) if g.size else math.nan,
+            "gap_p95": float(np.quantile(g, 0.95)) if g.size else math.nan,
+            "gap_max": float(g.max()) if g.size else math.nan,
+            **({} if planned_time is None else {
+                "claimed_gap_median": float(np.median((planned_time - exact_time) / exact_time)),
+                "claimed_gap_p95": float(np.quantile((planned_time - exact_time) / exact_time, 0.95))})}
+
+
+def bench_planner(n_starts: int = 1024, nlp_starts: int | None = None, turn_radius: float = 2.0,
+                  orbit_radius: float = 2.0, seed: int = 0, progress=None) -> dict:
+    """Plans per second and optimality gaps of shooting, exact and NLP, on the same starts."""
+    vehicle, orbit = Vehicle(1.0, turn_radius), Orbit((0.0, 0.0), orbit_radius)
+    x0s = random_starts(n_starts, seed, orbit=orbit)
+    xj = jnp.asarray(x0s, jnp.float32)
+    if n_starts % jax.device_count() == 0:
+        xj = shard_samples(xj)  # plan on every device, as the plan command does
+    n_grid = 20  # plans are timed with a short rollout grid; the knots are what is measured
+    results = {}
+    exact, t_exact = _time(lambda: exact_join_batch(xj, vehicle, orbit, 720, 48))
+    exact_plan = plan_batch(xj, vehicle, orbit, 0.05, n_grid, PlannerOptions(method="exact"))
+    exact_join_t = _measure(x0s, exact_plan.knots_controls, exact_plan.knots_durations, vehicle, orbit)
+    exact_time = np.asarray(exact.time)
+    results["exact"] = _stats("exact", n_starts, t_exact, exact_join_t, exact_join_t, exact_time)
+    if progress:
+        progress("exact")
+    shoot, t_shoot = _time(lambda: plan_batch(xj, vehicle, orbit, 0.05, n_grid, PlannerOptions()))
+    j = _measure(x0s, shoot.knots_controls, shoot.knots_durations, vehicle, orbit)
+    results["shooting"] = _stats("shooting", n_starts, t_shoot, j, exact_join_t, exact_time,
+                                 np.asarray(shoot.time_to_orbit))
+    results["shooting"]["converged"] = float(np.mean(np.asarray(shoot.converged)))
+    if progress:
+        progress("shooting")
+    try:
+        import casadi
+    except ImportError:
+        results["nlp_ipopt"] = {"skipped": "casadi is not installed: pip install '.[bench]'"}
+        return {"results": results, "starts": n_starts, "turn_radius": turn_radius,
+                "orbit_radius": orbit_radius}
+    m = n_starts if nlp_starts is None else min(nlp_starts, n_starts)
+    solve = nlp_plan(casadi, vehicle, orbit)
+    seconds, times, controls, solved = 0.0, [], [], []
+    for i in range(m):
+        t0 = time.perf_counter()
+        t_final, u, good = solve(x0s[i])
+        seconds += time.perf_counter() - t0
+        times.append(max(t_final, 0.0))
+        controls.append(u)
+        solved.append(good)
+    controls = np.asarray(controls)
+    durations = np.repeat(np.asarray(times)[:, None] / controls.shape[1], controls.shape[1], axis=1)
+    j = _measure(x0s[:m], controls, durations, vehicle, orbit)
+    j[~np.asarray(solved)] = np.nan
+    results["nlp_ipopt"] = _stats("nlp_ipopt", m, seconds, j, exact_join_t[:m], exact_time[:m],
+                                  np.asarray(times))
+    results["nlp_ipopt"]["solver_failed"] = int(m - np.sum(solved))
+    if progress:
+        progress("nlp_ipopt")
+    return {"results": results, "starts": n_starts, "turn_radius": turn_radius,
+            "orbit_radius": orbit_radius}
+
+
+def format_planner(report: dict) -> str:
+    """The table `dubins-jax bench planner` prints, with the ratios to the NLP."""
+    res = report["results"]
+    nlp = res.get("nlp_ipopt", {}).get("plans_per_s")
+    head = (f"{'method':<11}{'plans/s':>11}{'vs NLP':>9}{'gap med':>10}{'gap p95':>10}{'gap max':>10}"
+            f"{'failed':>8}{'starts':>8}")
+    lines = [f"planner benchmark: r = {report['turn_radius']}, R = {report['orbit_radius']}, "
+             f"{report['starts']} random starts, {jax.device_count()} device(s)", head, "-" * len(head)]
+    for name in ("shooting", "exact", "nlp_ipopt"):
+        r = res.get(name, {})
+        if "skipped" in r:
+            lines.append(f"{name:<11}  skipped: {r['skipped']}")
+            continue
+        ratio = f"{r['plans_per_s'] / nlp:.1f}x" if nlp else "-"
+        lines.append(f"{name:<11}{r['plans_per_s']:>11.1f}{ratio:>9}{r['gap_median']:>10.2%}"
+                     f"{r['gap_p95']:>10.2%}{r['gap_max']:>10.2%}{r['failed']:>8}{r['n']:>8}")
+    lines.append("gap: (join time of the plan flown with the exact arc step − the same for the exact "
+                 "solution) / exact time; failed: did not stay on C (2% R, 0.02 rad) for 2 s")
+    return "\n".join(lines)
