@@ -105,3 +105,23 @@ def test_more_turn_authority_is_never_slower():
         times.append(np.asarray(p.time_to_orbit))
     times = np.array(times)
     assert np.all(np.diff(times, axis=0) >= -1e-3 * times[1:]), times
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("r", [2.0, 1.0])
+def test_shooting_gap_on_1000_random_starts(r):
+    # The planner issue's targets: median gap ≤ 0.5%, p95 ≤ 2%, no start failing to join.
+    import jax
+    from dubins_jax import PlannerOptions, plan_batch
+    from dubins_jax.bench import random_starts
+    from dubins_jax.planning.evaluate import join_time
+    veh, orb = Vehicle(1.0, r), Orbit()
+    x0s = jnp.asarray(random_starts(1000, seed=0), jnp.float32)
+    measure = jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb))
+    shoot = plan_batch(x0s, veh, orb, 0.05, 20)
+    exact = plan_batch(x0s, veh, orb, 0.05, 20, PlannerOptions(method="exact"))
+    js = np.asarray(measure(x0s, shoot.knots_controls, shoot.knots_durations))
+    je = np.asarray(measure(x0s, exact.knots_controls, exact.knots_durations))
+    assert np.all(np.isfinite(js))
+    gap = (js - je) / np.asarray(exact.time_to_orbit)
+    assert np.median(gap) <= 0.005 and np.quantile(gap, 0.95) <= 0.02
