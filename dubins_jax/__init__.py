@@ -10,7 +10,8 @@ Public API (everything else is private or reachable through its module):
     Disturbance, study_keys, sample_keys, disturbed_starts    (disturbances)
     SimParams, rollout, rollout_jit, rollout_batch, as_params (rollout)
     Metrics                                                   (metrics)
-    Plan, PlannerOptions, plan, plan_jit, plan_batch          (planning)
+    Plan, PlannerOptions, plan, plan_jit, plan_batch          (planning: shooting, dense, exact)
+    exact_join, exact_join_batch, WORDS                       (planning.exact)
     Config, load_toml, from_dict                              (config)
 """
 __version__ = "0.1.0"
@@ -24,7 +25,7 @@ from .reference import Reference, extend_on_orbit, lookahead_init, lookahead_tar
 from .disturbances import Disturbance, disturbed_starts, sample_keys, study_keys
 from .metrics import Metrics
 from .rollout import Rollout, SimParams, as_params, dummy_reference, rollout, rollout_batch, rollout_jit
-from .planning import Plan, PlannerOptions, plan, plan_batch, plan_jit
+from .planning import WORDS, Plan, PlannerOptions, exact_join, exact_join_batch, plan, plan_batch, plan_jit
 from .config import Config, ConfigError, from_dict, load_toml
 
 __all__ = [
@@ -37,6 +38,7 @@ __all__ = [
     "Disturbance", "disturbed_starts", "sample_keys", "study_keys",
     "Metrics", "Rollout", "SimParams", "as_params", "dummy_reference", "rollout",
     "rollout_batch", "rollout_jit",
-    "Plan", "PlannerOptions", "plan", "plan_batch", "plan_jit",
+    "Plan", "PlannerOptions", "plan", "plan_batch", "plan_jit", "WORDS", "exact_join",
+    "exact_join_batch",
     "Config", "ConfigError", "from_dict", "load_toml",
 ]

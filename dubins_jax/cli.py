@@ -1,4 +1,4 @@
-"""Command line: `dubins-jax reproduce | study | sweep | plot` (also `python -m dubins_jax`).
+"""Command line: `dubins-jax reproduce | study | sweep | plan | bench | plot` (also `python -m dubins_jax`).
 
 Bad input (a flag, a config file or value, a grid, an output path) is reported as one
 line naming the field, the value and what is allowed, with exit status 2, before any
