@@ -28,11 +28,10 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import optax
 
 from ..dynamics import Vehicle, step
 from ..frames import Orbit, orbit_distance, tangent_heading_error
-from .plan import Plan, PlannerOptions, plan_on_grid
+from .plan import Plan, PlannerOptions, minimise_with_penalty, on_orbit, plan_on_grid
 
 
 DEFAULT_ITERATIONS = 4000
@@ -77,25 +76,11 @@ def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
     c = jnp.asarray(orbit.center)
     t0 = jnp.hypot(x0[0] - c[0], x0[1] - c[1]) / vehicle.speed + jnp.pi * vehicle.turn_radius / vehicle.speed
     z = (w0.astype(x0.dtype), jnp.log(t0).astype(x0.dtype))
-    iterations = opts.iterations or DEFAULT_ITERATIONS
-    optimizer = optax.adam(optax.cosine_decay_schedule(opts.learning_rate or DEFAULT_LEARNING_RATE,
-                                                       iterations, 0.01))
-    ratio = opts.penalty_end / opts.penalty_start
-
-    def it(carry, k):
-        z, st = carry
-        mu = opts.penalty_start * ratio ** (k / iterations)
-        loss, g = jax.value_and_grad(_loss)(z, x0, mu, vehicle, orbit, opts)
-        updates, st = optimizer.update(g, st, z)
-        gnorm = optax.tree.norm(g)
-        return (optax.apply_updates(z, updates), st), (loss, gnorm)
-
-    (z, _), (losses, gnorms) = jax.lax.scan(it, (z, optimizer.init(z)),
-                                            jnp.arange(iterations, dtype=x0.dtype))
+    z, losses, gnorms = minimise_with_penalty(
+        lambda z, mu: _loss(z, x0, mu, vehicle, orbit, opts), z, opts,
+        opts.iterations or DEFAULT_ITERATIONS, opts.learning_rate or DEFAULT_LEARNING_RATE)
     s_n, u, t_final = _terminal(x0, z[0], z[1], vehicle, n)
-    ok = ((jnp.abs(orbit_distance(s_n, orbit)) <= opts.tol_distance * orbit.radius)
-          & (jnp.abs(tangent_heading_error(s_n, orbit)) <= opts.tol_heading))
-    return u, t_final, ok, losses, gnorms
+    return u, t_final, on_orbit(s_n, orbit, opts), losses, gnorms
 
 
 def plan_dense(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
+import optax
 
 from ..dynamics import Vehicle, clip_rate
-from ..frames import Orbit
+from ..frames import Orbit, orbit_distance, tangent_heading_error
 from ..reference import Reference, extend_on_orbit, simulate_controls
 
 METHODS = ("shooting", "dense", "exact")
@@ -75,6 +77,35 @@ class Plan(NamedTuple):
         """The plan as a `Reference` for the rollouts."""
         return Reference(states=self.states, controls=jnp.concatenate(
             [self.controls, self.controls[-1:]]))
+
+
+def on_orbit(state, orbit: Orbit, opts: PlannerOptions):
+    """Whether a terminal state is on C within the planner's tolerances (bool scalar)."""
+    return ((jnp.abs(orbit_distance(state, orbit)) <= opts.tol_distance * orbit.radius)
+            & (jnp.abs(tangent_heading_error(state, orbit)) <= opts.tol_heading))
+
+
+def minimise_with_penalty(loss, z0, opts: PlannerOptions, iterations: int, learning_rate: float):
+    """Adam (cosine-decayed step) on loss(z, μ), μ geometric from penalty_start to penalty_end.
+
+    The optax transformation is built once and iterated inside `lax.scan`.
+
+    Returns:
+        (z, loss history (iterations,), gradient-norm history (iterations,)).
+    """
+    optimizer = optax.adam(optax.cosine_decay_schedule(learning_rate, iterations, 0.01))
+    ratio = opts.penalty_end / opts.penalty_start
+    dtype = jax.tree_util.tree_leaves(z0)[0].dtype
+
+    def it(carry, k):
+        z, st = carry
+        value, g = jax.value_and_grad(loss)(z, opts.penalty_start * ratio ** (k / iterations))
+        updates, st = optimizer.update(g, st, z)
+        return (optax.apply_updates(z, updates), st), (value, optax.tree.norm(g))
+
+    (z, _), (losses, gnorms) = jax.lax.scan(it, (z0, optimizer.init(z0)),
+                                            jnp.arange(iterations, dtype=dtype))
+    return z, losses, gnorms
 
 
 def resample(knots_controls, knots_durations, dt, n_steps: int, omega):

@@ -29,12 +29,11 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
-import optax
 
 from ..dynamics import Vehicle, step
 from ..frames import Orbit, orbit_distance, tangent_heading_error
 from .exact import WORD_SIGNS
-from .plan import Plan, PlannerOptions, plan_on_grid
+from .plan import Plan, PlannerOptions, minimise_with_penalty, on_orbit, plan_on_grid
 
 DEFAULT_ITERATIONS = 200
 DEFAULT_LEARNING_RATE = 0.07
@@ -113,26 +112,13 @@ def _solve_one(x0, signs, turn, vehicle, orbit, opts: PlannerOptions):
     dist = jnp.maximum(jnp.hypot(x0[0] - c[0], x0[1] - c[1]) - orbit.radius, 0.1 * orbit.radius)
     # Middle segment: as long as the distance to C when straight, a half turn when curved.
     middle = jnp.where(signs[1] == 0, dist / vehicle.turn_radius, jnp.pi)
-    z = _softplus_inv(jnp.stack([turn, middle, turn]).astype(x0.dtype))
-    optimizer = optax.adam(optax.cosine_decay_schedule(opts.learning_rate or DEFAULT_LEARNING_RATE,
-                                                       iterations, 0.01))
-    ratio = opts.penalty_end / opts.penalty_start
-
-    def it(carry, k):
-        z, st = carry
-        mu = opts.penalty_start * ratio ** (k / iterations)
-        loss, g = jax.value_and_grad(_loss)(z, x0, signs, mu, vehicle, orbit, opts)
-        updates, st = optimizer.update(g, st, z)
-        return (optax.apply_updates(z, updates), st), (loss, optax.tree.norm(g))
-
-    (z, _), (losses, gnorms) = jax.lax.scan(it, (z, optimizer.init(z)),
-                                            jnp.arange(iterations, dtype=x0.dtype))
+    z0 = _softplus_inv(jnp.stack([turn, middle, turn]).astype(x0.dtype))
+    z, losses, gnorms = minimise_with_penalty(
+        lambda z, mu: _loss(z, x0, signs, mu, vehicle, orbit, opts), z0, opts, iterations,
+        opts.learning_rate or DEFAULT_LEARNING_RATE)
     tau = _polish(x0, jax.nn.softplus(z) * vehicle.turn_radius / vehicle.speed, signs, vehicle, orbit,
                   opts)
-    s = _arcs(x0, tau, signs, vehicle)
-    ok = ((jnp.abs(orbit_distance(s, orbit)) <= opts.tol_distance * orbit.radius)
-          & (jnp.abs(tangent_heading_error(s, orbit)) <= opts.tol_heading))
-    return tau, ok, losses, gnorms
+    return tau, on_orbit(_arcs(x0, tau, signs, vehicle), orbit, opts), losses, gnorms
 
 
 def _starts(dtype):
