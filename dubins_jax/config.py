@@ -331,8 +331,3 @@ def load_toml(path, allow_grid: bool = False):
         _fail("grid", grid, "must be a table of KEY = [values]")
     cfg = from_dict(data)
     return (cfg, grid or {}) if allow_grid else cfg
-
-
-def config_from_json(text: str) -> Config:
-    """Inverse of `Config.to_json` (used to read a results file's config back)."""
-    return from_dict(json.loads(text))

@@ -32,10 +32,6 @@ def initialize_distributed() -> bool:
     return True
 
 
-def device_count() -> int:
-    return jax.device_count()
-
-
 def is_writer() -> bool:
     """Only process 0 writes files."""
     return jax.process_index() == 0

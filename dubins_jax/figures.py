@@ -132,9 +132,9 @@ def _rates(res, names):
     return fig
 
 
-def paper_figures(path, out_dir) -> list:
+def paper_figures(path, out_dir, res=None) -> list:
     """Draw the paper's figures 2–12 from a `reproduce` results file into `out_dir`."""
-    res = read_results(path)
+    res = res if res is not None else read_results(path)
     cfg = json.loads(res["attrs"]["config"])
     out_dir = Path(out_dir)
     dt = cfg["dt"]
@@ -351,7 +351,8 @@ def plot_file(path, out_dir) -> list:
         kind = "sweep" if "cells" in fh else "paper" if "alternates" in fh else "study"
     if kind == "sweep":
         return sweep_figures(path, out_dir)
-    written = study_figures(path, out_dir)
+    res = read_results(path)
+    written = study_figures(path, out_dir, res)
     if kind == "paper":
-        written += paper_figures(path, out_dir)
+        written += paper_figures(path, out_dir, res)
     return written

@@ -148,12 +148,3 @@ def write_study(fh: h5py.File, config_json: str, seed: int, plan_arrays: dict, p
         for k, v in summaries[c].items():
             g.attrs[k] = v
     return summaries
-
-
-def read_config_json(path) -> str | None:
-    """The `config` attribute of an existing results file, or None if it has none."""
-    try:
-        with h5py.File(path, "r") as fh:
-            return fh.attrs.get("config")
-    except OSError:
-        return None

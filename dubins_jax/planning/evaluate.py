@@ -55,8 +55,3 @@ def join_time(x0, knots_controls, knots_durations, vehicle: Vehicle, orbit: Orbi
     end = jnp.max(jnp.where(inside, jnp.arange(n_samples), -1))
     joined = last_off < end
     return jnp.where(joined, (last_off + 1) * dt_eval, jnp.nan)
-
-
-def optimality_gap(join, exact_time):
-    """(join − exact) / exact, elementwise."""
-    return (join - exact_time) / exact_time

@@ -25,8 +25,6 @@ optimiser adds is finding the joining point on C by itself, with no Δθ trick.
 """
 from __future__ import annotations
 
-from functools import partial
-
 import jax
 import jax.numpy as jnp
 
@@ -155,9 +153,3 @@ def plan_shooting(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
     return plan_on_grid(x0, signs[best] * vehicle.u_max, tau[best], vehicle, orbit, dt, n_steps,
                         converged=ok[best], final_loss=losses[best, -1], direction=signs[best],
                         loss_history=losses[best], grad_norm_history=gnorms[best], word=words[best])
-
-
-@partial(jax.jit, static_argnames=("n_steps", "options"))
-def plan_shooting_batch(x0s, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()):
-    """`plan_shooting` vmapped over starts (B, 3)."""
-    return jax.vmap(lambda x0: plan_shooting(x0, vehicle, orbit, dt, n_steps, options))(x0s)
