@@ -59,9 +59,11 @@ def word_lengths(q0, q1, rho):
     """
     dx, dy = q1[0] - q0[0], q1[1] - q0[1]
     d = jnp.hypot(dx, dy) / rho
-    # Coincident positions: the bearing is arbitrary; take the start's heading, so that a
-    # pose to itself is the empty path rather than a full loop.
-    th = jnp.where(d < 1e-5, q0[2], jnp.arctan2(dy, dx))
+    # Coincident positions (to round-off): the bearing is arbitrary; take the start's heading,
+    # so that a pose to itself is the empty path rather than a full loop.  The threshold is
+    # round-off, not a length: a real offset, however small, keeps its own bearing.
+    tiny = 16.0 * jnp.finfo(jnp.result_type(d)).eps
+    th = jnp.where(d < tiny, q0[2], jnp.arctan2(dy, dx))
     a = _mod2pi(q0[2] - th)
     b = _mod2pi(q1[2] - th)
     sa, ca, sb, cb = jnp.sin(a), jnp.cos(a), jnp.sin(b), jnp.cos(b)
