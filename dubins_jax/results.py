@@ -3,6 +3,8 @@
 A file is written to a hidden temporary name in the target folder and renamed onto
 the target only after it is closed, so a crash or a kill never leaves a file under
 the final name that looks complete; an existing file is replaced only on success.
+A run holds the output's lock (`output_lock`) from its checks to its end, so a second
+run on the same output refuses at once; partial files of dead runs are removed then.
 
 Layout (see README "Results file"):
     /               attrs: config (JSON), seed, version, jax_version, git_commit,
@@ -16,7 +18,11 @@ Layout (see README "Results file"):
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import glob
 import os
+import shutil
+import socket
 import subprocess
 from pathlib import Path
 
@@ -27,20 +33,204 @@ import numpy as np
 from . import __version__
 
 
+class WriteFailed(Exception):
+    """Writing a results file or a figure failed (a full disk, a file-size limit, an
+    unwritable folder); the partial file is already removed.  `str(err)` is one line."""
+
+
+class OutputBusy(Exception):
+    """Another live run holds the lock of this output.  `str(err)` is one line."""
+
+
+_HOST = socket.gethostname().replace("-", "_") or "host"
+
+
+def partial_path(path) -> Path:
+    """The hidden temporary name of `path` for this process: `.NAME.partial-HOST-PID`."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.partial-{_HOST}-{os.getpid()}")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_partials(path, any_name: bool = False) -> list:
+    """Remove the partial files (or folders) of `path` left by dead processes of this host.
+
+    A kill -9 or a power cut leaves `.NAME.partial-HOST-PID` (older versions:
+    `.NAME.partial-PID`) behind; it never looks complete, and this removes it once its
+    process is gone.  Partials of live processes and of other hosts are left alone.
+
+    With `any_name`, the partials of every name in the folder of `path` (a sweep's work folder).
+
+    Returns:
+        the removed paths.
+    """
+    path = Path(path)
+    removed = []
+    pattern = ".*.partial-*" if any_name else f".{glob.escape(path.name)}.partial-*"
+    for p in path.parent.glob(pattern):
+        tag = p.name.rsplit(".partial-", 1)[1]
+        host, _, pid = tag.rpartition("-")
+        if not pid.isdigit() or (host and host != _HOST):
+            continue
+        if int(pid) == os.getpid() or _pid_alive(int(pid)):
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+        removed.append(p)
+    return removed
+
+
+def lock_path(path) -> Path:
+    """The lock file of an output `path`: `.NAME.lock` next to it."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.lock")
+
+
+@contextlib.contextmanager
+def output_lock(path):
+    """Hold the exclusive lock of output `path` (a file or a folder) for the whole run.
+
+    A second run on the same output raises `OutputBusy` at once, naming the lock file and
+    the process that holds it.  The lock is an `flock` on `.NAME.lock`, so a killed run
+    releases it by dying; the file is removed when the run ends.  Stale partial files of
+    dead processes are removed once the lock is held (`remove_stale_partials`).
+    """
+    lock = lock_path(path)
+    while True:
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as err:
+            raise WriteFailed(f"cannot create the lock file {str(lock)!r}: {err.strerror}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            try:
+                holder = os.read(fd, 200).decode(errors="replace").strip() or "unknown"
+            finally:
+                os.close(fd)
+            raise OutputBusy(f"{str(path)!r} is in use by another dubins-jax run (process {holder}); "
+                             f"it holds the lock {str(lock)!r}") from None
+        try:  # the holder before us may have removed the file after we opened it
+            same = os.path.samestat(os.fstat(fd), os.stat(lock))
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()} on {socket.gethostname()}\n".encode())
+        remove_stale_partials(path)
+        yield lock
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic_h5(path):
-    """Open `path` for writing through a temporary file renamed into place on success."""
+    """Open `path` for writing through a temporary file renamed into place on success.
+
+    Any OSError while writing (a full disk, `ulimit -f`, an unwritable folder) becomes
+    `WriteFailed`, and the temporary file is removed whatever happens.
+    """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    tmp = partial_path(path)
     try:
-        with h5py.File(tmp, "w") as fh:
+        try:
+            fh = h5py.File(tmp, "w")
+        except OSError as err:
+            raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}") from None
+        try:
             yield fh
-        with open(tmp, "rb") as raw:
-            os.fsync(raw.fileno())
-        os.replace(tmp, path)
+        except BaseException:
+            with contextlib.suppress(Exception):  # HDF5 may fail again on the way out
+                fh.close()
+            raise
+        try:
+            fh.close()
+            with open(tmp, "rb") as raw:
+                os.fsync(raw.fileno())
+            os.replace(tmp, path)
+        except (OSError, RuntimeError) as err:
+            raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was "
+                              "removed") from None
+    except OSError as err:  # raised by the caller's writes
+        raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was "
+                          "removed") from None
     finally:
-        if tmp.exists():
+        with contextlib.suppress(OSError):
             tmp.unlink()
+
+
+def _reason(err) -> str:
+    """The one-line cause of an OSError (HDF5's messages span lines and end in the errno text)."""
+    if getattr(err, "errno", None) is not None and getattr(err, "strerror", None):
+        if "error message = '" in err.strerror:
+            return err.strerror.split("error message = '", 1)[1].split("'", 1)[0]
+        return err.strerror.strip().splitlines()[0]
+    text = str(err).strip()
+    if "error message = '" in text:
+        return text.split("error message = '", 1)[1].split("'", 1)[0]
+    return text.splitlines()[0] if text else type(err).__name__
+
+
+def replace_into(files: dict, forbidden=()) -> None:
+    """Move finished files into place: `files` maps a temporary path to its target.
+
+    Raises `WriteFailed` if a target is one of `forbidden` (an input), before moving any.
+    """
+    for tmp, target in files.items():
+        if any(Path(target).exists() and Path(f).exists() and os.path.samefile(target, f)
+               for f in forbidden):
+            raise WriteFailed(f"{str(target)!r} is an input of this run; refusing to write over it")
+    for tmp, target in files.items():
+        try:
+            os.replace(tmp, target)
+        except OSError as err:
+            raise WriteFailed(f"cannot write {str(target)!r}: {_reason(err)}") from None
+
+
+def free_space(folder):
+    """(free bytes on the file system of `folder`, the file-size limit in bytes or None)."""
+    import resource
+    free = shutil.disk_usage(folder).free
+    soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    return free, (None if soft == resource.RLIM_INFINITY else soft)
+
+
+def available_memory():
+    """Bytes of memory available to a new allocation (MemAvailable), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def study_bytes(n_controllers: int, n_samples: int, n_steps: int, keep_trajectories: int = 0,
+                ref_points: int = 0) -> int:
+    """An upper estimate of a study file's size: the per-sample datasets, the kept
+    trajectories, the plan, and 1 MiB of metadata."""
+    per_sample = 12 + sum(4 if d == "f4" else 1 for d in METRIC_DTYPES.values())
+    traj = keep_trajectories * ((n_steps + 1) * 12 + n_steps * 4)
+    return n_controllers * (n_samples * per_sample + traj) + ref_points * 32 + 2**20
 
 
 def git_commit() -> str:
