@@ -15,7 +15,15 @@ Sections and keys (every key has a default; see README "Configuration"):
     tracker.lookahead, .closeness, .k_y, .k_theta, .heading_sign, .window
     tvlqr.q, .r, .q_final;  vector_field.k_orbit, .k_chi;  pure_pursuit.distance;  kanayama.k_x
     planner.method, .n_intervals, .iterations, .learning_rate, .penalty_start,
-            .penalty_end, .effort_weight
+            .penalty_end, .effort_weight, .gap_tolerance, .allow_unconverged
+
+Validation runs once, on the whole configuration after every override (`from_dict` with
+`overrides`), so the order of `--set` flags never decides whether a config is accepted, and
+a cross-field rule is checked only where it applies (pure_pursuit.distance only when
+pure_pursuit runs, v_min/v_max against the speed only with speed authority, clf.a only when
+the clf runs).  Integer fields take integers (an integral float such as 64.0 too), and
+every field has a documented upper bound (`LIMITS`) so that a typo such as 1e9 is refused
+rather than run for hours.
 """
 from __future__ import annotations
 
@@ -110,6 +118,19 @@ class PlannerConfig:
     penalty_start: float = 10.0
     penalty_end: float = 1.0e4
     effort_weight: float = 1.0e-3
+    # A plan that did not converge, or whose time is more than gap_tolerance (relative) off the
+    # exact minimum time, stops a study unless allow_unconverged (see README "Reliability").
+    gap_tolerance: float = 0.02
+    allow_unconverged: bool = False
+
+
+# Upper bounds of the integer fields (and of the step count), documented in the README's
+# configuration table: beyond them a run would take hours or overflow int32 indices.
+SEED_MAX = 2**32 - 1  # jax.random.PRNGKey keeps 32 bits of the seed: larger seeds alias
+LIMITS = {"samples": 2**31 - 1, "tracker.lookahead": 1000, "tracker.window": 1000,
+          "planner.n_intervals": 10_000, "planner.iterations": 100_000}
+MAX_STEPS = 10**6  # horizon / dt
+CLF_CONTROLLERS = ("clf",)  # the controllers that read clf.a and clf.eps
 
 
 @dataclass(frozen=True)
@@ -134,8 +155,10 @@ class Config:
 
     @property
     def n_steps(self) -> int:
-        """Number of rollout steps, round(horizon / dt)."""
-        return int(round(self.horizon / self.dt))
+        """Number of rollout steps, round(horizon / dt) (huge when that overflows, so that
+        `validate` refuses it against MAX_STEPS rather than raising OverflowError)."""
+        ratio = self.horizon / self.dt
+        return int(round(ratio)) if math.isfinite(ratio) and ratio < 2**62 else 2**62
 
     def to_dict(self) -> dict:
         """Nested plain-Python dict (tuples as lists), as stored in results files."""
@@ -162,7 +185,10 @@ def _fail(name, value, allowed):
 def _as_float(name, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         _fail(name, v, "must be a number")
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:
+        _fail(name, v, "must be a finite number")
     if math.isnan(v):
         _fail(name, v, "must not be NaN")
     return v
@@ -172,7 +198,7 @@ def _as_int(name, v):
     if isinstance(v, bool) or not isinstance(v, int):
         if isinstance(v, float) and v.is_integer():
             return int(v)
-        _fail(name, v, "must be an integer")
+        _fail(name, v, "must be an integer (a float is accepted only when it is integral)")
     return int(v)
 
 
@@ -218,8 +244,20 @@ _SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(Config)
              if f.default_factory is not dataclasses.MISSING}
 
 
-def from_dict(data: dict, base: Config | None = None) -> Config:
-    """Build and validate a `Config` from a nested dict; unknown keys are errors."""
+def merge(data: dict, more: dict) -> dict:
+    """`data` with the keys of `more` on top (sections merged key by key); neither is changed."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for k, v in more.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k].update(v)
+        else:
+            out[k] = v
+    return out
+
+
+def from_dict(data: dict, base: Config | None = None, check: bool = True) -> Config:
+    """Build a `Config` from a nested dict (unknown keys and wrong types are errors) and,
+    unless `check` is false, validate the whole of it (`validate`)."""
     base = base or Config()
     top = {}
     sections = {name: {} for name in _SECTIONS}
@@ -240,7 +278,8 @@ def from_dict(data: dict, base: Config | None = None) -> Config:
     replaced = {name: dataclasses.replace(getattr(base, name), **sections[name])
                 for name in _SECTIONS}
     cfg = dataclasses.replace(base, **top, **replaced)
-    validate(cfg)
+    if check:
+        validate(cfg)
     return cfg
 
 
@@ -271,11 +310,17 @@ def parse_override(text: str) -> dict:
     return {parts[0]: {parts[1]: value}} if len(parts) == 2 else {parts[0]: value}
 
 
-def with_overrides(cfg: Config, overrides: list[str]) -> Config:
-    """Apply `--set` overrides in order and validate the result."""
+def overrides_dict(overrides: list[str]) -> dict:
+    """`--set` overrides merged in order (a later flag wins) into one nested dict."""
+    data = {}
     for text in overrides:
-        cfg = from_dict(parse_override(text), base=cfg)
-    return cfg
+        data = merge(data, parse_override(text))
+    return data
+
+
+def with_overrides(cfg: Config, overrides: list[str], check: bool = True) -> Config:
+    """Apply every `--set` override first, then validate the result once."""
+    return from_dict(overrides_dict(overrides), base=cfg, check=check)
 
 
 # ---------------------------------------------------------------- validation
@@ -285,79 +330,101 @@ def _require(ok, name, value, allowed):
         _fail(name, value, allowed)
 
 
+def _finite_positive(name, v, zero_ok=False):
+    ok = (v >= 0 if zero_ok else v > 0) and math.isfinite(v)
+    _require(ok, name, v, f"must be a finite number {'≥' if zero_ok else '>'} 0")
+
+
+def _int_range(name, v, lo):
+    hi = LIMITS[name]
+    _require(lo <= v <= hi, name, v, f"must be an integer in [{lo}, {hi:,}]")
+
+
 def validate(cfg: Config) -> None:
-    """Check every range; raise `ConfigError` on the first bad value."""
+    """Check every range; raise `ConfigError` on the first bad value.
+
+    Cross-field rules are checked only where they apply (see the module docstring).
+    """
     for name in ("horizon", "dt", "delta"):
-        v = getattr(cfg, name)
-        _require(v > 0 and math.isfinite(v), name, v, "must be a finite number > 0")
-    _require(cfg.samples > 0, "samples", cfg.samples, "must be an integer > 0")
-    _require(cfg.seed >= 0, "seed", cfg.seed, "must be an integer ≥ 0")
+        _finite_positive(name, getattr(cfg, name))
+    _int_range("samples", cfg.samples, 1)
+    _require(0 <= cfg.seed <= SEED_MAX, "seed", cfg.seed,
+             f"must be an integer in [0, 2^32 − 1 = {SEED_MAX}] (the PRNG key keeps 32 bits of the seed)")
     _require(cfg.n_steps >= 1, "horizon", cfg.horizon, f"must be at least one step of dt = {cfg.dt}")
+    _require(cfg.n_steps <= MAX_STEPS, "horizon", cfg.horizon,
+             f"must be at most {MAX_STEPS:,} steps of dt = {cfg.dt} (horizon ≤ {MAX_STEPS * cfg.dt:g} s)")
     unknown = [c for c in cfg.controllers if c not in CONTROLLERS]
     _require(not unknown and cfg.controllers, "controllers", list(cfg.controllers),
              f"must be a non-empty list from {sorted(CONTROLLERS)}")
+    repeated = sorted({c for c in cfg.controllers if cfg.controllers.count(c) > 1})
+    _require(not repeated, "controllers", list(cfg.controllers),
+             f"must name each controller once ({', '.join(repeated)} repeated)")
     v = cfg.vehicle
-    _require(v.speed > 0 and math.isfinite(v.speed), "vehicle.speed", v.speed, "must be a finite number > 0")
-    _require(v.turn_radius > 0 and math.isfinite(v.turn_radius), "vehicle.turn_radius", v.turn_radius,
-             "must be a finite number > 0")
-    _require(0 < v.v_min <= v.speed, "vehicle.v_min", v.v_min, f"must satisfy 0 < v_min <= speed = {v.speed:g}")
-    _require(v.v_max >= v.speed and math.isfinite(v.v_max), "vehicle.v_max", v.v_max,
-             f"must be finite and >= speed = {v.speed:g}")
+    _finite_positive("vehicle.speed", v.speed)
+    _finite_positive("vehicle.turn_radius", v.turn_radius)
+    _finite_positive("vehicle.v_min", v.v_min)
+    _finite_positive("vehicle.v_max", v.v_max)
+    if v.speed_authority:
+        _require(v.v_min <= v.speed, "vehicle.v_min", v.v_min,
+                 f"must satisfy 0 < v_min <= speed = {v.speed:g} (speed authority is on)")
+        _require(v.v_max >= v.speed, "vehicle.v_max", v.v_max,
+                 f"must be finite and >= speed = {v.speed:g} (speed authority is on)")
     o = cfg.orbit
-    _require(o.radius > 0 and math.isfinite(o.radius), "orbit.radius", o.radius, "must be a finite number > 0")
+    _finite_positive("orbit.radius", o.radius)
     _require(all(math.isfinite(c) for c in o.center), "orbit.center", list(o.center), "must be finite")
     _require(all(math.isfinite(c) for c in cfg.start.nominal), "start.nominal", list(cfg.start.nominal),
              "must be 3 finite numbers (x, y, theta)")
     d = cfg.disturbance
     _require(d.kind in ("gaussian", "uniform"), "disturbance.kind", d.kind,
              "must be 'gaussian' or 'uniform'")
-    _require(d.scale >= 0 and math.isfinite(d.scale), "disturbance.scale", d.scale,
-             "must be a finite number ≥ 0")
+    _finite_positive("disturbance.scale", d.scale, zero_ok=True)
     for name in ("start_sigma", "process_sigma"):
         vals = getattr(d, name)
         _require(all(s >= 0 and math.isfinite(s) for s in vals), f"disturbance.{name}", list(vals),
                  "must be 3 finite numbers ≥ 0")
-    _require(d.control_sigma >= 0 and math.isfinite(d.control_sigma), "disturbance.control_sigma",
-             d.control_sigma, "must be a finite number ≥ 0")
+    _finite_positive("disturbance.control_sigma", d.control_sigma, zero_ok=True)
     _require(all(math.isfinite(s) for s in d.drift), "disturbance.drift", list(d.drift), "must be finite")
-    u_max = v.speed / v.turn_radius
-    u_top = min(u_max, v.speed / o.radius)
-    _require(-u_max <= cfg.clf.a < u_top, "clf.a", cfg.clf.a,
-             f"must satisfy -u_max <= a < min(u_max, v/R), i.e. [{-u_max:g}, {u_top:g})")
-    _require(cfg.clf.eps > 0 and math.isfinite(cfg.clf.eps), "clf.eps", cfg.clf.eps, "must be a finite number > 0")
+    _require(math.isfinite(cfg.clf.a), "clf.a", cfg.clf.a, "must be a finite number")
+    if any(c in CLF_CONTROLLERS for c in cfg.controllers):
+        u_max = v.speed / v.turn_radius
+        u_top = min(u_max, v.speed / o.radius)
+        _require(-u_max <= cfg.clf.a < u_top, "clf.a", cfg.clf.a,
+                 f"must satisfy -u_max <= a < min(u_max, v/R), i.e. [{-u_max:g}, {u_top:g})")
+    _finite_positive("clf.eps", cfg.clf.eps)
     t = cfg.tracker
-    _require(t.lookahead >= 0, "tracker.lookahead", t.lookahead, "must be an integer ≥ 0")
-    _require(t.closeness > 0, "tracker.closeness", t.closeness, "must be a number > 0")
-    _require(t.k_y > 0, "tracker.k_y", t.k_y, "must be a number > 0")
-    _require(t.k_theta > 0, "tracker.k_theta", t.k_theta, "must be a number > 0")
+    _int_range("tracker.lookahead", t.lookahead, 0)
+    for name in ("closeness", "k_y", "k_theta"):
+        _finite_positive(f"tracker.{name}", getattr(t, name))
     _require(t.heading_sign in ("corrected", "paper"), "tracker.heading_sign", t.heading_sign,
              "must be 'corrected' or 'paper'")
-    _require(t.window >= 1, "tracker.window", t.window, "must be an integer ≥ 1")
+    _int_range("tracker.window", t.window, 1)
     q = cfg.tvlqr
     for name in ("q", "q_final"):
         vals = getattr(q, name)
         _require(all(x >= 0 and math.isfinite(x) for x in vals), f"tvlqr.{name}", list(vals),
                  "must be 3 finite numbers >= 0")
-    _require(q.r > 0 and math.isfinite(q.r), "tvlqr.r", q.r, "must be a finite number > 0")
+    _finite_positive("tvlqr.r", q.r)
     for name in ("k_orbit", "k_chi"):
-        val = getattr(cfg.vector_field, name)
-        _require(val > 0 and math.isfinite(val), f"vector_field.{name}", val, "must be a finite number > 0")
-    reach = 4 * t.window * v.speed * cfg.dt
-    _require(0 < cfg.pure_pursuit.distance <= reach, "pure_pursuit.distance", cfg.pure_pursuit.distance,
-             f"must be > 0 and at most 4 * tracker.window * speed * dt = {reach:g} (the aim-point search)")
-    _require(cfg.kanayama.k_x > 0 and math.isfinite(cfg.kanayama.k_x), "kanayama.k_x", cfg.kanayama.k_x,
-             "must be a finite number > 0")
+        _finite_positive(f"vector_field.{name}", getattr(cfg.vector_field, name))
+    _finite_positive("pure_pursuit.distance", cfg.pure_pursuit.distance)
+    if "pure_pursuit" in cfg.controllers:
+        reach = 4 * t.window * v.speed * cfg.dt
+        _require(cfg.pure_pursuit.distance <= reach, "pure_pursuit.distance", cfg.pure_pursuit.distance,
+                 f"must be > 0 and at most 4 * tracker.window * speed * dt = {reach:g} (the aim-point "
+                 "search; pure_pursuit runs)")
+    _finite_positive("kanayama.k_x", cfg.kanayama.k_x)
     p = cfg.planner
     _require(p.method in ("shooting", "dense", "exact"), "planner.method", p.method,
              "must be 'shooting', 'dense' or 'exact'")
-    _require(p.n_intervals >= 1, "planner.n_intervals", p.n_intervals, "must be an integer ≥ 1")
-    _require(p.iterations >= 0, "planner.iterations", p.iterations,
-             "must be an integer ≥ 1, or 0 for the method's default")
-    _require(p.learning_rate >= 0, "planner.learning_rate", p.learning_rate,
-             "must be a number > 0, or 0 for the method's default")
+    _int_range("planner.n_intervals", p.n_intervals, 1)
+    _require(0 <= p.iterations <= LIMITS["planner.iterations"], "planner.iterations", p.iterations,
+             f"must be an integer in [1, {LIMITS['planner.iterations']:,}], or 0 for the method's default")
+    _require(p.learning_rate >= 0 and math.isfinite(p.learning_rate), "planner.learning_rate",
+             p.learning_rate, "must be a finite number > 0, or 0 for the method's default")
     for name in ("penalty_start", "penalty_end"):
-        _require(getattr(p, name) > 0, f"planner.{name}", getattr(p, name), "must be a number > 0")
-    _require(p.effort_weight >= 0, "planner.effort_weight", p.effort_weight, "must be a number ≥ 0")
+        _finite_positive(f"planner.{name}", getattr(p, name))
+    _finite_positive("planner.effort_weight", p.effort_weight, zero_ok=True)
+    _finite_positive("planner.gap_tolerance", p.gap_tolerance)
 
 
 def read_toml(path) -> dict:
@@ -369,11 +436,16 @@ def read_toml(path) -> dict:
         raise ConfigError(f"config file {str(path)!r}: cannot be read ({err.strerror})") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"config file {str(path)!r}: malformed TOML ({err})") from None
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"config file {str(path)!r}: is not UTF-8 text (byte 0x{err.object[err.start]:02x} "
+                          f"at offset {err.start}); TOML files must be UTF-8") from None
 
 
-def load_toml(path, allow_grid: bool = False):
+def load_toml(path, allow_grid: bool = False, overrides=(), check: bool = True):
     """Read a TOML config file (every key optional) into a validated `Config`.
 
+    `overrides` (`--set` texts) are applied on top of the file before the one validation;
+    `check=False` skips it (a sweep validates each cell instead of its base).
     With `allow_grid`, an optional `[grid]` table (dotted config keys → lists of values,
     used by `dubins-jax sweep`) is split off and returned too: (Config, grid dict).
     """
@@ -383,5 +455,5 @@ def load_toml(path, allow_grid: bool = False):
         raise ConfigError(f"grid = {grid!r}: this file defines a sweep; run it with `dubins-jax sweep`")
     if grid is not None and not isinstance(grid, dict):
         _fail("grid", grid, "must be a table of KEY = [values]")
-    cfg = from_dict(data)
+    cfg = from_dict(merge(data, overrides_dict(list(overrides))), check=check)
     return (cfg, grid or {}) if allow_grid else cfg
