@@ -9,7 +9,8 @@ Notation: H steps of length dt, states s_0..s_H; band B = {| ‖p − c‖ − R
     lag          mean |x̃| against the synchronous reference point over the steps whose end
                  state lies in the last quarter of the horizon (NaN for controllers
                  without a reference)
-    finite       no state became inf/NaN (failure is data: nothing raises).  Checked on s_0 and
+    finite       no state became inf/NaN and final_error is finite (failure is data: nothing
+                 raises).  The states are checked on s_0 and
                  s_H only: a non-finite component stays non-finite under the step
                  (NaN + x = NaN, inf + finite = inf, and x, y, θ each add a term to
                  themselves), so s_H is finite exactly when every s_i was.  A per-step
@@ -93,13 +94,16 @@ def metrics_finalize(m: MetricsCarry, s_final, orbit: Orbit, delta, dt, n_steps:
     nan = jnp.asarray(jnp.nan, s_final.dtype)
     reached = m.reach_index >= 0
     captured = m.last_out < n_steps
+    final_error = jnp.abs(orbit_distance(s_final, orbit))
     return Metrics(
         t_reach=jnp.where(reached, m.reach_index * dt, nan),
         control_cost=m.cost,
         reached=reached,
         t_capture=jnp.where(captured, (m.last_out + 1) * dt, nan),
         captured=captured,
-        final_error=jnp.abs(orbit_distance(s_final, orbit)),
+        final_error=final_error,
         lag=jnp.where(m.lag_count > 0, m.lag_sum / jnp.maximum(m.lag_count, 1.0), nan),
-        finite=m.finite & _all_finite(s_final),
+        # A finite but huge final state (a start at 1e30) has an infinite distance to C in
+        # float32: that sample is not finite either.
+        finite=m.finite & _all_finite(s_final) & jnp.isfinite(final_error),
     )

@@ -1,8 +1,9 @@
 """Summary statistics of per-sample metrics (NumPy; runs after the rollouts).
 
 Rates get Wilson 95% score intervals; each metric gets its median, p05 and p95 over
-the samples where it is finite (t_reach over reached samples, t_capture over captured
-ones), NaN when there are none.
+the finite samples (`finite_samples`) where it is finite (t_reach over reached samples,
+t_capture over captured ones), NaN when there are none: a run whose samples all diverged
+has no cost or error quantiles, and its finite_rate is 0.
 """
 from __future__ import annotations
 
@@ -29,6 +30,18 @@ def wilson_interval(k: int, n: int, z: float = 1.959963984540054):
     return (lo, hi)
 
 
+def finite_samples(metrics: dict) -> np.ndarray:
+    """(S,) bool: the samples whose rollout stayed finite, with a finite final error (a
+    results file written before the rollout's flag included the final error is read the
+    same way)."""
+    ok = np.ones(np.asarray(metrics["reached"]).shape[0], bool)
+    if "finite" in metrics:
+        ok &= np.asarray(metrics["finite"], bool)
+    if "final_error" in metrics:
+        ok &= np.isfinite(np.asarray(metrics["final_error"], np.float64))
+    return ok
+
+
 def summarize(metrics: dict) -> dict:
     """Summary attributes of one controller's per-sample metrics.
 
@@ -41,9 +54,10 @@ def summarize(metrics: dict) -> dict:
     """
     n = int(np.asarray(metrics["reached"]).shape[0])
     out = {"n": n}
+    ok = finite_samples(metrics)
     for name in RATE_METRICS:
         if name in metrics:
-            k = int(np.sum(np.asarray(metrics[name], bool)))
+            k = int(np.sum(ok if name == "finite" else np.asarray(metrics[name], bool)))
             lo, hi = wilson_interval(k, n)
             out[f"{name}_rate"] = k / n
             out[f"{name}_rate_lo"] = lo
@@ -52,7 +66,7 @@ def summarize(metrics: dict) -> dict:
         if name not in metrics:
             continue
         v = np.asarray(metrics[name], np.float64)
-        v = v[np.isfinite(v)]
+        v = v[np.isfinite(v) & ok]
         for label, q in QUANTILES.items():
             out[f"{name}_{label}"] = float(np.quantile(v, q)) if v.size else math.nan
     return out
