@@ -182,6 +182,55 @@ def _pad_rows(a, pad: int):
     return jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])])
 
 
+def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window) -> None:
+    """The public boundary of `rollout_batch`: shapes, lengths and dtypes, checked on the
+    static shapes (at trace time, so a compiled call pays nothing); a bad argument raises
+    `ValueError` (a value) or `TypeError` (a type) saying what was expected."""
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller = {controller!r}: must be one of {sorted(CONTROLLERS)}")
+    for name, v, lo in (("n_steps", n_steps, 1), ("window", window, 1)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise TypeError(f"{name} = {v!r}: must be a Python int ≥ {lo} (a static argument)")
+        if v < lo:
+            raise ValueError(f"{name} = {v}: must be an integer ≥ {lo}")
+    shape = tuple(np.shape(x0s))
+    if len(shape) != 2 or shape[1] != 3:
+        raise ValueError(f"x0s has shape {shape}: expected (S, 3) start states (x, y, theta)")
+    if shape[0] == 0:
+        raise ValueError("x0s has 0 samples: expected (S, 3) with S ≥ 1")
+    kshape = tuple(np.shape(keys))
+    typed = jax.dtypes.issubdtype(getattr(keys, "dtype", None), jax.dtypes.prng_key)
+    if kshape[:1] != shape[:1] or (not typed and kshape[1:] != (2,)):
+        raise ValueError(f"keys has shape {kshape}: expected ({shape[0]}, 2), one key per start "
+                         "(see disturbances.sample_keys)")
+    dtype = jnp.result_type(x0s)
+    if not jnp.issubdtype(dtype, jnp.floating):
+        raise TypeError(f"x0s has dtype {dtype}: expected a floating dtype (float32, or float64 under x64)")
+
+    def same_dtype(path, leaf):
+        if path and getattr(path[-1], "name", None) == "lookahead":
+            return
+        if getattr(leaf, "weak_type", False) or isinstance(leaf, (int, float)):
+            return  # a Python scalar adapts to the starts' dtype
+        d = jnp.result_type(leaf)
+        if jnp.issubdtype(d, jnp.floating) and d != dtype:
+            raise TypeError(f"params{jax.tree_util.keystr(path)} has dtype {d} but x0s has dtype {dtype}: "
+                            f"cast them alike, e.g. as_params(params, x0s.dtype)")
+    jax.tree_util.tree_map_with_path(same_dtype, params)
+    if CONTROLLERS[controller].uses_reference:
+        m = tuple(np.shape(ref.states))
+        if len(m) != 2 or m[1] != 3 or tuple(np.shape(ref.controls)) != m[:1]:
+            raise ValueError(f"ref has states {m} and controls {tuple(np.shape(ref.controls))}: "
+                             "expected (M, 3) and (M,)")
+        if m[0] < n_steps + 2:
+            raise ValueError(f"ref has {m[0]} points but {controller} needs at least n_steps + 2 = "
+                             f"{n_steps + 2} (plus the lookahead k: M ≥ H + k + 2; see "
+                             "study.reference_steps)")
+        if jnp.result_type(ref.states) != dtype:
+            raise TypeError(f"ref.states has dtype {jnp.result_type(ref.states)} but x0s has dtype "
+                            f"{dtype}: cast them alike")
+
+
 @partial(jax.jit, static_argnames=_STATIC + ("tile",))
 def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference, n_steps: int,
                   window: int = DEFAULT_WINDOW, noisy: bool = False,
@@ -199,10 +248,16 @@ def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference,
     Returns:
         `Rollout` whose metrics are (S,) arrays (trajectories (S, H+1, 3), (S, H)).
 
+    Raises:
+        ValueError, TypeError: see `check_batch_inputs` (S = 0, starts not (S, 3), keys not
+        (S, 2), n_steps < 1, a reference shorter than n_steps + 2 for a controller that
+        uses one, params of another float dtype than the starts).
+
     Example:
         >>> out = rollout_batch("clf", as_params(SimParams()), x0s, keys, dummy_reference(), 1200)
         >>> out.metrics.captured.mean()
     """
+    check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window)
     prepare = CONTROLLERS[controller].prepare
     data = prepare(params, ref) if prepare is not None else None  # once for all samples
 
