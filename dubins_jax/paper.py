@@ -10,6 +10,7 @@ The paper does not list its 10 starts; these are a fixed, seeded stand-in.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Callable, NamedTuple, Optional
 
 import jax
@@ -20,7 +21,7 @@ from .config import Config, DisturbanceConfig
 from .disturbances import disturbed_starts, sample_keys, study_keys
 from .planning import WORDS, Plan
 from .statistics import summarize
-from .study import nominal_plan, run_batch, run_samples, sim_params
+from .study import check_plan, nominal_plan, run_batch, run_samples, sim_params
 
 N_ALTERNATES = 10
 
@@ -36,8 +37,9 @@ class PaperResults(NamedTuple):
     alternates: dict  # controller → {"x0", "states", "controls", metrics...}
 
 
-def plan_record(p: Plan, dt: float, method: str = "shooting"):
-    """The /plan datasets and attributes of a plan."""
+def plan_record(p: Plan, dt: float, method: str = "shooting", check=None):
+    """The /plan datasets and attributes of a plan (with `check`, a `study.PlanCheck`, also
+    its exact minimum time, gap and tolerance)."""
     arrays = {"x0": np.asarray(p.x0), "controls": np.asarray(p.controls),
               "states": np.asarray(p.states), "knots_controls": np.asarray(p.knots_controls),
               "knots_durations": np.asarray(p.knots_durations),
@@ -47,6 +49,9 @@ def plan_record(p: Plan, dt: float, method: str = "shooting"):
              "join_index": int(p.join_index), "converged": bool(p.converged),
              "final_loss": float(p.final_loss), "direction": np.asarray(p.direction),
              "word": WORDS[int(p.word)] if int(p.word) >= 0 else "", "method": method}
+    if check is not None:
+        attrs.update(exact_time=check.exact_time, gap=check.gap, gap_tolerance=check.tolerance,
+                     allow_unconverged=check.allowed)
     return arrays, attrs
 
 
@@ -57,16 +62,22 @@ def _trajectories(cfg, controller, params, ref, x0s, keys):
     return rec
 
 
-def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None) -> PaperResults:
+def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None,
+              on_plan: Optional[Callable] = None) -> PaperResults:
     """Plan, then roll every controller out on the nominal, alternate and disturbed starts.
 
     Args:
         cfg: validated `Config` (the paper's defaults unless overridden).
         progress: called as progress(stage, n) with n samples just finished.
+        on_plan: called with the plan's `study.PlanCheck` before any rollout (the command
+            line stops there when the plan failed).
     """
     tick = (lambda stage, n: progress(stage, n)) if progress else (lambda stage, n: None)
     keys = study_keys(cfg.seed)
     p = nominal_plan(cfg)
+    check = check_plan(cfg, p)
+    if on_plan is not None:
+        on_plan(check)
     tick("plan", 0)
     ref = p.reference()
     params = sim_params(cfg)
@@ -89,7 +100,7 @@ def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None
     batches = run_samples(cfg, ref, keys, progress=lambda n: tick("samples", n))
     disturbed = {c: {"x0": b.x0, **b.metrics} for c, b in batches.items()}
     summaries = {c: summarize(b.metrics) for c, b in batches.items()}
-    arrays, attrs = plan_record(p, cfg.dt, cfg.planner.method)
+    arrays, attrs = plan_record(p, cfg.dt, cfg.planner.method, check)
     return PaperResults(plan=arrays, plan_attrs=attrs, disturbed=disturbed, summaries=summaries,
                         nominal=nominal, alternates=alternates)
 
@@ -103,5 +114,10 @@ def format_table(summaries: dict) -> str:
     head = f"{'controller':<12}" + "".join(f"{c:>13}" for c, _, _ in cols)
     lines = [head, "-" * len(head)]
     for name, s in summaries.items():
-        lines.append(f"{name:<12}" + "".join(f"{f.format(s[k]):>13}" for _, k, f in cols))
+        lines.append(f"{name:<12}" + "".join(f"{format_value(f, s[k]):>13}" for _, k, f in cols))
     return "\n".join(lines)
+
+
+def format_value(fmt: str, value) -> str:
+    """`fmt.format(value)`, or "—" for NaN (a quantile over no finite sample)."""
+    return "—" if isinstance(value, float) and math.isnan(value) else fmt.format(value)

@@ -77,6 +77,56 @@ def nominal_plan(cfg: Config, dtype=jnp.float32, n_steps: Optional[int] = None) 
                     planner_options(cfg))
 
 
+class PlanCheck(NamedTuple):
+    """How good the nominal plan is, against the exact minimum time from the same start.
+
+    Attributes:
+        time: the plan's time to orbit T (s).
+        exact_time: the exact minimum time T* (s), from `planning.exact_join`.
+        gap: (T − T*) / T*, 0 when both are 0 (a start already on C), NaN if either is NaN.
+        converged: the planner's own convergence flag.
+        tolerance: `planner.gap_tolerance`; allowed: `planner.allow_unconverged`.
+    """
+
+    time: float
+    exact_time: float
+    gap: float
+    converged: bool
+    tolerance: float
+    allowed: bool
+
+    @property
+    def ok(self) -> bool:
+        """Converged and |gap| ≤ tolerance (a plan faster than T* did not really join C)."""
+        return bool(self.converged) and math.isfinite(self.gap) and abs(self.gap) <= self.tolerance
+
+    def describe(self) -> str:
+        gap = f"{self.gap:.3%}" if math.isfinite(self.gap) else "undefined"
+        return (f"time to orbit {self.time:.4f} s, exact minimum {self.exact_time:.4f} s, gap {gap} "
+                f"(tolerance {self.tolerance:.2%}), converged={bool(self.converged)}")
+
+
+def relative_gap(time, exact_time):
+    """(time − exact_time) / exact_time, elementwise; 0 where both are 0 (a start on C)."""
+    t, e = np.asarray(time, np.float64), np.asarray(exact_time, np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gap = (t - e) / e
+    return np.where((t == 0) & (e == 0), 0.0, gap)
+
+
+def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
+    """Measure the nominal plan against the exact solution (see `PlanCheck`)."""
+    from .planning import exact_join
+    x0 = np.asarray(cfg.start.nominal, np.float64)
+    vehicle = Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius)
+    orbit = Orbit(tuple(cfg.orbit.center), cfg.orbit.radius)
+    exact = float(exact_join(x0, vehicle, orbit).time)
+    time = float(plan.time_to_orbit)
+    return PlanCheck(time=time, exact_time=exact, gap=float(relative_gap(time, exact)),
+                     converged=bool(plan.converged), tolerance=cfg.planner.gap_tolerance,
+                     allowed=cfg.planner.allow_unconverged)
+
+
 def run_batch(cfg: Config, controller: str, params: SimParams, ref: Reference, x0s, keys,
               keep_trajectory: bool = False):
     """Roll one controller out on given starts (S, 3) and noise keys (S, 2)."""
@@ -160,5 +210,5 @@ def run_samples(cfg: Config, ref: Reference, keys, controllers=None, n_samples: 
             for c in controllers}
 
 
-__all__ = ["Batch", "Chunk", "iter_chunks", "nominal_plan", "planner_options", "reference_steps",
-           "run_batch", "run_samples", "sim_params"]
+__all__ = ["Batch", "Chunk", "PlanCheck", "check_plan", "iter_chunks", "nominal_plan", "planner_options",
+           "reference_steps", "relative_gap", "run_batch", "run_samples", "sim_params"]
