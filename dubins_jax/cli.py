@@ -38,6 +38,11 @@ def _int_arg(name, minimum):
     return conv
 
 
+def _figure_args(p):
+    p.add_argument("--format", default="png", choices=("png", "pdf", "svg"), help="figure file format (default png)")
+    p.add_argument("--dpi", type=_int_arg("--dpi", 10), default=110, help="figure resolution, dots per inch (default 110)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="dubins-jax", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -52,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--samples", type=_int_arg("--samples", 1), default=4096,
                      help="disturbed starts (default 4096)")
     rep.add_argument("--seed", type=_int_arg("--seed", 0), default=0, help="root seed (default 0)")
+    _figure_args(rep)
     common(rep)
 
     st = sub.add_parser("study", help="one Monte-Carlo study from a TOML config")
@@ -107,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="figures from a results file")
     pl.add_argument("file", help="a results file written by reproduce, study or sweep")
     pl.add_argument("--out", help="output folder (default: next to the file, <name>_figures)")
+    _figure_args(pl)
     return parser
 
 
@@ -204,7 +211,7 @@ def cmd_reproduce(args) -> int:
             write_arrays(fh.create_group(c), res.disturbed[c], res.summaries[c])
             write_arrays(fh.create_group(f"nominal/{c}"), res.nominal[c])
             write_arrays(fh.create_group(f"alternates/{c}"), res.alternates[c])
-    figs = paper_figures(h5, out)
+    figs = paper_figures(h5, out, fmt=args.format, dpi=args.dpi)
     print(f"plan: time to orbit {res.plan_attrs['time_to_orbit']:.4f} s "
           f"(exact minimum 8.6895 for the paper's start), converged={res.plan_attrs['converged']}")
     print(f"{cfg.samples} disturbed starts, start sigma {list(cfg.disturbance.start_sigma)}, "
@@ -375,7 +382,7 @@ def cmd_plot(args) -> int:
         raise _Refused(f"--out = {str(out)!r}: exists and is not a folder")
     from .figures import plot_file
     out.mkdir(parents=True, exist_ok=True)
-    written = plot_file(path, out)
+    written = plot_file(path, out, args.format, args.dpi)
     print(f"wrote {len(written)} figures to {out}")
     return 0
 

@@ -1,59 +1,119 @@
 """Figures drawn from a results file alone (never re-simulated).
 
-`paper_figures(path, out_dir)` writes one PNG for each of the paper's figures 2–12:
+`paper_figures(path, out_dir)` writes one file for each of the paper's figures 2–12:
     fig02_clf_trajectory      CLF from the nominal start (paper Fig. 2)
     fig03_clf_control         its yaw rate (Fig. 3)
-    fig04_optimal_trajectory  the shooting plan (Fig. 4)
+    fig04_optimal_trajectory  the shooting plan, then its continuation on C (Fig. 4)
     fig05_optimal_control     its bang-off-bang rate (Fig. 5)
-    fig06_disturbed_suboptimal  every controller from one disturbed start (Fig. 6)
+    fig06_disturbed_suboptimal  every controller from alternate start 1 (Fig. 6)
     fig07_mclf_disturbed      robust mCLF on the 10 alternate starts (Fig. 7)
     fig08_open_loop_disturbed open loop on the 10 alternate starts (Fig. 8)
-    fig09_control_cost        control-cost distributions over the N samples (Fig. 9)
-    fig10_time_cost           t_reach distributions over the N samples (Fig. 10)
-    fig11_time_cost_ecdf      empirical CDF of t_reach, never-reached mass shown (Fig. 11)
-    fig12_control_cost_ecdf   empirical CDF of the control cost (Fig. 12)
+    fig09_control_cost        cost-to-reach of the reached samples (Fig. 9)
+    fig10_time_cost           t_reach of the reached samples (Fig. 10)
+    fig11_time_cost_ecdf      empirical CDF of t_reach over all samples (Fig. 11)
+    fig12_control_cost_ecdf   empirical CDF of the cost-to-reach, zero cost shown (Fig. 12)
 and success_rates (reached and captured rates with Wilson 95% intervals).
+
+What a reader relies on, and the tests check: every distribution figure says, on the
+figure, which samples it counts and how many it leaves out; the control-cost axis shows
+the samples whose cost is exactly 0; compared heat-map panels share one colour scale;
+positions are in m, times in s, rates in rad/s (the package's lengths are in whatever unit
+v is given per second; the labels say m).
+
+Each `*_figures` function has a `build_*` twin that returns {stem: Figure} without saving,
+for inspection.
 """
 from __future__ import annotations
 
 import itertools
 import json
 import os
+import textwrap
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .results import read_results  # noqa: E402
 
+FORMATS = ("png", "pdf", "svg")
+DEFAULT_DPI = 110
+
 COLORS = {"clf": "tab:blue", "open_loop": "tab:red", "mclf": "tab:green", "mclf_paper": "tab:orange",
           "tvlqr": "tab:purple", "vector_field": "tab:brown", "pure_pursuit": "tab:pink",
           "kanayama_v": "tab:olive"}
+
+LABELS = {"control_cost": "control cost ∫u² dt (rad²/s)", "t_reach": "time to reach the δ-band (s)",
+          "final_error": "final distance to C, | ‖p − c‖ − R | (m)", "t_capture": "capture time (s)",
+          "lag": "along-track lag |x̃| (m)"}
+
+# What each distribution counts (the caption under the figure).
+CAPTIONS = {
+    ("violin", "t_reach"): "Reached samples only: the unreached ones have no t_reach; "
+                           "their count is under each violin.",
+    ("violin", "control_cost"): "Reached samples only, cost ∫u² dt up to t_reach (an unreached "
+                                "sample's cost runs over the whole horizon, so it is not a cost "
+                                "to reach); the unreached count is under each violin.",
+    ("violin", "final_error"): "Every sample with a finite final state: | ‖p − c‖ − R | at the "
+                               "horizon, density on a log scale (values below 10⁻⁶ drawn at 10⁻⁶); "
+                               "the non-finite count is under each violin.",
+    ("ecdf", "t_reach"): "Each curve counts all N samples: its height at t is the fraction that "
+                         "had reached the δ-band by t, so the gap below 1 is the never-reached "
+                         "fraction (in the legend).",
+    ("ecdf", "control_cost"): "Each curve counts all N samples: its height at c is the fraction "
+                              "that reached the δ-band with cost-to-reach ≤ c; the gap below 1 is "
+                              "the never-reached fraction, the jump at 0 the samples of cost "
+                              "exactly 0 (both in the legend). Linear axis below 10⁻², log above.",
+    ("ecdf", "final_error"): "Each curve counts all N samples (every sample has a final error); "
+                             "a gap below 1 would be samples whose state became non-finite.",
+}
+
+POSITION = ("x (m)", "y (m)")
 
 
 def _color(name):
     return COLORS.get(name, "tab:gray")
 
 
-def _save(fig, out_dir: Path, name: str) -> Path:
-    path = out_dir / f"{name}.png"
-    tmp = out_dir / f".{name}.partial-{os.getpid()}.png"
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+def _save(fig, out_dir: Path, name: str, fmt: str = "png", dpi: int = DEFAULT_DPI) -> Path:
+    path = out_dir / f"{name}.{fmt}"
+    tmp = out_dir / f".{name}.partial-{os.getpid()}.{fmt}"
+    fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     os.replace(tmp, path)
     return path
 
 
+def _save_all(figs: dict, out_dir, fmt: str, dpi: int) -> list:
+    if fmt not in FORMATS:
+        raise ValueError(f"fmt = {fmt!r}: must be one of {', '.join(FORMATS)}")
+    out_dir = Path(out_dir)
+    return [_save(fig, out_dir, stem, fmt, dpi) for stem, fig in figs.items()]
+
+
+def _caption(fig, ax, text):
+    """`text` under everything the axes draw (tick labels included), wrapped to the figure."""
+    width = int(fig.get_figwidth() * 16)
+    box = matplotlib.text.Annotation(textwrap.fill(text, width), xy=(0, 0),
+                                     xycoords=lambda renderer: ax.get_tightbbox(renderer),
+                                     xytext=(0, -4), textcoords="offset points", ha="left", va="top",
+                                     fontsize=7.5, annotation_clip=False, gid="caption")
+    fig.add_artist(box)
+
+
 def _orbit_axes(ax, cfg):
+    """C as a thin grey dashed circle under everything else, and position labels with units."""
     c, radius = cfg["orbit"]["center"], cfg["orbit"]["radius"]
     phi = np.linspace(0, 2 * np.pi, 400)
-    ax.plot(c[0] + radius * np.cos(phi), c[1] + radius * np.sin(phi), "k--", lw=1, label="C")
+    ax.plot(c[0] + radius * np.cos(phi), c[1] + radius * np.sin(phi), ls="--", color="0.45", lw=0.9,
+            zorder=1.5, label="C")
     ax.set_aspect("equal")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
+    ax.set_xlabel(POSITION[0])
+    ax.set_ylabel(POSITION[1])
     ax.grid(alpha=0.3)
 
 
@@ -61,39 +121,72 @@ def _path(ax, states, **kw):
     ax.plot(states[:, 0], states[:, 1], **kw)
 
 
-def _start(ax, x0, color="k"):
-    ax.plot(x0[0], x0[1], "o", color=color, ms=4)
+def _start(ax, x0, color="k", label=None):
+    ax.plot(x0[0], x0[1], "o", color=color, ms=4, label=label, zorder=4)
     ax.arrow(x0[0], x0[1], 0.8 * np.cos(x0[2]), 0.8 * np.sin(x0[2]), color=color, width=0.03,
-             length_includes_head=True)
+             length_includes_head=True, zorder=4)
+
+
+def _pose(x0):
+    return f"({x0[0]:.2f}, {x0[1]:.2f}, {x0[2]:.2f})"
 
 
 def _controllers(res):
+    """The controller groups, in the config's order (h5py lists groups alphabetically)."""
     skip = {"attrs", "plan", "nominal", "alternates", "cells", "summary"}
-    return [k for k in res if k not in skip]
+    found = [k for k in res if k not in skip]
+    try:
+        order = json.loads(res["attrs"]["config"]).get("controllers", [])
+    except (KeyError, TypeError, ValueError):
+        order = []
+    return [c for c in order if c in found] + [c for c in found if c not in order]
 
 
 def _time(n, dt):
     return np.arange(n) * dt
 
 
-LABELS = {"control_cost": "control cost ∫u² dt", "t_reach": "time to reach the δ-band (s)",
-          "final_error": "final distance to C", "t_capture": "capture time (s)", "lag": "along-track lag"}
+def _counted(res, c, metric):
+    """The values a distribution of `metric` shows for controller c, and how many it leaves out.
+
+    t_reach and control_cost: the reached samples (cost-to-reach); final_error: finite ones.
+    """
+    g = res[c]
+    v = np.asarray(g[metric], float)
+    keep = np.asarray(g["reached"], bool) if metric in ("t_reach", "control_cost") else np.isfinite(v)
+    keep &= np.isfinite(v)
+    return v[keep], int(v.size - keep.sum())
 
 
 def _violins(res, names, metric, prefix=""):
     n = res[names[0]]["attrs"]["n"]
     fig, ax = plt.subplots(figsize=(7, 4))
-    data = [res[c][metric][np.isfinite(res[c][metric])] for c in names]
-    parts = ax.violinplot([d if d.size else [np.nan] for d in data], showmedians=True)
-    for body, c in zip(parts["bodies"], names):
-        body.set_color(_color(c))
-    ticks = [f"{c}\n({np.mean(res[c]['reached']):.1%} reached)" for c in names]
+    data, left_out = zip(*(_counted(res, c, metric) for c in names))
+    log = metric == "final_error"  # spans decades: the density is estimated on log10 values
+    floor = 1e-6
+    pos = [i + 1 for i, d in enumerate(data) if d.size]
+    if pos:
+        shown = [np.log10(np.maximum(data[i - 1], floor)) if log else data[i - 1] for i in pos]
+        parts = ax.violinplot(shown, positions=pos, showmedians=True)
+        for body, i in zip(parts["bodies"], pos):
+            body.set_color(_color(names[i - 1]))
+        for key in ("cmedians", "cmins", "cmaxes", "cbars"):
+            parts[key].set_color("k")
+            parts[key].set_linewidth(0.8)
+    what = "unreached" if metric in ("t_reach", "control_cost") else "non-finite"
+    ticks = [f"{c}\n{d.size} shown\n{k} {what} left out" if d.size else f"{c}\nnone shown\n{k} {what}"
+             for c, d, k in zip(names, data, left_out)]
     ax.set_xticks(np.arange(1, len(names) + 1), ticks, fontsize=8)
+    ax.set_xlim(0.4, len(names) + 0.6)
     ax.set_ylabel(LABELS[metric])
-    if metric == "final_error":
-        ax.set_yscale("log")
-    ax.set_title(f"{prefix}{LABELS[metric]} over {n} disturbed starts")
+    if log:
+        ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"$10^{{{v:g}}}$"))
+        ax.yaxis.set_major_locator(matplotlib.ticker.MultipleLocator(1))
+        ax.set_ylabel("final distance to C (m), log scale")
+    counted = "reached samples" if what == "unreached" else "finite samples"
+    ax.set_title(f"{prefix}{LABELS[metric]}, {counted} of {n} disturbed starts", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
+    _caption(fig, ax, CAPTIONS[("violin", metric)])
     return fig
 
 
@@ -101,169 +194,242 @@ def _ecdf(res, names, metric, prefix=""):
     n = res[names[0]]["attrs"]["n"]
     fig, ax = plt.subplots(figsize=(7, 4))
     for c in names:
-        v = np.sort(res[c][metric][np.isfinite(res[c][metric])])
-        ax.step(v, np.arange(1, v.size + 1) / n, where="post", color=_color(c), label=c)
+        v, left_out = _counted(res, c, metric)
+        v = np.sort(v)
+        note = []
+        if metric in ("t_reach", "control_cost"):
+            note.append(f"{left_out / n:.1%} never reached")
+        elif left_out:
+            note.append(f"{left_out / n:.1%} non-finite")
+        if metric in ("control_cost", "final_error"):
+            note.append(f"{np.count_nonzero(v == 0) / n:.1%} exactly 0")
+        label = f"{c} ({', '.join(note)})" if note else c
+        if not v.size:
+            ax.plot([], [], color=_color(c), label=label)
+            continue
+        # Start the curve at 0 on the first value, so a mass at one value is a visible jump.
+        x = np.concatenate([v[:1], v])
+        y = np.concatenate([[0.0], np.arange(1, v.size + 1) / n])
+        ax.step(x, y, where="post", color=_color(c), label=label)
     ax.set_xlabel(LABELS[metric])
-    ax.set_ylabel("fraction of samples")
+    ax.set_ylabel(f"fraction of all {n} samples")
     ax.set_ylim(0, 1.02)
     if metric in ("control_cost", "final_error"):
-        ax.set_xscale("log")
-    ax.set_title(f"{prefix}empirical CDF of {LABELS[metric]}, {n} starts (never reached: gap below 1)",
-                 fontsize=10)
-    ax.legend()
+        ax.set_xscale("symlog", linthresh=1e-2 if metric == "control_cost" else 1e-3)
+        ax.set_xlim(left=0)
+    ax.set_title(f"{prefix}empirical CDF of {LABELS[metric]}, {n} disturbed starts", fontsize=10)
+    ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
+    _caption(fig, ax, CAPTIONS[("ecdf", metric)])
     return fig
 
 
 def _rates(res, names):
     n = res[names[0]]["attrs"]["n"]
-    fig, ax = plt.subplots(figsize=(7, 3.5))
+    fig, ax = plt.subplots(figsize=(max(7, 1.1 * len(names) + 2), 3.8))
     x = np.arange(len(names))
-    for off, rate, hatch in ((-0.18, "reached", ""), (0.18, "captured", "//")):
+    for off, rate, hatch in ((-0.19, "reached", ""), (0.19, "captured", "//")):
         a = [res[c]["attrs"] for c in names]
         val = np.array([s[f"{rate}_rate"] for s in a])
         err = np.array([[v - s[f"{rate}_rate_lo"] for v, s in zip(val, a)],
                         [s[f"{rate}_rate_hi"] - v for v, s in zip(val, a)]])
-        ax.bar(x + off, val, 0.36, yerr=err, capsize=3, color=[_color(c) for c in names],
-               hatch=hatch, edgecolor="k", label=rate)
-    ax.set_xticks(x, names)
-    ax.set_ylim(0, 1.05)
+        bars = ax.bar(x + off, val, 0.36, yerr=err, capsize=3, color=[_color(c) for c in names],
+                      hatch=hatch, edgecolor="k", label=rate, gid=rate)
+        ax.bar_label(bars, [f"{v:.1%}" for v in val], padding=2, fontsize=7, rotation=90 if len(names) > 6 else 0)
+    ax.set_xticks(x, names, fontsize=8)
+    ax.set_ylim(0, 1.18)
+    ax.set_yticks(np.linspace(0, 1, 6))
     ax.set_ylabel("rate (Wilson 95% interval)")
-    ax.set_title(f"reached (plain) and captured (hatched), {n} disturbed starts")
-    ax.legend(loc="lower left")
+    ax.set_title(f"reached (plain) and captured (hatched), {n} disturbed starts", fontsize=10)
+    # Above the axes, where no bar can be.
+    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.08), ncol=2, fontsize=8, frameon=False)
     return fig
 
 
-def paper_figures(path, out_dir, res=None) -> list:
-    """Draw the paper's figures 2–12 from a `reproduce` results file into `out_dir`."""
-    res = res if res is not None else read_results(path)
+def _outcome(g, i=None):
+    cap = np.asarray(g["captured"], bool)
+    err = np.asarray(g["final_error"], float)
+    if i is not None:
+        cap, err = cap[i], err[i]
+    return "captured" if cap else f"not captured, final error {err:.2f} m"
+
+
+def build_paper_figures(res: dict) -> dict:
+    """The paper's figures 2–12 and success_rates from a `reproduce` file's contents.
+
+    Args:
+        res: `read_results(path)` of a `reproduce` file.
+
+    Returns:
+        {stem: matplotlib Figure}, in the order they are listed in the module docstring.
+    """
     cfg = json.loads(res["attrs"]["config"])
-    out_dir = Path(out_dir)
     dt = cfg["dt"]
     names = _controllers(res)
     plan = res["plan"]
     t_join = float(plan["attrs"]["time_to_orbit"])
-    n_show = min(len(plan["states"]), int(np.ceil(t_join / dt)) + int(2 * np.pi * cfg["orbit"]["radius"] / (cfg["vehicle"]["speed"] * dt)))
+    n_show = min(len(plan["states"]), int(np.ceil(t_join / dt))
+                 + int(2 * np.pi * cfg["orbit"]["radius"] / (cfg["vehicle"]["speed"] * dt)))
     u_max = cfg["vehicle"]["speed"] / cfg["vehicle"]["turn_radius"]
-    written = []
+    figs = {}
 
     if "clf" in res.get("nominal", {}):
         nom = res["nominal"]["clf"]
         fig, ax = plt.subplots(figsize=(6, 5))
         _orbit_axes(ax, cfg)
         _path(ax, nom["states"], color=_color("clf"), label="loiter CLF")
-        _start(ax, nom["states"][0])
+        _start(ax, nom["states"][0], label=f"x0 = {_pose(nom['states'][0])}")
         ax.set_title(f"Fig. 2: loiter CLF from x0 (t_reach = {nom['t_reach']:.2f} s)")
-        ax.legend()
-        written.append(_save(fig, out_dir, "fig02_clf_trajectory"))
+        ax.legend(fontsize=8)
+        figs["fig02_clf_trajectory"] = fig
         fig, ax = plt.subplots(figsize=(7, 3))
         ax.plot(_time(len(nom["controls"]), dt), nom["controls"], color=_color("clf"))
         ax.axhline(u_max, color="k", lw=0.5, ls=":")
         ax.axhline(-u_max, color="k", lw=0.5, ls=":")
         ax.set_xlabel("t (s)")
         ax.set_ylabel("u (rad/s)")
-        ax.set_title("Fig. 3: loiter CLF control")
+        ax.set_title("Fig. 3: loiter CLF control (dotted: ±u_max)")
         ax.grid(alpha=0.3)
-        written.append(_save(fig, out_dir, "fig03_clf_control"))
+        figs["fig03_clf_control"] = fig
 
     fig, ax = plt.subplots(figsize=(6, 5))
     _orbit_axes(ax, cfg)
     j = int(plan["attrs"]["join_index"])
-    _path(ax, plan["states"][: j + 1], color="k", lw=2, label=f"plan, T = {t_join:.3f} s")
-    _path(ax, plan["states"][j:n_show], color="k", lw=1, alpha=0.5, label="then on C")
-    _start(ax, plan["x0"])
-    ax.set_title("Fig. 4: shooting plan from x0")
-    ax.legend()
-    written.append(_save(fig, out_dir, "fig04_optimal_trajectory"))
+    _path(ax, plan["states"][: j + 1], color="k", lw=2, label=f"plan, T = {t_join:.3f} s", zorder=3)
+    # Wider and coloured, above C, so that it is not lost under the dashed circle.
+    _path(ax, plan["states"][j:n_show], color="tab:purple", lw=3.5, alpha=0.45, zorder=2,
+          label="then on C (one lap)", gid="then_on_C")
+    ax.plot(*plan["states"][j, :2], "D", color="tab:purple", ms=5, zorder=4, label="joins C")
+    _start(ax, plan["x0"], label=f"x0 = {_pose(plan['x0'])}")
+    ax.set_title(f"Fig. 4: {plan['attrs'].get('method', 'shooting')} plan from x0")
+    ax.legend(fontsize=8)
+    figs["fig04_optimal_trajectory"] = fig
 
     fig, ax = plt.subplots(figsize=(7, 3))
-    knots = plan["knots_controls"]
+    knots = np.asarray(plan["knots_controls"], float)
     tk = np.concatenate([[0.0], np.cumsum(plan["knots_durations"])])
     word = plan["attrs"].get("word", "")
-    ax.stairs(knots, tk, color="k", lw=2, label=f"planned u{' (' + word + ')' if word else ''}")
-    ax.step(_time(n_show, dt), plan["controls"][:n_show], where="post", color="tab:gray", lw=1,
-            label="on the rollout grid, then v/R on C")
+    # baseline=None: no vertical edges down to 0 at the first and the last knot.
+    ax.stairs(knots, tk, baseline=None, color="k", lw=2,
+              label=f"planned u{' (' + word + ')' if word else ''}")
+    n_u = min(n_show, len(plan["controls"]))
+    ax.step(_time(n_u, dt), plan["controls"][:n_u], where="post", color="tab:gray", lw=1,
+            label="on the rollout grid (interval means), then v/R on C")
     ax.axhline(u_max, color="k", lw=0.5, ls=":")
     ax.axhline(-u_max, color="k", lw=0.5, ls=":")
-    ax.axvline(t_join, color="tab:purple", lw=0.8, ls="--", label="joins C")
+    ax.axvline(t_join, color="tab:purple", lw=0.8, ls="--", label=f"joins C, t = {t_join:.3f} s")
     ax.set_xlabel("t (s)")
     ax.set_ylabel("u (rad/s)")
-    ax.set_title(f"Fig. 5: optimal control ({plan['attrs'].get('method', 'shooting')} plan)")
+    ax.set_ylim(-1.25 * u_max, 1.25 * u_max)
+    ax.set_title(f"Fig. 5: optimal control ({plan['attrs'].get('method', 'shooting')} plan; dotted: ±u_max)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    written.append(_save(fig, out_dir, "fig05_optimal_control"))
+    figs["fig05_optimal_control"] = fig
 
     alts = res.get("alternates", {})
     if alts:
         fig, ax = plt.subplots(figsize=(6, 5))
         _orbit_axes(ax, cfg)
-        _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan")
+        _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan (from the nominal x0)")
         for name in names:
             if name in alts:
-                _path(ax, alts[name]["states"][0], color=_color(name), lw=1, label=name)
-        _start(ax, alts[names[0]]["x0"][0])
-        ax.set_title("Fig. 6: one disturbed start, every controller")
-        ax.legend(fontsize=8)
-        written.append(_save(fig, out_dir, "fig06_disturbed_suboptimal"))
+                _path(ax, alts[name]["states"][0], color=_color(name), lw=1,
+                      label=f"{name}: {_outcome(alts[name], 0)}")
+        x0 = alts[names[0]]["x0"][0]
+        _start(ax, x0, label=f"start = {_pose(x0)}")
+        n_alt = len(alts[names[0]]["x0"])
+        ax.set_title(f"Fig. 6: alternate start 1 of {n_alt}, every controller", fontsize=10)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+        figs["fig06_disturbed_suboptimal"] = fig
         for fig_no, name, title in ((7, "mclf", "robust mCLF"), (8, "open_loop", "open-loop plan")):
             if name not in alts:
                 continue
             a = alts[name]
+            cap = np.asarray(a["captured"], bool)
             fig, ax = plt.subplots(figsize=(6, 5))
             _orbit_axes(ax, cfg)
-            _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan")
+            _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan (from the nominal x0)")
             for i in range(len(a["x0"])):
-                _path(ax, a["states"][i], color=_color(name), lw=0.8, alpha=0.8,
-                      label=title if i == 0 else None)
+                first = i == int(np.argmax(cap == cap[i]))
+                label = (f"captured ({cap.sum()})" if cap[i] else f"not captured ({(~cap).sum()})") if first else None
+                _path(ax, a["states"][i], color=_color(name), lw=0.9 if cap[i] else 0.8,
+                      ls="-" if cap[i] else ":", alpha=0.85, label=label)
                 _start(ax, a["x0"][i], color=_color(name))
-            cap = int(np.sum(a["captured"]))
-            ax.set_title(f"Fig. {fig_no}: {title} on 10 disturbed starts ({cap}/10 captured)")
-            ax.legend(fontsize=8)
+                ax.annotate(str(i + 1), a["x0"][i][:2], xytext=(3, 3), textcoords="offset points",
+                            fontsize=6, color=_color(name))
+            ax.set_title(f"Fig. {fig_no}: {title} on the {len(cap)} alternate starts "
+                         f"({cap.sum()}/{len(cap)} captured)", fontsize=10)
+            ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
             stem = "fig07_mclf_disturbed" if fig_no == 7 else "fig08_open_loop_disturbed"
-            written.append(_save(fig, out_dir, stem))
+            figs[stem] = fig
 
     for fig_no, metric, stem in ((9, "control_cost", "fig09_control_cost"),
                                  (10, "t_reach", "fig10_time_cost")):
-        written.append(_save(_violins(res, names, metric, f"Fig. {fig_no}: "), out_dir, stem))
+        figs[stem] = _violins(res, names, metric, f"Fig. {fig_no}: ")
     for fig_no, metric, stem in ((11, "t_reach", "fig11_time_cost_ecdf"),
                                  (12, "control_cost", "fig12_control_cost_ecdf")):
-        written.append(_save(_ecdf(res, names, metric, f"Fig. {fig_no}: "), out_dir, stem))
-    written.append(_save(_rates(res, names), out_dir, "success_rates"))
-    return written
+        figs[stem] = _ecdf(res, names, metric, f"Fig. {fig_no}: ")
+    figs["success_rates"] = _rates(res, names)
+    return figs
+
+
+def paper_figures(path, out_dir, res=None, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
+    """Draw the paper's figures 2–12 from a `reproduce` results file into `out_dir`.
+
+    Args:
+        path: the results file; res: its `read_results` contents, if already read.
+        fmt: "png", "pdf" or "svg"; dpi: resolution of raster output.
+
+    Returns:
+        the paths written.
+    """
+    res = res if res is not None else read_results(path)
+    return _save_all(build_paper_figures(res), out_dir, fmt, dpi)
 
 
 def _trajectory_figure(res, cfg, names):
-    fig, ax = plt.subplots(figsize=(6, 5))
-    _orbit_axes(ax, cfg)
+    """Small multiples: one panel per controller with its stored trajectories."""
+    names = [c for c in names if "trajectories" in res[c]]
+    cols = min(4, len(names))
+    rows = -(-len(names) // cols)
+    fig, axs = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False,
+                            sharex=True, sharey=True)
     plan = res.get("plan")
-    if plan is not None:
-        j = int(plan["attrs"]["join_index"])
-        _path(ax, plan["states"][: j + 1], color="k", lw=1.5, label="plan")
-    for c in names:
-        t = res[c].get("trajectories")
-        if t is None:
-            continue
-        for i, states in enumerate(t["states"]):
-            _path(ax, states, color=_color(c), lw=0.7, alpha=0.7, label=c if i == 0 else None)
-    ax.set_title("stored sample trajectories")
-    ax.legend(fontsize=8)
+    for ax, c in zip(axs.ravel(), names):
+        _orbit_axes(ax, cfg)
+        if plan is not None:
+            j = int(plan["attrs"]["join_index"])
+            _path(ax, plan["states"][: j + 1], color="k", lw=1.2, label="plan", zorder=3)
+        states = res[c]["trajectories"]["states"]
+        k = len(states)
+        alpha = float(np.clip(3.0 / np.sqrt(max(k, 1)), 0.15, 0.9))
+        for i, s in enumerate(states):
+            _path(ax, s, color=_color(c), lw=0.7, alpha=alpha, label=f"{k} samples" if i == 0 else None)
+        ax.set_title(c, fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    for ax in axs.ravel()[len(names):]:
+        ax.set_visible(False)
+    fig.suptitle("stored sample trajectories, one panel per controller", fontsize=10)
+    fig.tight_layout()
     return fig
 
 
-def study_figures(path, out_dir, res=None) -> list:
+def build_study_figures(res: dict) -> dict:
+    """Distributions, success rates and stored trajectories of a study's contents: {stem: Figure}."""
+    cfg = json.loads(res["attrs"]["config"])
+    names = _controllers(res)
+    figs = {f"distribution_{m}": _violins(res, names, m) for m in ("t_reach", "control_cost", "final_error")}
+    figs.update({f"ecdf_{m}": _ecdf(res, names, m) for m in ("t_reach", "control_cost", "final_error")})
+    figs["success_rates"] = _rates(res, names)
+    if any("trajectories" in res[c] for c in names):
+        figs["trajectories"] = _trajectory_figure(res, cfg, names)
+    return figs
+
+
+def study_figures(path, out_dir, res=None, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
     """Distributions, success rates and stored trajectories of a study (or reproduce) file."""
     res = res if res is not None else read_results(path)
-    cfg = json.loads(res["attrs"]["config"])
-    out_dir = Path(out_dir)
-    names = _controllers(res)
-    written = [_save(_violins(res, names, m), out_dir, f"distribution_{m}")
-               for m in ("t_reach", "control_cost", "final_error")]
-    written += [_save(_ecdf(res, names, m), out_dir, f"ecdf_{m}")
-                for m in ("t_reach", "control_cost", "final_error")]
-    written.append(_save(_rates(res, names), out_dir, "success_rates"))
-    if any("trajectories" in res[c] for c in names):
-        written.append(_save(_trajectory_figure(res, cfg, names), out_dir, "trajectories"))
-    return written
+    return _save_all(build_study_figures(res), out_dir, fmt, dpi)
 
 
 def _axes_of(keys):
@@ -281,33 +447,52 @@ def _fmt(v):
     return f"{v:g}" if isinstance(v, (float, np.floating)) else str(v)
 
 
-def _heatmap(fig, ax, rows, axes, metric, cmap):
+def _grid_values(rows, axes, metric):
+    """(ys, xs, z) with z[yi, xi] the metric of the cell (xs[xi], ys[yi])."""
     xs = list(dict.fromkeys(_decode(rows[axes[0]])))
     ys = list(dict.fromkeys(_decode(rows[axes[1]])))
     z = np.full((len(ys), len(xs)), np.nan)
     for r in rows:
         z[ys.index(_decode([r[axes[1]]])[0]), xs.index(_decode([r[axes[0]]])[0])] = r[metric]
-    vmax = 1.0 if metric == "captured_rate" else (np.nanmax(z) if np.isfinite(z).any() else 1.0)
-    im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, vmin=0.0, vmax=vmax)
-    for yi in range(len(ys)):
-        for xi in range(len(xs)):
-            if np.isfinite(z[yi, xi]):
-                ax.text(xi, yi, f"{z[yi, xi]:.2f}", ha="center", va="center", fontsize=7,
-                        color="w" if z[yi, xi] < 0.6 * vmax else "k")
-    ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs])
-    ax.set_yticks(np.arange(len(ys)), [_fmt(v) for v in ys])
-    ax.set_xlabel(axes[0])
-    ax.set_ylabel(axes[1])
-    fig.colorbar(im, ax=ax, shrink=0.8)
+    return ys, xs, z
 
 
-def _switch_lines(table, xkey, switch, controllers, out_dir) -> Path:
+def _heatmaps(table, controllers, axes, metric, label, cmap):
+    """One panel per controller, one colour scale and one colour bar for all of them, the value
+    written in each cell."""
+    grids = [_grid_values(table[_decode(table["controller"]) == c], axes, metric) for c in controllers]
+    if metric.endswith("_rate"):
+        vmin, vmax = 0.0, 1.0
+    else:
+        finite = np.concatenate([z[np.isfinite(z)] for _, _, z in grids] + [np.zeros(0)])
+        vmin, vmax = 0.0, (float(finite.max()) if finite.size and finite.max() > 0 else 1.0)
+    fig, axs = plt.subplots(1, len(controllers), figsize=(3.9 * len(controllers) + 1.2, 3.8),
+                            squeeze=False, layout="constrained")
+    norm = matplotlib.colors.Normalize(vmin, vmax)
+    for ax, c, (ys, xs, z) in zip(axs[0], controllers, grids):
+        im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, norm=norm)
+        for yi in range(len(ys)):
+            for xi in range(len(xs)):
+                v = z[yi, xi]
+                text = "–" if not np.isfinite(v) else (f"{v:.1%}" if metric.endswith("_rate") else f"{v:.3g}")
+                ax.text(xi, yi, text, ha="center", va="center", fontsize=8,
+                        color="w" if np.isfinite(v) and norm(v) < 0.55 else "k")
+        ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs])
+        ax.set_yticks(np.arange(len(ys)), [_fmt(v) for v in ys])
+        ax.set_xlabel(axes[0])
+        ax.set_ylabel(axes[1])
+        ax.set_title(c)
+    fig.colorbar(im, ax=axs[0].tolist(), shrink=0.85, label=f"{label} (one scale for all panels)")
+    return fig
+
+
+def _switch_lines(table, xkey, switch, controllers):
     """Captured rate, median final error and median lag against `xkey`, a line per
     controller, solid / dashed for the two values of the on-off key `switch`."""
     fig, axs = plt.subplots(1, 3, figsize=(15, 4.4))
     panels = (("captured_rate", "captured rate", "linear"),
-              ("final_error_median", "median final error | ‖p − c‖ − R |", "symlog"),
-              ("lag_median", "median along-track lag |x̃|", "symlog"))
+              ("final_error_median", "median final error | ‖p − c‖ − R | (m)", "symlog"),
+              ("lag_median", "median along-track lag |x̃| (m)", "symlog"))
     states = list(dict.fromkeys(_decode(table[switch])))
     styles = {v: ("-" if v.lower() in ("false", "0") else "--") for v in states}
     for ax, (metric, label, scale) in zip(axs, panels):
@@ -330,36 +515,43 @@ def _switch_lines(table, xkey, switch, controllers, out_dir) -> Path:
     axs[2].legend(handles=handles, fontsize=7, loc="lower right")
     fig.suptitle(f"{', '.join(controllers)}: against {xkey}, {switch} off (solid) and on (dashed)", fontsize=9)
     fig.tight_layout()
-    return _save(fig, out_dir, f"sweep_lines_{xkey.split('.')[-1]}_{switch.split('.')[-1]}")
+    return fig
 
 
-def sweep_figures(path, out_dir) -> list:
+SWEEP_METRICS = (("captured_rate", "captured rate", "viridis"),
+                 ("control_cost_median", "median control cost (rad²/s)", "magma"))
+
+
+def build_sweep_figures(path) -> dict:
     """Heat maps (or lines, for one grid key) of captured rate and median cost per controller;
-    for a numeric key against an on-off key, also lines of captured rate, error and lag."""
+    for a numeric key against an on-off key, also lines of captured rate, error and lag.
+
+    Returns:
+        {stem: Figure}.
+    """
     import h5py
     with h5py.File(path, "r") as fh:
         grid = json.loads(fh.attrs["grid"])
         table = fh["summary"][()]
     keys = grid["keys"]
-    out_dir = Path(out_dir)
     controllers = list(dict.fromkeys(_decode(table["controller"])))
     axes = _axes_of(keys)
     others = [k for k in keys if k not in axes]
     other_values = [list(dict.fromkeys(_decode(table[k]))) for k in others]
-    written = []
+    figs = {}
     switches = [k for k in keys if all(isinstance(v, bool) for v in grid["values"][keys.index(k)])]
     numeric = [k for k in keys if table.dtype[k].kind == "f"]
     if len(keys) == 2 and len(switches) == 1 and len(numeric) == 1:
-        written.append(_switch_lines(table, numeric[0], switches[0], controllers, out_dir))
+        stem = f"sweep_lines_{numeric[0].split('.')[-1]}_{switches[0].split('.')[-1]}"
+        figs[stem] = _switch_lines(table, numeric[0], switches[0], controllers)
     for combo in itertools.product(*other_values) if others else [()]:
         mask = np.ones(len(table), bool)
         for k, v in zip(others, combo):
             mask &= _decode(table[k]) == v
         suffix = "".join(f"_{k.split('.')[-1]}={_fmt(v)}" for k, v in zip(others, combo))
-        for metric, label, cmap in (("captured_rate", "captured rate", "viridis"),
-                                    ("control_cost_median", "median control cost", "magma")):
+        for metric, label, cmap in SWEEP_METRICS:
             if len(axes) == 1:  # one panel, a line per controller
-                fig, ax = plt.subplots(figsize=(6.5, 4))
+                fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
                 for c in controllers:
                     rows = table[mask & (_decode(table["controller"]) == c)]
                     xv = _decode(rows[axes[0]])
@@ -369,29 +561,35 @@ def sweep_figures(path, out_dir) -> list:
                 ax.set_ylabel(label)
                 if metric == "captured_rate":
                     ax.set_ylim(0, 1.05)
+                else:
+                    ax.set_ylim(bottom=0)
                 ax.grid(alpha=0.3)
                 ax.legend(fontsize=8)
             else:
-                fig, axs = plt.subplots(1, len(controllers), figsize=(4.2 * len(controllers), 3.6),
-                                        squeeze=False)
-                for ax, c in zip(axs[0], controllers):
-                    _heatmap(fig, ax, table[mask & (_decode(table["controller"]) == c)], axes, metric, cmap)
-                    ax.set_title(c)
+                fig = _heatmaps(table[mask], controllers, axes, metric, label, cmap)
             fig.suptitle(f"{label}{' (' + suffix.strip('_') + ')' if suffix else ''}")
-            fig.tight_layout()
-            written.append(_save(fig, out_dir, f"sweep_{metric}{suffix}"))
-    return written
+            figs[f"sweep_{metric}{suffix}"] = fig
+    return figs
 
 
-def plot_file(path, out_dir) -> list:
-    """Every figure a results file supports: sweep heat maps, or study / paper figures."""
+def sweep_figures(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
+    """Draw `build_sweep_figures(path)` into `out_dir`; returns the paths written."""
+    return _save_all(build_sweep_figures(path), out_dir, fmt, dpi)
+
+
+def plot_file(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
+    """Every figure a results file supports: sweep heat maps, or study / paper figures.
+
+    Args:
+        fmt: "png", "pdf" or "svg"; dpi: resolution of raster output.
+    """
     import h5py
     with h5py.File(path, "r") as fh:
         kind = "sweep" if "cells" in fh else "paper" if "alternates" in fh else "study"
     if kind == "sweep":
-        return sweep_figures(path, out_dir)
+        return sweep_figures(path, out_dir, fmt, dpi)
     res = read_results(path)
-    written = study_figures(path, out_dir, res)
+    written = study_figures(path, out_dir, res, fmt, dpi)
     if kind == "paper":
-        written += paper_figures(path, out_dir, res)
+        written += paper_figures(path, out_dir, res, fmt, dpi)
     return written

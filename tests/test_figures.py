@@ -1,0 +1,374 @@
+"""Each figure shows what a reader takes from it: tested on a synthetic results file whose
+answers are known (a zero-cost mass, unreached samples with a large whole-horizon cost, a
+known pattern of captured alternates), not just that a file appears.
+
+No simulation here: the file is written with the package's own writer from made-up arrays.
+"""
+import json
+
+import matplotlib
+import numpy as np
+import pytest
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from dubins_jax import figures  # noqa: E402
+from dubins_jax.cli import main  # noqa: E402
+from dubins_jax.config import Config  # noqa: E402
+from dubins_jax.results import atomic_h5, write_arrays, write_provenance  # noqa: E402
+from dubins_jax.statistics import summarize  # noqa: E402
+from dubins_jax.sweep import Grid, summary_table  # noqa: E402
+
+N = 200
+H = 240
+DT = 0.05
+NAMES = ["clf", "open_loop", "mclf", "mclf_paper"]
+N_ZERO = 70  # clf samples of cost exactly 0
+N_UNREACHED = 12  # open_loop samples that never reach the band; their cost is the whole horizon's
+ALT_CAPTURED = {"clf": [1] * 10, "open_loop": [0] * 8 + [1, 0], "mclf": [1] * 10,
+                "mclf_paper": [0, 1, 1, 1, 1, 1, 1, 0, 1, 1]}
+
+
+def _path_to_orbit(x0, n):
+    """A straight line from x0 to the top of C, then counter-clockwise round C (R = 2)."""
+    t_line = n // 4
+    p0, p1 = np.array(x0[:2]), np.array([0.0, 2.0])
+    s = np.linspace(0, 1, t_line)[:, None]
+    line = p0 + s * (p1 - p0)
+    phi = np.pi / 2 + np.linspace(0, 2 * np.pi, n + 1 - t_line)
+    circ = np.stack([2 * np.cos(phi), 2 * np.sin(phi)], 1)
+    pos = np.concatenate([line, circ])
+    th = np.concatenate([np.full(t_line, x0[2]), phi + np.pi / 2])
+    return np.column_stack([pos, th]).astype(np.float32), t_line
+
+
+def _metrics(rng, name):
+    t_reach = rng.uniform(6, 20, N)
+    cost = rng.lognormal(-0.5, 0.5, N)
+    reached = np.ones(N, bool)
+    captured = rng.uniform(size=N) < {"mclf_paper": 0.6, "open_loop": 0.3}.get(name, 0.99)
+    if name == "clf":
+        cost[:N_ZERO] = 0.0
+    if name == "open_loop":
+        reached[:N_UNREACHED] = False
+        t_reach[:N_UNREACHED] = np.nan
+        cost[:N_UNREACHED] = 208.0
+        captured[:N_UNREACHED] = False
+    return {"t_reach": t_reach, "control_cost": cost, "reached": reached,
+            "t_capture": np.where(captured, t_reach + 1, np.nan), "captured": captured,
+            "final_error": np.where(captured, rng.lognormal(-4, 1, N), rng.uniform(0.6, 3, N)),
+            "lag": rng.uniform(0, 1, N), "finite": np.ones(N, bool)}
+
+
+@pytest.fixture(scope="module")
+def paper_file(tmp_path_factory):
+    rng = np.random.default_rng(0)
+    cfg = Config()
+    path = tmp_path_factory.mktemp("fig") / "paper.h5"
+    x0 = np.array(cfg.start.nominal, np.float32)
+    states, join = _path_to_orbit(x0, H + 60)
+    with atomic_h5(path) as fh:
+        write_provenance(fh, cfg.to_json(), 0)
+        write_arrays(fh.create_group("plan"), {
+            "x0": x0, "states": states, "controls": np.where(np.arange(H + 60) < join, 0.0, 0.5),
+            "knots_controls": np.array([0.5, 0.0, -0.5]), "knots_durations": np.array([0.6, 6.0, 2.1]),
+            "loss_history": np.zeros(5), "grad_norm_history": np.zeros(5)},
+            {"dt": DT, "time_to_orbit": join * DT, "join_index": join, "converged": True,
+             "final_loss": 1.0, "direction": np.array([1.0, 0.0, -1.0]), "word": "LSR",
+             "method": "shooting"})
+        for c in NAMES:
+            m = _metrics(rng, c)
+            x0s = x0 + rng.normal(size=(N, 3)) * [1, 1, 0.2]
+            write_arrays(fh.create_group(c), {"x0": x0s, **m}, summarize(m))
+            nom = {"states": states[: H + 1], "controls": np.full(H, 0.3), "t_reach": 12.6}
+            write_arrays(fh.create_group(f"nominal/{c}"), nom)
+            cap = np.array(ALT_CAPTURED[c], bool)
+            alt_states = np.stack([states[: H + 1] + [0.1 * i, 0.0, 0.0] for i in range(10)])
+            write_arrays(fh.create_group(f"alternates/{c}"), {
+                "x0": alt_states[:, 0], "states": alt_states, "controls": np.zeros((10, H)),
+                "captured": cap, "final_error": np.where(cap, 0.01, 1.5)})
+    return path
+
+
+@pytest.fixture(scope="module")
+def paper_figs(paper_file):
+    from dubins_jax.results import read_results
+    res = read_results(paper_file)
+    figs = figures.build_paper_figures(res)
+    yield res, figs
+    for f in figs.values():
+        plt.close(f)
+
+
+def _texts(fig):
+    return [t.get_text() for t in fig.findobj(matplotlib.text.Text)]
+
+
+def _legend(ax):
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_every_paper_figure_is_built(paper_figs):
+    _, figs = paper_figs
+    assert list(figs) == ["fig02_clf_trajectory", "fig03_clf_control", "fig04_optimal_trajectory",
+                          "fig05_optimal_control", "fig06_disturbed_suboptimal", "fig07_mclf_disturbed",
+                          "fig08_open_loop_disturbed", "fig09_control_cost", "fig10_time_cost",
+                          "fig11_time_cost_ecdf", "fig12_control_cost_ecdf", "success_rates"]
+
+
+@pytest.mark.parametrize("stem", ["fig02_clf_trajectory", "fig04_optimal_trajectory",
+                                  "fig06_disturbed_suboptimal", "fig07_mclf_disturbed",
+                                  "fig08_open_loop_disturbed"])
+def test_position_figures_have_units_and_show_all_their_paths(paper_figs, stem):
+    _, figs = paper_figs
+    ax = figs[stem].axes[0]
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)"
+    x0, x1 = ax.get_xlim()
+    y0, y1 = ax.get_ylim()
+    for line in ax.get_lines():
+        x, y = line.get_xdata(), line.get_ydata()
+        assert x0 <= np.min(x) and np.max(x) <= x1 and y0 <= np.min(y) and np.max(y) <= y1, line.get_label()
+
+
+def test_fig02_and_fig03_give_the_nominal_clf_run(paper_figs):
+    _, figs = paper_figs
+    assert "t_reach = 12.60 s" in figs["fig02_clf_trajectory"].axes[0].get_title()
+    ax = figs["fig03_clf_control"].axes[0]
+    assert ax.get_xlabel() == "t (s)" and ax.get_ylabel() == "u (rad/s)"
+    lo, hi = ax.get_ylim()
+    assert lo <= -0.5 and hi >= 0.5  # ±u_max in view
+
+
+def test_fig04_draws_the_continuation_on_c_above_the_dashed_circle(paper_figs):
+    res, figs = paper_figs
+    ax = figs["fig04_optimal_trajectory"].axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    circle, then = lines["C"], lines["then on C (one lap)"]
+    assert then.get_zorder() > circle.get_zorder()
+    assert then.get_linewidth() > circle.get_linewidth()
+    assert matplotlib.colors.to_hex(then.get_color()) != matplotlib.colors.to_hex(circle.get_color())
+    j = int(res["plan"]["attrs"]["join_index"])
+    assert then.get_xdata()[0] == pytest.approx(res["plan"]["states"][j, 0])
+
+
+def test_fig05_has_no_spikes_to_zero(paper_figs):
+    _, figs = paper_figs
+    ax = figs["fig05_optimal_control"].axes[0]
+    (stairs,) = [p for p in ax.patches if isinstance(p, matplotlib.patches.StepPatch)]
+    assert stairs.get_data().baseline is None  # no vertical edges down to u = 0 at either end
+    verts = stairs.get_path().vertices
+    at_start = verts[np.isclose(verts[:, 0], 0.0), 1]
+    assert set(np.round(at_start, 6)) == {0.5}  # the first knot's rate only, no drop to 0
+    lo, hi = ax.get_ylim()
+    assert lo < -0.5 and hi > 0.5
+
+
+def test_fig06_names_its_start_and_each_outcome(paper_figs):
+    res, figs = paper_figs
+    ax = figs["fig06_disturbed_suboptimal"].axes[0]
+    assert "alternate start 1 of 10" in ax.get_title()
+    labels = _legend(ax)
+    x0 = res["alternates"]["clf"]["x0"][0]
+    assert any(f"({x0[0]:.2f}, {x0[1]:.2f}, {x0[2]:.2f})" in t for t in labels)
+    for c in NAMES:
+        outcome = "captured" if ALT_CAPTURED[c][0] else "not captured"
+        assert any(t.startswith(f"{c}: {outcome}") for t in labels), (c, labels)
+
+
+@pytest.mark.parametrize("stem,name", [("fig07_mclf_disturbed", "mclf"),
+                                       ("fig08_open_loop_disturbed", "open_loop")])
+def test_fig07_fig08_count_and_mark_the_captured_runs(paper_figs, stem, name):
+    _, figs = paper_figs
+    ax = figs[stem].axes[0]
+    k = sum(ALT_CAPTURED[name])
+    assert f"({k}/10 captured)" in ax.get_title()
+    labels = _legend(ax)
+    assert f"captured ({k})" in labels
+    assert (f"not captured ({10 - k})" in labels) == (k < 10)
+    runs = [line for line in ax.get_lines() if line.get_color() == figures.COLORS[name]
+            and len(line.get_xdata()) > 2]
+    styles = sorted(line.get_linestyle() for line in runs)
+    assert styles.count("-") == k and styles.count(":") == 10 - k
+
+
+def test_fig09_shows_reached_costs_only_and_says_how_many_are_left_out(paper_figs):
+    res, figs = paper_figs
+    fig = figs["fig09_control_cost"]
+    ax = fig.axes[0]
+    ticks = [t.get_text() for t in ax.get_xticklabels()]
+    assert ticks[NAMES.index("open_loop")] == f"open_loop\n{N - N_UNREACHED} shown\n{N_UNREACHED} unreached left out"
+    assert ticks[NAMES.index("clf")].endswith("\n0 unreached left out")
+    reached_max = max(np.max(res[c]["control_cost"][res[c]["reached"]]) for c in NAMES)
+    lo, hi = ax.get_ylim()
+    assert hi >= reached_max and hi < 208.0  # the unreached whole-horizon cost is not drawn
+    assert lo <= 0.0
+    assert any("Reached samples only" in t for t in _texts(fig))
+
+
+def test_fig10_shows_reached_times_in_range(paper_figs):
+    res, figs = paper_figs
+    ax = figs["fig10_time_cost"].axes[0]
+    t = np.concatenate([res[c]["t_reach"][res[c]["reached"]] for c in NAMES])
+    lo, hi = ax.get_ylim()
+    assert lo <= t.min() and t.max() <= hi
+    assert f"{N_UNREACHED} unreached left out" in ax.get_xticklabels()[NAMES.index("open_loop")].get_text()
+
+
+def _curve(ax, name):
+    (line,) = [ln for ln in ax.get_lines() if ln.get_label().startswith(name + " ")]
+    return line
+
+
+def test_fig11_counts_every_sample_so_the_gap_below_one_is_never_reached(paper_figs):
+    _, figs = paper_figs
+    ax = figs["fig11_time_cost_ecdf"].axes[0]
+    line = _curve(ax, "open_loop")
+    assert line.get_ydata()[-1] == pytest.approx((N - N_UNREACHED) / N)
+    assert f"{N_UNREACHED / N:.1%} never reached" in line.get_label()
+    assert _curve(ax, "mclf").get_ydata()[-1] == pytest.approx(1.0)
+    assert ax.get_ylabel() == f"fraction of all {N} samples"
+
+
+def test_fig12_shows_the_zero_cost_mass(paper_figs):
+    _, figs = paper_figs
+    fig = figs["fig12_control_cost_ecdf"]
+    ax = fig.axes[0]
+    assert ax.get_xscale() != "log"  # a log axis cannot show cost 0
+    assert ax.get_xlim()[0] <= 0.0
+    line = _curve(ax, "clf")
+    x, y = line.get_xdata(), line.get_ydata()
+    assert x[0] == 0.0 and y[0] == 0.0
+    assert y[x == 0.0].max() == pytest.approx(N_ZERO / N)  # the jump at 0 is the zero-cost mass
+    assert f"{N_ZERO / N:.1%} exactly 0" in line.get_label()
+    # unreached samples are the gap below 1, not whole-horizon costs on the curve
+    ol = _curve(ax, "open_loop")
+    assert ol.get_xdata().max() < 208.0 and ol.get_ydata()[-1] == pytest.approx((N - N_UNREACHED) / N)
+    assert all("never reached: gap below 1" not in t for t in _texts(fig))
+    assert any("jump at 0" in t for t in _texts(fig))
+
+
+def test_success_rates_label_the_bars_and_keep_the_legend_off_them(paper_figs):
+    res, figs = paper_figs
+    fig = figs["success_rates"]
+    ax = fig.axes[0]
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    legend = ax.get_legend().get_window_extent(renderer)
+    bars = [p for p in ax.patches if isinstance(p, matplotlib.patches.Rectangle) and p.get_height() > 0]
+    assert len(bars) == 2 * len(NAMES)
+    for bar in bars:
+        assert not legend.overlaps(bar.get_window_extent(renderer))
+    labels = [t.get_text() for t in ax.texts]
+    for c in NAMES:
+        assert f"{res[c]['attrs']['reached_rate']:.1%}" in labels
+        assert f"{res[c]['attrs']['captured_rate']:.1%}" in labels
+
+
+def test_study_figures_trajectories_are_small_multiples(paper_file, tmp_path):
+    from dubins_jax.results import read_results
+    res = read_results(paper_file)
+    for i, c in enumerate(NAMES[:3]):  # stored trajectories for three of the four controllers
+        res[c]["trajectories"] = {"attrs": {}, "states": res["alternates"][c]["states"][: 4 + i]}
+    figs = figures.build_study_figures(res)
+    try:
+        assert {"distribution_t_reach", "distribution_control_cost", "distribution_final_error",
+                "ecdf_t_reach", "ecdf_control_cost", "ecdf_final_error", "success_rates",
+                "trajectories"} == set(figs)
+        panels = [ax for ax in figs["trajectories"].axes if ax.get_visible()]
+        assert [ax.get_title() for ax in panels] == NAMES[:3]
+        for i, (ax, c) in enumerate(zip(panels, NAMES[:3])):
+            mine = [ln for ln in ax.get_lines() if ln.get_color() == figures.COLORS[c]]
+            assert len(mine) == 4 + i
+            assert 0 < mine[0].get_alpha() < 1
+            assert ax.get_xlabel() in ("x (m)", "") and ax.get_ylabel() in ("y (m)", "")
+        ecdf = figs["ecdf_final_error"].axes[0]
+        for c in NAMES:  # every sample has a final error: each curve ends at 1
+            assert _curve(ecdf, c).get_ydata()[-1] == pytest.approx(1.0)
+    finally:
+        for f in figs.values():
+            plt.close(f)
+
+
+@pytest.fixture(scope="module")
+def sweep_file(tmp_path_factory):
+    """A sweep summary where the cheapest controller (clf) has the smallest values."""
+    import h5py
+    grid = Grid(keys=("vehicle.turn_radius", "tracker.lookahead"), values=((1.0, 2.0), (0, 5, 10)))
+    scale = {"clf": 0.5, "mclf": 1.3, "mclf_paper": 5.0}
+    summaries = []
+    for i, _ in enumerate(grid.cells()):
+        summaries.append({c: {"captured_rate": 0.5 + 0.05 * i, "control_cost_median": s * (i + 1) / 6}
+                          for c, s in scale.items()})
+    path = tmp_path_factory.mktemp("sweep") / "s.h5"
+    with h5py.File(path, "w") as fh:
+        fh.attrs["config"] = Config().to_json()
+        fh.attrs["grid"] = grid.to_json()
+        for i in range(len(summaries)):
+            cell = fh.create_group(f"cells/{i}")
+            cell.attrs["config"] = json.dumps({"controllers": list(scale)})
+            for c in scale:
+                cell.create_dataset(f"{c}/final_error", data=np.zeros(4))
+        fh.create_dataset("summary", data=summary_table(grid, summaries))
+    return path, scale
+
+
+def test_sweep_heat_maps_share_one_colour_scale_and_write_each_value(sweep_file):
+    path, scale = sweep_file
+    figs = figures.build_sweep_figures(path)
+    try:
+        fig = figs["sweep_control_cost_median"]
+        images = [im for ax in fig.axes for im in ax.get_images()]
+        assert len(images) == 3
+        assert len({im.get_clim() for im in images}) == 1
+        assert images[0].get_clim() == pytest.approx((0.0, 5.0))
+        colorbars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+        assert len(colorbars) == 1
+        panels = [ax for ax in fig.axes if ax.get_images()]
+        for ax, (c, s) in zip(panels, scale.items()):
+            assert ax.get_title() == c
+            values = sorted(float(t.get_text()) for t in ax.texts)
+            np.testing.assert_allclose(values, [s * (i + 1) / 6 for i in range(6)], rtol=5e-3)
+        rates = figs["sweep_captured_rate"]
+        assert {im.get_clim() for ax in rates.axes for im in ax.get_images()} == {(0.0, 1.0)}
+        assert sorted(t.get_text() for t in rates.axes[0].texts)[0] == "50.0%"
+    finally:
+        for f in figs.values():
+            plt.close(f)
+
+
+@pytest.mark.parametrize("fmt,magic", [("png", b"\x89PNG"), ("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_plot_writes_the_asked_format(sweep_file, tmp_path, fmt, magic):
+    out = tmp_path / "figs"
+    assert main(["plot", str(sweep_file[0]), "--out", str(out), "--format", fmt, "--dpi", "40"]) == 0
+    files = sorted(out.iterdir())
+    assert [p.name for p in files] == [f"sweep_captured_rate.{fmt}", f"sweep_control_cost_median.{fmt}"]
+    assert files[0].read_bytes()[:len(magic)] == magic
+
+
+def test_dpi_sets_the_raster_size(sweep_file, tmp_path):
+    path, _ = sweep_file
+    sizes = {}
+    for dpi in (40, 80):
+        out = tmp_path / str(dpi)
+        assert main(["plot", str(path), "--out", str(out), "--dpi", str(dpi)]) == 0
+        sizes[dpi] = matplotlib.image.imread(out / "sweep_captured_rate.png").shape[:2]
+    ratio = np.array(sizes[80]) / np.array(sizes[40])
+    np.testing.assert_allclose(ratio, 2.0, rtol=0.05)
+
+
+@pytest.mark.parametrize("args,field", [(["--format", "jpg"], "--format"), (["--dpi", "0"], "--dpi")])
+def test_bad_figure_options_are_one_line_exit_2(sweep_file, tmp_path, capsys, args, field):
+    with pytest.raises(SystemExit) as exc:
+        main(["plot", str(sweep_file[0]), "--out", str(tmp_path / "f"), *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
+    assert not (tmp_path / "f").exists()
+
+
+def test_config_order_of_controllers_is_kept(paper_figs):
+    res, figs = paper_figs
+    assert json.loads(res["attrs"]["config"])["controllers"] == NAMES
+    ticks = [t.get_text().split("\n")[0] for t in figs["fig09_control_cost"].axes[0].get_xticklabels()]
+    assert ticks == NAMES
