@@ -294,6 +294,7 @@ def cmd_sweep(args) -> int:
     import numpy as np
 
     from .devices import from_writer, initialize_distributed, is_writer
+    from .provenance import describe_sweep
     from .results import atomic_h5, write_provenance
     from .study import nominal_plan, reference_steps
     from .sweep import read_cell_summaries, summary_table
@@ -346,6 +347,7 @@ def cmd_sweep(args) -> int:
             for k, v in cells[i].items():
                 g.attrs[k] = v
         fh.create_dataset("summary", data=summary_table(grid, summaries))
+        describe_sweep(fh, grid.keys, grid.values)
     work.remove()
     print(_sweep_table(grid, cells, summaries))
     print(f"wrote {out} ({n_cells} cells) in {time.perf_counter() - t0:.1f} s")
@@ -498,6 +500,8 @@ def cmd_bench(args) -> int:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _use_all_cores()
+    from .provenance import record_command_line
+    record_command_line(["dubins-jax", *(sys.argv[1:] if argv is None else argv)])
     try:
         return {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep, "plan": cmd_plan,
                 "bench": cmd_bench, "plot": cmd_plot}[args.command](args)

@@ -6,9 +6,11 @@ the final name that looks complete; an existing file is replaced only on success
 A run holds the output's lock (`output_lock`) from its checks to its end, so a second
 run on the same output refuses at once; partial files of dead runs are removed then.
 
+Every dataset gets `units`, `long_name` and named dimension scales (`provenance.describe_group`).
+
 Layout (see README "Results file"):
-    /               attrs: config (JSON), seed, version, jax_version, git_commit,
-                    prng_impl, device_count
+    /               attrs: config (JSON), seed, and the run's provenance
+                    (`provenance.root_attributes`: versions, commit, devices, command, time)
     /plan           x0 (3,), controls (N,), states (N+1, 3); attrs dt, time_to_orbit, ...
     /<controller>   per-sample datasets (S,): x0 (S, 3), t_reach, control_cost, reached,
                     t_capture, captured, final_error, lag, finite; attrs: the summary
@@ -23,11 +25,9 @@ import glob
 import os
 import shutil
 import socket
-import subprocess
 from pathlib import Path
 
 import h5py
-import jax
 import numpy as np
 
 from . import __version__
@@ -234,33 +234,26 @@ def study_bytes(n_controllers: int, n_samples: int, n_steps: int, keep_trajector
 
 
 def git_commit() -> str:
-    """The checkout's commit hash, or "" when there is none."""
-    try:
-        here = Path(__file__).resolve().parent
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True,
-                             text=True, timeout=5)
-        return out.stdout.strip() if out.returncode == 0 else ""
-    except (OSError, subprocess.SubprocessError):
-        return ""
+    """The commit of the package's own checkout, or "" when it is not one."""
+    from .provenance import package_commit
+    return package_commit()[0]
 
 
 def write_provenance(fh: h5py.File, config_json: str, seed: int) -> None:
-    """Root attributes every results file carries."""
-    fh.attrs["config"] = config_json
-    fh.attrs["seed"] = int(seed)
-    fh.attrs["version"] = __version__
-    fh.attrs["jax_version"] = jax.__version__
-    fh.attrs["git_commit"] = git_commit()
-    fh.attrs["prng_impl"] = str(jax.config.jax_default_prng_impl)
-    fh.attrs["device_count"] = int(jax.device_count())
+    """Root attributes every results file carries (`provenance.root_attributes`)."""
+    from .provenance import root_attributes
+    for name, value in root_attributes(config_json, seed).items():
+        fh.attrs[name] = value
 
 
 def write_arrays(group: h5py.Group, arrays: dict, attrs: dict | None = None) -> None:
     """Store name → array as datasets of `group` and `attrs` as its attributes."""
+    from .provenance import describe_group
     for name, value in arrays.items():
         group.create_dataset(name, data=np.asarray(value))
     for name, value in (attrs or {}).items():
         group.attrs[name] = value
+    describe_group(group)
 
 
 def read_group(group: h5py.Group) -> dict:
@@ -303,6 +296,7 @@ def write_study(fh: h5py.File, config_json: str, seed: int, plan_arrays: dict, p
     Returns:
         controller → summary dict.
     """
+    from .provenance import describe_group
     from .statistics import summarize
 
     write_provenance(fh, config_json, seed)
@@ -317,6 +311,8 @@ def write_study(fh: h5py.File, config_json: str, seed: int, plan_arrays: dict, p
             t = g.create_group("trajectories")
             t.create_dataset("states", shape=(keep_trajectories, n_steps + 1, 3), dtype="f4")
             t.create_dataset("controls", shape=(keep_trajectories, n_steps), dtype="f4")
+            describe_group(t)
+        describe_group(g)
         groups[c] = g
     for ch in chunks:
         sl = slice(ch.start, ch.start + ch.n)

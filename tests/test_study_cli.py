@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from dubins_jax.cli import main
+from dubins_jax.provenance import RUN_ATTRS
 
 SMALL = """
 samples = 300
@@ -31,11 +32,14 @@ def run_cli(*args, env=None, timeout=600):
                           capture_output=True, text=True, timeout=timeout, env=full_env)
 
 
-def assert_same_groups(a, b, skip_root_attrs=()):
-    """Recursively equal datasets and attributes (NaN equal to NaN)."""
+def assert_same_groups(a, b, skip_root_attrs=RUN_ATTRS):
+    """Recursively equal datasets and attributes (NaN equal to NaN), but for the root
+    attributes that describe the run (its command line, time, devices)."""
     assert sorted(a.keys()) == sorted(b.keys()), (a.name, list(a.keys()), list(b.keys()))
     for k in set(a.attrs) | set(b.attrs):
         if a.name == "/" and k in skip_root_attrs:
+            continue
+        if k in ("DIMENSION_LIST", "REFERENCE_LIST"):  # object references into each file: see dims
             continue
         va, vb = a.attrs[k], b.attrs[k]
         if isinstance(va, (float, np.floating)) and np.isnan(va):
@@ -46,6 +50,7 @@ def assert_same_groups(a, b, skip_root_attrs=()):
         if isinstance(a[k], h5py.Group):
             assert_same_groups(a[k], b[k])
         else:
+            assert [d.label for d in a[k].dims] == [d.label for d in b[k].dims], a[k].name
             x, y = a[k][()], b[k][()]
             for f in x.dtype.names or [None]:
                 xf, yf = (x, y) if f is None else (x[f], y[f])
@@ -73,7 +78,7 @@ def test_study_is_chunk_and_device_invariant(tmp_path, cfg_file):
     assert r4.returncode == 0, r4.stderr
     with h5py.File(one) as a, h5py.File(four) as b:
         assert a.attrs["device_count"] == 1 and b.attrs["device_count"] == 4
-        assert_same_groups(a, b, skip_root_attrs=("device_count",))
+        assert_same_groups(a, b)
         assert a["mclf/trajectories/states"].shape == (3, 401, 3)
         assert a["clf/x0"].shape == (300, 3)
         cfg = json.loads(a.attrs["config"])
