@@ -201,7 +201,7 @@ def _ecdf(res, names, metric, prefix=""):
             note.append(f"{left_out / n:.1%} never reached")
         elif left_out:
             note.append(f"{left_out / n:.1%} non-finite")
-        if metric in ("control_cost", "final_error"):
+        if metric in ("control_cost", "final_error") and np.any(v == 0):
             note.append(f"{np.count_nonzero(v == 0) / n:.1%} exactly 0")
         label = f"{c} ({', '.join(note)})" if note else c
         if not v.size:
@@ -211,12 +211,16 @@ def _ecdf(res, names, metric, prefix=""):
         x = np.concatenate([v[:1], v])
         y = np.concatenate([[0.0], np.arange(1, v.size + 1) / n])
         ax.step(x, y, where="post", color=_color(c), label=label)
+        zero = np.count_nonzero(v == 0) / n
+        if zero and metric in ("control_cost", "final_error"):  # the mass at 0, marked
+            ax.plot([0.0], [zero], "o", ms=4, color=_color(c), label="_nolegend_", clip_on=False)
     ax.set_xlabel(LABELS[metric])
     ax.set_ylabel(f"fraction of all {n} samples")
     ax.set_ylim(0, 1.02)
     if metric in ("control_cost", "final_error"):
-        ax.set_xscale("symlog", linthresh=1e-2 if metric == "control_cost" else 1e-3)
-        ax.set_xlim(left=0)
+        linthresh = 1e-2 if metric == "control_cost" else 1e-3
+        ax.set_xscale("symlog", linthresh=linthresh)
+        ax.set_xlim(left=-0.15 * linthresh)  # the jump at 0 off the left spine
     ax.set_title(f"{prefix}empirical CDF of {LABELS[metric]}, {n} disturbed starts", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

@@ -216,7 +216,7 @@ def test_fig10_shows_reached_times_in_range(paper_figs):
 
 
 def _curve(ax, name):
-    (line,) = [ln for ln in ax.get_lines() if ln.get_label().startswith(name + " ")]
+    (line,) = [ln for ln in ax.get_lines() if ln.get_label() == name or ln.get_label().startswith(name + " (")]
     return line
 
 
