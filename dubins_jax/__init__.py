@@ -13,6 +13,7 @@ Public API (everything else is private or reachable through its module):
     Plan, PlannerOptions, plan, plan_jit, plan_batch          (planning: shooting, dense, exact)
     exact_join, exact_join_batch, WORDS                       (planning.exact)
     Config, load_toml, from_dict                              (config)
+    load_study, StudyInputs                                   (study: a TOML config → rollout_batch's inputs)
 """
 __version__ = "0.1.0"
 
@@ -27,6 +28,7 @@ from .metrics import Metrics
 from .rollout import Rollout, SimParams, as_params, dummy_reference, rollout, rollout_batch, rollout_jit
 from .planning import WORDS, Plan, PlannerOptions, exact_join, exact_join_batch, plan, plan_batch, plan_jit
 from .config import Config, ConfigError, from_dict, load_toml
+from .study import StudyInputs, load_study
 
 __all__ = [
     "Vehicle", "clip_rate", "step", "wrap_angle",
@@ -41,4 +43,5 @@ __all__ = [
     "Plan", "PlannerOptions", "plan", "plan_batch", "plan_jit", "WORDS", "exact_join",
     "exact_join_batch",
     "Config", "ConfigError", "from_dict", "load_toml",
+    "StudyInputs", "load_study",
 ]

@@ -20,12 +20,15 @@ How the batched rollout is laid out for speed (none of it changes a result; see
 """
 from __future__ import annotations
 
+import functools
+import inspect
 from functools import partial
 from typing import NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.extend.core import concrete_or_error as _concrete_or_error
 from jax.sharding import Mesh, PartitionSpec
 
 from .controllers import (CONTROLLERS, ClfGains, KanayamaGains, PurePursuitGains, TrackerGains, TvlqrGains,
@@ -86,7 +89,7 @@ DEFAULT_UNROLL = 1
 
 
 def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps: int,
-            window: int = DEFAULT_WINDOW, noisy: bool = False,
+            window: int = DEFAULT_WINDOW, noisy: Optional[bool] = None,
             keep_trajectory: bool = False, noise_kind: str = "gaussian",
             unroll: int = DEFAULT_UNROLL, batch_axis=None, data=None) -> Rollout:
     """Simulate one closed loop for `n_steps` steps and return its metrics.
@@ -100,7 +103,10 @@ def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps
         ref: `Reference` with M points.
         n_steps: H (static).
         window: nearest-point search half-width (static).
-        noisy: draw control and process noise each step (static).
+        noisy: draw control and process noise each step (static). Left out (None), it
+            follows `params.disturbance` (True when control_sigma or process_sigma is not 0),
+            which needs concrete parameters; False while those σ's are not 0 is refused
+            (`ValueError`) rather than dropping the noise. Under an outer jit or vmap, pass it.
         keep_trajectory: also return states (H+1, 3) and controls (H,) (static).
         noise_kind: "gaussian" or "uniform" per-step noise (static).
         unroll: steps per loop iteration (static; speed only).
@@ -112,6 +118,7 @@ def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps
     Returns:
         `Rollout`.
     """
+    noisy = noise_flag(params.disturbance, noisy)
     ctrl = CONTROLLERS[controller]
     body = closed_loop_step(controller, params, ref, key, n_steps, window, noisy, noise_kind,
                             batch_axis, data)
@@ -168,7 +175,57 @@ def closed_loop_step(controller: str, params: SimParams, ref: Reference, key, n_
 
 _STATIC = ("controller", "n_steps", "window", "noisy", "keep_trajectory", "noise_kind", "unroll")
 
-rollout_jit = jax.jit(rollout, static_argnames=_STATIC)
+
+
+def noise_flag(dist: Disturbance, noisy: Optional[bool] = None) -> bool:
+    """The static `noisy` flag of a rollout: derived from `dist` when None, checked against
+    it otherwise (a False that would silently drop per-step noise is a `ValueError`).
+
+    With traced parameters (under jit or vmap) only an explicit flag can be used.
+    """
+    try:  # concrete values pass through grad's tracers, not through jit's or vmap's
+        wanted = any(bool(np.any(np.asarray(_concrete_or_error(None, leaf)) != 0))
+                     for leaf in jax.tree_util.tree_leaves((dist.control_sigma, dist.process_sigma)))
+    except jax.errors.ConcretizationTypeError:
+        if noisy is None:
+            raise ValueError("noisy: cannot follow traced disturbance parameters (under jit or vmap); "
+                             "pass noisy=True or noisy=False") from None
+        return bool(noisy)
+    if noisy is None:
+        return wanted
+    if wanted and not noisy:
+        raise ValueError(f"noisy = False, but params.disturbance has per-step noise (control_sigma = "
+                         f"{float(dist.control_sigma):g}, process_sigma = "
+                         f"{tuple(float(v) for v in dist.process_sigma)}), which would be dropped: "
+                         "pass noisy=True, or leave noisy out to follow the parameters")
+    return bool(noisy)
+
+
+def _follow_noise(jitted):
+    """`jitted` (a jitted rollout) with its static `noisy` resolved by `noise_flag` at the
+    Python boundary, before the cache lookup; `lower` and `_cache_size` as on `jitted`."""
+    sig = inspect.signature(jitted.__wrapped__)
+
+    def resolve(args, kwargs):
+        bound = sig.bind(*args, **kwargs)
+        bound.arguments["noisy"] = noise_flag(bound.arguments["params"].disturbance,
+                                              bound.arguments.get("noisy"))
+        return bound.args, bound.kwargs
+
+    @functools.wraps(jitted.__wrapped__)
+    def call(*args, **kwargs):
+        a, k = resolve(args, kwargs)
+        return jitted(*a, **k)
+
+    def lower(*args, **kwargs):
+        a, k = resolve(args, kwargs)
+        return jitted.lower(*a, **k)
+
+    call.lower, call._cache_size, call.jitted = lower, jitted._cache_size, jitted
+    return call
+
+
+rollout_jit = _follow_noise(jax.jit(rollout, static_argnames=_STATIC))
 rollout_jit.__doc__ = "`rollout`, jitted (static: " + ", ".join(_STATIC) + ")."
 
 _MESH_AXIS = "samples"
@@ -233,7 +290,7 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window) -> N
 
 @partial(jax.jit, static_argnames=_STATIC + ("tile",))
 def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference, n_steps: int,
-                  window: int = DEFAULT_WINDOW, noisy: bool = False,
+                  window: int = DEFAULT_WINDOW, noisy: Optional[bool] = None,
                   keep_trajectory: bool = False, noise_kind: str = "gaussian",
                   unroll: int = DEFAULT_UNROLL, tile: int = DEFAULT_TILE) -> Rollout:
     """`rollout` vmapped over starts and keys, jitted, spread over every device.
@@ -243,6 +300,7 @@ def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference,
         keys: (S, 2) per-sample noise keys (see `disturbances.sample_keys`).
         unroll, tile: steps per loop iteration and samples per device per tile (static;
             speed only, results do not depend on them).
+        noisy: per-step noise; left out it follows `params.disturbance` (see `rollout`).
         (the rest as in `rollout`; params and ref are shared by all samples.)
 
     Returns:
@@ -283,3 +341,6 @@ def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference,
     out = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec, PartitionSpec()), out_specs=spec,
                         check_vma=False)(x0s, keys, data)
     return jax.tree_util.tree_map(lambda a: a[:s], out) if pad else out
+
+
+rollout_batch = _follow_noise(rollout_batch)

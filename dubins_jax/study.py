@@ -210,5 +210,54 @@ def run_samples(cfg: Config, ref: Reference, keys, controllers=None, n_samples: 
             for c in controllers}
 
 
+
+class StudyInputs(NamedTuple):
+    """A study's config as the arguments of `rollout_batch` (see `load_study`)."""
+
+    config: Config
+    params: SimParams
+    starts: jnp.ndarray  # (S, 3) the disturbed starts of `dubins-jax study`
+    keys: jnp.ndarray  # (S, 2) their per-step noise keys
+    plan: Plan  # the nominal plan (the reference of open_loop and the trackers)
+    reference: Reference
+    n_steps: int  # H
+    window: int
+    noisy: bool  # whether the config has per-step noise
+    noise_kind: str
+
+
+def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs:
+    """Read a study's TOML config into the inputs of `rollout_batch`: the same parameters,
+    starts, noise keys and plan as `dubins-jax study` uses.
+
+    Args:
+        path: a TOML config (a sweep's `[grid]` is refused: take a cell's config instead).
+        overrides: `--set` texts, e.g. ["samples=1000", "vehicle.turn_radius=1.5"].
+        samples: S, the first S samples of the study (default: the config's `samples`).
+
+    Returns:
+        `StudyInputs`; starts (S, 3), keys (S, 2).
+
+    Example:
+        >>> s = load_study("studies/million.toml", samples=1000)
+        >>> out = rollout_batch("mclf", s.params, s.starts, s.keys, s.reference, s.n_steps,
+        ...                     s.window, s.noisy, noise_kind=s.noise_kind)
+    """
+    from .config import load_toml
+    from .disturbances import study_keys
+
+    cfg = load_toml(path, overrides=list(overrides))
+    params = sim_params(cfg)
+    keys = study_keys(cfg.seed)
+    idx = np.arange(cfg.samples if samples is None else int(samples))
+    starts = disturbed_starts(keys.start, idx, jnp.asarray(cfg.start.nominal, jnp.float32),
+                              params.disturbance, cfg.disturbance.kind)
+    plan = nominal_plan(cfg)
+    return StudyInputs(config=cfg, params=params, starts=starts, keys=sample_keys(keys.noise, idx),
+                       plan=plan, reference=plan.reference(), n_steps=cfg.n_steps,
+                       window=cfg.tracker.window, noisy=has_step_noise(params.disturbance),
+                       noise_kind=cfg.disturbance.kind)
+
 __all__ = ["Batch", "Chunk", "PlanCheck", "check_plan", "iter_chunks", "nominal_plan", "planner_options",
-           "reference_steps", "relative_gap", "run_batch", "run_samples", "sim_params"]
+           "reference_steps", "relative_gap", "run_batch", "run_samples", "sim_params",
+           "StudyInputs", "load_study"]

@@ -132,8 +132,9 @@ def test_metrics_only_mode_returns_no_trajectory(paper_plan):
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
     out = rollout_batch("clf", as_params(SimParams()), x0s, keys, paper_plan.reference(), 50)
     assert out.states is None and out.controls is None
+    # params built inside the trace are traced: noisy cannot follow them, so it is given
     jaxpr = jax.make_jaxpr(lambda x: rollout_batch("clf", as_params(SimParams()), x, keys,
-                                                   paper_plan.reference(), 50).metrics)(x0s)
+                                                   paper_plan.reference(), 50, noisy=False).metrics)(x0s)
     shapes = [v.aval.shape for eqn in jaxpr.eqns for v in eqn.outvars]
     assert not any(len(s) >= 2 and 50 in s for s in shapes)
 
