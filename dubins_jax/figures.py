@@ -470,10 +470,15 @@ def _heatmaps(table, controllers, axes, metric, label, cmap):
     else:
         finite = np.concatenate([z[np.isfinite(z)] for _, _, z in grids] + [np.zeros(0)])
         vmin, vmax = 0.0, (float(finite.max()) if finite.size and finite.max() > 0 else 1.0)
-    fig, axs = plt.subplots(1, len(controllers), figsize=(3.9 * len(controllers) + 1.2, 3.8),
+    cols = min(4, len(controllers))  # more panels wrap onto further rows
+    rows = -(-len(controllers) // cols)
+    fig, axs = plt.subplots(rows, cols, figsize=(3.9 * cols + 1.2, 3.5 * rows + 0.3),
                             squeeze=False, layout="constrained")
+    panels = axs.ravel()[:len(controllers)]
+    for ax in axs.ravel()[len(controllers):]:
+        ax.set_visible(False)
     norm = matplotlib.colors.Normalize(vmin, vmax)
-    for ax, c, (ys, xs, z) in zip(axs[0], controllers, grids):
+    for ax, c, (ys, xs, z) in zip(panels, controllers, grids):
         im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, norm=norm)
         for yi in range(len(ys)):
             for xi in range(len(xs)):
@@ -486,7 +491,8 @@ def _heatmaps(table, controllers, axes, metric, label, cmap):
         ax.set_xlabel(axes[0])
         ax.set_ylabel(axes[1])
         ax.set_title(c)
-    fig.colorbar(im, ax=axs[0].tolist(), shrink=0.85, label=f"{label} (one scale for all panels)")
+    fig.colorbar(im, ax=axs.ravel().tolist(), shrink=0.85 if rows == 1 else 0.6,
+                 label=f"{label} (one scale for all panels)")
     return fig
 
 
