@@ -492,7 +492,7 @@ def _heatmaps(table, controllers, axes, metric, label, cmap):
         ax.set_ylabel(axes[1])
         ax.set_title(c)
     fig.colorbar(im, ax=axs.ravel().tolist(), shrink=0.85 if rows == 1 else 0.6,
-                 label=f"{label} (one scale for all panels)")
+                 label=f"{label} (one scale for all panels)" if len(controllers) > 1 else label)
     return fig
 
 
