@@ -372,3 +372,32 @@ def test_config_order_of_controllers_is_kept(paper_figs):
     assert json.loads(res["attrs"]["config"])["controllers"] == NAMES
     ticks = [t.get_text().split("\n")[0] for t in figs["fig09_control_cost"].axes[0].get_xticklabels()]
     assert ticks == NAMES
+
+
+def test_sweep_lines_against_a_radius_for_an_on_off_key(tmp_path):
+    import h5py
+    grid = Grid(keys=("vehicle.turn_radius", "vehicle.speed_authority"), values=((0.5, 1.0, 2.0), (False, True)))
+    summaries = [{c: {"captured_rate": 0.9 - 0.1 * i, "final_error_median": 1e-4 * (i + 1),
+                      "lag_median": 0.05 * (i + 1), "control_cost_median": 1.0}
+                  for c in ("mclf", "kanayama_v")} for i, _ in enumerate(grid.cells())]
+    path = tmp_path / "lines.h5"
+    with h5py.File(path, "w") as fh:
+        fh.attrs["config"] = Config().to_json()
+        fh.attrs["grid"] = grid.to_json()
+        fh.create_dataset("summary", data=summary_table(grid, summaries))
+    figs = figures.build_sweep_figures(path)
+    try:
+        fig = figs["sweep_lines_turn_radius_speed_authority"]
+        rate, err, lag = fig.axes
+        assert rate.get_ylim() == (0, 1.05)
+        assert err.get_yscale() == "symlog" and lag.get_yscale() == "symlog"
+        assert "(m)" in err.get_title() and "(m)" in lag.get_title()
+        assert [t.get_text() for t in rate.get_legend().get_texts()] == ["mclf", "kanayama_v"]
+        solid = [ln for ln in rate.get_lines() if ln.get_linestyle() == "-"]
+        dashed = [ln for ln in rate.get_lines() if ln.get_linestyle() == "--"]
+        assert len(solid) == len(dashed) == 2  # speed authority off and on, per controller
+        lo, hi = err.get_ylim()
+        assert lo <= 1e-4 and 6e-4 <= hi
+    finally:
+        for f in figs.values():
+            plt.close(f)
