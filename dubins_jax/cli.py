@@ -2,7 +2,11 @@
 
 Bad input (a flag, a config file or value, a grid, an output path) is reported as one
 line naming the field, the value and what is allowed, with exit status 2, before any
-work starts and before any file is written.
+work starts and before any file is written.  No command writes over a file it did not
+create unless --force, nor over one of its inputs; a run holds its output's lock, so a
+second run on the same output refuses at once (exit 2); a write error is one line (exit
+1) with the partial file removed; Ctrl-C or SIGTERM says what was kept (exit 130 / 143).
+See README "Reliability".
 
 On a CPU the commands use every core: unless XLA_FLAGS already sets it, they ask XLA
 for one host device per core, and the sample axis is sharded over them.
@@ -10,13 +14,16 @@ for one host device per core, and the sample axis is sharded over them.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
-from .config import ConfigError, from_dict, load_toml, with_overrides
+from .config import ConfigError, from_dict, load_toml, merge, overrides_dict
 
 
 class _Parser(argparse.ArgumentParser):
@@ -26,14 +33,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _int_arg(name, minimum):
+def _int_arg(name, minimum, maximum=None):
+    allowed = f"≥ {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+
     def conv(text):
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer ≥ {minimum}") from None
-        if v < minimum:
-            raise argparse.ArgumentTypeError(f"{name} = {v}: must be an integer ≥ {minimum}")
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be an integer {allowed}") from None
+        if v < minimum or (maximum is not None and v > maximum):
+            raise argparse.ArgumentTypeError(f"{name} = {v}: must be an integer {allowed}")
         return v
     return conv
 
@@ -56,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
     rep.add_argument("--samples", type=_int_arg("--samples", 1), default=4096,
                      help="disturbed starts (default 4096)")
-    rep.add_argument("--seed", type=_int_arg("--seed", 0), default=0, help="root seed (default 0)")
+    rep.add_argument("--seed", type=_int_arg("--seed", 0, 2**32 - 1), default=0, help="root seed (default 0)")
+    rep.add_argument("--force", action="store_true", help="write into a folder that already holds files")
     _figure_args(rep)
     common(rep)
 
@@ -88,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     pn.add_argument("--speed", type=float, default=1.0, help="v (default 1)")
     pn.add_argument("--dt", type=float, default=0.05, help="grid step of the output (default 0.05)")
     pn.add_argument("--out", required=True, help="results file (.h5)")
+    pn.add_argument("--force", action="store_true", help="replace an existing --out file")
 
     bn = sub.add_parser("bench", help="benchmarks, ratios measured side by side")
     bn.add_argument("what", nargs="?", default="rollouts", choices=("rollouts", "planner"),
@@ -107,23 +118,34 @@ def build_parser() -> argparse.ArgumentParser:
                     help="how many of them the NLP solves (default: all)")
     bn.add_argument("--turn-radius", type=float, default=2.0)
     bn.add_argument("--orbit-radius", type=float, default=2.0)
-    bn.add_argument("--seed", type=_int_arg("--seed", 0), default=0)
+    bn.add_argument("--seed", type=_int_arg("--seed", 0, 2**32 - 1), default=0)
     bn.add_argument("--json", action="store_true", help="print one JSON object")
 
     pl = sub.add_parser("plot", help="figures from a results file")
     pl.add_argument("file", help="a results file written by reproduce, study or sweep")
     pl.add_argument("--out", help="output folder (default: next to the file, <name>_figures)")
+    pl.add_argument("--force", action="store_true", help="write into a folder that already holds files")
     _figure_args(pl)
     return parser
 
 
-def _fail(message: str) -> int:
+def _fail(message: str, code: int = 2) -> int:
     print(f"dubins-jax: error: {message}", file=sys.stderr)
-    return 2
+    return code
 
 
 class _Refused(Exception):
     pass
+
+
+# What an interrupt leaves behind, kept up to date by the running command; and the locks
+# and clean-ups of this run, released by `main` whatever happens.
+_STATE = {"kept": "nothing was written"}
+_STACK = contextlib.ExitStack()
+
+
+def _kept(message: str) -> None:
+    _STATE["kept"] = message
 
 
 def _use_all_cores():
@@ -134,21 +156,182 @@ def _use_all_cores():
 
 
 def _load_config(args, allow_grid=False):
-    loaded = load_toml(args.config, allow_grid=allow_grid)
+    # Every --set first, then one validation of the whole config (a sweep validates each
+    # cell instead of its base: a grid value may be what makes the base valid).
+    loaded = load_toml(args.config, allow_grid=allow_grid, overrides=args.overrides, check=not allow_grid)
     cfg, grid = loaded if allow_grid else (loaded, None)
-    return with_overrides(cfg, args.overrides), grid
+    return cfg, grid
 
 
-def _output_path(args) -> Path:
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def _writable_folder(folder: Path, flag: str, value) -> None:
+    """Refuse unless `folder` is an existing folder this process can create files in
+    (probed with a real file: /proc, read-only mounts and full quotas fail here)."""
+    if not folder.exists():
+        raise _Refused(f"{flag} = {str(value)!r}: folder {str(folder)!r} does not exist")
+    if not folder.is_dir():
+        raise _Refused(f"{flag} = {str(value)!r}: {str(folder)!r} is a file, not a folder")
+    probe = folder / f".dubins-jax-probe-{os.getpid()}"
+    try:
+        with open(probe, "wb") as fh:
+            fh.write(b"0")
+    except OSError as err:
+        raise _Refused(f"{flag} = {str(value)!r}: cannot create files in {str(folder)!r} "
+                       f"({err.strerror or err})") from None
+    finally:
+        with contextlib.suppress(OSError):
+            probe.unlink()
+
+
+def _output_path(args, inputs=()) -> Path:
+    """The --out file of study and sweep (default runs/<config name>.h5), checked."""
     if args.out:
         out = Path(args.out)
-        if not out.parent.exists():
-            raise _Refused(f"--out = {args.out!r}: folder {str(out.parent)!r} does not exist")
+        _writable_folder(out.parent, "--out", args.out)
     else:
         out = Path("runs") / (Path(args.config).stem + ".h5")
+        if out.parent.exists():
+            _writable_folder(out.parent, "--out", out)
     if out.exists() and out.is_dir():
         raise _Refused(f"--out = {str(out)!r}: is a folder, expected a .h5 file path")
+    _not_an_input(out, inputs)
+    if out.exists() and not os.access(out, os.W_OK):
+        raise _Refused(f"--out = {str(out)!r}: exists and cannot be replaced (read-only or immutable)")
     return out
+
+
+def _not_an_input(out: Path, inputs) -> None:
+    for flag, path in inputs:
+        if _same_file(out, Path(path)) or Path(os.path.abspath(out)) == Path(os.path.abspath(path)):
+            raise _Refused(f"--out = {str(out)!r}: is this run's input {flag}; refusing to write over it")
+
+
+def _folder_output(out: Path, force: bool, flag: str = "--out") -> None:
+    """Checks of an output folder (reproduce, plot): not a file, creatable, and empty unless --force."""
+    if out.exists() and not out.is_dir():
+        raise _Refused(f"{flag} = {str(out)!r}: exists and is not a folder")
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    _writable_folder(parent, flag, out)
+    if out.exists():
+        _writable_folder(out, flag, out)
+        if any(out.iterdir()) and not force:
+            raise _Refused(f"{flag} = {str(out)!r}: folder already holds files; pass --force to write "
+                           "into it (files of the same names are replaced)")
+
+
+def _lock(out: Path) -> None:
+    """Hold the output's lock until this run ends (see `results.output_lock`)."""
+    from .results import OutputBusy, output_lock
+    held = _STATE.setdefault("locked", set())
+    if os.path.abspath(out) in held:
+        return
+    try:
+        _STACK.enter_context(output_lock(out))
+    except OutputBusy as err:
+        raise _Refused(str(err)) from None
+    held.add(os.path.abspath(out))
+
+
+def _make_folder(out: Path) -> None:
+    """Create `out` (and missing parents); the folders this run created are removed again
+    if it fails."""
+    missing = []
+    p = out
+    while not p.exists():
+        missing.append(p)
+        p = p.parent
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise _Refused(f"--out = {str(out)!r}: cannot create the folder ({err.strerror or err})") from None
+
+    def undo():
+        for q in missing:  # innermost first; only while empty
+            with contextlib.suppress(OSError):
+                q.rmdir()
+    _STACK.callback(_if_failed, undo)
+
+
+def _if_failed(fn):
+    if _STATE.get("failed", True):
+        fn()
+
+
+def _bytes(n: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n < 1024 or unit == "PiB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1024
+
+
+def _check_resources(folder: Path, disk: int, memory: int, what: str) -> None:
+    """Refuse, before any work, a run whose results would not fit the free disk space, the
+    file-size limit (ulimit -f) or the available memory."""
+    from .results import available_memory, free_space
+    free, limit = free_space(folder)
+    if disk > free:
+        raise _Refused(f"{what}: the results need about {_bytes(disk)} but only {_bytes(free)} is free "
+                       f"in {str(folder)!r}")
+    if limit is not None and disk > limit:
+        raise _Refused(f"{what}: the results need about {_bytes(disk)} but the file-size limit "
+                       f"(ulimit -f) is {_bytes(limit)}")
+    avail = available_memory()
+    if avail is not None and memory > avail:
+        raise _Refused(f"{what}: the run needs about {_bytes(memory)} of memory but only "
+                       f"{_bytes(avail)} is available")
+
+
+def _study_needs(cfg, keep: int = 0, chunk=None):
+    """(disk bytes, memory bytes) of one study: its file, and the per-sample arrays that
+    the summaries read back plus one chunk of results and kept trajectories."""
+    from .results import study_bytes
+    from .study import DEFAULT_CHUNK, reference_steps
+    n_c = len(cfg.controllers)
+    disk = study_bytes(n_c, cfg.samples, cfg.n_steps, keep, reference_steps(cfg))
+    per_chunk = min(chunk or DEFAULT_CHUNK, cfg.samples)
+    memory = (cfg.samples * 8 * 9 + per_chunk * n_c * 200
+              + keep * n_c * (cfg.n_steps + 1) * 16 + reference_steps(cfg) * 64 + 2**26)
+    return disk, memory
+
+
+def _plan_checked(cfg, plan, label="plan"):
+    """Measure the plan against the exact time, print the line, and stop unless it is good
+    (or `planner.allow_unconverged`)."""
+    from .study import check_plan
+    check = check_plan(cfg, plan)
+    _report_plan(check, label)
+    return check
+
+
+def _report_plan(check, label="plan"):
+    if check.ok:
+        print(f"{label}: {check.describe()}", flush=True)
+        return
+    if not check.allowed:
+        raise _Refused(f"{label} from start.nominal did not succeed: {check.describe()}; the run stops "
+                       "(set planner.allow_unconverged = true to use it anyway)")
+    print(f"{label}: {check.describe()}", flush=True)
+    print(f"dubins-jax: warning: {label} failed its check and is used anyway "
+          "(planner.allow_unconverged = true)", file=sys.stderr)
+
+
+def _refuse_existing(out: Path, force: bool, identity=None, flag: str = "--out") -> None:
+    """An existing file is replaced only with --force (it was not made by this run), even one
+    made from the same config: it may hold what this run would not (kept trajectories)."""
+    if out.exists() and not force:
+        old = _identity_of(out)
+        what = ("is not a dubins-jax results file" if old is None else
+                "was made from this same config" if identity is not None and old == identity else
+                "was made from a different config" if identity is not None else "holds results")
+        raise _Refused(f"{flag} = {str(out)!r}: exists and {what}; pass --force to replace it")
 
 
 def _identity_of(path: Path):
@@ -156,7 +339,7 @@ def _identity_of(path: Path):
     try:
         with h5py.File(path, "r") as fh:
             return fh.attrs.get("identity", fh.attrs.get("config"))
-    except OSError:
+    except (OSError, KeyError, ValueError):
         return None
 
 
@@ -182,10 +365,19 @@ def _bar(total, disable, desc):
 # ---------------------------------------------------------------- reproduce
 
 def cmd_reproduce(args) -> int:
-    cfg = with_overrides(from_dict({"samples": args.samples, "seed": args.seed}), args.overrides)
+    cfg = from_dict(merge({"samples": args.samples, "seed": args.seed}, overrides_dict(args.overrides)))
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise _Refused(f"--out = {str(out)!r}: exists and is not a folder")
+    _folder_output(out, args.force)
+    disk, memory = _study_needs(cfg, keep=11)
+    memory += cfg.samples * len(cfg.controllers) * 48 * 3  # all samples held, as reproduce does
+    _make_folder(out.parent)
+    _lock(out)
+    _folder_output(out, args.force)  # again, now that no other run can write it
+    if out.is_dir():
+        from .results import remove_stale_partials
+        remove_stale_partials(out / "paper.h5")
+    _check_resources(out.parent, disk + 64 * 2**20, memory, f"--out = {str(out)!r}")
+    _kept(f"nothing was written to {str(out)!r}")
 
     from .figures import paper_figures
     from .paper import format_table, run_paper
@@ -200,10 +392,12 @@ def cmd_reproduce(args) -> int:
         bar.set_description(stages[stage])
         bar.update(n)
 
-    res = run_paper(cfg, progress)
+    res = run_paper(cfg, progress, on_plan=lambda check: _report_plan(check))
     bar.close()
-    out.mkdir(parents=True, exist_ok=True)
+    _make_folder(out)
     h5 = out / "paper.h5"
+    if not h5.exists():
+        _STACK.callback(_if_failed, lambda: h5.unlink(missing_ok=True))
     with atomic_h5(h5) as fh:
         write_provenance(fh, cfg.to_json(), cfg.seed)
         write_arrays(fh.create_group("plan"), res.plan, res.plan_attrs)
@@ -211,9 +405,7 @@ def cmd_reproduce(args) -> int:
             write_arrays(fh.create_group(c), res.disturbed[c], res.summaries[c])
             write_arrays(fh.create_group(f"nominal/{c}"), res.nominal[c])
             write_arrays(fh.create_group(f"alternates/{c}"), res.alternates[c])
-    figs = paper_figures(h5, out, fmt=args.format, dpi=args.dpi)
-    print(f"plan: time to orbit {res.plan_attrs['time_to_orbit']:.4f} s "
-          f"(exact minimum 8.6895 for the paper's start), converged={res.plan_attrs['converged']}")
+    figs = _figures_into(out, lambda tmp: paper_figures(h5, tmp, fmt=args.format, dpi=args.dpi), (h5,))
     print(f"{cfg.samples} disturbed starts, start sigma {list(cfg.disturbance.start_sigma)}, "
           f"horizon {cfg.horizon} s, dt {cfg.dt}, delta {cfg.delta}")
     print(format_table(res.summaries))
@@ -223,15 +415,18 @@ def cmd_reproduce(args) -> int:
 
 # ---------------------------------------------------------------- study
 
-def _run_study_into(fh, cfg, bar, keep_trajectories=0, plan=None, plan_steps=None, chunk=None):
-    """Plan (unless given), then stream the study's chunks into `fh` (None: compute only)."""
+def _run_study_into(fh, cfg, bar, keep_trajectories=0, plan=None, plan_steps=None, chunk=None, check=None):
+    """Plan (unless given; checked, see `_plan_checked`), then stream the study's chunks into
+    `fh` (None: compute only)."""
     from .disturbances import study_keys
     from .paper import plan_record
     from .results import write_study
     from .study import iter_chunks, nominal_plan
 
-    plan = plan if plan is not None else nominal_plan(cfg, n_steps=plan_steps)
-    arrays, attrs = plan_record(plan, cfg.dt, cfg.planner.method)
+    if plan is None:
+        plan = nominal_plan(cfg, n_steps=plan_steps)
+        check = _plan_checked(cfg, plan)
+    arrays, attrs = plan_record(plan, cfg.dt, cfg.planner.method, check)
     chunks = iter_chunks(cfg, plan.reference(), study_keys(cfg.seed), chunk=chunk,
                          keep_trajectories=keep_trajectories)
     if fh is None:
@@ -246,20 +441,27 @@ def cmd_study(args) -> int:
     cfg, _ = _load_config(args)
     if args.keep_trajectories > cfg.samples:
         raise _Refused(f"--keep-trajectories = {args.keep_trajectories}: must be ≤ samples = {cfg.samples}")
-    out = _output_path(args)
-    _check_existing(out, cfg.to_json(), args.force)
+    out = _output_path(args, [("CONFIG", args.config)])
+    disk, memory = _study_needs(cfg, args.keep_trajectories, args.chunk)
 
     from .devices import initialize_distributed, is_writer
     from .paper import format_table
     from .results import atomic_h5
 
     initialize_distributed()
+    if is_writer():
+        out.parent.mkdir(parents=True, exist_ok=True)
+        _writable_folder(out.parent, "--out", out)
+        _lock(out)
+        _refuse_existing(out, args.force, cfg.to_json())
+        _check_resources(out.parent, disk, memory, f"--out = {str(out)!r}")
+        _kept(f"no results file was written; {str(out)!r} is unchanged" if out.exists()
+              else f"nothing was written ({str(out)!r} was not created)")
     t0 = time.perf_counter()
     bar = _bar(cfg.samples, args.no_progress or not is_writer(), "study")
     if not is_writer():
         _run_study_into(None, cfg, bar, chunk=args.chunk)
         return 0
-    out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_h5(out) as fh:
         summaries = _run_study_into(fh, cfg, bar, args.keep_trajectories, chunk=args.chunk)
     bar.close()
@@ -277,8 +479,10 @@ def cmd_sweep(args) -> int:
     base, file_grid = _load_config(args, allow_grid=True)
     grid = make_grid(file_grid, args.grid)
     configs = cell_configs(base, grid)
-    out = _output_path(args)
+    out = _output_path(args, [("CONFIG", args.config)])
     identity = sweep_identity(base, grid)
+    if out.parent.exists():
+        _lock(out)
     if _check_existing(out, identity, args.force) and not args.force:
         print(f"{out} is already complete for this sweep; nothing to do (--force recomputes it)")
         return 0
@@ -299,41 +503,71 @@ def cmd_sweep(args) -> int:
     from .study import nominal_plan, reference_steps
     from .sweep import read_cell_summaries, summary_table
 
+    from .results import remove_stale_partials, study_bytes
+
     initialize_distributed()
     writer = is_writer()
+    n_cells = len(configs)
     if writer:
         out.parent.mkdir(parents=True, exist_ok=True)
+        _writable_folder(out.parent, "--out", out)
+        _lock(out)
+        cell_disk = [_study_needs(c, chunk=args.chunk)[0] for c in configs]
+        done_now = set(work.done(n_cells)) if work.path.exists() else set()
+        # The cells still to compute, then the assembled file while every cell is on disk.
+        disk = sum(d for i, d in enumerate(cell_disk) if i not in done_now) + sum(cell_disk)
+        memory = max(_study_needs(c, chunk=args.chunk)[1] for c in configs)
+        _check_resources(out.parent, disk, memory, f"--out = {str(out)!r}")
+        if not work.path.exists():  # a run that fails before its first cell leaves no work folder
+            _STACK.callback(_if_failed, lambda: work.remove() if not work.done(n_cells) else None)
         work.start(identity)
-    n_cells = len(configs)
+        remove_stale_partials(work.path / "x", any_name=True)
     finished = np.zeros(n_cells, bool)
     finished[work.done(n_cells) if writer else []] = True
     done = set(np.nonzero(from_writer(finished))[0].tolist())
+
+    def kept():
+        n = len(work.done(n_cells)) if work.path.exists() else 0
+        return (f"{n} of {n_cells} cells are finished and kept in {str(work.path)!r}; run the same "
+                "command again to resume")
+    _STATE["kept_fn"] = kept
     t0 = time.perf_counter()
     total = sum(c.samples for c in configs)
     bar = _bar(total, args.no_progress or not writer, f"sweep ({len(done)}/{n_cells} cells done)")
     bar.update(sum(configs[i].samples for i in done))
     # One reference length for the whole sweep, so that plans of equal cells are equal.
     max_k = max(c.tracker.lookahead for c in configs)
-    plans = {}
+    plans, checks, keys = {}, {}, {}
+
+    def plan_key(cfg):
+        return json.dumps([cfg.to_dict()[k] for k in ("vehicle", "orbit", "start", "planner")]
+                          + [cfg.dt, cfg.horizon, cfg.tracker.window])
+    # Every plan first, each checked, so that a failed plan stops the sweep before any cell.
     for i, cfg in enumerate(configs):
         if i in done:
             continue
-        plan_key = json.dumps([cfg.to_dict()[k] for k in ("vehicle", "orbit", "start", "planner")]
-                              + [cfg.dt, cfg.horizon, cfg.tracker.window])
-        if plan_key not in plans:
-            plans[plan_key] = nominal_plan(cfg, n_steps=reference_steps(cfg, max_k))
+        keys[i] = plan_key(cfg)
+        if keys[i] not in plans:
+            plans[keys[i]] = nominal_plan(cfg, n_steps=reference_steps(cfg, max_k))
+            label = "plan" if len(grid.cells()) == 1 else f"plan of cell {i + 1}/{n_cells}"
+            checks[keys[i]] = _plan_checked(cfg, plans[keys[i]], label)
+    for i, cfg in enumerate(configs):
+        if i in done:
+            continue
         bar.set_description(f"sweep cell {i + 1}/{n_cells}")
         if writer:
             with atomic_h5(work.cell_path(i)) as fh:
-                _run_study_into(fh, cfg, bar, plan=plans[plan_key], chunk=args.chunk)
+                _run_study_into(fh, cfg, bar, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
         else:
-            _run_study_into(None, cfg, bar, plan=plans[plan_key], chunk=args.chunk)
+            _run_study_into(None, cfg, bar, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
     bar.close()
     if not writer:
         return 0
 
     cells = grid.cells()
     summaries = [read_cell_summaries(work.cell_path(i), configs[i].controllers) for i in range(n_cells)]
+    _STATE["kept_fn"] = lambda: (f"every cell is kept in {str(work.path)!r}; {str(out)!r} was not "
+                                 "written; run the same command again to assemble it")
     with atomic_h5(out) as fh:
         write_provenance(fh, base.to_json(), base.seed)
         fh.attrs["grid"] = grid.to_json()
@@ -355,6 +589,7 @@ def cmd_sweep(args) -> int:
 
 
 def _sweep_table(grid, cells, summaries) -> str:
+    from .paper import format_value
     keys = list(grid.keys)
     head = "".join(f"{k:>22}" for k in keys) + f"{'controller':>12}{'captured':>10}{'t_reach med':>13}" \
         f"{'cost med':>10}{'err med':>10}{'lag med':>10}"
@@ -362,29 +597,98 @@ def _sweep_table(grid, cells, summaries) -> str:
     for cell, summ in zip(cells, summaries):
         for c, s in summ.items():
             lines.append("".join(f"{str(cell[k]):>22}" for k in keys) + f"{c:>12}"
-                         f"{s['captured_rate']:>10.1%}{s['t_reach_median']:>13.2f}"
-                         f"{s['control_cost_median']:>10.3f}{s['final_error_median']:>10.3f}"
-                         f"{s['lag_median']:>10.3f}")
+                         f"{s['captured_rate']:>10.1%}{format_value('{:.2f}', s['t_reach_median']):>13}"
+                         f"{format_value('{:.3f}', s['control_cost_median']):>10}"
+                         f"{format_value('{:.3f}', s['final_error_median']):>10}"
+                         f"{format_value('{:.3f}', s['lag_median']):>10}")
     return "\n".join(lines)
 
 
 # ---------------------------------------------------------------- plot
 
-def cmd_plot(args) -> int:
+def _plottable(path: Path, text: str) -> None:
+    """Refuse a file `plot` cannot draw: not HDF5, not ours, a `plan` file, or missing the
+    groups its config names (a truncated or damaged file)."""
     import h5py
-    path = Path(args.file)
     try:
         with h5py.File(path, "r") as fh:
             if "config" not in fh.attrs:
-                raise _Refused(f"FILE = {args.file!r}: not a dubins-jax results file (no config attribute)")
-    except OSError:
-        raise _Refused(f"FILE = {args.file!r}: cannot be read as an HDF5 file") from None
+                raise _Refused(f"FILE = {text!r}: not a dubins-jax results file (no config attribute)")
+            try:
+                cfg = json.loads(fh.attrs["config"])
+            except (TypeError, ValueError):
+                raise _Refused(f"FILE = {text!r}: its config attribute is not JSON; the file is damaged") from None
+            if "cells" in fh:
+                groups = [f"cells/{i}" for i in range(len(fh["cells"]))]
+                if not groups or "summary" not in fh:
+                    raise _Refused(f"FILE = {text!r}: a sweep file without cells or summary; it is incomplete")
+                names = [(g, c) for g in groups for c in json.loads(fh[g].attrs["config"])["controllers"]]
+            elif isinstance(cfg, dict) and "controllers" in cfg:
+                names = [("", c) for c in cfg["controllers"]]
+            elif "plan" in fh:
+                raise _Refused(f"FILE = {text!r}: is a `dubins-jax plan` file; plot draws the files of "
+                               "reproduce, study and sweep")
+            else:
+                raise _Refused(f"FILE = {text!r}: not a results file of reproduce, study or sweep")
+            for g, c in names:
+                grp = fh[g] if g else fh
+                if c not in grp or "final_error" not in grp[c]:
+                    raise _Refused(f"FILE = {text!r}: group {(g + '/' + c).lstrip('/')!r} is missing or "
+                                   "incomplete; the file is damaged")
+                grp[c]["final_error"][()]  # reads the data: a truncated file fails here
+    except (OSError, KeyError, ValueError, TypeError) as err:
+        raise _Refused(f"FILE = {text!r}: cannot be read as a results file ({_one_line(err)})") from None
+
+
+def _one_line(err) -> str:
+    text = str(err).strip().splitlines()
+    return text[-1] if text else type(err).__name__
+
+
+def _figures_into(out: Path, draw, inputs=()):
+    """Draw figures into a hidden folder next to `out`, then move them into `out`: a failure
+    leaves no half set of figures (and no folder this run created)."""
+    import shutil
+
+    from .results import WriteFailed, partial_path, replace_into
+    tmp = partial_path(out)
+    tmp.mkdir()
+    try:
+        try:
+            written = draw(tmp)
+        except OSError as err:
+            raise WriteFailed(f"cannot write the figures into {str(out)!r}: {err.strerror or err}") from None
+        _make_folder(out)
+        names = [Path(w).name for w in written]
+        replace_into({tmp / n: out / n for n in names}, forbidden=inputs)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return [out / n for n in names]
+
+
+def cmd_plot(args) -> int:
+    path = Path(args.file)
+    _plottable(path, args.file)
     out = Path(args.out) if args.out else path.with_name(path.stem + "_figures")
-    if out.exists() and not out.is_dir():
-        raise _Refused(f"--out = {str(out)!r}: exists and is not a folder")
+    _folder_output(out, args.force)
+    _make_folder(out.parent)
+    _lock(out)
+    _folder_output(out, args.force)
+    _kept(f"no figures were written to {str(out)!r}")
     from .figures import plot_file
-    out.mkdir(parents=True, exist_ok=True)
-    written = plot_file(path, out, args.format, args.dpi)
+
+    def draw(tmp):
+        try:
+            return plot_file(path, tmp, args.format, args.dpi)
+        except OSError as err:
+            if str(getattr(err, "filename", "") or "").startswith(str(tmp)):
+                raise  # writing a figure failed: reported as a write error
+            raise _Refused(f"FILE = {args.file!r}: cannot be drawn ({_one_line(err)}); the file is "
+                           "damaged or incomplete") from None
+        except (KeyError, ValueError, TypeError, IndexError) as err:
+            raise _Refused(f"FILE = {args.file!r}: cannot be drawn ({_one_line(err)}); the file is "
+                           "damaged or incomplete") from None
+    written = _figures_into(out, draw, (path,))
     print(f"wrote {len(written)} figures to {out}")
     return 0
 
@@ -403,11 +707,25 @@ def _read_starts(text: str):
                 rows = list(csv.DictReader(fh))
             if not rows or not {"x", "y", "theta"} <= set(rows[0]):
                 raise _Refused(f"--starts = {text!r}: a .csv needs a header with columns x, y, theta")
-            arr = np.array([[float(r["x"]), float(r["y"]), float(r["theta"])] for r in rows])
+            values = []
+            for n, r in enumerate(rows, start=2):
+                row = [r.get(k) for k in ("x", "y", "theta")]
+                if any(v is None or not v.strip() for v in row) or None in r:
+                    raise _Refused(f"--starts = {text!r}: line {n} has {len(r) - (None in r)} of the 3 "
+                                   "columns x, y, theta (or extra ones); every row needs all three")
+                try:
+                    values.append([float(v) for v in row])
+                except ValueError:
+                    raise _Refused(f"--starts = {text!r}: line {n} = {row}: expected three numbers") from None
+            arr = np.array(values)
         else:
             raise _Refused(f"--starts = {text!r}: must be a .npy or .csv file")
-    except (OSError, ValueError) as err:
-        raise _Refused(f"--starts = {text!r}: cannot be read ({err})") from None
+    except (OSError, ValueError, EOFError) as err:
+        raise _Refused(f"--starts = {text!r}: cannot be read ({_one_line(err)})") from None
+    except UnicodeDecodeError:
+        raise _Refused(f"--starts = {text!r}: a .csv must be UTF-8 text") from None
+    if arr.dtype.kind not in "iuf":
+        raise _Refused(f"--starts = {text!r}: holds {arr.dtype} values, expected numbers (B, 3)")
     if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] == 0:
         raise _Refused(f"--starts = {text!r}: shape {arr.shape}, expected (B, 3) with B ≥ 1")
     if not np.all(np.isfinite(arr)):
@@ -433,9 +751,13 @@ def cmd_plan(args) -> int:
     if len(center) != 2 or not all(math.isfinite(c) for c in center):
         raise _Refused(f"--center = {args.center!r}: expected two finite numbers x,y")
     out = Path(args.out)
-    if not out.parent.exists():
-        raise _Refused(f"--out = {args.out!r}: folder {str(out.parent)!r} does not exist")
+    _writable_folder(out.parent, "--out", args.out)
+    if out.is_dir():
+        raise _Refused(f"--out = {args.out!r}: is a folder, expected a .h5 file path")
+    _not_an_input(out, [("--starts", args.starts)])
     starts = _read_starts(args.starts)
+    _lock(out)
+    _refuse_existing(out, args.force)
 
     import jax
     import jax.numpy as jnp
@@ -497,16 +819,53 @@ def cmd_bench(args) -> int:
     return 0
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that every partial file is removed on the way out."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _use_all_cores()
     from .provenance import record_command_line
     record_command_line(["dubins-jax", *(sys.argv[1:] if argv is None else argv)])
+    from .results import WriteFailed
+    _STATE.clear()
+    _STATE.update(kept="nothing was written", failed=True)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep, "plan": cmd_plan,
-                "bench": cmd_bench, "plot": cmd_plot}[args.command](args)
+        with _STACK:
+            code = {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep, "plan": cmd_plan,
+                    "bench": cmd_bench, "plot": cmd_plot}[args.command](args)
+            _STATE["failed"] = False
+            return code
     except (ConfigError, _Refused) as err:
         return _fail(str(err))
+    except WriteFailed as err:
+        return _fail(str(err), 1)
+    except KeyboardInterrupt as err:
+        kept = _STATE["kept_fn"]() if "kept_fn" in _STATE else _STATE["kept"]
+        what = "terminated (SIGTERM)" if isinstance(err, _Terminated) else "interrupted"
+        print(f"\ndubins-jax: {what}; {kept}", file=sys.stderr)
+        code = 143 if isinstance(err, _Terminated) else 130
+        if argv is None:
+            # From the command line: leave now. Interpreter shutdown with XLA's threads cut off
+            # mid-compile can crash (SIGSEGV) after the message; the clean-up is already done.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+        return code
+    except OSError as err:  # anything else the file system refused, as one line
+        where = f" {err.filename!r}" if getattr(err, "filename", None) else ""
+        return _fail(f"cannot access{where}: {err.strerror or _one_line(err)}", 1)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -83,7 +83,8 @@ class PlanCheck(NamedTuple):
     Attributes:
         time: the plan's time to orbit T (s).
         exact_time: the exact minimum time T* (s), from `planning.exact_join`.
-        gap: (T − T*) / T*, 0 when both are 0 (a start already on C), NaN if either is NaN.
+        gap: (T − T*) / max(T*, 1 s) (`relative_gap`): 0 for a start already on C, NaN if
+            either time is NaN.
         converged: the planner's own convergence flag.
         tolerance: `planner.gap_tolerance`; allowed: `planner.allow_unconverged`.
     """
@@ -107,11 +108,11 @@ class PlanCheck(NamedTuple):
 
 
 def relative_gap(time, exact_time):
-    """(time − exact_time) / exact_time, elementwise; 0 where both are 0 (a start on C)."""
+    """(T − T*) / max(T*, 1 s), elementwise: relative, but absolute (in s) for joins under 1 s,
+    so that a start on C (T = T* = 0) has gap 0, not 0/0, and one near C is not judged by a
+    ratio of two round-offs (the same definition as the `plan` command's gap)."""
     t, e = np.asarray(time, np.float64), np.asarray(exact_time, np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gap = (t - e) / e
-    return np.where((t == 0) & (e == 0), 0.0, gap)
+    return (t - e) / np.maximum(e, 1.0)
 
 
 def check_plan(cfg: Config, plan: Plan) -> PlanCheck:

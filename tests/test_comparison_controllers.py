@@ -137,12 +137,14 @@ def test_without_speed_authority_every_other_controller_is_unchanged():
 
 @pytest.mark.parametrize("bad, field", [
     ({"vehicle": {"speed_authority": 1}}, "vehicle.speed_authority"),
-    ({"vehicle": {"v_min": 1.5}}, "vehicle.v_min"),
-    ({"vehicle": {"v_max": 0.5}}, "vehicle.v_max"),
+    # cross-field rules hold where they apply (issue 11): v_min/v_max with speed authority,
+    # the pure-pursuit distance when pure pursuit runs
+    ({"vehicle": {"v_min": 1.5, "speed_authority": True}}, "vehicle.v_min"),
+    ({"vehicle": {"v_max": 0.5, "speed_authority": True}}, "vehicle.v_max"),
     ({"tvlqr": {"r": 0.0}}, "tvlqr.r"),
     ({"tvlqr": {"q": [1.0, -1.0, 1.0]}}, "tvlqr.q"),
     ({"vector_field": {"k_orbit": 0.0}}, "vector_field.k_orbit"),
-    ({"pure_pursuit": {"distance": 50.0}}, "pure_pursuit.distance"),
+    ({"pure_pursuit": {"distance": 50.0}, "controllers": ["pure_pursuit"]}, "pure_pursuit.distance"),
     ({"kanayama": {"k_x": -1.0}}, "kanayama.k_x"),
 ])
 def test_bad_comparison_settings_name_the_field(bad, field):

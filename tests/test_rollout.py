@@ -182,7 +182,10 @@ def test_metrics_only_rollout_allocates_no_samples_by_steps_array(paper_plan):
     s, n = 4096, 1000
     x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (s, 1))
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(s))
-    params, ref = as_params(SimParams()), paper_plan.reference()
+    ref = paper_plan.reference()  # held at its last point to 2n + 2 points (rollout_batch checks the length)
+    pad = 2 * n + 2 - ref.states.shape[0]
+    ref = Reference(jnp.pad(ref.states, ((0, pad), (0, 0)), mode="edge"), jnp.pad(ref.controls, (0, pad), mode="edge"))
+    params = as_params(SimParams())
     for controller in ("clf", "mclf"):
         temp = [rollout_batch.lower(controller, params, x0s, keys, ref, steps).compile()
                 .memory_analysis().temp_size_in_bytes for steps in (n, 2 * n)]
