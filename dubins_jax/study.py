@@ -11,6 +11,7 @@ devices the chunk is sharded over.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Iterator, NamedTuple, Optional
 
 import jax.numpy as jnp
@@ -121,7 +122,11 @@ def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
     x0 = np.asarray(cfg.start.nominal, np.float64)
     vehicle = Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius)
     orbit = Orbit(tuple(cfg.orbit.center), cfg.orbit.radius)
-    exact = float(exact_join(x0, vehicle, orbit).time)
+    with warnings.catch_warnings():
+        # float64 is what the exact solver should see; a float32-only JAX build says it
+        # truncates, which is no news worth a line on every study's stderr
+        warnings.filterwarnings("ignore", message="Explicitly requested dtype float64", category=UserWarning)
+        exact = float(exact_join(x0, vehicle, orbit).time)
     time = float(plan.time_to_orbit)
     return PlanCheck(time=time, exact_time=exact, gap=float(relative_gap(time, exact)),
                      converged=bool(plan.converged), tolerance=cfg.planner.gap_tolerance,
