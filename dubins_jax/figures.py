@@ -562,11 +562,13 @@ def build_sweep_figures(path) -> dict:
         for metric, label, cmap in SWEEP_METRICS:
             if len(axes) == 1:  # one panel, a line per controller
                 fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
+                numeric = table.dtype[axes[0]].kind == "f"  # then at its values, not evenly spaced
                 for c in controllers:
                     rows = table[mask & (_decode(table["controller"]) == c)]
                     xv = _decode(rows[axes[0]])
-                    ax.plot(np.arange(len(xv)), rows[metric], "o-", color=_color(c), label=c)
-                ax.set_xticks(np.arange(len(xv)), [_fmt(v) for v in xv])
+                    at = xv.astype(float) if numeric else np.arange(len(xv))
+                    ax.plot(at, rows[metric], "o-", color=_color(c), label=c)
+                ax.set_xticks(at, [_fmt(v) for v in xv])
                 ax.set_xlabel(axes[0])
                 ax.set_ylabel(label)
                 if metric == "captured_rate":

@@ -44,14 +44,13 @@ def test_under_an_outer_jit_noisy_must_be_given(batch):
     np.testing.assert_allclose(inside, run(params), rtol=1e-6, atol=1e-6)
 
 
+# The default cell of tests/test_provenance.py's sweep, so the two share their compilations.
 STUDY = """
-samples = 24
-horizon = 5.0
+samples = 12
+horizon = 4.0
 controllers = ["mclf"]
 [planner]
 method = "exact"
-[disturbance]
-control_sigma = 0.05
 """
 
 
@@ -59,15 +58,16 @@ def test_load_study_gives_the_inputs_of_rollout_batch_and_the_studys_draws(tmp_p
     path = tmp_path / "s.toml"
     path.write_text(STUDY)
     s = dj.load_study(path)
-    assert s.starts.shape == (24, 3) and s.keys.shape == (24, 2) and s.noisy
-    assert s.n_steps == 100 and s.config.samples == 24
+    assert s.starts.shape == (12, 3) and s.keys.shape == (12, 2) and not s.noisy
+    assert s.n_steps == 80 and s.config.samples == 12
     out = dj.rollout_batch("mclf", s.params, s.starts, s.keys, s.reference, s.n_steps, s.window,
                            s.noisy, noise_kind=s.noise_kind)
     same = run_samples(s.config, s.reference, study_keys(s.config.seed))["mclf"]
     np.testing.assert_array_equal(np.asarray(s.starts), same.x0)
     for name in ("final_error", "control_cost", "captured"):
         np.testing.assert_array_equal(np.asarray(getattr(out.metrics, name)), same.metrics[name])
-    assert dj.load_study(path, ["samples=8"]).starts.shape == (8, 3)
+    noisy = dj.load_study(path, ["samples=8", "disturbance.control_sigma=0.05"])
+    assert noisy.starts.shape == (8, 3) and noisy.noisy
     grid = tmp_path / "g.toml"
     grid.write_text(STUDY + '[grid]\n"vehicle.turn_radius" = [1.0, 2.0]\n')
     with pytest.raises(dj.ConfigError):
@@ -77,9 +77,10 @@ def test_load_study_gives_the_inputs_of_rollout_batch_and_the_studys_draws(tmp_p
 def test_gradients_through_the_gains_need_allow_int_for_the_lookahead():
     """As the README says: the lookahead is the one integer leaf of SimParams."""
     params = dj.as_params(dj.SimParams())
+    assert [leaf.dtype.kind for leaf in jax.tree_util.tree_leaves(params)].count("i") == 1
     x0 = jnp.array([10.5, 1.5, jnp.pi - 0.1])
-    key = jax.random.PRNGKey(0)
-    loss = lambda p: dj.rollout_jit("clf", p, x0, key, dj.dummy_reference(), 40).metrics.final_error
+    # any function of the whole pytree, e.g. a few exact steps at a rate set by the gains
+    loss = lambda p: jnp.sum(dj.step(dj.step(x0, p.clf.a + 0.3, p.vehicle, p.dt), 0.2, p.vehicle, p.dt) ** 2)
     with pytest.raises(TypeError, match="int"):
         jax.grad(loss)(params)
     g = jax.grad(loss, allow_int=True)(params)
@@ -87,4 +88,4 @@ def test_gradients_through_the_gains_need_allow_int_for_the_lookahead():
     assert np.isfinite(float(g.vehicle.speed)) and float(g.vehicle.speed) != 0.0
     # or differentiate a float leaf (or sub-pytree) only, the lookahead left out
     speed = jax.grad(lambda v: loss(params._replace(vehicle=params.vehicle._replace(speed=v))))(params.vehicle.speed)
-    np.testing.assert_allclose(float(speed), float(g.vehicle.speed), rtol=1e-5)
+    np.testing.assert_allclose(float(speed), float(g.vehicle.speed), rtol=1e-6)

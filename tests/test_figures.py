@@ -401,3 +401,22 @@ def test_sweep_lines_against_a_radius_for_an_on_off_key(tmp_path):
     finally:
         for f in figs.values():
             plt.close(f)
+
+
+def test_one_key_sweep_lines_sit_at_the_key_values(tmp_path):
+    import h5py
+    grid = Grid(keys=("disturbance.scale",), values=((0.0, 0.25, 0.5, 1.0, 3.0),))
+    summaries = [{"clf": {"captured_rate": 1.0 - 0.1 * i, "control_cost_median": 0.5}} for i in range(5)]
+    path = tmp_path / "one.h5"
+    with h5py.File(path, "w") as fh:
+        fh.attrs["config"] = Config().to_json()
+        fh.attrs["grid"] = grid.to_json()
+        fh.create_dataset("summary", data=summary_table(grid, summaries))
+    figs = figures.build_sweep_figures(path)
+    try:
+        (line,) = figs["sweep_captured_rate"].axes[0].get_lines()
+        np.testing.assert_array_equal(line.get_xdata(), [0.0, 0.25, 0.5, 1.0, 3.0])  # not evenly spaced
+        assert figs["sweep_control_cost_median"].axes[0].get_ylim()[0] == 0
+    finally:
+        for f in figs.values():
+            plt.close(f)
