@@ -33,6 +33,21 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+class _TopParser(_Parser):
+    """The top-level parser: a bare `dubins-jax` prints the version and the commands (exit 0)."""
+
+    def parse_args(self, args=None, namespace=None):
+        if not (sys.argv[1:] if args is None else list(args)):
+            self._print_message(f"{self.prog} {_version()}\n\n{self.format_help()}", sys.stdout)
+            self.exit(0)
+        return super().parse_args(args, namespace)
+
+
+def _version() -> str:
+    from . import __version__
+    return __version__
+
+
 def _int_arg(name, minimum, maximum=None):
     allowed = f"≥ {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
 
@@ -47,18 +62,27 @@ def _int_arg(name, minimum, maximum=None):
     return conv
 
 
+# The default is study.DEFAULT_CHUNK (a test keeps the two equal); importing it here would
+# import jax just to print the help.
+_CHUNK_HELP = ("samples per batch (default 16384, or all samples if fewer), rounded up to a multiple "
+               "of the device count; a speed and memory knob only, results do not depend on it")
+
+
 def _figure_args(p):
     p.add_argument("--format", default="png", choices=("png", "pdf", "svg"), help="figure file format (default png)")
     p.add_argument("--dpi", type=_int_arg("--dpi", 10), default=110, help="figure resolution, dots per inch (default 110)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="dubins-jax", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = _TopParser(prog="dubins-jax", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                                title="commands", metavar="COMMAND")
 
     def common(p):
         p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                       help="override a config key, e.g. --set vehicle.turn_radius=1.5 (a TOML value)")
+                       help="override a config key with a TOML value; repeat it for several keys, "
+                            "e.g. --set vehicle.turn_radius=1.5 --set samples=1000")
         p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     rep = sub.add_parser("reproduce", help="the paper's Section VI as a batched study")
@@ -73,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("study", help="one Monte-Carlo study from a TOML config")
     st.add_argument("config", help="TOML file")
     st.add_argument("--out", help="results file (default runs/<config name>.h5)")
-    st.add_argument("--chunk", type=_int_arg("--chunk", 1), help="samples per batch")
+    st.add_argument("--chunk", type=_int_arg("--chunk", 1), help=_CHUNK_HELP)
     st.add_argument("--keep-trajectories", type=_int_arg("--keep-trajectories", 0), default=0,
                     metavar="K", help="also store K full trajectories per controller")
     st.add_argument("--force", action="store_true", help="replace an output made from another config")
@@ -82,9 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw = sub.add_parser("sweep", help="a Cartesian grid of studies, resumable")
     sw.add_argument("config", help="TOML file (may hold a [grid] table)")
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
-                    help="a grid axis, e.g. --grid vehicle.turn_radius=0.5,1,2")
+                    help="a grid axis; repeat it for several axes, "
+                         "e.g. --grid vehicle.turn_radius=0.5,1,2 --grid tracker.lookahead=0,5")
     sw.add_argument("--out", help="results file (default runs/<config name>.h5)")
-    sw.add_argument("--chunk", type=_int_arg("--chunk", 1), help="samples per batch")
+    sw.add_argument("--chunk", type=_int_arg("--chunk", 1), help=_CHUNK_HELP)
     sw.add_argument("--force", action="store_true",
                     help="recompute from scratch: replace the output and discard unfinished work")
     common(sw)
