@@ -17,18 +17,24 @@ from conftest import PAPER_X0
 VEH, ORB = Vehicle(1.0, 2.0), Orbit((0.5, -1.0), 2.0)
 
 
+@jax.jit
+def _vdot_three_ways(s, gains):
+    """u, V̇ in closed form, V̇ by the chain rule ∇V·f, and x̄ (jitted once: 200 examples
+    of eager ops and an eager grad each took half a minute)."""
+    u = loiter_clf(gains, s, ORB, VEH)
+    chain = jnp.dot(jax.grad(lyapunov)(s, ORB), vector_field(s, u, VEH))
+    return u, lyapunov_rate(s, u, ORB, VEH), chain, shifted_frame(s, ORB)[0]
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.floats(-15, 15), st.floats(-15, 15), st.floats(-np.pi, np.pi),
        st.floats(-0.5, 0.49), st.floats(0.05, 3.0))
 def test_vdot_closed_form_and_nonpositive_under_clf(x, y, th, a, eps):
     with jax.enable_x64(True):
         s = jnp.array([x, y, th])
-        gains = ClfGains(a, eps)
-        u = loiter_clf(gains, s, ORB, VEH)
-        vdot = lyapunov_rate(s, u, ORB, VEH)
-        chain = jnp.dot(jax.grad(lyapunov)(s, ORB), vector_field(s, u, VEH))
+        u, vdot, chain, xbar = _vdot_three_ways(s, ClfGains(jnp.float64(a), jnp.float64(eps)))
+        assert vdot.dtype == jnp.float64
         np.testing.assert_allclose(vdot, chain, atol=1e-9 * (1 + abs(float(chain))))
-        xbar = shifted_frame(s, ORB)[0]
         np.testing.assert_allclose(vdot, 2 * xbar * (1 - 2.0 * u), atol=1e-9 * (1 + abs(float(vdot))))
         assert float(vdot) <= 1e-12
 

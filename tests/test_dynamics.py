@@ -33,6 +33,11 @@ def test_saturated_turn_traces_a_circle_of_radius_r(x64):
         np.testing.assert_allclose(states[-1, 2] - 1.1, sign * 500 * 0.05 / 2.5, atol=1e-10)
 
 
+@jax.jit
+def _fine_rk4(s, u, veh, dt):
+    return rk4(lambda x, w: vector_field(x, w, veh), s, u, dt, 200)
+
+
 @settings(max_examples=30, deadline=None)
 @given(st.floats(-1.0, 1.0), st.floats(-np.pi, np.pi), st.floats(0.01, 1.0))
 def test_exact_step_agrees_with_fine_rk4(frac, theta, dt):
@@ -41,7 +46,8 @@ def test_exact_step_agrees_with_fine_rk4(frac, theta, dt):
         u = frac * veh.u_max
         s = jnp.array([0.3, -0.4, theta])
         exact = step(s, u, veh, dt)
-        ref = rk4(lambda x, w: vector_field(x, w, veh), s, u, dt, 200)
+        ref = _fine_rk4(s, jnp.float64(u), veh, jnp.float64(dt))
+        assert ref.dtype == jnp.float64
         np.testing.assert_allclose(exact, ref, atol=1e-10)
 
 

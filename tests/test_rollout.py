@@ -96,16 +96,17 @@ def test_noise_depends_on_keys_only(paper_plan):
 
 
 def _small_cfg(**kw):
-    base = Config(samples=37, horizon=15.0)
+    # 20 s, as test_vmap_equals_python_loop's 400 steps, so that chunks of 5 are its programs
+    base = Config(samples=13, horizon=20.0)
     return dataclasses.replace(base, **kw)
 
 
 def test_same_seed_same_results_and_chunk_invariance(paper_plan):
     cfg = _small_cfg(disturbance=dataclasses.replace(Config().disturbance, control_sigma=0.03))
     ref = paper_plan.reference()
-    a = run_samples(cfg, ref, study_keys(7), chunk=37)
-    b = run_samples(cfg, ref, study_keys(7), chunk=10)
-    c = run_samples(cfg, ref, study_keys(8), chunk=37)
+    a = run_samples(cfg, ref, study_keys(7), chunk=13)
+    b = run_samples(cfg, ref, study_keys(7), chunk=5)  # 5 + 5 + 3, the last chunk padded
+    c = run_samples(cfg, ref, study_keys(8), chunk=13)
     for name in cfg.controllers:
         np.testing.assert_array_equal(a[name].x0, b[name].x0)
         for m in a[name].metrics:

@@ -67,12 +67,22 @@ def cfg_file(tmp_path):
     return p
 
 
-def test_study_is_chunk_and_device_invariant(tmp_path, cfg_file):
-    one = tmp_path / "one.h5"
-    four = tmp_path / "four.h5"
-    r1 = run_cli("study", str(cfg_file), "--out", str(one), "--chunk", "300", "--keep-trajectories", "3",
+@pytest.fixture(scope="module")
+def one_device_study(tmp_path_factory):
+    """SMALL as one chunk on one device, 3 trajectories kept: the reference of the
+    invariance test, and the file the plot test draws (one study run, not two)."""
+    folder = tmp_path_factory.mktemp("one_device_study")
+    cfg, one = folder / "small.toml", folder / "one.h5"
+    cfg.write_text(SMALL)
+    r1 = run_cli("study", str(cfg), "--out", str(one), "--chunk", "300", "--keep-trajectories", "3",
                  env={"XLA_FLAGS": "--xla_force_host_platform_device_count=1"})
     assert r1.returncode == 0, r1.stderr
+    return one
+
+
+def test_study_is_chunk_and_device_invariant(tmp_path, cfg_file, one_device_study):
+    one = one_device_study
+    four = tmp_path / "four.h5"
     r4 = run_cli("study", str(cfg_file), "--out", str(four), "--chunk", "64", "--keep-trajectories", "3",
                  env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
     assert r4.returncode == 0, r4.stderr
@@ -93,8 +103,11 @@ SWEEP = SMALL + """
 
 def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path):
     cfg = tmp_path / "sweep.toml"
-    cfg.write_text(SWEEP.replace("samples = 300", "samples = 3000"))
-    args = ["sweep", str(cfg), "--grid", "tracker.lookahead=0,5,10"]
+    # Enough samples that a cell takes far longer than the 20 ms between looks for the first
+    # finished one (so the kill lands mid-sweep), in chunks of SMALL's 300 so that every run
+    # loads the rollouts the other studies compiled from the test run's cache.
+    cfg.write_text(SWEEP.replace("samples = 300", "samples = 1200"))
+    args = ["sweep", str(cfg), "--grid", "tracker.lookahead=0,5,10", "--chunk", "300"]
     clean = tmp_path / "clean.h5"
     r = run_cli(*args, "--out", str(clean))
     assert r.returncode == 0, r.stderr
@@ -127,10 +140,8 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path):
     assert r.returncode == 0 and "already complete" in r.stdout
 
 
-def test_plot_draws_from_the_file_alone(tmp_path, cfg_file):
-    study = tmp_path / "s.h5"
-    assert run_cli("study", str(cfg_file), "--out", str(study), "--keep-trajectories", "2").returncode == 0
-    assert main(["plot", str(study), "--out", str(tmp_path / "fig")]) == 0
+def test_plot_draws_from_the_file_alone(tmp_path, one_device_study):
+    assert main(["plot", str(one_device_study), "--out", str(tmp_path / "fig")]) == 0
     names = {p.name for p in (tmp_path / "fig").iterdir()}
     assert {"distribution_t_reach.png", "distribution_control_cost.png", "distribution_final_error.png",
             "success_rates.png", "trajectories.png"} <= names
@@ -192,20 +203,21 @@ def test_existing_output_from_another_config_is_refused_unless_forced(tmp_path, 
     with h5py.File(out, "w") as fh:
         fh.attrs["config"] = json.dumps({"samples": 1})
     before = out.read_bytes()
-    assert main(["study", str(cfg_file), "--out", str(out), "--no-progress", "--set", "samples=8"]) == 2
+    assert main(["study", str(cfg_file), "--out", str(out), "--no-progress"]) == 2
     assert "different config" in capsys.readouterr().err
     assert out.read_bytes() == before
-    assert main(["study", str(cfg_file), "--out", str(out), "--no-progress", "--set", "samples=8",
-                 "--force"]) == 0
+    # SMALL as it is (not fewer samples): the same programs as the other studies, from the cache
+    assert main(["study", str(cfg_file), "--out", str(out), "--no-progress", "--force"]) == 0
     with h5py.File(out) as fh:
-        assert fh["clf/x0"].shape == (8, 3)
+        assert fh["clf/x0"].shape == (300, 3)
 
 
 def test_summary_reads_into_a_dataframe_layout(tmp_path, cfg_file):
     # pandas is not a dependency; the compound dataset is a structured array it reads as is.
     out = tmp_path / "sw.h5"
+    # all of SMALL's samples, not fewer: the programs the other studies compiled, from the cache
     r = run_cli("sweep", str(cfg_file), "--out", str(out), "--grid", "tracker.heading_sign=corrected,paper",
-                "--set", "samples=32", "--set", 'controllers=["mclf"]')
+                "--set", 'controllers=["mclf"]')
     assert r.returncode == 0, r.stderr
     with h5py.File(out) as fh:
         t = fh["summary"][()]
