@@ -123,7 +123,7 @@ def bench_planner(n_starts: int = 1024, nlp_starts: int | None = None, turn_radi
         xj = shard_samples(xj)  # plan on every device, as the plan command does
     n_grid = 20  # plans are timed with a short rollout grid; the knots are what is measured
     results = {}
-    exact, t_exact = _time(lambda: exact_join_batch(xj, vehicle, orbit, 720, 48))
+    exact, t_exact = _time(lambda: exact_join_batch(x0s, vehicle, orbit))  # float64, on the host
     exact_plan = plan_batch(xj, vehicle, orbit, 0.05, n_grid, PlannerOptions(method="exact"))
     exact_join_t = _measure(x0s, exact_plan.knots_controls, exact_plan.knots_durations, vehicle, orbit)
     exact_time = np.asarray(exact.time)

@@ -9,6 +9,10 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+
+from ..dynamics import Vehicle
+from ..frames import Orbit
 
 from .dense import plan_dense
 from .exact import WORDS, ExactSolution, exact_join, exact_join_batch
@@ -16,14 +20,46 @@ from .plan import METHODS, Plan, PlannerOptions, plan_on_grid, resample
 from .shooting import plan_shooting
 
 
+def _exact_on_host(x0, speed, turn_radius, cx, cy, radius):
+    """`exact_join` for the callback: every argument broadcast to the batch shape (...)."""
+    shape = x0.shape[:-1]
+    params = np.stack([np.broadcast_to(a, shape).reshape(-1)
+                       for a in (speed, turn_radius, cx, cy, radius)], 1).astype(np.float64)
+    flat = np.asarray(x0, np.float64).reshape(-1, 3)
+    time = np.zeros(flat.shape[0])
+    word = np.zeros(flat.shape[0], np.int32)
+    lengths = np.zeros((flat.shape[0], 3))
+    controls = np.zeros((flat.shape[0], 3))
+    # One float64 solve per distinct model (a sweep may batch several).
+    uniq, which = np.unique(params, axis=0, return_inverse=True)
+    for m, (v, r, x, y, big_r) in enumerate(uniq):
+        rows = np.nonzero(which.reshape(-1) == m)[0]
+        sol = exact_join(flat[rows], Vehicle(v, r), Orbit((x, y), big_r))
+        time[rows], word[rows] = sol.time, sol.word
+        lengths[rows], controls[rows] = sol.segment_lengths, sol.segment_controls
+    dtype = x0.dtype
+    return (time.reshape(shape).astype(dtype), word.reshape(shape),
+            lengths.reshape(shape + (3,)).astype(dtype), controls.reshape(shape + (3,)).astype(dtype))
+
+
 def plan_exact(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
-    """The exact solution as a `Plan` (knots: its three segments)."""
-    sol = exact_join(x0, vehicle, orbit)
-    empty = jnp.zeros((0,), x0.dtype)
-    return plan_on_grid(x0, sol.segment_controls, sol.segment_lengths / vehicle.speed, vehicle, orbit,
-                        dt, n_steps, converged=jnp.isfinite(sol.time), final_loss=sol.time,
-                        direction=jnp.sign(sol.segment_controls), loss_history=empty,
-                        grad_norm_history=empty, word=sol.word.astype(jnp.int32))
+    """The exact solution as a `Plan` (knots: its three segments).
+
+    The solution is computed in float64 on the host (`jax.pure_callback`), whatever the
+    dtype of x0, and rounded to it; so it is not differentiable (`jax.grad` raises).
+    """
+    dtype = x0.dtype
+    shapes = (jax.ShapeDtypeStruct((), dtype), jax.ShapeDtypeStruct((), jnp.int32),
+              jax.ShapeDtypeStruct((3,), dtype), jax.ShapeDtypeStruct((3,), dtype))
+    c = jnp.asarray(orbit.center, dtype)
+    time, word, lengths, controls = jax.pure_callback(
+        _exact_on_host, shapes, x0, *(jnp.asarray(a, dtype) for a in (
+            vehicle.speed, vehicle.turn_radius, c[0], c[1], orbit.radius)), vmap_method="broadcast_all")
+    empty = jnp.zeros((0,), dtype)
+    return plan_on_grid(x0, controls, lengths / vehicle.speed, vehicle, orbit,
+                        dt, n_steps, converged=jnp.isfinite(time), final_loss=time,
+                        direction=jnp.sign(controls), loss_history=empty,
+                        grad_norm_history=empty, word=word)
 
 
 _PLANNERS = {"shooting": plan_shooting, "dense": plan_dense, "exact": plan_exact}
@@ -52,6 +88,8 @@ def plan_batch(x0s, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = 
     return jax.vmap(lambda x0: plan(x0, vehicle, orbit, dt, n_steps, options))(x0s)
 
 
-__all__ = ["METHODS", "WORDS", "ExactSolution", "Plan", "PlannerOptions", "exact_join",
+from .batch import BUCKETS, plan_gap, plan_grid_steps, plan_starts  # noqa: E402  (uses plan_batch)
+
+__all__ = ["BUCKETS", "plan_gap", "plan_grid_steps", "plan_starts", "METHODS", "WORDS", "ExactSolution", "Plan", "PlannerOptions", "exact_join",
            "exact_join_batch", "plan", "plan_batch", "plan_dense", "plan_exact", "plan_jit",
            "plan_on_grid", "plan_shooting", "resample"]

@@ -1,16 +1,37 @@
 """The exact minimum-time join of the loiter circle: Dubins paths to tangent poses on C.
 
-Notation: start x0 = (x, y, θ) (3,); turn radius r, speed v; C the counter-clockwise
-circle of radius R around c; its tangent pose at phase φ is g(φ) = (c + R(sin φ, −cos φ), φ).
+Notation: start x0 = (x, y, θ) (3,), or a batch (B, 3); turn radius r, speed v; C the
+counter-clockwise circle of radius R around c; its tangent pose at phase φ is
+g(φ) = (c + R(sin φ, −cos φ), φ).
 
 The shortest path from x0 to a pose is one of the six Dubins words LSL, RSR, LSR, RSL,
 RLR, LRL (Dubins 1957), each with a closed form for its three segment lengths (here in
 the normalised form of Shkel & Lumelsky 2001: lengths in units of r).  The minimum time
-to join C is min over φ of that length, divided by v.  The minimum over φ is found on a
-grid of `n_grid` phases and refined by golden-section search around the best one; the
-phase of the pose with the start's own bearing is added as a candidate, so that a start
-already on C (or next to it) gets its (near) zero time.  Works for any R and r (R ≥ r
-for the orbit itself to be flyable), starts inside or outside C.
+to join C is min over φ of min over words of L_w(φ), divided by v.
+
+Why this is exact by construction rather than by resolution.  Each L_w(φ) is smooth
+except at finitely many breakpoints: where the word stops being feasible (a square root's
+argument, or the CCC cosine, crosses its bound) and where one of its segments reaches
+zero length and wraps to 2π (a jump of 2πr in L_w).  The start's own bearing, where the
+goal position passes through the start, is one more.  The global minimum is therefore
+either the one-sided limit of some word at a breakpoint or a stationary point inside a
+smooth piece.  The solver
+
+1. samples every word on a grid of phases (uniform, plus points geometrically close to the
+   start's own bearing, where the pieces are narrow when the start is near C);
+2. brackets every breakpoint between neighbouring samples and bisects it down to round-off,
+   keeping the limit of the word from both sides as candidates;
+3. refines every discrete local minimum of a smooth piece, and the stretch of each piece
+   next to each of its breakpoints, by golden section (the piece is smooth there, so this
+   converges to its stationary point; the value is exact to round-off since it is
+   quadratic in the phase error);
+4. returns the smallest candidate, with the word pinned (at a breakpoint the argmin over
+   words at the same phase may be another branch).
+
+Everything is NumPy float64, whatever dtype the rollouts use: it is the ground truth.
+Tested against a dense brute force over phases with every word's breakpoints included, and
+the word's segments flown with the exact step land on g(φ).  Inside jitted code (the
+`exact` planner) it is reached through `jax.pure_callback`.
 
 Segment controls: L = +u_max, S = 0, R = −u_max.
 """
@@ -18,144 +39,347 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
-
-from ..dynamics import Vehicle, wrap_angle
-from ..frames import Orbit, orbit_pose
+import numpy as np
 
 WORDS = ("LSL", "RSR", "LSR", "RSL", "RLR", "LRL")
 #: control sign of each word's three segments (+1 left, 0 straight, −1 right)
 WORD_SIGNS = ((1, 0, 1), (-1, 0, -1), (1, 0, -1), (-1, 0, 1), (-1, 1, -1), (1, -1, 1))
-_TWO_PI = 2.0 * jnp.pi
+_TWO_PI = 2.0 * np.pi
+_GRID = 1024  # uniform phases; the pieces are smooth between breakpoints, see the docstring
+_NEAR = np.geomspace(1e-13, 0.05, 44)  # offsets from each closed-form breakpoint
+_TOP, _SUB = 64, 16  # grid intervals refined, and into how many parts
+_BISECT = 48  # halvings of a breakpoint bracket: 2π/1024 · 2⁻⁴⁸ is below round-off
+#: only candidates whose sampled length is within this (units of r) of the best sample are
+#: refined: within a smooth piece, samples this dense cannot miss a dip that deep
+_MARGIN = 0.25
+_GOLDEN = 44  # golden-section steps: a bracket of two grid steps shrinks to ~1e-12, the
+# length's error (quadratic in it at a stationary point) to far below round-off
+_CHUNK = 128  # starts per vectorised pass (memory: chunk × grid × 18 float64)
 
 
 class ExactSolution(NamedTuple):
-    """Exact minimum-time join of C (scalars; (B,) leading axis when batched).
+    """Exact minimum-time join of C (float64 NumPy; scalars, or a leading (B,) axis).
 
     Attributes:
         time: minimum time to join C.
         word: index into `WORDS` of the optimal word.
         segment_lengths: (3,) arc lengths of its segments (same units as R).
         segment_controls: (3,) yaw rate of each segment.
-        phase: φ, the heading of the joining pose g(φ).
+        phase: φ in [−π, π), the heading of the joining pose g(φ).
     """
 
-    time: jnp.ndarray
-    word: jnp.ndarray
-    segment_lengths: jnp.ndarray
-    segment_controls: jnp.ndarray
-    phase: jnp.ndarray
+    time: np.ndarray
+    word: np.ndarray
+    segment_lengths: np.ndarray
+    segment_controls: np.ndarray
+    phase: np.ndarray
 
 
 def _mod2pi(a):
-    return jnp.mod(a, _TWO_PI)
+    # floor rather than np.mod: the same [0, 2π) to round-off, several times faster
+    return a - _TWO_PI * np.floor(a * (1.0 / _TWO_PI))
 
 
-def word_lengths(q0, q1, rho):
-    """Normalised segment lengths (6, 3) of the six words from pose q0 to pose q1.
+def _lsl(d, a, b, sa, ca, sb, cb, cab):
+    arg = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb)
+    tmp = np.arctan2(cb - ca, d + sa - sb)
+    return arg >= 0.0, _mod2pi(tmp - a), np.sqrt(np.maximum(arg, 0.0)), _mod2pi(b - tmp)
 
-    Infeasible words get +inf.  Multiply by rho for arc lengths.
-    """
-    dx, dy = q1[0] - q0[0], q1[1] - q0[1]
-    d = jnp.hypot(dx, dy) / rho
-    # Coincident positions (to round-off): the bearing is arbitrary; take the start's heading,
-    # so that a pose to itself is the empty path rather than a full loop.  The threshold is
-    # round-off, not a length: a real offset, however small, keeps its own bearing.
-    tiny = 16.0 * jnp.finfo(jnp.result_type(d)).eps
-    th = jnp.where(d < tiny, q0[2], jnp.arctan2(dy, dx))
-    a = _mod2pi(q0[2] - th)
-    b = _mod2pi(q1[2] - th)
-    sa, ca, sb, cb = jnp.sin(a), jnp.cos(a), jnp.sin(b), jnp.cos(b)
-    cab = jnp.cos(a - b)
-    inf = jnp.inf
 
-    def sqrt_or_nan(x):
-        return jnp.sqrt(jnp.where(x >= 0.0, x, 0.0)), x >= 0.0
+def _rsr(d, a, b, sa, ca, sb, cb, cab):
+    arg = 2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa)
+    tmp = np.arctan2(ca - cb, d - sa + sb)
+    return arg >= 0.0, _mod2pi(a - tmp), np.sqrt(np.maximum(arg, 0.0)), _mod2pi(tmp - b)
 
-    # LSL
-    p, ok = sqrt_or_nan(2.0 + d * d - 2.0 * cab + 2.0 * d * (sa - sb))
-    tmp = jnp.arctan2(cb - ca, d + sa - sb)
-    lsl = jnp.where(ok, jnp.stack([_mod2pi(tmp - a), p, _mod2pi(b - tmp)]), inf)
-    # RSR
-    p, ok = sqrt_or_nan(2.0 + d * d - 2.0 * cab + 2.0 * d * (sb - sa))
-    tmp = jnp.arctan2(ca - cb, d - sa + sb)
-    rsr = jnp.where(ok, jnp.stack([_mod2pi(a - tmp), p, _mod2pi(tmp - b)]), inf)
-    # LSR
-    p, ok = sqrt_or_nan(-2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb))
-    tmp = jnp.arctan2(-ca - cb, d + sa + sb) - jnp.arctan2(-2.0, p)
-    lsr = jnp.where(ok, jnp.stack([_mod2pi(tmp - a), p, _mod2pi(tmp - b)]), inf)
-    # RSL
-    p, ok = sqrt_or_nan(-2.0 + d * d + 2.0 * cab - 2.0 * d * (sa + sb))
-    tmp = jnp.arctan2(ca + cb, d - sa - sb) - jnp.arctan2(2.0, p)
-    rsl = jnp.where(ok, jnp.stack([_mod2pi(a - tmp), p, _mod2pi(b - tmp)]), inf)
-    # RLR
+
+def _lsr(d, a, b, sa, ca, sb, cb, cab):
+    arg = -2.0 + d * d + 2.0 * cab + 2.0 * d * (sa + sb)
+    p = np.sqrt(np.maximum(arg, 0.0))
+    tmp = np.arctan2(-ca - cb, d + sa + sb) - np.arctan2(-2.0, p)
+    return arg >= 0.0, _mod2pi(tmp - a), p, _mod2pi(tmp - b)
+
+
+def _rsl(d, a, b, sa, ca, sb, cb, cab):
+    arg = -2.0 + d * d + 2.0 * cab - 2.0 * d * (sa + sb)
+    p = np.sqrt(np.maximum(arg, 0.0))
+    tmp = np.arctan2(ca + cb, d - sa - sb) - np.arctan2(2.0, p)
+    return arg >= 0.0, _mod2pi(a - tmp), p, _mod2pi(b - tmp)
+
+
+def _rlr(d, a, b, sa, ca, sb, cb, cab):
     c = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sa - sb)) / 8.0
-    ok = jnp.abs(c) <= 1.0
-    p = _mod2pi(_TWO_PI - jnp.arccos(jnp.clip(c, -1.0, 1.0)))
-    t = _mod2pi(a - jnp.arctan2(ca - cb, d - sa + sb) + 0.5 * p)
-    rlr = jnp.where(ok, jnp.stack([t, p, _mod2pi(a - b - t + p)]), inf)
-    # LRL
+    p = _mod2pi(_TWO_PI - np.arccos(np.clip(c, -1.0, 1.0)))
+    t = _mod2pi(a - np.arctan2(ca - cb, d - sa + sb) + 0.5 * p)
+    return np.abs(c) <= 1.0, t, p, _mod2pi(a - b - t + p)
+
+
+def _lrl(d, a, b, sa, ca, sb, cb, cab):
     c = (6.0 - d * d + 2.0 * cab + 2.0 * d * (sb - sa)) / 8.0
-    ok = jnp.abs(c) <= 1.0
-    p = _mod2pi(_TWO_PI - jnp.arccos(jnp.clip(c, -1.0, 1.0)))
-    t = _mod2pi(-a - jnp.arctan2(ca - cb, d + sa - sb) + 0.5 * p)
-    lrl = jnp.where(ok, jnp.stack([t, p, _mod2pi(b - a - t + p)]), inf)
-    return jnp.stack([lsl, rsr, lsr, rsl, rlr, lrl])
+    p = _mod2pi(_TWO_PI - np.arccos(np.clip(c, -1.0, 1.0)))
+    t = _mod2pi(-a - np.arctan2(ca - cb, d + sa - sb) + 0.5 * p)
+    return np.abs(c) <= 1.0, t, p, _mod2pi(b - a - t + p)
 
 
-def shortest_to_pose(q0, q1, rho):
-    """(length, word index, normalised segment lengths (3,)) of the shortest Dubins path."""
-    lengths = word_lengths(q0, q1, rho)
-    total = jnp.sum(lengths, axis=1)
-    k = jnp.argmin(total)
-    return total[k] * rho, k, lengths[k]
+_WORD_FNS = (_lsl, _rsr, _lsr, _rsl, _rlr, _lrl)  # Shkel & Lumelsky's closed forms, in `WORDS` order
 
 
-def _length_at(x0, phase, vehicle, orbit):
-    return shortest_to_pose(x0, orbit_pose(phase, orbit), vehicle.turn_radius)[0]
+def word_lengths(q0, q1, rho, words=tuple(range(6))):
+    """Normalised segment lengths (..., len(words), 3) of Dubins words from poses q0 to q1 (..., 3).
 
-
-def exact_join(x0, vehicle: Vehicle, orbit: Orbit, n_grid: int = 720, refine: int = 48) -> ExactSolution:
-    """Minimum-time join of C from x0 (see the module docstring).
-
-    Args:
-        x0: (3,) start.
-        vehicle, orbit: the model.
-        n_grid: phases on the initial grid (static).
-        refine: golden-section iterations around the best grid phase (static).
-
-    Returns:
-        `ExactSolution`.
+    Float64 NumPy; the leading axes broadcast.  Infeasible words get +inf.  Multiply by
+    rho (the turn radius) for arc lengths.  `words` picks which (indices into `WORDS`).
 
     Example:
-        >>> exact_join(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit()).time  # 8.6895
+        >>> word_lengths(np.zeros(3), np.array([4.0, 0.0, 0.0]), 1.0)[0]   # LSL: (0, 4, 0)
     """
-    c = jnp.asarray(orbit.center)
-    own = jnp.arctan2(x0[1] - c[1], x0[0] - c[0]) + 0.5 * jnp.pi  # tangent phase at x0's bearing
-    grid = jnp.concatenate([jnp.arange(n_grid, dtype=x0.dtype) * (_TWO_PI / n_grid), own[None]])
-    f = jax.vmap(lambda ph: _length_at(x0, ph, vehicle, orbit))
-    vals = f(grid)
-    best = grid[jnp.argmin(vals)]
-    lo, hi = best - _TWO_PI / n_grid, best + _TWO_PI / n_grid
-    g = 0.5 * (jnp.sqrt(5.0) - 1.0)
-
-    def golden(carry, _):
-        lo, hi = carry
-        m1, m2 = hi - g * (hi - lo), lo + g * (hi - lo)
-        left = _length_at(x0, m1, vehicle, orbit) <= _length_at(x0, m2, vehicle, orbit)
-        return (jnp.where(left, lo, m1), jnp.where(left, m2, hi)), None
-
-    (lo, hi), _ = jax.lax.scan(golden, (lo, hi), None, length=refine)
-    cands = jnp.stack([best, 0.5 * (lo + hi), lo, hi])
-    cvals = f(cands)
-    phase = cands[jnp.argmin(cvals)]
-    length, word, seg = shortest_to_pose(x0, orbit_pose(phase, orbit), vehicle.turn_radius)
-    signs = jnp.asarray(WORD_SIGNS, x0.dtype)[word]
-    return ExactSolution(time=length / vehicle.speed, word=word,
-                         segment_lengths=seg * vehicle.turn_radius,
-                         segment_controls=signs * vehicle.u_max, phase=wrap_angle(phase))
+    q0 = np.asarray(q0, np.float64)
+    q1 = np.asarray(q1, np.float64)
+    dx, dy = q1[..., 0] - q0[..., 0], q1[..., 1] - q0[..., 1]
+    d = np.hypot(dx, dy) / rho
+    # Coincident positions (to round-off): the bearing is arbitrary; take the start's heading,
+    # so that a pose to itself is the empty path rather than a full loop.
+    th = np.where(d < 16.0 * np.finfo(np.float64).eps, q0[..., 2], np.arctan2(dy, dx))
+    a = _mod2pi(q0[..., 2] - th)
+    b = _mod2pi(q1[..., 2] - th)
+    args = (d, a, b, np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.cos(a - b))
+    out = np.empty(d.shape + (len(words), 3))
+    with np.errstate(invalid="ignore"):
+        for i, w in enumerate(words):
+            ok, t, p, q = _WORD_FNS[w](*args)
+            out[..., i, 0] = np.where(ok, t, np.inf)
+            out[..., i, 1] = np.where(ok, p, np.inf)
+            out[..., i, 2] = np.where(ok, q, np.inf)
+    return out
 
 
-exact_join_batch = jax.jit(jax.vmap(exact_join, in_axes=(0, None, None, None, None)),
-                           static_argnums=(3, 4))
+def orbit_pose_np(phase, center, radius):
+    """g(φ) in float64: (..., 3) poses c + R(sin φ, −cos φ), heading φ."""
+    phase = np.asarray(phase, np.float64)
+    return np.stack([center[0] + radius * np.sin(phase), center[1] - radius * np.cos(phase), phase], -1)
+
+
+class _Model(NamedTuple):
+    center: np.ndarray
+    radius: float
+    rho: float
+
+
+def _segments(x0, phase, model: _Model):
+    """Segments (B, K, 6, 3) of every word from starts x0 (B, 3) to g(phase (B, K))."""
+    return word_lengths(x0[:, None, :], orbit_pose_np(phase, model.center, model.radius), model.rho)
+
+
+def _one_word(x0, phase, word, model: _Model):
+    """Segments (n, 3) of word[n] from x0[n] to g(phase[n]); start, phase, word flat (n,)."""
+    out = np.empty((phase.shape[0], 3))
+    goal = orbit_pose_np(phase, model.center, model.radius)
+    for w in np.unique(word):
+        rows = word == w
+        out[rows] = word_lengths(x0[rows], goal[rows], model.rho, (int(w),))[:, 0]
+    return out
+
+
+def _jump(s0, s1):
+    """A breakpoint lies between two samples of one word: feasibility changes or a segment wraps."""
+    f0, f1 = np.isfinite(s0[..., 0]), np.isfinite(s1[..., 0])
+    with np.errstate(invalid="ignore"):
+        wrap = np.any(np.abs(s1 - s0) > np.pi, axis=-1)
+    return (f0 != f1) | (f0 & f1 & wrap)
+
+
+def _golden(x0, lo, hi, word, model: _Model):
+    """Golden-section minimum of one word's length on [lo, hi] (flat arrays); (phase, length)."""
+    g = 0.5 * (np.sqrt(5.0) - 1.0)
+    m1, m2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1 = _one_word(x0, m1, word, model).sum(-1)
+    f2 = _one_word(x0, m2, word, model).sum(-1)
+    for _ in range(_GOLDEN):
+        left = f1 <= f2  # keep [lo, m2]
+        hi = np.where(left, m2, hi)
+        lo = np.where(left, lo, m1)
+        new = np.where(left, hi - g * (hi - lo), lo + g * (hi - lo))
+        fn = _one_word(x0, new, word, model).sum(-1)
+        m2, f2, m1, f1 = (np.where(left, m1, new), np.where(left, f1, fn),
+                          np.where(left, new, m2), np.where(left, fn, f2))
+    return np.where(f1 <= f2, m1, m2), np.minimum(f1, f2)
+
+
+def _phase_of_center(f, center):
+    """The phase φ whose final-arc circle has centre f: f − c ∥ (sin φ, −cos φ)."""
+    return np.arctan2(f[..., 0] - center[0], -(f[..., 1] - center[1]))
+
+
+def _circle_meets(c_a, r_a, c_b, r_b):
+    """The two points (2, B, 2) where circles (c_a (2,), r_a) and (c_b (B, 2), r_b) meet.
+
+    Where they do not meet, the two nearest points instead (the argument is clamped): near
+    misses are where the narrow pieces are, so they are worth sampling too.
+    """
+    d_vec = c_b - c_a
+    d = np.maximum(np.hypot(d_vec[:, 0], d_vec[:, 1]), 1e-300)
+    u = d_vec / d[:, None]
+    a = (r_a * r_a - r_b * r_b + d * d) / (2.0 * d)
+    a = np.clip(a, -r_a, r_a)
+    h = np.sqrt(np.maximum(r_a * r_a - a * a, 0.0))
+    perp = np.stack([-u[:, 1], u[:, 0]], 1)
+    base = c_a + a[:, None] * u
+    return np.stack([base + h[:, None] * perp, base - h[:, None] * perp])
+
+
+def breakpoint_phases(x0, model: _Model):
+    """Phases (B, 17) where some word's segment is zero or its feasibility ends, in closed form.
+
+    With one segment zero a word is a two-segment path to g(φ), and each kind has a
+    closed form (ρ_m = R − r for a final left arc, R + r for a final right arc, whose
+    centre is c + ρ_m(sin φ, −cos φ); c_k the start's turning centres):
+      * CC (LR, RL; also LSR/RSL with no straight): the final centre is 2r from c_k;
+      * the CCC feasibility limit (RLR, LRL): the final centre is 4r from c_k (same side);
+      * CS (the final arc zero): the straight is tangent to C and to the start's circle,
+        |c_k − c| sin(β − φ) = ±r − R;
+      * SC (the first arc zero): the final circle is tangent to the start's heading line,
+        ρ_m cos(φ − θ₀) = (c − p₀)·n₀ ∓ r;
+      * and the start's own bearing (the goal passes through the start).
+    """
+    c, big_r, r = model.center, model.radius, model.rho
+    p0, th = x0[:, :2], x0[:, 2]
+    n0 = np.stack([-np.sin(th), np.cos(th)], 1)  # left normal of the start heading
+    centres = {1: p0 + r * n0, -1: p0 - r * n0}  # left, right turning centres
+    rho = {1: big_r - r, -1: big_r + r}
+    out = [np.arctan2(x0[:, 1] - c[1], x0[:, 0] - c[0]) + 0.5 * np.pi]
+    for k, m, dist in ((1, -1, 2 * r), (-1, 1, 2 * r), (1, 1, 4 * r), (-1, -1, 4 * r)):
+        pts = _circle_meets(c, rho[m], centres[k], dist)
+        out.extend(_phase_of_center(pts[i], c) for i in range(2))
+    for k in (1, -1):
+        w = centres[k] - c
+        beta = np.arctan2(w[:, 1], w[:, 0])
+        s = np.arcsin(np.clip((k * r - big_r) / np.maximum(np.hypot(w[:, 0], w[:, 1]), 1e-300), -1.0, 1.0))
+        out.extend([beta - s, beta - np.pi + s])
+    for m in (1, -1):
+        cphi = ((c - p0) * n0).sum(1) - m * r
+        a = np.arccos(np.clip(cphi / max(rho[m], 1e-300), -1.0, 1.0))
+        out.extend([th + a, th - a])
+    return np.stack(out, 1)
+
+
+def _solve_chunk(x0, model: _Model):
+    """(length/r (B,), word (B,), phase (B,)) of the minimum for starts x0 (B, 3)."""
+    n = x0.shape[0]
+    own = np.arctan2(x0[:, 1] - model.center[1], x0[:, 0] - model.center[0]) + 0.5 * np.pi
+    uniform = own[:, None] - np.pi + np.arange(_GRID + 1)[None, :] * (_TWO_PI / _GRID)  # (B, G+1)
+    # Refine where the optimum can be: the _TOP grid intervals with the lowest sample of any
+    # word are subdivided _SUB times (narrow dips of CCC words hide between coarse samples).
+    coarse = np.min(_segments(x0, uniform, model).sum(-1), axis=2)  # (B, G+1)
+    low = np.argsort(np.minimum(coarse[:, :-1], coarse[:, 1:]), axis=1)[:, :_TOP]  # (B, TOP)
+    fine = (np.take_along_axis(uniform, low, 1)[:, :, None]
+            + (np.arange(1, _SUB) / _SUB * (_TWO_PI / _GRID))[None, None, :]).reshape(n, -1)
+    offsets = np.concatenate([-_NEAR[::-1], [0.0], _NEAR])
+    near = (breakpoint_phases(x0, model)[:, :, None] + offsets[None, None, :]).reshape(n, -1)
+    # Phases unwrapped into one period [own − π, own + π], sorted, closed at both ends.
+    grid = np.sort(own[:, None] - np.pi + _mod2pi(np.concatenate([uniform[:, :-1], fine, near], 1)
+                                                   - own[:, None] + np.pi), 1)
+    grid = np.concatenate([grid, grid[:, :1] + _TWO_PI], 1)
+    seg = _segments(x0, grid, model)  # (B, K, 6, 3)
+    total = seg.sum(-1)  # (B, K, 6), inf where infeasible
+    words = np.broadcast_to(np.arange(6), total.shape)
+    cand_v = [total.reshape(n, -1)]
+    cand_p = [np.broadcast_to(grid[:, :, None], total.shape).reshape(n, -1)]
+    cand_w = [words.reshape(n, -1)]
+
+    # Breakpoints between neighbouring samples, bisected down to round-off.
+    brk = _jump(seg[:, :-1], seg[:, 1:])  # (B, K-1, 6)
+    # Every breakpoint is bisected: its lower limit can be 2πr below both neighbouring samples.
+    level = np.min(total, axis=(1, 2))[:, None, None] + _MARGIN
+    bi, bk, bw = np.nonzero(brk)
+    if bi.size:
+        lo, hi = grid[bi, bk], grid[bi, bk + 1]
+        s_lo = seg[bi, bk, bw]
+        x_b = x0[bi]
+        for _ in range(_BISECT):
+            mid = 0.5 * (lo + hi)
+            s_mid = _one_word(x_b, mid, bw, model)
+            left = _jump(s_lo, s_mid)  # the breakpoint is in [lo, mid]
+            hi = np.where(left, mid, hi)
+            lo = np.where(left, lo, mid)
+            s_lo = np.where(left[:, None], s_lo, s_mid)
+        v_lo = _one_word(x_b, lo, bw, model).sum(-1)
+        v_hi = _one_word(x_b, hi, bw, model).sum(-1)
+        # The stretch of each piece next to the breakpoint, out to two grid steps.
+        k_left = np.maximum(bk - 1, 0)
+        k_right = np.minimum(bk + 2, grid.shape[1] - 1)
+        p_l, v_l = _golden(x_b, grid[bi, k_left], lo, bw, model)
+        p_r, v_r = _golden(x_b, hi, grid[bi, k_right], bw, model)
+        for p, v in ((lo, v_lo), (hi, v_hi), (p_l, v_l), (p_r, v_r)):
+            vals = np.full((n, bi.size), np.inf)
+            vals[bi, np.arange(bi.size)] = v
+            cand_v.append(vals)
+            cand_p.append(np.broadcast_to(p, (n, bi.size)))
+            cand_w.append(np.broadcast_to(bw, (n, bi.size)))
+
+    # Discrete local minima inside smooth pieces, refined by golden section.
+    inner = total[:, 1:-1]
+    smooth = ~brk[:, :-1] & ~brk[:, 1:]
+    is_min = ((inner <= level) & smooth & (inner <= total[:, :-2]) & (inner <= total[:, 2:]))
+    mi, mk, mw = np.nonzero(is_min)
+    if mi.size:
+        p_m, v_m = _golden(x0[mi], grid[mi, mk], grid[mi, mk + 2], mw, model)
+        vals = np.full((n, mi.size), np.inf)
+        vals[mi, np.arange(mi.size)] = v_m
+        cand_v.append(vals)
+        cand_p.append(np.broadcast_to(p_m, (n, mi.size)))
+        cand_w.append(np.broadcast_to(mw, (n, mi.size)))
+
+    # A start that is its own joining pose to round-off has time 0 (there the closed forms
+    # are 0/0: the bearing between two coincident points is arbitrary).
+    scale = np.maximum.reduce([np.abs(x0[:, 0]), np.abs(x0[:, 1]), np.full(n, model.radius),
+                               np.full(n, np.abs(model.center).max())])
+    gap_pos = np.abs(np.hypot(x0[:, 0] - model.center[0], x0[:, 1] - model.center[1]) - model.radius)
+    gap_head = np.abs(_mod2pi(x0[:, 2] - own + np.pi) - np.pi)
+    on_c = (gap_pos <= 8 * np.finfo(np.float64).eps * scale) & (gap_head <= 8 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(x0[:, 2])))
+    cand_v.append(np.where(on_c, 0.0, np.inf)[:, None])
+    cand_p.append(own[:, None])
+    cand_w.append(np.zeros((n, 1), int))
+
+    v = np.concatenate(cand_v, 1)
+    best = np.argmin(v, 1)
+    r = np.arange(n)
+    return v[r, best], np.concatenate(cand_w, 1)[r, best], np.concatenate(cand_p, 1)[r, best]
+
+
+def exact_join(x0, vehicle, orbit) -> ExactSolution:
+    """Minimum-time join of C from x0, exact to round-off, in float64 (module docstring).
+
+    Args:
+        x0: (3,) start or (B, 3) starts (any array type; converted to float64).
+        vehicle: the `Vehicle` (speed v, turn radius r); orbit: the `Orbit` (R ≥ r).
+
+    Returns:
+        `ExactSolution` of float64 NumPy arrays, scalars for one start, (B,) leading axis
+        for a batch.
+
+    Example:
+        >>> exact_join([10., 1., np.pi - 0.2], Vehicle(), Orbit()).time   # 8.689519...
+    """
+    x = np.asarray(x0, np.float64)
+    single = x.ndim == 1
+    x = np.atleast_2d(x)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"exact_join: starts of shape {np.shape(x0)}, expected (3,) or (B, 3)")
+    rho = float(vehicle.turn_radius)
+    model = _Model(np.asarray(orbit.center, np.float64), float(orbit.radius), rho)
+    parts = [_solve_chunk(x[i:i + _CHUNK], model) for i in range(0, x.shape[0], _CHUNK)]
+    length = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0)
+    word = np.concatenate([p[1] for p in parts]).astype(np.int32) if parts else np.zeros(0, np.int32)
+    phase = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
+    seg = _one_word(x, phase, word, model) if x.shape[0] else np.zeros((0, 3))
+    seg = np.where(length[:, None] == 0.0, 0.0, seg)  # on C already: the empty path
+    signs = np.asarray(WORD_SIGNS, np.float64)[word]
+    u_max = float(vehicle.speed) / rho
+    sol = ExactSolution(time=length * rho / float(vehicle.speed), word=word, segment_lengths=seg * rho,
+                        segment_controls=signs * u_max,
+                        phase=np.mod(phase + np.pi, _TWO_PI) - np.pi)
+    return ExactSolution(*(f[0] for f in sol)) if single else sol
+
+
+def exact_join_batch(x0s, vehicle, orbit) -> ExactSolution:
+    """`exact_join` over starts x0s (B, 3) (the same function; kept for its name)."""
+    return exact_join(np.atleast_2d(np.asarray(x0s, np.float64)), vehicle, orbit)
