@@ -151,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", help="output folder (default: next to the file, <name>_figures)")
     pl.add_argument("--force", action="store_true", help="write into a folder that already holds files")
     _figure_args(pl)
+    for p in sub.choices.values():
+        _cache_args(p)
     return parser
 
 
@@ -784,30 +786,23 @@ def cmd_plan(args) -> int:
     _lock(out)
     _refuse_existing(out, args.force)
 
-    import jax
-    import jax.numpy as jnp
     import numpy as np
 
-    from .devices import gather, shard_samples
     from .dynamics import Vehicle
     from .frames import Orbit
-    from .planning import WORDS, PlannerOptions, exact_join_batch, plan_batch
+    from .planning import WORDS, PlannerOptions, exact_join, plan_gap, plan_grid_steps, plan_starts
     from .results import atomic_h5, write_arrays, write_provenance
 
     vehicle = Vehicle(args.speed, args.turn_radius)
     orbit = Orbit(center, args.orbit_radius)
     t0 = time.perf_counter()
-    exact = exact_join_batch(jnp.asarray(starts), vehicle, orbit, 720, 48)
-    exact_t = np.asarray(exact.time)
-    # Grid long enough for the slowest plan: 1.5× its exact time, plus 2 s on C.
-    n_steps = int(math.ceil((1.5 * float(np.max(exact_t)) + 2.0) / args.dt))
-    b = starts.shape[0]
-    pad = -b % jax.device_count()
-    x0s = shard_samples(np.concatenate([starts, np.repeat(starts[-1:], pad, axis=0)]))
-    p = plan_batch(x0s, vehicle, orbit, args.dt, n_steps, PlannerOptions(method=args.method))
-    p = jax.tree_util.tree_map(lambda a: gather(a)[:b], p)
+    # The ground truth, in float64 from the starts as read (not their float32 rounding).
+    exact_t = exact_join(np.asarray(starts, np.float64), vehicle, orbit).time
+    p = plan_starts(starts, vehicle, orbit, args.dt, plan_grid_steps(float(np.max(exact_t)), args.dt),
+                    PlannerOptions(method=args.method))
     seconds = time.perf_counter() - t0
-    gap = (np.asarray(p.time_to_orbit) - exact_t) / exact_t
+    b = starts.shape[0]
+    gap = plan_gap(np.asarray(p.time_to_orbit, np.float64), exact_t)
     config = {"method": args.method, "vehicle": {"speed": args.speed, "turn_radius": args.turn_radius},
               "orbit": {"center": list(center), "radius": args.orbit_radius}, "dt": args.dt,
               "starts": str(args.starts)}
@@ -852,9 +847,19 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
+def _cache_args(p):
+    p.add_argument("--cache-dir", metavar="DIR",
+                   help="persistent compilation cache folder (default $DUBINS_JAX_CACHE_DIR, "
+                        "else ~/.cache/dubins_jax)")
+    p.add_argument("--no-cache", action="store_true",
+                   help="do not use the persistent compilation cache (also DUBINS_JAX_CACHE=0)")
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _use_all_cores()
+    from .compile_cache import cache_dir, enable
+    enable(cache_dir(args.cache_dir, args.no_cache))
     from .provenance import record_command_line
     record_command_line(["dubins-jax", *(sys.argv[1:] if argv is None else argv)])
     from .results import WriteFailed

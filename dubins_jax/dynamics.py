@@ -118,7 +118,17 @@ def sincos(a):
     return sin, cos
 
 
-def step(state, u, vehicle: Vehicle, dt, speed=None):
+def plain_sincos(a):
+    """(jnp.sin a, jnp.cos a): XLA's own functions, for code that is differentiated.
+
+    The planners differentiate the step twice (Newton–KKT); `sincos`'s polynomials make
+    those derivative graphs many times larger and slow to compile, while speed per
+    element does not matter there.
+    """
+    return jnp.sin(a), jnp.cos(a)
+
+
+def step(state, u, vehicle: Vehicle, dt, speed=None, trig=sincos):
     """Advance one step of length dt with the yaw rate u held constant.
 
     The motion is an exact circular arc: the chord has length v·dt·sinc(h), h = u·dt/2,
@@ -133,6 +143,8 @@ def step(state, u, vehicle: Vehicle, dt, speed=None):
         vehicle: the `Vehicle`.
         dt: scalar step length.
         speed: the speed held over the step (default the vehicle's nominal speed).
+        trig: the (sin, cos) function: `sincos` (vectorised, for rollouts) or
+            `plain_sincos` (small derivative graphs, for the planners).
 
     Returns:
         (3,) next state; θ is not wrapped (it stays continuous).
@@ -142,8 +154,8 @@ def step(state, u, vehicle: Vehicle, dt, speed=None):
     """
     x, y, th = state[0], state[1], state[2]
     half = 0.5 * u * dt
-    sh, ch = sincos(half)
-    st, ct = sincos(th)
+    sh, ch = trig(half)
+    st, ct = trig(th)
     small = jnp.abs(half) < 1e-4
     safe = jnp.where(small, 1.0, half)
     sinc = jnp.where(small, 1.0 - half * half * (1.0 / 6.0), sh / safe)

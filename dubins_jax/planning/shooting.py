@@ -28,7 +28,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..dynamics import Vehicle, step
+from ..dynamics import Vehicle, plain_sincos, step
 from ..frames import Orbit, orbit_distance, tangent_heading_error
 from .exact import WORD_SIGNS
 from .plan import Plan, PlannerOptions, minimise_with_penalty, on_orbit, plan_on_grid
@@ -43,11 +43,17 @@ def _softplus_inv(y):
     return y + jnp.log(-jnp.expm1(-y))
 
 
-def _arcs(x0, tau, signs, vehicle):
-    s = x0
+def _arc_ends(x0, tau, signs, vehicle):
+    """The states (3, 3) at the end of each of the three arcs."""
+    s, ends = x0, []
     for k in range(3):
-        s = step(s, signs[k] * vehicle.u_max, vehicle, tau[k])
-    return s
+        s = step(s, signs[k] * vehicle.u_max, vehicle, tau[k], trig=plain_sincos)
+        ends.append(s)
+    return jnp.stack(ends)
+
+
+def _arcs(x0, tau, signs, vehicle):
+    return _arc_ends(x0, tau, signs, vehicle)[-1]
 
 
 def _terminal(x0, z, signs, vehicle):
@@ -60,24 +66,44 @@ def _residual(tau, x0, signs, vehicle, orbit):
     return jnp.stack([orbit_distance(s, orbit), jnp.sin(tangent_heading_error(s, orbit))])
 
 
+def _residual_jacobian(tau, x0, signs, vehicle, orbit):
+    """∂residual/∂τ (2, 3) in closed form (small graphs compile fast; see `_polish`).
+
+    Lengthening arc k by dτ moves the end by v·e(θ_k)·dτ (e the unit heading at the end
+    of arc k) and turns the rest of the path, p₃ − p_k, by s_k·ω·dτ about that point:
+    ∂p₃/∂τ_k = v e(θ_k) + s_k ω J(p₃ − p_k), J the quarter turn; ∂θ₃/∂τ_k = s_k ω.
+    """
+    ends = _arc_ends(x0, tau, signs, vehicle)
+    omega = signs * vehicle.u_max  # (3,)
+    p3 = ends[-1, :2]
+    rest = p3[None, :] - ends[:, :2]  # (3, 2)
+    dp = (vehicle.speed * jnp.stack([jnp.cos(ends[:, 2]), jnp.sin(ends[:, 2])], 1)
+          + omega[:, None] * jnp.stack([-rest[:, 1], rest[:, 0]], 1))  # (3, 2): row k = ∂p₃/∂τ_k
+    q = p3 - jnp.asarray(orbit.center, p3.dtype)
+    rho2 = jnp.dot(q, q)
+    d_dist = dp @ q / jnp.sqrt(rho2)
+    psi = ends[-1, 2] - jnp.arctan2(q[1], q[0])
+    d_psi = omega - dp @ jnp.stack([-q[1], q[0]]) / rho2
+    return jnp.stack([d_dist, jnp.sin(psi) * d_psi])  # d sin(ψ − π/2) = cos(ψ − π/2) dψ = sin ψ dψ
+
+
 def _polish(x0, tau, signs, vehicle, orbit, opts: PlannerOptions, steps: int = NEWTON_STEPS):
     """Newton steps on the KKT system of min Στ s.t. residual(τ) = 0 (τ ≥ 0 kept by clipping).
 
     Adam on the penalty gets close quickly but converges slowly at the end; with only
     three unknowns and two constraints, a few exact Newton-KKT steps finish the job.
-    A step that is not finite is not taken.
+    The constraint Jacobian is in closed form and the Hessian of the Lagrangian is forward
+    mode over it: the autodiff Hessian of the three arcs made this the slowest part of the
+    planner to compile.  A step that is not finite is not taken.
     """
-    def lagrangian(tau, lam):
-        return jnp.sum(tau) + jnp.dot(lam, _residual(tau, x0, signs, vehicle, orbit))
-
     # At a minimum of the penalty, 1 + μ Jᵀg = 0: μ·g estimates the multipliers.
     lam = opts.penalty_end * _residual(tau, x0, signs, vehicle, orbit)
 
     def newton(carry, _):
         tau, lam = carry
         g = _residual(tau, x0, signs, vehicle, orbit)
-        jac = jax.jacfwd(_residual)(tau, x0, signs, vehicle, orbit)
-        hess = jax.hessian(lagrangian)(tau, lam)
+        jac = _residual_jacobian(tau, x0, signs, vehicle, orbit)
+        hess = jax.jacfwd(lambda t: lam @ _residual_jacobian(t, x0, signs, vehicle, orbit))(tau)
         kkt = jnp.block([[hess + 1e-6 * jnp.eye(3, dtype=tau.dtype), jac.T],
                          [jac, jnp.zeros((2, 2), tau.dtype)]])
         rhs = -jnp.concatenate([jnp.ones(3, tau.dtype) + jac.T @ lam, g])

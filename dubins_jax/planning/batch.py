@@ -1,0 +1,55 @@
+"""Planning many starts at the edge of the package: fixed batch shapes, one compilation.
+
+`plan_batch` compiles once per batch size and grid length.  A command that plans a user's
+file of B starts would compile anew for every B, so `plan_starts` pads the starts to one of a
+few fixed bucket sizes (and runs larger files as a loop over the largest bucket), and
+`plan_grid_steps` rounds the grid length up to a power of two: 64, 1,000 and 1,024 starts,
+with any exact times up to the same bucket, reuse one compiled planner (and its entry in
+the persistent compilation cache, see `compile_cache`).
+"""
+from __future__ import annotations
+
+import math
+
+import jax
+import numpy as np
+
+from ..devices import gather, round_chunk, shard_samples
+from . import PlannerOptions, plan_batch
+
+#: batch sizes the planner is compiled for (rounded up to a multiple of the device count)
+BUCKETS = (16, 256)
+
+
+def plan_grid_steps(t_max: float, dt: float, minimum: int = 256) -> int:
+    """A grid long enough for a plan of t_max seconds: 1.5·t_max + 2 s on C, rounded up to a
+    power of two (≥ `minimum`) so that similar start files share one compilation."""
+    need = max(int(math.ceil((1.5 * t_max + 2.0) / dt)), minimum)
+    return 1 << (need - 1).bit_length()
+
+
+def plan_gap(time, exact_time):
+    """(T − T*)/T*, or the absolute T − T* where T* < 1 s (a start on C has T* = 0: gap 0)."""
+    time, exact_time = np.asarray(time, np.float64), np.asarray(exact_time, np.float64)
+    return (time - exact_time) / np.maximum(exact_time, 1.0)
+
+
+def plan_starts(starts, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()):
+    """`plan_batch` over starts (B, 3), in fixed-size padded chunks sharded over all devices.
+
+    Returns:
+        `Plan` of NumPy arrays with a leading (B,) axis, as `plan_batch` would give.
+    """
+    starts = np.asarray(starts, np.float32)
+    b = starts.shape[0]
+    size = round_chunk(next((k for k in BUCKETS if k >= b), BUCKETS[-1]))
+    parts = []
+    for i in range(0, b, size):
+        chunk = starts[i:i + size]
+        n = chunk.shape[0]
+        padded = np.concatenate([chunk, np.repeat(chunk[-1:], size - n, axis=0)])
+        # The exact planner is a host callback: sharding its input would only add copies.
+        x = padded if options.method == "exact" else shard_samples(padded)
+        p = plan_batch(x, vehicle, orbit, dt, n_steps, options)
+        parts.append(jax.tree_util.tree_map(lambda a: gather(a)[:n], p))
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
