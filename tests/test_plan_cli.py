@@ -85,7 +85,8 @@ def test_bad_plan_arguments(tmp_path, starts, capsys, args, field):
 
 def test_bench_planner_smoke(capsys):
     # Small sizes, no timing assertions: the benchmark runs and reports every method.
-    assert main(["bench", "planner", "--starts", "8", "--nlp-starts", "2", "--json"]) == 0
+    assert main(["bench", "planner", "--starts", "8", "--nlp-starts", "2", "--command-starts", "none",
+                 "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     res = report["results"]
     assert res["exact"]["gap_max"] == 0.0
@@ -114,3 +115,50 @@ def test_bench_rollouts_smoke(capsys):
     assert main(["bench", "--samples", "16", "--steps", "10", "--repeats", "1", "--no-fused"]) == 0
     out = capsys.readouterr().out
     assert "clf_over_numpy" in out and "mclf_time_per_step_over_clf" in out
+
+
+def test_bench_planner_refuses_a_bad_command_starts_list(capsys):
+    assert main(["bench", "planner", "--command-starts", "1,x"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--command-starts" in err[0]
+
+
+def test_batch_sizes_share_one_compilation():
+    # 20 and 200 starts pad to one bucket, and their grids round to one power of two.
+    from dubins_jax import Orbit, PlannerOptions, Vehicle
+    from dubins_jax.planning import batch, plan_grid_steps, plan_starts
+    rng = np.random.default_rng(0)
+    opts = PlannerOptions(method="exact")
+    sizes = []
+    for b in (20, 200):
+        x = np.c_[rng.uniform(-9, 9, (b, 2)), rng.uniform(-3, 3, b)]
+        x = x[np.hypot(x[:, 0], x[:, 1]) > 3]
+        before = batch._exact_plans._cache_size()
+        p = plan_starts(x, Vehicle(), Orbit(), 0.05, plan_grid_steps(20.0 + b / 100, 0.05), opts)
+        sizes.append(batch._exact_plans._cache_size() - before)
+        assert p.controls.shape[0] == x.shape[0]
+    assert sizes[1] == 0  # the second size compiled nothing new
+    assert plan_grid_steps(20.0, 0.05) == plan_grid_steps(22.0, 0.05) == 1024
+
+
+def test_persistent_cache_never_changes_a_result(tmp_path):
+    # Two fresh processes, the second loading what the first compiled: bitwise equal files.
+    import os
+    import subprocess
+    import sys
+    import h5py
+    starts = tmp_path / "s.npy"
+    np.save(starts, np.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5]]))
+    env = {**os.environ, "DUBINS_JAX_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("DUBINS_JAX_CACHE", None)
+    outs = []
+    for i in range(2):
+        out = tmp_path / f"p{i}.h5"
+        subprocess.run([sys.executable, "-m", "dubins_jax", "plan", "--starts", str(starts), "--method", "exact",
+                        "--out", str(out)], env=env, check=True, capture_output=True)
+        outs.append(out)
+        if i == 0:
+            assert any((tmp_path / "cache").iterdir())  # the first run filled the cache
+    with h5py.File(outs[0]) as a, h5py.File(outs[1]) as b:
+        for k in a["plan"]:
+            np.testing.assert_array_equal(a["plan"][k][()], b["plan"][k][()], err_msg=k)

@@ -10,7 +10,12 @@ Every plan is flown with the exact arc step and its join time measured the same 
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -114,8 +119,16 @@ def _stats(name, n, seconds, join, exact_join_t, exact_time, planned_time=None):
 
 
 def bench_planner(n_starts: int = 1024, nlp_starts: int | None = None, turn_radius: float = 2.0,
-                  orbit_radius: float = 2.0, seed: int = 0, progress=None) -> dict:
-    """Plans per second and optimality gaps of shooting, exact and NLP, on the same starts."""
+                  orbit_radius: float = 2.0, seed: int = 0, progress=None, command_sizes=(1, 1024)) -> dict:
+    """Plans per second and optimality gaps of shooting, exact and NLP, on the same starts;
+    then the wall time of the `plan` command on `command_sizes` starts, cold and warm."""
+    report = _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progress)
+    if command_sizes:
+        report["command"] = command_timings(command_sizes, seed, turn_radius, orbit_radius)
+    return report
+
+
+def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progress) -> dict:
     vehicle, orbit = Vehicle(1.0, turn_radius), Orbit((0.0, 0.0), orbit_radius)
     x0s = random_starts(n_starts, seed, orbit=orbit)
     xj = jnp.asarray(x0s, jnp.float32)
@@ -166,6 +179,41 @@ def bench_planner(n_starts: int = 1024, nlp_starts: int | None = None, turn_radi
             "orbit_radius": orbit_radius}
 
 
+def command_timings(sizes=(1, 1024), seed: int = 0, turn_radius: float = 2.0,
+                    orbit_radius: float = 2.0) -> dict:
+    """Wall time of the whole `dubins-jax plan` command, as a user runs it: a fresh Python
+    process each time, Python start-up included, first with an empty persistent compilation
+    cache (cold), then again with the cache that run left (warm).
+
+    Returns:
+        {str(n): {"cold_s": ..., "warm_s": ..., "same_result": bool}} per number of starts.
+    """
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in sizes:
+            starts = Path(tmp) / f"starts_{n}.npy"
+            np.save(starts, random_starts(n, seed, orbit=Orbit((0.0, 0.0), orbit_radius)))
+            env = {**os.environ, "DUBINS_JAX_CACHE_DIR": str(Path(tmp) / f"cache_{n}")}
+            env.pop("DUBINS_JAX_CACHE", None)
+            row, files = {}, []
+            for phase in ("cold", "warm"):
+                res = Path(tmp) / f"plan_{n}_{phase}.h5"
+                t0 = time.perf_counter()
+                done = subprocess.run([sys.executable, "-m", "dubins_jax", "plan", "--starts", str(starts),
+                                       "--out", str(res), "--turn-radius", str(turn_radius),
+                                       "--orbit-radius", str(orbit_radius)],
+                                      env=env, capture_output=True, text=True)
+                row[f"{phase}_s"] = time.perf_counter() - t0
+                if done.returncode != 0:
+                    raise RuntimeError(f"plan command failed: {done.stderr.strip()[-500:]}")
+                files.append(res)
+            import h5py
+            with h5py.File(files[0]) as a, h5py.File(files[1]) as b:
+                row["same_result"] = all(np.array_equal(a["plan"][k][()], b["plan"][k][()]) for k in a["plan"])
+            out[str(n)] = row
+    return out
+
+
 def format_planner(report: dict) -> str:
     """The table `dubins-jax bench planner` prints, with the ratios to the NLP."""
     res = report["results"]
@@ -184,4 +232,7 @@ def format_planner(report: dict) -> str:
                      f"{r['gap_p95']:>10.2%}{r['gap_max']:>10.2%}{r['failed']:>8}{r['n']:>8}")
     lines.append("gap: (join time of the plan flown with the exact arc step − the same for the exact "
                  "solution) / exact time; failed: did not stay on C (2% R, 0.02 rad) for 2 s")
+    for n, row in report.get("command", {}).items():
+        lines.append(f"dubins-jax plan, {n} start(s), whole command: cold cache {row['cold_s']:.1f} s, "
+                     f"warm {row['warm_s']:.1f} s, same result: {row['same_result']}")
     return "\n".join(lines)

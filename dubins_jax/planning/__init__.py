@@ -55,11 +55,16 @@ def plan_exact(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = P
     time, word, lengths, controls = jax.pure_callback(
         _exact_on_host, shapes, x0, *(jnp.asarray(a, dtype) for a in (
             vehicle.speed, vehicle.turn_radius, c[0], c[1], orbit.radius)), vmap_method="broadcast_all")
-    empty = jnp.zeros((0,), dtype)
+    return exact_plan_on_grid(x0, time, word, lengths, controls, vehicle, orbit, dt, n_steps)
+
+
+def exact_plan_on_grid(x0, time, word, lengths, controls, vehicle, orbit, dt, n_steps: int) -> Plan:
+    """The `Plan` of an exact solution (time, word, segment lengths (3,) and controls (3,))."""
+    empty = jnp.zeros((0,), x0.dtype)
     return plan_on_grid(x0, controls, lengths / vehicle.speed, vehicle, orbit,
                         dt, n_steps, converged=jnp.isfinite(time), final_loss=time,
                         direction=jnp.sign(controls), loss_history=empty,
-                        grad_norm_history=empty, word=word)
+                        grad_norm_history=empty, word=jnp.asarray(word, jnp.int32))
 
 
 _PLANNERS = {"shooting": plan_shooting, "dense": plan_dense, "exact": plan_exact}

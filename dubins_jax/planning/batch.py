@@ -14,8 +14,11 @@ import math
 import jax
 import numpy as np
 
+from functools import partial
+
 from ..devices import gather, round_chunk, shard_samples
-from . import PlannerOptions, plan_batch
+from . import PlannerOptions, exact_plan_on_grid, plan_batch
+from .exact import exact_join
 
 #: batch sizes the planner is compiled for (rounded up to a multiple of the device count)
 BUCKETS = (16, 256)
@@ -34,6 +37,12 @@ def plan_gap(time, exact_time):
     return (time - exact_time) / np.maximum(exact_time, 1.0)
 
 
+@partial(jax.jit, static_argnames=("n_steps",))
+def _exact_plans(x0s, time, word, lengths, controls, vehicle, orbit, dt, n_steps: int):
+    return jax.vmap(lambda *a: exact_plan_on_grid(*a, vehicle, orbit, dt, n_steps))(
+        x0s, time, word, lengths, controls)
+
+
 def plan_starts(starts, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()):
     """`plan_batch` over starts (B, 3), in fixed-size padded chunks sharded over all devices.
 
@@ -48,8 +57,14 @@ def plan_starts(starts, vehicle, orbit, dt, n_steps: int, options: PlannerOption
         chunk = starts[i:i + size]
         n = chunk.shape[0]
         padded = np.concatenate([chunk, np.repeat(chunk[-1:], size - n, axis=0)])
-        # The exact planner is a host callback: sharding its input would only add copies.
-        x = padded if options.method == "exact" else shard_samples(padded)
-        p = plan_batch(x, vehicle, orbit, dt, n_steps, options)
+        if options.method == "exact":
+            # Solved on the host in float64 first: then the compiled program has no host
+            # callback, and the persistent cache can keep it.
+            sol = exact_join(padded, vehicle, orbit)
+            p = _exact_plans(padded, sol.time.astype(np.float32), sol.word,
+                             sol.segment_lengths.astype(np.float32),
+                             sol.segment_controls.astype(np.float32), vehicle, orbit, dt, n_steps)
+        else:
+            p = plan_batch(shard_samples(padded), vehicle, orbit, dt, n_steps, options)
         parts.append(jax.tree_util.tree_map(lambda a: gather(a)[:n], p))
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)

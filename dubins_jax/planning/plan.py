@@ -85,10 +85,12 @@ def on_orbit(state, orbit: Orbit, opts: PlannerOptions):
             & (jnp.abs(tangent_heading_error(state, orbit)) <= opts.tol_heading))
 
 
-def minimise_with_penalty(loss, z0, opts: PlannerOptions, iterations: int, learning_rate: float):
+def minimise_with_penalty(loss, z0, opts: PlannerOptions, iterations: int, learning_rate: float,
+                          value_and_grad=None):
     """Adam (cosine-decayed step) on loss(z, μ), μ geometric from penalty_start to penalty_end.
 
-    The optax transformation is built once and iterated inside `lax.scan`.
+    The optax transformation is built once and iterated inside `lax.scan`.  `value_and_grad`
+    (z, μ) -> (loss, gradient) replaces `jax.value_and_grad(loss)` where a closed form is known.
 
     Returns:
         (z, loss history (iterations,), gradient-norm history (iterations,)).
@@ -99,7 +101,7 @@ def minimise_with_penalty(loss, z0, opts: PlannerOptions, iterations: int, learn
 
     def it(carry, k):
         z, st = carry
-        value, g = jax.value_and_grad(loss)(z, opts.penalty_start * ratio ** (k / iterations))
+        value, g = (value_and_grad or jax.value_and_grad(loss))(z, opts.penalty_start * ratio ** (k / iterations))
         updates, st = optimizer.update(g, st, z)
         return (optax.apply_updates(z, updates), st), (value, optax.tree.norm(g))
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..dynamics import Vehicle, plain_sincos, step
+from ..dynamics import Vehicle, plain_sincos, step, wrap_angle
 from ..frames import Orbit, orbit_distance, tangent_heading_error
 from .exact import WORD_SIGNS
 from .plan import Plan, PlannerOptions, minimise_with_penalty, on_orbit, plan_on_grid
@@ -66,8 +66,9 @@ def _residual(tau, x0, signs, vehicle, orbit):
     return jnp.stack([orbit_distance(s, orbit), jnp.sin(tangent_heading_error(s, orbit))])
 
 
-def _residual_jacobian(tau, x0, signs, vehicle, orbit):
-    """∂residual/∂τ (2, 3) in closed form (small graphs compile fast; see `_polish`).
+def _terminal_terms(tau, x0, signs, vehicle, orbit):
+    """Distance d and heading error e of the end of the three arcs to C, and their
+    gradients ∂d/∂τ, ∂e/∂τ (3,) in closed form (small graphs compile fast).
 
     Lengthening arc k by dτ moves the end by v·e(θ_k)·dτ (e the unit heading at the end
     of arc k) and turns the rest of the path, p₃ − p_k, by s_k·ω·dτ about that point:
@@ -81,10 +82,40 @@ def _residual_jacobian(tau, x0, signs, vehicle, orbit):
           + omega[:, None] * jnp.stack([-rest[:, 1], rest[:, 0]], 1))  # (3, 2): row k = ∂p₃/∂τ_k
     q = p3 - jnp.asarray(orbit.center, p3.dtype)
     rho2 = jnp.dot(q, q)
-    d_dist = dp @ q / jnp.sqrt(rho2)
-    psi = ends[-1, 2] - jnp.arctan2(q[1], q[0])
-    d_psi = omega - dp @ jnp.stack([-q[1], q[0]]) / rho2
-    return jnp.stack([d_dist, jnp.sin(psi) * d_psi])  # d sin(ψ − π/2) = cos(ψ − π/2) dψ = sin ψ dψ
+    rho = jnp.sqrt(rho2)
+    e = wrap_angle(ends[-1, 2] - jnp.arctan2(q[1], q[0]) - 0.5 * jnp.pi)
+    return rho - orbit.radius, e, dp @ q / rho, omega - dp @ jnp.stack([-q[1], q[0]]) / rho2
+
+
+def _residual_jacobian(tau, x0, signs, vehicle, orbit):
+    """∂residual/∂τ (2, 3) in closed form; residual = (d, sin e)."""
+    _, e, d_dist, d_e = _terminal_terms(tau, x0, signs, vehicle, orbit)
+    return jnp.stack([d_dist, jnp.cos(e) * d_e])
+
+
+def _loss_and_grad(z, mu, x0, signs, vehicle, orbit, opts: PlannerOptions):
+    """`_loss` and its gradient in z, in closed form (no autodiff through the arcs)."""
+    scale = vehicle.turn_radius / vehicle.speed
+    tau = jax.nn.softplus(z) * scale
+    d, e, d_dist, d_e = _terminal_terms(tau, x0, signs, vehicle, orbit)
+    w = opts.effort_weight * vehicle.u_max ** 2 * jnp.abs(signs)
+    loss = jnp.sum(tau) + 0.5 * mu * (d * d + 2.0 * (1.0 - jnp.cos(e))) + jnp.sum(w * tau)
+    g_tau = 1.0 + mu * (d * d_dist + jnp.sin(e) * d_e) + w
+    return loss, g_tau * jax.nn.sigmoid(z) * scale
+
+
+def _lagrangian_hessian(tau, lam, x0, signs, vehicle, orbit):
+    """Σᵢ λᵢ ∇²residualᵢ (3, 3) by central differences of the closed-form Jacobian.
+
+    Six batched evaluations of a closed form compile far faster than forward mode through
+    the arcs, and Newton needs the Hessian only to converge (the fixed point is set by the
+    exact residual and Jacobian): a relative error of ~1e-4 in float32 slows it negligibly.
+    """
+    h = (1e-3 if tau.dtype == jnp.float32 else 1e-5) * vehicle.turn_radius / vehicle.speed
+    pert = tau[None, :] + h * jnp.concatenate([jnp.eye(3, dtype=tau.dtype), -jnp.eye(3, dtype=tau.dtype)])
+    grads = jax.vmap(lambda t: lam @ _residual_jacobian(t, x0, signs, vehicle, orbit))(pert)  # (6, 3)
+    hess = (grads[:3] - grads[3:]) / (2.0 * h)  # row k: ∂(λᵀJ)/∂τ_k
+    return 0.5 * (hess + hess.T)
 
 
 def _polish(x0, tau, signs, vehicle, orbit, opts: PlannerOptions, steps: int = NEWTON_STEPS):
@@ -92,9 +123,9 @@ def _polish(x0, tau, signs, vehicle, orbit, opts: PlannerOptions, steps: int = N
 
     Adam on the penalty gets close quickly but converges slowly at the end; with only
     three unknowns and two constraints, a few exact Newton-KKT steps finish the job.
-    The constraint Jacobian is in closed form and the Hessian of the Lagrangian is forward
-    mode over it: the autodiff Hessian of the three arcs made this the slowest part of the
-    planner to compile.  A step that is not finite is not taken.
+    The constraint Jacobian is in closed form and the Hessian of the Lagrangian comes from
+    its differences (`_lagrangian_hessian`): the autodiff Hessian of the three arcs made this
+    the slowest part of the planner to compile.  A step that is not finite is not taken.
     """
     # At a minimum of the penalty, 1 + μ Jᵀg = 0: μ·g estimates the multipliers.
     lam = opts.penalty_end * _residual(tau, x0, signs, vehicle, orbit)
@@ -103,7 +134,7 @@ def _polish(x0, tau, signs, vehicle, orbit, opts: PlannerOptions, steps: int = N
         tau, lam = carry
         g = _residual(tau, x0, signs, vehicle, orbit)
         jac = _residual_jacobian(tau, x0, signs, vehicle, orbit)
-        hess = jax.jacfwd(lambda t: lam @ _residual_jacobian(t, x0, signs, vehicle, orbit))(tau)
+        hess = _lagrangian_hessian(tau, lam, x0, signs, vehicle, orbit)
         kkt = jnp.block([[hess + 1e-6 * jnp.eye(3, dtype=tau.dtype), jac.T],
                          [jac, jnp.zeros((2, 2), tau.dtype)]])
         rhs = -jnp.concatenate([jnp.ones(3, tau.dtype) + jac.T @ lam, g])
@@ -139,7 +170,8 @@ def _solve_one(x0, signs, turn, vehicle, orbit, opts: PlannerOptions):
     z0 = _softplus_inv(jnp.stack([turn, middle, turn]).astype(x0.dtype))
     z, losses, gnorms = minimise_with_penalty(
         lambda z, mu: _loss(z, x0, signs, mu, vehicle, orbit, opts), z0, opts, iterations,
-        opts.learning_rate or DEFAULT_LEARNING_RATE)
+        opts.learning_rate or DEFAULT_LEARNING_RATE,
+        value_and_grad=lambda z, mu: _loss_and_grad(z, mu, x0, signs, vehicle, orbit, opts))
     tau = _polish(x0, jax.nn.softplus(z) * vehicle.turn_radius / vehicle.speed, signs, vehicle, orbit,
                   opts)
     return tau, on_orbit(_arcs(x0, tau, signs, vehicle), orbit, opts), losses, gnorms
