@@ -4,7 +4,8 @@ Bad input (a flag, a config file or value, a grid, an output path) is reported a
 line naming the field, the value and what is allowed, with exit status 2, before any
 work starts and before any file is written.  No command writes over a file it did not
 create unless --force, nor over one of its inputs; a run holds its output's lock, so a
-second run on the same output refuses at once (exit 2); a write error is one line (exit
+second run on the same output refuses at once (exit 2; `sweep --cells` jobs share the
+lock, see `sweep`); a write error is one line (exit
 1) with the partial file removed; Ctrl-C or SIGTERM says what was kept (exit 130 / 143).
 See README "Reliability".
 
@@ -68,6 +69,14 @@ _CHUNK_HELP = ("samples per batch (default 16384, or all samples if fewer), roun
                "of the device count; a speed and memory knob only, results do not depend on it")
 
 
+def _cells_arg(text):
+    from .sweep import parse_cells
+    try:
+        return parse_cells(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def _figure_args(p):
     p.add_argument("--format", default="png", choices=("png", "pdf", "svg"), help="figure file format (default png)")
     p.add_argument("--dpi", type=_int_arg("--dpi", 10), default=110, help="figure resolution, dots per inch (default 110)")
@@ -112,6 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--chunk", type=_int_arg("--chunk", 1), help=_CHUNK_HELP)
     sw.add_argument("--force", action="store_true",
                     help="recompute from scratch: replace the output and discard unfinished work")
+    sw.add_argument("--cells", type=_cells_arg, metavar="I/N",
+                    help="one of N independent jobs (e.g. a SLURM array task): compute only the cells k "
+                         "(from 0) with k mod N = I into the shared work folder, and do not assemble; a plain "
+                         "sweep then assembles them (and computes any still missing)")
     common(sw)
 
     pn = sub.add_parser("plan", help="plan minimum-time joins of C for a file of starts")
@@ -144,6 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
     bn.add_argument("--turn-radius", type=float, default=2.0)
     bn.add_argument("--orbit-radius", type=float, default=2.0)
     bn.add_argument("--seed", type=_int_arg("--seed", 0, 2**32 - 1), default=0)
+    bn.add_argument("--command-starts", default="1,1024", metavar="N,N,...",
+                    help="planner: also time the whole plan command, cold and warm cache, on these "
+                         "numbers of starts (default 1,1024; 'none' skips it)")
     bn.add_argument("--json", action="store_true", help="print one JSON object")
 
     pl = sub.add_parser("plot", help="figures from a results file")
@@ -254,14 +270,15 @@ def _folder_output(out: Path, force: bool, flag: str = "--out") -> None:
                            "into it (files of the same names are replaced)")
 
 
-def _lock(out: Path) -> None:
-    """Hold the output's lock until this run ends (see `results.output_lock`)."""
+def _lock(out: Path, shared: bool = False) -> None:
+    """Hold the output's lock until this run ends (see `results.output_lock`; `shared` for
+    `sweep --cells` jobs, which must not refuse each other)."""
     from .results import OutputBusy, output_lock
     held = _STATE.setdefault("locked", set())
     if os.path.abspath(out) in held:
         return
     try:
-        _STACK.enter_context(output_lock(out))
+        _STACK.enter_context(output_lock(out, shared=shared))
     except OutputBusy as err:
         raise _Refused(str(err)) from None
     held.add(os.path.abspath(out))
@@ -501,23 +518,32 @@ def cmd_study(args) -> int:
 # ---------------------------------------------------------------- sweep
 
 def cmd_sweep(args) -> int:
-    from .sweep import cell_configs, make_grid, sweep_identity, WorkDir
+    from .sweep import WorkDir, cell_configs, make_grid, share, sweep_identity
 
     base, file_grid = _load_config(args, allow_grid=True)
     grid = make_grid(file_grid, args.grid)
     configs = cell_configs(base, grid)
+    n_cells = len(configs)
+    job = args.cells  # (I, N) of `--cells I/N`, or None for a plain sweep
     out = _output_path(args, [("CONFIG", args.config)])
+    work = WorkDir.for_output(out)
+    if job and args.force:
+        raise _Refused(f"--force: not with --cells (a job would discard the cells of the others); to start "
+                       f"afresh, remove {str(work.path)!r} (and {str(out)!r}) before the jobs start")
     identity = sweep_identity(base, grid)
     if out.parent.exists():
-        _lock(out)
+        _lock(out, shared=job is not None)
     if _check_existing(out, identity, args.force) and not args.force:
         print(f"{out} is already complete for this sweep; nothing to do (--force recomputes it)")
         return 0
-    work = WorkDir.for_output(out)
+
+    def other_sweep():
+        how = "remove it, or run a plain sweep with --force" if job else "pass --force to discard it"
+        return _Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in "
+                        f"{str(work.path)!r}; {how}")
     old = work.identity()
     if old is not None and old != identity and not args.force:
-        raise _Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in "
-                       f"{str(work.path)!r}; pass --force to discard it")
+        raise other_sweep()
     if args.force:
         work.remove()
 
@@ -526,32 +552,53 @@ def cmd_sweep(args) -> int:
 
     from .devices import from_writer, initialize_distributed, is_writer
     from .provenance import describe_sweep
-    from .results import atomic_h5, write_provenance
+    from .results import WriteFailed, atomic_h5, remove_stale_partials, write_provenance
     from .study import nominal_plan, reference_steps
     from .sweep import read_cell_summaries, summary_table
 
-    from .results import remove_stale_partials, study_bytes
-
     initialize_distributed()
     writer = is_writer()
-    n_cells = len(configs)
+    mine = share(n_cells, *job) if job else list(range(n_cells))
+    who = f"job {job[0]}/{job[1]}" if job else "sweep"
+
+    def cell_name(i):
+        return f"cell {i + 1}/{n_cells} ({work.cell_path(i).name})"
+
+    def verified(i, action):
+        """Whether cell i is present and verified; a damaged one is removed, with one line."""
+        if not work.cell_path(i).exists():
+            return False
+        reason = work.check(i)
+        if reason is None:
+            return True
+        work.discard(i)
+        print(f"dubins-jax: {cell_name(i)} {reason}; {action}", file=sys.stderr, flush=True)
+        return False
+
+    finished = np.zeros(n_cells, bool)
     if writer:
         out.parent.mkdir(parents=True, exist_ok=True)
         _writable_folder(out.parent, "--out", out)
-        _lock(out)
+        _lock(out, shared=job is not None)
+        if work.path.exists():
+            remove_stale_partials(work.path / "x", any_name=True)
+            for i in mine:  # each under its lock: another job may be writing it
+                with work.cell_lock(i):
+                    finished[i] = verified(i, "recomputing it")
         cell_disk = [_study_needs(c, chunk=args.chunk)[0] for c in configs]
-        done_now = set(work.done(n_cells)) if work.path.exists() else set()
-        # The cells still to compute, then the assembled file while every cell is on disk.
-        disk = sum(d for i, d in enumerate(cell_disk) if i not in done_now) + sum(cell_disk)
-        memory = max(_study_needs(c, chunk=args.chunk)[1] for c in configs)
+        # The cells still to compute, then (a plain sweep) the assembled file while every
+        # cell is on disk.
+        disk = sum(cell_disk[i] for i in mine if not finished[i]) + (0 if job else sum(cell_disk))
+        memory = max(_study_needs(configs[i], chunk=args.chunk)[1] for i in mine) if mine else 0
         _check_resources(out.parent, disk, memory, f"--out = {str(out)!r}")
-        if not work.path.exists():  # a run that fails before its first cell leaves no work folder
+        if not work.path.exists() and not job:
+            # a run that fails before its first cell leaves no work folder (not a job's: the
+            # folder is shared with the other jobs)
             _STACK.callback(_if_failed, lambda: work.remove() if not work.done(n_cells) else None)
-        work.start(identity)
-        remove_stale_partials(work.path / "x", any_name=True)
-    finished = np.zeros(n_cells, bool)
-    finished[work.done(n_cells) if writer else []] = True
+        if work.start(identity) != identity:  # a job of another sweep started it just now
+            raise other_sweep()
     done = set(np.nonzero(from_writer(finished))[0].tolist())
+    todo = [i for i in mine if i not in done]
 
     def kept():
         n = len(work.done(n_cells)) if work.path.exists() else 0
@@ -559,10 +606,15 @@ def cmd_sweep(args) -> int:
                 "command again to resume")
     _STATE["kept_fn"] = kept
     t0 = time.perf_counter()
-    total = sum(c.samples for c in configs)
-    bar = _bar(total, args.no_progress or not writer, f"sweep ({len(done)}/{n_cells} cells done)")
-    bar.update(sum(configs[i].samples for i in done))
-    # One reference length for the whole sweep, so that plans of equal cells are equal.
+    if job:
+        print(f"{who}: its share is cells {', '.join(str(i + 1) for i in mine) or '(none)'} of {n_cells} "
+              f"(cell k + 1 for every k with k mod {job[1]} = {job[0]}); {len(mine) - len(todo)} already done",
+              flush=True)
+    total = sum(configs[i].samples for i in mine)
+    bar = _bar(total, args.no_progress or not writer, f"{who} ({len(mine) - len(todo)}/{len(mine)} cells done)")
+    bar.update(sum(configs[i].samples for i in mine if i in done))
+    # One reference length for the whole sweep, so that plans of equal cells are equal
+    # whichever job computes them.
     max_k = max(c.tracker.lookahead for c in configs)
     plans, checks, keys = {}, {}, {}
 
@@ -570,27 +622,45 @@ def cmd_sweep(args) -> int:
         return json.dumps([cfg.to_dict()[k] for k in ("vehicle", "orbit", "start", "planner")]
                           + [cfg.dt, cfg.horizon, cfg.tracker.window])
     # Every plan first, each checked, so that a failed plan stops the sweep before any cell.
-    for i, cfg in enumerate(configs):
-        if i in done:
-            continue
+    for i in todo:
+        cfg = configs[i]
         keys[i] = plan_key(cfg)
         if keys[i] not in plans:
             plans[keys[i]] = nominal_plan(cfg, n_steps=reference_steps(cfg, max_k))
-            label = "plan" if len(grid.cells()) == 1 else f"plan of cell {i + 1}/{n_cells}"
+            label = "plan" if n_cells == 1 else f"plan of cell {i + 1}/{n_cells}"
             checks[keys[i]] = _plan_checked(cfg, plans[keys[i]], label)
-    for i, cfg in enumerate(configs):
-        if i in done:
-            continue
-        bar.set_description(f"sweep cell {i + 1}/{n_cells}")
-        if writer:
-            with atomic_h5(work.cell_path(i)) as fh:
-                _run_study_into(fh, cfg, bar, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
-        else:
+    computed = 0
+    for i in todo:
+        cfg = configs[i]
+        bar.set_description(f"{who} cell {i + 1}/{n_cells}")
+        if not writer:
             _run_study_into(None, cfg, bar, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
+            continue
+        with work.cell_lock(i):
+            if job and work.check(i) is None:  # another job (with an overlapping share) made it
+                bar.update(cfg.samples)
+                continue
+            with work.write_cell(i) as fh:
+                _run_study_into(fh, cfg, bar, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
+            computed += 1
     bar.close()
     if not writer:
         return 0
+    if job:
+        n = len(work.done(n_cells))
+        print(f"{who}: computed {computed} cells in {time.perf_counter() - t0:.1f} s; {n} of {n_cells} cells "
+              f"are in {str(work.path)!r}"
+              + ("; run the same sweep without --cells to assemble " + repr(str(out)) if n == n_cells
+                 else "; the other jobs compute the rest, then a plain sweep assembles them"))
+        return 0
 
+    # Every cell checked again just before the assembly: an unverified cell is never assembled.
+    for i in range(n_cells):
+        reason = work.check(i)
+        if reason is not None:
+            work.discard(i)
+            raise WriteFailed(f"{cell_name(i)} {reason} just before the assembly; it was removed and "
+                              f"{str(out)!r} was not written; run the same command again to recompute it")
     cells = grid.cells()
     summaries = [read_cell_summaries(work.cell_path(i), configs[i].controllers) for i in range(n_cells)]
     _STATE["kept_fn"] = lambda: (f"every cell is kept in {str(work.path)!r}; {str(out)!r} was not "
@@ -823,6 +893,16 @@ def cmd_plan(args) -> int:
 
 # ---------------------------------------------------------------- bench
 
+def _int_list(name, text):
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if not values or min(values) < 1:
+        raise _Refused(f"{name} = {text!r}: expected integers ≥ 1 separated by commas, or 'none'")
+    return values
+
+
 def cmd_bench(args) -> int:
     if args.what == "rollouts":
         from .bench import bench_rollouts, format_rollouts
@@ -834,7 +914,10 @@ def cmd_bench(args) -> int:
     _positive("--turn-radius", args.turn_radius)
     _positive("--orbit-radius", args.orbit_radius)
     from .bench import bench_planner, format_planner
-    report = bench_planner(args.starts, args.nlp_starts, args.turn_radius, args.orbit_radius, args.seed)
+    sizes = () if args.command_starts.strip().lower() == "none" else _int_list("--command-starts",
+                                                                                 args.command_starts)
+    report = bench_planner(args.starts, args.nlp_starts, args.turn_radius, args.orbit_radius, args.seed,
+                           command_sizes=sizes)
     print(json.dumps(report, indent=1) if args.json else format_planner(report))
     return 0
 

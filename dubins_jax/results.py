@@ -25,6 +25,7 @@ import glob
 import os
 import shutil
 import socket
+import time
 from pathlib import Path
 
 import h5py
@@ -98,29 +99,45 @@ def lock_path(path) -> Path:
     return path.with_name(f".{path.name}.lock")
 
 
+# What a `sweep --cells` job writes into the lock it shares (every such job writes the same).
+_SHARED_HOLDER = "one or more `sweep --cells` jobs"
+
+
 @contextlib.contextmanager
-def output_lock(path):
-    """Hold the exclusive lock of output `path` (a file or a folder) for the whole run.
+def output_lock(path, shared: bool = False):
+    """Hold the lock of output `path` (a file or a folder) for the whole run.
 
     A second run on the same output raises `OutputBusy` at once, naming the lock file and
     the process that holds it.  The lock is an `flock` on `.NAME.lock`, so a killed run
     releases it by dying; the file is removed when the run ends.  Stale partial files of
     dead processes are removed once the lock is held (`remove_stale_partials`).
+
+    With `shared`, a shared lock (`sweep --cells` jobs, which write disjoint cells and must
+    not refuse each other): any number of shared holders at once, none while an exclusive
+    holder runs and the other way round.  The last shared holder to leave removes the file.
     """
     lock = lock_path(path)
+    mode = fcntl.LOCK_SH if shared else fcntl.LOCK_EX
+    departing = 0
     while True:
         try:
             fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
         except OSError as err:
             raise WriteFailed(f"cannot create the lock file {str(lock)!r}: {err.strerror}") from None
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, mode | fcntl.LOCK_NB)
         except OSError:
             try:
-                holder = os.read(fd, 200).decode(errors="replace").strip() or "unknown"
+                holder = os.read(fd, 200).decode(errors="replace").strip() or "process unknown"
             finally:
                 os.close(fd)
-            raise OutputBusy(f"{str(path)!r} is in use by another dubins-jax run (process {holder}); "
+            if holder == _SHARED_HOLDER and departing < 100:
+                # perhaps the last shared holder, leaving: it holds the lock alone for an
+                # instant (so a job, or the sweep that waited for the jobs, tries again for 1 s)
+                departing += 1
+                time.sleep(0.01)
+                continue
+            raise OutputBusy(f"{str(path)!r} is in use by another dubins-jax run ({holder}); "
                              f"it holds the lock {str(lock)!r}") from None
         try:  # the holder before us may have removed the file after we opened it
             same = os.path.samestat(os.fstat(fd), os.stat(lock))
@@ -130,13 +147,25 @@ def output_lock(path):
             break
         os.close(fd)
     try:
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()} on {socket.gethostname()}\n".encode())
+        if shared:  # the same bytes from every holder, so that concurrent writes agree
+            text = f"{_SHARED_HOLDER}\n".encode()
+            os.pwrite(fd, text, 0)
+            os.ftruncate(fd, len(text))
+        else:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"process {os.getpid()} on {socket.gethostname()}\n".encode())
         remove_stale_partials(path)
         yield lock
     finally:
-        with contextlib.suppress(OSError):
-            os.unlink(lock)
+        last = True
+        if shared:  # only the last holder may remove the file: try to become the only one
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                last = False
+        if last:
+            with contextlib.suppress(OSError):
+                os.unlink(lock)
         os.close(fd)
 
 

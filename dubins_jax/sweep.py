@@ -11,11 +11,28 @@ assembled from the cell files only when every cell is done, again through a temp
 name, and the work folder is then removed.  Killing a sweep (even with kill -9) and
 running the same command again therefore carries on with the unfinished cells, and
 the final file is the same as that of an uninterrupted run.
+
+Every cell file carries the SHA-256 of its contents (`cell_digest`: every dataset's bytes,
+dtype and shape and every attribute, in name order) as its root attribute `sha256`.  A
+resumed sweep checks each cell it finds and recomputes one that cannot be read (a
+truncated file) or whose contents no longer match (a flipped byte); the assembly checks
+every cell again just before copying it, so an unverified cell is never assembled.
+
+Independent jobs (`sweep --cells I/N`, e.g. the tasks of a SLURM array) share one work
+folder: job I computes the cells k with k mod N = I and does not assemble; a plain sweep
+then assembles (computing any cell still missing).  Cell files appear by rename, each
+cell is computed under its own lock (`cell-NNNNN.lock`), and the jobs share the
+output's lock (`results.output_lock(shared=True)`), so they never refuse each other,
+while a plain sweep on the same output refuses until they are done.
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
 import itertools
 import json
+import os
 import shutil
 import tomllib
 from pathlib import Path
@@ -140,6 +157,70 @@ def sweep_identity(base: Config, grid: Grid) -> str:
 
 # ---------------------------------------------------------------- work folder
 
+CHECKSUM_ATTR = "sha256"
+
+MAX_JOBS = 100_000
+
+
+def parse_cells(text: str):
+    """`I/N` of `sweep --cells` → (I, N), with N ≥ 1 and 0 ≤ I < N; ValueError (one line) else."""
+    job, sep, jobs = text.partition("/")
+    if not sep or not job.strip().isdigit() or not jobs.strip().isdigit():
+        raise ValueError(f"--cells = {text!r}: expected I/N, this job's number I of N jobs, "
+                         "e.g. 0/3 (cell k goes to job k mod N)")
+    job, jobs = int(job), int(jobs)
+    if not 1 <= jobs <= MAX_JOBS:
+        raise ValueError(f"--cells = {text!r}: the job count N must be in [1, {MAX_JOBS}]")
+    if job >= jobs:
+        raise ValueError(f"--cells = {text!r}: the job number I must be in [0, N - 1] = [0, {jobs - 1}]")
+    return job, jobs
+
+
+def share(n_cells: int, job: int, jobs: int) -> list:
+    """The cells of job `job` of `jobs`: every k in [0, n_cells) with k mod jobs = job."""
+    return list(range(job, n_cells, jobs))
+
+
+def _attr_bytes(value) -> bytes:
+    if isinstance(value, str):
+        return value.encode()
+    arr = np.asarray(value)
+    if arr.dtype.hasobject:  # references, variable-length strings: their values, not pointers
+        return repr(arr.tolist()).encode()
+    return arr.dtype.str.encode() + repr(arr.shape).encode() + np.ascontiguousarray(arr).tobytes()
+
+
+def cell_digest(fh: h5py.File) -> str:
+    """SHA-256 (hex) of an open cell file's contents, but for its own `sha256` attribute.
+
+    Every group and dataset in name order: its path, its attributes (name and value), and
+    for a dataset its dtype, shape and bytes.  A file whose data or summaries changed after
+    it was written no longer matches the digest stored in it.
+    """
+    h = hashlib.sha256()
+
+    def attrs(obj):
+        for name in sorted(obj.attrs):
+            if obj.name == "/" and name == CHECKSUM_ATTR:
+                continue
+            h.update(b"\0attr\0" + name.encode() + b"\0" + _attr_bytes(obj.attrs[name]))
+
+    def visit(group):
+        attrs(group)
+        for name in sorted(group):
+            item = group[name]
+            h.update(b"\0item\0" + item.name.encode())
+            if isinstance(item, h5py.Group):
+                visit(item)
+            else:
+                data = np.ascontiguousarray(item[()])
+                h.update(data.dtype.str.encode() + repr(data.shape).encode())
+                h.update(repr(data.tolist()).encode() if data.dtype.hasobject else data.tobytes())
+                attrs(item)
+    visit(fh)
+    return h.hexdigest()
+
+
 class WorkDir(NamedTuple):
     path: Path
 
@@ -151,17 +232,75 @@ class WorkDir(NamedTuple):
         f = self.path / "sweep.json"
         return f.read_text() if f.exists() else None
 
-    def start(self, identity: str):
+    def start(self, identity: str) -> str:
+        """Create the folder and record the sweep unless one is recorded already; returns
+        the recorded identity (the caller refuses another's).  Concurrent jobs start the same
+        folder: the record is created once, by a hard link from a name of this process's own,
+        so of two different sweeps started at once exactly one is recorded."""
+        from .results import partial_path
         self.path.mkdir(exist_ok=True)
-        tmp = self.path / "sweep.json.tmp"
-        tmp.write_text(identity)
-        tmp.replace(self.path / "sweep.json")
+        target = self.path / "sweep.json"
+        if not target.exists():
+            tmp = partial_path(target)
+            tmp.write_text(identity)
+            try:
+                os.link(tmp, target)
+            except FileExistsError:
+                pass
+            except OSError:  # a file system without hard links
+                tmp.replace(target)
+            finally:
+                with contextlib.suppress(FileNotFoundError):
+                    tmp.unlink()
+        return target.read_text()
 
     def cell_path(self, i: int) -> Path:
         return self.path / f"cell-{i:05d}.h5"
 
     def done(self, n_cells: int):
+        """The cells whose file is present (not necessarily verified, see `check`)."""
         return [i for i in range(n_cells) if self.cell_path(i).exists()]
+
+    @contextlib.contextmanager
+    def cell_lock(self, i: int):
+        """Hold cell i's lock (blocking): one process at a time checks, removes or writes it.
+        The lock files stay until the folder is removed (removing one would race)."""
+        fd = os.open(self.path / f"cell-{i:05d}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            os.close(fd)
+
+    @contextlib.contextmanager
+    def write_cell(self, i: int):
+        """Write cell i through `results.atomic_h5`, its digest stored before it is closed."""
+        from .results import atomic_h5
+        with atomic_h5(self.cell_path(i)) as fh:
+            yield fh
+            fh.attrs[CHECKSUM_ATTR] = cell_digest(fh)
+
+    def check(self, i: int):
+        """None if cell i's file is present and matches its stored digest, else why not."""
+        from .results import _reason
+        path = self.cell_path(i)
+        if not path.exists():
+            return "is missing"
+        try:
+            with h5py.File(path, "r") as fh:
+                stored = fh.attrs.get(CHECKSUM_ATTR)
+                if stored is None:
+                    return "has no checksum (written by an older dubins-jax, or damaged)"
+                actual = cell_digest(fh)
+        except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
+            return f"cannot be read ({_reason(err)})"
+        if actual != stored:
+            return "does not match its checksum (its contents changed after it was written)"
+        return None
+
+    def discard(self, i: int):
+        with contextlib.suppress(FileNotFoundError):
+            self.cell_path(i).unlink()
 
     def remove(self):
         shutil.rmtree(self.path, ignore_errors=True)
