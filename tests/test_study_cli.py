@@ -108,9 +108,10 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path):
     # loads the rollouts the other studies compiled from the test run's cache.
     cfg.write_text(SWEEP.replace("samples = 300", "samples = 1200"))
     args = ["sweep", str(cfg), "--grid", "tracker.lookahead=0,5,10", "--chunk", "300"]
+    # Only the run to be killed needs a process of its own; the others run here, where the
+    # programs are already loaded.
     clean = tmp_path / "clean.h5"
-    r = run_cli(*args, "--out", str(clean))
-    assert r.returncode == 0, r.stderr
+    assert main([*args, "--out", str(clean), "--no-progress"]) == 0
 
     out = tmp_path / "killed.h5"
     work = tmp_path / ".killed.h5.cells"
@@ -124,8 +125,7 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path):
     finished = sorted(work.glob("cell-*.h5"))
     assert 1 <= len(finished) < 6, finished
     assert not out.exists()  # nothing looks complete
-    r = run_cli(*args, "--out", str(out))
-    assert r.returncode == 0, r.stderr
+    assert main([*args, "--out", str(out), "--no-progress"]) == 0
     assert not work.exists()
     with h5py.File(clean) as a, h5py.File(out) as b:
         assert_same_groups(a, b)
@@ -136,8 +136,10 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path):
         assert set(table.dtype.names) >= {"cell", "controller", "vehicle.turn_radius", "tracker.lookahead",
                                           "captured_rate", "control_cost_median"}
     # Running the finished sweep again does nothing and keeps the file.
+    before = out.read_bytes()
     r = run_cli(*args, "--out", str(out))
     assert r.returncode == 0 and "already complete" in r.stdout
+    assert out.read_bytes() == before
 
 
 def test_plot_draws_from_the_file_alone(tmp_path, one_device_study):
