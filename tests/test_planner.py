@@ -27,6 +27,7 @@ def test_dense_planner_is_within_one_percent(paper_model):
     assert 0.0 <= (float(p.time_to_orbit) - EXACT_TIME) / EXACT_TIME < 0.01
 
 
+GRID = 512  # one grid length for the batched tests, so they share one compilation
 FIXED_STARTS = np.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5], [-9.0, 4.0, 2.0], [0.0, 11.0, -1.0],
                          [-4.0, -10.0, 3.0], [11.0, -11.0, -2.5], [-11.5, 0.5, 0.0], [3.5, 3.5, 0.8],
                          [-3.0, 4.0, -2.0], [7.0, 8.0, 1.5], [-8.0, -8.0, -0.7], [12.0, 6.0, 2.2]])
@@ -37,13 +38,15 @@ def test_shooting_gap_on_fixed_starts(r):
     # Measured as the planner issue defines it: flown with the exact arc step, joined within
     # 2% of R and 0.02 rad and staying there 2 s, against the exact plan measured the same way.
     import jax
-    from dubins_jax import PlannerOptions, plan_batch
+    from dubins_jax import PlannerOptions
+    from dubins_jax.planning import plan_starts
     from dubins_jax.planning.evaluate import join_time
     veh, orb = Vehicle(1.0, r), Orbit()
     x0s = jnp.asarray(FIXED_STARTS, jnp.float32)
     measure = jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb))
-    shoot = plan_batch(x0s, veh, orb, 0.05, 20)
-    exact = plan_batch(x0s, veh, orb, 0.05, 20, PlannerOptions(method="exact"))
+    # plan_starts pads to one bucket: every test here shares one compiled planner
+    shoot = plan_starts(x0s, veh, orb, 0.05, GRID)
+    exact = plan_starts(x0s, veh, orb, 0.05, GRID, PlannerOptions(method="exact"))
     js = np.asarray(measure(x0s, shoot.knots_controls, shoot.knots_durations))
     je = np.asarray(measure(x0s, exact.knots_controls, exact.knots_durations))
     assert np.all(np.isfinite(js)) and np.all(np.isfinite(je))
@@ -77,30 +80,30 @@ def test_resample_preserves_the_heading_integral():
     np.testing.assert_allclose(grid[14:], 0.5, atol=1e-6)
 
 
-def test_plan_batch_respects_the_orbit_symmetry():
+def test_plan_batch_respects_the_orbit_symmetry(paper_plan):
     # A rotation by π about c maps the counter-clockwise circle onto itself, so the start
     # (x, y, θ) and its image (−x, −y, θ + π) have the same minimum time and opposite
     # join points: the planner must find the mirrored side by itself.
-    from dubins_jax import plan_batch, plan_jit
+    from dubins_jax.planning import plan_starts
     veh, orb = Vehicle(), Orbit()
     x0s = jnp.array([[8.0, 2.0, np.pi], [-8.0, -2.0, 0.0], [10.0, 1.0, np.pi - 0.2]])
-    plans = plan_batch(x0s, veh, orb, 0.05, 400)
-    assert plans.states.shape == (3, 401, 3) and plans.controls.shape == (3, 400)
+    plans = plan_starts(x0s, veh, orb, 0.05, GRID)
+    assert plans.states.shape == (3, GRID + 1, 3) and plans.controls.shape == (3, GRID)
     assert bool(jnp.all(plans.converged))
     np.testing.assert_allclose(plans.time_to_orbit[0], plans.time_to_orbit[1], rtol=5e-3)
     j0, j1 = int(plans.join_index[0]), int(plans.join_index[1])
     np.testing.assert_allclose(plans.states[0, j0, :2], -plans.states[1, j1, :2], atol=0.1)
-    one = plan_jit(x0s[2], veh, orb, 0.05, 400)
-    np.testing.assert_allclose(plans.time_to_orbit[2], one.time_to_orbit, rtol=1e-5)
+    # batched (vmap, padded, sharded) equals the single jitted plan of the paper's start
+    np.testing.assert_allclose(plans.time_to_orbit[2], paper_plan.time_to_orbit, rtol=1e-5)
 
 
 def test_more_turn_authority_is_never_slower():
     # Any path flyable with turn radius r is flyable with r' < r: T(r) is non-decreasing in r.
-    from dubins_jax import plan_batch
+    from dubins_jax.planning import plan_starts
     x0s = jnp.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5]])
     times = []
     for r in (0.5, 1.0, 2.0):
-        p = plan_batch(x0s, Vehicle(1.0, r), Orbit(), 0.05, 400)
+        p = plan_starts(x0s, Vehicle(1.0, r), Orbit(), 0.05, GRID)
         assert bool(jnp.all(p.converged))
         times.append(np.asarray(p.time_to_orbit))
     times = np.array(times)

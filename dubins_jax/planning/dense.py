@@ -29,7 +29,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..dynamics import Vehicle, step
+from ..dynamics import Vehicle, plain_sincos, step
 from ..frames import Orbit, orbit_distance, tangent_heading_error
 from .plan import Plan, PlannerOptions, minimise_with_penalty, on_orbit, plan_on_grid
 
@@ -52,7 +52,7 @@ def _terminal(x0, w, log_t, vehicle, n):
     t_final = jnp.exp(log_t)
     u = vehicle.u_max * jnp.tanh(w)
     h = t_final / n
-    s_n, _ = jax.lax.scan(lambda s, uk: (step(s, uk, vehicle, h), None), x0, u)
+    s_n, _ = jax.lax.scan(lambda s, uk: (step(s, uk, vehicle, h, trig=plain_sincos), None), x0, u)
     return s_n, u, t_final
 
 
