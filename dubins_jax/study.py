@@ -26,7 +26,7 @@ from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_
 from .dynamics import Vehicle
 from .frames import Orbit
 from .metrics import METRIC_NAMES
-from .planning import Plan, PlannerOptions, plan_jit
+from .planning import Plan, PlannerOptions, plan_gap, plan_jit
 from .reference import Reference
 from .rollout import SimParams, as_params, rollout_batch
 
@@ -108,12 +108,8 @@ class PlanCheck(NamedTuple):
                 f"(tolerance {self.tolerance:.2%}), converged={bool(self.converged)}")
 
 
-def relative_gap(time, exact_time):
-    """(T − T*) / max(T*, 1 s), elementwise: relative, but absolute (in s) for joins under 1 s,
-    so that a start on C (T = T* = 0) has gap 0, not 0/0, and one near C is not judged by a
-    ratio of two round-offs (the same definition as the `plan` command's gap)."""
-    t, e = np.asarray(time, np.float64), np.asarray(exact_time, np.float64)
-    return (t - e) / np.maximum(e, 1.0)
+#: (T − T*) / max(T*, 1 s): 0 for a start on C, the same definition as the `plan` command's
+relative_gap = plan_gap
 
 
 def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
