@@ -11,7 +11,8 @@ Public API (everything else is private or reachable through its module):
     SimParams, rollout, rollout_jit, rollout_batch, as_params (rollout)
     Metrics                                                   (metrics)
     Plan, PlannerOptions, plan, plan_jit, plan_batch          (planning: shooting, dense, exact)
-    exact_join, exact_join_batch, WORDS                       (planning.exact)
+    exact_join, exact_join_batch, WORDS                       (planning.exact, float64)
+    plan_starts                                               (planning.batch: any number of starts, one compilation)
     Config, load_toml, from_dict                              (config)
     load_study, StudyInputs                                   (study: a TOML config → rollout_batch's inputs)
 """
@@ -26,7 +27,8 @@ from .reference import Reference, extend_on_orbit, lookahead_init, lookahead_tar
 from .disturbances import Disturbance, disturbed_starts, sample_keys, study_keys
 from .metrics import Metrics
 from .rollout import Rollout, SimParams, as_params, dummy_reference, rollout, rollout_batch, rollout_jit
-from .planning import WORDS, Plan, PlannerOptions, exact_join, exact_join_batch, plan, plan_batch, plan_jit
+from .planning import (WORDS, Plan, PlannerOptions, exact_join, exact_join_batch, plan, plan_batch, plan_jit,
+                       plan_starts)
 from .config import Config, ConfigError, from_dict, load_toml
 from .study import StudyInputs, load_study
 
@@ -41,7 +43,7 @@ __all__ = [
     "Metrics", "Rollout", "SimParams", "as_params", "dummy_reference", "rollout",
     "rollout_batch", "rollout_jit",
     "Plan", "PlannerOptions", "plan", "plan_batch", "plan_jit", "WORDS", "exact_join",
-    "exact_join_batch",
+    "exact_join_batch", "plan_starts",
     "Config", "ConfigError", "from_dict", "load_toml",
     "StudyInputs", "load_study",
 ]
