@@ -128,3 +128,17 @@ def test_shooting_gap_on_1000_random_starts(r):
     assert np.all(np.isfinite(js))
     gap = (js - je) / np.asarray(exact.time_to_orbit)
     assert np.median(gap) <= 0.005 and np.quantile(gap, 0.95) <= 0.02
+
+
+@pytest.mark.parametrize("method", ["shooting", "exact"])
+def test_grad_through_a_plan_raises_instead_of_nan(method):
+    import jax
+    from dubins_jax import PlannerOptions, plan, plan_jit
+    x0 = jnp.array([10.0, 1.0, np.pi - 0.2])
+    with pytest.raises(TypeError, match="not differentiable"):
+        jax.grad(lambda r: plan_jit(x0, Vehicle(1.0, r), Orbit(), 0.05, 256,
+                                    PlannerOptions(method=method)).time_to_orbit)(2.0)
+    # differentiating something else through a fixed plan is fine
+    g = jax.grad(lambda k: k * plan(x0, Vehicle(), Orbit(), 0.05, 64,
+                                    PlannerOptions(method="exact")).time_to_orbit)(1.0)
+    assert float(g) == pytest.approx(EXACT_TIME, abs=1e-3)

@@ -80,8 +80,26 @@ def plan(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = Planner
 
     Returns:
         `Plan` with controls (N,) and states (N+1, 3).
+
+    Not differentiable: the multi-start picks a winner, the exact solver runs on the host,
+    and the Newton polish clips.  `jax.grad` through a plan raises a `TypeError` that says so,
+    rather than returning NaN (the derivative of the exact time, where the word does not
+    change, is a possible extension).
     """
-    return _PLANNERS[options.method](x0, vehicle, orbit, dt, n_steps, options)
+    inputs = _not_differentiable((x0, vehicle, orbit, dt))
+    return _PLANNERS[options.method](*inputs, n_steps, options)
+
+
+@jax.custom_jvp
+def _not_differentiable(inputs):
+    return inputs
+
+
+@_not_differentiable.defjvp
+def _refuse_derivative(primals, tangents):
+    raise TypeError("dubins_jax.plan is not differentiable (its start, vehicle, orbit or dt were "
+                    "differentiated): compute the plan outside the differentiated function, or use "
+                    "finite differences of exact_join for the minimum time")
 
 
 plan_jit = jax.jit(plan, static_argnames=("n_steps", "options"))
