@@ -23,7 +23,7 @@ import numpy as np
 
 from ..dynamics import Vehicle
 from ..frames import Orbit
-from ..planning import PlannerOptions, exact_join_batch, plan_batch
+from ..planning import PlannerOptions, exact_join_batch, plan_batch, plan_starts
 from ..devices import shard_samples
 from ..planning.evaluate import join_time
 
@@ -137,7 +137,7 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     n_grid = 20  # plans are timed with a short rollout grid; the knots are what is measured
     results = {}
     exact, t_exact = _time(lambda: exact_join_batch(x0s, vehicle, orbit))  # float64, on the host
-    exact_plan = plan_batch(xj, vehicle, orbit, 0.05, n_grid, PlannerOptions(method="exact"))
+    exact_plan = plan_starts(x0s, vehicle, orbit, 0.05, n_grid, PlannerOptions(method="exact"))
     exact_join_t = _measure(x0s, exact_plan.knots_controls, exact_plan.knots_durations, vehicle, orbit)
     exact_time = np.asarray(exact.time)
     results["exact"] = _stats("exact", n_starts, t_exact, exact_join_t, exact_join_t, exact_time)
