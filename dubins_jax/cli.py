@@ -77,6 +77,46 @@ def _cells_arg(text):
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
+_PROCESS_VARS = {"coordinator": "DUBINS_JAX_COORDINATOR", "num_processes": "DUBINS_JAX_NUM_PROCESSES",
+                 "process_id": "DUBINS_JAX_PROCESS_ID"}
+
+
+def _process_args(p):
+    p.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="run as one of several processes (jax.distributed): the address of process 0, "
+                        "which alone writes (also $DUBINS_JAX_COORDINATOR)")
+    p.add_argument("--num-processes", metavar="N", help="the number of processes (also $DUBINS_JAX_NUM_PROCESSES)")
+    p.add_argument("--process-id", metavar="I", help="this process's id in [0, N) (also $DUBINS_JAX_PROCESS_ID)")
+
+
+def _processes(args):
+    """(coordinator, N, I) of a multi-process run, from the flags or else the environment,
+    checked; None when neither names any."""
+    given = {}
+    for field, var in _PROCESS_VARS.items():
+        flag = "--" + field.replace("_", "-")
+        value = getattr(args, field, None)
+        if value is not None:
+            given[field] = (flag, value)
+        elif os.environ.get(var):
+            given[field] = (f"${var}", os.environ[var])
+    if not given:
+        return None
+    missing = [("--" + f.replace("_", "-")) for f in _PROCESS_VARS if f not in given]
+    if missing:
+        raise _Refused(f"{', '.join(missing)}: missing; --coordinator, --num-processes and --process-id (or "
+                       "$DUBINS_JAX_COORDINATOR, $DUBINS_JAX_NUM_PROCESSES, $DUBINS_JAX_PROCESS_ID) go together")
+    (cf, coordinator), (nf, n), (pf, i) = given["coordinator"], given["num_processes"], given["process_id"]
+    host, _, port = coordinator.rpartition(":")
+    if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise _Refused(f"{cf} = {coordinator!r}: expected HOST:PORT with a port in [1, 65535], e.g. node01:12345")
+    if not n.strip().isdigit() or not 1 <= int(n) <= 4096:
+        raise _Refused(f"{nf} = {n!r}: must be an integer in [1, 4096]")
+    if not i.strip().isdigit() or int(i) >= int(n):
+        raise _Refused(f"{pf} = {i!r}: must be an integer in [0, N - 1] = [0, {int(n) - 1}]")
+    return coordinator, int(n), int(i)
+
+
 def _figure_args(p):
     p.add_argument("--format", default="png", choices=("png", "pdf", "svg"), help="figure file format (default png)")
     p.add_argument("--dpi", type=_int_arg("--dpi", 10), default=110, help="figure resolution, dots per inch (default 110)")
@@ -110,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--keep-trajectories", type=_int_arg("--keep-trajectories", 0), default=0,
                     metavar="K", help="also store K full trajectories per controller")
     st.add_argument("--force", action="store_true", help="replace an output made from another config")
+    _process_args(st)
     common(st)
 
     sw = sub.add_parser("sweep", help="a Cartesian grid of studies, resumable")
@@ -125,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="one of N independent jobs (e.g. a SLURM array task): compute only the cells k "
                          "(from 0) with k mod N = I into the shared work folder, and do not assemble; a plain "
                          "sweep then assembles them (and computes any still missing)")
+    _process_args(sw)
     common(sw)
 
     pn = sub.add_parser("plan", help="plan minimum-time joins of C for a file of starts")
@@ -486,13 +528,14 @@ def cmd_study(args) -> int:
     if args.keep_trajectories > cfg.samples:
         raise _Refused(f"--keep-trajectories = {args.keep_trajectories}: must be ≤ samples = {cfg.samples}")
     out = _output_path(args, [("CONFIG", args.config)])
+    processes = _processes(args)
     disk, memory = _study_needs(cfg, args.keep_trajectories, args.chunk)
 
     from .devices import initialize_distributed, is_writer
     from .paper import format_table
     from .results import atomic_h5
 
-    initialize_distributed()
+    initialize_distributed(processes)
     if is_writer():
         out.parent.mkdir(parents=True, exist_ok=True)
         _writable_folder(out.parent, "--out", out)
@@ -531,33 +574,40 @@ def cmd_sweep(args) -> int:
         raise _Refused(f"--force: not with --cells (a job would discard the cells of the others); to start "
                        f"afresh, remove {str(work.path)!r} (and {str(out)!r}) before the jobs start")
     identity = sweep_identity(base, grid)
-    if out.parent.exists():
-        _lock(out, shared=job is not None)
-    if _check_existing(out, identity, args.force) and not args.force:
-        print(f"{out} is already complete for this sweep; nothing to do (--force recomputes it)")
-        return 0
-
-    def other_sweep():
-        how = "remove it, or run a plain sweep with --force" if job else "pass --force to discard it"
-        return _Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in "
-                        f"{str(work.path)!r}; {how}")
-    old = work.identity()
-    if old is not None and old != identity and not args.force:
-        raise other_sweep()
-    if args.force:
-        work.remove()
+    processes = _processes(args)
 
     import h5py
     import numpy as np
 
     from .devices import from_writer, initialize_distributed, is_writer
+    initialize_distributed(processes)
+    # Process 0 alone looks at the files, locks and removes; the others follow its decisions.
+    writer = is_writer()
+
+    def other_sweep():
+        how = "remove it, or run a plain sweep with --force" if job else "pass --force to discard it"
+        return _Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in "
+                        f"{str(work.path)!r}; {how}")
+    complete = False
+    if writer:
+        if out.parent.exists():
+            _lock(out, shared=job is not None)
+        complete = _check_existing(out, identity, args.force) and not args.force
+        old = work.identity()
+        if not complete and old is not None and old != identity and not args.force:
+            raise other_sweep()
+        if args.force:
+            work.remove()
+    if from_writer(np.array(complete)):
+        if writer:
+            print(f"{out} is already complete for this sweep; nothing to do (--force recomputes it)")
+        return 0
+
     from .provenance import describe_sweep
     from .results import WriteFailed, atomic_h5, remove_stale_partials, write_provenance
     from .study import nominal_plan, reference_steps
     from .sweep import read_cell_summaries, summary_table
 
-    initialize_distributed()
-    writer = is_writer()
     mine = share(n_cells, *job) if job else list(range(n_cells))
     who = f"job {job[0]}/{job[1]}" if job else "sweep"
 

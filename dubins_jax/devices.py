@@ -20,12 +20,24 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 AXIS = "samples"
 
 
-def initialize_distributed() -> bool:
-    """Call `jax.distributed.initialize()` when the environment asks for it.
+def initialize_distributed(processes=None) -> bool:
+    """Start `jax.distributed` when asked to; returns whether it initialised.
 
-    Set DUBINS_JAX_DISTRIBUTED=1 (plus JAX's own coordinator variables, or a cluster
-    JAX detects by itself, e.g. SLURM) on every host.  Returns whether it initialised.
+    Args:
+        processes: (coordinator "HOST:PORT", process count N, this process's id I) from
+            `--coordinator/--num-processes/--process-id` (or DUBINS_JAX_COORDINATOR,
+            DUBINS_JAX_NUM_PROCESSES, DUBINS_JAX_PROCESS_ID), already checked; or None.
+            The CPU collectives are set to gloo, so that CPU-only processes can gather.
+            Without it, DUBINS_JAX_DISTRIBUTED=1 leaves everything to JAX's own variables
+            or a cluster JAX detects by itself (e.g. SLURM).
     """
+    if processes is not None:
+        coordinator, n, i = processes
+        if n == 1:
+            return False
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(coordinator_address=coordinator, num_processes=n, process_id=i)
+        return True
     if os.environ.get("DUBINS_JAX_DISTRIBUTED", "") not in ("1", "true", "yes"):
         return False
     jax.distributed.initialize()
