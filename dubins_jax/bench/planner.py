@@ -23,8 +23,7 @@ import numpy as np
 
 from ..dynamics import Vehicle
 from ..frames import Orbit
-from ..planning import PlannerOptions, exact_join_batch, plan_batch, plan_starts
-from ..devices import shard_samples
+from ..planning import PlannerOptions, exact_join_batch, plan_starts
 from ..planning.evaluate import join_time
 
 
@@ -131,9 +130,6 @@ def bench_planner(n_starts: int = 1024, nlp_starts: int | None = None, turn_radi
 def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progress) -> dict:
     vehicle, orbit = Vehicle(1.0, turn_radius), Orbit((0.0, 0.0), orbit_radius)
     x0s = random_starts(n_starts, seed, orbit=orbit)
-    xj = jnp.asarray(x0s, jnp.float32)
-    if n_starts % jax.device_count() == 0:
-        xj = shard_samples(xj)  # plan on every device, as the plan command does
     n_grid = 20  # plans are timed with a short rollout grid; the knots are what is measured
     results = {}
     exact, t_exact = _time(lambda: exact_join_batch(x0s, vehicle, orbit))  # float64, on the host
@@ -143,7 +139,7 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     results["exact"] = _stats("exact", n_starts, t_exact, exact_join_t, exact_join_t, exact_time)
     if progress:
         progress("exact")
-    shoot, t_shoot = _time(lambda: plan_batch(xj, vehicle, orbit, 0.05, n_grid, PlannerOptions()))
+    shoot, t_shoot = _time(lambda: plan_starts(x0s, vehicle, orbit, 0.05, n_grid, PlannerOptions()))
     j = _measure(x0s, shoot.knots_controls, shoot.knots_durations, vehicle, orbit)
     results["shooting"] = _stats("shooting", n_starts, t_shoot, j, exact_join_t, exact_time,
                                  np.asarray(shoot.time_to_orbit))

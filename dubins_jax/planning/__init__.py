@@ -10,7 +10,9 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 
+from ..devices import AXIS
 from ..dynamics import Vehicle
 from ..frames import Orbit
 
@@ -107,8 +109,22 @@ plan_jit = jax.jit(plan, static_argnames=("n_steps", "options"))
 
 @partial(jax.jit, static_argnames=("n_steps", "options"))
 def plan_batch(x0s, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
-    """`plan` vmapped over starts x0s (B, 3); every field gains a leading B axis."""
-    return jax.vmap(lambda x0: plan(x0, vehicle, orbit, dt, n_steps, options))(x0s)
+    """`plan` vmapped over starts x0s (B, 3); every field gains a leading B axis.
+
+    With several devices and B a multiple of their count, each device plans its own share
+    (`shard_map`): no collectives, which XLA's CPU backend could leave waiting on each
+    other under load (a 1,024-start plan once hung with both devices in a rendezvous).
+    """
+    def local(x, vehicle, orbit, dt):
+        return jax.vmap(lambda x0: plan(x0, vehicle, orbit, dt, n_steps, options))(x)
+
+    devices = jax.devices()
+    if len(devices) == 1 or x0s.shape[0] % len(devices):
+        return local(x0s, vehicle, orbit, dt)
+    mesh = Mesh(np.asarray(devices), (AXIS,))
+    rep = PartitionSpec()
+    return jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(AXIS), rep, rep, rep),
+                         out_specs=PartitionSpec(AXIS), check_vma=False)(x0s, vehicle, orbit, dt)
 
 
 from .batch import BUCKETS, plan_gap, plan_grid_steps, plan_starts  # noqa: E402  (uses plan_batch)

@@ -20,8 +20,10 @@ from ..devices import gather, round_chunk, shard_samples
 from . import PlannerOptions, exact_plan_on_grid, plan_batch
 from .exact import exact_join
 
-#: batch sizes the planner is compiled for (rounded up to a multiple of the device count)
-BUCKETS = (16, 256)
+#: batch sizes the planner is compiled for (rounded up to a multiple of the device count).
+#: Kept small: on two XLA CPU host devices a 256-start planner batch was seen to hang with both
+#: devices idle (64 never did); larger files loop over chunks of the largest bucket.
+BUCKETS = (16, 64)
 
 
 def plan_grid_steps(t_max: float, dt: float, minimum: int = 256) -> int:
