@@ -992,7 +992,10 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _use_all_cores()
     from .compile_cache import cache_dir, enable
-    enable(cache_dir(args.cache_dir, args.no_cache))
+    if enable(cache_dir(args.cache_dir, args.no_cache)) is None and args.cache_dir and not args.no_cache:
+        # a speed-up only, so not an error; but say so when the user asked for this folder
+        print(f"dubins-jax: --cache-dir = {args.cache_dir!r} cannot be created or written; "
+              "running without the compilation cache", file=sys.stderr)
     from .provenance import record_command_line
     record_command_line(["dubins-jax", *(sys.argv[1:] if argv is None else argv)])
     from .results import WriteFailed
