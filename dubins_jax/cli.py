@@ -209,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", help="output folder (default: next to the file, <name>_figures)")
     pl.add_argument("--force", action="store_true", help="write into a folder that already holds files")
     _figure_args(pl)
+    from .tune.command import add_parser as add_tune  # the command's flags live with it
+    add_tune(sub, common)
     for p in sub.choices.values():
         _cache_args(p)
     return parser
@@ -972,6 +974,11 @@ def cmd_bench(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from .tune.command import cmd_tune as run  # see dubins_jax/tune/command.py
+    return run(args)
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C so that every partial file is removed on the way out."""
 
@@ -1007,7 +1014,7 @@ def main(argv=None) -> int:
     try:
         with _STACK:
             code = {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep, "plan": cmd_plan,
-                    "bench": cmd_bench, "plot": cmd_plot}[args.command](args)
+                    "bench": cmd_bench, "plot": cmd_plot, "tune": cmd_tune}[args.command](args)
             _STATE["failed"] = False
             return code
     except (ConfigError, _Refused) as err:

@@ -605,3 +605,58 @@ def plot_file(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
     if kind == "paper":
         written += paper_figures(path, out_dir, res, fmt, dpi)
     return written
+
+
+# ---------------------------------------------------------------- tuning (`dubins-jax tune`)
+
+def build_tune_figure(path):
+    """The objective of a `tune` results file against rollouts spent, for the gradient
+    search and random search, and the three validated values with their 95% intervals.
+
+    Every value is drawn as the loss that was minimised (a captured rate as its miss rate
+    1 − captured), so lower is better on both panels.
+    """
+    import h5py
+    with h5py.File(path, "r") as fh:
+        label, objective = str(fh.attrs["label"]), str(fh.attrs["objective"])
+        g = {k: fh["gradient"][k][()] for k in ("rollouts", "smooth", "exact")}
+        r = {k: fh["random_search"][k][()] for k in ("rollouts", "exact", "best_so_far")}
+        val = json.loads(fh.attrs["validated"])
+    miss = objective == "capture"
+    name = "miss rate 1 − captured" if miss else label
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 4.2), gridspec_kw={"width_ratios": [2.2, 1]})
+    ax.plot(g["rollouts"], g["exact"], ".", color="tab:blue", alpha=0.35, ms=4,
+            label="gradient: exact objective of each step's batch")
+    k = max(1, len(g["exact"]) // 10)
+    if len(g["exact"]) >= k:
+        mean = np.convolve(g["exact"], np.ones(k) / k, mode="valid")
+        ax.plot(g["rollouts"][k - 1:], mean, color="tab:blue", label=f"gradient: running mean of {k} steps")
+    ax.plot(g["rollouts"], g["smooth"], "--", color="tab:blue", lw=1, label="gradient: smooth objective")
+    ax.plot(r["rollouts"], r["exact"], ".", color="tab:orange", alpha=0.35, ms=4,
+            label="random search: each point (common batch)")
+    ax.step(r["rollouts"], r["best_so_far"], where="post", color="tab:orange", label="random search: best so far")
+    ax.set_xlabel("rollouts spent")
+    ax.set_ylabel(name)
+    ax.legend(fontsize=7)
+    ax.set_title("search (training draws)")
+    names = ("default", "tuned", "random_search")
+    for i, m in enumerate(names):
+        e = val[m]
+        v, lo, hi = (1 - e["value"], 1 - e["hi"], 1 - e["lo"]) if miss else (e["value"], e["lo"], e["hi"])
+        bx.errorbar([i], [v], yerr=[[v - lo], [hi - v]], fmt="o", capsize=5,
+                    color=("tab:gray", "tab:blue", "tab:orange")[i])
+    bx.set_xticks(range(3), ["default", "tuned", "random\nsearch"])
+    bx.set_xlim(-0.5, 2.5)
+    bx.set_ylabel(name)
+    n = val["default"]["n"]
+    bx.set_title(f"validation ({n} held-out samples)")
+    _caption(fig, bx, f"95% {'Wilson' if miss else 'bootstrap'} intervals, all three on the same held-out draws.")
+    fig.tight_layout()
+    return fig
+
+
+def tune_figure(path, out_file, dpi: int = DEFAULT_DPI) -> Path:
+    """Draw `build_tune_figure(path)` to `out_file` (its suffix gives the format); returns it."""
+    out_file = Path(out_file)
+    fmt = out_file.suffix.lstrip(".") or "png"
+    return _save(build_tune_figure(path), out_file.parent, out_file.stem, fmt, dpi)

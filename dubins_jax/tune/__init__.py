@@ -1,0 +1,17 @@
+"""Tuning a controller's gains for robustness by differentiating through its rollouts
+(`dubins-jax tune`, README "Tuning gains").
+
+  space.py       the tunable keys, their boxes and the sigmoid reparameterisation
+  objectives.py  smooth objectives (for the gradient) paired with exact ones (for evaluation)
+  search.py      gradient search (optax, fresh batches), random search, held-out validation
+  command.py     the command line: checks, results file, figure, JSON
+"""
+from .objectives import OBJECTIVES, Estimate, Settings, estimate, exact_loss, smooth_loss
+from .search import (GradientHistory, Problem, RandomHistory, Validation, gradient, gradient_search,
+                     make_problem, random_search, validate)
+from .space import TUNABLE, Space, make_space, parse_keys, with_values
+
+__all__ = ["OBJECTIVES", "Estimate", "Settings", "estimate", "exact_loss", "smooth_loss",
+           "GradientHistory", "Problem", "RandomHistory", "Validation", "gradient", "gradient_search",
+           "make_problem", "random_search", "validate", "TUNABLE", "Space", "make_space", "parse_keys",
+           "with_values"]

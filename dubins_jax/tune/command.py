@@ -1,0 +1,255 @@
+"""`dubins-jax tune CONFIG.toml --controller NAME --params KEY,...`: the command line edge.
+
+Everything is checked before any work (one line naming the flag, the value and what is
+allowed; exit 2; nothing written); the results file is written through a temporary file
+renamed into place (`results.atomic_h5`), and neither it nor the figure replaces an
+existing file without --force.
+
+Results file layout (all NumPy; P keys, K gradient steps, n random points, N validation
+samples):
+    /               attrs: config (JSON), seed, provenance, kind = "tune", identity,
+                    controller, keys (JSON), objective, label, alpha, cvar_of, temperature,
+                    budget, batch, validation_seed, validated (JSON: the table)
+    /space          attrs: keys, kinds, lo, hi, default (the box)
+    /gradient       z (K+1, P), values (K+1, P), smooth (K,), exact (K,), grad_norm (K,),
+                    rollouts (K,), seconds (K,); attrs learning_rate, steps
+    /random_search  values (n, P), smooth (n,), exact (n,), best_so_far (n,), rollouts (n,),
+                    seconds (n,); attrs best
+    /validation/<default|tuned|random_search>
+                    values (P,), the per-sample metrics (N,); attrs value, lo, hi, n, method,
+                    higher_is_better and the `statistics.summarize` summary
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from ..config import SEED_MAX, ConfigError
+
+METHODS = ("default", "tuned", "random_search")
+
+
+def add_parser(sub, common) -> None:
+    """Register `tune` on the CLI's subparsers (`common` adds --set and --no-progress)."""
+    from .objectives import CVAR_OF, DEFAULT_ALPHA, OBJECTIVES
+    p = sub.add_parser("tune", help="tune a controller's gains by gradient descent through the rollouts")
+    p.add_argument("config", metavar="CONFIG.toml", help="the study's config (its disturbance, horizon, gains)")
+    p.add_argument("--controller", required=True, metavar="NAME", help="the controller to tune, e.g. clf or mclf")
+    p.add_argument("--params", required=True, metavar="KEY,KEY,...",
+                   help="config keys to tune, e.g. clf.a,clf.eps or tracker.k_y,tracker.k_theta,tracker.closeness")
+    p.add_argument("--objective", default="capture", choices=OBJECTIVES,
+                   help="capture: captured rate; cost: mean t_reach + control cost; cvar: the tail "
+                        "(CVaR_alpha) of --cvar-of (default capture)")
+    p.add_argument("--alpha", default=DEFAULT_ALPHA, metavar="A", help="CVaR level in (0, 1) (default 0.1)")
+    p.add_argument("--cvar-of", default="final_error", choices=CVAR_OF,
+                   help="what cvar takes the tail of (default final_error)")
+    p.add_argument("--budget", default="32768", metavar="N",
+                   help="rollouts for the gradient search, and the same for random search (default 32768)")
+    p.add_argument("--batch", default="512", metavar="B", help="samples per gradient step (default 512)")
+    p.add_argument("--learning-rate", default="0.15", metavar="LR",
+                   help="Adam's first step in the reparameterised variables (default 0.15)")
+    p.add_argument("--temperature", default="0.05", metavar="TAU",
+                   help="smoothing width of the objectives in m (default 0.05)")
+    p.add_argument("--seed", metavar="S", help="seed of the training draws (default: the config's seed)")
+    p.add_argument("--validation-seed", metavar="S",
+                   help="seed of the held-out validation study (default: seed + 1); its size is the "
+                        "config's samples")
+    p.add_argument("--out", metavar="FILE.h5",
+                   help="results file (default runs/<config name>_tune_<controller>.h5); the figure "
+                        "goes next to it as <name>_objective.png")
+    p.add_argument("--force", action="store_true", help="replace an existing results file and figure")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    common(p)
+
+
+def _number(flag, text, kind=float, lo=None, hi=None, lo_open=False, hi_open=False):
+    """`text` as a number in the range, or a one-line `ConfigError` naming the flag."""
+    bounds = f"{'(' if lo_open else '['}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}{')' if hi_open or hi is None else ']'}"
+    what = f"must be {'an integer' if kind is int else 'a number'} in {bounds}"
+    try:
+        v = kind(text)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{flag} = {text!r}: {what}") from None
+    if kind is float and not math.isfinite(v):
+        raise ConfigError(f"{flag} = {text!r}: {what}")
+    if (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and (v >= hi if hi_open else v > hi)):
+        raise ConfigError(f"{flag} = {text!r}: {what}")
+    return v
+
+
+def _checked(args):
+    """Every input, checked before any work: (cfg, space, settings, run dict)."""
+    from ..config import from_dict, load_toml
+    from ..controllers import CONTROLLERS
+    from .objectives import Settings
+    from .search import rollouts_per_step
+    from .space import make_space, parse_keys
+
+    if args.controller not in CONTROLLERS:
+        raise ConfigError(f"--controller = {args.controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}")
+    keys = parse_keys(args.params, args.controller)
+    base = load_toml(args.config, overrides=args.overrides, check=False)
+    cfg = from_dict({"controllers": [args.controller]}, base=base)  # validated, for this controller
+    settings = Settings(args.objective, _number("--alpha", args.alpha, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+                        args.cvar_of, _number("--temperature", args.temperature, lo=0.0, lo_open=True))
+    batch = _number("--batch", args.batch, int, 1, 65536)
+    budget = _number("--budget", args.budget, int, 1, 10**8)
+    lr = _number("--learning-rate", args.learning_rate, lo=0.0, hi=100.0, lo_open=True)
+    seed = cfg.seed if args.seed is None else _number("--seed", args.seed, int, 0, SEED_MAX)
+    default_vs = seed + 1 if seed < SEED_MAX else seed - 1
+    vseed = default_vs if args.validation_seed is None else _number("--validation-seed", args.validation_seed,
+                                                                     int, 0, SEED_MAX)
+    if vseed == seed:
+        raise ConfigError(f"--validation-seed = {vseed}: must differ from the training seed {seed} "
+                          "(validation is on held-out draws)")
+    space = make_space(cfg, keys)
+    per_step = rollouts_per_step(space, batch)
+    if budget < per_step:
+        raise ConfigError(f"--budget = {budget}: must be at least one gradient step, {per_step} rollouts "
+                          f"(--batch {batch}{' x 3 per key without a pathwise derivative' if per_step > batch else ''})")
+    run = dict(controller=args.controller, keys=list(keys), objective=settings.objective, alpha=settings.alpha,
+               cvar_of=settings.cvar_of, temperature=settings.temperature, budget=budget, batch=batch,
+               learning_rate=lr, seed=seed, validation_seed=vseed, validation_samples=cfg.samples)
+    return cfg, space, settings, run
+
+
+def _paths(args, run):
+    """(results file, figure file), checked: writable folder, not an input, no overwrite
+    without --force."""
+    from .. import cli
+    if args.out is None:
+        args.out = str(Path("runs") / f"{Path(args.config).stem}_tune_{run['controller']}.h5")
+        Path(args.out).parent.mkdir(exist_ok=True)
+    out = cli._output_path(args, [("CONFIG", args.config)])
+    fig = out.with_name(out.stem + "_objective.png")
+    cli._refuse_existing(out, args.force)
+    if fig.exists() and not args.force:
+        raise ConfigError(f"--out = {str(out)!r}: its figure {str(fig)!r} exists; pass --force to replace it")
+    return out, fig
+
+
+def cmd_tune(args) -> int:
+    """The `tune` command (see the module docstring); returns the exit status."""
+    from .. import cli
+    cfg, space, settings, run = _checked(args)
+    out, fig = _paths(args, run)
+    cli._lock(out)
+    cli._refuse_existing(out, args.force)  # again, now that no other run can write it
+    cli._kept(f"nothing was written ({str(out)!r} is unchanged)" if out.exists()
+              else f"nothing was written ({str(out)!r} was not created)")
+    say = (lambda msg: None) if args.json or args.no_progress else (
+        lambda msg: print(msg, file=sys.stderr, flush=True))
+
+    from ..controllers import CONTROLLERS
+    from ..rollout import dummy_reference
+    from ..study import nominal_plan
+    from .search import gradient_search, make_problem, random_search, validate
+
+    t0 = time.perf_counter()
+    if CONTROLLERS[run["controller"]].uses_reference:
+        plan = nominal_plan(cfg)
+        check = cli._plan_checked(cfg, plan) if not args.json else _quiet_check(cfg, plan)
+        ref = plan.reference()
+    else:
+        ref = dummy_reference()
+    for line in space.describe():
+        say(f"tune: {line}")
+    problem = make_problem(cfg, run["controller"], space, settings, run["seed"], ref)
+    grad = gradient_search(problem, run["budget"], run["batch"], run["learning_rate"],
+                           progress=lambda k, s, v: say(f"  step {k + 1}: smooth objective {s:.5g} at "
+                                                        + _values_text(space, v)))
+    t_grad = time.perf_counter() - t0
+    rand = random_search(problem, run["budget"], run["batch"], run["seed"])
+    t_rand = time.perf_counter() - t0 - t_grad
+    candidates = {"default": space.default, "tuned": tuple(grad.values[-1]),
+                  "random_search": tuple(rand.values[rand.best])}
+    say(f"tune: validating {', '.join(candidates)} on {cfg.samples} held-out samples "
+        f"(seed {run['validation_seed']})")
+    val = validate(cfg, run["controller"], space, settings, candidates, run["validation_seed"], cfg.samples, ref)
+    table = {m: val[m].estimate._asdict() for m in METHODS}
+    run.update(gradient_rollouts=int(grad.rollouts[-1]) if len(grad.rollouts) else 0,
+               random_rollouts=int(rand.rollouts[-1]), gradient_seconds=t_grad, random_seconds=t_rand)
+
+    from ..results import atomic_h5
+    if not out.exists():
+        cli._STACK.callback(cli._if_failed, lambda: out.unlink(missing_ok=True))
+    with atomic_h5(out) as fh:
+        write_tune(fh, cfg, space, settings, run, grad, rand, val)
+    from ..figures import tune_figure
+    tune_figure(out, fig)
+    result = {"params": dict(zip(space.keys, candidates["tuned"])), "default": dict(zip(space.keys, space.default)),
+              "validated": {m: table[m]["value"] for m in METHODS}, "rollouts": run["gradient_rollouts"],
+              "random_search_params": dict(zip(space.keys, candidates["random_search"])),
+              "intervals": {m: [table[m]["lo"], table[m]["hi"]] for m in METHODS},
+              "objective": _label(settings), "validation_samples": cfg.samples}
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(format_table(space, settings, val, run))
+        print(f"wrote {out} and {fig} in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def _quiet_check(cfg, plan):
+    from .. import cli
+    from ..study import check_plan
+    check = check_plan(cfg, plan)
+    if not check.ok and not check.allowed:
+        raise cli._Refused(f"plan from start.nominal did not succeed: {check.describe()}; the run stops "
+                           "(set planner.allow_unconverged = true to use it anyway)")
+    return check
+
+
+def _label(settings):
+    from .objectives import label
+    return label(settings)
+
+
+def _values_text(space, values) -> str:
+    return ", ".join(f"{k} = {float(v):.4g}" for k, v in zip(space.keys, values))
+
+
+def format_table(space, settings, val: dict, run: dict) -> str:
+    """The validation table: one row per method, its gains and the objective with its 95% interval."""
+    head = f"{'':15s}" + "".join(f"{k:>18s}" for k in space.keys) + f"   {_label(settings)} [95% interval]"
+    lines = [head, "-" * len(head)]
+    for m in METHODS:
+        v = val[m]
+        e = v.estimate
+        spent = {"default": "", "tuned": f"  ({run['gradient_rollouts']} rollouts)",
+                 "random_search": f"  ({run['random_rollouts']} rollouts)"}[m]
+        lines.append(f"{m:15s}" + "".join(f"{x:18.4g}" for x in v.values)
+                     + f"   {e.value:.4f} [{e.lo:.4f}, {e.hi:.4f}]{spent}")
+    lines.append(f"validated on {val['default'].estimate.n} held-out samples (seed {run['validation_seed']}), "
+                 f"{val['default'].estimate.method} intervals")
+    return "\n".join(lines)
+
+
+def write_tune(fh, cfg, space, settings, run, grad, rand, val) -> None:
+    """Write a tuning run into an open, empty file (the layout of the module docstring)."""
+    import numpy as np
+
+    from ..results import write_arrays, write_provenance
+    write_provenance(fh, cfg.to_json(), run["seed"])
+    fh.attrs["kind"] = "tune"
+    fh.attrs["identity"] = json.dumps({"config": cfg.to_dict(), **{k: run[k] for k in (
+        "controller", "keys", "objective", "alpha", "cvar_of", "temperature", "budget", "batch",
+        "learning_rate", "seed", "validation_seed")}}, sort_keys=True)
+    for k, v in run.items():
+        fh.attrs[k] = json.dumps(v) if isinstance(v, list) else v
+    fh.attrs["label"] = _label(settings)
+    fh.attrs["validated"] = json.dumps({m: val[m].estimate._asdict() for m in METHODS})
+    g = fh.create_group("space")
+    g.attrs.update(keys=json.dumps(list(space.keys)), kinds=json.dumps(list(space.kinds)),
+                   lo=np.asarray(space.lo), hi=np.asarray(space.hi), default=np.asarray(space.default))
+    write_arrays(fh.create_group("gradient"), grad._asdict(),
+                 {"learning_rate": run["learning_rate"], "steps": len(grad.smooth), "batch": run["batch"]})
+    write_arrays(fh.create_group("random_search"), {k: v for k, v in rand._asdict().items() if k != "best"},
+                 {"best": rand.best, "batch": run["batch"]})
+    for m in METHODS:
+        v = val[m]
+        attrs = {**{k: v for k, v in v.estimate._asdict().items()}, **v.summary}
+        write_arrays(fh.create_group(f"validation/{m}"), {"values": np.asarray(v.values), **v.metrics}, attrs)

@@ -1,0 +1,276 @@
+"""Tuning a controller's gains: stochastic gradients through the rollouts, random search at
+the same budget, and validation of both (and of the defaults) on held-out draws.
+
+Notation: z (P,) unconstrained variables, θ = space.to_values(z) (P,) the gains; B samples
+per batch; step k of the gradient search uses samples [kB, (k+1)B) of the training study
+(seed `seed`: the starts and noise keys `dubins-jax study` draws with that seed), so every
+step sees fresh draws; validation uses samples [0, N) of the study with `validation_seed`,
+which no search has seen.
+
+Gradient search: Adam (optax, cosine-decayed step) on the smooth objective of each batch.
+A pathwise key's component is `jax.grad` through `rollout_batch`; a key with no pathwise
+derivative (`space.KeySpec.pathwise`) gets a central difference of the smooth objective
+in z, ±h, on the same batch (common random numbers), which costs 2B rollouts per key and
+step, counted in the budget.  The tuned gains are the last iterate.
+
+Random search: n = budget // B points drawn uniformly over the same box (`Space.from_unit`),
+every one scored on the same batch (samples [0, B) of the training study: the comparison
+between points is paired, random search's best chance), by the exact objective with ties
+broken by the smooth one.  Its best point is validated like the tuned one.
+"""
+from __future__ import annotations
+
+import time
+from typing import Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ..disturbances import disturbed_starts, sample_keys, study_keys
+from ..controllers import CONTROLLERS
+from ..rollout import noise_flag, rollout
+from .objectives import Estimate, Settings, estimate, exact_loss, smooth_loss
+from .space import Space, config_override, with_values
+
+FD_STEP = 0.2  # h in z of the central difference of a non-pathwise key
+DEFAULT_LEARNING_RATE = 0.15
+DEFAULT_BATCH = 512
+
+
+class Problem(NamedTuple):
+    """What a tuning run rolls out (arrays; built by `make_problem`).
+
+    Attributes:
+        controller: its name; params: the config's `SimParams`; ref: its `Reference`.
+        n_steps: H; window; noisy (`rollout.noise_flag` of the config); noise_kind: as
+            `rollout_batch` takes them.
+        x_nom: (3,) nominal start; keys: the training study's `StudyKeys`.
+        space: the `Space`; settings: the objective's `Settings`.
+    """
+
+    controller: str
+    params: object
+    ref: object
+    n_steps: int
+    window: int
+    noisy: bool
+    noise_kind: str
+    x_nom: jnp.ndarray
+    keys: object
+    space: Space
+    settings: Settings
+
+
+def make_problem(cfg, controller: str, space: Space, settings: Settings, seed: int, ref,
+                 dtype=jnp.float32) -> Problem:
+    """The inputs of the search, drawn as `dubins-jax study` draws them with `seed`."""
+    from ..study import sim_params
+    params = sim_params(cfg, dtype)
+    # resolved here, on concrete parameters: under the search's jit they are traced
+    noisy = noise_flag(params.disturbance, None)
+    # The nominal start in the coordinates of `params` (whatever centre sim_params gives C)
+    shift = np.subtract(cfg.orbit.center, np.asarray(params.orbit.center, np.float64))
+    x_nom = np.asarray(cfg.start.nominal, np.float64) - np.array([shift[0], shift[1], 0.0])
+    return Problem(controller, params, ref, cfg.n_steps, cfg.tracker.window, noisy, cfg.disturbance.kind,
+                   jnp.asarray(x_nom, dtype), study_keys(seed), space, settings)
+
+
+def draw_batch(problem: Problem, first, size: int):
+    """Starts (size, 3) and noise keys (size, 2) of samples [first, first + size)."""
+    idx = first + jnp.arange(size, dtype=jnp.uint32)
+    x0s = disturbed_starts(problem.keys.start, idx, problem.x_nom, problem.params.disturbance,
+                           problem.noise_kind)
+    return x0s, sample_keys(problem.keys.noise, idx)
+
+
+_AXIS = "tune_batch"
+
+
+def batch_rollout(problem: Problem, params, x0s, keys):
+    """`rollout` vmapped over a batch, trajectories kept: (S, H+1, 3) states, (S, H) rates.
+
+    Not `rollout_batch`: its `shard_map` over several devices cannot be differentiated
+    (JAX rejects the mesh of its gradient), and the search differentiates this.  On one
+    device the two are the same program (`rollout_batch` vmaps `rollout` the same way).
+    """
+    prepare = CONTROLLERS[problem.controller].prepare
+    data = prepare(params, problem.ref) if prepare is not None else None  # once for the batch
+    one = lambda x0, k: rollout(problem.controller, params, x0, k, problem.ref, problem.n_steps,
+                                problem.window, problem.noisy, True, problem.noise_kind,
+                                batch_axis=_AXIS, data=data)
+    return jax.vmap(one, axis_name=_AXIS)(x0s, keys)
+
+
+def batch_objectives(problem: Problem, values, x0s, keys):
+    """(smooth, exact) objectives of gains `values` (P,) on one batch (scalars)."""
+    params = with_values(problem.params, problem.space, values)
+    out = batch_rollout(problem, params, x0s, keys)
+    smooth = smooth_loss(problem.settings, out.states, out.controls, params, problem.n_steps)
+    horizon = problem.n_steps * params.dt
+    return smooth, exact_loss(problem.settings, out.metrics._asdict(), horizon)
+
+
+def smooth_objective(problem: Problem, z, x0s, keys):
+    """The smooth objective as a function of z (P,) on one batch: what `jax.grad` sees."""
+    return batch_objectives(problem, problem.space.to_values(z), x0s, keys)
+
+
+def gradient(problem: Problem, z, x0s, keys, fd_step: float = FD_STEP):
+    """(smooth objective, exact objective, ∂/∂z (P,)) on one batch: pathwise where the key
+    has a derivative, a central difference ±fd_step in z where it has none."""
+    (smooth, exact), g = jax.value_and_grad(lambda z: smooth_objective(problem, z, x0s, keys),
+                                            has_aux=True)(z)
+    for j, pathwise in enumerate(problem.space.pathwise):
+        if not pathwise:
+            e = jnp.zeros_like(z).at[j].set(fd_step)
+            up = smooth_objective(problem, z + e, x0s, keys)[0]
+            down = smooth_objective(problem, z - e, x0s, keys)[0]
+            g = g.at[j].set((up - down) / (2.0 * fd_step))
+    return smooth, exact, g
+
+
+class GradientHistory(NamedTuple):
+    """The gradient search, step by step (K steps; NumPy).
+
+    Attributes:
+        z: (K+1, P) and values: (K+1, P) the iterates (row 0 the defaults).
+        smooth, exact: (K,) the objectives of each step's batch at the iterate before it.
+        grad_norm: (K,) ‖∂/∂z‖; rollouts: (K,) cumulative rollouts after each step;
+        seconds: (K,) cumulative wall time.
+    """
+
+    z: np.ndarray
+    values: np.ndarray
+    smooth: np.ndarray
+    exact: np.ndarray
+    grad_norm: np.ndarray
+    rollouts: np.ndarray
+    seconds: np.ndarray
+
+
+def rollouts_per_step(space: Space, batch: int) -> int:
+    """B for the pathwise gradient plus 2B for each key without a pathwise derivative."""
+    return batch * (1 + 2 * sum(not p for p in space.pathwise))
+
+
+def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
+                    learning_rate: float = DEFAULT_LEARNING_RATE,
+                    progress: Optional[Callable] = None) -> GradientHistory:
+    """Adam on fresh batches until `budget` rollouts are spent (see module docstring).
+
+    Args:
+        problem: from `make_problem`.
+        budget: total rollouts; steps K = budget // rollouts_per_step(space, batch).
+        batch: B samples per step.
+        learning_rate: Adam's initial step in z (cosine-decayed to a tenth).
+        progress: called with (step, smooth, values) after each step.
+    """
+    space = problem.space
+    per_step = rollouts_per_step(space, batch)
+    n_steps = budget // per_step
+    dtype = problem.x_nom.dtype
+    opt = optax.apply_if_finite(
+        optax.adam(optax.cosine_decay_schedule(learning_rate, max(n_steps, 1), alpha=0.1)), 5)
+    z = jnp.asarray(space.to_z(space.default), dtype)
+    state = opt.init(z)
+
+    @jax.jit
+    def step(z, state, k):
+        x0s, keys = draw_batch(problem, k * batch, batch)
+        smooth, exact, g = gradient(problem, z, x0s, keys)
+        updates, state = opt.update(g, state, z)
+        return optax.apply_updates(z, updates), state, smooth, exact, jnp.linalg.norm(g)
+
+    zs, rows, t0 = [np.asarray(z)], [], time.perf_counter()
+    for k in range(n_steps):
+        z, state, smooth, exact, gn = step(z, state, jnp.asarray(k, jnp.uint32))
+        rows.append((float(smooth), float(exact), float(gn), (k + 1) * per_step, time.perf_counter() - t0))
+        zs.append(np.asarray(z))
+        if progress:
+            progress(k, float(smooth), np.asarray(space.to_values(z)))
+    zs = np.asarray(zs, np.float64)
+    values = np.asarray(jax.vmap(space.to_values)(jnp.asarray(zs, dtype)), np.float64)
+    cols = np.asarray(rows, np.float64).reshape(-1, 5)
+    return GradientHistory(zs, values, cols[:, 0], cols[:, 1], cols[:, 2], cols[:, 3].astype(np.int64),
+                           cols[:, 4])
+
+
+class RandomHistory(NamedTuple):
+    """Random search, point by point (n points; NumPy).
+
+    Attributes:
+        values: (n, P) the points; smooth, exact: (n,) their objectives on the common batch;
+        best_so_far: (n,) the best exact objective among the first i + 1 points;
+        rollouts: (n,) cumulative rollouts; seconds: (n,) cumulative wall time;
+        best: index of the best point (exact objective, ties broken by the smooth one).
+    """
+
+    values: np.ndarray
+    smooth: np.ndarray
+    exact: np.ndarray
+    best_so_far: np.ndarray
+    rollouts: np.ndarray
+    seconds: np.ndarray
+    best: int
+
+
+def random_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH, seed: int = 0,
+                  progress: Optional[Callable] = None) -> RandomHistory:
+    """budget // batch uniform points of the box, scored on one common batch."""
+    space = problem.space
+    n = max(1, budget // batch)
+    dtype = problem.x_nom.dtype
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), 0x7475)  # "tu": random search's own key
+    points = space.from_unit(jax.random.uniform(key, (n, len(space.keys)), dtype, 1e-6, 1 - 1e-6))
+    x0s, keys = draw_batch(problem, 0, batch)
+    score = jax.jit(lambda v: batch_objectives(problem, v, x0s, keys))
+    rows, t0 = [], time.perf_counter()
+    for i in range(n):
+        smooth, exact = score(points[i])
+        rows.append((float(smooth), float(exact), time.perf_counter() - t0))
+        if progress:
+            progress(i, float(exact), np.asarray(points[i]))
+    cols = np.asarray(rows, np.float64)
+    smooth, exact = cols[:, 0], cols[:, 1]
+    best = int(np.lexsort((smooth, exact))[0])
+    return RandomHistory(np.asarray(points, np.float64), smooth, exact, np.minimum.accumulate(exact),
+                         (np.arange(n) + 1) * batch, cols[:, 2], best)
+
+
+class Validation(NamedTuple):
+    """One set of gains run as a full study on the held-out draws.
+
+    Attributes:
+        values: (P,) the gains; estimate: the `Estimate` of the objective;
+        metrics: metric name → (N,) per-sample results; summary: `statistics.summarize`.
+    """
+
+    values: tuple
+    estimate: Estimate
+    metrics: dict
+    summary: dict
+
+
+def validate(cfg, controller: str, space: Space, settings: Settings, candidates: dict,
+             validation_seed: int, n_samples: int, ref, chunk: Optional[int] = None) -> dict:
+    """Run `dubins-jax study` (seed `validation_seed`, N samples) at each set of gains.
+
+    Args:
+        candidates: name → (P,) gains (e.g. default, tuned, random_search).
+
+    Returns:
+        name → `Validation`, all on the same held-out draws.
+    """
+    from ..config import from_dict
+    from ..statistics import summarize
+    from ..study import run_samples
+    horizon = cfg.n_steps * cfg.dt
+    out = {}
+    for name, values in candidates.items():
+        c = from_dict(config_override(space, values), base=cfg)  # validated: a value out of range stops here
+        res = run_samples(c, ref, study_keys(validation_seed), (controller,), n_samples, chunk)[controller]
+        out[name] = Validation(tuple(float(v) for v in values), estimate(settings, res.metrics, horizon),
+                               res.metrics, summarize(res.metrics))
+    return out

@@ -1,0 +1,192 @@
+"""The parameter box of a tuning run and its range-respecting reparameterisation.
+
+Notation: P tuned keys; z ∈ ℝ^P the unconstrained variables the optimiser moves; θ ∈ box
+the gains they stand for, one per key, shape (P,).
+
+Every key maps ℝ onto its box through a sigmoid, so no z, however large, proposes a value
+outside the key's documented valid range (config.validate):
+
+    interval key (clf.a ∈ [−u_max, u_top)):  θ = lo + (hi − lo) σ(z)
+    positive key (ε, K_y, K_θ, closeness…):  θ = exp(log lo + (log hi − log lo) σ(z))
+
+A positive key's box is a decade either side of the config's value (log-uniform: a gain is
+searched by its order of magnitude); clf.a's box is its whole valid range, less 0.1% at the
+open top end so that a float32 σ(z) that rounds to 1 still gives a < u_top.  Random search
+draws σ(z) uniformly in (0, 1), i.e. uniformly over the same box.
+
+Keys whose only effect is through a comparison (tracker.closeness, in the tracker's
+`distance < closeness` switch) have a zero pathwise derivative almost everywhere; they are
+marked `pathwise=False` and the search estimates their component by a central difference
+of the smooth objective on the same batch (see `search`).  Integer keys
+(tracker.lookahead) are refused: sweep them (`dubins-jax sweep`) around a tuned run.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..config import ConfigError
+
+
+class KeySpec(NamedTuple):
+    """A tunable configuration key.
+
+    Attributes:
+        section, field: where it lives in both the `Config` and the `SimParams` pytree.
+        controllers: the built-in controllers that read it.
+        kind: "interval" (clf.a) or "positive".
+        pathwise: False when its derivative through the rollout is 0 almost everywhere.
+    """
+
+    section: str
+    field: str
+    controllers: tuple
+    kind: str = "positive"
+    pathwise: bool = True
+
+
+_TRACKERS = ("mclf", "mclf_paper")
+TUNABLE = {
+    "clf.a": KeySpec("clf", "a", ("clf",), kind="interval"),
+    "clf.eps": KeySpec("clf", "eps", ("clf",)),
+    "tracker.k_y": KeySpec("tracker", "k_y", _TRACKERS + ("kanayama_v",)),
+    "tracker.k_theta": KeySpec("tracker", "k_theta", _TRACKERS + ("kanayama_v",)),
+    "tracker.closeness": KeySpec("tracker", "closeness", _TRACKERS, pathwise=False),
+    "vector_field.k_orbit": KeySpec("vector_field", "k_orbit", ("vector_field",)),
+    "vector_field.k_chi": KeySpec("vector_field", "k_chi", ("vector_field",)),
+    "kanayama.k_x": KeySpec("kanayama", "k_x", ("kanayama_v",)),
+    "tvlqr.r": KeySpec("tvlqr", "r", ("tvlqr",)),
+}
+# Keys a user may name that cannot be tuned here, and why (one line each).
+REFUSED = {
+    "tracker.lookahead": "an integer (reference steps), which a gradient cannot move; tune the other "
+                         "gains at a fixed lookahead and sweep it (dubins-jax sweep, \"tracker.lookahead\" "
+                         "in [grid])",
+    "tracker.window": "an integer search width (a speed setting, not a gain)",
+    "tracker.heading_sign": "a choice ('corrected' or 'paper'), not a number",
+    "pure_pursuit.distance": "its range depends on tracker.window and dt and it acts through a discrete "
+                             "aim-point search; sweep it instead",
+}
+DECADES = 1.0  # a positive key's box: [x0 / 10^DECADES, x0 · 10^DECADES]
+_TOP_MARGIN = 1e-3  # of the width of an interval box, kept off its open top end
+_Z_LIMIT = 15.0  # |z| beyond this changes nothing (σ(15) = 1 − 3e-7, still < 1 in float32)
+
+
+class Space(NamedTuple):
+    """The box of a tuning run (plain Python floats: a static description).
+
+    Attributes:
+        keys: P dotted config keys.
+        kinds: P "interval" / "positive".
+        lo, hi: P box bounds (hi of an interval key already pulled in off its open end).
+        default: P the config's values (inside the box).
+        pathwise: P flags (see `KeySpec`).
+    """
+
+    keys: tuple
+    kinds: tuple
+    lo: tuple
+    hi: tuple
+    default: tuple
+    pathwise: tuple
+
+    def to_values(self, z):
+        """θ (P,) from z (P,): the sigmoid map of the module docstring (jnp; differentiable)."""
+        t = jax.nn.sigmoid(jnp.clip(z, -_Z_LIMIT, _Z_LIMIT))
+        return jnp.stack([_from_unit(t[i], kind, lo, hi)
+                          for i, (kind, lo, hi) in enumerate(zip(self.kinds, self.lo, self.hi))])
+
+    def to_z(self, values):
+        """z (P,) of values θ (P,) inside the box (NumPy floats; the inverse of `to_values`)."""
+        out = []
+        for v, kind, lo, hi in zip(values, self.kinds, self.lo, self.hi):
+            t = (v - lo) / (hi - lo) if kind == "interval" else math.log(v / lo) / math.log(hi / lo)
+            t = min(max(t, 1e-4), 1 - 1e-4)
+            out.append(math.log(t / (1 - t)))
+        return tuple(out)
+
+    def from_unit(self, t):
+        """θ (…, P) from points t (…, P) of the unit cube (random search's uniform draws)."""
+        return jnp.stack([_from_unit(t[..., i], kind, lo, hi)
+                          for i, (kind, lo, hi) in enumerate(zip(self.kinds, self.lo, self.hi))], axis=-1)
+
+    def describe(self) -> list:
+        """One line per key: its box and default."""
+        return [f"{k} in [{lo:.4g}, {hi:.4g}]{' (log scale)' if kind == 'positive' else ''}, default {d:.4g}"
+                for k, kind, lo, hi, d in zip(self.keys, self.kinds, self.lo, self.hi, self.default)]
+
+
+def _from_unit(t, kind, lo, hi):
+    if kind == "interval":
+        return lo + (hi - lo) * t
+    return jnp.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * t)
+
+
+def with_values(params, space: Space, values):
+    """`params` (a `SimParams`) with the tuned fields replaced by `values` (P,), cast to the
+    dtype of the field they replace."""
+    sections = {}
+    for i, key in enumerate(space.keys):
+        spec = TUNABLE[key]
+        sec = sections.get(spec.section, getattr(params, spec.section))
+        old = getattr(sec, spec.field)
+        sections[spec.section] = sec._replace(**{spec.field: jnp.asarray(values[i], jnp.result_type(old))})
+    return params._replace(**sections)
+
+
+def controller_keys(controller: str) -> list:
+    """The keys `controller` reads that can be tuned."""
+    return [k for k, s in TUNABLE.items() if controller in s.controllers]
+
+
+def parse_keys(text: str, controller: str) -> tuple:
+    """The `--params` list (KEY,KEY,...), checked against `controller`; a bad one is a
+    one-line `ConfigError` naming the flag, the value and what is allowed."""
+    own = controller_keys(controller)
+    allowed = f"{controller} tunes {', '.join(own)}" if own else f"{controller} has no tunable keys"
+    keys = tuple(k.strip() for k in str(text).split(","))
+    if not keys or any(not k for k in keys):
+        raise ConfigError(f"--params = {text!r}: expected KEY,KEY,... ({allowed})")
+    for k in keys:
+        if k in REFUSED:
+            raise ConfigError(f"--params = {text!r}: {k} cannot be tuned: it is {REFUSED[k]}")
+        if k not in TUNABLE:
+            raise ConfigError(f"--params = {text!r}: {k} is not a tunable key ({allowed})")
+        if controller not in TUNABLE[k].controllers:
+            raise ConfigError(f"--params = {text!r}: {controller} does not read {k} ({allowed})")
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise ConfigError(f"--params = {text!r}: names {', '.join(repeated)} more than once")
+    return keys
+
+
+def make_space(cfg, keys) -> Space:
+    """The box of `keys` around the values of `cfg` (a validated `Config`)."""
+    kinds, lo, hi, default, pathwise = [], [], [], [], []
+    for k in keys:
+        spec = TUNABLE[k]
+        x0 = float(getattr(getattr(cfg, spec.section), spec.field))
+        if spec.kind == "interval":  # clf.a: −u_max ≤ a < min(u_max, v/R)
+            u_max = cfg.vehicle.speed / cfg.vehicle.turn_radius
+            top = min(u_max, cfg.vehicle.speed / cfg.orbit.radius)
+            a, b = -u_max, top - _TOP_MARGIN * (top + u_max)
+        else:
+            a, b = x0 / 10**DECADES, x0 * 10**DECADES
+        kinds.append(spec.kind)
+        lo.append(a)
+        hi.append(b)
+        default.append(min(max(x0, a), b))
+        pathwise.append(spec.pathwise)
+    return Space(tuple(keys), tuple(kinds), tuple(lo), tuple(hi), tuple(default), tuple(pathwise))
+
+
+def config_override(space: Space, values) -> dict:
+    """{section: {field: value}} of `values` (P,), for `config.from_dict(..., base=cfg)`."""
+    out = {}
+    for k, v in zip(space.keys, values):
+        spec = TUNABLE[k]
+        out.setdefault(spec.section, {})[spec.field] = float(v)
+    return out
