@@ -1,17 +1,40 @@
-"""Disturbances: start offsets, control noise, process noise and a constant drift.
+"""Disturbances: what a real vehicle meets between the plan and the orbit.
 
-Notation: state s = (x, y, θ), shape (3,); time index i; dt the step.
+Notation: state s = (x, y, θ), shape (3,); time index i, t = i·dt; u the yaw rate.
+Per sample (drawn once, constant over the run):
 
-    s_0       = x0 + start_sigma ⊙ ξ_0
-    u_applied = clip(u_cmd + control_sigma · η_i)
-    s_{i+1}   = step(s_i, u_applied) + (drift·dt, 0) + process_sigma ⊙ √dt · ζ_i
+    s_0    = x0 + start_sigma ⊙ ξ_0                                  start offset
+    v'     = v · (1 + speed_bias + speed_sigma · ξ_v)                 true speed
+    r'     = r · (1 + turn_radius_bias + turn_radius_sigma · ξ_r)     true minimum turn radius
+    w̄      = drift + wind_mean + wind_sigma ⊙ ξ_w                     constant wind (2,)
+    g_0    = gust_sigma ⊙ ξ_g                                         gust, stationary start
 
-ξ, η, ζ are standardised draws (zero mean, unit variance) of the static `kind`:
+Each step i, in this fixed order:
+
+    1. measure   ŝ_i = s_i + measurement_sigma ⊙ μ_i       (what every controller sees)
+    2. command   u_cmd = controller(ŝ_i, ...)               (nominal v, r: it knows no better)
+    3. noise     u_n = u_cmd + control_sigma · η_i
+    4. delay     u_d = u_n of step i − d  (0 for the first d = actuator_delay steps)
+    5. lag       u_l ← u_l + (1 − e^(−dt/τ)) (u_d − u_l)    (τ = actuator_tau; exact for a
+                                                            command held over the step; off at τ = 0)
+    6. clip      u_i = clip(u_l, ±v'/r')                     (the true limit)
+    7. arc       s' = step(s_i, u_i) at the true speed v'    (exact arc)
+    8. wind      s' += (w̄ + g_i)·dt  in x, y
+    9. gusts     g_{i+1} = g_i e^(−dt/T_g) + gust_sigma ⊙ √(1 − e^(−2dt/T_g)) · γ_i   (exact OU)
+    10. process  s_{i+1} = s' + process_sigma ⊙ √dt · ζ_i
+
+ξ_0, η, ζ are standardised draws (zero mean, unit variance) of the static `kind`:
 "gaussian" (N(0, 1)) or "uniform" (U(−√3, √3)), so a σ means the same standard
 deviation for both.  process_sigma is a diffusion (units per √s), so its effect does
-not depend on dt.
-Keys: sample n uses `fold_in(key, n)`; step i of that sample uses `fold_in(sample_key, i)`.
-Results therefore do not depend on how samples are chunked or sharded.
+not depend on dt.  ξ_v, ξ_r, ξ_w, ξ_g, μ and γ are always Gaussian.
+Keys: sample n uses `fold_in(key, n)`; step i of that sample uses `fold_in(sample_key, i)`
+for (η, ζ) and `fold_in(fold_in(sample_key, i), 1)` for (μ, γ); the per-sample draws
+(ξ_v, ξ_r, ξ_w, ξ_g) use `fold_in(sample_key, 2^32 − 1)`.  Results therefore do not depend
+on how samples are chunked or sharded, and turning a new disturbance on leaves every
+other draw as it was (with all of them at zero a rollout is bitwise the same as before
+they existed: each is a static `Features` switch, off unless its value is not zero).
+
+Every draw is also a slice of one standard-normal vector z per sample (see `latent`).
 """
 from __future__ import annotations
 
@@ -29,12 +52,31 @@ class Disturbance(NamedTuple):
         control_sigma: std of the additive yaw-rate noise per step.
         process_sigma: (3,) diffusion of the state noise (per √s).
         drift: (2,) constant velocity of the medium (current or wind) added to ṗ.
+        measurement_sigma: (3,) std of the noise on the state the controllers observe.
+        speed_bias, speed_sigma: true speed v·(1 + bias + σ·ξ), per sample.
+        turn_radius_bias, turn_radius_sigma: the same for the true minimum turn radius.
+        actuator_delay: d whole steps of pure delay of the command.
+        actuator_tau: τ (s) of the first-order actuator lag after the delay (0: none).
+        wind_mean, wind_sigma: (2,) per-sample constant wind ~ N(mean, diag(σ²)), added to drift.
+        gust_sigma, gust_tau: (2,) stationary std and correlation time (s) of the
+            Ornstein–Uhlenbeck gusts per axis.
     """
 
     start_sigma: tuple = (0.0, 0.0, 0.0)
     control_sigma: float = 0.0
     process_sigma: tuple = (0.0, 0.0, 0.0)
     drift: tuple = (0.0, 0.0)
+    measurement_sigma: tuple = (0.0, 0.0, 0.0)
+    speed_bias: float = 0.0
+    speed_sigma: float = 0.0
+    turn_radius_bias: float = 0.0
+    turn_radius_sigma: float = 0.0
+    actuator_delay: float = 0.0  # whole steps d; read as the static `Features.delay`
+    actuator_tau: float = 0.0
+    wind_mean: tuple = (0.0, 0.0)
+    wind_sigma: tuple = (0.0, 0.0)
+    gust_sigma: tuple = (0.0, 0.0)
+    gust_tau: float = 1.0
 
 
 class StudyKeys(NamedTuple):
@@ -85,6 +127,77 @@ def step_noise(key, i, dist: Disturbance, dt, kind: str = "gaussian"):
     du = dist.control_sigma * n[0]
     ds = jnp.asarray(dist.process_sigma) * jnp.sqrt(dt) * n[1:]
     return du, ds
+
+
+class Features(NamedTuple):
+    """Which parts of the disturbance model a rollout runs (static, hashable).
+
+    Derived from concrete `Disturbance` values by `features`; each is off when its values
+    are zero, so that a rollout without it pays nothing and is bitwise what it was before
+    it existed.  Under an outer jit or vmap (traced values) pass one explicitly.
+    """
+
+    step_noise: bool = False  # control and process noise (η, ζ): the rollout's `noisy`
+    measurement: bool = False  # μ
+    gusts: bool = False  # g, γ
+    mismatch: bool = False  # v', r'
+    wind: bool = False  # ξ_w (a per-sample random wind; a constant mean needs no switch)
+    delay: int = 0  # d
+    lag: bool = False  # τ > 0
+
+    @property
+    def n_sample(self) -> int:
+        """Width of the per-sample draws: [ξ_v, ξ_r] [ξ_wx, ξ_wy] [ξ_gx, ξ_gy]."""
+        return 2 * self.mismatch + 2 * self.wind + 2 * self.gusts
+
+    @property
+    def n_step(self) -> int:
+        """Width of the per-step draws: [η, ζx, ζy, ζθ] [μx, μy, μθ] [γx, γy]."""
+        return 4 * self.step_noise + 3 * self.measurement + 2 * self.gusts
+
+    @property
+    def n_extra(self) -> int:
+        """The per-step draws after (η, ζ): μ and γ."""
+        return 3 * self.measurement + 2 * self.gusts
+
+
+def _nonzero(*leaves) -> bool:
+    return any(bool((jnp.asarray(v) != 0).any()) for v in leaves)
+
+
+def features(dist: Disturbance, step_noise=None) -> Features:
+    """The static `Features` of concrete disturbance values (`step_noise` given: used for
+    the control/process switch instead of the values, which `rollout` checks)."""
+    d = float(dist.actuator_delay)
+    if d < 0 or d != int(d):
+        raise ValueError(f"actuator_delay = {d:g}: must be a whole number of steps ≥ 0")
+    return Features(
+        step_noise=has_step_noise(dist) if step_noise is None else bool(step_noise),
+        measurement=_nonzero(dist.measurement_sigma),
+        gusts=_nonzero(dist.gust_sigma),
+        mismatch=_nonzero(dist.speed_bias, dist.speed_sigma, dist.turn_radius_bias, dist.turn_radius_sigma),
+        wind=_nonzero(dist.wind_sigma),
+        delay=int(d),
+        lag=_nonzero(dist.actuator_tau))
+
+
+SAMPLE_DRAWS = 2**32 - 1  # fold_in data of the per-sample draws (no step index reaches it)
+
+
+def sample_draws(key, feats: Features, dtype=jnp.float32):
+    """The per-sample standard normals of `feats` (n_sample,) from a sample's noise key."""
+    return jax.random.normal(jax.random.fold_in(key, SAMPLE_DRAWS), (feats.n_sample,), dtype)
+
+
+def step_draws(key, i, feats: Features, kind: str = "gaussian", dtype=jnp.float32):
+    """The standardised draws of step i (n_step,): [η, ζ] of `kind`, then Gaussian [μ, γ]."""
+    k = jax.random.fold_in(key, i)
+    parts = []
+    if feats.step_noise:
+        parts.append(standard_draws(k, (4,), kind, dtype))
+    if feats.n_extra:
+        parts.append(jax.random.normal(jax.random.fold_in(k, 1), (feats.n_extra,), dtype))
+    return jnp.concatenate(parts) if parts else jnp.zeros((0,), dtype)
 
 
 def has_step_noise(dist: Disturbance) -> bool:

@@ -23,7 +23,7 @@ from __future__ import annotations
 import functools
 import inspect
 from functools import partial
-from typing import NamedTuple, Optional
+from typing import Any, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -31,9 +31,9 @@ import numpy as np
 from jax.extend.core import concrete_or_error as _concrete_or_error
 from jax.sharding import Mesh, PartitionSpec
 
-from .controllers import (CONTROLLERS, ClfGains, KanayamaGains, PurePursuitGains, TrackerGains, TvlqrGains,
-                          VectorFieldGains)
-from .disturbances import Disturbance, step_noise
+from .controllers import (CONTROLLERS, ClfGains, Controller, KanayamaGains, PurePursuitGains, TrackerGains, TvlqrGains,
+                          VectorFieldGains, check_gains, lookup)
+from .disturbances import Disturbance, Features, features, sample_draws, step_draws
 from .dynamics import Vehicle, clip_rate, step
 from .frames import Orbit
 from .metrics import Metrics, metrics_finalize, metrics_init, metrics_update
@@ -54,6 +54,7 @@ class SimParams(NamedTuple):
     disturbance: Disturbance = Disturbance()
     dt: float = 0.05
     delta: float = 0.5
+    gains: dict = {}  # a user's controller name → its gains pytree (see controllers.contract)
 
 
 class Rollout(NamedTuple):
@@ -88,25 +89,35 @@ DEFAULT_TILE = 4096  # samples per device per tile of `rollout_batch` (the carry
 DEFAULT_UNROLL = 1
 
 
-def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps: int,
-            window: int = DEFAULT_WINDOW, noisy: Optional[bool] = None,
+def _resolve(controller):
+    """(law, gains key) of a rollout's `controller` argument (see `controllers.lookup`)."""
+    return lookup(controller)
+
+
+def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int,
+            window: int = DEFAULT_WINDOW, noisy=None,
             keep_trajectory: bool = False, noise_kind: str = "gaussian",
-            unroll: int = DEFAULT_UNROLL, batch_axis=None, data=None) -> Rollout:
+            unroll: int = DEFAULT_UNROLL, batch_axis=None, data=None,
+            z_sample=None, z_steps=None) -> Rollout:
     """Simulate one closed loop for `n_steps` steps and return its metrics.
 
     Args:
-        controller: name in `CONTROLLERS` ("clf", "open_loop", "mclf", "mclf_paper", "tvlqr",
-            "vector_field", "pure_pursuit", "kanayama_v").
+        controller: a name in `CONTROLLERS` ("clf", "open_loop", "mclf", "mclf_paper",
+            "tvlqr", "vector_field", "pure_pursuit", "kanayama_v"), or a `Law` (see
+            `controllers.contract`; a user's `Controller` goes through `rollout_jit` or
+            `rollout_batch`, which put its gains into `params.gains`).
         params: `SimParams` (numeric leaves).
         x0: (3,) start state (already disturbed).
-        key: this sample's noise key (used only when `noisy`).
+        key: this sample's noise key (used only when some disturbance draws per step or
+            per sample and no z is given).
         ref: `Reference` with M points.
         n_steps: H (static).
         window: nearest-point search half-width (static).
-        noisy: draw control and process noise each step (static). Left out (None), it
-            follows `params.disturbance` (True when control_sigma or process_sigma is not 0),
-            which needs concrete parameters; False while those σ's are not 0 is refused
-            (`ValueError`) rather than dropping the noise. Under an outer jit or vmap, pass it.
+        noisy: which disturbances run (static): a `Features`, or a bool for the control and
+            process noise with the rest following `params.disturbance`.  Left out (None),
+            all of it follows `params.disturbance`, which needs concrete parameters; False
+            while control_sigma or process_sigma is not 0 is refused (`ValueError`) rather
+            than dropping the noise.  Under an outer jit or vmap, pass a `Features`.
         keep_trajectory: also return states (H+1, 3) and controls (H,) (static).
         noise_kind: "gaussian" or "uniform" per-step noise (static).
         unroll: steps per loop iteration (static; speed only).
@@ -114,61 +125,135 @@ def rollout(controller: str, params: SimParams, x0, key, ref: Reference, n_steps
             no sample of the batch needs; see `reference.lookahead_target`).
         data: the controller's `prepare(params, ref)`, if the caller computed it already
             (`rollout_batch` does, once for the whole batch); else computed here.
+        z_sample, z_steps: the per-sample (n_sample,) and per-step (H, n_step) standardised
+            draws, instead of drawing them from `key` (see `latent`; shapes from `Features`).
 
     Returns:
         `Rollout`.
     """
-    noisy = noise_flag(params.disturbance, noisy)
-    ctrl = CONTROLLERS[controller]
-    body = closed_loop_step(controller, params, ref, key, n_steps, window, noisy, noise_kind,
-                            batch_axis, data)
+    feats = noise_flag(params.disturbance, noisy)
+    law = _resolve(controller)
+    body = closed_loop_step(law, params, ref, key, n_steps, window, feats, noise_kind,
+                            batch_axis, data, z_sample)
 
-    def scan_body(carry, i):
-        carry, out = body(carry, i)
+    def scan_body(carry, xs):
+        carry, out = body(carry, xs)
         return carry, (out if keep_trajectory else None)
 
-    init = ((x0[0], x0[1], x0[2]), ctrl.init(), metrics_init(x0, params.orbit, params.delta))
-    (xyt, _, m), traj = jax.lax.scan(scan_body, init, jnp.arange(n_steps, dtype=jnp.int32),
-                                     unroll=max(1, min(unroll, n_steps)))
+    init = initial_carry(law, params, x0, feats, key, z_sample)
+    idx = jnp.arange(n_steps, dtype=jnp.int32)
+    xs = idx if z_steps is None else (idx, z_steps)
+    (xyt, _, m, _), traj = jax.lax.scan(scan_body, init, xs, unroll=max(1, min(unroll, n_steps)))
     metrics = metrics_finalize(m, jnp.stack(xyt), params.orbit, params.delta, params.dt, n_steps)
     if keep_trajectory:
         return Rollout(metrics, jnp.concatenate([x0[None], traj[0]], axis=0), traj[1])
     return Rollout(metrics, None, None)
 
 
-def closed_loop_step(controller: str, params: SimParams, ref: Reference, key, n_steps: int,
-                     window: int = DEFAULT_WINDOW, noisy: bool = False,
-                     noise_kind: str = "gaussian", batch_axis=None, data=None):
+class ActuatorCarry(NamedTuple):
+    """The disturbance model's own state between steps (fields () when switched off)."""
+
+    delayed: Any  # (d,) the last d commands, oldest first
+    lagged: Any  # the actuator lag's output u_l
+    gust: Any  # (2,) the gust velocity g_i
+
+
+def _sample_draws(feats: Features, key, z_sample, dtype):
+    if not feats.n_sample:
+        return None
+    return sample_draws(key, feats, dtype) if z_sample is None else z_sample
+
+
+def initial_carry(law, params: SimParams, x0, feats: Features, key=None, z_sample=None):
+    """The carry before step 0: ((x, y, θ), controller carry, `MetricsCarry`, `ActuatorCarry`)."""
+    dtype = x0.dtype
+    dist = params.disturbance
+    act = ()
+    if feats.delay or feats.lag or feats.gusts:
+        zs = _sample_draws(feats, key, z_sample, dtype)
+        gust = ()
+        if feats.gusts:
+            j = 2 * feats.mismatch + 2 * feats.wind
+            gust = jnp.asarray(dist.gust_sigma, dtype) * zs[j:j + 2]
+        act = ActuatorCarry(delayed=jnp.zeros((feats.delay,), dtype) if feats.delay else (),
+                            lagged=jnp.zeros((), dtype) if feats.lag else (), gust=gust)
+    return ((x0[0], x0[1], x0[2]), law.init(), metrics_init(x0, params.orbit, params.delta), act)
+
+
+def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps: int,
+                     window: int = DEFAULT_WINDOW, noisy=False,
+                     noise_kind: str = "gaussian", batch_axis=None, data=None, z_sample=None):
     """The rollout's loop body: step i of one closed loop, as a function of the carry.
 
-    Returns:
-        body(carry, i) -> (carry, (s_{i+1}, u_i)), with carry = ((x, y, θ), controller carry,
-        `MetricsCarry`).  `rollout` scans it; `bench` also applies it elementwise, without a
-        scan, to measure the ceiling of the same arithmetic.
-    """
-    ctrl = CONTROLLERS[controller]
-    vehicle, orbit, dist, dt = params.vehicle, params.orbit, params.disturbance, params.dt
-    if data is None and ctrl.prepare is not None:
-        data = ctrl.prepare(params, ref)
+    The order within a step is the disturbance model's (see `disturbances`): measure,
+    command, control noise, delay, lag, clip to the true limit, exact arc at the true
+    speed, then wind, gusts and process noise.
 
-    def body(carry, i):
-        xyt, c, m = carry
+    Returns:
+        body(carry, i) -> (carry, (s_{i+1}, u_i)), with carry = `initial_carry`'s; with
+        explicit draws body(carry, (i, z_i)), z_i (n_step,).  `rollout` scans it; `bench`
+        also applies it elementwise, without a scan, to measure the ceiling of the same
+        arithmetic.
+    """
+    law = _resolve(controller)
+    feats = noisy if isinstance(noisy, Features) else Features(step_noise=bool(noisy))
+    vehicle, orbit, dist, dt = params.vehicle, params.orbit, params.disturbance, params.dt
+    if data is None and law.prepare is not None:
+        data = law.prepare(params, ref)
+    true_vehicle, scale = vehicle, None
+    wind = jnp.asarray(dist.drift) + jnp.asarray(dist.wind_mean)  # + 0 leaves the drift bitwise as is
+    if feats.n_sample or feats.mismatch or feats.wind:
+        zs = _sample_draws(feats, key, z_sample, jnp.asarray(vehicle.speed).dtype)
+        if feats.mismatch:
+            scale = 1 + dist.speed_bias + dist.speed_sigma * zs[0]
+            true_vehicle = vehicle._replace(
+                speed=vehicle.speed * scale,
+                turn_radius=vehicle.turn_radius * (1 + dist.turn_radius_bias + dist.turn_radius_sigma * zs[1]))
+        if feats.wind:
+            j = 2 * feats.mismatch
+            wind = wind + jnp.asarray(dist.wind_mean) + jnp.asarray(dist.wind_sigma) * zs[j:j + 2]
+    must_clip = (not law.clipped) or feats.step_noise or feats.mismatch or feats.delay or feats.lag
+
+    def body(carry, xs):
+        i, z = xs if isinstance(xs, tuple) else (xs, None)
+        xyt, c, m, a = carry
         s = jnp.stack(xyt)
-        drift = jnp.asarray(dist.drift, s.dtype)
-        u_cmd, c, lag = ctrl.act(params, c, s, ref, i, window, batch_axis, data)
-        u_cmd, speed = u_cmd if ctrl.commands_speed else (u_cmd, None)
-        if noisy:
-            du, ds = step_noise(key, i, dist, dt, noise_kind)
-            u = clip_rate(u_cmd + du, vehicle, speed)
+        if feats.n_step:
+            z = step_draws(key, i, feats, noise_kind, s.dtype) if z is None else z
+        extra = z[4:] if feats.step_noise else z
+        seen = s
+        if feats.measurement:
+            seen = s + jnp.asarray(dist.measurement_sigma, s.dtype) * extra[:3]
+        u_cmd, c, lag = law.act(params, c, seen, ref, i, window, batch_axis, data)
+        u, speed = u_cmd if law.commands_speed else (u_cmd, None)
+        if feats.step_noise:
+            u = u + dist.control_sigma * z[0]
+            ds = jnp.asarray(dist.process_sigma) * jnp.sqrt(dt) * z[1:4]
         else:
-            u, ds = u_cmd, jnp.zeros((3,), s.dtype)
-        s1 = step(s, u, vehicle, dt, speed)
+            ds = jnp.zeros((3,), s.dtype)
+        if feats.delay:
+            u, delayed = a.delayed[0], jnp.concatenate([a.delayed[1:], u[None]])
+            a = a._replace(delayed=delayed)
+        if feats.lag:
+            u = a.lagged + (1 - jnp.exp(-dt / jnp.maximum(dist.actuator_tau, 1e-30))) * (u - a.lagged)
+            a = a._replace(lagged=u)
+        if scale is not None and speed is not None:
+            speed = speed * scale
+        if must_clip:
+            u = clip_rate(u, true_vehicle, speed)
+        s1 = step(s, u, true_vehicle, dt, speed)
+        w0, w1 = wind[0], wind[1]
+        if feats.gusts:
+            w0, w1 = w0 + a.gust[0], w1 + a.gust[1]
+            e = jnp.exp(-dt / dist.gust_tau)
+            g = a.gust * e + jnp.asarray(dist.gust_sigma) * jnp.sqrt(1 - e * e) * extra[-2:]
+            a = a._replace(gust=g)
         # Component by component: adding a (3,) vector would make XLA materialise the state
         # as an (S, 3) array every step (5x slower on a CPU).
-        xyt = (s1[0] + (drift[0] * dt + ds[0]), s1[1] + (drift[1] * dt + ds[1]), s1[2] + ds[2])
+        xyt = (s1[0] + (w0 * dt + ds[0]), s1[1] + (w1 * dt + ds[1]), s1[2] + ds[2])
         s1 = jnp.stack(xyt)
         m = metrics_update(m, i, s1, u, lag, orbit, params.delta, dt, n_steps)
-        return (xyt, c, m), (s1, u)
+        return (xyt, c, m, a), (s1, u)
 
     return body
 
@@ -177,39 +262,66 @@ _STATIC = ("controller", "n_steps", "window", "noisy", "keep_trajectory", "noise
 
 
 
-def noise_flag(dist: Disturbance, noisy: Optional[bool] = None) -> bool:
-    """The static `noisy` flag of a rollout: derived from `dist` when None, checked against
-    it otherwise (a False that would silently drop per-step noise is a `ValueError`).
+def noise_flag(dist: Disturbance, noisy=None) -> Features:
+    """The static `Features` of a rollout (its `noisy` argument): derived from `dist` when
+    None; a bool sets the control/process switch (checked against `dist`: a False that would
+    silently drop per-step noise is a `ValueError`) with the rest derived; a `Features` is
+    used as given.
 
-    With traced parameters (under jit or vmap) only an explicit flag can be used.
+    With traced parameters (under jit or vmap) nothing can be derived: pass a `Features`
+    (a bool then switches the control/process noise only, every other disturbance off).
     """
+    if isinstance(noisy, Features):
+        return noisy
     try:  # concrete values pass through grad's tracers, not through jit's or vmap's
-        wanted = any(bool(np.any(np.asarray(_concrete_or_error(None, leaf)) != 0))
-                     for leaf in jax.tree_util.tree_leaves((dist.control_sigma, dist.process_sigma)))
+        concrete = jax.tree_util.tree_map(lambda v: np.asarray(_concrete_or_error(None, v)), dist)
     except jax.errors.ConcretizationTypeError:
         if noisy is None:
             raise ValueError("noisy: cannot follow traced disturbance parameters (under jit or vmap); "
-                             "pass noisy=True or noisy=False") from None
-        return bool(noisy)
+                             "pass noisy=disturbances.Features(...) (or True/False for the control and "
+                             "process noise alone)") from None
+        return Features(step_noise=bool(noisy))
+    feats = features(concrete)
     if noisy is None:
-        return wanted
-    if wanted and not noisy:
+        return feats
+    if feats.step_noise and not noisy:
         raise ValueError(f"noisy = False, but params.disturbance has per-step noise (control_sigma = "
                          f"{float(dist.control_sigma):g}, process_sigma = "
                          f"{tuple(float(v) for v in dist.process_sigma)}), which would be dropped: "
                          "pass noisy=True, or leave noisy out to follow the parameters")
-    return bool(noisy)
+    return feats._replace(step_noise=bool(noisy))
+
+
+def _with_gains(controller, params: SimParams):
+    """(law, params): a user's `Controller` becomes its `Law`, and its gains go into
+    `params.gains[name]` unless the caller put some there already (a sweep over a gain)."""
+    law = lookup(controller)
+    if isinstance(controller, Controller):
+        check_gains(controller)
+        gains = dict(params.gains)
+        if law.name not in gains:
+            dtype = next((jnp.result_type(x) for x in jax.tree_util.tree_leaves(params.vehicle)), jnp.float32)
+            gains[law.name] = jax.tree_util.tree_map(lambda g: jnp.asarray(g, dtype), controller.gains)
+            params = params._replace(gains=gains)
+    return law, params
 
 
 def _follow_noise(jitted):
-    """`jitted` (a jitted rollout) with its static `noisy` resolved by `noise_flag` at the
-    Python boundary, before the cache lookup; `lower` and `_cache_size` as on `jitted`."""
+    """`jitted` (a jitted rollout) with its static `noisy` resolved by `noise_flag` and a
+    user's `Controller` by `_with_gains`, at the Python boundary, before the cache lookup;
+    `lower` and `_cache_size` as on `jitted`."""
     sig = inspect.signature(jitted.__wrapped__)
 
     def resolve(args, kwargs):
         bound = sig.bind(*args, **kwargs)
-        bound.arguments["noisy"] = noise_flag(bound.arguments["params"].disturbance,
-                                              bound.arguments.get("noisy"))
+        controller = bound.arguments["controller"]
+        if isinstance(controller, str) and controller not in CONTROLLERS:
+            raise ValueError(f"controller = {controller!r}: must be one of {sorted(CONTROLLERS)} "
+                             "or a dubins_jax.Controller")
+        law, params = _with_gains(controller, bound.arguments["params"])
+        bound.arguments["controller"] = controller if isinstance(controller, str) else law
+        bound.arguments["params"] = params
+        bound.arguments["noisy"] = noise_flag(params.disturbance, bound.arguments.get("noisy"))
         return bound.args, bound.kwargs
 
     @functools.wraps(jitted.__wrapped__)
@@ -239,12 +351,16 @@ def _pad_rows(a, pad: int):
     return jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])])
 
 
-def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window) -> None:
+def _uniform_of_normal(z):
+    """Standard normal → U(−√3, √3) through the normal CDF (see `latent`)."""
+    return jnp.sqrt(3.0).astype(z.dtype) * (2.0 * jax.scipy.special.ndtr(z) - 1.0)
+
+
+def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window, z=None) -> None:
     """The public boundary of `rollout_batch`: shapes, lengths and dtypes, checked on the
     static shapes (at trace time, so a compiled call pays nothing); a bad argument raises
     `ValueError` (a value) or `TypeError` (a type) saying what was expected."""
-    if controller not in CONTROLLERS:
-        raise ValueError(f"controller = {controller!r}: must be one of {sorted(CONTROLLERS)}")
+    law = lookup(controller)
     for name, v, lo in (("n_steps", n_steps, 1), ("window", window, 1)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise TypeError(f"{name} = {v!r}: must be a Python int ≥ {lo} (a static argument)")
@@ -257,7 +373,11 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window) -> N
         raise ValueError("x0s has 0 samples: expected (S, 3) with S ≥ 1")
     kshape = tuple(np.shape(keys))
     typed = jax.dtypes.issubdtype(getattr(keys, "dtype", None), jax.dtypes.prng_key)
-    if kshape[:1] != shape[:1] or (not typed and kshape[1:] != (2,)):
+    if z is not None:
+        if tuple(np.shape(z))[:1] != shape[:1] or np.ndim(z) != 2:
+            raise ValueError(f"z has shape {tuple(np.shape(z))}: expected ({shape[0]}, dim), one row per start "
+                             "(see latent.latent_layout)")
+    elif kshape[:1] != shape[:1] or (not typed and kshape[1:] != (2,)):
         raise ValueError(f"keys has shape {kshape}: expected ({shape[0]}, 2), one key per start "
                          "(see disturbances.sample_keys)")
     dtype = jnp.result_type(x0s)
@@ -274,7 +394,7 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window) -> N
             raise TypeError(f"params{jax.tree_util.keystr(path)} has dtype {d} but x0s has dtype {dtype}: "
                             f"cast them alike, e.g. as_params(params, x0s.dtype)")
     jax.tree_util.tree_map_with_path(same_dtype, params)
-    if CONTROLLERS[controller].uses_reference:
+    if law.uses_reference:
         m = tuple(np.shape(ref.states))
         if len(m) != 2 or m[1] != 3 or tuple(np.shape(ref.controls)) != m[:1]:
             raise ValueError(f"ref has states {m} and controls {tuple(np.shape(ref.controls))}: "
@@ -289,10 +409,10 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window) -> N
 
 
 @partial(jax.jit, static_argnames=_STATIC + ("tile",))
-def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference, n_steps: int,
+def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_steps: int,
                   window: int = DEFAULT_WINDOW, noisy: Optional[bool] = None,
                   keep_trajectory: bool = False, noise_kind: str = "gaussian",
-                  unroll: int = DEFAULT_UNROLL, tile: int = DEFAULT_TILE) -> Rollout:
+                  unroll: int = DEFAULT_UNROLL, tile: int = DEFAULT_TILE, z=None) -> Rollout:
     """`rollout` vmapped over starts and keys, jitted, spread over every device.
 
     Args:
@@ -301,6 +421,8 @@ def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference,
         unroll, tile: steps per loop iteration and samples per device per tile (static;
             speed only, results do not depend on them).
         noisy: per-step noise; left out it follows `params.disturbance` (see `rollout`).
+        z: (S, dim) explicit standard-normal draws instead of `keys` (which may then be
+            None): see `latent.rollout_z`, which also maps z's start columns onto x0s.
         (the rest as in `rollout`; params and ref are shared by all samples.)
 
     Returns:
@@ -315,14 +437,28 @@ def rollout_batch(controller: str, params: SimParams, x0s, keys, ref: Reference,
         >>> out = rollout_batch("clf", as_params(SimParams()), x0s, keys, dummy_reference(), 1200)
         >>> out.metrics.captured.mean()
     """
-    check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window)
-    prepare = CONTROLLERS[controller].prepare
+    check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window, z)
+    prepare = lookup(controller).prepare
     data = prepare(params, ref) if prepare is not None else None  # once for all samples
 
+    feats = noisy if isinstance(noisy, Features) else Features(step_noise=bool(noisy))
+    if z is not None:
+        keys = z  # cut into tiles and shards like keys; split per sample below
+
+    def one(x0, k, data):
+        if z is None:
+            return rollout(controller, params, x0, k, ref, n_steps, window, noisy,
+                           keep_trajectory, noise_kind, unroll, _TILE_AXIS, data)
+        b = 3 + feats.n_sample
+        steps = k[b:].reshape(n_steps, feats.n_step)
+        if feats.step_noise and noise_kind != "gaussian":
+            steps = jnp.concatenate([_uniform_of_normal(steps[:, :4]), steps[:, 4:]], axis=1)
+        return rollout(controller, params, x0, None, ref, n_steps, window, noisy, keep_trajectory,
+                       noise_kind, unroll, _TILE_AXIS, data, k[3:b] if feats.n_sample else None,
+                       steps if feats.n_step else None)
+
     def local(x0_local, keys_local, data):
-        one = lambda x0, k: rollout(controller, params, x0, k, ref, n_steps, window, noisy,
-                                    keep_trajectory, noise_kind, unroll, _TILE_AXIS, data)
-        tile_fn = jax.vmap(one, axis_name=_TILE_AXIS)
+        tile_fn = jax.vmap(lambda x0, k: one(x0, k, data), axis_name=_TILE_AXIS)
         n = x0_local.shape[0]
         size = min(tile, n)
         n_tiles = -(-n // size)

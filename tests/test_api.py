@@ -38,7 +38,7 @@ def test_under_an_outer_jit_noisy_must_be_given(batch):
     params = dj.as_params(dj.SimParams(disturbance=Disturbance(control_sigma=0.3)))
     run = lambda p, noisy=None: dj.rollout_batch("clf", p, x0, keys, dj.dummy_reference(), H,
                                                  noisy=noisy).metrics.final_error
-    with pytest.raises(ValueError, match="pass noisy=True or noisy=False"):
+    with pytest.raises(ValueError, match="cannot follow traced disturbance parameters"):
         jax.jit(run)(params)
     inside = jax.jit(lambda p: run(p, True))(params)
     np.testing.assert_allclose(inside, run(params), rtol=1e-6, atol=1e-6)

@@ -26,7 +26,7 @@ from ..disturbances import disturbed_starts, sample_keys, study_keys
 from ..metrics import metrics_init
 from ..reference import Reference
 from ..rollout import closed_loop_step, rollout_batch
-from ..study import nominal_plan, sim_params
+from ..study import centred, nominal_plan, sim_params
 from .baselines import constants, numba_available, numba_clf, numpy_clf
 
 CONTROLLERS = ("clf", "mclf", "open_loop")
@@ -74,7 +74,7 @@ def workload(samples: int, n_steps: int, seed: int = 0):
     ref = plan.reference()
     keys = study_keys(seed)
     idx = jnp.arange(samples)
-    x0s = disturbed_starts(keys.start, idx, jnp.asarray(cfg.start.nominal, jnp.float32),
+    x0s = disturbed_starts(keys.start, idx, jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32),
                            params.disturbance, cfg.disturbance.kind)
     return cfg, params, ref, np.asarray(x0s), np.asarray(sample_keys(keys.noise, idx))
 
@@ -110,7 +110,7 @@ def bench_fused(params, ref, x0s, n_steps, repeats):
 
     def prepare(x0s):
         x = jnp.tile(x0s, (n_steps, 1))  # element e is sample e mod S at step e // S
-        carry = jax.vmap(lambda s: ((s[0], s[1], s[2]), (), metrics_init(s, params.orbit, params.delta)))(x)
+        carry = jax.vmap(lambda s: ((s[0], s[1], s[2]), (), metrics_init(s, params.orbit, params.delta), ()))(x)
         return carry, (jnp.arange(e, dtype=jnp.int32) // s)
 
     prepare = jax.jit(prepare, out_shardings=sharded)

@@ -1,7 +1,7 @@
 """Controllers, one file per law, and the registry the rollout dispatches on.
 
-Every policy returns an already clipped yaw rate.  The registry wraps each law in a
-common `Controller` interface:
+Every policy returns an already clipped yaw rate.  The registry wraps each law in the
+internal `Law` interface (`contract.py`; a user's `Controller` is wrapped into one too):
   * `init()` gives the controller's own carry (the lookahead state for trackers, the
     nearest index for pure pursuit, nothing otherwise);
   * `prepare(params, ref)` (optional) computes, once per batch and not per sample, what
@@ -26,28 +26,17 @@ common `Controller` interface:
 """
 from __future__ import annotations
 
-from typing import Callable, NamedTuple, Optional
-
 import jax.numpy as jnp
 
 from ..frames import error_coordinates
 from ..reference import lookahead_init, lookahead_target, pose_at, time_index
 from .loiter_clf import ClfGains, kbar, loiter_clf, lyapunov, lyapunov_rate, escape_time, top_rate
+from .contract import Controller, Law, Observation, check_gains, law_of
 from .open_loop import open_loop
 from .pure_pursuit import PurePursuitGains, pure_pursuit_law, pursuit_target
 from .tracking import CORRECTED, PAPER, KanayamaGains, TrackerGains, kanayama_speed, tracking_law
 from .tvlqr import TvlqrGains, riccati_gains, tvlqr_gains, tvlqr_law
 from .vector_field import VectorFieldGains, vector_field_law
-
-
-class Controller(NamedTuple):
-    """A controller as the rollout sees it."""
-
-    init: Callable
-    act: Callable
-    uses_reference: bool
-    prepare: Optional[Callable] = None
-    commands_speed: bool = False
 
 
 def _no_carry():
@@ -119,19 +108,31 @@ def _pure_pursuit_act(params, carry, state, ref, i, window, batch_axis=None, dat
 
 
 CONTROLLERS = {
-    "clf": Controller(init=_no_carry, act=_clf_act, uses_reference=False),
-    "open_loop": Controller(init=_no_carry, act=_open_loop_act, uses_reference=True),
-    "mclf": Controller(init=lookahead_init, act=_tracker_act(None), uses_reference=True),
-    "mclf_paper": Controller(init=lookahead_init, act=_tracker_act(PAPER), uses_reference=True),
-    "tvlqr": Controller(init=_no_carry, act=_tvlqr_act, uses_reference=True, prepare=_tvlqr_prepare),
-    "vector_field": Controller(init=_no_carry, act=_vector_field_act, uses_reference=False),
-    "pure_pursuit": Controller(init=_pure_pursuit_init, act=_pure_pursuit_act, uses_reference=True),
-    "kanayama_v": Controller(init=_no_carry, act=_kanayama_v_act, uses_reference=True,
+    "clf": Law(init=_no_carry, act=_clf_act, uses_reference=False),
+    "open_loop": Law(init=_no_carry, act=_open_loop_act, uses_reference=True),
+    "mclf": Law(init=lookahead_init, act=_tracker_act(None), uses_reference=True),
+    "mclf_paper": Law(init=lookahead_init, act=_tracker_act(PAPER), uses_reference=True),
+    "tvlqr": Law(init=_no_carry, act=_tvlqr_act, uses_reference=True, prepare=_tvlqr_prepare),
+    "vector_field": Law(init=_no_carry, act=_vector_field_act, uses_reference=False),
+    "pure_pursuit": Law(init=_pure_pursuit_init, act=_pure_pursuit_act, uses_reference=True),
+    "kanayama_v": Law(init=_no_carry, act=_kanayama_v_act, uses_reference=True,
                              commands_speed=True),
 }
 
+def lookup(controller):
+    """The `Law` of a built-in name, a user's `Controller`, or a `Law` (returned as is)."""
+    if isinstance(controller, Law):
+        return controller
+    if isinstance(controller, Controller):
+        return law_of(controller)
+    if isinstance(controller, str) and controller in CONTROLLERS:
+        return CONTROLLERS[controller]
+    raise ValueError(f"controller = {controller!r}: must be one of {sorted(CONTROLLERS)} or a "
+                     "dubins_jax.Controller")
+
+
 __all__ = [
-    "CONTROLLERS", "Controller", "ClfGains", "TrackerGains", "CORRECTED", "PAPER", "kbar",
+    "CONTROLLERS", "Controller", "Law", "Observation", "check_gains", "law_of", "lookup", "ClfGains", "TrackerGains", "CORRECTED", "PAPER", "kbar",
     "loiter_clf", "lyapunov", "lyapunov_rate", "escape_time", "top_rate", "open_loop",
     "tracking_law", "KanayamaGains", "kanayama_speed", "TvlqrGains", "riccati_gains", "tvlqr_gains",
     "tvlqr_law", "VectorFieldGains", "vector_field_law", "PurePursuitGains", "pure_pursuit_law",
