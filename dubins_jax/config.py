@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -58,6 +59,15 @@ class OrbitConfig:
 @dataclass(frozen=True)
 class StartConfig:
     nominal: tuple = (10.0, 1.0, math.pi - 0.2)
+    file: str = ""  # .npy (S, 3) or .csv with columns x, y, theta; relative to the config's folder
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    mean: tuple = (0.0, 0.0)
+    sigma: tuple = (0.0, 0.0)
+    gust_sigma: tuple = (0.0, 0.0)
+    gust_tau: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -68,6 +78,14 @@ class DisturbanceConfig:
     control_sigma: float = 0.0
     process_sigma: tuple = (0.0, 0.0, 0.0)
     drift: tuple = (0.0, 0.0)
+    measurement_sigma: tuple = (0.0, 0.0, 0.0)
+    speed_bias: float = 0.0
+    speed_sigma: float = 0.0
+    turn_radius_bias: float = 0.0
+    turn_radius_sigma: float = 0.0
+    actuator_delay: int = 0
+    actuator_tau: float = 0.0
+    wind: WindConfig = field(default_factory=WindConfig)
 
 
 @dataclass(frozen=True)
@@ -128,6 +146,7 @@ class PlannerConfig:
 # configuration table: beyond them a run would take hours or overflow int32 indices.
 SEED_MAX = 2**32 - 1  # jax.random.PRNGKey keeps 32 bits of the seed: larger seeds alias
 LIMITS = {"samples": 2**31 - 1, "tracker.lookahead": 1000, "tracker.window": 1000,
+          "disturbance.actuator_delay": 10_000,
           "planner.n_intervals": 10_000, "planner.iterations": 100_000}
 MAX_STEPS = 10**6  # horizon / dt
 CLF_CONTROLLERS = ("clf",)  # the controllers that read clf.a and clf.eps
@@ -152,6 +171,17 @@ class Config:
     pure_pursuit: PurePursuitConfig = field(default_factory=PurePursuitConfig)
     kanayama: KanayamaConfig = field(default_factory=KanayamaConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    # A user controller's gains: name → {field: value} (see `user_controllers`), on top of
+    # the defaults of its `Controller.gains`.
+    gains: dict = field(default_factory=dict)
+    # The config file's folder, where `start.file` and a user controller's module are looked
+    # for ("" for the working directory); not part of the study's parameters.
+    folder: str = field(default="", compare=False)
+
+    @property
+    def groups(self) -> tuple:
+        """The results group of each controller: its name, or the attribute of 'module:attr'."""
+        return tuple(group_name(c) for c in self.controllers)
 
     @property
     def n_steps(self) -> int:
@@ -162,7 +192,9 @@ class Config:
 
     def to_dict(self) -> dict:
         """Nested plain-Python dict (tuples as lists), as stored in results files."""
-        return _plain(dataclasses.asdict(self))
+        out = _plain(dataclasses.asdict(self))
+        out.pop("folder", None)
+        return out
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), sort_keys=True)
@@ -241,7 +273,52 @@ def _converter(section_cls, key):
 
 
 _SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(Config)
-             if f.default_factory is not dataclasses.MISSING}
+             if f.default_factory is not dataclasses.MISSING and f.name != "gains"}
+
+
+def _section(name: str, cls, value: dict, base):
+    """A section's dataclass from a table: unknown keys and wrong types are errors; a
+    nested section (disturbance.wind) is a table or dotted keys ("wind.mean")."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    nested = {f.name: f.default_factory for f in fields.values() if f.default_factory is not dataclasses.MISSING}
+    out, subs = {}, {}
+    for sub, v in value.items():
+        head, _, rest = sub.partition(".")
+        if rest and head in nested:
+            subs.setdefault(head, {})[rest] = v
+            continue
+        if sub not in fields:
+            _fail(f"{name}.{sub}", v, f"unknown key; {name} has {', '.join(sorted(fields))}")
+        if sub in nested:
+            if not isinstance(v, dict):
+                _fail(f"{name}.{sub}", v, "must be a table of keys")
+            subs.setdefault(sub, {}).update(v)
+            continue
+        out[sub] = _converter(cls, sub)(f"{name}.{sub}", v)
+    for sub, table in subs.items():
+        out[sub] = _section(f"{name}.{sub}", nested[sub], table, getattr(base, sub))
+    return dataclasses.replace(base, **out)
+
+
+def _gains_table(value, base: dict) -> dict:
+    """`[gains.NAME]` tables: name → {field: number or list of numbers} (checked against
+    the controller's gains in `validate`)."""
+    if not isinstance(value, dict):
+        _fail("gains", value, "must be a table of [gains.NAME] tables")
+    out = {k: dict(v) for k, v in base.items()}
+    for name, table in value.items():
+        head, _, rest = name.partition(".")
+        if rest:  # a dotted key gains.NAME.field from --set or --grid
+            table, name = {rest: table}, head
+        if not isinstance(table, dict):
+            _fail(f"gains.{name}", table, "must be a table of gain = value")
+        for k, v in table.items():
+            if isinstance(v, (list, tuple)):
+                v = tuple(_as_float(f"gains.{name}.{k}", x) for x in v)
+            else:
+                v = _as_float(f"gains.{name}.{k}", v)
+            out.setdefault(name, {})[k] = v
+    return out
 
 
 def merge(data: dict, more: dict) -> dict:
@@ -249,7 +326,7 @@ def merge(data: dict, more: dict) -> dict:
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
     for k, v in more.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k].update(v)
+            out[k] = merge(out[k], v)
         else:
             out[k] = v
     return out
@@ -261,35 +338,43 @@ def from_dict(data: dict, base: Config | None = None, check: bool = True) -> Con
     base = base or Config()
     top = {}
     sections = {name: {} for name in _SECTIONS}
+    gains = base.gains
     for key, value in data.items():
         if key in _SECTIONS:
             if not isinstance(value, dict):
                 _fail(key, value, "must be a table of keys")
-            cls = _SECTIONS[key]
-            known = {f.name for f in dataclasses.fields(cls)}
-            for sub, v in value.items():
-                if sub not in known:
-                    _fail(f"{key}.{sub}", v, f"unknown key; {key} has {', '.join(sorted(known))}")
-                sections[key][sub] = _converter(cls, sub)(f"{key}.{sub}", v)
-        elif key in {f.name for f in dataclasses.fields(Config)}:
+            sections[key] = value
+        elif key == "gains":
+            gains = _gains_table(value, gains)
+        elif key in {f.name for f in dataclasses.fields(Config)} and key != "folder":
             top[key] = _converter(Config, key)(key, value)
         else:
             _fail(key, value, "unknown key; see README 'Configuration' for the keys")
-    replaced = {name: dataclasses.replace(getattr(base, name), **sections[name])
+    replaced = {name: _section(name, _SECTIONS[name], sections[name], getattr(base, name))
                 for name in _SECTIONS}
-    cfg = dataclasses.replace(base, **top, **replaced)
+    cfg = dataclasses.replace(base, **top, **replaced, gains=gains)
     if check:
         validate(cfg)
     return cfg
 
 
 def known_keys() -> set:
-    """Every configuration key, dotted: "samples", "vehicle.turn_radius", ..."""
+    """Every configuration key, dotted: "samples", "vehicle.turn_radius",
+    "disturbance.wind.gust_sigma", ... (a user controller's `gains.NAME.field` keys are
+    known only once its module is imported: see `validate`)."""
+    def walk(prefix, cls):
+        out = set()
+        for g in dataclasses.fields(cls):
+            if g.default_factory is not dataclasses.MISSING and dataclasses.is_dataclass(g.default_factory):
+                out |= walk(f"{prefix}{g.name}.", g.default_factory)
+            else:
+                out.add(prefix + g.name)
+        return out
     keys = set()
     for f in dataclasses.fields(Config):
         if f.name in _SECTIONS:
-            keys |= {f"{f.name}.{g.name}" for g in dataclasses.fields(_SECTIONS[f.name])}
-        else:
+            keys |= walk(f"{f.name}.", _SECTIONS[f.name])
+        elif f.name != "gains":
             keys.add(f.name)
     return keys
 
@@ -305,8 +390,11 @@ def parse_override(text: str) -> dict:
     except tomllib.TOMLDecodeError:
         value = raw.strip()  # a bare word such as paper is read as a string
     parts = key.split(".")
-    if len(parts) > 2 or not all(parts):
-        raise ConfigError(f"--set {key} = {raw!r}: KEY must be 'key' or 'section.key'")
+    if len(parts) > 3 or not all(parts):
+        raise ConfigError(f"--set {key} = {raw!r}: KEY must be 'key', 'section.key' or "
+                          "'section.table.key' (disturbance.wind.mean, gains.NAME.k)")
+    if len(parts) == 3:
+        return {parts[0]: {parts[1]: {parts[2]: value}}}
     return {parts[0]: {parts[1]: value}} if len(parts) == 2 else {parts[0]: value}
 
 
@@ -353,12 +441,19 @@ def validate(cfg: Config) -> None:
     _require(cfg.n_steps >= 1, "horizon", cfg.horizon, f"must be at least one step of dt = {cfg.dt}")
     _require(cfg.n_steps <= MAX_STEPS, "horizon", cfg.horizon,
              f"must be at most {MAX_STEPS:,} steps of dt = {cfg.dt} (horizon ≤ {MAX_STEPS * cfg.dt:g} s)")
-    unknown = [c for c in cfg.controllers if c not in CONTROLLERS]
+    unknown = [c for c in cfg.controllers if c not in CONTROLLERS and ":" not in c]
     _require(not unknown and cfg.controllers, "controllers", list(cfg.controllers),
-             f"must be a non-empty list from {sorted(CONTROLLERS)}")
-    repeated = sorted({c for c in cfg.controllers if cfg.controllers.count(c) > 1})
+             f"must be a non-empty list from {sorted(CONTROLLERS)} or 'module:attribute' entries "
+             f"naming a dubins_jax.Controller ({', '.join(map(repr, unknown))} is neither)")
+    names = [group_name(c) for c in cfg.controllers]
+    repeated = sorted({c for c in names if names.count(c) > 1})
     _require(not repeated, "controllers", list(cfg.controllers),
              f"must name each controller once ({', '.join(repeated)} repeated)")
+    users = user_controllers(cfg)  # imports them: a missing module or attribute is refused here
+    for name, table in cfg.gains.items():
+        _require(name in users, f"gains.{name}", table,
+                 f"no user controller {name!r} in controllers (gains tables are for 'module:attribute' "
+                 f"controllers: {', '.join(users) or 'none listed'})")
     v = cfg.vehicle
     _finite_positive("vehicle.speed", v.speed)
     _finite_positive("vehicle.turn_radius", v.turn_radius)
@@ -384,6 +479,29 @@ def validate(cfg: Config) -> None:
                  "must be 3 finite numbers ≥ 0")
     _finite_positive("disturbance.control_sigma", d.control_sigma, zero_ok=True)
     _require(all(math.isfinite(s) for s in d.drift), "disturbance.drift", list(d.drift), "must be finite")
+    _require(all(s >= 0 and math.isfinite(s) for s in d.measurement_sigma), "disturbance.measurement_sigma",
+             list(d.measurement_sigma), "must be 3 finite numbers ≥ 0 (σx, σy, σθ)")
+    for name in ("speed", "turn_radius"):
+        bias, sigma = getattr(d, f"{name}_bias"), getattr(d, f"{name}_sigma")
+        _require(math.isfinite(bias) and bias > -1, f"disturbance.{name}_bias", bias,
+                 "must be a finite number > −1 (the true value is nominal × (1 + bias + σ·ξ))")
+        _finite_positive(f"disturbance.{name}_sigma", sigma, zero_ok=True)
+    _int_range("disturbance.actuator_delay", d.actuator_delay, 0)
+    _require(d.actuator_delay < max(cfg.n_steps, 1), "disturbance.actuator_delay", d.actuator_delay,
+             f"must be fewer steps than the horizon ({cfg.n_steps} steps)")
+    _finite_positive("disturbance.actuator_tau", d.actuator_tau, zero_ok=True)
+    w = d.wind
+    _require(all(math.isfinite(s) for s in w.mean), "disturbance.wind.mean", list(w.mean), "must be 2 finite numbers")
+    for name in ("sigma", "gust_sigma"):
+        vals = getattr(w, name)
+        _require(all(s >= 0 and math.isfinite(s) for s in vals), f"disturbance.wind.{name}", list(vals),
+                 "must be 2 finite numbers ≥ 0")
+    _finite_positive("disturbance.wind.gust_tau", w.gust_tau)
+    if cfg.start.file:
+        from .starts import read_starts, resolve
+        rows = read_starts(resolve(cfg.start.file, cfg.folder)).shape[0]
+        _require(cfg.samples <= rows, "samples", cfg.samples,
+                 f"must be at most the {rows} rows of start.file {cfg.start.file!r} (leave samples out to run them all)")
     _require(math.isfinite(cfg.clf.a), "clf.a", cfg.clf.a, "must be a finite number")
     if any(c in CLF_CONTROLLERS for c in cfg.controllers):
         u_max = v.speed / v.turn_radius
@@ -427,6 +545,96 @@ def validate(cfg: Config) -> None:
     _finite_positive("planner.gap_tolerance", p.gap_tolerance)
 
 
+# ---------------------------------------------------------------- user controllers
+
+def group_name(spec: str) -> str:
+    """The results group of a controller entry: the name, or the attribute of 'module:attr'."""
+    return spec.rpartition(":")[2] if ":" in spec else spec
+
+
+_IMPORTED = {}
+
+
+def import_controller(spec: str, folder: str = ""):
+    """The `Controller` named by 'module:attribute' (importlib only; the module is looked for
+    on sys.path and in `folder`), renamed after its attribute.  `ConfigError` naming what is
+    missing otherwise."""
+    import importlib
+    import sys
+
+    from .controllers import Controller, check_gains
+
+    cache_key = (spec, folder)
+    if cache_key in _IMPORTED:
+        return _IMPORTED[cache_key]
+    module_name, _, attr = spec.partition(":")
+    where = f"sys.path and {folder!r}" if folder else "sys.path"
+    if not module_name or not attr.isidentifier() or not all(p.isidentifier() for p in module_name.split(".")):
+        _fail("controllers", spec, "a user controller is 'module:attribute', e.g. 'my_module:heading_p'")
+    if attr in CONTROLLERS:
+        _fail("controllers", spec, f"the attribute {attr!r} is a built-in controller's name; rename it")
+    added = bool(folder) and folder not in sys.path
+    if added:
+        sys.path.insert(0, folder)
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as err:
+        if err.name and module_name.startswith(err.name):
+            _fail("controllers", spec, f"no module named {module_name!r} (looked on {where})")
+        _fail("controllers", spec, f"importing {module_name!r} failed: {err}")
+    except Exception as err:  # the user's module raised while importing: one line, not a traceback
+        _fail("controllers", spec, f"importing {module_name!r} raised {type(err).__name__}: {err}")
+    finally:
+        if added:
+            sys.path.remove(folder)
+    if not hasattr(module, attr):
+        _fail("controllers", spec, f"module {module_name!r} has no attribute {attr!r}")
+    obj = getattr(module, attr)
+    if not isinstance(obj, Controller):
+        _fail("controllers", spec, f"{module_name}.{attr} is a {type(obj).__name__}, not a dubins_jax.Controller")
+    try:
+        check_gains(obj)
+    except TypeError as err:
+        _fail("controllers", spec, str(err))
+    obj = obj._replace(name=attr)
+    _IMPORTED[cache_key] = obj
+    return obj
+
+
+def _with_gain_values(ctrl, values: dict):
+    """`ctrl` with the gains of `values` (field → number or tuple) set; ConfigError on an
+    unknown field or a wrong shape."""
+    g = ctrl.gains
+    fields = list(g._fields) if hasattr(g, "_fields") else (list(g) if isinstance(g, dict) else [])
+    new = {}
+    for k, v in values.items():
+        if k not in fields:
+            _fail(f"gains.{ctrl.name}.{k}", v, f"unknown gain; {ctrl.name} has "
+                  f"{', '.join(fields) if fields else 'no named gains (its gains are not a NamedTuple or dict)'}")
+        old = g[k] if isinstance(g, dict) else getattr(g, k)
+        n_old = len(old) if isinstance(old, (tuple, list)) else None
+        n_new = len(v) if isinstance(v, tuple) else None
+        if n_old != n_new:
+            _fail(f"gains.{ctrl.name}.{k}", list(v) if n_new else v,
+                  f"must be {'a list of %d numbers' % n_old if n_old else 'a number'} (as its default {old!r})")
+        if not all(math.isfinite(x) for x in (v if n_new else (v,))):
+            _fail(f"gains.{ctrl.name}.{k}", v, "must be finite")
+        new[k] = v
+    gains = {**g, **new} if isinstance(g, dict) else g._replace(**new) if new else g
+    return ctrl._replace(gains=gains)
+
+
+def user_controllers(cfg: Config) -> dict:
+    """Attribute name → `Controller` (with the config's `[gains.NAME]` applied) of every
+    'module:attribute' entry of `cfg.controllers`, in order."""
+    out = {}
+    for spec in cfg.controllers:
+        if ":" in spec:
+            ctrl = import_controller(spec, cfg.folder)
+            out[ctrl.name] = _with_gain_values(ctrl, cfg.gains.get(ctrl.name, {}))
+    return out
+
+
 def read_toml(path) -> dict:
     """The raw table of a TOML file; a missing or malformed file is a `ConfigError`."""
     try:
@@ -455,5 +663,12 @@ def load_toml(path, allow_grid: bool = False, overrides=(), check: bool = True):
         raise ConfigError(f"grid = {grid!r}: this file defines a sweep; run it with `dubins-jax sweep`")
     if grid is not None and not isinstance(grid, dict):
         _fail("grid", grid, "must be a table of KEY = [values]")
-    cfg = from_dict(merge(data, overrides_dict(list(overrides))), check=check)
+    folder = os.path.dirname(os.path.abspath(str(path)))
+    merged = merge(data, overrides_dict(list(overrides)))
+    cfg = from_dict(merged, base=Config(folder=folder), check=False)
+    if cfg.start.file and "samples" not in merged:  # the file's rows, all of them
+        from .starts import read_starts, resolve
+        cfg = dataclasses.replace(cfg, samples=read_starts(resolve(cfg.start.file, folder)).shape[0])
+    if check:
+        validate(cfg)
     return (cfg, grid or {}) if allow_grid else cfg

@@ -117,8 +117,12 @@ def perturb_start(key, x0, dist: Disturbance, kind: str = "gaussian"):
 
 
 def disturbed_starts(key, indices, x0, dist: Disturbance, kind: str = "gaussian"):
-    """Disturbed starts (S, 3) for sample `indices` (S,): sample n from fold_in(key, n)."""
-    return jax.vmap(lambda k: perturb_start(k, x0, dist, kind))(sample_keys(key, indices))
+    """Disturbed starts (S, 3) for sample `indices` (S,): sample n from fold_in(key, n),
+    around x0 (3,) or around its own row of x0 (S, 3)."""
+    keys = sample_keys(key, indices)
+    if jnp.ndim(x0) == 2:
+        return jax.vmap(lambda k, x: perturb_start(k, x, dist, kind))(keys, x0)
+    return jax.vmap(lambda k: perturb_start(k, x0, dist, kind))(keys)
 
 
 def step_noise(key, i, dist: Disturbance, dt, kind: str = "gaussian"):

@@ -136,7 +136,8 @@ def _controllers(res):
     skip = {"attrs", "plan", "nominal", "alternates", "cells", "summary"}
     found = [k for k in res if k not in skip]
     try:
-        order = json.loads(res["attrs"]["config"]).get("controllers", [])
+        order = [c.rpartition(":")[2]  # 'module:attr' → its group, attr
+                 for c in json.loads(res["attrs"]["config"]).get("controllers", [])]
     except (KeyError, TypeError, ValueError):
         order = []
     return [c for c in order if c in found] + [c for c in found if c not in order]
