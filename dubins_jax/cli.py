@@ -211,6 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     _figure_args(pl)
     from .tune.command import add_parser as add_tune  # the command's flags live with it
     add_tune(sub, common)
+    from .rare_events.commands import add_parsers as add_rare  # falsify, failure
+    add_rare(sub, common)
     for p in sub.choices.values():
         _cache_args(p)
     return parser
@@ -277,10 +279,15 @@ def _writable_folder(folder: Path, flag: str, value) -> None:
 
 
 def _output_path(args, inputs=()) -> Path:
-    """The --out file of study and sweep (default runs/<config name>.h5), checked."""
+    """The --out file of study and sweep (default runs/<config name>.h5), checked; a missing
+    folder is created later (`_make_folder`), as `reproduce` does, so only the nearest folder
+    that exists must be writable here."""
     if args.out:
         out = Path(args.out)
-        _writable_folder(out.parent, "--out", args.out)
+        parent = out.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        _writable_folder(parent, "--out", args.out)
     else:
         out = Path("runs") / (Path(args.config).stem + ".h5")
         if out.parent.exists():
@@ -386,7 +393,7 @@ def _study_needs(cfg, keep: int = 0, chunk=None):
     disk = study_bytes(n_c, cfg.samples, cfg.n_steps, keep, reference_steps(cfg))
     per_chunk = min(chunk or DEFAULT_CHUNK, cfg.samples)
     memory = (cfg.samples * 8 * 9 + per_chunk * n_c * 200
-              + keep * n_c * (cfg.n_steps + 1) * 16 + reference_steps(cfg) * 64 + 2**26)
+              + keep * n_c * (cfg.n_steps + 1) * 32 + reference_steps(cfg) * 64 + 2**26)
     return disk, memory
 
 
@@ -444,10 +451,12 @@ def _check_existing(out: Path, identity: str, force: bool) -> bool:
     return False
 
 
-def _bar(total, disable, desc):
-    from tqdm import tqdm
-    return tqdm(total=total, unit="sample", desc=desc, disable=disable, dynamic_ncols=True,
-                smoothing=0.1)
+def _bar(total, disable, desc, unit="sample", initial=0):
+    """The progress bar: says "(compiling)" while XLA compiles, and its rate and time left
+    leave compilation out (see `progress.Progress`)."""
+    from .progress import Progress
+    return Progress(total=total, unit=unit, desc=desc, disable=disable, dynamic_ncols=True,
+                    unit_scale=unit != "sample", initial=initial)
 
 
 # ---------------------------------------------------------------- reproduce
@@ -514,14 +523,15 @@ def _run_study_into(fh, cfg, bar, keep_trajectories=0, plan=None, plan_steps=Non
     if plan is None:
         plan = nominal_plan(cfg, n_steps=plan_steps)
         check = _plan_checked(cfg, plan)
-    arrays, attrs = plan_record(plan, cfg.dt, cfg.planner.method, check)
+    arrays, attrs = plan_record(plan, cfg.dt, cfg.planner.method, check, cfg=cfg)
     chunks = iter_chunks(cfg, plan.reference(), study_keys(cfg.seed), chunk=chunk,
                          keep_trajectories=keep_trajectories)
+    bar.clock_from_now()  # the planning above is not in the rate
     if fh is None:
         for ch in chunks:
             bar.update(ch.n)
         return None
-    return write_study(fh, cfg.to_json(), cfg.seed, arrays, attrs, chunks, cfg.controllers,
+    return write_study(fh, cfg.to_json(), cfg.seed, arrays, attrs, chunks, cfg.groups,
                        cfg.samples, cfg.n_steps, keep_trajectories, progress=bar.update)
 
 
@@ -539,7 +549,7 @@ def cmd_study(args) -> int:
 
     initialize_distributed(processes)
     if is_writer():
-        out.parent.mkdir(parents=True, exist_ok=True)
+        _make_folder(out.parent)  # removed again if the run fails
         _writable_folder(out.parent, "--out", out)
         _lock(out)
         _refuse_existing(out, args.force, cfg.to_json())
@@ -629,7 +639,7 @@ def cmd_sweep(args) -> int:
 
     finished = np.zeros(n_cells, bool)
     if writer:
-        out.parent.mkdir(parents=True, exist_ok=True)
+        _make_folder(out.parent)  # removed again if the run fails (and empty)
         _writable_folder(out.parent, "--out", out)
         _lock(out, shared=job is not None)
         if work.path.exists():
@@ -662,9 +672,11 @@ def cmd_sweep(args) -> int:
         print(f"{who}: its share is cells {', '.join(str(i + 1) for i in mine) or '(none)'} of {n_cells} "
               f"(cell k + 1 for every k with k mod {job[1]} = {job[0]}); {len(mine) - len(todo)} already done",
               flush=True)
-    total = sum(configs[i].samples for i in mine)
-    bar = _bar(total, args.no_progress or not writer, f"{who} ({len(mine) - len(todo)}/{len(mine)} cells done)")
-    bar.update(sum(configs[i].samples for i in mine if i in done))
+    # The bar counts sample-steps: cells may differ in horizon, and the time left is the
+    # sample-steps left over the rate of the cells so far (compilation left out).
+    total = sum(configs[i].samples * configs[i].n_steps for i in mine)
+    bar = _bar(total, args.no_progress or not writer, f"{who} ({len(mine) - len(todo)}/{len(mine)} cells done)",
+               unit="sample-step", initial=sum(configs[i].samples * configs[i].n_steps for i in mine if i in done))
     # One reference length for the whole sweep, so that plans of equal cells are equal
     # whichever job computes them.
     max_k = max(c.tracker.lookahead for c in configs)
@@ -685,15 +697,16 @@ def cmd_sweep(args) -> int:
     for i in todo:
         cfg = configs[i]
         bar.set_description(f"{who} cell {i + 1}/{n_cells}")
+        steps = bar.per(cfg.n_steps)
         if not writer:
-            _run_study_into(None, cfg, bar, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
+            _run_study_into(None, cfg, steps, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
             continue
         with work.cell_lock(i):
             if job and work.check(i) is None:  # another job (with an overlapping share) made it
-                bar.update(cfg.samples)
+                bar.skip(cfg.samples * cfg.n_steps)
                 continue
             with work.write_cell(i) as fh:
-                _run_study_into(fh, cfg, bar, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
+                _run_study_into(fh, cfg, steps, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
             computed += 1
     bar.close()
     if not writer:
@@ -714,7 +727,7 @@ def cmd_sweep(args) -> int:
             raise WriteFailed(f"{cell_name(i)} {reason} just before the assembly; it was removed and "
                               f"{str(out)!r} was not written; run the same command again to recompute it")
     cells = grid.cells()
-    summaries = [read_cell_summaries(work.cell_path(i), configs[i].controllers) for i in range(n_cells)]
+    summaries = [read_cell_summaries(work.cell_path(i), configs[i].groups) for i in range(n_cells)]
     _STATE["kept_fn"] = lambda: (f"every cell is kept in {str(work.path)!r}; {str(out)!r} was not "
                                  "written; run the same command again to assemble it")
     with atomic_h5(out) as fh:
@@ -771,9 +784,10 @@ def _plottable(path: Path, text: str) -> None:
                 groups = [f"cells/{i}" for i in range(len(fh["cells"]))]
                 if not groups or "summary" not in fh:
                     raise _Refused(f"FILE = {text!r}: a sweep file without cells or summary; it is incomplete")
-                names = [(g, c) for g in groups for c in json.loads(fh[g].attrs["config"])["controllers"]]
+                names = [(g, c.rpartition(":")[2]) for g in groups
+                         for c in json.loads(fh[g].attrs["config"])["controllers"]]
             elif isinstance(cfg, dict) and "controllers" in cfg:
-                names = [("", c) for c in cfg["controllers"]]
+                names = [("", c.rpartition(":")[2]) for c in cfg["controllers"]]
             elif "plan" in fh:
                 raise _Refused(f"FILE = {text!r}: is a `dubins-jax plan` file; plot draws the files of "
                                "reproduce, study and sweep")
@@ -879,7 +893,7 @@ def _read_starts(text: str):
         raise _Refused(f"--starts = {text!r}: shape {arr.shape}, expected (B, 3) with B ≥ 1")
     if not np.all(np.isfinite(arr)):
         raise _Refused(f"--starts = {text!r}: contains non-finite values")
-    return arr.astype(np.float32)
+    return arr.astype(np.float64)  # as read: centred on the orbit before any float32 (`plan_starts`)
 
 
 def _positive(name, value):
@@ -918,8 +932,10 @@ def cmd_plan(args) -> int:
     vehicle = Vehicle(args.speed, args.turn_radius)
     orbit = Orbit(center, args.orbit_radius)
     t0 = time.perf_counter()
-    # The ground truth, in float64 from the starts as read (not their float32 rounding).
-    exact_t = exact_join(np.asarray(starts, np.float64), vehicle, orbit).time
+    # The ground truth, in float64 from the starts as read (not their float32 rounding), centred
+    # on the orbit like the planner (`plan_starts`), so that a translated file gives the same times.
+    offset = np.array([center[0], center[1], 0.0])
+    exact_t = exact_join(starts - offset, vehicle, Orbit((0.0, 0.0), args.orbit_radius)).time
     p = plan_starts(starts, vehicle, orbit, args.dt, plan_grid_steps(float(np.max(exact_t)), args.dt),
                     PlannerOptions(method=args.method))
     seconds = time.perf_counter() - t0
@@ -979,6 +995,16 @@ def cmd_tune(args) -> int:
     return run(args)
 
 
+def cmd_falsify(args) -> int:
+    from .rare_events.commands import cmd_falsify as run  # see dubins_jax/rare_events/commands.py
+    return run(args)
+
+
+def cmd_failure(args) -> int:
+    from .rare_events.commands import cmd_failure as run
+    return run(args)
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C so that every partial file is removed on the way out."""
 
@@ -1014,7 +1040,8 @@ def main(argv=None) -> int:
     try:
         with _STACK:
             code = {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep, "plan": cmd_plan,
-                    "bench": cmd_bench, "plot": cmd_plot, "tune": cmd_tune}[args.command](args)
+                    "bench": cmd_bench, "plot": cmd_plot, "tune": cmd_tune, "falsify": cmd_falsify,
+                    "failure": cmd_failure}[args.command](args)
             _STATE["failed"] = False
             return code
     except (ConfigError, _Refused) as err:

@@ -17,7 +17,8 @@ from typing import Iterator, NamedTuple, Optional
 import jax.numpy as jnp
 import numpy as np
 
-from .config import Config
+from .config import Config, group_name, user_controllers
+from .starts import read_starts, resolve
 from .controllers import (ClfGains, KanayamaGains, PurePursuitGains, TrackerGains, TvlqrGains,
                           VectorFieldGains)
 from .controllers.tracking import CORRECTED, PAPER
@@ -34,15 +35,40 @@ from .rollout import SimParams, as_params, rollout_batch
 DEFAULT_CHUNK = 16384  # samples per batch; results do not depend on it
 
 
+# Every study runs in coordinates centred on the orbit (STYLE.md, "Numbers that must hold
+# anywhere"): a start is moved by −c in float64, before any cast to float32, and what goes out
+# (results files, `Chunk`, `Batch`) is moved back by +c in float64.  In float32 a start at
+# 1e6 from the origin has a resolution of 0.06 (0.5 at 1e7): uncentred, a problem shifted by
+# (1e6, 1e6) captured 6% with mclf instead of 100% (README, "Reliability").
+
+def orbit_offset(cfg: Config) -> np.ndarray:
+    """(3,) float64 (c_x, c_y, 0): a world state minus this is the state the rollouts see."""
+    cx, cy = cfg.orbit.center
+    return np.array([cx, cy, 0.0], np.float64)
+
+
+def centred(cfg: Config, states) -> np.ndarray:
+    """World states (..., 3) in the study's orbit-centred coordinates: s − (c, 0), in float64."""
+    return np.asarray(states, np.float64) - orbit_offset(cfg)
+
+
+def world(cfg: Config, states) -> np.ndarray:
+    """Orbit-centred states (..., 3) (any float dtype) back in world coordinates, in float64."""
+    return np.asarray(states, np.float64) + orbit_offset(cfg)
+
+
 def sim_params(cfg: Config, dtype=jnp.float32) -> SimParams:
-    """The numeric pytree of a config (`disturbance.scale` already applied to the σ's)."""
+    """The numeric pytree of a config (`disturbance.scale` already applied to the σ's).
+
+    The orbit is centred at the origin (`centred`): pass starts and references in those
+    coordinates, e.g. `centred(cfg, x0s)`."""
     t, d = cfg.tracker, cfg.disturbance
     k = d.scale
     params = SimParams(
         vehicle=Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius,
                         *((cfg.vehicle.v_min, cfg.vehicle.v_max) if cfg.vehicle.speed_authority
                           else (math.nan, math.nan))),
-        orbit=Orbit(tuple(cfg.orbit.center), cfg.orbit.radius),
+        orbit=Orbit((0.0, 0.0), cfg.orbit.radius),  # centred: see `centred`
         clf=ClfGains(cfg.clf.a, cfg.clf.eps),
         tracker=TrackerGains(t.k_y, t.k_theta, CORRECTED if t.heading_sign == "corrected" else PAPER,
                              t.lookahead, t.closeness),
@@ -50,9 +76,16 @@ def sim_params(cfg: Config, dtype=jnp.float32) -> SimParams:
         vector_field=VectorFieldGains(cfg.vector_field.k_orbit, cfg.vector_field.k_chi),
         pure_pursuit=PurePursuitGains(cfg.pure_pursuit.distance),
         kanayama=KanayamaGains(cfg.kanayama.k_x),
-        disturbance=Disturbance(tuple(k * s for s in d.start_sigma), k * d.control_sigma,
-                                tuple(k * s for s in d.process_sigma), tuple(d.drift)),
-        dt=cfg.dt, delta=cfg.delta)
+        disturbance=Disturbance(
+            tuple(k * s for s in d.start_sigma), k * d.control_sigma, tuple(k * s for s in d.process_sigma),
+            tuple(d.drift), measurement_sigma=tuple(k * s for s in d.measurement_sigma),
+            speed_bias=d.speed_bias, speed_sigma=k * d.speed_sigma, turn_radius_bias=d.turn_radius_bias,
+            turn_radius_sigma=k * d.turn_radius_sigma, actuator_delay=d.actuator_delay,
+            actuator_tau=d.actuator_tau, wind_mean=tuple(d.wind.mean),
+            wind_sigma=tuple(k * s for s in d.wind.sigma), gust_sigma=tuple(k * s for s in d.wind.gust_sigma),
+            gust_tau=d.wind.gust_tau),
+        dt=cfg.dt, delta=cfg.delta,
+        gains={name: c.gains for name, c in user_controllers(cfg).items()})
     return as_params(params, dtype)
 
 
@@ -71,9 +104,11 @@ def reference_steps(cfg: Config, max_lookahead: Optional[int] = None) -> int:
 
 
 def nominal_plan(cfg: Config, dtype=jnp.float32, n_steps: Optional[int] = None) -> Plan:
-    """The shooting plan from the nominal start, on the rollout grid."""
+    """The shooting plan from the nominal start, on the rollout grid, in orbit-centred
+    coordinates (the rollouts' reference; `paper.plan_record(..., cfg=cfg)` writes it in world
+    coordinates)."""
     params = sim_params(cfg, dtype)
-    x0 = jnp.asarray(cfg.start.nominal, dtype)
+    x0 = jnp.asarray(centred(cfg, cfg.start.nominal), dtype)
     return plan_jit(x0, params.vehicle, params.orbit, params.dt, n_steps or reference_steps(cfg),
                     planner_options(cfg))
 
@@ -115,9 +150,9 @@ relative_gap = plan_gap
 def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
     """Measure the nominal plan against the exact solution (see `PlanCheck`)."""
     from .planning import exact_join
-    x0 = np.asarray(cfg.start.nominal, np.float64)
+    x0 = centred(cfg, cfg.start.nominal)  # the same problem as the plan's
     vehicle = Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius)
-    orbit = Orbit(tuple(cfg.orbit.center), cfg.orbit.radius)
+    orbit = Orbit((0.0, 0.0), cfg.orbit.radius)
     with warnings.catch_warnings():
         # float64 is what the exact solver should see; a float32-only JAX build says it
         # truncates, which is no news worth a line on every study's stderr
@@ -129,11 +164,34 @@ def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
                      allowed=cfg.planner.allow_unconverged)
 
 
+def controller_of(cfg: Config, spec: str):
+    """What `rollout_batch` takes for a `controllers` entry: a built-in's name, or the
+    imported `Controller` of 'module:attribute'."""
+    return user_controllers(cfg)[group_name(spec)] if ":" in spec else spec
+
+
 def run_batch(cfg: Config, controller: str, params: SimParams, ref: Reference, x0s, keys,
               keep_trajectory: bool = False):
-    """Roll one controller out on given starts (S, 3) and noise keys (S, 2)."""
-    return rollout_batch(controller, params, x0s, keys, ref, cfg.n_steps, cfg.tracker.window,
-                         has_step_noise(params.disturbance), keep_trajectory, cfg.disturbance.kind)
+    """Roll one controller (a `controllers` entry) out on given starts (S, 3) and noise keys (S, 2)."""
+    return rollout_batch(controller_of(cfg, controller), params, x0s, keys, ref, cfg.n_steps,
+                         cfg.tracker.window, has_step_noise(params.disturbance), keep_trajectory,
+                         cfg.disturbance.kind)
+
+
+def nominal_starts(cfg: Config, dtype=jnp.float32):
+    """The undisturbed start of each sample, orbit-centred: the nominal start (3,), or the
+    rows of `start.file` (S, 3) (centred in float64 before the cast)."""
+    if cfg.start.file:
+        return jnp.asarray(centred(cfg, read_starts(resolve(cfg.start.file, cfg.folder))), dtype)
+    return jnp.asarray(centred(cfg, cfg.start.nominal), dtype)
+
+
+def study_starts(cfg: Config, key, idx, nominal, params: SimParams):
+    """The disturbed starts (len(idx), 3) of samples `idx` (see `nominal_starts`)."""
+    if nominal.ndim == 2:
+        rows = nominal[np.minimum(np.asarray(idx), nominal.shape[0] - 1)]  # padding rows repeat the last
+        return disturbed_starts(key, idx, rows, params.disturbance, cfg.disturbance.kind)
+    return disturbed_starts(key, idx, nominal, params.disturbance, cfg.disturbance.kind)
 
 
 class Chunk(NamedTuple):
@@ -141,9 +199,9 @@ class Chunk(NamedTuple):
 
     start: int
     n: int
-    x0: np.ndarray  # (n, 3)
+    x0: np.ndarray  # (n, 3) float64, world coordinates
     metrics: dict  # controller → {metric: (n,)}
-    states: dict  # controller → (k, H+1, 3) for the kept trajectories in this chunk, else {}
+    states: dict  # controller → (k, H+1, 3) float64 world, for the kept trajectories in this chunk, else {}
     controls: dict  # controller → (k, H)
 
 
@@ -168,27 +226,29 @@ def iter_chunks(cfg: Config, ref: Reference, keys, controllers=None, n_samples: 
     n = int(n_samples or cfg.samples)
     chunk = round_chunk(int(min(chunk or DEFAULT_CHUNK, n)))
     params = sim_params(cfg, dtype)
-    x_nom = jnp.asarray(cfg.start.nominal, dtype)
+    x_nom = nominal_starts(cfg, dtype)
     for lo in range(first, first + n, chunk):
         idx = np.arange(lo, lo + chunk)
         valid = min(chunk, first + n - lo)
-        x0s = disturbed_starts(keys.start, idx, x_nom, params.disturbance, cfg.disturbance.kind)
+        x0s = study_starts(cfg, keys.start, idx, x_nom, params)
         nkeys = sample_keys(keys.noise, idx)
         x0_sh, keys_sh = shard_samples(x0s), shard_samples(nkeys)
         metrics, states, controls = {}, {}, {}
-        for c in controllers:
-            out = run_batch(cfg, c, params, ref, x0_sh, keys_sh)
+        for spec in controllers:
+            c = group_name(spec)
+            out = run_batch(cfg, spec, params, ref, x0_sh, keys_sh)
             metrics[c] = {k: gather(v)[:valid] for k, v in out.metrics._asdict().items()}
             n_keep = max(0, min(keep_trajectories - lo, valid))
             if n_keep:
-                traj = run_batch(cfg, c, params, ref, x0s[:n_keep], nkeys[:n_keep], keep_trajectory=True)
-                states[c], controls[c] = np.asarray(traj.states), np.asarray(traj.controls)
-        yield Chunk(start=lo, n=valid, x0=np.asarray(x0s)[:valid], metrics=metrics, states=states,
+                traj = run_batch(cfg, spec, params, ref, x0s[:n_keep], nkeys[:n_keep], keep_trajectory=True)
+                states[c], controls[c] = world(cfg, traj.states), np.asarray(traj.controls)
+        yield Chunk(start=lo, n=valid, x0=world(cfg, np.asarray(x0s)[:valid]), metrics=metrics, states=states,
                     controls=controls)
 
 
 class Batch(NamedTuple):
-    """Per-sample results of one controller: starts (S, 3) and metrics name → (S,)."""
+    """Per-sample results of one controller: starts (S, 3) (float64, world coordinates) and
+    metrics name → (S,)."""
 
     x0: np.ndarray
     metrics: dict
@@ -209,7 +269,7 @@ def run_samples(cfg: Config, ref: Reference, keys, controllers=None, n_samples: 
     x0_all = np.concatenate([ch.x0 for ch in chunks])
     return {c: Batch(x0=x0_all, metrics={k: np.concatenate([ch.metrics[c][k] for ch in chunks])
                                          for k in METRIC_NAMES})
-            for c in controllers}
+            for c in map(group_name, controllers)}
 
 
 
@@ -218,7 +278,7 @@ class StudyInputs(NamedTuple):
 
     config: Config
     params: SimParams
-    starts: jnp.ndarray  # (S, 3) the disturbed starts of `dubins-jax study`
+    starts: jnp.ndarray  # (S, 3) the disturbed starts of `dubins-jax study`, orbit-centred
     keys: jnp.ndarray  # (S, 2) their per-step noise keys
     plan: Plan  # the nominal plan (the reference of open_loop and the trackers)
     reference: Reference
@@ -226,6 +286,7 @@ class StudyInputs(NamedTuple):
     window: int
     noisy: bool  # whether the config has per-step noise
     noise_kind: str
+    offset: np.ndarray  # (3,) float64 (c_x, c_y, 0): world coordinates = starts + offset
 
 
 def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs:
@@ -238,7 +299,9 @@ def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs
         samples: S, the first S samples of the study (default: the config's `samples`).
 
     Returns:
-        `StudyInputs`; starts (S, 3), keys (S, 2).
+        `StudyInputs`; starts (S, 3), keys (S, 2).  Like the study, everything is in
+        coordinates centred on the orbit (`params.orbit` is at the origin): add `offset` to a
+        start or a state, in float64, for world coordinates.
 
     Example:
         >>> s = load_study("studies/million.toml", samples=1000)
@@ -252,14 +315,13 @@ def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs
     params = sim_params(cfg)
     keys = study_keys(cfg.seed)
     idx = np.arange(cfg.samples if samples is None else int(samples))
-    starts = disturbed_starts(keys.start, idx, jnp.asarray(cfg.start.nominal, jnp.float32),
-                              params.disturbance, cfg.disturbance.kind)
+    starts = study_starts(cfg, keys.start, idx, nominal_starts(cfg), params)
     plan = nominal_plan(cfg)
     return StudyInputs(config=cfg, params=params, starts=starts, keys=sample_keys(keys.noise, idx),
                        plan=plan, reference=plan.reference(), n_steps=cfg.n_steps,
                        window=cfg.tracker.window, noisy=has_step_noise(params.disturbance),
-                       noise_kind=cfg.disturbance.kind)
+                       noise_kind=cfg.disturbance.kind, offset=orbit_offset(cfg))
 
 __all__ = ["Batch", "Chunk", "PlanCheck", "check_plan", "iter_chunks", "nominal_plan", "planner_options",
            "reference_steps", "relative_gap", "run_batch", "run_samples", "sim_params",
-           "StudyInputs", "load_study"]
+           "StudyInputs", "load_study", "centred", "world", "orbit_offset"]
