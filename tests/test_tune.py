@@ -1,0 +1,178 @@
+"""`dubins-jax tune`: the box never proposes an invalid value, smooth objectives tend to
+their exact partners, gradients match central differences in float64 (at the CLF's blend
+boundaries and through the tracker's switch), and the command's edge."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dubins_jax import Orbit, from_shifted_frame
+from dubins_jax.config import ConfigError, from_dict
+from dubins_jax.disturbances import sample_keys
+from dubins_jax.reference import Reference
+from dubins_jax.rollout import dummy_reference
+from dubins_jax.tune import Settings, make_problem, make_space, parse_keys
+from dubins_jax.tune.objectives import cvar, smooth_cvar, smooth_loss, soft_cost_to_reach, soft_reach_time
+from dubins_jax.tune.search import batch_rollout, draw_batch, with_values
+
+SHORT = {"horizon": 12.0}  # 240 steps: long enough for the CLF's blend, short to compile
+OBJECTIVES = (Settings("capture"), Settings("cost"), Settings("cvar", alpha=0.25),
+              Settings("cvar", alpha=0.25, cvar_of="t_reach"))
+
+
+def test_box_never_proposes_an_invalid_value():
+    cfg = from_dict({"controllers": ["clf"]})
+    space = make_space(cfg, ("clf.a", "clf.eps"))
+    for z in (-1e9, -40.0, -15.0, 0.0, 15.0, 40.0, 1e9):
+        values = np.asarray(space.to_values(jnp.full((2,), z, jnp.float32)), np.float64)
+        assert np.all(values >= np.asarray(space.lo)) and np.all(values <= np.asarray(space.hi))
+        from_dict({"clf": {"a": float(values[0]), "eps": float(values[1])}}, base=cfg)  # validates
+    assert np.allclose(space.to_values(jnp.asarray(space.to_z(space.default))), space.default, atol=1e-6)
+    # the box of a: the whole valid range [-u_max, min(u_max, v/R)), less its open end
+    assert space.lo[0] == -0.5 and 0.49 < space.hi[0] < 0.5
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("tracker.lookahead", "integer"), ("tracker.k_y", "clf does not read tracker.k_y"),
+    ("clf.a,clf.a", "more than once"), ("clf.nope", "not a tunable key"), ("", "expected KEY")])
+def test_bad_params_are_one_line(text, fragment):
+    with pytest.raises(ConfigError) as err:
+        parse_keys(text, "clf")
+    assert fragment in str(err.value) and "\n" not in str(err.value)
+
+
+def test_exact_cvar_is_the_mean_of_the_tail_and_the_smooth_one_tends_to_it():
+    x = np.random.default_rng(0).exponential(size=400)
+    tail = np.sort(x)[-40:].mean()
+    assert cvar(x, 0.1) == pytest.approx(tail)
+    assert float(smooth_cvar(jnp.asarray(x), 0.1, 1e-4)) == pytest.approx(tail, rel=1e-3)
+
+
+def _clf_problem(dtype, settings=Settings()):
+    cfg = from_dict({"controllers": ["clf"], **SHORT})
+    space = make_space(cfg, ("clf.a", "clf.eps"))
+    return make_problem(cfg, "clf", space, settings, 0, dummy_reference(dtype=dtype), dtype), cfg
+
+
+def test_soft_reach_time_and_cost_tend_to_the_metrics():
+    problem, cfg = _clf_problem(jnp.float32)
+    x0s, keys = draw_batch(problem, 0, 64)
+    out = batch_rollout(problem, problem.params, x0s, keys)
+    m = out.metrics
+    t = np.where(np.asarray(m.reached), np.asarray(m.t_reach), cfg.horizon)
+    p = problem.params
+    soft_t = soft_reach_time(out.states, p.orbit, p.delta, p.dt, 1e-4)
+    soft_c = soft_cost_to_reach(out.states, out.controls, p.orbit, p.delta, p.dt, 1e-4)
+    assert 0 < np.mean(np.asarray(m.reached)) < 1  # both kinds of sample are in the test
+    np.testing.assert_allclose(soft_t, t, atol=cfg.dt * 1.01)
+    np.testing.assert_allclose(soft_c, m.control_cost, atol=0.05 * cfg.dt + 1e-4)
+
+
+def _boundary_starts(eps):
+    """Starts (x̄ = −ε, 0, inside the blend, far out) at several ȳ: k̄'s pieces meet at s_0."""
+    orbit = Orbit((0.0, 0.0), 2.0)
+    rows = [from_shifted_frame(xb, yb, th, orbit) for xb in (-eps, 0.0, -0.5 * eps, -3.0)
+            for yb, th in ((4.0, 0.3), (-3.0, 2.0), (6.0, -1.0))]
+    return jnp.stack(rows)
+
+
+def _objectives(problem, values, x0s, keys, objectives=OBJECTIVES):
+    params = with_values(problem.params, problem.space, values)
+    out = batch_rollout(problem, params, x0s, keys)
+    return jnp.stack([smooth_loss(s, out.states, out.controls, params, problem.n_steps) for s in objectives])
+
+
+def _check_against_central_differences(problem, points, x0s, keys, h=1e-5, objectives=OBJECTIVES):
+    """∂/∂z of the smooth `objectives`, by reverse mode and by central differences, at each z0
+    of `points` (one compilation of each for all of them)."""
+    f = jax.jit(lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys, objectives))
+    jac_fn = jax.jit(jax.jacrev(lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys,
+                                                                 objectives)))
+    jacs = []
+    for z0, (x, k) in zip(points, zip(x0s, keys)):
+        jac = np.asarray(jac_fn(z0, x, k))
+        assert np.all(np.isfinite(jac))
+        scale = 1e-6 * (1 + float(np.max(np.abs(f(z0, x, k)))))
+        for j in range(z0.shape[0]):
+            e = jnp.zeros_like(z0).at[j].set(h)
+            fd = (np.asarray(f(z0 + e, x, k)) - np.asarray(f(z0 - e, x, k))) / (2 * h)
+            np.testing.assert_allclose(jac[:, j], fd, rtol=1e-2, atol=scale)
+        jacs.append(jac)
+    return jacs
+
+
+def test_clf_gradients_match_central_differences_at_the_blend_boundaries(x64):
+    problem, cfg = _clf_problem(jnp.float64)
+    gains = ((0.0, 1.0), (-0.2, 2.0))
+    x0s = [_boundary_starts(eps) for _, eps in gains]
+    keys = [sample_keys(problem.keys.noise, np.arange(x.shape[0])) for x in x0s]
+    points = [jnp.asarray(problem.space.to_z(g), jnp.float64) for g in gains]
+    for jac in _check_against_central_differences(problem, points, x0s, keys):
+        assert np.any(np.abs(jac) > 1e-6)  # the objectives do depend on a and ε here
+
+
+@pytest.mark.slow  # 20 CPU s, most of it compiling the tracker's reverse pass
+def test_tracker_gradients_match_central_differences_through_its_switch(x64):
+    cfg = from_dict({"controllers": ["mclf"], **SHORT})
+    # A reference without the planner: the CLF's own closed loop from the nominal start (a
+    # feasible path that joins C), long enough for the lookahead and the search window.
+    clf, _ = _clf_problem(jnp.float64)
+    m = cfg.n_steps + cfg.tracker.lookahead + 2 * cfg.tracker.window + 2
+    long = clf._replace(n_steps=m)
+    path = batch_rollout(long, clf.params, clf.x_nom[None], sample_keys(clf.keys.noise, np.arange(1)))
+    ref = Reference(path.states[0, :m], path.controls[0])
+    space = make_space(cfg, ("tracker.k_y", "tracker.k_theta"))
+    problem = make_problem(cfg, "mclf", space, Settings(), 0, ref, jnp.float64)
+    x0s, keys = draw_batch(problem, 0, 12)
+    # the nominal start is on the reference and switches to "close" at once; the disturbed
+    # ones switch later, on the way
+    x0s = x0s.at[0].set(problem.x_nom)
+    _check_against_central_differences(problem, [jnp.asarray(space.to_z(space.default), jnp.float64)],
+                                       [x0s], [keys], objectives=(Settings("cost"),))
+
+
+def test_closeness_has_no_pathwise_derivative_and_gets_a_central_difference():
+    cfg = from_dict({"controllers": ["mclf"]})
+    space = make_space(cfg, ("tracker.k_y", "tracker.closeness"))
+    assert space.pathwise == (True, False)
+    from dubins_jax.tune.search import rollouts_per_step
+    assert rollouts_per_step(space, 100) == 300
+
+
+def test_bad_flags_exit_2_and_write_nothing(tmp_path, capsys):
+    from dubins_jax.cli import main
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("samples = 64\n")
+    out = tmp_path / "t.h5"
+    for flags, fragment in ((["--params", "tracker.lookahead", "--controller", "mclf"], "--params"),
+                            (["--params", "clf.a", "--controller", "clf", "--alpha", "1.5"], "--alpha = '1.5'"),
+                            (["--params", "clf.a", "--controller", "clf", "--budget", "3"], "--budget = 3"),
+                            (["--params", "clf.a", "--controller", "clf", "--set", "clf.a=0.7"], "clf.a = 0.7"),
+                            (["--params", "clf.a", "--controller", "nope"], "--controller = 'nope'")):
+        assert main(["tune", str(cfg), *flags, "--out", str(out), "--no-cache"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert fragment in err and len(err.splitlines()) == 1
+        assert not out.exists() and list(tmp_path.iterdir()) == [cfg]
+
+
+@pytest.mark.slow
+def test_tune_end_to_end_writes_the_file_and_the_figure_and_refuses_to_overwrite(tmp_path, capsys):
+    from dubins_jax.cli import main
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("samples = 256\nhorizon = 30.0\n")
+    out = tmp_path / "t.h5"
+    argv = ["tune", str(cfg), "--controller", "clf", "--params", "clf.a,clf.eps", "--budget", "512",
+            "--batch", "128", "--out", str(out), "--json", "--no-cache"]
+    assert main(argv) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert set(res) >= {"params", "default", "validated", "rollouts"}
+    assert set(res["validated"]) == {"tuned", "default", "random_search"} and res["rollouts"] == 512
+    assert out.exists() and out.with_name("t_objective.png").exists()
+    import h5py
+    with h5py.File(out, "r") as fh:
+        assert fh["gradient/values"].shape == (5, 2) and fh["random_search/values"].shape == (4, 2)
+        assert fh["validation/tuned/captured"].shape == (256,)
+    before = out.stat().st_mtime_ns
+    assert main(argv) == 2 and out.stat().st_mtime_ns == before
