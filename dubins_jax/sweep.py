@@ -92,9 +92,31 @@ def _toml_value(raw: str):
 
 
 def _check_key(key: str, source: str):
-    if key not in known_keys():
-        raise ConfigError(f"{source} {key}: unknown key; grid keys are configuration keys such as "
+    keys = known_keys()
+    parts = key.split(".")
+    if parts[0] == "gains" and len(parts) == 3 and all(parts):
+        return  # a user controller's gain: checked per cell, once its module is imported
+    if key not in keys:
+        near = sorted(k for k in keys if k.rpartition(".")[2] == key.rpartition(".")[2])
+        hint = f" (did you mean {' or '.join(near)}?)" if near else ""
+        raise ConfigError(f"{source} {key}: unknown key{hint}; grid keys are configuration keys such as "
                           f"vehicle.turn_radius or tracker.lookahead")
+
+
+def _example(key: str) -> str:
+    """Two values of `key`'s type, for an error message: its default, then another."""
+    v = Config()
+    for part in key.split("."):
+        v = v.get(part) if isinstance(v, dict) else getattr(v, part, None)
+    if v is None:  # a user controller's gain: no default known here
+        return "1.0, 2.0"
+    if isinstance(v, bool):
+        return "false, true"
+    if isinstance(v, (int, float)):
+        return f"{v!r}, {v * 2 if v else 1!r}"
+    if isinstance(v, str):
+        return f'"{v}", ...'
+    return f"{list(v)}, ..."
 
 
 def parse_grid_arg(text: str):
@@ -110,13 +132,49 @@ def parse_grid_arg(text: str):
     return key, tuple(values)
 
 
+_GRID_FORMS = ('write a grid key as a section table, [grid.tracker] then lookahead = [0, 5], '
+               'or as a quoted key under [grid], "tracker.lookahead" = [0, 5]')
+
+
+def flatten_grid(file_grid: dict) -> dict:
+    """A config file's `[grid]` table as {dotted key: values}, in the file's order.
+
+    TOML gives the same nested table for `[grid.tracker]` then `lookahead = [0, 5]`, and for
+    `tracker.lookahead = [0, 5]` under `[grid]`; the quoted `"tracker.lookahead" = [0, 5]` is
+    one key.  All three are accepted (sections nest as deep as the configuration's); one key
+    written twice, in two forms, is an error.
+    """
+    keys = known_keys()
+    sections = {k.rsplit(".", i)[0] for k in keys for i in range(1, k.count(".") + 1)}
+    flat = {}
+
+    def walk(prefix, table):
+        for key, value in table.items():
+            name = f"{prefix}.{key}" if prefix else key
+            if isinstance(value, dict):
+                user_gains = name == "gains" or (name.startswith("gains.") and name.count(".") == 1)
+                if name not in sections and not user_gains:
+                    raise ConfigError(f"[grid.{name}]: {name!r} is not a configuration section (sections: "
+                                      f"{', '.join(sorted(s for s in sections if '.' not in s))}); "
+                                      f"{_GRID_FORMS}")
+                walk(name, value)
+            elif name in flat:
+                raise ConfigError(f"[grid] {name}: given twice (once quoted, once as a table); keep one")
+            else:
+                flat[name] = value
+    walk("", file_grid or {})
+    return flat
+
+
 def make_grid(file_grid: dict, args) -> Grid:
-    """The grid of a sweep: the config file's [grid] table, then --grid flags (which win)."""
+    """The grid of a sweep: the config file's [grid] table (nested or quoted keys, see
+    `flatten_grid`), then --grid flags (which win)."""
     entries = {}
-    for key, values in (file_grid or {}).items():
+    for key, values in flatten_grid(file_grid).items():
         _check_key(key, "[grid]")
         if not isinstance(values, list) or not values:
-            raise ConfigError(f"[grid] {key} = {values!r}: must be a non-empty list of values")
+            raise ConfigError(f"[grid] {key} = {values!r}: must be a non-empty list of values, "
+                              f"e.g. {key} = [{_example(key)}]")
         entries[key] = tuple(values)
     for text in args:
         key, values = parse_grid_arg(text)

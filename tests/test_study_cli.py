@@ -174,7 +174,7 @@ def test_bad_config_files(tmp_path, capsys, name):
 
 
 BAD_ARGS = [
-    (["study", "{cfg}", "--out", "{tmp}/missing/out.h5"], "does not exist"),
+    (["study", "{cfg}", "--out", "{cfg}/missing/out.h5"], "is a file, not a folder"),  # a missing folder is created
     (["study", "{tmp}/nope.toml", "--out", "{tmp}/o.h5"], "cannot be read"),
     (["study", "{cfg}", "--out", "{tmp}/o.h5", "--chunk", "0"], "--chunk"),
     (["study", "{cfg}", "--out", "{tmp}/o.h5", "--keep-trajectories", "301"], "--keep-trajectories"),

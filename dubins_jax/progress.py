@@ -1,0 +1,156 @@
+"""The command line's progress bar: says when it is compiling, and leaves compilation out of
+its rate and time left.
+
+On a CPU the first chunk of a study can spend most of its wall time in XLA compilation (39 of
+48 s of `reproduce`), and a sweep compiles again for cells with other static settings.  A plain
+tqdm bar then reads `0/4096 [?sample/s]` for as long as it compiles, and after the first sweep
+cell divides the remaining work by a rate that includes the compilation (35 times too long).
+
+`Progress` is a tqdm bar that listens to JAX's compile events (`jax.monitoring`): between the
+end of a lowering and the end of its XLA compilation (or persistent-cache load) the description
+gets " (compiling)"; the seconds spent lowering and compiling during each update's interval are
+subtracted from it, so the rate (and the time left) is work per second of computation only.  Work
+is counted in whatever unit the caller updates with: samples for a study, sample-steps
+(samples × steps) for a sweep, whose cells may have different horizons.
+
+This is the terminal edge of the package (it reads clocks and writes to stderr); nothing in the
+computing modules uses it.
+"""
+from __future__ import annotations
+
+import threading
+import time
+import weakref
+
+from tqdm import tqdm
+
+# jax._src.dispatch's event names (strings, so that importing this module does not import jax)
+_LOWERED = "/jax/core/compile/jaxpr_to_mlir_module_duration"  # fires when a lowering ends: XLA compiles next
+_COMPILED = "/jax/core/compile/backend_compile_duration"  # fires when the compile (or cache load) ends
+_BARS = weakref.WeakSet()  # the open bars
+_LOCK = threading.Lock()
+_LISTENING = []
+
+
+def _on_duration(event, seconds, **_):
+    if event not in (_LOWERED, _COMPILED):
+        return
+    for bar in list(_BARS):
+        try:
+            bar._compile_event(event, seconds)
+        except Exception:  # noqa: BLE001  (a progress bar must never fail a compilation)
+            pass
+
+
+def _listen():
+    with _LOCK:
+        if not _LISTENING:
+            import jax.monitoring
+            jax.monitoring.register_event_duration_secs_listener(_on_duration)
+            _LISTENING.append(_on_duration)
+
+
+class Progress(tqdm):
+    """A tqdm bar whose description says "(compiling)" while XLA compiles and whose rate is work
+    per second of computation (compile time left out).
+
+    Args:
+        total: the work to do (samples, or sample-steps for a sweep).
+        desc: the description (`set_description` changes it; " (compiling)" is added while
+            compiling).
+        initial: work already done before this run (a resumed sweep's finished cells): shown,
+            never counted in the rate.
+        Other keyword arguments go to tqdm.
+
+    Example:
+        >>> bar = Progress(total=4096, desc="study", disable=True)
+        >>> bar.update(1024)  # a chunk of 1,024 samples finished
+        >>> bar.close()
+    """
+
+    def __init__(self, *args, desc="", **kwargs):
+        self._label = desc
+        self._compiling = False
+        self._work = 0.0  # work counted in the rate
+        self._busy = 0.0  # seconds of computation behind it (wall time less compile time)
+        self._compile_s = 0.0  # compile seconds since the last update
+        self._since = time.perf_counter()
+        super().__init__(*args, desc=desc, **kwargs)
+        _listen()  # a disabled bar too: its `rate` leaves compilation out all the same
+        _BARS.add(self)
+
+    # -- what JAX says
+    def _compile_event(self, event, seconds):
+        self._compile_s += seconds
+        compiling = event == _LOWERED
+        if compiling != self._compiling:
+            self._compiling = compiling
+            self._show()
+
+    @property
+    def description(self) -> str:
+        """What the bar says now: the caller's description, and " (compiling)" while XLA compiles."""
+        return self._label + (" (compiling)" if self._compiling else "")
+
+    def _show(self, refresh=True):
+        if not self.disable:
+            super().set_description(self.description, refresh=refresh)
+
+    # -- what the caller says
+    def set_description(self, desc=None, refresh=True):
+        self._label = desc or ""
+        self._show(refresh)
+
+    def update(self, n=1):
+        """`n` more units of work done since the last update (or since the bar was made)."""
+        now = time.perf_counter()
+        busy = now - self._since - self._compile_s
+        if n > 0 and busy > 0:
+            self._work += n
+            self._busy += busy
+        self._since, self._compile_s = now, 0.0
+        return super().update(n)
+
+    def clock_from_now(self):
+        """Time the work from now: what ran since the last update (planning) is not in the rate."""
+        self._since, self._compile_s = time.perf_counter(), 0.0
+
+    def per(self, units: int) -> "_Scaled":
+        """A view whose `update(n)` counts n × `units` (a sweep cell's samples as sample-steps)."""
+        return _Scaled(self, units)
+
+    def skip(self, n):
+        """`n` units of work that took no computation here (done by another job): shown, not
+        counted in the rate."""
+        self._since, self._compile_s = time.perf_counter(), 0.0
+        return super().update(n)
+
+    @property
+    def format_dict(self):
+        d = super().format_dict
+        # 0 (shown as "?") until some work ran: never a rate that includes compilation
+        d["rate"] = self._work / self._busy if self._busy > 0 else 0.0
+        return d
+
+    @property
+    def rate(self):
+        """Work per second of computation so far (None before any)."""
+        return self._work / self._busy if self._busy > 0 else None
+
+    def close(self):
+        _BARS.discard(self)
+        super().close()
+
+
+class _Scaled:
+    def __init__(self, bar, units):
+        self.bar, self.units = bar, units
+
+    def update(self, n=1):
+        return self.bar.update(n * self.units)
+
+    def clock_from_now(self):
+        self.bar.clock_from_now()
+
+
+__all__ = ["Progress"]
