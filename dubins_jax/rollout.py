@@ -211,7 +211,7 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
                 turn_radius=vehicle.turn_radius * (1 + dist.turn_radius_bias + dist.turn_radius_sigma * zs[1]))
         if feats.wind:
             j = 2 * feats.mismatch
-            wind = wind + jnp.asarray(dist.wind_mean) + jnp.asarray(dist.wind_sigma) * zs[j:j + 2]
+            wind = wind + jnp.asarray(dist.wind_sigma) * zs[j:j + 2]  # the mean is in `wind` already
     must_clip = (not law.clipped) or feats.step_noise or feats.mismatch or feats.delay or feats.lag
 
     def body(carry, xs):
