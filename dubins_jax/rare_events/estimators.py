@@ -1,0 +1,403 @@
+"""Failure probabilities p = P(g(z) ≤ 0), z ~ N(0, I_D), far below 1/samples.
+
+Notation: z (n, D) rows of standard-normal disturbance vectors, g (n,) their margins
+(`limit_state`), 1_F = [g ≤ 0]; φ the standard-normal density; n the rollouts spent.
+
+    mc      plain Monte Carlo: p̂ = mean 1_F, a Wilson 95% interval (exact coverage
+            within a few % for any p, including k = 0 failures).
+    is      importance sampling from a mixture of N(z*_j, I) around the design points z*_j
+            of `falsify` (one per distinct failure mode), weights w = φ(z)/q(z); the
+            rollouts of falsify are counted. The interval is the normal one, p̂ ± 1.96·sd,
+            valid when the weighted failures are many (their effective number, `ess`, is
+            reported) and when q covers every failure mode that matters: a mode falsify
+            missed is missed by the estimate too, silently.
+    ce      the cross-entropy method: a Gaussian N(μ, I) whose mean is adapted level by
+            level (the ρ = 0.1 quantile of g as the intermediate threshold) until ρ·n
+            samples fail, then importance sampling from it with the remaining budget (its
+            interval as for is). The covariance stays I: an adapted D × D (or diagonal)
+            covariance from a few hundred elite samples would be noise in D = hundreds;
+            for the same reason the elites' likelihood ratios are tempered (w^t, t ≤ 1,
+            until their effective number is half the elites) in the mean's update. The
+            adaptation is then not the exact CE update, but the final estimate is unbiased
+            whatever μ is: it uses the exact ratios of the final N(μ, I).
+    subset  subset simulation (Au & Beck 2001): levels b_1 > b_2 > … > 0, each the
+            p₀-quantile of g among N samples conditional on the level before, so
+            p = Π P(g ≤ b_{j+1} | g ≤ b_j); the conditional samples come from N·p₀
+            Markov chains of length 1/p₀ started at the seeds, with preconditioned
+            Crank–Nicolson moves z' = ρ z + √(1 − ρ²) ξ (reversible for N(0, I), so the
+            move is accepted exactly when g(z') ≤ b_j, in any dimension). The scale
+            σ = √(1 − ρ²) is adapted towards 44% acceptance (Papaioannou et al. 2015). The
+            CoV is Au & Beck's: δ_j² = (1 − p_j)/(N p_j)·(1 + γ_j), with γ_j from the
+            indicator's autocorrelation along the chains, δ² = Σ δ_j² (levels taken as
+            uncorrelated; `cov_upper` = Σ δ_j if they were fully correlated); the
+            interval is log-normal with that CoV. The estimate has a bias of O(1/N).
+
+Every estimator returns an `Estimate`; rollouts count every rollout spent.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..statistics import wilson_interval
+from .falsify import FalsifyOptions, Falsification, design_points, falsify
+from .limit_state import LimitState
+
+METHODS = ("mc", "is", "ce", "subset")
+Z95 = 1.959963984540054
+KEEP_SAMPLES = 10_000  # rows of final-level samples an `Estimate` keeps
+
+
+class Estimate(NamedTuple):
+    """A failure probability and what it cost.
+
+    Attributes:
+        p: the estimate p̂.
+        ci: (lo, hi) 95% interval.
+        cov: coefficient of variation sd(p̂)/p̂ (inf when p̂ = 0).
+        rollouts: rollouts spent (falsify's value-and-gradient rows at their cost).
+        method: "mc", "is", "ce" or "subset".
+        samples: (k, D) final-level samples (mc: its failures; is and ce: the last draw;
+            subset: the last level), at most `KEEP_SAMPLES` rows.
+        g: (k,) their margins.
+        weights: (k,) their likelihood ratios φ/q (ones for mc and subset).
+        info: method-specific details (levels, thresholds, acceptance, ess, design points).
+    """
+
+    p: float
+    ci: tuple
+    cov: float
+    rollouts: float
+    method: str
+    samples: np.ndarray
+    g: np.ndarray
+    weights: np.ndarray
+    info: dict
+
+    def line(self) -> str:
+        """`p_fail = p  [lo, hi]  cov c  (n rollouts, method)`."""
+        return (f"p_fail = {self.p:.3e}  [{self.ci[0]:.3e}, {self.ci[1]:.3e}]  cov {self.cov:.3f}  "
+                f"({int(round(self.rollouts))} rollouts, {self.method})")
+
+
+def _normal(key, n: int, dim: int) -> np.ndarray:
+    return np.asarray(jax.random.normal(key, (n, dim), jnp.float32), np.float64)
+
+
+def _chunks(total: int, chunk: int):
+    lo = 0
+    while lo < total:
+        yield lo, min(chunk, total - lo)
+        lo += chunk
+
+
+# ---------------------------------------------------------------- mc
+
+def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384) -> Estimate:
+    """Plain Monte Carlo with n rollouts: p̂ = k/n, a Wilson 95% interval.
+
+    Sample i is the row drawn from fold_in(key, chunk index), so a run of n is the first n of
+    a longer one only for equal `chunk`. `info` holds `min_failure_norm`, the smallest ‖z‖
+    among the failures (the most likely failure plain sampling found; inf if none).
+    """
+    k, kept_z, kept_g = 0, [], []
+    min_norm, n_kept = math.inf, 0
+    for c, (lo, m) in enumerate(_chunks(int(n), chunk)):
+        z = _normal(jax.random.fold_in(key, c), m, ls.dim)
+        g = ls.g(z)
+        f = g <= 0
+        k += int(f.sum())
+        if f.any():
+            min_norm = min(min_norm, float(np.linalg.norm(z[f], axis=1).min()))
+            take = max(0, min(int(f.sum()), KEEP_SAMPLES - n_kept))
+            kept_z.append(z[f][:take])
+            kept_g.append(g[f][:take])
+            n_kept += take
+    p = k / n
+    lo, hi = wilson_interval(k, n)
+    cov = math.sqrt((1 - p) / (n * p)) if k else math.inf
+    z = np.concatenate(kept_z) if kept_z else np.zeros((0, ls.dim))
+    g = np.concatenate(kept_g) if kept_g else np.zeros(0)
+    return Estimate(p, (lo, hi), cov, float(n), "mc", z, g, np.ones(len(g)),
+                    {"failures": k, "min_failure_norm": min_norm})
+
+
+# ---------------------------------------------------------------- is
+
+def _mixture_log_ratio(z, means, log_w):
+    """log φ(z)/q(z) for q = Σ_j w_j N(μ_j, I): −log Σ_j w_j exp(μ_j·z − ‖μ_j‖²/2)."""
+    a = z @ means.T - 0.5 * np.sum(means * means, axis=1)[None, :] + log_w[None, :]
+    top = a.max(axis=1, keepdims=True)
+    return -(top[:, 0] + np.log(np.exp(a - top).sum(axis=1)))
+
+
+def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
+    """Sample n rows from the mixture and return (p̂, sd, ess, z_kept, g_kept, w_kept)."""
+    s1 = s2 = 0.0
+    kz, kg, kw = [], [], []
+    n_kept = 0
+    cum = np.cumsum(np.exp(log_w))
+    for c, (lo, m) in enumerate(_chunks(int(n), chunk)):
+        kc, ku = jax.random.split(jax.random.fold_in(key, c))
+        comp = np.searchsorted(cum, np.asarray(jax.random.uniform(ku, (m,)), np.float64) * cum[-1])
+        comp = np.minimum(comp, len(means) - 1)
+        z = means[comp] + _normal(kc, m, ls.dim)
+        g = ls.g(z)
+        w = np.exp(_mixture_log_ratio(z, means, log_w)) * (g <= 0)
+        s1 += w.sum()
+        s2 += (w * w).sum()
+        take = max(0, min(m, KEEP_SAMPLES - n_kept))
+        kz.append(z[:take]), kg.append(g[:take]), kw.append(np.exp(_mixture_log_ratio(z[:take], means, log_w)))
+        n_kept += take
+    p = s1 / n
+    var = max(s2 / n - p * p, 0.0) / n
+    ess = s1 * s1 / s2 if s2 > 0 else 0.0
+    return p, math.sqrt(var), ess, np.concatenate(kz), np.concatenate(kg), np.concatenate(kw)
+
+
+def _normal_ci(p, sd):
+    return (max(0.0, p - Z95 * sd), p + Z95 * sd)
+
+
+def importance_sampling(ls: LimitState, key, budget: int, falsification: Optional[Falsification] = None,
+                        falsify_options: FalsifyOptions = FalsifyOptions(), chunk: int = 16384) -> Estimate:
+    """Importance sampling around the design point(s) of `falsify`.
+
+    Args:
+        ls: the `LimitState`.
+        key: a JAX PRNG key (falsify's restarts and the samples).
+        budget: rollouts in all, falsify's included (falsify runs first unless given).
+        falsification: a finished `falsify` result to reuse (its rollouts are still counted).
+        falsify_options: restarts and steps of the falsify run.
+
+    Returns:
+        `Estimate`; info: ess (effective number of weighted failures), design_points (K, D),
+        betas (K,), mixture weights (K,), the falsify rollouts.
+    """
+    kf, ks = jax.random.split(key)
+    fal = falsification if falsification is not None else falsify(ls, kf, falsify_options)
+    spent = fal.rollouts
+    if not fal.found:
+        raise RuntimeError("importance sampling: falsify found no failure to sample around "
+                           "(more --restarts, or another method)")
+    means = design_points(fal)
+    betas = np.linalg.norm(means, axis=1)
+    # each mode weighted by its first-order probability Φ(−β_j), in logs (β may be large)
+    log_w = -0.5 * betas ** 2 - np.log(np.maximum(betas, 1e-12))
+    log_w -= log_w.max()
+    log_w -= np.log(np.exp(log_w).sum())
+    n = int(budget - spent)
+    if n < 1:
+        raise RuntimeError(f"importance sampling: the budget ({budget}) is spent by falsify "
+                           f"({int(spent)} rollout-equivalents); raise --budget")
+    p, sd, ess, z, g, w = _is_estimate(ls, ks, n, means, log_w, chunk)
+    cov = sd / p if p > 0 else math.inf
+    return Estimate(p, _normal_ci(p, sd), cov, float(spent + n), "is", z, g, w,
+                    {"ess": ess, "design_points": means, "betas": betas, "mixture_weights": np.exp(log_w),
+                     "falsify_rollouts": spent, "beta": fal.beta, "form_p": fal.form_p})
+
+
+# ---------------------------------------------------------------- ce
+
+def _tempered(w, ess_min):
+    """w**t with the largest t in {1, 0.7, 0.7², ...} whose effective number (Σw)²/Σw² is at
+    least `ess_min`: in D = hundreds the exact ratios put all weight on a few elites, and
+    their weighted mean is then mostly noise."""
+    t = 1.0
+    while t > 1e-3:
+        wt = w ** t
+        if wt.sum() ** 2 / (wt * wt).sum() >= ess_min:
+            return wt
+        t *= 0.7
+    return np.ones_like(w)
+
+
+def cross_entropy(ls: LimitState, key, budget: int, n_per_level: int = 2000, rho: float = 0.1,
+                  max_levels: int = 30, chunk: int = 16384) -> Estimate:
+    """The cross-entropy method with a Gaussian N(μ, I) of adapted mean.
+
+    Each level draws `n_per_level` rows from N(μ, I), sets b = max(ρ-quantile of g, 0), and
+    moves μ to the likelihood-ratio-weighted mean of the rows with g ≤ b; once b = 0 the
+    rest of the budget is one importance-sampling run from the final N(μ, I).
+
+    Returns:
+        `Estimate`; info: levels (thresholds b), means (L+1, D), ess.
+    """
+    d = ls.dim
+    mu = np.zeros(d)
+    thresholds, means = [], [mu.copy()]
+    spent = 0
+    for level in range(max_levels):
+        if spent + n_per_level >= budget:
+            break
+        z = mu + _normal(jax.random.fold_in(key, 2 * level), n_per_level, d)
+        g = ls.g(z)
+        spent += n_per_level
+        b = max(float(np.quantile(g, rho)), 0.0)
+        thresholds.append(b)
+        elite = g <= b
+        lw = -(z[elite] @ mu) + 0.5 * mu @ mu  # log φ(z)/φ(z − μ)
+        w = _tempered(np.exp(lw - lw.max()), 0.5 * elite.sum())
+        mu = (w[:, None] * z[elite]).sum(axis=0) / w.sum()
+        means.append(mu.copy())
+        if b <= 0:
+            break
+    converged = bool(thresholds) and thresholds[-1] <= 0
+    n = int(budget - spent)
+    if n < 1:
+        raise RuntimeError(f"cross entropy: the budget ({budget}) is spent by the adaptation; raise --budget")
+    p, sd, ess, z, g, w = _is_estimate(ls, jax.random.fold_in(key, 1), n, mu[None], np.zeros(1), chunk)
+    cov = sd / p if p > 0 else math.inf
+    return Estimate(p, _normal_ci(p, sd), cov, float(spent + n), "ce", z, g, w,
+                    {"levels": np.asarray(thresholds), "means": np.asarray(means), "ess": ess,
+                     "adapted": converged, "adaptation_rollouts": spent})
+
+
+# ---------------------------------------------------------------- subset
+
+def _gamma(indicator: np.ndarray) -> float:
+    """Au & Beck (2001) eq. 29: γ = 2 Σ_{k=1}^{Ns−1} (1 − k/Ns) ρ(k) for the next-level
+    indicator along the chains, `indicator` (Nc, Ns)."""
+    nc, ns = indicator.shape
+    n = nc * ns
+    p = indicator.mean()
+    r0 = p * (1 - p)
+    if r0 <= 0 or ns < 2:
+        return 0.0
+    gamma = 0.0
+    for k in range(1, ns):
+        rk = (indicator[:, :ns - k] * indicator[:, k:]).sum() / (n - k * nc) - p * p
+        gamma += 2 * (1 - k * nc / n) * rk / r0
+    return max(gamma, 0.0)
+
+
+def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 0.1, max_levels: int = 20,
+                      budget: Optional[int] = None, sigma0: float = 0.6) -> Estimate:
+    """Subset simulation with vectorised pCN moves (see the module notes).
+
+    Args:
+        ls: the `LimitState`.
+        key: a JAX PRNG key.
+        n_per_level: N samples per level (N·p₀ chains of length 1/p₀, run side by side).
+        p0: the conditional probability of each level (1/p₀ an integer).
+        max_levels: give up after this many levels (p < p₀^max_levels).
+        budget: stop early rather than spend more rollouts than this (the estimate is then
+            an upper bound p₀^L, reported with `converged` False and cov inf).
+        sigma0: the first level's pCN step σ (ρ = √(1 − σ²)).
+
+    Returns:
+        `Estimate`; info: thresholds (L,), p_levels (L+1,), gammas, acceptance (L,),
+        sigmas (L,), level_g (L+1, N) and level_z3 (L+1, N, min(D, 3)) for the figures,
+        cov_upper, converged.
+    """
+    d = ls.dim
+    n = int(n_per_level)
+    ns = int(round(1 / p0))
+    nc = n // ns
+    if nc * ns != n or abs(ns * p0 - 1) > 1e-9:
+        raise ValueError(f"n_per_level = {n}, p0 = {p0}: need 1/p0 an integer dividing n_per_level")
+    z = _normal(jax.random.fold_in(key, 0), n, d)
+    g = ls.g(z)
+    spent = n
+    thresholds, p_levels, gammas, acc_rates, sigmas = [], [], [], [], []
+    level_g, level_z = [g.astype(np.float32)], [z[:, :3].astype(np.float32)]
+    deltas2 = []
+    sigma = float(sigma0)
+    converged = False
+    chains_ind = None  # (Nc, Ns) states of the current level, for γ
+    for level in range(max_levels + 1):
+        order = np.argsort(g, kind="stable")
+        gs = g[order]
+        b = 0.5 * (gs[nc - 1] + gs[nc])
+        if b <= 0 or level == max_levels:
+            k = int((g <= 0).sum())
+            p_last = k / n
+            ind = (g <= 0)
+            p_levels.append(p_last)
+            gam = 0.0 if chains_ind is None else _gamma(ind[chains_ind])
+            gammas.append(gam)
+            deltas2.append((1 - p_last) / (n * p_last) * (1 + gam) if k else math.inf)
+            converged = k > 0 and b <= 0
+            break
+        if budget is not None and spent + (n - nc) > budget:
+            p_levels.append(math.nan)
+            break
+        p_j = float((g <= b).sum()) / n
+        ind = g <= b
+        gam = 0.0 if chains_ind is None else _gamma(ind[chains_ind])
+        p_levels.append(p_j)
+        gammas.append(gam)
+        deltas2.append((1 - p_j) / (n * p_j) * (1 + gam))
+        thresholds.append(b)
+        # seeds: the Nc smallest; each chain of Ns states starts at its seed
+        seeds = order[:nc]
+        cz, cg = z[seeds].copy(), g[seeds].copy()
+        states_z = [cz.copy()]
+        states_g = [cg.copy()]
+        kl = jax.random.fold_in(key, level + 1)
+        accepted = 0
+        for step in range(1, ns):
+            rho = math.sqrt(max(0.0, 1 - sigma * sigma))
+            prop = rho * cz + sigma * _normal(jax.random.fold_in(kl, step), nc, d)
+            pg = ls.g(prop)
+            spent += nc
+            acc = pg <= b
+            cz[acc], cg[acc] = prop[acc], pg[acc]
+            accepted += int(acc.sum())
+            states_z.append(cz.copy())
+            states_g.append(cg.copy())
+            # adapt σ towards 44% acceptance, step by step (diminishing)
+            rate = acc.mean()
+            sigma = float(np.clip(sigma * math.exp((rate - 0.44) / math.sqrt(step)), 0.02, 1.0))
+        acc_rates.append(accepted / (nc * (ns - 1)))
+        sigmas.append(sigma)
+        z = np.stack(states_z, axis=1).reshape(n, d)  # chain-major: row c·Ns + l
+        g = np.stack(states_g, axis=1).reshape(n)
+        chains_ind = np.arange(n).reshape(nc, ns)
+        level_g.append(g.astype(np.float32))
+        level_z.append(z[:, :3].astype(np.float32))
+    if converged:
+        p = float(np.prod(p_levels))
+        delta2 = float(sum(deltas2))
+        cov = math.sqrt(delta2)
+        cov_upper = float(sum(math.sqrt(v) for v in deltas2))
+        s = math.sqrt(math.log1p(delta2))
+        ci = (p * math.exp(-Z95 * s), p * math.exp(Z95 * s))
+    else:
+        known = [v for v in p_levels if math.isfinite(v) and v > 0]
+        p = float(np.prod(known)) if known else 1.0  # an upper bound only
+        cov, cov_upper, ci = math.inf, math.inf, (0.0, p)
+    take = min(n, KEEP_SAMPLES)
+    return Estimate(p, ci, cov, float(spent), "subset", z[:take], g[:take], np.ones(take),
+                    {"thresholds": np.asarray(thresholds), "p_levels": np.asarray(p_levels),
+                     "gammas": np.asarray(gammas), "acceptance": np.asarray(acc_rates),
+                     "sigmas": np.asarray(sigmas), "level_g": np.stack(level_g), "level_z3": np.stack(level_z),
+                     "cov_upper": cov_upper, "converged": converged, "n_per_level": n, "p0": p0})
+
+
+def estimate(method: str, ls: LimitState, key, budget: int, **kw) -> Estimate:
+    """Dispatch on `method` ("mc", "is", "ce", "subset") with a total rollout `budget`.
+
+    subset uses N = budget/(1 + 0.9·L) per level with L = 8 levels planned (enough for
+    p ≈ 1e-8 at p₀ = 0.1), rounded down to a multiple of 10, unless n_per_level is given.
+    """
+    if method == "mc":
+        return monte_carlo(ls, key, budget, **kw)
+    if method == "is":
+        return importance_sampling(ls, key, budget, **kw)
+    if method == "ce":
+        kw.setdefault("n_per_level", max(100, budget // 20))
+        return cross_entropy(ls, key, budget, **kw)
+    if method == "subset":
+        if "n_per_level" not in kw:
+            kw["n_per_level"] = max(100, int(budget / (1 + 0.9 * 8)) // 10 * 10)
+        return subset_simulation(ls, key, budget=budget, **kw)
+    raise ValueError(f"--method = {method!r}: must be one of {', '.join(METHODS)}")
+
+
+__all__ = ["METHODS", "Estimate", "monte_carlo", "importance_sampling", "cross_entropy", "subset_simulation",
+           "estimate"]

@@ -1,0 +1,216 @@
+"""The limit state z ↦ g(z): a rollout of the closed loop as a function of its standard-normal z.
+
+Notation: z (S, D) standard normal, one row per sample (D = `latent_layout(...).dim`: the
+3 start offsets first, then whatever else is random in the config, e.g. the per-step
+noise); g (S,) the margin of a failure `Spec` (`margins`), g ≤ 0 exactly when the sample
+failed.  Every estimator sees the limit state only through `LimitState`: a batched g
+(NumPy in, NumPy out) and, for `falsify`, its value and gradient.  A linear limit state
+with a known answer (`linear_limit_state`) is built the same way, for the tests.
+"""
+from __future__ import annotations
+
+from functools import partial
+from typing import Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .margins import DEFAULT_TAU, Spec, batch_margin, spec_failed
+
+GRAD_COST = 3.0  # rollout-equivalents of one sample's value and gradient (reverse mode; measured in bench rare)
+
+
+class LimitState(NamedTuple):
+    """A batched limit state and what one evaluation costs.
+
+    Attributes:
+        dim: D, the length of z.
+        g: z (S, D) NumPy → g (S,) NumPy float64 (the exact-sign margin; S rollouts).
+        value_and_grad: z (S, D) → (g (S,), ∂g/∂z (S, D)), or None (then falsify cannot run).
+        grad_cost: rollout-equivalents of one row of `value_and_grad`.
+        name: a label for reports.
+    """
+
+    dim: int
+    g: Callable
+    value_and_grad: Optional[Callable] = None
+    grad_cost: float = GRAD_COST
+    name: str = ""
+
+
+def linear_limit_state(beta: float, dim: int, direction=None) -> LimitState:
+    """g(z) = β − a·z with ‖a‖ = 1: P(g ≤ 0) = Φ(−β) exactly, design point z* = β a.
+
+    Args:
+        beta: the reliability index β.
+        dim: D.
+        direction: (D,) a (normalised here); default the first axis.
+    """
+    a = np.zeros(dim) if direction is None else np.asarray(direction, np.float64)
+    if direction is None:
+        a[0] = 1.0
+    a = a / np.linalg.norm(a)
+
+    def g(z):
+        return beta - np.asarray(z, np.float64) @ a
+
+    def vg(z):
+        z = np.asarray(z, np.float64)
+        return beta - z @ a, np.broadcast_to(-a, z.shape).copy()
+    return LimitState(dim=dim, g=g, value_and_grad=vg, grad_cost=1.0, name=f"linear beta={beta:g}")
+
+
+# ---------------------------------------------------------------- rollouts
+
+class FailureProblem(NamedTuple):
+    """A config's closed loop and a failure spec, as the arguments of the z-rollout.
+
+    Attributes:
+        controller, n_steps (H), window, noise_kind: static settings of the rollout;
+        noisy: the rollout's static noise `Features` (what z holds beyond the starts).
+        spec: the failure `Spec`.
+        params: `SimParams` (float32).
+        x0: (3,) the nominal start (the start offsets are start_sigma ⊙ z[:, :3]).
+        ref: the `Reference` (the nominal plan; any for the CLF).
+        layout: the `LatentLayout` of z.
+        tau: the soft margin's width (m).
+    """
+
+    controller: str
+    spec: Spec
+    params: object
+    x0: jnp.ndarray
+    ref: object
+    n_steps: int
+    window: int
+    noisy: object
+    noise_kind: str
+    layout: object
+    tau: float = DEFAULT_TAU
+
+    @property
+    def dim(self) -> int:
+        return int(self.layout.dim)
+
+
+def problem_from_config(cfg, controller: str, spec: Spec, tau: float = DEFAULT_TAU, plan=None) -> FailureProblem:
+    """The `FailureProblem` of a `Config`: its parameters, nominal start, plan and latent layout.
+
+    Args:
+        cfg: `Config` (its horizon, disturbance, gains).
+        controller: a name of `CONTROLLERS`.
+        spec: the failure `Spec`.
+        plan: the nominal plan, if already computed (else `study.nominal_plan(cfg)`).
+    """
+    from ..latent import latent_layout
+    from ..study import nominal_plan, sim_params
+    params = sim_params(cfg)
+    layout = latent_layout(params, cfg.n_steps)
+    noisy = layout.features
+    if plan is None:
+        plan = nominal_plan(cfg)
+    return FailureProblem(controller=controller, spec=spec, params=params,
+                          x0=jnp.asarray(cfg.start.nominal, jnp.float32), ref=plan.reference(),
+                          n_steps=cfg.n_steps, window=cfg.tracker.window, noisy=noisy,
+                          noise_kind=cfg.disturbance.kind,
+                          layout=layout, tau=tau)
+
+
+def _rollout(problem: FailureProblem, params, x0, ref, z):
+    from ..latent import rollout_z
+    return rollout_z(problem.controller, params, x0, z, ref, problem.n_steps, window=problem.window,
+                     noisy=problem.noisy, noise_kind=problem.noise_kind, keep_trajectory=True)
+
+
+def _static(problem):
+    return (problem.controller, problem.spec, problem.n_steps, problem.window, problem.noisy,
+            problem.noise_kind, problem.layout, problem.tau)
+
+
+class Evaluation(NamedTuple):
+    """What a batch of z gives: margins, the exact verdicts and the rollout's own metrics.
+
+    Attributes:
+        margin: `Margin` of (S,) arrays.
+        metrics_failed: (S,) `spec_failed` on the rollout's `Metrics` (equals margin.failed).
+        rollout: the `Rollout` (trajectories (S, H+1, 3), controls (S, H)).
+    """
+
+    margin: object
+    metrics_failed: jnp.ndarray
+    rollout: object
+
+
+@partial(jax.jit, static_argnums=0)
+def _evaluate(static, params, x0, ref, z) -> Evaluation:
+    problem = FailureProblem(static[0], static[1], params, x0, ref, *static[2:])
+    out = _rollout(problem, params, x0, ref, z)
+    m = batch_margin(problem.spec, out.states, params.orbit, params.delta, params.dt, problem.n_steps,
+                     problem.tau)
+    return Evaluation(m, spec_failed(problem.spec, out.metrics, problem.n_steps, params.dt), out)
+
+
+@partial(jax.jit, static_argnums=0)
+def _values(static, params, x0, ref, z):
+    ev = _evaluate.__wrapped__(static, params, x0, ref, z)
+    return ev.margin.value
+
+
+@partial(jax.jit, static_argnums=0)
+def _value_and_grad(static, params, x0, ref, z):
+    f = lambda zz: _values.__wrapped__(static, params, x0, ref, zz)
+    g, vjp = jax.vjp(f, z)
+    return g, vjp(jnp.ones_like(g))[0]  # rows are independent: one VJP gives every row's gradient
+
+
+def _bucket(n: int, chunk: int) -> int:
+    """Padded batch size: `chunk`, or the smallest power of two ≥ n (≥ 16) below it, so that
+    a few compilations serve every batch size."""
+    if n >= chunk:
+        return chunk
+    b = 16
+    while b < n:
+        b *= 2
+    return min(b, chunk)
+
+
+def _chunked(fn, z, chunk: int):
+    z = np.asarray(z, np.float32)
+    outs = []
+    for lo in range(0, z.shape[0], chunk):
+        part = z[lo:lo + chunk]
+        n = part.shape[0]
+        size = _bucket(n, chunk)
+        if size > n:
+            part = np.concatenate([part, np.zeros((size - n, z.shape[1]), np.float32)])
+        res = fn(jnp.asarray(part))
+        outs.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[:n], res))
+    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *outs)
+
+
+def evaluate(problem: FailureProblem, z, chunk: int = 1024) -> Evaluation:
+    """Roll out the samples z (S, D) with their trajectories; NumPy arrays back."""
+    st = _static(problem)
+    return _chunked(lambda zz: _evaluate(st, problem.params, problem.x0, problem.ref, zz), z, chunk)
+
+
+def rollout_limit_state(problem: FailureProblem, chunk: int = 1024, grad_chunk: int = 64) -> LimitState:
+    """The `LimitState` of a `FailureProblem`: g from batched rollouts (chunks of `chunk`,
+    padded to a few fixed sizes so that each compiles once), and its gradient."""
+    st = _static(problem)
+
+    def g(z):
+        return _chunked(lambda zz: _values(st, problem.params, problem.x0, problem.ref, zz), z,
+                        chunk).astype(np.float64)
+
+    def vg(z):
+        v, gr = _chunked(lambda zz: _value_and_grad(st, problem.params, problem.x0, problem.ref, zz), z,
+                         grad_chunk)
+        return v.astype(np.float64), gr.astype(np.float64)
+    return LimitState(dim=problem.dim, g=g, value_and_grad=vg, grad_cost=GRAD_COST,
+                      name=f"{problem.controller} {problem.spec.text}")
+
+
+__all__ = ["GRAD_COST", "LimitState", "linear_limit_state", "FailureProblem", "problem_from_config",
+           "Evaluation", "evaluate", "rollout_limit_state"]
