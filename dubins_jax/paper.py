@@ -21,7 +21,7 @@ from .config import Config, DisturbanceConfig
 from .disturbances import disturbed_starts, sample_keys, study_keys
 from .planning import WORDS, Plan
 from .statistics import summarize
-from .study import check_plan, nominal_plan, run_batch, run_samples, sim_params
+from .study import centred, check_plan, nominal_plan, run_batch, run_samples, sim_params, world
 
 N_ALTERNATES = 10
 
@@ -37,11 +37,17 @@ class PaperResults(NamedTuple):
     alternates: dict  # controller → {"x0", "states", "controls", metrics...}
 
 
-def plan_record(p: Plan, dt: float, method: str = "shooting", check=None):
+def plan_record(p: Plan, dt: float, method: str = "shooting", check=None, cfg: Optional[Config] = None):
     """The /plan datasets and attributes of a plan (with `check`, a `study.PlanCheck`, also
-    its exact minimum time, gap and tolerance)."""
-    arrays = {"x0": np.asarray(p.x0), "controls": np.asarray(p.controls),
-              "states": np.asarray(p.states), "knots_controls": np.asarray(p.knots_controls),
+    its exact minimum time, gap and tolerance).
+
+    With `cfg`, `p` is the study's orbit-centred plan (`study.nominal_plan`) and is written in
+    world coordinates, in float64: x0 = start.nominal as configured, states + (c, 0)."""
+    x0, states = np.asarray(p.x0), np.asarray(p.states)
+    if cfg is not None:
+        x0, states = np.asarray(cfg.start.nominal, np.float64), world(cfg, states)
+    arrays = {"x0": x0, "controls": np.asarray(p.controls),
+              "states": states, "knots_controls": np.asarray(p.knots_controls),
               "knots_durations": np.asarray(p.knots_durations),
               "loss_history": np.asarray(p.loss_history),
               "grad_norm_history": np.asarray(p.grad_norm_history)}
@@ -58,7 +64,8 @@ def plan_record(p: Plan, dt: float, method: str = "shooting", check=None):
 def _trajectories(cfg, controller, params, ref, x0s, keys):
     out = run_batch(cfg, controller, params, ref, x0s, keys, keep_trajectory=True)
     rec = {k: np.asarray(v) for k, v in out.metrics._asdict().items()}
-    rec.update(x0=np.asarray(x0s), states=np.asarray(out.states), controls=np.asarray(out.controls))
+    # starts and trajectories leave in world coordinates (the rollouts ran centred)
+    rec.update(x0=world(cfg, x0s), states=world(cfg, out.states), controls=np.asarray(out.controls))
     return rec
 
 
@@ -81,7 +88,7 @@ def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None
     tick("plan", 0)
     ref = p.reference()
     params = sim_params(cfg)
-    x_nom = jnp.asarray(cfg.start.nominal, jnp.float32)
+    x_nom = jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32)
 
     quiet = dataclasses.replace(cfg, disturbance=DisturbanceConfig(start_sigma=(0.0, 0.0, 0.0)))
     nominal = {}
@@ -100,7 +107,7 @@ def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None
     batches = run_samples(cfg, ref, keys, progress=lambda n: tick("samples", n))
     disturbed = {c: {"x0": b.x0, **b.metrics} for c, b in batches.items()}
     summaries = {c: summarize(b.metrics) for c, b in batches.items()}
-    arrays, attrs = plan_record(p, cfg.dt, cfg.planner.method, check)
+    arrays, attrs = plan_record(p, cfg.dt, cfg.planner.method, check, cfg=cfg)
     return PaperResults(plan=arrays, plan_attrs=attrs, disturbed=disturbed, summaries=summaries,
                         nominal=nominal, alternates=alternates)
 

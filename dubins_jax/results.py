@@ -12,7 +12,7 @@ Layout (see README "Results file"):
     /               attrs: config (JSON), seed, and the run's provenance
                     (`provenance.root_attributes`: versions, commit, devices, command, time)
     /plan           x0 (3,), controls (N,), states (N+1, 3); attrs dt, time_to_orbit, ...
-    /<controller>   per-sample datasets (S,): x0 (S, 3), t_reach, control_cost, reached,
+    /<controller>   per-sample datasets (S,): x0 (S, 3) float64, t_reach, control_cost, reached,
                     t_capture, captured, final_error, lag, finite; attrs: the summary
     /nominal/<controller>     states (H+1, 3), controls (H,) from the nominal start
     /alternates/<controller>  x0 (10, 3), states (10, H+1, 3), controls (10, H), metrics
@@ -257,8 +257,8 @@ def study_bytes(n_controllers: int, n_samples: int, n_steps: int, keep_trajector
                 ref_points: int = 0) -> int:
     """An upper estimate of a study file's size: the per-sample datasets, the kept
     trajectories, the plan, and 1 MiB of metadata."""
-    per_sample = 12 + sum(4 if d == "f4" else 1 for d in METRIC_DTYPES.values())
-    traj = keep_trajectories * ((n_steps + 1) * 12 + n_steps * 4)
+    per_sample = 24 + sum(4 if d == "f4" else 1 for d in METRIC_DTYPES.values())  # x0 in float64
+    traj = keep_trajectories * ((n_steps + 1) * 24 + n_steps * 4)
     return n_controllers * (n_samples * per_sample + traj) + ref_points * 32 + 2**20
 
 
@@ -333,12 +333,13 @@ def write_study(fh: h5py.File, config_json: str, seed: int, plan_arrays: dict, p
     groups = {}
     for c in controllers:
         g = fh.create_group(c)
-        g.create_dataset("x0", shape=(n_samples, 3), dtype="f4")
+        # float64: world coordinates, which float32 would round to 0.06 at 1e6 (`study.world`)
+        g.create_dataset("x0", shape=(n_samples, 3), dtype="f8")
         for name, dt in METRIC_DTYPES.items():
             g.create_dataset(name, shape=(n_samples,), dtype=dt)
         if keep_trajectories:
             t = g.create_group("trajectories")
-            t.create_dataset("states", shape=(keep_trajectories, n_steps + 1, 3), dtype="f4")
+            t.create_dataset("states", shape=(keep_trajectories, n_steps + 1, 3), dtype="f8")
             t.create_dataset("controls", shape=(keep_trajectories, n_steps), dtype="f4")
             describe_group(t)
         describe_group(g)

@@ -48,10 +48,19 @@ def _exact_plans(x0s, time, word, lengths, controls, vehicle, orbit, dt, n_steps
 def plan_starts(starts, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()):
     """`plan_batch` over starts (B, 3), in fixed-size padded chunks sharded over all devices.
 
+    The planner runs in float32 in coordinates centred on the orbit: the starts are moved by
+    −c in float64 first, and the plans' x0 and states are moved back by +c in float64 (x0 is
+    `starts` as given), so that the answer does not depend on where the problem sits (STYLE.md,
+    "Numbers that must hold anywhere"; a start at 1e6 has a float32 resolution of 0.06).
+
     Returns:
-        `Plan` of NumPy arrays with a leading (B,) axis, as `plan_batch` would give.
+        `Plan` of NumPy arrays with a leading (B,) axis, as `plan_batch` would give, but for x0
+        (B, 3) and states (B, N+1, 3) in float64 world coordinates.
     """
-    starts = np.asarray(starts, np.float32)
+    world = np.asarray(starts, np.float64)
+    offset = np.array([*np.asarray(orbit.center, np.float64).reshape(2), 0.0])
+    starts = (world - offset).astype(np.float32)
+    orbit = orbit._replace(center=(0.0, 0.0))
     b = starts.shape[0]
     size = round_chunk(next((k for k in BUCKETS if k >= b), BUCKETS[-1]))
     parts = []
@@ -69,4 +78,5 @@ def plan_starts(starts, vehicle, orbit, dt, n_steps: int, options: PlannerOption
         else:
             p = plan_batch(shard_samples(padded), vehicle, orbit, dt, n_steps, options)
         parts.append(jax.tree_util.tree_map(lambda a: gather(a)[:n], p))
-    return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
+    out = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
+    return out._replace(x0=world, states=out.states.astype(np.float64) + offset)
