@@ -181,9 +181,10 @@ def build_parser() -> argparse.ArgumentParser:
     pn.add_argument("--force", action="store_true", help="replace an existing --out file")
 
     bn = sub.add_parser("bench", help="benchmarks, ratios measured side by side")
-    bn.add_argument("what", nargs="?", default="rollouts", choices=("rollouts", "planner"),
+    bn.add_argument("what", nargs="?", default="rollouts", choices=("rollouts", "planner", "tune"),
                     help="rollouts (default): closed-loop steps/s against NumPy, Numba and fused XLA; "
-                         "planner: plans/s and optimality gap against IPOPT")
+                         "planner: plans/s and optimality gap against IPOPT; tune: tuned gains against "
+                         "the defaults, random search and a grid (--seed; fixed sizes)")
     bn.add_argument("--samples", type=_int_arg("--samples", 1), default=65536,
                     help="rollouts: starts per batch (default 65536)")
     bn.add_argument("--steps", type=_int_arg("--steps", 1), default=1000,
@@ -780,6 +781,10 @@ def _plottable(path: Path, text: str) -> None:
                 cfg = json.loads(fh.attrs["config"])
             except (TypeError, ValueError):
                 raise _Refused(f"FILE = {text!r}: its config attribute is not JSON; the file is damaged") from None
+            if fh.attrs.get("kind") == "tune":  # `dubins-jax tune`: its figure reads these
+                for g in ("gradient/rollouts", "random_search/best_so_far", "validation/tuned/values"):
+                    fh[g][()]
+                return
             if "cells" in fh:
                 groups = [f"cells/{i}" for i in range(len(fh["cells"]))]
                 if not groups or "summary" not in fh:
@@ -972,6 +977,12 @@ def _int_list(name, text):
 
 
 def cmd_bench(args) -> int:
+    if args.what == "tune":
+        from .bench.tuning import bench_tuning, format_tuning
+        say = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr, flush=True))
+        report = bench_tuning(args.seed, progress=say)
+        print(json.dumps(report, indent=1) if args.json else format_tuning(report))
+        return 0
     if args.what == "rollouts":
         from .bench import bench_rollouts, format_rollouts
         say = None if args.json else (lambda msg: print(f"  measuring {msg} ...", file=sys.stderr, flush=True))

@@ -599,6 +599,9 @@ def plot_file(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
     import h5py
     with h5py.File(path, "r") as fh:
         kind = "sweep" if "cells" in fh else "paper" if "alternates" in fh else "study"
+        kind = "tune" if fh.attrs.get("kind") == "tune" else kind
+    if kind == "tune":
+        return [tune_figure(path, Path(out_dir) / f"tune_objective.{fmt}", dpi)]
     if kind == "sweep":
         return sweep_figures(path, out_dir, fmt, dpi)
     res = read_results(path)

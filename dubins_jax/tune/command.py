@@ -46,6 +46,10 @@ def add_parser(sub, common) -> None:
     p.add_argument("--alpha", default=DEFAULT_ALPHA, metavar="A", help="CVaR level in (0, 1) (default 0.1)")
     p.add_argument("--cvar-of", default="final_error", choices=CVAR_OF,
                    help="what cvar takes the tail of (default final_error)")
+    p.add_argument("--estimator", default="pathwise", choices=("pathwise", "difference"),
+                   help="pathwise (default): jax.grad through the rollouts (a central difference for keys "
+                        "without a pathwise derivative, e.g. tracker.closeness); difference: central "
+                        "differences on the same batch for every key (2 x batch rollouts per key and step)")
     p.add_argument("--budget", default="32768", metavar="N",
                    help="rollouts for the gradient search, and the same for random search (default 32768)")
     p.add_argument("--batch", default="512", metavar="B", help="samples per gradient step (default 512)")
@@ -105,13 +109,14 @@ def _checked(args):
     if vseed == seed:
         raise ConfigError(f"--validation-seed = {vseed}: must differ from the training seed {seed} "
                           "(validation is on held-out draws)")
-    space = make_space(cfg, keys)
+    space = make_space(cfg, keys, args.estimator)
     per_step = rollouts_per_step(space, batch)
     if budget < per_step:
         raise ConfigError(f"--budget = {budget}: must be at least one gradient step, {per_step} rollouts "
-                          f"(--batch {batch}{' x 3 per key without a pathwise derivative' if per_step > batch else ''})")
+                          f"(--batch {batch}{' x (1 + 2 per key estimated by differences)' if per_step > batch else ''})")
     run = dict(controller=args.controller, keys=list(keys), objective=settings.objective, alpha=settings.alpha,
-               cvar_of=settings.cvar_of, temperature=settings.temperature, budget=budget, batch=batch,
+               cvar_of=settings.cvar_of, temperature=settings.temperature, estimator=args.estimator,
+               budget=budget, batch=batch,
                learning_rate=lr, seed=seed, validation_seed=vseed, validation_samples=cfg.samples)
     return cfg, space, settings, run
 
@@ -236,7 +241,7 @@ def write_tune(fh, cfg, space, settings, run, grad, rand, val) -> None:
     write_provenance(fh, cfg.to_json(), run["seed"])
     fh.attrs["kind"] = "tune"
     fh.attrs["identity"] = json.dumps({"config": cfg.to_dict(), **{k: run[k] for k in (
-        "controller", "keys", "objective", "alpha", "cvar_of", "temperature", "budget", "batch",
+        "controller", "keys", "objective", "alpha", "cvar_of", "temperature", "estimator", "budget", "batch",
         "learning_rate", "seed", "validation_seed")}}, sort_keys=True)
     for k, v in run.items():
         fh.attrs[k] = json.dumps(v) if isinstance(v, list) else v

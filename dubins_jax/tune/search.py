@@ -8,10 +8,21 @@ step sees fresh draws; validation uses samples [0, N) of the study with `validat
 which no search has seen.
 
 Gradient search: Adam (optax, cosine-decayed step) on the smooth objective of each batch.
-A pathwise key's component is `jax.grad` through `rollout_batch`; a key with no pathwise
-derivative (`space.KeySpec.pathwise`) gets a central difference of the smooth objective
-in z, ±h, on the same batch (common random numbers), which costs 2B rollouts per key and
-step, counted in the budget.  The tuned gains are the last iterate.
+A pathwise key's component is `jax.grad` through the rollouts; a key with no pathwise
+derivative (`space.KeySpec.pathwise`), or every key with `estimator="difference"`, gets a
+central difference of the smooth objective in z, ±h, on the same batch (common random
+numbers), which costs 2B rollouts per key and step, counted in the budget.  The tuned
+gains are the last iterate.
+
+Why a difference estimator at all: the pathwise derivative is the derivative of each
+sample's trajectory, and a tracker's trajectory jumps where its nearest-point index or
+its "close" switch changes (integer decisions).  The derivative of the batch objective
+then has a part the pathwise one misses (the jumps).  Measured on 1,024 paper-distribution
+starts at the default mclf gains: for `cost` the pathwise gradient agrees with central
+differences (∂/∂z (K_y, K_θ) = (0.34, −0.29) against (0.42, −0.37) at h = 0.2), but for the
+final error's CVaR, a tail of a few dozen samples, it does not ((−0.13, −0.003) against
+(−0.04, −0.05)): there the difference estimator is the one to use.  The CLF has no
+integer decisions and its pathwise gradient is exact (tests/test_tune.py).
 
 Random search: n = budget // B points drawn uniformly over the same box (`Space.from_unit`),
 every one scored on the same batch (samples [0, B) of the training study: the comparison
@@ -120,8 +131,11 @@ def smooth_objective(problem: Problem, z, x0s, keys):
 def gradient(problem: Problem, z, x0s, keys, fd_step: float = FD_STEP):
     """(smooth objective, exact objective, ∂/∂z (P,)) on one batch: pathwise where the key
     has a derivative, a central difference ±fd_step in z where it has none."""
-    (smooth, exact), g = jax.value_and_grad(lambda z: smooth_objective(problem, z, x0s, keys),
-                                            has_aux=True)(z)
+    if any(problem.space.pathwise):
+        (smooth, exact), g = jax.value_and_grad(lambda z: smooth_objective(problem, z, x0s, keys),
+                                                has_aux=True)(z)
+    else:  # every component is a difference: no reverse pass
+        (smooth, exact), g = smooth_objective(problem, z, x0s, keys), jnp.zeros_like(z)
     for j, pathwise in enumerate(problem.space.pathwise):
         if not pathwise:
             e = jnp.zeros_like(z).at[j].set(fd_step)

@@ -83,7 +83,8 @@ class Space(NamedTuple):
         kinds: P "interval" / "positive".
         lo, hi: P box bounds (hi of an interval key already pulled in off its open end).
         default: P the config's values (inside the box).
-        pathwise: P flags (see `KeySpec`).
+        pathwise: P flags: whether the search differentiates through the rollouts for this
+            key (see `KeySpec`; all False with the "difference" estimator).
     """
 
     keys: tuple
@@ -163,8 +164,16 @@ def parse_keys(text: str, controller: str) -> tuple:
     return keys
 
 
-def make_space(cfg, keys) -> Space:
-    """The box of `keys` around the values of `cfg` (a validated `Config`)."""
+ESTIMATORS = ("pathwise", "difference")
+
+
+def make_space(cfg, keys, estimator: str = "pathwise") -> Space:
+    """The box of `keys` around the values of `cfg` (a validated `Config`).
+
+    With estimator "difference" every key is marked non-pathwise, so that the search
+    estimates every component by a central difference (see `search`)."""
+    if estimator not in ESTIMATORS:
+        raise ConfigError(f"--estimator = {estimator!r}: must be one of {', '.join(ESTIMATORS)}")
     kinds, lo, hi, default, pathwise = [], [], [], [], []
     for k in keys:
         spec = TUNABLE[k]
@@ -179,7 +188,7 @@ def make_space(cfg, keys) -> Space:
         lo.append(a)
         hi.append(b)
         default.append(min(max(x0, a), b))
-        pathwise.append(spec.pathwise)
+        pathwise.append(spec.pathwise and estimator == "pathwise")
     return Space(tuple(keys), tuple(kinds), tuple(lo), tuple(hi), tuple(default), tuple(pathwise))
 
 

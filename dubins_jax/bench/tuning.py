@@ -1,0 +1,114 @@
+"""`dubins-jax bench tune`: gradient tuning against the defaults, random search and a grid.
+
+On the paper's disturbed distribution (the default config: start σ (1, 1, 0.2), 60 s,
+dt 0.05), for each case: the gradient search and random search spend the same number of
+rollouts on the training draws (seed S); the defaults, the tuned gains, random search's
+best point and (CLF only) the best point of a fine grid are then run as one study each on
+the same held-out draws (seed S + 1) and reported with 95% intervals.  The grid's points
+are scored on draws of their own (seed S + 2), so that its best point, like the others, is
+validated on draws it was not chosen on.
+
+    case       controller  keys                          objective                 estimator
+    clf        clf         clf.a, clf.eps                capture (captured rate)   pathwise
+    mclf       mclf        tracker.k_y, tracker.k_theta, cost (t_reach + ∫u²)     pathwise (closeness:
+                           tracker.closeness                                       differences)
+    mclf_cvar  mclf        the same                      cvar (CVaR_0.1 of the     difference
+                                                         final error)
+
+Each case gets 48 steps of 512 samples (the rollouts of a step: 512 per pathwise gradient,
+1,024 more per key estimated by differences).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+CASES = {
+    "clf": dict(controller="clf", keys=("clf.a", "clf.eps"), objective="capture", estimator="pathwise",
+                budget=48 * 512, batch=512),
+    "mclf": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
+                 objective="cost", estimator="pathwise", budget=48 * 3 * 512, batch=512),
+    "mclf_cvar": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
+                      objective="cvar", estimator="difference", budget=48 * 7 * 512, batch=512),
+}
+GRID = 13  # points per key of the CLF's grid (13 × 13 = 169 studies)
+VALIDATION = 4096
+
+
+def _case(name, spec, seed, validation, grid, progress):
+    import jax.numpy as jnp
+
+    from ..config import from_dict
+    from ..controllers import CONTROLLERS
+    from ..rollout import dummy_reference
+    from ..study import nominal_plan
+    from ..tune import Settings, gradient_search, make_problem, make_space, random_search, validate
+
+    cfg = from_dict({"controllers": [spec["controller"]], "samples": validation, "seed": seed})
+    ref = nominal_plan(cfg).reference() if CONTROLLERS[spec["controller"]].uses_reference else dummy_reference()
+    space = make_space(cfg, spec["keys"], spec["estimator"])
+    settings = Settings(spec["objective"])
+    problem = make_problem(cfg, spec["controller"], space, settings, seed, ref)
+    t0 = time.perf_counter()
+    grad = gradient_search(problem, spec["budget"], spec["batch"])
+    t_grad = time.perf_counter() - t0
+    rand = random_search(problem, spec["budget"], spec["batch"], seed)
+    t_rand = time.perf_counter() - t0 - t_grad
+    candidates = {"default": space.default, "tuned": tuple(grad.values[-1]),
+                  "random_search": tuple(rand.values[rand.best])}
+    report = {"controller": spec["controller"], "keys": list(space.keys), "objective": settings.objective,
+              "estimator": spec["estimator"],
+              "budget": spec["budget"], "batch": spec["batch"], "validation_samples": validation,
+              "gradient_seconds": t_grad, "random_seconds": t_rand,
+              "gradient_rollouts": int(grad.rollouts[-1]), "random_rollouts": int(rand.rollouts[-1])}
+    grid_rollouts = 0
+    if grid and len(space.keys) == 2:
+        progress(f"{name}: grid of {grid} x {grid} points, {validation} samples each")
+        t = np.linspace(0.5 / grid, 1 - 0.5 / grid, grid)
+        pts = np.asarray(space.from_unit(jnp.asarray(np.stack(np.meshgrid(t, t, indexing="ij"), -1).reshape(-1, 2),
+                                                     jnp.float32)), np.float64)
+        t1 = time.perf_counter()
+        scored = validate(cfg, spec["controller"], space, settings, {i: tuple(p) for i, p in enumerate(pts)},
+                          seed + 2, validation, ref)
+        lossy = [(-v.estimate.value if v.estimate.higher_is_better else v.estimate.value) for v in scored.values()]
+        best = int(np.argmin(lossy))
+        candidates["grid"] = tuple(pts[best])
+        grid_rollouts = len(pts) * validation
+        report.update(grid_points=len(pts), grid_rollouts=grid_rollouts, grid_seconds=time.perf_counter() - t1,
+                      grid_scores=[scored[i].estimate.value for i in range(len(pts))],
+                      grid_values=pts.tolist())
+    progress(f"{name}: validating {', '.join(candidates)} on {validation} held-out samples")
+    val = validate(cfg, spec["controller"], space, settings, candidates, seed + 1, validation, ref)
+    report["methods"] = {m: {"values": dict(zip(space.keys, v.values)), **v.estimate._asdict(),
+                             "rollouts": {"default": 0, "tuned": report["gradient_rollouts"],
+                                          "random_search": report["random_rollouts"], "grid": grid_rollouts}[m]}
+                         for m, v in val.items()}
+    return report
+
+
+def bench_tuning(seed: int = 0, cases=tuple(CASES), validation: int = VALIDATION, grid: int = GRID,
+                 progress=None) -> dict:
+    """Run the benchmark's cases (see the module docstring); returns a JSON-able report."""
+    say = progress or (lambda msg: None)
+    out = {"seed": seed, "cases": {}}
+    for name in cases:
+        say(f"{name}: gradient search and random search, {CASES[name]['budget']} rollouts each")
+        out["cases"][name] = _case(name, CASES[name], seed, validation, grid, say)
+    return out
+
+
+def format_tuning(report: dict) -> str:
+    """The benchmark's table: one row per case and method."""
+    lines = []
+    for name, case in report["cases"].items():
+        lines.append(f"{name}: {case['objective']} over {', '.join(case['keys'])} ({case['estimator']} gradient); validated on "
+                     f"{case['validation_samples']} held-out samples (seed {report['seed'] + 1})")
+        head = f"  {'method':14s}{'gains':44s}{'value':>9s}  {'95% interval':18s}{'rollouts':>10s}"
+        lines += [head, "  " + "-" * (len(head) - 2)]
+        for m, r in case["methods"].items():
+            gains = ", ".join(f"{k.split('.')[-1]}={v:.3g}" for k, v in r["values"].items())
+            lines.append(f"  {m:14s}{gains:44s}{r['value']:9.4f}  [{r['lo']:.4f}, {r['hi']:.4f}]  {r['rollouts']:>9d}")
+        lines.append(f"  gradient search {case['gradient_seconds']:.0f} s, random search {case['random_seconds']:.0f} s"
+                     + (f", grid {case['grid_seconds']:.0f} s" if "grid_seconds" in case else "") + " (wall)")
+    return "\n".join(lines)
