@@ -1,0 +1,220 @@
+"""A user's own controller: the public contract, one harness with the built-ins, TOML import.
+
+Known answers: a user's copy of a built-in law (the same arithmetic through the public
+`Controller`) gives bitwise the built-in's metrics, with and without disturbances, so the
+public contract and the built-ins are one harness.
+"""
+import textwrap
+from typing import NamedTuple
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dubins_jax as dj
+from dubins_jax.cli import main
+from dubins_jax.config import ConfigError, from_dict, load_toml, user_controllers
+from dubins_jax.controllers import loiter_clf
+from dubins_jax.disturbances import Disturbance, disturbed_starts, sample_keys, study_keys
+
+H = 300
+X0 = (10.0, 1.0, np.pi - 0.2)
+
+
+class Gains(NamedTuple):
+    k: float = 1.5
+
+
+def _heading_act(gains, obs, carry):
+    x, y, th = obs.state
+    c = obs.orbit.center
+    desired = jnp.arctan2(y - c[1], x - c[0]) + jnp.pi / 2 + jnp.arctan(gains.k * (jnp.hypot(x - c[0], y - c[1]) - obs.orbit.radius))
+    return -gains.k * dj.wrap_angle(th - desired), carry
+
+
+heading_p = dj.Controller(act=_heading_act, gains=Gains(), uses_reference=False, name="heading_p")
+
+
+def _clf_copy(gains, obs, carry):
+    return loiter_clf(gains, obs.state, obs.orbit, obs.vehicle), carry
+
+
+clf_copy = dj.Controller(act=_clf_copy, gains=dj.ClfGains(), name="clf_copy")
+
+
+def _replay(gains, obs, carry):
+    return dj.clip_rate(obs.ref_u, obs.vehicle), carry
+
+
+replay = dj.Controller(act=_replay, uses_reference=True, name="replay")
+
+
+def batch(dist=Disturbance(start_sigma=(1.0, 1.0, 0.2)), n=64):
+    params = dj.as_params(dj.SimParams(disturbance=dist))
+    keys = study_keys(0)
+    idx = np.arange(n)
+    x0s = disturbed_starts(keys.start, idx, jnp.asarray(X0, jnp.float32), params.disturbance)
+    return params, x0s, sample_keys(keys.noise, idx)
+
+
+def same(a, b):
+    for name, x, y in zip(a._fields, a, b):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+
+
+@pytest.mark.parametrize("dist", [
+    Disturbance(start_sigma=(1.0, 1.0, 0.2)),
+    Disturbance(start_sigma=(1.0, 1.0, 0.2), control_sigma=0.1, measurement_sigma=(0.05, 0.05, 0.02),
+                speed_sigma=0.05, actuator_delay=2, actuator_tau=0.2, gust_sigma=(0.05, 0.05)),
+], ids=["start-only", "every-disturbance"])
+def test_a_user_copy_of_the_clf_is_bitwise_the_builtin(dist):
+    params, x0s, keys = batch(dist)
+    ref = dj.dummy_reference()
+    built = dj.rollout_batch("clf", params, x0s, keys, ref, H).metrics
+    mine = dj.rollout_batch(clf_copy, params, x0s, keys, ref, H).metrics
+    same(built, mine)
+    assert float(built.captured.mean()) > 0.3  # a real closed loop, not a trivial one
+
+
+def test_a_user_open_loop_reads_the_plan_like_the_builtin():
+    params, x0s, keys = batch()
+    plan = dj.plan_jit(jnp.asarray(X0, jnp.float32), params.vehicle, params.orbit, params.dt, H + 50,
+                       dj.PlannerOptions(iterations=100))
+    ref = plan.reference()
+    same(dj.rollout_batch("open_loop", params, x0s, keys, ref, H).metrics,
+         dj.rollout_batch(replay, params, x0s, keys, ref, H).metrics)
+    with pytest.raises(ValueError, match="ref has"):  # a reference-using controller needs a plan
+        dj.rollout_batch(replay, params, x0s, keys, dj.dummy_reference(), H)
+
+
+def test_gains_travel_in_params_and_a_new_value_does_not_recompile():
+    params, x0s, keys = batch()
+    ref = dj.dummy_reference()
+    weak = dj.rollout_batch(heading_p._replace(gains=Gains(0.3)), params, x0s, keys, ref, H).metrics
+    size = dj.rollout_batch.jitted._cache_size()
+    strong = dj.rollout_batch(heading_p._replace(gains=Gains(2.0)), params, x0s, keys, ref, H).metrics
+    assert dj.rollout_batch.jitted._cache_size() == size
+    assert float(strong.captured.mean()) == 1.0 > float(weak.captured.mean())
+    # params.gains, when set, wins over the object's own gains (how a sweep sets them)
+    p2 = params._replace(gains={"heading_p": Gains(jnp.float32(2.0))})
+    same(dj.rollout_batch(heading_p._replace(gains=Gains(0.3)), p2, x0s, keys, ref, H).metrics, strong)
+
+
+def test_a_carry_is_threaded_through_the_steps():
+    # turn hard left for the first 20 steps, then fly straight: the heading gains 20·dt·u_max
+    def act(gains, obs, carry):
+        return jnp.where(carry < 20, 10.0, 0.0), carry + 1
+
+    counter = dj.Controller(act=act, init=lambda: jnp.int32(0), name="counter")
+    params = dj.as_params(dj.SimParams())
+    x0 = jnp.asarray([[20.0, 0.0, 0.0]], jnp.float32)
+    out = dj.rollout_batch(counter, params, x0, sample_keys(study_keys(0).noise, [0]), dj.dummy_reference(), 40,
+                           keep_trajectory=True)
+    # the harness clips 10 rad/s to the true limit v/r = 0.5
+    np.testing.assert_allclose(np.asarray(out.controls[0]), [0.5] * 20 + [0.0] * 20)
+    np.testing.assert_allclose(float(out.states[0, -1, 2]), 20 * 0.05 * 0.5, rtol=1e-6)
+
+
+def test_the_observation_has_the_contracts_fields():
+    assert {"state", "t", "i", "vehicle", "orbit", "ref_state", "ref_u"} <= set(dj.Observation._fields)
+    seen = {}
+
+    def act(gains, obs, carry):
+        seen["obs"] = obs
+        return 0.0, carry
+
+    params = dj.as_params(dj.SimParams())
+    dj.rollout_batch(dj.Controller(act=act, name="spy"), params, jnp.zeros((1, 3)) + 5.0,
+                     sample_keys(study_keys(0).noise, [0]), dj.dummy_reference(), 3)
+    obs = seen["obs"]
+    assert obs.state.shape == (3,) and obs.ref_state.shape == (3,) and obs.ref is None
+    assert isinstance(obs.vehicle, dj.Vehicle) and isinstance(obs.orbit, dj.Orbit)
+
+
+# ---------------------------------------------------------------- TOML and the command line
+
+MODULE = '''
+from typing import NamedTuple
+import jax.numpy as jnp
+import dubins_jax as dj
+
+class Gains(NamedTuple):
+    k: float = 1.5
+
+def act(gains, obs, carry):
+    x, y, th = obs.state
+    c = obs.orbit.center
+    desired = (jnp.arctan2(y - c[1], x - c[0]) + jnp.pi / 2
+               + jnp.arctan(gains.k * (jnp.hypot(x - c[0], y - c[1]) - obs.orbit.radius)))
+    return -gains.k * dj.wrap_angle(th - desired), carry
+
+heading_p = dj.Controller(act=act, gains=Gains(), init=lambda: (), uses_reference=False)
+not_a_controller = 3
+'''
+
+
+@pytest.fixture
+def project(tmp_path):
+    (tmp_path / "my_uc_module.py").write_text(MODULE)
+    cfg = tmp_path / "study.toml"
+    cfg.write_text(textwrap.dedent("""
+        samples = 64
+        horizon = 15.0
+        controllers = ["clf", "my_uc_module:heading_p"]
+        [planner]
+        method = "exact"   # no controller here tracks the plan: the cheapest one to compile
+        [gains.heading_p]
+        k = 0.3
+    """))
+    return tmp_path, cfg
+
+
+def test_toml_imports_the_controller_from_the_config_folder(project, capsys):
+    folder, cfg = project
+    c = load_toml(cfg)
+    users = user_controllers(c)
+    assert list(users) == ["heading_p"] and users["heading_p"].gains.k == 0.3
+    assert c.groups == ("clf", "heading_p")
+    out = folder / "o.h5"
+    assert main(["study", str(cfg), "--out", str(out), "--no-progress",
+                 "--set", "gains.heading_p.k=2.0"]) == 0
+    with h5py.File(out, "r") as fh:
+        assert "heading_p" in fh and "clf" in fh
+        assert float(np.mean(fh["heading_p"]["captured"][()])) == 1.0  # k = 2 captures, k = 0.3 does not
+
+
+@pytest.mark.parametrize("entry, expected", [
+    ("no_such_module_xyz:heading_p", "no module named 'no_such_module_xyz'"),
+    ("my_uc_module:missing", "has no attribute 'missing'"),
+    ("my_uc_module:not_a_controller", "is a int, not a dubins_jax.Controller"),
+    ("my_uc_module:vector_field", "built-in controller's name"),
+])
+def test_a_bad_controller_entry_is_one_line_and_exit_2(project, capsys, entry, expected):
+    folder, cfg = project
+    out = folder / "o.h5"
+    code = main(["study", str(cfg), "--out", str(out), "--no-progress", "--set", f'controllers=["clf", "{entry}"]',
+                 "--set", "gains={}"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and expected in err[0] and "controllers" in err[0], err
+    assert not out.exists()
+
+
+def test_an_unknown_gain_is_refused(project, capsys):
+    folder, cfg = project
+    out = folder / "o.h5"
+    assert main(["study", str(cfg), "--out", str(out), "--no-progress", "--set", "gains.heading_p.kk=1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gains.heading_p.kk" in err[0] and "unknown gain" in err[0] and "k" in err[0]
+    assert not out.exists()
+    with pytest.raises(ConfigError, match="no user controller 'other'"):
+        from_dict({"gains": {"other": {"k": 1.0}}})
+
+
+def test_a_sweep_over_a_user_gain(project, capsys):
+    folder, cfg = project
+    out = folder / "sweep"
+    assert main(["sweep", str(cfg), "--out", str(out), "--no-progress", "--grid", "gains.heading_p.k=0.3,2.0"]) == 0
+    table = capsys.readouterr().out
+    assert "gains.heading_p.k" in table and "heading_p" in table
