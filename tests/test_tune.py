@@ -176,3 +176,28 @@ def test_tune_end_to_end_writes_the_file_and_the_figure_and_refuses_to_overwrite
         assert fh["validation/tuned/captured"].shape == (256,)
     before = out.stat().st_mtime_ns
     assert main(argv) == 2 and out.stat().st_mtime_ns == before
+
+
+def test_a_user_controllers_gains_are_keys_gains_name_field(tmp_path):
+    from dubins_jax.config import load_toml
+    from dubins_jax.study import sim_params
+    from dubins_jax.tune.space import config_override
+    (tmp_path / "tune_uc_module.py").write_text(
+        "from typing import NamedTuple\nimport dubins_jax as dj\n"
+        "class G(NamedTuple):\n    k: float = -1.5\n    off: float = 0.0\n"
+        "law = dj.Controller(act=lambda g, obs, c: (g.k * obs.state[2], c), gains=G())\n")
+    (tmp_path / "c.toml").write_text('controllers = ["tune_uc_module:law"]\n')
+    cfg = load_toml(tmp_path / "c.toml")
+    keys = parse_keys("gains.law.k", "tune_uc_module:law", cfg)
+    space = make_space(cfg, keys)
+    assert space.kinds == ("negative",) and np.allclose((space.lo[0], space.hi[0]), (-15.0, -0.15))
+    for z in (-50.0, 0.0, 50.0):
+        v = float(space.to_values(jnp.asarray([z]))[0])
+        assert -15.0 - 1e-4 <= v <= -0.15 + 1e-5
+    params = with_values(sim_params(cfg), space, jnp.asarray([-3.0]))
+    assert float(params.gains["law"].k) == -3.0
+    assert config_override(space, [-3.0]) == {"gains": {"law": {"k": -3.0}}}
+    with pytest.raises(ConfigError, match="its value is 0"):
+        make_space(cfg, parse_keys("gains.law.off", "tune_uc_module:law", cfg))
+    with pytest.raises(ConfigError, match="tunes gains.law.k, gains.law.off"):
+        parse_keys("clf.a", "tune_uc_module:law", cfg)

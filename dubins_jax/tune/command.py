@@ -92,11 +92,17 @@ def _checked(args):
     from .search import rollouts_per_step
     from .space import make_space, parse_keys
 
-    if args.controller not in CONTROLLERS:
-        raise ConfigError(f"--controller = {args.controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}")
-    keys = parse_keys(args.params, args.controller)
+    if ":" not in args.controller and args.controller not in CONTROLLERS:
+        raise ConfigError(f"--controller = {args.controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}, "
+                          "or a user controller 'module:attribute'")
+    if ":" not in args.controller:
+        parse_keys(args.params, args.controller)  # before the config: the flags first
     base = load_toml(args.config, overrides=args.overrides, check=False)
     cfg = from_dict({"controllers": [args.controller]}, base=base)  # validated, for this controller
+    keys = parse_keys(args.params, args.controller, cfg)
+    if getattr(cfg.start, "file", None):
+        raise ConfigError(f"start.file = {cfg.start.file!r}: tune draws fresh starts around start.nominal at "
+                          "every step, which a file's rows cannot give; leave start.file out")
     settings = Settings(args.objective, _number("--alpha", args.alpha, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
                         args.cvar_of, _number("--temperature", args.temperature, lo=0.0, lo_open=True))
     batch = _number("--batch", args.batch, int, 1, 65536)
@@ -148,13 +154,14 @@ def cmd_tune(args) -> int:
     say = (lambda msg: None) if args.json or args.no_progress else (
         lambda msg: print(msg, file=sys.stderr, flush=True))
 
-    from ..controllers import CONTROLLERS
     from ..rollout import dummy_reference
     from ..study import nominal_plan
     from .search import gradient_search, make_problem, random_search, validate
 
     t0 = time.perf_counter()
-    if CONTROLLERS[run["controller"]].uses_reference:
+    from ..controllers import lookup
+    from ..study import controller_of
+    if lookup(controller_of(cfg, run["controller"])).uses_reference:
         plan = nominal_plan(cfg)
         check = cli._plan_checked(cfg, plan) if not args.json else _quiet_check(cfg, plan)
         ref = plan.reference()

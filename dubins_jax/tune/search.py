@@ -3,8 +3,8 @@ the same budget, and validation of both (and of the defaults) on held-out draws.
 
 Notation: z (P,) unconstrained variables, θ = space.to_values(z) (P,) the gains; B samples
 per batch; step k of the gradient search uses samples [kB, (k+1)B) of the training study
-(seed `seed`: the starts and noise keys `dubins-jax study` draws with that seed), so every
-step sees fresh draws; validation uses samples [0, N) of the study with `validation_seed`,
+(seed `seed`: the starts and noise keys `dubins-jax study` draws with that seed, through
+`study.study_starts`), so every step sees fresh draws; validation uses samples [0, N) of the study with `validation_seed`,
 which no search has seen.
 
 Gradient search: Adam (optax, cosine-decayed step) on the smooth objective of each batch.
@@ -39,8 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..disturbances import disturbed_starts, sample_keys, study_keys
-from ..controllers import CONTROLLERS
+from ..disturbances import sample_keys, study_keys
 from ..rollout import noise_flag, rollout
 from .objectives import Estimate, Settings, estimate, exact_loss, smooth_loss
 from .space import Space, config_override, with_values
@@ -54,7 +53,9 @@ class Problem(NamedTuple):
     """What a tuning run rolls out (arrays; built by `make_problem`).
 
     Attributes:
-        controller: its name; params: the config's `SimParams`; ref: its `Reference`.
+        controller: its `controllers` entry (a built-in's name or 'module:attr'); law: its
+            `controllers.Law`; cfg: the `Config`; params: the config's `SimParams`; ref: its
+            `Reference`.
         n_steps: H; window; noisy (`rollout.noise_flag` of the config); noise_kind: as
             `rollout_batch` takes them.
         x_nom: (3,) nominal start; keys: the training study's `StudyKeys`.
@@ -62,6 +63,8 @@ class Problem(NamedTuple):
     """
 
     controller: str
+    law: object
+    cfg: object
     params: object
     ref: object
     n_steps: int
@@ -77,22 +80,22 @@ class Problem(NamedTuple):
 def make_problem(cfg, controller: str, space: Space, settings: Settings, seed: int, ref,
                  dtype=jnp.float32) -> Problem:
     """The inputs of the search, drawn as `dubins-jax study` draws them with `seed`."""
-    from ..study import sim_params
+    from ..controllers import lookup
+    from ..study import controller_of, nominal_starts, sim_params
     params = sim_params(cfg, dtype)
     # resolved here, on concrete parameters: under the search's jit they are traced
     noisy = noise_flag(params.disturbance, None)
-    # The nominal start in the coordinates of `params` (whatever centre sim_params gives C)
-    shift = np.subtract(cfg.orbit.center, np.asarray(params.orbit.center, np.float64))
-    x_nom = np.asarray(cfg.start.nominal, np.float64) - np.array([shift[0], shift[1], 0.0])
-    return Problem(controller, params, ref, cfg.n_steps, cfg.tracker.window, noisy, cfg.disturbance.kind,
-                   jnp.asarray(x_nom, dtype), study_keys(seed), space, settings)
+    return Problem(controller, lookup(controller_of(cfg, controller)), cfg, params, ref, cfg.n_steps,
+                   cfg.tracker.window, noisy, cfg.disturbance.kind, nominal_starts(cfg, dtype),
+                   study_keys(seed), space, settings)
 
 
-def draw_batch(problem: Problem, first, size: int):
-    """Starts (size, 3) and noise keys (size, 2) of samples [first, first + size)."""
-    idx = first + jnp.arange(size, dtype=jnp.uint32)
-    x0s = disturbed_starts(problem.keys.start, idx, problem.x_nom, problem.params.disturbance,
-                           problem.noise_kind)
+def draw_batch(problem: Problem, first: int, size: int):
+    """Starts (size, 3) and noise keys (size, 2) of samples [first, first + size) of the
+    study with the problem's seed (`study.study_starts`, as `dubins-jax study` draws them)."""
+    from ..study import study_starts
+    idx = np.arange(first, first + size)
+    x0s = study_starts(problem.cfg, problem.keys.start, idx, problem.x_nom, problem.params)
     return x0s, sample_keys(problem.keys.noise, idx)
 
 
@@ -106,9 +109,9 @@ def batch_rollout(problem: Problem, params, x0s, keys):
     (JAX rejects the mesh of its gradient), and the search differentiates this.  On one
     device the two are the same program (`rollout_batch` vmaps `rollout` the same way).
     """
-    prepare = CONTROLLERS[problem.controller].prepare
+    prepare = problem.law.prepare
     data = prepare(params, problem.ref) if prepare is not None else None  # once for the batch
-    one = lambda x0, k: rollout(problem.controller, params, x0, k, problem.ref, problem.n_steps,
+    one = lambda x0, k: rollout(problem.law, params, x0, k, problem.ref, problem.n_steps,
                                 problem.window, problem.noisy, True, problem.noise_kind,
                                 batch_axis=_AXIS, data=data)
     return jax.vmap(one, axis_name=_AXIS)(x0s, keys)
@@ -191,15 +194,14 @@ def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
     state = opt.init(z)
 
     @jax.jit
-    def step(z, state, k):
-        x0s, keys = draw_batch(problem, k * batch, batch)
+    def step(z, state, x0s, keys):
         smooth, exact, g = gradient(problem, z, x0s, keys)
         updates, state = opt.update(g, state, z)
         return optax.apply_updates(z, updates), state, smooth, exact, jnp.linalg.norm(g)
 
     zs, rows, t0 = [np.asarray(z)], [], time.perf_counter()
     for k in range(n_steps):
-        z, state, smooth, exact, gn = step(z, state, jnp.asarray(k, jnp.uint32))
+        z, state, smooth, exact, gn = step(z, state, *draw_batch(problem, k * batch, batch))
         rows.append((float(smooth), float(exact), float(gn), (k + 1) * per_step, time.perf_counter() - t0))
         zs.append(np.asarray(z))
         if progress:
@@ -277,14 +279,15 @@ def validate(cfg, controller: str, space: Space, settings: Settings, candidates:
     Returns:
         name → `Validation`, all on the same held-out draws.
     """
-    from ..config import from_dict
+    from ..config import from_dict, group_name
     from ..statistics import summarize
     from ..study import run_samples
     horizon = cfg.n_steps * cfg.dt
     out = {}
     for name, values in candidates.items():
         c = from_dict(config_override(space, values), base=cfg)  # validated: a value out of range stops here
-        res = run_samples(c, ref, study_keys(validation_seed), (controller,), n_samples, chunk)[controller]
+        res = run_samples(c, ref, study_keys(validation_seed), (controller,), n_samples, chunk)
+        res = res[group_name(controller)]
         out[name] = Validation(tuple(float(v) for v in values), estimate(settings, res.metrics, horizon),
                                res.metrics, summarize(res.metrics))
     return out

@@ -19,6 +19,11 @@ Keys whose only effect is through a comparison (tracker.closeness, in the tracke
 marked `pathwise=False` and the search estimates their component by a central difference
 of the smooth objective on the same batch (see `search`).  Integer keys
 (tracker.lookahead) are refused: sweep them (`dubins-jax sweep`) around a tuned run.
+
+A user controller ('module:attr' in `controllers`, see `controllers.contract`) is tuned
+through its scalar gains, keys gains.NAME.FIELD (NAME its attribute): they have no
+documented range, so each gets a decade either side of its value, with its sign kept (a
+gain of 0 is refused: it gives the box no scale).
 """
 from __future__ import annotations
 
@@ -80,7 +85,7 @@ class Space(NamedTuple):
 
     Attributes:
         keys: P dotted config keys.
-        kinds: P "interval" / "positive".
+        kinds: P "interval" / "positive" / "negative" (a user's gain with a negative default).
         lo, hi: P box bounds (hi of an interval key already pulled in off its open end).
         default: P the config's values (inside the box).
         pathwise: P flags: whether the search differentiates through the rollouts for this
@@ -104,7 +109,7 @@ class Space(NamedTuple):
         """z (P,) of values θ (P,) inside the box (NumPy floats; the inverse of `to_values`)."""
         out = []
         for v, kind, lo, hi in zip(values, self.kinds, self.lo, self.hi):
-            t = (v - lo) / (hi - lo) if kind == "interval" else math.log(v / lo) / math.log(hi / lo)
+            t = (v - lo) / (hi - lo) if kind == "interval" else math.log(v / lo) / math.log(hi / lo)  # any sign
             t = min(max(t, 1e-4), 1 - 1e-4)
             out.append(math.log(t / (1 - t)))
         return tuple(out)
@@ -116,21 +121,44 @@ class Space(NamedTuple):
 
     def describe(self) -> list:
         """One line per key: its box and default."""
-        return [f"{k} in [{lo:.4g}, {hi:.4g}]{' (log scale)' if kind == 'positive' else ''}, default {d:.4g}"
+        return [f"{k} in [{lo:.4g}, {hi:.4g}]{' (log scale)' if kind != 'interval' else ''}, default {d:.4g}"
                 for k, kind, lo, hi, d in zip(self.keys, self.kinds, self.lo, self.hi, self.default)]
 
 
 def _from_unit(t, kind, lo, hi):
     if kind == "interval":
         return lo + (hi - lo) * t
-    return jnp.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * t)
+    sign = -1.0 if kind == "negative" else 1.0  # a negative key: the same map on |θ|
+    return sign * jnp.exp(math.log(abs(lo)) + (math.log(abs(hi)) - math.log(abs(lo))) * t)
+
+
+def _user_key(key: str):
+    """(NAME, FIELD) of a user controller's key gains.NAME.FIELD, else None."""
+    parts = key.split(".")
+    return (parts[1], parts[2]) if len(parts) == 3 and parts[0] == "gains" else None
+
+
+def _gain(gains, field):
+    return gains[field] if isinstance(gains, dict) else getattr(gains, field)
+
+
+def _set_gain(gains, field, value):
+    return {**gains, field: value} if isinstance(gains, dict) else gains._replace(**{field: value})
 
 
 def with_values(params, space: Space, values):
     """`params` (a `SimParams`) with the tuned fields replaced by `values` (P,), cast to the
-    dtype of the field they replace."""
+    dtype of the field they replace (a user controller's gain in `params.gains[NAME]`)."""
     sections = {}
     for i, key in enumerate(space.keys):
+        user = _user_key(key)
+        if user:
+            name, field = user
+            gains = dict(sections.get("gains", params.gains))
+            old = _gain(gains[name], field)
+            gains[name] = _set_gain(gains[name], field, jnp.asarray(values[i], jnp.result_type(old)))
+            sections["gains"] = gains
+            continue
         spec = TUNABLE[key]
         sec = sections.get(spec.section, getattr(params, spec.section))
         old = getattr(sec, spec.field)
@@ -138,15 +166,31 @@ def with_values(params, space: Space, values):
     return params._replace(**sections)
 
 
-def controller_keys(controller: str) -> list:
-    """The keys `controller` reads that can be tuned."""
+def user_gains(cfg, controller: str) -> dict:
+    """FIELD → value of the scalar gains of a user controller ('module:attr' entry of
+    `cfg.controllers`), with the config's [gains.NAME] applied; {} for a built-in."""
+    if ":" not in controller:
+        return {}
+    from ..config import group_name, user_controllers
+    gains = user_controllers(cfg)[group_name(controller)].gains
+    fields = list(gains) if isinstance(gains, dict) else list(getattr(gains, "_fields", ()))
+    return {f: float(_gain(gains, f)) for f in fields if isinstance(_gain(gains, f), (int, float))
+            and not isinstance(_gain(gains, f), bool)}
+
+
+def controller_keys(controller: str, cfg=None) -> list:
+    """The keys `controller` reads that can be tuned (a user controller's: gains.NAME.FIELD
+    of its scalar gains, which needs `cfg` to import it)."""
+    if ":" in controller:
+        name = controller.rpartition(":")[2]
+        return [f"gains.{name}.{f}" for f in (user_gains(cfg, controller) if cfg is not None else {})]
     return [k for k, s in TUNABLE.items() if controller in s.controllers]
 
 
-def parse_keys(text: str, controller: str) -> tuple:
+def parse_keys(text: str, controller: str, cfg=None) -> tuple:
     """The `--params` list (KEY,KEY,...), checked against `controller`; a bad one is a
     one-line `ConfigError` naming the flag, the value and what is allowed."""
-    own = controller_keys(controller)
+    own = controller_keys(controller, cfg)
     allowed = f"{controller} tunes {', '.join(own)}" if own else f"{controller} has no tunable keys"
     keys = tuple(k.strip() for k in str(text).split(","))
     if not keys or any(not k for k in keys):
@@ -154,6 +198,8 @@ def parse_keys(text: str, controller: str) -> tuple:
     for k in keys:
         if k in REFUSED:
             raise ConfigError(f"--params = {text!r}: {k} cannot be tuned: it is {REFUSED[k]}")
+        if k in own:
+            continue
         if k not in TUNABLE:
             raise ConfigError(f"--params = {text!r}: {k} is not a tunable key ({allowed})")
         if controller not in TUNABLE[k].controllers:
@@ -176,6 +222,19 @@ def make_space(cfg, keys, estimator: str = "pathwise") -> Space:
         raise ConfigError(f"--estimator = {estimator!r}: must be one of {', '.join(ESTIMATORS)}")
     kinds, lo, hi, default, pathwise = [], [], [], [], []
     for k in keys:
+        user = _user_key(k)
+        if user:  # a user's gain has no documented range: a decade either side, its sign kept
+            x0 = _user_default(cfg, *user)  # the config's [gains.NAME] already applied
+            if x0 == 0.0:
+                raise ConfigError(f"--params = {k}: its value is 0, which gives its box no scale; set a "
+                                  f"non-zero start with --set {k}=VALUE")
+            a, b = sorted((x0 / 10**DECADES, x0 * 10**DECADES))
+            kinds.append("positive" if x0 > 0 else "negative")
+            lo.append(a)
+            hi.append(b)
+            default.append(x0)
+            pathwise.append(estimator == "pathwise")
+            continue
         spec = TUNABLE[k]
         x0 = float(getattr(getattr(cfg, spec.section), spec.field))
         if spec.kind == "interval":  # clf.a: −u_max ≤ a < min(u_max, v/R)
@@ -192,10 +251,20 @@ def make_space(cfg, keys, estimator: str = "pathwise") -> Space:
     return Space(tuple(keys), tuple(kinds), tuple(lo), tuple(hi), tuple(default), tuple(pathwise))
 
 
+def _user_default(cfg, name, field):
+    spec = next(c for c in cfg.controllers if c.rpartition(":")[2] == name)
+    return user_gains(cfg, spec)[field]
+
+
 def config_override(space: Space, values) -> dict:
-    """{section: {field: value}} of `values` (P,), for `config.from_dict(..., base=cfg)`."""
+    """{section: {field: value}} of `values` (P,), for `config.from_dict(..., base=cfg)`
+    ({"gains": {NAME: {FIELD: value}}} for a user controller's gain)."""
     out = {}
     for k, v in zip(space.keys, values):
+        user = _user_key(k)
+        if user:
+            out.setdefault("gains", {}).setdefault(user[0], {})[user[1]] = float(v)
+            continue
         spec = TUNABLE[k]
         out.setdefault(spec.section, {})[spec.field] = float(v)
     return out
