@@ -49,12 +49,14 @@ class Vehicle(NamedTuple):
         return lo, hi
 
 
-def clip_rate(u, vehicle: Vehicle, speed=None):
+def clip_rate(u, vehicle: Vehicle, speed=None, limit=None):
     """Clip a yaw rate to [-v/r, v/r] (v the nominal speed unless `speed` is given). Shapes broadcast.
 
     The constraint is the minimum turn radius, so at a commanded speed v the limit is v/r.
+    `limit`, if given, is that v/r computed already (a loop computes it once, not per step).
     """
-    limit = vehicle.u_max if speed is None else speed / vehicle.turn_radius
+    if limit is None:
+        limit = vehicle.u_max if speed is None else speed / vehicle.turn_radius
     return jnp.clip(u, -limit, limit)
 
 

@@ -213,6 +213,7 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
             j = 2 * feats.mismatch
             wind = wind + jnp.asarray(dist.wind_sigma) * zs[j:j + 2]  # the mean is in `wind` already
     must_clip = (not law.clipped) or feats.step_noise or feats.mismatch or feats.delay or feats.lag
+    limit = true_vehicle.u_max  # once, outside the loop (at a commanded speed: per step)
 
     def body(carry, xs):
         i, z = xs if isinstance(xs, tuple) else (xs, None)
@@ -240,7 +241,7 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
         if scale is not None and speed is not None:
             speed = speed * scale
         if must_clip:
-            u = clip_rate(u, true_vehicle, speed)
+            u = clip_rate(u, true_vehicle, speed, limit if speed is None else None)
         s1 = step(s, u, true_vehicle, dt, speed)
         w0, w1 = wind[0], wind[1]
         if feats.gusts:

@@ -218,3 +218,21 @@ def test_a_sweep_over_a_user_gain(project, capsys):
     assert main(["sweep", str(cfg), "--out", str(out), "--no-progress", "--grid", "gains.heading_p.k=0.3,2.0"]) == 0
     table = capsys.readouterr().out
     assert "gains.heading_p.k" in table and "heading_p" in table
+
+
+def test_the_readme_example_runs_in_a_study_and_a_sweep(tmp_path, capsys):
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    module = re.search(r"<!-- user-controller-module -->\s*```python\n(.*?)```", text, re.S).group(1)
+    toml = re.search(r"<!-- user-controller-toml -->\s*```toml\n(.*?)```", text, re.S).group(1)
+    assert len(module.strip().splitlines()) < 25
+    (tmp_path / "my_controllers.py").write_text(module)
+    cfg = tmp_path / "heading.toml"
+    cfg.write_text(toml)
+    small = ["--set", "samples=64", "--set", "horizon=15.0", "--no-progress"]
+    assert main(["study", str(cfg), "--out", str(tmp_path / "heading.h5"), *small]) == 0
+    with h5py.File(tmp_path / "heading.h5", "r") as fh:
+        assert {"clf", "mclf", "heading_p"} <= set(fh)
+        assert float(np.mean(fh["heading_p"]["captured"][()])) == 1.0
+    assert main(["sweep", str(cfg), "--grid", "gains.heading_p.k=0.5,2", "--out", str(tmp_path / "k"), *small]) == 0

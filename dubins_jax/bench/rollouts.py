@@ -22,6 +22,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..config import Config
+from ..controllers import ClfGains, Controller, loiter_clf
 from ..disturbances import disturbed_starts, sample_keys, study_keys
 from ..metrics import metrics_init
 from ..reference import Reference
@@ -29,12 +30,21 @@ from ..rollout import closed_loop_step, rollout_batch
 from ..study import centred, nominal_plan, sim_params
 from .baselines import constants, numba_available, numba_clf, numpy_clf
 
-CONTROLLERS = ("clf", "mclf", "open_loop")
+CONTROLLERS = ("clf", "user_clf", "mclf", "open_loop")
+
+
+def _user_clf_act(gains, obs, carry):
+    return loiter_clf(gains, obs.state, obs.orbit, obs.vehicle), carry
+
+
+# The loiter CLF written as a user would write it, through the public contract: the harness
+# must run it as fast as the built-in `clf` (the same arithmetic), issue 13's target.
+USER_CLF = Controller(act=_user_clf_act, gains=ClfGains(), name="user_clf")
 DTYPES = ("float32", "float64")
 REFERENCE_POINTS = 1200
 
 # Targets of issue 5 (CPU, float32), printed next to the measured ratios.
-TARGETS = {"clf_over_numpy": 3.0, "clf_over_numba": 1.0, "clf_over_fused": 0.6,
+TARGETS = {"clf_over_numpy": 3.0, "clf_over_numba": 1.0, "clf_over_fused": 0.6, "user_clf_over_clf": 0.9,
            "mclf_time_per_step_over_clf": 2.0, "compile_s": 5.0, "summary_rel_diff": 1e-3}
 
 
@@ -180,7 +190,10 @@ def bench_rollouts(samples: int = 65536, n_steps: int = 1000, repeats: int = 3, 
             x0s = jnp.asarray(x0s32, dtype)
             for c in CONTROLLERS:
                 say(f"{c} {dtype}")
-                results[c + suffix] = {"dtype": dtype, **bench_jax(c, params, ref, x0s, jnp.asarray(keys),
+                ctrl, p = c, params
+                if c == "user_clf":  # its gains travel in params, as rollout_batch would put them
+                    ctrl, p = USER_CLF, params._replace(gains={"user_clf": _cast(params.clf, dtype)})
+                results[c + suffix] = {"dtype": dtype, **bench_jax(ctrl, p, ref, x0s, jnp.asarray(keys),
                                                                    n_steps, repeats)}
             if fused:
                 say(f"xla_fused_clf {dtype}")
@@ -213,6 +226,7 @@ def ratios(results: dict) -> dict:
         out["clf_over_numba" + suffix] = div(clf, _sps(results, "numba_clf" + suffix))
         out["clf_over_fused" + suffix] = div(clf, _sps(results, "xla_fused_clf" + suffix))
         out["mclf_time_per_step_over_clf" + suffix] = div(clf, _sps(results, "mclf" + suffix))
+        out["user_clf_over_clf" + suffix] = div(_sps(results, "user_clf" + suffix), clf)
         out["open_loop_time_per_step_over_clf" + suffix] = div(clf, _sps(results, "open_loop" + suffix))
     out["compile_s_max"] = max(results[c + s]["compile_s"] for c in CONTROLLERS for s in ("", ":float64"))
     worst = (0.0, None)
@@ -258,6 +272,8 @@ def format_rollouts(report: dict) -> str:
     lines.append("  " + ratio("clf_over_numba", t["clf_over_numba"], "{:.2f}x", ">="))
     lines.append("  " + ratio("clf_over_fused", t["clf_over_fused"], "{:.0%}", ">="))
     lines.append("  " + ratio("mclf_time_per_step_over_clf", t["mclf_time_per_step_over_clf"], "{:.2f}x", "<="))
+    lines.append("  " + ratio("user_clf_over_clf", t["user_clf_over_clf"], "{:.2f}x", ">=")
+                 + " [the CLF as a user's Controller against the built-in]")
     lines.append("  " + ratio("compile_s_max", t["compile_s"], "{:.2f} s", "<="))
     lines.append("  " + ratio("summary_rel_diff_max", t["summary_rel_diff"], "{:.1e}", "<=")
                  + f" [float32 vs float64, largest at {q['summary_rel_diff_where']}]")
