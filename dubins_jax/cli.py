@@ -907,6 +907,11 @@ def _positive(name, value):
         raise _Refused(f"{name} = {value}: must be a finite number > 0")
 
 
+#: the longest grid `plan` writes (2^20 steps: 52,429 s at --dt 0.05), where float32 time and
+#: centred positions still resolve a step
+PLAN_MAX_STEPS = 2**20
+
+
 def cmd_plan(args) -> int:
     import math
     for name, value in (("--turn-radius", args.turn_radius), ("--orbit-radius", args.orbit_radius),
@@ -941,10 +946,21 @@ def cmd_plan(args) -> int:
     # on the orbit like the planner (`plan_starts`), so that a translated file gives the same times.
     offset = np.array([center[0], center[1], 0.0])
     exact_t = exact_join(starts - offset, vehicle, Orbit((0.0, 0.0), args.orbit_radius)).time
-    p = plan_starts(starts, vehicle, orbit, args.dt, plan_grid_steps(float(np.max(exact_t)), args.dt),
-                    PlannerOptions(method=args.method))
-    seconds = time.perf_counter() - t0
+    n_grid = plan_grid_steps(float(np.max(exact_t)), args.dt)
     b = starts.shape[0]
+    if n_grid > PLAN_MAX_STEPS:
+        # Centring cannot help a start that is itself far from C: beyond this, float32 times and
+        # positions no longer resolve a step (a start at (1e6, 1e6) stored jumps of 229,900 units
+        # in 679 MB), so refuse rather than write a wrong trajectory.
+        i = int(np.argmax(exact_t))
+        raise _Refused(f"--starts = {args.starts!r}: start {i} ({', '.join(f'{v:.6g}' for v in starts[i])}) joins C "
+                       f"after {exact_t[i]:.6g} s, a grid of {n_grid:,} steps of --dt {args.dt:g}; at most "
+                       f"{PLAN_MAX_STEPS:,} steps are planned: use a larger --dt, or starts closer to the orbit")
+    # the /plan datasets (float64 states, float32 controls) and the planner's arrays
+    _check_resources(out.parent, b * (n_grid + 1) * 40 + 2**20, b * (n_grid + 1) * 96 + 2**26,
+                     f"--out = {args.out!r}")
+    p = plan_starts(starts, vehicle, orbit, args.dt, n_grid, PlannerOptions(method=args.method))
+    seconds = time.perf_counter() - t0
     gap = plan_gap(np.asarray(p.time_to_orbit, np.float64), exact_t)
     config = {"method": args.method, "vehicle": {"speed": args.speed, "turn_radius": args.turn_radius},
               "orbit": {"center": list(center), "radius": args.orbit_radius}, "dt": args.dt,

@@ -127,3 +127,15 @@ def test_the_plan_command_is_invariant_to_translation(tmp_path, method):
             np.testing.assert_array_equal(b[k], a[k], err_msg=f"{k} at {offset}")
         np.testing.assert_allclose(b["states"] - shift, a["states"], rtol=0, atol=1e-8)
     np.testing.assert_allclose(a["time_to_orbit"][0], 8.6895, atol=2e-3)
+
+
+def test_a_plan_start_too_far_from_c_for_float32_is_refused_in_one_line(tmp_path, capsys):
+    """Centring cannot help a start that is itself 1.4e6 from C (the issue's 679 MB file with
+    jumps of 229,900 units): one line, exit 2, nothing written, before any planning."""
+    path = tmp_path / "far.npy"
+    np.save(path, np.array([[1e6, 1e6, 0.0]]))
+    out = tmp_path / "far.h5"
+    assert main(["plan", "--starts", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "joins C after 1.414" in err[0] and "at most 1,048,576 steps" in err[0], err
+    assert not out.exists()
