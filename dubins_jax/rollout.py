@@ -131,6 +131,8 @@ def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int
     Returns:
         `Rollout`.
     """
+    if isinstance(controller, Controller):  # its gains go into params.gains, as rollout_batch does
+        controller, params = _with_gains(controller, params)
     feats = noise_flag(params.disturbance, noisy)
     law = _resolve(controller)
     body = closed_loop_step(law, params, ref, key, n_steps, window, feats, noise_kind,
