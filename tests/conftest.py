@@ -7,13 +7,34 @@ environment variables set before jax is imported, so that this process and every
 it starts share it.  The folder is new for each run and removed at its end, so a run starts
 from a cold cache and tests never read or write a user's ~/.cache; set
 DUBINS_JAX_TEST_CACHE_DIR to a folder of your own to keep a warm cache between runs.
+
+The tests run in two pytest-xdist workers (`-n 2` in pyproject.toml's addopts).  The process
+that starts them makes the folder and names it in `_DUBINS_JAX_TEST_RUN_CACHE`, which the
+workers inherit, so both workers and their subprocesses share one cache, and only that first
+process removes it.  JAX writes a cache entry in place (no temporary name and rename), so a
+process reading an entry that another is still writing would read it cut short (a warning and a
+second compilation); a size limit turns on JAX's own file lock around every read and write of
+the cache (it needs the `filelock` package, a test extra), which makes the sharing safe.
 """
 import os
 import shutil
 import tempfile
 
+_RUN_CACHE = "_DUBINS_JAX_TEST_RUN_CACHE"  # the folder of this run, made by its first process
 _KEEP_CACHE = bool(os.environ.get("DUBINS_JAX_TEST_CACHE_DIR"))
-CACHE_DIR = os.environ.get("DUBINS_JAX_TEST_CACHE_DIR") or tempfile.mkdtemp(prefix="dubins-jax-test-cache-")
+_OWN_CACHE = not _KEEP_CACHE and not (os.environ.get("PYTEST_XDIST_WORKER") and os.environ.get(_RUN_CACHE))
+if _KEEP_CACHE:
+    CACHE_DIR = os.environ["DUBINS_JAX_TEST_CACHE_DIR"]
+elif _OWN_CACHE:
+    CACHE_DIR = tempfile.mkdtemp(prefix="dubins-jax-test-cache-")
+    os.environ[_RUN_CACHE] = CACHE_DIR  # for the xdist workers, started after this file is read
+else:
+    CACHE_DIR = os.environ[_RUN_CACHE]
+try:
+    import filelock  # noqa: F401  (JAX's cache locks with it once a size limit is set)
+    _LOCKED = {"JAX_COMPILATION_CACHE_MAX_SIZE": str(256 * 2**30)}  # a bound never reached: the lock is the point
+except ImportError:
+    _LOCKED = {}
 os.environ.update({
     "JAX_ENABLE_COMPILATION_CACHE": "true",
     "JAX_COMPILATION_CACHE_DIR": CACHE_DIR,
@@ -21,6 +42,7 @@ os.environ.update({
     "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
     "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
     "DUBINS_JAX_CACHE_DIR": CACHE_DIR,
+    **_LOCKED,
 })
 # One CPU device everywhere (the API's default) unless the caller chose a count: without
 # it the CLI would ask for one device per core in its subprocesses, and those programs,
@@ -38,12 +60,44 @@ jax.config.update("jax_enable_compilation_cache", True)
 jax.config.update("jax_compilation_cache_dir", CACHE_DIR)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+if _LOCKED:
+    jax.config.update("jax_compilation_cache_max_size", int(_LOCKED["JAX_COMPILATION_CACHE_MAX_SIZE"]))
 
 from dubins_jax import Orbit, Vehicle  # noqa: E402
 
 
+# The longest tests and groups (about a minute each, most of it compiling for device counts
+# or processes of their own), started first so that neither worker is left with one at the end.
+# A scheduling hint only: a name that no longer matches changes the order, nothing else.
+_LONG_FIRST = (
+    "test_study_cli.py::test_study_is_chunk_and_device_invariant",
+    "test_study_cli.py::test_sweep_resumes_after_kill_9",
+    "test_sweep_cells.py",
+    "test_cli.py",
+    "test_comparison_controllers.py",
+    "test_plan_cli.py::test_bench",
+    "test_rollout.py::test_same_seed_same_results_and_chunk_invariance",
+)
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist reads the marks
+def pytest_collection_modifyitems(config, items):
+    """Tests that use a module-scoped fixture share one xdist worker (`--dist loadgroup`), so
+    that the fixture (a study, a `reproduce` run) is made once, not once per worker."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        defs = info.name2fixturedefs.values() if info is not None else ()
+        if any(d and d[-1].scope == "module" for d in defs):
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
+
+    def rank(item):
+        where = item.nodeid.split("/")[-1]
+        return next((i for i, p in enumerate(_LONG_FIRST) if where.startswith(p)), len(_LONG_FIRST))
+    items.sort(key=rank)  # stable: the order within a rank is the collection's
+
+
 def pytest_unconfigure(config):
-    if not _KEEP_CACHE:
+    if _OWN_CACHE:  # not a worker's: the first process removes it once the workers are done
         shutil.rmtree(CACHE_DIR, ignore_errors=True)
 
 

@@ -93,10 +93,12 @@ def test_paper_start_exact_time():
     assert sol.time.dtype == np.float64
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi),
-       st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi), st.floats(0.5, 3.0))
-def test_every_feasible_word_lands_on_its_goal_pose(x0, y0, t0, x1, y1, t1, rho):
+# Each property test runs a few examples by default and many under `-m slow` (the same body).
+_POSES = given(st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi),
+               st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi), st.floats(0.5, 3.0))
+
+
+def _every_feasible_word_lands_on_its_goal_pose(x0, y0, t0, x1, y1, t1, rho):
     q0, q1 = np.array([x0, y0, t0]), np.array([x1, y1, t1])
     lengths = word_lengths(q0, q1, rho)
     feasible = np.isfinite(lengths).all(axis=1)
@@ -107,14 +109,21 @@ def test_every_feasible_word_lands_on_its_goal_pose(x0, y0, t0, x1, y1, t1, rho)
         assert abs(np.angle(np.exp(1j * (end[2] - t1)))) < 1e-7, WORDS[w]
 
 
+test_every_feasible_word_lands_on_its_goal_pose = settings(max_examples=25, deadline=None)(
+    _POSES(_every_feasible_word_lands_on_its_goal_pose))
+test_every_feasible_word_lands_on_its_goal_pose_thorough = pytest.mark.slow(
+    settings(max_examples=240, deadline=None)(_POSES(_every_feasible_word_lands_on_its_goal_pose)))
+
+
 _MODELS = [(Vehicle(1.0, 2.0), Orbit((0.0, 0.0), 2.0)), (Vehicle(1.0, 1.0), Orbit((0.0, 0.0), 2.0)),
            (Vehicle(1.7, 2.0), Orbit((3.5, -1.25), 2.0)), (Vehicle(1.0, 0.5), Orbit((0.5, -1.0), 3.0))]
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.sampled_from(range(len(_MODELS))), st.floats(0.0, 6.0), st.floats(-np.pi, np.pi),
-       st.floats(-np.pi, np.pi), st.sampled_from([0.0, 1.0]))
-def test_never_above_a_dense_brute_force(m, radius, bearing, heading, snap):
+_STARTS = given(st.sampled_from(range(len(_MODELS))), st.floats(0.0, 6.0), st.floats(-np.pi, np.pi),
+                st.floats(-np.pi, np.pi), st.sampled_from([0.0, 1.0]))
+
+
+def _never_above_a_dense_brute_force(m, radius, bearing, heading, snap):
     """Starts anywhere, and (snap) within 1e-9..1e-3 of C, where the pieces are narrow."""
     veh, orb = _MODELS[m]
     c = np.asarray(orb.center)
@@ -123,6 +132,12 @@ def test_never_above_a_dense_brute_force(m, radius, bearing, heading, snap):
     sol = exact_join(x0, veh, orb)
     assert float(sol.time) <= brute_force(x0, veh, orb) + 1e-9 * max(1.0, float(sol.time))
     check_solution(x0, veh, orb, sol)
+
+
+test_never_above_a_dense_brute_force = settings(max_examples=15, deadline=None)(
+    _STARTS(_never_above_a_dense_brute_force))
+test_never_above_a_dense_brute_force_thorough = pytest.mark.slow(
+    settings(max_examples=160, deadline=None)(_STARTS(_never_above_a_dense_brute_force)))
 
 
 @pytest.mark.parametrize("offset", [1e-6, -1e-6])

@@ -111,8 +111,8 @@ def test_bench_rollouts_smoke(capsys):
                 assert r[name]["summary"][stat] == pytest.approx(r["clf"]["summary"][stat], rel=1e-4, abs=1e-5)
     assert report["ratios"]["summary_rel_diff_max"] <= 1e-3
     assert set(report["machine"]) >= {"cpu", "cores", "jax", "devices"}
-    # the text form prints the same run's ratios
-    assert main(["bench", "--samples", "16", "--steps", "10", "--repeats", "1", "--no-fused"]) == 0
+    # the text form prints the same run's ratios (the sizes above: the programs just compiled)
+    assert main(["bench", "--samples", "64", "--steps", "40", "--repeats", "1", "--no-fused"]) == 0
     out = capsys.readouterr().out
     assert "clf_over_numpy" in out and "mclf_time_per_step_over_clf" in out
 

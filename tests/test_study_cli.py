@@ -101,12 +101,12 @@ SWEEP = SMALL + """
 """
 
 
-def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path):
+def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path, capsys):
     cfg = tmp_path / "sweep.toml"
     # Enough samples that a cell takes far longer than the 20 ms between looks for the first
-    # finished one (so the kill lands mid-sweep), in chunks of SMALL's 300 so that every run
-    # loads the rollouts the other studies compiled from the test run's cache.
-    cfg.write_text(SWEEP.replace("samples = 300", "samples = 1200"))
+    # finished one (so the kill lands mid-sweep: two chunks a cell), in chunks of SMALL's 300 so
+    # that every run loads the rollouts the other studies compiled from the test run's cache.
+    cfg.write_text(SWEEP.replace("samples = 300", "samples = 600"))
     args = ["sweep", str(cfg), "--grid", "tracker.lookahead=0,5,10", "--chunk", "300"]
     # Only the run to be killed needs a process of its own; the others run here, where the
     # programs are already loaded.
@@ -137,8 +137,9 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path):
                                           "captured_rate", "control_cost_median"}
     # Running the finished sweep again does nothing and keeps the file.
     before = out.read_bytes()
-    r = run_cli(*args, "--out", str(out))
-    assert r.returncode == 0 and "already complete" in r.stdout
+    capsys.readouterr()
+    assert main([*args, "--out", str(out), "--no-progress"]) == 0
+    assert "already complete" in capsys.readouterr().out
     assert out.read_bytes() == before
 
 
