@@ -21,25 +21,38 @@ Public API (everything else is private or reachable through its module):
 __version__ = "0.1.0"
 
 
-def _quiet_interrupt_on_the_command_line():
-    """`dubins-jax` and `python -m dubins_jax`: a Ctrl-C before `cli.main` has its own handler
-    (while JAX is still being imported, seconds on a loaded machine) is one line and exit
-    status 130, not Python's traceback.  Imported by any other program, nothing changes."""
+def _interrupted_while_importing(signum, frame):
     import os
+    import sys
+    sys.stderr.write("\ndubins-jax: interrupted; nothing was written\n")
+    sys.stderr.flush()
+    os._exit(130)
+
+
+def _quiet_interrupt_on_the_command_line():
+    """`dubins-jax` and `python -m dubins_jax`: a Ctrl-C before `cli.main` has its own handling
+    (while JAX is still being imported, seconds on a loaded machine) is one line and exit
+    status 130, not Python's traceback.  It is a signal handler that exits at once, because a
+    KeyboardInterrupt raised there is turned by jaxlib's initialisation into an ImportError, or
+    swallowed by a garbage-collector callback, or once crashed it (SIGSEGV).  `cli.main` puts
+    Python's own handler back (`_interrupts_raise`).  Imported by any other program, nothing
+    changes."""
+    import os
+    import signal
     import sys
     orig = list(getattr(sys, "orig_argv", ()))
     by_module = "-m" in orig[:-1] and orig[orig.index("-m") + 1].split(".")[0] == __name__
     if not (by_module or os.path.basename(sys.argv[0] if sys.argv else "") == "dubins-jax"):
         return
-    previous = sys.excepthook
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not when SIGINT is ignored
+        signal.signal(signal.SIGINT, _interrupted_while_importing)
 
-    def hook(kind, value, tb):
-        if issubclass(kind, KeyboardInterrupt):
-            sys.stderr.write("\ndubins-jax: interrupted; nothing was written\n")
-            sys.stderr.flush()
-            os._exit(130)
-        previous(kind, value, tb)
-    sys.excepthook = hook
+
+def _interrupts_raise():
+    """Ctrl-C raises KeyboardInterrupt again (from `cli.main`, once the imports are done)."""
+    import signal
+    if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 _quiet_interrupt_on_the_command_line()

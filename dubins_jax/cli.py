@@ -1064,6 +1064,8 @@ def main(argv=None) -> int:
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    from . import _interrupts_raise
+    _interrupts_raise()  # from here on a Ctrl-C is handled below (before: dubins_jax/__init__)
     try:
         with _STACK:
             code = {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep, "plan": cmd_plan,
