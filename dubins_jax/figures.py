@@ -641,6 +641,9 @@ def build_tune_figure(path):
     ax.step(r["rollouts"], r["best_so_far"], where="post", color="tab:orange", label="random search: best so far")
     ax.set_xlabel("rollouts spent")
     ax.set_ylabel(name)
+    if miss:  # rates from 1 down to a few misses in a batch: linear below 10⁻³, log above
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax.set_ylim(bottom=0)
     ax.legend(fontsize=7)
     ax.set_title("search (training draws)")
     names = ("default", "tuned", "random_search")

@@ -14,6 +14,7 @@ validated on draws it was not chosen on.
                            tracker.closeness                                       differences)
     mclf_cvar  mclf        the same                      cvar (CVaR_0.1 of the     difference
                                                          final error)
+    mclf_cvar_warm         the same, the gradient started from the best of 48 random points
 
 Each case gets 48 steps of 512 samples (the rollouts of a step: 512 per pathwise gradient,
 1,024 more per key estimated by differences).
@@ -31,6 +32,10 @@ CASES = {
                  objective="cost", estimator="pathwise", budget=48 * 3 * 512, batch=512),
     "mclf_cvar": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
                       objective="cvar", estimator="difference", budget=48 * 7 * 512, batch=512),
+    # the same, the gradient started from the best of 48 random points (24,576 of its rollouts)
+    "mclf_cvar_warm": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
+                           objective="cvar", estimator="difference", budget=48 * 7 * 512, batch=512,
+                           warm_start=48),
 }
 GRID = 13  # points per key of the CLF's grid (13 × 13 = 169 studies)
 VALIDATION = 4096
@@ -51,14 +56,14 @@ def _case(name, spec, seed, validation, grid, progress):
     settings = Settings(spec["objective"])
     problem = make_problem(cfg, spec["controller"], space, settings, seed, ref)
     t0 = time.perf_counter()
-    grad = gradient_search(problem, spec["budget"], spec["batch"])
+    grad = gradient_search(problem, spec["budget"], spec["batch"], warm_start=spec.get("warm_start", 0), seed=seed)
     t_grad = time.perf_counter() - t0
     rand = random_search(problem, spec["budget"], spec["batch"], seed)
     t_rand = time.perf_counter() - t0 - t_grad
     candidates = {"default": space.default, "tuned": tuple(grad.values[-1]),
                   "random_search": tuple(rand.values[rand.best])}
     report = {"controller": spec["controller"], "keys": list(space.keys), "objective": settings.objective,
-              "estimator": spec["estimator"],
+              "estimator": spec["estimator"], "warm_start": spec.get("warm_start", 0),
               "budget": spec["budget"], "batch": spec["batch"], "validation_samples": validation,
               "gradient_seconds": t_grad, "random_seconds": t_rand,
               "gradient_rollouts": int(grad.rollouts[-1]), "random_rollouts": int(rand.rollouts[-1])}
@@ -102,7 +107,9 @@ def format_tuning(report: dict) -> str:
     """The benchmark's table: one row per case and method."""
     lines = []
     for name, case in report["cases"].items():
-        lines.append(f"{name}: {case['objective']} over {', '.join(case['keys'])} ({case['estimator']} gradient); validated on "
+        lines.append(f"{name}: {case['objective']} over {', '.join(case['keys'])} ({case['estimator']} gradient"
+                     + (f", started from the best of {case['warm_start']} random points" if case.get("warm_start") else "")
+                     + "); validated on "
                      f"{case['validation_samples']} held-out samples (seed {report['seed'] + 1})")
         head = f"  {'method':14s}{'gains':44s}{'value':>9s}  {'95% interval':18s}{'rollouts':>10s}"
         lines += [head, "  " + "-" * (len(head) - 2)]

@@ -50,6 +50,9 @@ def add_parser(sub, common) -> None:
                    help="pathwise (default): jax.grad through the rollouts (a central difference for keys "
                         "without a pathwise derivative, e.g. tracker.closeness); difference: central "
                         "differences on the same batch for every key (2 x batch rollouts per key and step)")
+    p.add_argument("--warm-start", default="0", metavar="N",
+                   help="start the gradient search from the best of N random points of the box (N x batch "
+                        "rollouts of the budget) instead of the config's values (default 0)")
     p.add_argument("--budget", default="32768", metavar="N",
                    help="rollouts for the gradient search, and the same for random search (default 32768)")
     p.add_argument("--batch", default="512", metavar="B", help="samples per gradient step (default 512)")
@@ -117,13 +120,15 @@ def _checked(args):
                           "(validation is on held-out draws)")
     space = make_space(cfg, keys, args.estimator)
     per_step = rollouts_per_step(space, batch)
-    if budget < per_step:
-        raise ConfigError(f"--budget = {budget}: must be at least one gradient step, {per_step} rollouts "
-                          f"(--batch {batch}{' x (1 + 2 per key estimated by differences)' if per_step > batch else ''})")
+    warm = _number("--warm-start", args.warm_start, int, 0, 10**6)
+    if budget < per_step + warm * batch:
+        step = f"{per_step} rollouts (--batch {batch}{' x (1 + 2 per key estimated by differences)' if per_step > batch else ''})"
+        warmth = f" after the --warm-start's {warm} x {batch}" if warm else ""
+        raise ConfigError(f"--budget = {budget}: must leave at least one gradient step, {step}{warmth}")
     run = dict(controller=args.controller, keys=list(keys), objective=settings.objective, alpha=settings.alpha,
                cvar_of=settings.cvar_of, temperature=settings.temperature, estimator=args.estimator,
                budget=budget, batch=batch,
-               learning_rate=lr, seed=seed, validation_seed=vseed, validation_samples=cfg.samples)
+               learning_rate=lr, warm_start=warm, seed=seed, validation_seed=vseed, validation_samples=cfg.samples)
     return cfg, space, settings, run
 
 
@@ -170,8 +175,8 @@ def cmd_tune(args) -> int:
     for line in space.describe():
         say(f"tune: {line}")
     problem = make_problem(cfg, run["controller"], space, settings, run["seed"], ref)
-    grad = gradient_search(problem, run["budget"], run["batch"], run["learning_rate"],
-                           progress=lambda k, s, v: say(f"  step {k + 1}: smooth objective {s:.5g} at "
+    grad = gradient_search(problem, run["budget"], run["batch"], run["learning_rate"], run["warm_start"],
+                           run["seed"], progress=lambda k, s, v: say(f"  step {k + 1}: smooth objective {s:.5g} at "
                                                         + _values_text(space, v)))
     t_grad = time.perf_counter() - t0
     rand = random_search(problem, run["budget"], run["batch"], run["seed"])
@@ -249,7 +254,7 @@ def write_tune(fh, cfg, space, settings, run, grad, rand, val) -> None:
     fh.attrs["kind"] = "tune"
     fh.attrs["identity"] = json.dumps({"config": cfg.to_dict(), **{k: run[k] for k in (
         "controller", "keys", "objective", "alpha", "cvar_of", "temperature", "estimator", "budget", "batch",
-        "learning_rate", "seed", "validation_seed")}}, sort_keys=True)
+        "learning_rate", "warm_start", "seed", "validation_seed")}}, sort_keys=True)
     for k, v in run.items():
         fh.attrs[k] = json.dumps(v) if isinstance(v, list) else v
     fh.attrs["label"] = _label(settings)

@@ -152,7 +152,7 @@ class GradientHistory(NamedTuple):
     """The gradient search, step by step (K steps; NumPy).
 
     Attributes:
-        z: (K+1, P) and values: (K+1, P) the iterates (row 0 the defaults).
+        z: (K+1, P) and values: (K+1, P) the iterates (row 0 the defaults, or the warm start).
         smooth, exact: (K,) the objectives of each step's batch at the iterate before it.
         grad_norm: (K,) ‖∂/∂z‖; rollouts: (K,) cumulative rollouts after each step;
         seconds: (K,) cumulative wall time.
@@ -173,24 +173,32 @@ def rollouts_per_step(space: Space, batch: int) -> int:
 
 
 def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
-                    learning_rate: float = DEFAULT_LEARNING_RATE,
+                    learning_rate: float = DEFAULT_LEARNING_RATE, warm_start: int = 0, seed: int = 0,
                     progress: Optional[Callable] = None) -> GradientHistory:
     """Adam on fresh batches until `budget` rollouts are spent (see module docstring).
 
     Args:
         problem: from `make_problem`.
-        budget: total rollouts; steps K = budget // rollouts_per_step(space, batch).
+        budget: total rollouts; steps K = (budget − warm_start·B) // rollouts_per_step(space, B).
         batch: B samples per step.
         learning_rate: Adam's initial step in z (cosine-decayed to a tenth).
+        warm_start: start from the best of the first `warm_start` points of `random_search`
+            (with `seed`; scored the same way, B rollouts each, counted in the budget) rather
+            than from the config's values: a local method started in the right basin.
         progress: called with (step, smooth, values) after each step.
     """
     space = problem.space
     per_step = rollouts_per_step(space, batch)
-    n_steps = budget // per_step
+    spent = warm_start * batch
+    n_steps = max(0, budget - spent) // per_step
     dtype = problem.x_nom.dtype
     opt = optax.apply_if_finite(
         optax.adam(optax.cosine_decay_schedule(learning_rate, max(n_steps, 1), alpha=0.1)), 5)
-    z = jnp.asarray(space.to_z(space.default), dtype)
+    start = space.default
+    if warm_start:
+        probe = random_search(problem, spent, batch, seed)
+        start = tuple(probe.values[probe.best])
+    z = jnp.asarray(space.to_z(start), dtype)
     state = opt.init(z)
 
     @jax.jit
@@ -202,7 +210,7 @@ def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
     zs, rows, t0 = [np.asarray(z)], [], time.perf_counter()
     for k in range(n_steps):
         z, state, smooth, exact, gn = step(z, state, *draw_batch(problem, k * batch, batch))
-        rows.append((float(smooth), float(exact), float(gn), (k + 1) * per_step, time.perf_counter() - t0))
+        rows.append((float(smooth), float(exact), float(gn), spent + (k + 1) * per_step, time.perf_counter() - t0))
         zs.append(np.asarray(z))
         if progress:
             progress(k, float(smooth), np.asarray(space.to_values(z)))
