@@ -781,6 +781,11 @@ def _plottable(path: Path, text: str) -> None:
                 cfg = json.loads(fh.attrs["config"])
             except (TypeError, ValueError):
                 raise _Refused(f"FILE = {text!r}: its config attribute is not JSON; the file is damaged") from None
+            if fh.attrs.get("kind") in ("falsify", "failure"):  # issue 14: its figures read these
+                for g in ("falsify/states", "failure/g"):
+                    if g.split("/")[0] in fh:
+                        fh[g][()]
+                return
             if fh.attrs.get("kind") == "tune":  # `dubins-jax tune`: its figure reads these
                 for g in ("gradient/rollouts", "random_search/best_so_far", "validation/tuned/values"):
                     fh[g][()]

@@ -132,12 +132,12 @@ def _problem(cfg, controller, spec, quiet):
 
 
 def _keys(seed):
-    import jax
-    k = jax.random.split(jax.random.PRNGKey(seed), 3)
-    return {"falsify": k[0], "sample": k[1], "mc": k[2]}
+    """Named subkeys of the root seed (uint32 pairs, as the estimators' NumPy generators take)."""
+    import numpy as np
+    return {name: np.array([seed, i + 1], np.uint32) for i, name in enumerate(("falsify", "sample", "mc"))}
 
 
-def falsify_record(problem, fal, mc=None) -> tuple:
+def falsify_record(problem, fal, mc=None, cfg=None) -> tuple:
     """(/falsify arrays, attrs) of a `Falsification`, with the failure re-run: the plain
     rollout (metrics only, the boolean metric of the spec) says whether z* really fails."""
     import jax.numpy as jnp
@@ -158,8 +158,12 @@ def falsify_record(problem, fal, mc=None) -> tuple:
     start = lay.n_start + lay.n_sample
     step_noise = z[0, start:].reshape(lay.n_steps, lay.n_step) if lay.n_step else np.zeros((lay.n_steps, 0))
     x0 = np.asarray(starts_from_z(lay, problem.params, problem.x0, jnp.asarray(z), problem.noise_kind))[0]
-    arrays = {"z": z[0], "x0": x0, "states": ev.rollout.states[0], "controls": ev.rollout.controls[0],
-              "step_noise": step_noise, "nominal_states": ev.rollout.states[1],
+    states, nominal = ev.rollout.states[0], ev.rollout.states[1]
+    if cfg is not None:  # orbit-centred → world coordinates, as every results file holds them
+        from ..study import world
+        x0, states, nominal = world(cfg, x0), world(cfg, states), world(cfg, nominal)
+    arrays = {"z": z[0], "x0": x0, "states": states, "controls": ev.rollout.controls[0],
+              "step_noise": step_noise, "nominal_states": nominal,
               "restarts_z": fal.restarts_z.astype(np.float32), "restarts_beta": fal.restarts_beta,
               "history_g": fal.history_g, "history_norm": fal.history_norm}
     attrs = {"beta": fal.beta, "form_p": fal.form_p, "g": fal.g, "verified": verified, "found": fal.found,
@@ -205,7 +209,7 @@ def cmd_falsify(args) -> int:
     fal = falsify(ls, keys["falsify"], FalsifyOptions(restarts=args.restarts, steps=args.steps))
     say(f"falsify: {fal.rollouts:.0f} rollout-equivalents; plain Monte Carlo with as many rollouts ...")
     mc = monte_carlo(ls, keys["mc"], max(1, int(round(fal.rollouts))))
-    arrays, attrs = falsify_record(problem, fal, mc)
+    arrays, attrs = falsify_record(problem, fal, mc, cfg)
     if out is not None:
         _write(out, cfg, seed, "falsify", controller, spec, {"falsify": (arrays, attrs)},
                {"config": cfg.to_dict(), "controller": controller, "spec": spec.text, "seed": seed,
@@ -260,7 +264,7 @@ def cmd_failure(args) -> int:
         if args.method == "is":
             fal = falsify(ls, keys["falsify"], opts)
             est = importance_sampling(ls, keys["sample"], args.budget, falsification=fal)
-            groups["falsify"] = falsify_record(problem, fal)
+            groups["falsify"] = falsify_record(problem, fal, cfg=cfg)
         else:
             est = estimate(args.method, ls, keys["sample"], args.budget)
     except RuntimeError as err:  # the method could not run (no failure found, budget spent)

@@ -84,8 +84,21 @@ class Estimate(NamedTuple):
                 f"({int(round(self.rollouts))} rollouts, {self.method})")
 
 
+def rng(key) -> np.random.Generator:
+    """A NumPy generator seeded by a JAX PRNG key (the key decides every draw; NumPy draws on
+    the host need no compilation for each new shape, which jax.random would)."""
+    data = jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key
+    return np.random.default_rng([int(v) for v in np.asarray(data, np.uint32).ravel()])
+
+
+def fold(key, i: int):
+    """fold_in(key, i) on the host (a named subkey per chunk or level, without a compilation)."""
+    return np.asarray(rng(key).integers(0, 2**32, 2, dtype=np.uint64) ^ np.uint64(i * 0x9E3779B1 % 2**32),
+                      np.uint32)
+
+
 def _normal(key, n: int, dim: int) -> np.ndarray:
-    return np.asarray(jax.random.normal(key, (n, dim), jnp.float32), np.float64)
+    return rng(key).standard_normal((n, dim))
 
 
 def _chunks(total: int, chunk: int):
@@ -107,7 +120,7 @@ def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384) -> Estimate:
     k, kept_z, kept_g = 0, [], []
     min_norm, n_kept = math.inf, 0
     for c, (lo, m) in enumerate(_chunks(int(n), chunk)):
-        z = _normal(jax.random.fold_in(key, c), m, ls.dim)
+        z = _normal(fold(key, c), m, ls.dim)
         g = ls.g(z)
         f = g <= 0
         k += int(f.sum())
@@ -142,8 +155,8 @@ def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
     n_kept = 0
     cum = np.cumsum(np.exp(log_w))
     for c, (lo, m) in enumerate(_chunks(int(n), chunk)):
-        kc, ku = jax.random.split(jax.random.fold_in(key, c))
-        comp = np.searchsorted(cum, np.asarray(jax.random.uniform(ku, (m,)), np.float64) * cum[-1])
+        kc, ku = fold(key, 2 * c), fold(key, 2 * c + 1)
+        comp = np.searchsorted(cum, rng(ku).random(m) * cum[-1])
         comp = np.minimum(comp, len(means) - 1)
         z = means[comp] + _normal(kc, m, ls.dim)
         g = ls.g(z)
@@ -178,7 +191,7 @@ def importance_sampling(ls: LimitState, key, budget: int, falsification: Optiona
         `Estimate`; info: ess (effective number of weighted failures), design_points (K, D),
         betas (K,), mixture weights (K,), the falsify rollouts.
     """
-    kf, ks = jax.random.split(key)
+    kf, ks = fold(key, 0), fold(key, 1)
     fal = falsification if falsification is not None else falsify(ls, kf, falsify_options)
     spent = fal.rollouts
     if not fal.found:
@@ -234,7 +247,7 @@ def cross_entropy(ls: LimitState, key, budget: int, n_per_level: int = 2000, rho
     for level in range(max_levels):
         if spent + n_per_level >= budget:
             break
-        z = mu + _normal(jax.random.fold_in(key, 2 * level), n_per_level, d)
+        z = mu + _normal(fold(key, 2 * level), n_per_level, d)
         g = ls.g(z)
         spent += n_per_level
         b = max(float(np.quantile(g, rho)), 0.0)
@@ -250,7 +263,7 @@ def cross_entropy(ls: LimitState, key, budget: int, n_per_level: int = 2000, rho
     n = int(budget - spent)
     if n < 1:
         raise RuntimeError(f"cross entropy: the budget ({budget}) is spent by the adaptation; raise --budget")
-    p, sd, ess, z, g, w = _is_estimate(ls, jax.random.fold_in(key, 1), n, mu[None], np.zeros(1), chunk)
+    p, sd, ess, z, g, w = _is_estimate(ls, fold(key, 1), n, mu[None], np.zeros(1), chunk)
     cov = sd / p if p > 0 else math.inf
     return Estimate(p, _normal_ci(p, sd), cov, float(spent + n), "ce", z, g, w,
                     {"levels": np.asarray(thresholds), "means": np.asarray(means), "ess": ess,
@@ -300,7 +313,7 @@ def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 
     nc = n // ns
     if nc * ns != n or abs(ns * p0 - 1) > 1e-9:
         raise ValueError(f"n_per_level = {n}, p0 = {p0}: need 1/p0 an integer dividing n_per_level")
-    z = _normal(jax.random.fold_in(key, 0), n, d)
+    z = _normal(fold(key, 0), n, d)
     g = ls.g(z)
     spent = n
     thresholds, p_levels, gammas, acc_rates, sigmas = [], [], [], [], []
@@ -338,11 +351,11 @@ def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 
         cz, cg = z[seeds].copy(), g[seeds].copy()
         states_z = [cz.copy()]
         states_g = [cg.copy()]
-        kl = jax.random.fold_in(key, level + 1)
+        kl = fold(key, level + 1)
         accepted = 0
         for step in range(1, ns):
             rho = math.sqrt(max(0.0, 1 - sigma * sigma))
-            prop = rho * cz + sigma * _normal(jax.random.fold_in(kl, step), nc, d)
+            prop = rho * cz + sigma * _normal(fold(kl, step), nc, d)
             pg = ls.g(prop)
             spent += nc
             acc = pg <= b

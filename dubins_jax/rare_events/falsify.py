@@ -32,6 +32,11 @@ import optax
 from .limit_state import LimitState
 
 
+def _rng(key):
+    from .estimators import rng
+    return rng(key)
+
+
 def normal_sf(beta: float) -> float:
     """Φ(−β), accurate far in the tail (erfc, not 1 − Φ)."""
     return 0.5 * math.erfc(beta / math.sqrt(2.0))
@@ -48,7 +53,9 @@ class FalsifyOptions(NamedTuple):
     mu_growth: float = 2.0
     mu_max: float = 1e4
     epsilon: float = 1e-3  # aim at g ≤ −ε, so that the exact sign is on the failure side
-    init_scale: float = 1.0  # restarts start at init_scale · N(0, I)
+    init_scale: float = 1.0  # restarts start at init_scale · N(0, I) ...
+    screen: int = 0  # ... or at the best of `screen` samples of screen_scale · N(0, I)
+    screen_scale: float = 2.5
 
 
 class Falsification(NamedTuple):
@@ -97,7 +104,11 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions()) -> 
         raise ValueError(f"limit state {ls.name!r} has no gradient: falsify needs one")
     o = options
     r, d = int(o.restarts), int(ls.dim)
-    z = options.init_scale * np.asarray(jax.random.normal(key, (r, d), jnp.float32), np.float64)
+    rollouts = 0.0
+    if o.screen:
+        z, rollouts = _screened_starts(ls, key, r, int(o.screen), o.screen_scale)
+    else:
+        z = o.init_scale * _rng(key).standard_normal((r, d))
     # a decaying rate settles each restart onto the boundary instead of circling it
     opt = optax.adam(optax.cosine_decay_schedule(o.learning_rate, o.steps, alpha=0.05))
     state = opt.init(jnp.asarray(z))
@@ -107,7 +118,6 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions()) -> 
     best_n = np.full(r, np.inf)
     hist_g = np.zeros((o.steps, r))
     hist_n = np.zeros((o.steps, r))
-    rollouts = 0.0
     update = jax.jit(opt.update)
     for it in range(o.steps):
         g, dg = ls.value_and_grad(z)
@@ -138,6 +148,19 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions()) -> 
     return Falsification(z=zstar, beta=beta, form_p=normal_sf(beta) if found else 0.0, g=gstar, found=found,
                          rollouts=rollouts, restarts_z=best_z, restarts_beta=best_n, history_g=hist_g,
                          history_norm=hist_n)
+
+
+def _screened_starts(ls: LimitState, key, r: int, m: int, scale: float):
+    """R starting points from m samples of scale·N(0, I): the failures of smallest ‖z‖
+    first, then the samples of smallest g. A gradient cannot cross a discontinuity of g (a
+    controller that switches, a loop taken or not), so a failure mode whose basin the
+    restarts do not start in is never found; an inflated screen puts starts inside the
+    basins of modes that plain sampling would almost never visit."""
+    z = scale * _rng(key).standard_normal((m, ls.dim))
+    g = ls.g(z)
+    norm = np.linalg.norm(z, axis=1)
+    order = np.lexsort((np.where(g <= 0, norm, np.inf), np.where(g <= 0, -np.inf, g)))
+    return z[order[:r]], float(m)
 
 
 def design_points(res: Falsification, separation: float = 1.0, beta_window: float = 1.5):

@@ -71,7 +71,8 @@ class FailureProblem(NamedTuple):
         noisy: the rollout's static noise `Features` (what z holds beyond the starts).
         spec: the failure `Spec`.
         params: `SimParams` (float32).
-        x0: (3,) the nominal start (the start offsets are start_sigma ⊙ z[:, :3]).
+        x0: (3,) the nominal start (the start offsets are start_sigma ⊙ z[:, :3]), in the
+            study's orbit-centred coordinates (`study.centred`; `study.world` converts back).
         ref: the `Reference` (the nominal plan; any for the CLF).
         layout: the `LatentLayout` of z.
         tau: the soft margin's width (m).
@@ -104,14 +105,14 @@ def problem_from_config(cfg, controller: str, spec: Spec, tau: float = DEFAULT_T
         plan: the nominal plan, if already computed (else `study.nominal_plan(cfg)`).
     """
     from ..latent import latent_layout
-    from ..study import nominal_plan, sim_params
+    from ..study import centred, nominal_plan, sim_params
     params = sim_params(cfg)
     layout = latent_layout(params, cfg.n_steps)
     noisy = layout.features
     if plan is None:
         plan = nominal_plan(cfg)
     return FailureProblem(controller=controller, spec=spec, params=params,
-                          x0=jnp.asarray(cfg.start.nominal, jnp.float32), ref=plan.reference(),
+                          x0=jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32), ref=plan.reference(),
                           n_steps=cfg.n_steps, window=cfg.tracker.window, noisy=noisy,
                           noise_kind=cfg.disturbance.kind,
                           layout=layout, tau=tau)
@@ -152,24 +153,18 @@ def _evaluate(static, params, x0, ref, z) -> Evaluation:
 
 
 @partial(jax.jit, static_argnums=0)
-def _values(static, params, x0, ref, z):
-    ev = _evaluate.__wrapped__(static, params, x0, ref, z)
-    return ev.margin.value
-
-
-@partial(jax.jit, static_argnums=0)
 def _value_and_grad(static, params, x0, ref, z):
-    f = lambda zz: _values.__wrapped__(static, params, x0, ref, zz)
+    f = lambda zz: _evaluate.__wrapped__(static, params, x0, ref, zz).margin.value
     g, vjp = jax.vjp(f, z)
     return g, vjp(jnp.ones_like(g))[0]  # rows are independent: one VJP gives every row's gradient
 
 
 def _bucket(n: int, chunk: int) -> int:
-    """Padded batch size: `chunk`, or the smallest power of two ≥ n (≥ 16) below it, so that
-    a few compilations serve every batch size."""
+    """Padded batch size: `chunk`, or the smallest power of two ≥ n (≥ 256, or ≥ 16 for a
+    chunk below 256) below it, so that a few compilations serve every batch size."""
     if n >= chunk:
         return chunk
-    b = 16
+    b = 256 if chunk >= 256 else 16
     while b < n:
         b *= 2
     return min(b, chunk)
@@ -200,8 +195,8 @@ def rollout_limit_state(problem: FailureProblem, chunk: int = 1024, grad_chunk: 
     padded to a few fixed sizes so that each compiles once), and its gradient."""
     st = _static(problem)
 
-    def g(z):
-        return _chunked(lambda zz: _values(st, problem.params, problem.x0, problem.ref, zz), z,
+    def g(z):  # the same compiled program as `evaluate`, its margins kept
+        return _chunked(lambda zz: _evaluate(st, problem.params, problem.x0, problem.ref, zz).margin.value, z,
                         chunk).astype(np.float64)
 
     def vg(z):

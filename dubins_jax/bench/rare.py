@@ -1,0 +1,142 @@
+"""`dubins-jax bench rare`: failure probabilities near 1e-6, each method side by side.
+
+Cases (start offsets (1, 1, 0.2) as in the paper; H = 400 steps of 0.05 s):
+    vector_field  t_reach>13, start offsets only (D = 3)
+    vector_field  t_reach>13, with per-step control noise σ_u = 0.05 (D = 3 + 400·4)
+For each: falsify (its β, Φ(−β), the most likely failure of plain Monte Carlo with 1e6
+samples for comparison), importance sampling around falsify's design points, cross-entropy
+and subset simulation with 1e5 rollouts each, and the plain Monte-Carlo sample size that the
+same CoV would need, (1 − p)/(p·CoV²), as a ratio.  Also: the measured cost of one gradient
+row against one rollout, and the 95% intervals' coverage on the linear limit state
+(p = Φ(−β) exactly) over repeated runs.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import jax
+import numpy as np
+
+CASES = {
+    "vf_start": {"controller": "vector_field", "spec": "t_reach>13", "overrides": {"horizon": 20.0}},
+    "vf_noise": {"controller": "vector_field", "spec": "t_reach>13",
+                 "overrides": {"horizon": 20.0, "disturbance": {"control_sigma": 0.05}}},
+}
+
+
+def _problem(case):
+    from ..config import from_dict
+    from ..rare_events import parse_spec, problem_from_config
+    cfg = from_dict({**case["overrides"], "controllers": [case["controller"]]})
+    return cfg, problem_from_config(cfg, case["controller"], parse_spec(case["spec"]))
+
+
+def _row(est, seconds):
+    return {"p": est.p, "ci": list(est.ci), "cov": est.cov, "rollouts": est.rollouts, "seconds": seconds,
+            "mc_needed": (1 - est.p) / (est.p * 0.09) if est.p > 0 else math.inf,
+            **{k: v for k, v in est.info.items() if isinstance(v, (int, float, bool))}}
+
+
+def grad_cost(ls, dim, rows: int = 64, repeats: int = 3) -> dict:
+    """Seconds of one value-and-gradient batch against one rollout batch of `rows` (warm)."""
+    z = np.random.default_rng(0).standard_normal((rows, dim))
+    ls.g(z), ls.value_and_grad(z)
+    tf, tg = [], []
+    for _ in range(repeats):
+        t = time.perf_counter(); ls.g(z); tf.append(time.perf_counter() - t)
+        t = time.perf_counter(); ls.value_and_grad(z); tg.append(time.perf_counter() - t)
+    return {"forward_s": float(np.median(tf)), "grad_s": float(np.median(tg)),
+            "ratio": float(np.median(tg) / np.median(tf))}
+
+
+def coverage(repeats: int = 20, beta: float = 4.75, dims=(3, 500), budget: int = 100_000) -> dict:
+    """Fraction of `repeats` runs whose 95% interval holds Φ(−β), and the spread of p̂ against
+    the reported CoV, on the linear limit state (no rollouts)."""
+    from ..rare_events.estimators import estimate
+    from ..rare_events.falsify import normal_sf
+    from ..rare_events.limit_state import linear_limit_state
+    p = normal_sf(beta)
+    out = {}
+    for d in dims:
+        ls = linear_limit_state(beta, d, np.ones(d))
+        for m in ("is", "ce", "subset"):
+            ests = [estimate(m, ls, jax.random.PRNGKey(1000 + i), budget) for i in range(repeats)]
+            ps = np.array([e.p for e in ests])
+            out[f"{m}:D={d}"] = {"covered": float(np.mean([e.ci[0] <= p <= e.ci[1] for e in ests])),
+                                 "observed_cov": float(ps.std(ddof=1) / p), "reported_cov": float(np.mean([e.cov for e in ests])),
+                                 "mean_rel_error": float(ps.mean() / p - 1)}
+    return {"exact_p": p, "repeats": repeats, "results": out}
+
+
+def bench_rare(budget: int = 100_000, mc_samples: int = 1_000_000, seed: int = 0, cases=None,
+               repeats: int = 20, progress=None) -> dict:
+    """Run every case (see the module notes); returns a JSON-able report."""
+    from ..rare_events.estimators import cross_entropy, importance_sampling, monte_carlo, subset_simulation
+    from ..rare_events.falsify import FalsifyOptions, falsify
+    from ..rare_events.limit_state import rollout_limit_state
+    say = progress or (lambda msg: None)
+    report = {"budget": budget, "mc_samples": mc_samples, "cases": {}}
+    for name in (cases or CASES):
+        case = CASES[name]
+        cfg, problem = _problem(case)
+        ls = rollout_limit_state(problem)
+        key = jax.random.PRNGKey(seed)
+        kf, ki, kc, ks, km = jax.random.split(key, 5)
+        rows = {}
+        say(f"{name}: falsify (D = {problem.dim})")
+        t = time.perf_counter()
+        fal = falsify(ls, kf, FalsifyOptions())
+        rows["falsify"] = {"beta": fal.beta, "form_p": fal.form_p, "rollouts": fal.rollouts,
+                           "seconds": time.perf_counter() - t}
+        for m, run in (("is", lambda: importance_sampling(ls, ki, budget, falsification=fal)),
+                       ("ce", lambda: cross_entropy(ls, kc, budget, n_per_level=budget // 20)),
+                       ("subset", lambda: subset_simulation(ls, ks, n_per_level=10_000, budget=budget))):
+            say(f"{name}: {m}")
+            t = time.perf_counter()
+            rows[m] = _row(run(), time.perf_counter() - t)
+        n_mc = mc_samples if name == "vf_start" else min(mc_samples, 100_000)
+        say(f"{name}: plain Monte Carlo, {n_mc} samples")
+        t = time.perf_counter()
+        mc = monte_carlo(ls, km, n_mc)
+        rows["mc"] = {**_row(mc, time.perf_counter() - t), "min_failure_norm": mc.info["min_failure_norm"]}
+        rows["grad_cost"] = grad_cost(ls, problem.dim)
+        report["cases"][name] = {"controller": case["controller"], "spec": case["spec"], "dim": problem.dim,
+                                 "n_steps": problem.n_steps, "rows": rows}
+    say("coverage on the linear limit state")
+    report["coverage"] = coverage(repeats)
+    return report
+
+
+def format_rare(report: dict) -> str:
+    """The benchmark's tables as text (Markdown)."""
+    lines = []
+    for name, c in report["cases"].items():
+        r = c["rows"]
+        f = r["falsify"]
+        lines.append(f"### {name}: {c['controller']}, {c['spec']}, D = {c['dim']}, H = {c['n_steps']}")
+        lines.append("")
+        lines.append("| method | p | 95% interval | CoV | rollouts | MC rollouts for this CoV | ratio | s |")
+        lines.append("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |")
+        for m in ("is", "ce", "subset", "mc"):
+            x = r[m]
+            ratio = x["mc_needed"] / x["rollouts"] if math.isfinite(x["mc_needed"]) else math.nan
+            lines.append(f"| {m} | {x['p']:.3e} | [{x['ci'][0]:.2e}, {x['ci'][1]:.2e}] | {x['cov']:.3f} | "
+                         f"{x['rollouts']:.0f} | {x['mc_needed']:.2e} | {ratio:.0f}× | {x['seconds']:.0f} |")
+        lines.append("")
+        lines.append(f"falsify: β = {f['beta']:.3f}, Φ(−β) = {f['form_p']:.2e}, {f['rollouts']:.0f} rollout-equivalents "
+                     f"({f['seconds']:.0f} s); plain MC with {r['mc']['rollouts']:.0f} samples: most likely failure at "
+                     f"‖z‖ = {r['mc']['min_failure_norm']:.3f}; a gradient row costs {r['grad_cost']['ratio']:.2f} rollouts")
+        lines.append("")
+    cov = report["coverage"]
+    lines.append(f"Linear limit state, p = Φ(−4.75) = {cov['exact_p']:.3e}, {cov['repeats']} runs each:")
+    lines.append("")
+    lines.append("| method | 95% interval covers p | observed CoV | reported CoV | mean relative error |")
+    lines.append("| --- | ---: | ---: | ---: | ---: |")
+    for k, v in cov["results"].items():
+        lines.append(f"| {k} | {v['covered']:.0%} | {v['observed_cov']:.3f} | {v['reported_cov']:.3f} | "
+                     f"{v['mean_rel_error']:+.3f} |")
+    return "\n".join(lines)
+
+
+__all__ = ["CASES", "bench_rare", "format_rare", "coverage", "grad_cost"]

@@ -1,0 +1,107 @@
+"""Figures of `dubins-jax falsify` and `dubins-jax failure` files, drawn from the file alone.
+
+    most_likely_failure   the failure trajectory of z* against the nominal one (z = 0), on C
+                          and its δ-band, and each restart's ‖z‖ along the optimisation
+    subset_levels         the samples of each subset-simulation level in the plane of the first
+                          two start offsets (z_x, z_y), and the level thresholds b_j against
+                          the probability p₀^j that each level stands for
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..figures import _caption, _orbit_axes, _save_all, _start  # noqa: F401  (matplotlib set up there)
+
+
+def build_rare_figures(path) -> dict:
+    """{stem: Figure} for every figure the file supports (see the module notes)."""
+    import h5py
+    import matplotlib.pyplot as plt
+    figs = {}
+    with h5py.File(path, "r") as fh:
+        cfg = json.loads(fh.attrs["config"])
+        spec, controller = str(fh.attrs["spec"]), str(fh.attrs["controller"])
+        if "falsify" in fh:
+            g = fh["falsify"]
+            a = dict(g.attrs)
+            states, nominal = g["states"][()], g["nominal_states"][()]
+            hist = g["history_norm"][()]
+            hist_g = g["history_g"][()]
+            fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 4.6), gridspec_kw={"width_ratios": [1.25, 1]})
+            _orbit_axes(ax, cfg)
+            c, radius, delta = cfg["orbit"]["center"], cfg["orbit"]["radius"], cfg["delta"]
+            phi = np.linspace(0, 2 * np.pi, 400)
+            for rr in (radius - delta, radius + delta):
+                ax.plot(c[0] + rr * np.cos(phi), c[1] + rr * np.sin(phi), color="0.75", lw=0.6, zorder=1)
+            ax.plot(nominal[:, 0], nominal[:, 1], color="tab:blue", lw=1.2, label="nominal (z = 0)")
+            ax.plot(states[:, 0], states[:, 1], color="tab:red", lw=1.4, label="most likely failure z*")
+            _start(ax, nominal[0], "tab:blue")
+            _start(ax, states[0], "tab:red")
+            ax.legend(loc="best", fontsize=8)
+            ax.set_title(f"{controller}, {spec}: β = ‖z*‖ = {a['beta']:.3f}", fontsize=10)
+            steps = np.arange(hist.shape[0])
+            for r in range(hist.shape[1]):
+                fail = hist_g[:, r] <= 0
+                bx.plot(steps, hist[:, r], color="0.6", lw=0.8)
+                bx.plot(steps[fail], hist[fail, r], ".", color="tab:red", ms=2)
+            bx.axhline(a["beta"], color="tab:red", ls="--", lw=0.8, label=f"β = {a['beta']:.3f}")
+            if np.isfinite(a.get("mc_min_norm", np.inf)):
+                bx.axhline(a["mc_min_norm"], color="k", ls=":", lw=0.8,
+                           label=f"plain MC ({int(a['mc_rollouts'])} samples): {a['mc_min_norm']:.3f}")
+            bx.set_xlabel("gradient step")
+            bx.set_ylabel("‖z‖ of each restart (red: failing iterates)")
+            bx.legend(fontsize=8)
+            bx.grid(alpha=0.3)
+            fig.tight_layout()
+            _caption(fig, ax, f"Φ(−β) = {a['form_p']:.2e}; re-run through the plain rollout: "
+                     f"{'fails (verified)' if a['verified'] else 'does not fail'}; "
+                     f"t_reach {a['t_reach']:.2f} s, final error {a['final_error']:.3f} m; "
+                     f"{a['rollouts']:.0f} rollout-equivalents.")
+            figs["most_likely_failure"] = fig
+        if "failure" in fh and str(fh["failure"].attrs["method"]) == "subset":
+            g = fh["failure"]
+            a = dict(g.attrs)
+            lg, lz, thr = g["level_g"][()], g["level_z3"][()], g["thresholds"][()]
+            p0 = float(a["p0"])
+            fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 4.6))
+            cmap = plt.get_cmap("viridis")
+            n_lev = lg.shape[0]
+            for j in range(n_lev):
+                ax.plot(lz[j, :, 0], lz[j, :, 1], ".", ms=1.5, color=cmap(j / max(1, n_lev - 1)),
+                        label=f"level {j}" + (f" (g ≤ {thr[j - 1]:.2f})" if j else " (N(0, I))"))
+            fail = lg[-1] <= 0
+            ax.plot(lz[-1, fail, 0], lz[-1, fail, 1], "x", ms=3, color="tab:red", label="failures (g ≤ 0)")
+            ax.set_xlabel("z_x (start offset in x, in σ)")
+            ax.set_ylabel("z_y (start offset in y, in σ)")
+            ax.set_aspect("equal")
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7, markerscale=4, loc="best")
+            ax.set_title(f"{controller}, {spec}: subset simulation, N = {int(a['n_per_level'])} per level",
+                         fontsize=10)
+            probs = p0 ** np.arange(1, len(thr) + 1)
+            bx.semilogx(probs, thr, "o-", color="tab:blue", label="level threshold b_j")
+            bx.axhline(0, color="tab:red", lw=0.8)
+            bx.semilogx([a["p"]], [0], "s", color="tab:red", label=f"p̂ = {a['p']:.2e}")
+            bx.set_xlabel("P(g ≤ b_j) = p₀^j")
+            bx.set_ylabel("margin g (s for time specs, m for final_error)")
+            bx.invert_xaxis()
+            bx.grid(alpha=0.3, which="both")
+            bx.legend(fontsize=8)
+            fig.tight_layout()
+            _caption(fig, ax, f"p_fail = {a['p']:.3e} [{a['ci'][0]:.2e}, {a['ci'][1]:.2e}], CoV {a['cov']:.3f} "
+                     f"(Au–Beck, chain correlation included; {a['cov_upper']:.3f} if the levels were fully "
+                     f"correlated), {a['rollouts']:.0f} rollouts; pCN acceptance per level "
+                     + ", ".join(f"{v:.0%}" for v in g["acceptance"][()]) + ".")
+            figs["subset_levels"] = fig
+    return figs
+
+
+def rare_figures(path, out_dir, fmt: str = "png", dpi: int = 110) -> list:
+    """Draw `build_rare_figures(path)` into `out_dir`; returns the paths written."""
+    return _save_all(build_rare_figures(path), Path(out_dir), fmt, dpi)
+
+
+__all__ = ["build_rare_figures", "rare_figures"]
