@@ -181,10 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
     pn.add_argument("--force", action="store_true", help="replace an existing --out file")
 
     bn = sub.add_parser("bench", help="benchmarks, ratios measured side by side")
-    bn.add_argument("what", nargs="?", default="rollouts", choices=("rollouts", "planner", "tune"),
+    bn.add_argument("what", nargs="?", default="rollouts", choices=("rollouts", "planner", "tune", "rare"),
                     help="rollouts (default): closed-loop steps/s against NumPy, Numba and fused XLA; "
                          "planner: plans/s and optimality gap against IPOPT; tune: tuned gains against "
-                         "the defaults, random search and a grid (--seed; fixed sizes)")
+                         "the defaults, random search and a grid (--seed; fixed sizes); rare: failure "
+                         "probabilities near 1e-6 by is, ce, subset against plain Monte Carlo (--seed)")
     bn.add_argument("--samples", type=_int_arg("--samples", 1), default=65536,
                     help="rollouts: starts per batch (default 65536)")
     bn.add_argument("--steps", type=_int_arg("--steps", 1), default=1000,
@@ -998,6 +999,12 @@ def _int_list(name, text):
 
 
 def cmd_bench(args) -> int:
+    if args.what == "rare":
+        from .bench.rare import bench_rare, format_rare
+        say = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr, flush=True))
+        report = bench_rare(seed=args.seed, progress=say)
+        print(json.dumps(report, indent=1, default=float) if args.json else format_rare(report))
+        return 0
     if args.what == "tune":
         from .bench.tuning import bench_tuning, format_tuning
         say = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr, flush=True))
