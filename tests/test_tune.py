@@ -1,5 +1,5 @@
 """`dubins-jax tune`: the box never proposes an invalid value, smooth objectives tend to
-their exact partners, gradients match central differences in float64 (at the CLF's blend
+their exact partners (reach time and cost as τ → 0, CVaR), gradients match central differences in float64 (at the CLF's blend
 boundaries and through the tracker's switch), and the command's edge."""
 import json
 
@@ -56,20 +56,6 @@ def _clf_problem(dtype, settings=Settings()):
     return make_problem(cfg, "clf", space, settings, 0, dummy_reference(dtype=dtype), dtype), cfg
 
 
-def test_soft_reach_time_and_cost_tend_to_the_metrics():
-    problem, cfg = _clf_problem(jnp.float32)
-    x0s, keys = draw_batch(problem, 0, 64)
-    out = batch_rollout(problem, problem.params, x0s, keys)
-    m = out.metrics
-    t = np.where(np.asarray(m.reached), np.asarray(m.t_reach), cfg.horizon)
-    p = problem.params
-    soft_t = soft_reach_time(out.states, p.orbit, p.delta, p.dt, 1e-4)
-    soft_c = soft_cost_to_reach(out.states, out.controls, p.orbit, p.delta, p.dt, 1e-4)
-    assert 0 < np.mean(np.asarray(m.reached)) < 1  # both kinds of sample are in the test
-    np.testing.assert_allclose(soft_t, t, atol=cfg.dt * 1.01)
-    np.testing.assert_allclose(soft_c, m.control_cost, atol=0.05 * cfg.dt + 1e-4)
-
-
 def _boundary_starts(eps):
     """Starts (x̄ = −ε, 0, inside the blend, far out) at several ȳ: k̄'s pieces meet at s_0."""
     orbit = Orbit((0.0, 0.0), 2.0)
@@ -78,16 +64,25 @@ def _boundary_starts(eps):
     return jnp.stack(rows)
 
 
-def _objectives(problem, values, x0s, keys, objectives=OBJECTIVES):
+def _objectives(problem, values, x0s, keys, objectives=OBJECTIVES, with_metrics=False):
     params = with_values(problem.params, problem.space, values)
     out = batch_rollout(problem, params, x0s, keys)
-    return jnp.stack([smooth_loss(s, out.states, out.controls, params, problem.n_steps) for s in objectives])
+    f = jnp.stack([smooth_loss(s, out.states, out.controls, params, problem.n_steps) for s in objectives])
+    if not with_metrics:
+        return f
+    # the soft reach time and cost at a tiny temperature, beside the metrics they tend to
+    p = params
+    soft = (soft_reach_time(out.states, p.orbit, p.delta, p.dt, 1e-4),
+            soft_cost_to_reach(out.states, out.controls, p.orbit, p.delta, p.dt, 1e-4))
+    return f, soft, out.metrics
 
 
 def _check_against_central_differences(problem, points, x0s, keys, h=1e-5, objectives=OBJECTIVES):
     """∂/∂z of the smooth `objectives`, by reverse mode and by central differences, at each z0
     of `points` (one compilation of each for all of them)."""
-    f = jax.jit(lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys, objectives))
+    f_all = jax.jit(lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys, objectives,
+                                                     with_metrics=True))
+    f = lambda z, x0s, keys: f_all(z, x0s, keys)[0]
     jac_fn = jax.jit(jax.jacrev(lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys,
                                                                  objectives)))
     jacs = []
@@ -99,7 +94,7 @@ def _check_against_central_differences(problem, points, x0s, keys, h=1e-5, objec
             e = jnp.zeros_like(z0).at[j].set(h)
             fd = (np.asarray(f(z0 + e, x, k)) - np.asarray(f(z0 - e, x, k))) / (2 * h)
             np.testing.assert_allclose(jac[:, j], fd, rtol=1e-2, atol=scale)
-        jacs.append(jac)
+        jacs.append((jac, f_all(z0, x, k)))
     return jacs
 
 
@@ -109,8 +104,15 @@ def test_clf_gradients_match_central_differences_at_the_blend_boundaries(x64):
     x0s = [_boundary_starts(eps) for _, eps in gains]
     keys = [sample_keys(problem.keys.noise, np.arange(x.shape[0])) for x in x0s]
     points = [jnp.asarray(problem.space.to_z(g), jnp.float64) for g in gains]
-    for jac in _check_against_central_differences(problem, points, x0s, keys):
+    reached = []
+    for jac, (_, (soft_t, soft_c), m) in _check_against_central_differences(problem, points, x0s, keys):
         assert np.any(np.abs(jac) > 1e-6)  # the objectives do depend on a and ε here
+        # as τ → 0 the smooth reach time and cost are the metrics' (T for a sample never reached)
+        t = np.where(np.asarray(m.reached), np.asarray(m.t_reach), cfg.horizon)
+        np.testing.assert_allclose(soft_t, t, atol=cfg.dt * 1.01)
+        np.testing.assert_allclose(soft_c, m.control_cost, atol=0.05 * cfg.dt + 1e-4)
+        reached += list(np.asarray(m.reached))
+    assert 0 < np.mean(reached) < 1  # both kinds of sample are checked
 
 
 @pytest.mark.slow  # 20 CPU s, most of it compiling the tracker's reverse pass
