@@ -4,15 +4,17 @@ the same budget, and validation of both (and of the defaults) on held-out draws.
 Notation: z (P,) unconstrained variables, θ = space.to_values(z) (P,) the gains; B samples
 per batch; step k of the gradient search uses samples [kB, (k+1)B) of the training study
 (seed `seed`: the starts and noise keys `dubins-jax study` draws with that seed, through
-`study.study_starts`), so every step sees fresh draws; validation uses samples [0, N) of the study with `validation_seed`,
-which no search has seen.
+`study.study_starts`), so every step sees fresh draws; validation uses samples [0, N) of
+the study with `validation_seed`, which no search has seen.
 
 Gradient search: Adam (optax, cosine-decayed step) on the smooth objective of each batch.
 A pathwise key's component is `jax.grad` through the rollouts; a key with no pathwise
 derivative (`space.KeySpec.pathwise`), or every key with `estimator="difference"`, gets a
 central difference of the smooth objective in z, ±h, on the same batch (common random
 numbers), which costs 2B rollouts per key and step, counted in the budget.  The tuned
-gains are the last iterate.
+gains are the last iterate.  With `warm_start` = n the search starts from the best of
+random search's first n points (nB rollouts of its budget) instead of the config's values.
+The search's batches run on one device (`batch_rollout`); the validation studies use all.
 
 Why a difference estimator at all: the pathwise derivative is the derivative of each
 sample's trajectory, and a tracker's trajectory jumps where its nearest-point index or
