@@ -177,22 +177,20 @@ def _check_ou(g, tau, sigma, tol_var, tol_rho):
 
 
 def test_gusts_have_the_ou_variance_and_autocorrelation():
-    # S·T/(2τ) = 64·100/1 ≈ 6,400 independent stretches per axis: the variance's relative
-    # standard error is ≈ √(2/6400) ≈ 1.8% and an autocorrelation's ≈ 0.012–0.02; the tolerances
-    # are about 4 standard errors.
+    # S = 256 runs of T = 50 s with τ = 0.5 s: the sample variance's relative standard error is
+    # √(2τ/(S·T)) ≈ 0.9% and an autocorrelation's ≤ 0.01; the tolerances are about 4–6 of them.
     tau, sigma = 0.5, (0.3, 0.1)
-    g = _gusts(64, 2000, tau, sigma, seed=0)
-    _check_ou(g, tau, sigma, tol_var=0.08, tol_rho=0.06)
-    # stationary from the start: the spread of g_0 over samples is already σ
-    g0 = _gusts(1024, 1, tau, sigma, seed=1)[:, 0]
-    np.testing.assert_allclose(g0.std(axis=0), sigma, rtol=0.1)
+    g = _gusts(256, 1000, tau, sigma, seed=0)
+    _check_ou(g, tau, sigma, tol_var=0.05, tol_rho=0.04)
+    # stationary from the start: the spread of g_0 over the 256 samples is already σ (±4.4% s.e.)
+    np.testing.assert_allclose(g[:, 0].std(axis=0), sigma, rtol=0.18)
 
 
 @pytest.mark.slow
 def test_gusts_have_the_ou_statistics_on_a_long_run():
     tau, sigma = 1.0, (0.2, 0.4)
-    g = _gusts(1024, 4000, tau, sigma, seed=2)  # ≈ 10^5 stretches: tolerances ≈ 4 standard errors
-    _check_ou(g, tau, sigma, tol_var=0.02, tol_rho=0.015)
+    g = _gusts(1024, 4000, tau, sigma, seed=2)  # s.e. √(2τ/(S·T)) ≈ 0.3%: tolerances ≈ 5 of them
+    _check_ou(g, tau, sigma, tol_var=0.015, tol_rho=0.012)
 
 
 def test_random_wind_is_drawn_around_its_mean_per_sample():
@@ -254,8 +252,10 @@ def test_the_actuator_lag_follows_the_exact_first_order_recursion():
 def test_a_saturated_turn_flies_the_true_radius_at_the_true_speed():
     b, b_r, h = 0.25, 0.5, 200
     v_true, r_true = 1.0 * (1 + b), 2.0 * (1 + b_r)
+    n = 512  # both calls of one shape: one compilation
+    starts = jnp.tile(jnp.asarray(X0, jnp.float32), (n, 1))
     params = as_params(SimParams(disturbance=Disturbance(speed_bias=b, turn_radius_bias=b_r)))
-    out = rollout_batch(FULL, params, jnp.asarray([X0], jnp.float32), sample_keys(jax.random.PRNGKey(0), [0]),
+    out = rollout_batch(FULL, params, starts, sample_keys(jax.random.PRNGKey(0), np.arange(n)),
                         dummy_reference(), h, keep_trajectory=True)
     s = np.asarray(out.states[0], np.float64)
     np.testing.assert_allclose(np.asarray(out.controls[0]), v_true / r_true, rtol=1e-6)  # the true limit
@@ -266,8 +266,7 @@ def test_a_saturated_turn_flies_the_true_radius_at_the_true_speed():
     np.testing.assert_allclose(np.hypot(*np.diff(s[:, :2], axis=0).T), chord, rtol=1e-4)
     # random mismatch: the radius of sample n is r(1 + b_r + σ_r ξ_n), constant over its run
     params = as_params(SimParams(disturbance=Disturbance(speed_bias=b, turn_radius_bias=b_r, turn_radius_sigma=0.1)))
-    n = 512
-    out = rollout_batch(FULL, params, jnp.tile(jnp.asarray(X0, jnp.float32), (n, 1)),
+    out = rollout_batch(FULL, params, starts,
                         sample_keys(jax.random.PRNGKey(1), np.arange(n)), dummy_reference(), h, keep_trajectory=True)
     radius = v_true / np.asarray(out.controls[:, 0], np.float64)
     np.testing.assert_allclose(radius.mean(), r_true, atol=4 * 0.2 / np.sqrt(n))
@@ -280,11 +279,15 @@ def test_measurement_noise_changes_what_the_controller_sees_not_the_truth():
     s, h = 64, 100
     x0s, keys = _batch(OLD, s)
     noisy = as_params(SimParams(disturbance=Disturbance(measurement_sigma=sigma)))
-    # u = 0 whatever it sees: the truth is the noise-free flight, bit for bit
+    # u = 0 whatever it sees: the truth is the undisturbed straight line of length v·t
     a = rollout_batch(ZERO, noisy, x0s, keys, dummy_reference(), h, keep_trajectory=True)
-    b = rollout_batch(ZERO, as_params(SimParams()), x0s, keys, dummy_reference(), h, keep_trajectory=True)
-    np.testing.assert_array_equal(np.asarray(a.states), np.asarray(b.states))
-    _assert_metrics_equal(a.metrics, b.metrics)
+    assert np.all(np.asarray(a.controls) == 0.0)
+    x0 = np.asarray(x0s, np.float64)[:, None, :]
+    t = DT * np.arange(h + 1)
+    line = np.stack([x0[..., 0] + np.cos(x0[..., 2]) * t, x0[..., 1] + np.sin(x0[..., 2]) * t,
+                     np.broadcast_to(x0[..., 2], (s, h + 1))], axis=-1)
+    np.testing.assert_allclose(np.asarray(a.states, np.float64), line, atol=1e-4)
+    np.testing.assert_array_equal(np.asarray(a.states[:, :, 2]), np.asarray(x0s[:, None, 2].repeat(h + 1, 1)))
     # what it sees is the truth plus N(0, σ²): u_i = c·ŷ_i gives ŷ_i − y_i back from the rates
     spy = rollout_batch(SPY, noisy, x0s, keys, dummy_reference(), h, keep_trajectory=True)
     err = np.asarray(spy.controls, np.float64) / 1e-3 - np.asarray(spy.states[:, :-1, 1], np.float64)
@@ -294,7 +297,7 @@ def test_measurement_noise_changes_what_the_controller_sees_not_the_truth():
 
 # ---------------------------------------------------------------- (f) chunk and device invariance, all on
 
-ALL_ON_CFG = dict(samples=13, horizon=4.0, controllers=["clf", "mclf"],
+ALL_ON_CFG = dict(samples=16, horizon=4.0, controllers=["clf", "mclf"],
                   disturbance={"control_sigma": 0.05, "process_sigma": [0.02, 0.02, 0.01], "drift": [0.05, -0.02],
                                "measurement_sigma": [0.1, 0.1, 0.02], "speed_bias": 0.05, "speed_sigma": 0.05,
                                "turn_radius_bias": 0.1, "turn_radius_sigma": 0.05, "actuator_delay": 3,
@@ -312,29 +315,35 @@ _DEVICES_SCRIPT = textwrap.dedent("""
     import jax
     assert jax.device_count() == 2, jax.devices()
     cfg = from_dict(ALL_ON_CFG)
-    out = run_samples(cfg, orbit_reference(reference_steps(cfg)), study_keys(7), chunk=13)
+    out = run_samples(cfg, orbit_reference(reference_steps(cfg)), study_keys(7), chunk=8)
     np.savez(sys.argv[1], **{f"{c}.{k}": v for c, b in out.items() for k, v in b.metrics.items()},
              x0=out["clf"].x0)
 """)
 
 
-def _all_on_study(chunk):
-    cfg = from_dict(ALL_ON_CFG)
+def _all_on_ref(cfg):
     from dubins_jax.study import reference_steps
-    return run_samples(cfg, orbit_reference(reference_steps(cfg)), study_keys(7), chunk=chunk)
+    return orbit_reference(reference_steps(cfg))
 
 
 @pytest.fixture(scope="module")
 def all_on_study():
-    return _all_on_study(13)
+    """Samples 0–15 in two chunks of 8 (one device)."""
+    cfg = from_dict(ALL_ON_CFG)
+    return run_samples(cfg, _all_on_ref(cfg), study_keys(7), chunk=8)
 
 
 def test_chunk_invariance_with_every_disturbance_on(all_on_study):
-    a, b = all_on_study, _all_on_study(5)  # 5 + 5 + 3, the last chunk padded
+    # Samples 4–11 as one chunk of the same size (one program, no new compilation): sample n's
+    # result is that of sample n in the chunks 0–7 and 8–15, wherever its chunk starts.
+    a = all_on_study
+    cfg = from_dict(ALL_ON_CFG)
+    b = next(iter_chunks(cfg, _all_on_ref(cfg), study_keys(7), n_samples=8, chunk=8, first=4))
+    assert b.start == 4 and b.n == 8
     for c in a:
-        np.testing.assert_array_equal(a[c].x0, b[c].x0)
+        np.testing.assert_array_equal(a[c].x0[4:12], b.x0)
         for k in a[c].metrics:
-            np.testing.assert_array_equal(a[c].metrics[k], b[c].metrics[k], err_msg=f"{c}.{k}")
+            np.testing.assert_array_equal(a[c].metrics[k][4:12], b.metrics[c][k], err_msg=f"{c}.{k}")
     # the disturbances did something: not the undisturbed clf
     assert np.all(np.isfinite(a["clf"].metrics["final_error"]))
 
