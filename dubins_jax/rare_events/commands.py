@@ -1,9 +1,10 @@
 """`dubins-jax falsify` and `dubins-jax failure`: the command-line edge of `rare_events`.
 
     dubins-jax falsify CONFIG.toml --spec SPEC [--controller NAME] [--restarts N] [--steps K]
-                       [--seed S] [--out FILE.h5] [--force] [--json]
+                       [--screen M] [--seed S] [--out FILE.h5] [--force] [--json]
     dubins-jax failure CONFIG.toml --spec SPEC [--controller NAME] [--method mc|is|ce|subset]
-                       [--budget N] [--seed S] [--restarts N] [--out FILE.h5] [--force] [--json]
+                       [--budget N] [--seed S] [--restarts N] [--steps K] [--screen M]
+                       [--out FILE.h5] [--force] [--json]
 
 Every flag is checked before any work (one line naming the flag, the value and what is
 allowed; exit 2; nothing written).  Without --out nothing is written; with it the results
@@ -63,6 +64,10 @@ def add_parsers(sub, common) -> None:
                        help="falsify's restarts, optimised as one batch (default 8)")
         p.add_argument("--steps", type=_int("--steps", 1, 100_000), default=240,
                        help="falsify's gradient steps per restart (default 240)")
+        p.add_argument("--screen", type=_int("--screen", 0, 10**7), default=0, metavar="M",
+                       help="start falsify's restarts at the best of M samples of 2.5·N(0, I) instead of "
+                            "N(0, I) draws (counted in the rollouts; finds failure modes behind a "
+                            "discontinuity, e.g. a loop taken or not; default 0)")
         p.add_argument("--out", metavar="FILE.h5", help="results file (default: none written)")
         p.add_argument("--force", action="store_true", help="replace an existing --out file")
         p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -206,14 +211,14 @@ def cmd_falsify(args) -> int:
     keys = _keys(seed)
     say(f"falsify: {controller}, {spec.text}, z of dimension {problem.dim}, {args.restarts} restarts × "
         f"{args.steps} steps")
-    fal = falsify(ls, keys["falsify"], FalsifyOptions(restarts=args.restarts, steps=args.steps))
+    fal = falsify(ls, keys["falsify"], FalsifyOptions(restarts=args.restarts, steps=args.steps, screen=args.screen))
     say(f"falsify: {fal.rollouts:.0f} rollout-equivalents; plain Monte Carlo with as many rollouts ...")
     mc = monte_carlo(ls, keys["mc"], max(1, int(round(fal.rollouts))))
     arrays, attrs = falsify_record(problem, fal, mc, cfg)
     if out is not None:
         _write(out, cfg, seed, "falsify", controller, spec, {"falsify": (arrays, attrs)},
                {"config": cfg.to_dict(), "controller": controller, "spec": spec.text, "seed": seed,
-                "restarts": args.restarts, "steps": args.steps})
+                "restarts": args.restarts, "steps": args.steps, "screen": args.screen})
     mc_norm = mc.info["min_failure_norm"]
     result = {"beta": fal.beta if fal.found else None, "form_p": fal.form_p, "verified": attrs["verified"],
               "x0": [float(v) for v in arrays["x0"]], "rollouts": int(round(fal.rollouts)),
@@ -242,9 +247,9 @@ def cmd_failure(args) -> int:
     import numpy as np
     cfg, controller, spec, seed = _checked(args)
     from .falsify import FalsifyOptions
-    opts = FalsifyOptions(restarts=args.restarts, steps=args.steps)
+    opts = FalsifyOptions(restarts=args.restarts, steps=args.steps, screen=args.screen)
     if args.method == "is":
-        need = opts.restarts * (opts.steps * 3.0 + 1) + 1 + 1
+        need = opts.restarts * (opts.steps * 3.0 + 1) + opts.screen + 1 + 1
         if args.budget <= need:
             raise ConfigError(f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents "
                               f"(--restarts {opts.restarts} × --steps {opts.steps} × 3) for --method is")
@@ -281,7 +286,8 @@ def cmd_failure(args) -> int:
     if out is not None:
         _write(out, cfg, seed, "failure", controller, spec, groups,
                {"config": cfg.to_dict(), "controller": controller, "spec": spec.text, "seed": seed,
-                "method": args.method, "budget": args.budget, "restarts": args.restarts, "steps": args.steps})
+                "method": args.method, "budget": args.budget, "restarts": args.restarts, "steps": args.steps,
+                "screen": args.screen})
     if args.json:
         extra = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in attrs.items()
                  if isinstance(v, (bool, int, float)) and k not in ("p", "cov", "rollouts")}
