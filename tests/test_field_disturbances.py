@@ -439,3 +439,25 @@ def test_the_new_keys_reach_the_rollout_parameters():
     np.testing.assert_allclose([d.actuator_delay, d.actuator_tau, d.gust_tau], [4, 0.5, 2.5])
     # and a results file's config carries them
     assert json.loads(cfg.to_json())["disturbance"]["wind"]["mean"] == [0.1, 0.0]
+
+
+def test_study_f_and_each_of_its_sweeps_validate():
+    # studies/f_field_disturbances.sh's seven sweeps: every cell's config is valid (no rollout)
+    import shlex
+    from pathlib import Path
+
+    from dubins_jax.config import load_toml
+    from dubins_jax.sweep import cell_configs, make_grid
+    studies = Path(__file__).resolve().parents[1] / "studies"
+    base, file_grid = load_toml(studies / "f_field_disturbances.toml", allow_grid=True)
+    g0 = "disturbance.measurement_sigma=[0,0,0]"
+    runs = [shlex.split(line.replace('"$G0"', g0))[2:] for line in
+            (studies / "f_field_disturbances.sh").read_text().splitlines() if line.startswith("run ")]
+    assert len(runs) == 7
+    n_cells = 0
+    for args in runs:
+        flags = [args[i + 1] for i, a in enumerate(args) if a == "--grid"]
+        cells = cell_configs(base, make_grid(file_grid, flags))
+        n_cells += len(cells)
+        assert all(set(c.controllers) == set(dubins_jax.CONTROLLERS) for c in cells)
+    assert n_cells == 23
