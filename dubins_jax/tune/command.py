@@ -125,6 +125,15 @@ def _checked(args):
         step = f"{per_step} rollouts (--batch {batch}{' x (1 + 2 per key estimated by differences)' if per_step > batch else ''})"
         warmth = f" after the --warm-start's {warm} x {batch}" if warm else ""
         raise ConfigError(f"--budget = {budget}: must leave at least one gradient step, {step}{warmth}")
+    from ..results import available_memory
+    # the kept trajectories and, for a reverse pass, the scan's residuals: XLA's memory analysis
+    # of the CLF's gradient step gives 232 bytes per sample and step in float32; 512 leaves room
+    # for the trackers' larger carry
+    need = batch * (cfg.n_steps + 1) * (512 if any(space.pathwise) else 64) + 2**28
+    avail = available_memory()
+    if avail is not None and need > avail:
+        raise ConfigError(f"--batch = {batch}: a step needs about {need / 2**30:.1f} GiB of memory for "
+                          f"{cfg.n_steps} steps but {avail / 2**30:.1f} GiB is available; use a smaller --batch")
     run = dict(controller=args.controller, keys=list(keys), objective=settings.objective, alpha=settings.alpha,
                cvar_of=settings.cvar_of, temperature=settings.temperature, estimator=args.estimator,
                budget=budget, batch=batch,
