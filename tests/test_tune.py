@@ -166,7 +166,7 @@ def test_tune_end_to_end_writes_the_file_and_the_figure_and_refuses_to_overwrite
     cfg.write_text("samples = 256\nhorizon = 30.0\n")
     out = tmp_path / "t.h5"
     argv = ["tune", str(cfg), "--controller", "clf", "--params", "clf.a,clf.eps", "--budget", "512",
-            "--batch", "128", "--out", str(out), "--json", "--no-cache"]
+            "--batch", "128", "--warm-start", "1", "--out", str(out), "--json", "--no-cache"]
     assert main(argv) == 0
     res = json.loads(capsys.readouterr().out)
     assert set(res) >= {"params", "default", "validated", "rollouts"}
@@ -174,7 +174,11 @@ def test_tune_end_to_end_writes_the_file_and_the_figure_and_refuses_to_overwrite
     assert out.exists() and out.with_name("t_objective.png").exists()
     import h5py
     with h5py.File(out, "r") as fh:
-        assert fh["gradient/values"].shape == (5, 2) and fh["random_search/values"].shape == (4, 2)
+        # the warm start's 128 rollouts, then 3 steps of 128; random search 4 points of 128
+        assert fh["gradient/values"].shape == (4, 2) and fh["random_search/values"].shape == (4, 2)
+        assert list(fh["gradient/rollouts"][()]) == [256, 384, 512]
+        # the warm start is random search's first point
+        np.testing.assert_allclose(fh["gradient/values"][0], fh["random_search/values"][0], rtol=1e-5)
         assert fh["validation/tuned/captured"].shape == (256,)
     before = out.stat().st_mtime_ns
     assert main(argv) == 2 and out.stat().st_mtime_ns == before
