@@ -207,3 +207,17 @@ def test_a_user_controllers_gains_are_keys_gains_name_field(tmp_path):
         make_space(cfg, parse_keys("gains.law.off", "tune_uc_module:law", cfg))
     with pytest.raises(ConfigError, match="tunes gains.law.k, gains.law.off"):
         parse_keys("clf.a", "tune_uc_module:law", cfg)
+
+
+def test_paired_difference_cancels_what_the_draws_share():
+    from dubins_jax.tune.objectives import paired_difference
+    rng = np.random.default_rng(1)
+    n = 500
+    base = {"captured": rng.random(n) < 0.9, "finite": np.ones(n, bool), "reached": np.ones(n, bool),
+            "t_reach": rng.exponential(10.0, n), "control_cost": rng.exponential(1.0, n),
+            "final_error": rng.exponential(0.1, n)}
+    shifted = {**base, "t_reach": base["t_reach"] + 0.5}
+    d = paired_difference(Settings("cost"), shifted, base, 60.0)
+    assert d.value == pytest.approx(0.5) and d.lo == pytest.approx(0.5) and d.hi == pytest.approx(0.5)
+    same = paired_difference(Settings("capture"), base, base, 60.0)
+    assert (same.value, same.lo, same.hi) == (0.0, 0.0, 0.0)

@@ -9,7 +9,9 @@ Results file layout (all NumPy; P keys, K gradient steps, n random points, N val
 samples):
     /               attrs: config (JSON), seed, provenance, kind = "tune", identity,
                     controller, keys (JSON), objective, label, alpha, cvar_of, temperature,
-                    budget, batch, validation_seed, validated (JSON: the table)
+                    budget, batch, validation_seed, validated (JSON: the table),
+                    paired_differences (JSON: tuned − default and tuned − random_search on the
+                    shared draws, paired bootstrap 95% intervals)
     /space          attrs: keys, kinds, lo, hi, default (the box)
     /gradient       z (K+1, P), values (K+1, P), smooth (K,), exact (K,), grad_norm (K,),
                     rollouts (K,), seconds (K,); attrs learning_rate, steps
@@ -196,6 +198,10 @@ def cmd_tune(args) -> int:
         f"(seed {run['validation_seed']})")
     val = validate(cfg, run["controller"], space, settings, candidates, run["validation_seed"], cfg.samples, ref)
     table = {m: val[m].estimate._asdict() for m in METHODS}
+    from .objectives import paired_difference
+    horizon = cfg.n_steps * cfg.dt
+    diffs = {f"tuned - {m}": paired_difference(settings, val["tuned"].metrics, val[m].metrics, horizon)
+             for m in ("default", "random_search")}
     run.update(gradient_rollouts=int(grad.rollouts[-1]) if len(grad.rollouts) else 0,
                random_rollouts=int(rand.rollouts[-1]), gradient_seconds=t_grad, random_seconds=t_rand)
 
@@ -203,18 +209,21 @@ def cmd_tune(args) -> int:
     if not out.exists():
         cli._STACK.callback(cli._if_failed, lambda: out.unlink(missing_ok=True))
     with atomic_h5(out) as fh:
-        write_tune(fh, cfg, space, settings, run, grad, rand, val)
+        write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs)
     from ..figures import tune_figure
     tune_figure(out, fig)
     result = {"params": dict(zip(space.keys, candidates["tuned"])), "default": dict(zip(space.keys, space.default)),
               "validated": {m: table[m]["value"] for m in METHODS}, "rollouts": run["gradient_rollouts"],
               "random_search_params": dict(zip(space.keys, candidates["random_search"])),
               "intervals": {m: [table[m]["lo"], table[m]["hi"]] for m in METHODS},
-              "objective": _label(settings), "validation_samples": cfg.samples}
+              "objective": _label(settings), "validation_samples": cfg.samples,
+              "paired_differences": {k: [d.value, d.lo, d.hi] for k, d in diffs.items()}}
     if args.json:
         print(json.dumps(result))
     else:
         print(format_table(space, settings, val, run))
+        for k, d in diffs.items():
+            print(f"{k}: {d.value:+.4f} [{d.lo:+.4f}, {d.hi:+.4f}] (paired bootstrap 95% on the same draws)")
         print(f"wrote {out} and {fig} in {time.perf_counter() - t0:.1f} s")
     return 0
 
@@ -254,7 +263,7 @@ def format_table(space, settings, val: dict, run: dict) -> str:
     return "\n".join(lines)
 
 
-def write_tune(fh, cfg, space, settings, run, grad, rand, val) -> None:
+def write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs=None) -> None:
     """Write a tuning run into an open, empty file (the layout of the module docstring)."""
     import numpy as np
 
@@ -268,6 +277,7 @@ def write_tune(fh, cfg, space, settings, run, grad, rand, val) -> None:
         fh.attrs[k] = json.dumps(v) if isinstance(v, list) else v
     fh.attrs["label"] = _label(settings)
     fh.attrs["validated"] = json.dumps({m: val[m].estimate._asdict() for m in METHODS})
+    fh.attrs["paired_differences"] = json.dumps({k: d._asdict() for k, d in (diffs or {}).items()})
     g = fh.create_group("space")
     g.attrs.update(keys=json.dumps(list(space.keys)), kinds=json.dumps(list(space.kinds)),
                    lo=np.asarray(space.lo), hi=np.asarray(space.hi), default=np.asarray(space.default))

@@ -210,3 +210,31 @@ def estimate(settings: Settings, metrics: dict, horizon: float, resamples: int =
     with np.errstate(invalid="ignore"):
         lo, hi = np.quantile(stats, [0.025, 0.975])
     return Estimate(value, float(lo), float(hi), n, "bootstrap", False)
+
+
+def paired_difference(settings: Settings, metrics_a: dict, metrics_b: dict, horizon: float,
+                      resamples: int = 2000, seed: int = 0) -> Estimate:
+    """The validated value of `metrics_a` minus that of `metrics_b`, both (N,) per-sample
+    results on the same draws, with a paired bootstrap 95% interval (the same resampled
+    samples for both, so that what the draws share cancels).  Units as `estimate`'s: for
+    capture a difference of captured rates (positive: a captures more); otherwise a
+    difference of means or CVaRs (negative: a is better)."""
+    xa, xb = (np.asarray(_per_sample(settings, {k: np.asarray(v) for k, v in m.items()}, horizon), np.float64)
+              for m in (metrics_a, metrics_b))
+    n = xa.shape[0]
+    sign = -1.0 if settings.objective == "capture" else 1.0  # a miss rate, reported as a captured rate
+
+    def stat(a, b):
+        if settings.objective == "cvar":
+            return cvar(a, settings.alpha) - cvar(b, settings.alpha)
+        return sign * (a.mean() - b.mean())
+
+    rng = np.random.default_rng(seed)
+    stats = []
+    for lo_i in range(0, resamples, 250):
+        idx = rng.integers(0, n, (min(250, resamples - lo_i), n))
+        stats.extend(stat(xa[row], xb[row]) for row in idx)
+    with np.errstate(invalid="ignore"):
+        lo, hi = np.quantile(np.asarray(stats), [0.025, 0.975])
+    return Estimate(float(stat(xa, xb)), float(lo), float(hi), n, "paired bootstrap",
+                    settings.objective == "capture")
