@@ -116,13 +116,17 @@ def format_rare(report: dict) -> str:
         f = r["falsify"]
         lines.append(f"### {name}: {c['controller']}, {c['spec']}, D = {c['dim']}, H = {c['n_steps']}")
         lines.append("")
-        lines.append("| method | p | 95% interval | CoV | rollouts | MC rollouts for this CoV | ratio | s |")
-        lines.append("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: |")
+        lines.append("| method | p | 95% interval | CoV | rollouts | s | MC for CoV 0.3 | ÷ rollouts | "
+                     "MC for this CoV | ÷ rollouts |")
+        lines.append("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         for m in ("is", "ce", "subset", "mc"):
             x = r[m]
-            ratio = x["mc_needed"] / x["rollouts"] if math.isfinite(x["mc_needed"]) else math.nan
+            same = (1 - x["p"]) / (x["p"] * x["cov"] ** 2) if x["p"] > 0 and math.isfinite(x["cov"]) else math.nan
+            cells = ("–", "–", "–", "–") if m == "mc" else (
+                f"{x['mc_needed']:.2e}", f"{x['mc_needed'] / x['rollouts']:.0f}×", f"{same:.2e}",
+                f"{same / x['rollouts']:.0f}×")
             lines.append(f"| {m} | {x['p']:.3e} | [{x['ci'][0]:.2e}, {x['ci'][1]:.2e}] | {x['cov']:.3f} | "
-                         f"{x['rollouts']:.0f} | {x['mc_needed']:.2e} | {ratio:.0f}× | {x['seconds']:.0f} |")
+                         f"{x['rollouts']:.0f} | {x['seconds']:.0f} | " + " | ".join(cells) + " |")
         lines.append("")
         lines.append(f"falsify: β = {f['beta']:.3f}, Φ(−β) = {f['form_p']:.2e}, {f['rollouts']:.0f} rollout-equivalents "
                      f"({f['seconds']:.0f} s); plain MC with {r['mc']['rollouts']:.0f} samples: most likely failure at "

@@ -13,7 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..figures import _caption, _orbit_axes, _save_all, _start  # noqa: F401  (matplotlib set up there)
+from ..figures import _orbit_axes, _save_all, _start  # matplotlib is set up (Agg) there
+
+
+def _note(fig, text):
+    """A caption under the whole figure (not under one panel, where it would run into the next)."""
+    import textwrap
+    fig.text(0.01, -0.01, textwrap.fill(text, int(fig.get_figwidth() * 17)), ha="left", va="top", fontsize=7.5)
 
 
 def build_rare_figures(path) -> dict:
@@ -56,7 +62,7 @@ def build_rare_figures(path) -> dict:
             bx.legend(fontsize=8)
             bx.grid(alpha=0.3)
             fig.tight_layout()
-            _caption(fig, ax, f"Φ(−β) = {a['form_p']:.2e}; re-run through the plain rollout: "
+            _note(fig, f"Φ(−β) = {a['form_p']:.2e}; re-run through the plain rollout: "
                      f"{'fails (verified)' if a['verified'] else 'does not fail'}; "
                      f"t_reach {a['t_reach']:.2f} s, final error {a['final_error']:.3f} m; "
                      f"{a['rollouts']:.0f} rollout-equivalents.")
@@ -91,7 +97,7 @@ def build_rare_figures(path) -> dict:
             bx.grid(alpha=0.3, which="both")
             bx.legend(fontsize=8)
             fig.tight_layout()
-            _caption(fig, ax, f"p_fail = {a['p']:.3e} [{a['ci'][0]:.2e}, {a['ci'][1]:.2e}], CoV {a['cov']:.3f} "
+            _note(fig, f"p_fail = {a['p']:.3e} [{a['ci'][0]:.2e}, {a['ci'][1]:.2e}], CoV {a['cov']:.3f} "
                      f"(Au–Beck, chain correlation included; {a['cov_upper']:.3f} if the levels were fully "
                      f"correlated), {a['rollouts']:.0f} rollouts; pCN acceptance per level "
                      + ", ".join(f"{v:.0%}" for v in g["acceptance"][()]) + ".")
