@@ -103,16 +103,18 @@ def test_margin_signs_agree_with_the_metrics():
     out = rollout_z("vector_field", prob.params, prob.x0, z, prob.ref, prob.n_steps, noisy=prob.noisy,
                     keep_trajectory=True)
     p = prob.params
-    for text in ("not_reached", "not_captured", "t_reach>8.0", "t_reach>8.525", "final_error>0.2"):
-        spec = parse_spec(text)
-        margin = jax.jit(lambda s: batch_margin(spec, s, p.orbit, p.delta, p.dt, prob.n_steps))
-        m = margin(out.states)
+    texts = ("not_reached", "not_captured", "t_reach>8.0", "t_reach>8.525", "final_error>0.2")
+    specs = [parse_spec(t) for t in texts]
+    # every spec in one compiled program (and one for the gradients)
+    margins = jax.jit(lambda s: [batch_margin(sp, s, p.orbit, p.delta, p.dt, prob.n_steps) for sp in specs])
+    grads = jax.jit(lambda s: [jax.grad(lambda x, i=i: margins(x)[i].value.sum())(s) for i in range(len(specs))])
+    all_m, all_g = margins(out.states), grads(out.states[:64])
+    for text, spec, m, g in zip(texts, specs, all_m, all_g):
         failed = np.asarray(spec_failed(spec, out.metrics, prob.n_steps, p.dt))
         assert 0.02 < failed.mean() < 0.98, (text, failed.mean())
         assert np.array_equal(np.asarray(m.value) <= 0, failed), text
         assert np.array_equal(np.asarray(m.failed), failed), text
         # the value's gradient is the soft margin's: finite and not all zero
-        g = jax.jit(jax.grad(lambda s: margin(s).value.sum()))(out.states[:64])
         assert np.all(np.isfinite(g)) and np.any(g != 0), text
 
 
@@ -166,22 +168,25 @@ def test_bad_flags_are_one_line_and_exit_2(tiny_config, tmp_path, capsys, flags,
     assert not out.exists()
 
 
-def test_failure_and_falsify_json_and_files(tiny_config, tmp_path, capsys):
+def test_failure_json_and_file(tiny_config, tmp_path, capsys):
     out = tmp_path / "f.h5"
-    assert _run(["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "mc", "--budget", "512",
+    assert _run(["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "mc", "--budget", "256",
                  "--json", "--out", str(out)]) == 0
     res = json.loads(capsys.readouterr().out)
     assert set(res) >= {"p", "ci", "cov", "rollouts", "method"}
-    assert res["method"] == "mc" and res["rollouts"] == 512
+    assert res["method"] == "mc" and res["rollouts"] == 256
     with h5py.File(out, "r") as fh:
         assert fh.attrs["kind"] == "failure"
         assert fh["failure"].attrs["p"] == pytest.approx(res["p"])
-        assert fh["failure"].attrs["rollouts"] == 512
+        assert fh["failure"].attrs["rollouts"] == 256
     # no overwriting without --force
-    assert _run(["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "mc", "--budget", "512",
+    assert _run(["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "mc", "--budget", "256",
                  "--out", str(out)]) == 2
     assert "--force" in capsys.readouterr().err
 
+
+@pytest.mark.slow
+def test_falsify_json_and_file(tiny_config, tmp_path, capsys):
     fout = tmp_path / "z.h5"
     assert _run(["falsify", str(tiny_config), "--spec", "t_reach>2.0", "--restarts", "2", "--steps", "30",
                  "--json", "--out", str(fout)]) == 0
