@@ -6,7 +6,6 @@ import math
 
 import h5py
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 

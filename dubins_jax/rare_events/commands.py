@@ -31,7 +31,6 @@ import json
 import math
 import sys
 import time
-from pathlib import Path
 
 from ..config import SEED_MAX, ConfigError
 

@@ -40,7 +40,6 @@ import math
 from typing import NamedTuple, Optional
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ..statistics import wilson_interval

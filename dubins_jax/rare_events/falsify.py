@@ -22,7 +22,7 @@ g ≤ 0 is a failure; the restart's answer is the smallest-‖z‖ such iterate.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
