@@ -66,33 +66,22 @@ if _LOCKED:
 from dubins_jax import Orbit, Vehicle  # noqa: E402
 
 
-# The longest tests and groups (about a minute each, most of it compiling for device counts
-# or processes of their own), started first so that neither worker is left with one at the end.
-# A scheduling hint only: a name that no longer matches changes the order, nothing else.
-_LONG_FIRST = (
-    "test_study_cli.py::test_study_is_chunk_and_device_invariant",
-    "test_study_cli.py::test_sweep_resumes_after_kill_9",
-    "test_sweep_cells.py",
-    "test_cli.py",
-    "test_comparison_controllers.py",
-    "test_plan_cli.py::test_bench",
-    "test_rollout.py::test_same_seed_same_results_and_chunk_invariance",
-)
+# The test files whose tests take longest (a minute or more each, most of it compiling for
+# device counts or processes of their own), started first so that neither worker is left with
+# one at the end.  A scheduling hint only: a name that no longer matches changes the order,
+# nothing else.
+_LONG_FIRST = ("test_study_cli.py", "test_rollout.py", "test_plan_cli.py", "test_comparison_controllers.py",
+               "test_sweep_cells.py", "test_cli.py")
 
 
-@pytest.hookimpl(tryfirst=True)  # before xdist reads the marks
 def pytest_collection_modifyitems(config, items):
-    """Tests that use a module-scoped fixture share one xdist worker (`--dist loadgroup`), so
-    that the fixture (a study, a `reproduce` run) is made once, not once per worker."""
-    for item in items:
-        info = getattr(item, "_fixtureinfo", None)
-        defs = info.name2fixturedefs.values() if info is not None else ()
-        if any(d and d[-1].scope == "module" for d in defs):
-            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
-
+    """The longest files first.  pyproject.toml's addopts send each file whole to one xdist
+    worker (`--dist loadfile`), so that a module-scoped fixture (a study, a `reproduce` run)
+    is made once, not once per worker, in the order of collection (`--no-loadscope-reorder`,
+    not the largest count of tests first)."""
     def rank(item):
-        where = item.nodeid.split("/")[-1]
-        return next((i for i, p in enumerate(_LONG_FIRST) if where.startswith(p)), len(_LONG_FIRST))
+        name = item.nodeid.split("::")[0].split("/")[-1]
+        return _LONG_FIRST.index(name) if name in _LONG_FIRST else len(_LONG_FIRST)
     items.sort(key=rank)  # stable: the order within a rank is the collection's
 
 
