@@ -79,8 +79,12 @@ class Estimate(NamedTuple):
 
     def line(self) -> str:
         """`p_fail = p  [lo, hi]  cov c  (n rollouts, method)`."""
-        return (f"p_fail = {self.p:.3e}  [{self.ci[0]:.3e}, {self.ci[1]:.3e}]  cov {self.cov:.3f}  "
+        text = (f"p_fail = {self.p:.3e}  [{self.ci[0]:.3e}, {self.ci[1]:.3e}]  cov {self.cov:.3f}  "
                 f"({int(round(self.rollouts))} rollouts, {self.method})")
+        if self.info.get("converged") is False:
+            text += (f"  NOT CONVERGED: no failure after {len(self.info['thresholds'])} levels "
+                     "(its levels say p < p0^levels, which bounds nothing; more --budget, or is with --screen)")
+        return text
 
 
 def rng(key) -> np.random.Generator:
@@ -297,8 +301,9 @@ def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 
         n_per_level: N samples per level (N·p₀ chains of length 1/p₀, run side by side).
         p0: the conditional probability of each level (1/p₀ an integer).
         max_levels: give up after this many levels (p < p₀^max_levels).
-        budget: stop early rather than spend more rollouts than this (the estimate is then
-            an upper bound p₀^L, reported with `converged` False and cov inf).
+        budget: stop early rather than spend more rollouts than this (then, or after
+            max_levels, the estimate is p̂ = 0 with the interval [0, 1], `converged` False,
+            cov inf: no failure was reached, and p₀^L is no bound on p).
         sigma0: the first level's pCN step σ (ρ = √(1 − σ²)).
 
     Returns:
@@ -380,9 +385,9 @@ def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 
         s = math.sqrt(math.log1p(delta2))
         ci = (p * math.exp(-Z95 * s), p * math.exp(Z95 * s))
     else:
-        known = [v for v in p_levels if math.isfinite(v) and v > 0]
-        p = float(np.prod(known)) if known else 1.0  # an upper bound only
-        cov, cov_upper, ci = math.inf, math.inf, (0.0, p)
+        # No level reached g ≤ 0: the chains' own levels say p < p0^L, but that is no bound on
+        # p (a failure region the chains never entered is not in it), so the interval is [0, 1].
+        p, cov, cov_upper, ci = 0.0, math.inf, math.inf, (0.0, 1.0)
     take = min(n, KEEP_SAMPLES)
     return Estimate(p, ci, cov, float(spent), "subset", z[:take], g[:take], np.ones(take),
                     {"thresholds": np.asarray(thresholds), "p_levels": np.asarray(p_levels),
