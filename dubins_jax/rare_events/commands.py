@@ -198,6 +198,7 @@ def _say(args):
 
 def cmd_falsify(args) -> int:
     """The `falsify` command (see the module docstring); returns the exit status."""
+    import numpy as np
     cfg, controller, spec, seed = _checked(args)
     out = _output(args)
     say = _say(args)
@@ -221,6 +222,7 @@ def cmd_falsify(args) -> int:
     mc_norm = mc.info["min_failure_norm"]
     result = {"beta": fal.beta if fal.found else None, "form_p": fal.form_p, "verified": attrs["verified"],
               "x0": [float(v) for v in arrays["x0"]], "rollouts": int(round(fal.rollouts)),
+              "step_noise_norm": float(np.linalg.norm(arrays["step_noise"])),
               "g": fal.g if fal.found else None, "mc_rollouts": int(mc.rollouts), "mc_failures": mc.info["failures"],
               "mc_min_norm": mc_norm if math.isfinite(mc_norm) else None, "controller": controller, "spec": spec.text}
     if args.json:
@@ -230,7 +232,8 @@ def cmd_falsify(args) -> int:
         x = arrays["x0"]
         print(f"most likely failure: beta = |z*| = {fal.beta:.4f}, first-order p = Phi(-beta) = {fal.form_p:.3e}; "
               f"start ({x[0]:.3f}, {x[1]:.3f}, {x[2]:.3f}), t_reach {attrs['t_reach']:.2f} s, final error "
-              f"{attrs['final_error']:.3f} m; re-run through the plain rollout: "
+              f"{attrs['final_error']:.3f} m, per-step noise ‖z_steps‖ = {np.linalg.norm(arrays['step_noise']):.3f} "
+              f"(all of it in --out); re-run through the plain rollout: "
               + ("fails (verified)" if attrs["verified"] else "does NOT fail (not verified)"))
     else:
         print(f"no failure found in {args.restarts} restarts × {args.steps} steps (more --restarts or --steps)")
