@@ -17,6 +17,7 @@ Public API (everything else is private or reachable through its module):
     plan_starts                                               (planning.batch: any number of starts, one compilation)
     Config, load_toml, from_dict                              (config)
     load_study, StudyInputs                                   (study: a TOML config → rollout_batch's inputs)
+    use_all_cores                                             (devices: the command line's one device per core)
 """
 __version__ = "0.1.0"
 
@@ -71,6 +72,7 @@ from .planning import (WORDS, Plan, PlannerOptions, exact_join, exact_join_batch
 from .latent import latent_layout, rollout_z, z_from_keys
 from .config import Config, ConfigError, from_dict, load_toml
 from .study import StudyInputs, load_study
+from .devices import use_all_cores
 
 __all__ = [
     "Vehicle", "clip_rate", "step", "wrap_angle",
@@ -86,4 +88,5 @@ __all__ = [
     "exact_join_batch", "plan_starts",
     "Config", "ConfigError", "from_dict", "load_toml",
     "StudyInputs", "load_study",
+    "use_all_cores",
 ]

@@ -20,6 +20,41 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 AXIS = "samples"
 
 
+def use_all_cores(n=None) -> int:
+    """Give JAX one CPU device per core (or `n`): the command line's device layout, from Python.
+
+    The command line asks for one host device per core, so that each chunk of samples is spread
+    over every core (`shard_samples`); `import dubins_jax` leaves JAX's default, one CPU device.
+    A device count already set in XLA_FLAGS (`--xla_force_host_platform_device_count`) is kept,
+    as the command line keeps it.  Call it right after the imports: JAX fixes its devices when
+    its backend starts, at the first computation.
+
+    Args:
+        n: the number of CPU devices (default `os.cpu_count()`).
+
+    Returns:
+        the number of devices JAX has (`jax.device_count()`).
+
+    Raises:
+        RuntimeError: JAX's backend has already started (a computation ran before this call).
+
+    Example:
+        >>> import dubins_jax
+        >>> dubins_jax.use_all_cores()  # doctest: +SKIP
+        16
+    """
+    if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+        count = int(n or os.cpu_count() or 1)
+        if count < 1:
+            raise ValueError(f"n = {n!r}: must be a positive number of devices")
+        try:
+            jax.config.update("jax_num_cpu_devices", count)
+        except RuntimeError:
+            raise RuntimeError("use_all_cores: JAX has already started its devices (a computation ran "
+                               "before this call); call it right after importing dubins_jax") from None
+    return jax.device_count()
+
+
 def initialize_distributed(processes=None) -> bool:
     """Start `jax.distributed` when asked to; returns whether it initialised.
 
