@@ -292,7 +292,7 @@ def _gamma(indicator: np.ndarray) -> float:
 
 
 def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 0.1, max_levels: int = 20,
-                      budget: Optional[int] = None, sigma0: float = 0.6) -> Estimate:
+                      budget: Optional[int] = None, sigma0: float = 0.6, adapt: bool = True) -> Estimate:
     """Subset simulation with vectorised pCN moves (see the module notes).
 
     Args:
@@ -305,6 +305,7 @@ def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 
             max_levels, the estimate is p̂ = 0 with the interval [0, 1], `converged` False,
             cov inf: no failure was reached, and p₀^L is no bound on p).
         sigma0: the first level's pCN step σ (ρ = √(1 − σ²)).
+        adapt: adapt σ towards 44% acceptance after each step (else σ0 throughout).
 
     Returns:
         `Estimate`; info: thresholds (L,), p_levels (L+1,), gammas, acceptance (L,),
@@ -368,8 +369,9 @@ def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 
             states_z.append(cz.copy())
             states_g.append(cg.copy())
             # adapt σ towards 44% acceptance, step by step (diminishing)
-            rate = acc.mean()
-            sigma = float(np.clip(sigma * math.exp((rate - 0.44) / math.sqrt(step)), 0.02, 1.0))
+            if adapt:
+                rate = acc.mean()
+                sigma = float(np.clip(sigma * math.exp((rate - 0.44) / math.sqrt(step)), 0.02, 1.0))
         acc_rates.append(accepted / (nc * (ns - 1)))
         sigmas.append(sigma)
         z = np.stack(states_z, axis=1).reshape(n, d)  # chain-major: row c·Ns + l
