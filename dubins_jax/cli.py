@@ -1049,7 +1049,15 @@ class _Terminated(KeyboardInterrupt):
 
 
 def _on_sigterm(signum, frame):
+    from .results import INTERRUPTED
+    INTERRUPTED.set()
     raise _Terminated()
+
+
+def _on_sigint(signum, frame):
+    from .results import INTERRUPTED
+    INTERRUPTED.set()  # kept even if the KeyboardInterrupt below lands where it is swallowed
+    raise KeyboardInterrupt
 
 
 def _cache_args(p):
@@ -1077,12 +1085,20 @@ def main(argv=None) -> int:
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     from . import _interrupts_raise
+    from .results import INTERRUPTED
     _interrupts_raise()  # from here on a Ctrl-C is handled below (before: dubins_jax/__init__)
+    INTERRUPTED.clear()
+    previous_int = None
+    if threading.current_thread() is threading.main_thread() and \
+            signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        previous_int = signal.signal(signal.SIGINT, _on_sigint)
     try:
         with _STACK:
             code = {"reproduce": cmd_reproduce, "study": cmd_study, "sweep": cmd_sweep, "plan": cmd_plan,
                     "bench": cmd_bench, "plot": cmd_plot, "tune": cmd_tune, "falsify": cmd_falsify,
                     "failure": cmd_failure}[args.command](args)
+            if INTERRUPTED.is_set():  # the interrupt was swallowed on its way: report it as one
+                raise KeyboardInterrupt
             _STATE["failed"] = False
             return code
     except (ConfigError, _Refused) as err:
@@ -1107,6 +1123,8 @@ def main(argv=None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if previous_int is not None:
+            signal.signal(signal.SIGINT, previous_int)
 
 
 if __name__ == "__main__":

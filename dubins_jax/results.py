@@ -20,6 +20,7 @@ Layout (see README "Results file"):
 from __future__ import annotations
 
 import contextlib
+import threading
 import fcntl
 import glob
 import os
@@ -169,6 +170,13 @@ def output_lock(path, shared: bool = False):
         os.close(fd)
 
 
+# Set by the command line's SIGINT/SIGTERM handler.  Python delivers the KeyboardInterrupt to
+# whatever code runs, and when that is a callback that ignores exceptions (JAX's garbage-
+# collection hook), the interrupt is lost and the run would go on to commit its file; the
+# writers check this flag before the rename instead.
+INTERRUPTED = threading.Event()
+
+
 @contextlib.contextmanager
 def atomic_h5(path):
     """Open `path` for writing through a temporary file renamed into place on success.
@@ -193,6 +201,8 @@ def atomic_h5(path):
             fh.close()
             with open(tmp, "rb") as raw:
                 os.fsync(raw.fileno())
+            if INTERRUPTED.is_set():  # a Ctrl-C that something swallowed: never commit its file
+                raise KeyboardInterrupt
             os.replace(tmp, path)
         except (OSError, RuntimeError) as err:
             raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was "
