@@ -348,6 +348,7 @@ def test_chunk_invariance_with_every_disturbance_on(all_on_study):
     assert np.all(np.isfinite(a["clf"].metrics["final_error"]))
 
 
+@pytest.mark.slow  # the default run checks it through test_study_cli's SMALL, which has every disturbance on
 def test_device_invariance_with_every_disturbance_on(all_on_study, tmp_path):
     here = os.path.dirname(os.path.abspath(__file__))
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",

@@ -111,10 +111,10 @@ def test_bench_rollouts_smoke(capsys):
                 assert r[name]["summary"][stat] == pytest.approx(r["clf"]["summary"][stat], rel=1e-4, abs=1e-5)
     assert report["ratios"]["summary_rel_diff_max"] <= 1e-3
     assert set(report["machine"]) >= {"cpu", "cores", "jax", "devices"}
-    # the text form prints the same run's ratios (the sizes above: the programs just compiled)
-    assert main(["bench", "--samples", "64", "--steps", "40", "--repeats", "1", "--no-fused"]) == 0
-    out = capsys.readouterr().out
-    assert "clf_over_numpy" in out and "mclf_time_per_step_over_clf" in out
+    # the text form (what `bench` prints without --json) of the same report
+    from dubins_jax.bench import format_rollouts
+    out = format_rollouts(report)
+    assert "clf_over_numpy" in out and "mclf_time_per_step_over_clf" in out and "user_clf_over_clf" in out
 
 
 def test_bench_planner_refuses_a_bad_command_starts_list(capsys):

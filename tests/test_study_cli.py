@@ -23,6 +23,17 @@ iterations = 300
 [disturbance]
 control_sigma = 0.02
 process_sigma = [0.01, 0.01, 0.0]
+# every field disturbance on too, so that the chunk, device and resume invariances below hold
+# with all of them (issue 13)
+measurement_sigma = [0.02, 0.02, 0.005]
+speed_sigma = 0.02
+turn_radius_sigma = 0.02
+actuator_delay = 1
+actuator_tau = 0.1
+[disturbance.wind]
+sigma = [0.01, 0.01]
+gust_sigma = [0.02, 0.02]
+gust_tau = 2.0
 """
 
 
