@@ -14,7 +14,7 @@ validated on draws it was not chosen on.
                            tracker.closeness                                       differences)
     mclf_cvar  mclf        the same                      cvar (CVaR_0.1 of the     difference
                                                          final error)
-    mclf_cvar_warm         the same, the gradient started from the best of 48 random points
+    mclf_warm, mclf_cvar_warm   the same two, the gradient started from the best of 48 random points
 
 Each case gets 48 steps of 512 samples (the rollouts of a step: 512 per pathwise gradient,
 1,024 more per key estimated by differences).
@@ -32,6 +32,9 @@ CASES = {
                  objective="cost", estimator="pathwise", budget=48 * 3 * 512, batch=512),
     "mclf_cvar": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
                       objective="cvar", estimator="difference", budget=48 * 7 * 512, batch=512),
+    # the cost case, the gradient started from the best of 48 random points of its budget
+    "mclf_warm": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
+                      objective="cost", estimator="pathwise", budget=48 * 3 * 512, batch=512, warm_start=48),
     # the same, the gradient started from the best of 48 random points (24,576 of its rollouts)
     "mclf_cvar_warm": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
                            objective="cvar", estimator="difference", budget=48 * 7 * 512, batch=512,
