@@ -48,6 +48,15 @@ os.environ.update({
 # it the CLI would ask for one device per core in its subprocesses, and those programs,
 # compiled for another device count under other XLA_FLAGS, would share nothing with this
 # process's.  The tests about devices set the count themselves.
+# Most of the suite's time is XLA compiling small programs that then run for milliseconds, so
+# the tests (and the subprocesses they start, which inherit XLA_FLAGS) compile with LLVM's cheap
+# pipeline: 30% less CPU for tests/test_rollout.py.  Results are still compared only between
+# programs compiled alike (no test compares against a timing or against a bitwise value from a
+# differently compiled run); set DUBINS_JAX_TEST_FULL_OPT=1 to test with XLA's default pipeline.
+if not os.environ.get("DUBINS_JAX_TEST_FULL_OPT"):
+    for flag in ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true"):
+        if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+            os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
 

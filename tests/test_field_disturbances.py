@@ -348,10 +348,10 @@ def test_chunk_invariance_with_every_disturbance_on(all_on_study):
     assert np.all(np.isfinite(a["clf"].metrics["final_error"]))
 
 
-@pytest.mark.slow  # the default run checks it through test_study_cli's SMALL, which has every disturbance on
 def test_device_invariance_with_every_disturbance_on(all_on_study, tmp_path):
     here = os.path.dirname(os.path.abspath(__file__))
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+    kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]  # conftest's flags
+    env = dict(os.environ, XLA_FLAGS=" ".join(["--xla_force_host_platform_device_count=2", *kept]),
                PYTHONPATH=os.pathsep.join([here, os.environ.get("PYTHONPATH", "")]))
     out = tmp_path / "two.npz"
     proc = subprocess.run([sys.executable, "-c", _DEVICES_SCRIPT, str(out)], env=env, capture_output=True, text=True,
