@@ -1057,6 +1057,11 @@ def _on_sigterm(signum, frame):
 def _on_sigint(signum, frame):
     from .results import INTERRUPTED
     INTERRUPTED.set()  # kept even if the KeyboardInterrupt below lands where it is swallowed
+    if frame is not None and frame.f_code.co_name == "_xla_gc_callback":
+        # JAX's garbage-collection hook ignores exceptions (and prints a traceback for them):
+        # deliver the interrupt again a moment later, once the hook has returned
+        threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+        return
     raise KeyboardInterrupt
 
 
