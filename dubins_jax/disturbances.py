@@ -110,6 +110,33 @@ def standard_draws(key, shape, kind: str = "gaussian", dtype=jnp.float32):
     raise ValueError(f"disturbance kind {kind!r} is not one of {KINDS}")
 
 
+def from_normal(z, kind: str = "gaussian"):
+    """Standard normals → the unit-variance draws of `kind`: z itself, or √3·(2Φ(z) − 1)."""
+    if kind == "gaussian":
+        return z
+    if kind == "uniform":
+        return jnp.sqrt(3.0).astype(z.dtype) * (2.0 * jax.scipy.special.ndtr(z) - 1.0)
+    raise ValueError(f"disturbance kind {kind!r} is not one of {KINDS}")
+
+
+def to_normal(x, kind: str = "gaussian"):
+    """Inverse of `from_normal`."""
+    if kind == "gaussian":
+        return x
+    return jax.scipy.special.ndtri((x / jnp.sqrt(3.0).astype(x.dtype) + 1.0) / 2.0)
+
+
+def split_draws(z, feats: "Features", n_steps: int, kind: str = "gaussian"):
+    """One sample's standard-normal vector z (3 + n_sample + H·n_step,) → (start draws (3,),
+    per-sample draws (n_sample,), per-step draws (H, n_step)), the start and the control and
+    process columns mapped to `kind` (see `latent`)."""
+    b = 3 + feats.n_sample
+    steps = z[b:].reshape(n_steps, feats.n_step)
+    if feats.step_noise and kind != "gaussian":
+        steps = jnp.concatenate([from_normal(steps[:, :4], kind), steps[:, 4:]], axis=1)
+    return from_normal(z[:3], kind), z[3:b], steps
+
+
 def perturb_start(key, x0, dist: Disturbance, kind: str = "gaussian"):
     """One disturbed start x0 + start_sigma ⊙ ξ, shape (3,)."""
     xi = standard_draws(key, (3,), kind, jnp.result_type(x0, jnp.float32))

@@ -23,13 +23,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.special import ndtr, ndtri
 
-from .disturbances import Features, sample_draws, sample_keys, standard_draws, step_draws
+from .disturbances import Features, from_normal, sample_draws, split_draws, standard_draws, step_draws, to_normal
 from .reference import DEFAULT_WINDOW, Reference
 from .rollout import DEFAULT_UNROLL, Rollout, SimParams, noise_flag, rollout_batch
 
-_SQRT3 = float(np.sqrt(3.0))
 
 
 class LatentLayout(NamedTuple):
@@ -61,31 +59,10 @@ def latent_layout(params: SimParams, n_steps: int, noisy=None) -> LatentLayout:
     return LatentLayout(3, f.n_sample, f.n_step, int(n_steps), f)
 
 
-def _to_kind(z, kind: str):
-    """Standard normal → the unit-variance draw of `kind`."""
-    if kind == "gaussian":
-        return z
-    if kind == "uniform":
-        return _SQRT3 * (2.0 * ndtr(z) - 1.0)
-    raise ValueError(f"noise_kind {kind!r} is not one of ('gaussian', 'uniform')")
-
-
-def _from_kind(x, kind: str):
-    """Inverse of `_to_kind`."""
-    if kind == "gaussian":
-        return x
-    return ndtri((x / _SQRT3 + 1.0) / 2.0)
-
-
 def split(layout: LatentLayout, z, kind: str = "gaussian"):
     """One sample's z (dim,) → (start draws (3,), per-sample (n_sample,), per-step (H, n_step)),
-    the start and the control/process columns mapped to `kind`."""
-    a, b = layout.n_start, layout.n_start + layout.n_sample
-    start = _to_kind(z[:a], kind)
-    steps = z[b:].reshape(layout.n_steps, layout.n_step)
-    if layout.features.step_noise and kind != "gaussian":
-        steps = jnp.concatenate([_to_kind(steps[:, :4], kind), steps[:, 4:]], axis=1)
-    return start, z[a:b], steps
+    the start and the control/process columns mapped to `kind` (`disturbances.split_draws`)."""
+    return split_draws(z, layout.features, layout.n_steps, kind)
 
 
 def z_from_keys(layout: LatentLayout, start_key, noise_key, indices, kind: str = "gaussian",
@@ -96,14 +73,14 @@ def z_from_keys(layout: LatentLayout, start_key, noise_key, indices, kind: str =
 
     def one(n):
         ks, kn = jax.random.fold_in(start_key, n), jax.random.fold_in(noise_key, n)
-        parts = [_from_kind(standard_draws(ks, (3,), kind, dtype), kind)]
+        parts = [to_normal(standard_draws(ks, (3,), kind, dtype), kind)]
         if f.n_sample:
             parts.append(sample_draws(kn, f, dtype))
         if f.n_step:
             steps = jax.vmap(lambda i: step_draws(kn, i, f, kind, dtype))(
                 jnp.arange(layout.n_steps, dtype=jnp.int32))
             if f.step_noise and kind != "gaussian":
-                steps = jnp.concatenate([_from_kind(steps[:, :4], kind), steps[:, 4:]], axis=1)
+                steps = jnp.concatenate([to_normal(steps[:, :4], kind), steps[:, 4:]], axis=1)
             parts.append(steps.reshape(-1))
         return jnp.concatenate(parts)
 
@@ -111,9 +88,12 @@ def z_from_keys(layout: LatentLayout, start_key, noise_key, indices, kind: str =
 
 
 def starts_from_z(layout: LatentLayout, params: SimParams, x0, z, kind: str = "gaussian"):
-    """The disturbed starts (S, 3) of z (S, dim) around the nominal x0 (3,)."""
+    """The disturbed starts (S, 3) of z (S, dim) around the nominal x0 (3,).
+
+    Not jitted, as `disturbances.disturbed_starts` is not: under jit XLA may fuse x0 + σ·ξ into
+    one FMA, and the starts would differ from the key-based ones in the last bit."""
     sigma = jnp.asarray(params.disturbance.start_sigma, z.dtype)
-    return x0 + sigma * _to_kind(z[:, :3], kind)
+    return x0 + sigma * from_normal(z[:, :3], kind)
 
 
 def rollout_z(controller, params: SimParams, x0, z, ref: Reference, n_steps: int,
@@ -145,21 +125,9 @@ def rollout_z(controller, params: SimParams, x0, z, ref: Reference, n_steps: int
     if np.ndim(z) != 2 or np.shape(z)[1] != layout.dim:
         raise ValueError(f"z has shape {tuple(np.shape(z))}: expected (S, {layout.dim}) for this disturbance "
                          f"(3 + {layout.n_sample} + {n_steps} × {layout.n_step})")
-    x0s = _starts(params.disturbance.start_sigma, jnp.asarray(x0), z, noise_kind)
+    x0s = starts_from_z(layout, params, jnp.asarray(x0), z, noise_kind)
     return rollout_batch(controller, params, x0s, None, ref, n_steps, window, feats, keep_trajectory,
                          noise_kind, unroll, z=z)
-
-
-def _starts(sigma, x0, z, kind):
-    # Not jitted, as `disturbances.disturbed_starts` is not: under jit XLA may fuse x0 + σ·ξ
-    # into one FMA, and the starts would differ from the key-based ones in the last bit.
-    return x0 + jnp.asarray(sigma, z.dtype) * _to_kind(z[:, :3], kind)
-
-
-def keys_for(noise_key, indices):
-    """The per-sample noise keys (S, 2) of `indices`, as a study gives them (re-exported for
-    the z ↔ keys comparison)."""
-    return sample_keys(noise_key, indices)
 
 
 __all__ = ["LatentLayout", "latent_layout", "rollout_z", "split", "starts_from_z", "z_from_keys"]

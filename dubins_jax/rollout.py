@@ -33,7 +33,7 @@ from jax.sharding import Mesh, PartitionSpec
 
 from .controllers import (CONTROLLERS, ClfGains, Controller, KanayamaGains, PurePursuitGains, TrackerGains, TvlqrGains,
                           VectorFieldGains, check_gains, lookup)
-from .disturbances import Disturbance, Features, features, sample_draws, step_draws
+from .disturbances import Disturbance, Features, features, sample_draws, split_draws, step_draws
 from .dynamics import Vehicle, clip_rate, step
 from .frames import Orbit
 from .metrics import Metrics, metrics_finalize, metrics_init, metrics_update
@@ -89,11 +89,6 @@ DEFAULT_TILE = 4096  # samples per device per tile of `rollout_batch` (the carry
 DEFAULT_UNROLL = 1
 
 
-def _resolve(controller):
-    """(law, gains key) of a rollout's `controller` argument (see `controllers.lookup`)."""
-    return lookup(controller)
-
-
 def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int,
             window: int = DEFAULT_WINDOW, noisy=None,
             keep_trajectory: bool = False, noise_kind: str = "gaussian",
@@ -134,7 +129,7 @@ def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int
     if isinstance(controller, Controller):  # its gains go into params.gains, as rollout_batch does
         controller, params = _with_gains(controller, params)
     feats = noise_flag(params.disturbance, noisy)
-    law = _resolve(controller)
+    law = lookup(controller)
     body = closed_loop_step(law, params, ref, key, n_steps, window, feats, noise_kind,
                             batch_axis, data, z_sample)
 
@@ -197,7 +192,7 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
         also applies it elementwise, without a scan, to measure the ceiling of the same
         arithmetic.
     """
-    law = _resolve(controller)
+    law = lookup(controller)
     feats = noisy if isinstance(noisy, Features) else Features(step_noise=bool(noisy))
     vehicle, orbit, dist, dt = params.vehicle, params.orbit, params.disturbance, params.dt
     if data is None and law.prepare is not None:
@@ -354,11 +349,6 @@ def _pad_rows(a, pad: int):
     return jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])])
 
 
-def _uniform_of_normal(z):
-    """Standard normal → U(−√3, √3) through the normal CDF (see `latent`)."""
-    return jnp.sqrt(3.0).astype(z.dtype) * (2.0 * jax.scipy.special.ndtr(z) - 1.0)
-
-
 def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window, z=None) -> None:
     """The public boundary of `rollout_batch`: shapes, lengths and dtypes, checked on the
     static shapes (at trace time, so a compiled call pays nothing); a bad argument raises
@@ -452,12 +442,9 @@ def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_st
         if z is None:
             return rollout(controller, params, x0, k, ref, n_steps, window, noisy,
                            keep_trajectory, noise_kind, unroll, _TILE_AXIS, data)
-        b = 3 + feats.n_sample
-        steps = k[b:].reshape(n_steps, feats.n_step)
-        if feats.step_noise and noise_kind != "gaussian":
-            steps = jnp.concatenate([_uniform_of_normal(steps[:, :4]), steps[:, 4:]], axis=1)
+        _, per_sample, steps = split_draws(k, feats, n_steps, noise_kind)  # x0 has its start already
         return rollout(controller, params, x0, None, ref, n_steps, window, noisy, keep_trajectory,
-                       noise_kind, unroll, _TILE_AXIS, data, k[3:b] if feats.n_sample else None,
+                       noise_kind, unroll, _TILE_AXIS, data, per_sample if feats.n_sample else None,
                        steps if feats.n_step else None)
 
     def local(x0_local, keys_local, data):

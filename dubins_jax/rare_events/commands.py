@@ -27,6 +27,7 @@ Results file layout (D = len(z), H steps, R restarts, k kept samples, L levels, 
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -96,7 +97,8 @@ def _checked(args):
     controller = args.controller or base.controllers[0]
     if controller not in CONTROLLERS:
         raise ConfigError(f"--controller = {controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}")
-    cfg = from_dict({"controllers": [controller]}, base=base)  # validated
+    # validated, for this controller alone (the [gains.NAME] of the file's other controllers dropped)
+    cfg = from_dict({"controllers": [controller]}, base=dataclasses.replace(base, gains={}))
     if spec.kind == "t_reach" and spec.threshold >= cfg.horizon:
         raise ConfigError(f"--spec = {args.spec!r}: T must be below the horizon {cfg.horizon:g} s "
                           "(t_reach>T with T ≥ horizon is not_reached)")
@@ -196,19 +198,22 @@ def _say(args):
         lambda msg: print(msg, file=sys.stderr, flush=True))
 
 
+def _start(args, cfg, controller, spec, seed):
+    """What both commands set up once the flags are checked: (out, say, t0, problem, limit
+    state, keys)."""
+    from .limit_state import rollout_limit_state
+    out, say, t0 = _output(args), _say(args), time.perf_counter()
+    problem = _problem(cfg, controller, spec, args.json)
+    return out, say, t0, problem, rollout_limit_state(problem), _keys(seed)
+
+
 def cmd_falsify(args) -> int:
     """The `falsify` command (see the module docstring); returns the exit status."""
     import numpy as np
     cfg, controller, spec, seed = _checked(args)
-    out = _output(args)
-    say = _say(args)
     from .estimators import monte_carlo
     from .falsify import FalsifyOptions, falsify
-    from .limit_state import rollout_limit_state
-    t0 = time.perf_counter()
-    problem = _problem(cfg, controller, spec, args.json)
-    ls = rollout_limit_state(problem)
-    keys = _keys(seed)
+    out, say, t0, problem, ls, keys = _start(args, cfg, controller, spec, seed)
     say(f"falsify: {controller}, {spec.text}, z of dimension {problem.dim}, {args.restarts} restarts × "
         f"{args.steps} steps")
     fal = falsify(ls, keys["falsify"], FalsifyOptions(restarts=args.restarts, steps=args.steps, screen=args.screen))
@@ -255,15 +260,9 @@ def cmd_failure(args) -> int:
         if args.budget <= need:
             raise ConfigError(f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents "
                               f"(--restarts {opts.restarts} × --steps {opts.steps} × 3) for --method is")
-    out = _output(args)
-    say = _say(args)
     from .estimators import estimate, importance_sampling
     from .falsify import falsify
-    from .limit_state import rollout_limit_state
-    t0 = time.perf_counter()
-    problem = _problem(cfg, controller, spec, args.json)
-    ls = rollout_limit_state(problem)
-    keys = _keys(seed)
+    out, say, t0, problem, ls, keys = _start(args, cfg, controller, spec, seed)
     say(f"failure: {controller}, {spec.text}, z of dimension {problem.dim}, method {args.method}, "
         f"budget {args.budget} rollouts")
     groups = {}
