@@ -23,6 +23,7 @@ samples):
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -93,6 +94,7 @@ def _checked(args):
     """Every input, checked before any work: (cfg, space, settings, run dict)."""
     from ..config import from_dict, load_toml
     from ..controllers import CONTROLLERS
+    from ..config import group_name
     from .objectives import Settings
     from .search import rollouts_per_step
     from .space import make_space, parse_keys
@@ -103,7 +105,8 @@ def _checked(args):
     if ":" not in args.controller:
         parse_keys(args.params, args.controller)  # before the config: the flags first
     base = load_toml(args.config, overrides=args.overrides, check=False)
-    cfg = from_dict({"controllers": [args.controller]}, base=base)  # validated, for this controller
+    own = {k: v for k, v in base.gains.items() if k == group_name(args.controller)}  # the others' dropped
+    cfg = from_dict({"controllers": [args.controller]}, base=dataclasses.replace(base, gains=own))  # validated
     keys = parse_keys(args.params, args.controller, cfg)
     if getattr(cfg.start, "file", None):
         raise ConfigError(f"start.file = {cfg.start.file!r}: tune draws fresh starts around start.nominal at "
