@@ -12,8 +12,16 @@ import pytest
 DUBINS_JAX = os.path.join(os.path.dirname(sys.executable), "dubins-jax")
 
 
+def _default_sigint():
+    # A shell's background job (and so a test run started with `&`) ignores SIGINT, and a child
+    # inherits that: the command would rightly go on ignoring it.  Ctrl-C at a terminal reaches a
+    # process whose SIGINT is the default, which is what these tests are about.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _interrupt(cmd, when, cwd):
-    p = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_default_sigint)
     when(p)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
@@ -40,14 +48,17 @@ def test_ctrl_c_while_importing_is_one_line_and_exit_130(tmp_path, prog, delay):
 
 def test_ctrl_c_once_main_runs_still_cleans_up(tmp_path):
     """Once `main` runs, Ctrl-C raises again, so the lock and the partial file are removed."""
-    np.save(tmp_path / "s.npy", np.array([[10.0, 1.0, 2.9], [-6.0, 4.0, 0.3]]))
+    # 32 starts, and the signal 50 ms after the lock appears: with the plan's programs already in
+    # the compilation cache (from another test), 2 starts and 0.3 s let the plan finish first
+    starts = np.array([[10.0, 1.0, 2.9], [-6.0, 4.0, 0.3]])
+    np.save(tmp_path / "s.npy", np.tile(starts, (16, 1)) + np.arange(32)[:, None] * [0.1, 0.0, 0.0])
     lock = tmp_path / ".p.h5.lock"
 
     def when_locked(p):
         t0 = time.time()
         while not lock.exists() and p.poll() is None and time.time() - t0 < 100:
             time.sleep(0.01)
-        time.sleep(0.3)
+        time.sleep(0.05)
     code, err = _interrupt([sys.executable, "-m", "dubins_jax", "plan", "--starts", "s.npy", "--out", "p.h5"],
                            when_locked, tmp_path)
     assert code == 130, (code, err)
