@@ -143,6 +143,31 @@ def test_closeness_has_no_pathwise_derivative_and_gets_a_central_difference():
     assert rollouts_per_step(space, 100) == 300
 
 
+def test_bfgs_counts_every_rollout_stays_in_the_box_and_descends_its_fixed_batch():
+    from dubins_jax.tune.search import gradient_search, largest_batch, rollouts_per_step
+    problem, _ = _clf_problem(jnp.float32, Settings("cost"))
+    space, batch, budget = problem.space, 16, 60 * 16
+    h = gradient_search(problem, budget, batch, method="bfgs")
+    # every row: its gradient (B per pathwise gradient) plus whole line-search trials of its batch
+    spent = np.diff(np.concatenate([[0], h.rollouts])) - [rollouts_per_step(space, b) for b in h.batch]
+    assert np.all(spent >= 0) and np.all(spent % h.batch == 0)
+    assert h.rollouts[-1] <= budget
+    # batches B, 2B, 4B, each a stage of its own
+    assert set(h.batch) <= {batch, 2 * batch, largest_batch("bfgs", batch)} and np.all(np.diff(h.batch) >= 0)
+    assert len(set(h.batch)) > 1
+    assert h.z.shape == (len(h.smooth) + 1, 2)
+    assert np.all(h.values >= np.asarray(space.lo)) and np.all(h.values <= np.asarray(space.hi))
+    # on one batch the line search only accepts a decrease, and it makes progress
+    first = h.smooth[h.batch == batch]
+    assert len(first) >= 3 and np.all(np.diff(first) <= 0) and first[-1] < first[0] - 1e-3
+    # the tuned gains (the last point accepted) are better than the start on the first batch
+    from dubins_jax.tune.search import batch_objectives
+    x0s, keys = draw_batch(problem, 0, batch)
+    start, tuned = (float(batch_objectives(problem, jnp.asarray(v, jnp.float32), x0s, keys)[0])
+                    for v in (h.values[0], h.values[-1]))
+    assert tuned < start
+
+
 def test_bad_flags_exit_2_and_write_nothing(tmp_path, capsys):
     from dubins_jax.cli import main
     cfg = tmp_path / "c.toml"
@@ -152,8 +177,13 @@ def test_bad_flags_exit_2_and_write_nothing(tmp_path, capsys):
                             (["--params", "clf.a", "--controller", "clf", "--alpha", "1.5"], "--alpha = '1.5'"),
                             (["--params", "clf.a", "--controller", "clf", "--budget", "3"], "--budget = 3"),
                             (["--params", "clf.a", "--controller", "clf", "--set", "clf.a=0.7"], "clf.a = 0.7"),
-                            (["--params", "clf.a", "--controller", "nope"], "--controller = 'nope'")):
-        assert main(["tune", str(cfg), *flags, "--out", str(out), "--no-cache"]) == 2
+                            (["--params", "clf.a", "--controller", "nope"], "--controller = 'nope'"),
+                            (["--params", "clf.a", "--controller", "clf", "--method", "sgd"], "--method")):
+        try:
+            status = main(["tune", str(cfg), *flags, "--out", str(out), "--no-cache"])
+        except SystemExit as exit_:  # argparse's own choices (one line: cli._Parser)
+            status = exit_.code
+        assert status == 2
         err = capsys.readouterr().err.strip()
         assert fragment in err and len(err.splitlines()) == 1
         assert not out.exists() and list(tmp_path.iterdir()) == [cfg]

@@ -25,20 +25,25 @@ import time
 
 import numpy as np
 
+_TRACKER = ("tracker.k_y", "tracker.k_theta", "tracker.closeness")
 CASES = {
     "clf": dict(controller="clf", keys=("clf.a", "clf.eps"), objective="capture", estimator="pathwise",
-                budget=48 * 512, batch=512),
-    "mclf": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
-                 objective="cost", estimator="pathwise", budget=48 * 3 * 512, batch=512),
-    "mclf_cvar": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
-                      objective="cvar", estimator="difference", budget=48 * 7 * 512, batch=512),
-    # the cost case, the gradient started from the best of 48 random points of its budget
-    "mclf_warm": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
-                      objective="cost", estimator="pathwise", budget=48 * 3 * 512, batch=512, warm_start=48),
+                method="bfgs", budget=48 * 512, batch=512),
+    "clf_adam": dict(controller="clf", keys=("clf.a", "clf.eps"), objective="capture", estimator="pathwise",
+                     method="adam", budget=48 * 512, batch=512, grid=False),
+    # the cost's pathwise gradient is biased along its valley (module docstring of tune.search):
+    # differences for every key, at the budget the pathwise case had
+    "mclf": dict(controller="mclf", keys=_TRACKER, objective="cost", estimator="difference", method="bfgs",
+                 budget=48 * 3 * 512, batch=512),
+    "mclf_adam": dict(controller="mclf", keys=_TRACKER, objective="cost", estimator="pathwise", method="adam",
+                      budget=48 * 3 * 512, batch=512),
+    "mclf_cvar": dict(controller="mclf", keys=_TRACKER, objective="cvar", estimator="difference", method="bfgs",
+                      budget=48 * 7 * 512, batch=512),
+    "mclf_cvar_adam": dict(controller="mclf", keys=_TRACKER, objective="cvar", estimator="difference",
+                           method="adam", budget=48 * 7 * 512, batch=512),
     # the same, the gradient started from the best of 48 random points (24,576 of its rollouts)
-    "mclf_cvar_warm": dict(controller="mclf", keys=("tracker.k_y", "tracker.k_theta", "tracker.closeness"),
-                           objective="cvar", estimator="difference", budget=48 * 7 * 512, batch=512,
-                           warm_start=48),
+    "mclf_cvar_warm": dict(controller="mclf", keys=_TRACKER, objective="cvar", estimator="difference",
+                           method="bfgs", budget=48 * 7 * 512, batch=512, warm_start=48),
 }
 GRID = 13  # points per key of the CLF's grid (13 × 13 = 169 studies)
 VALIDATION = 4096
@@ -59,19 +64,20 @@ def _case(name, spec, seed, validation, grid, progress):
     settings = Settings(spec["objective"])
     problem = make_problem(cfg, spec["controller"], space, settings, seed, ref)
     t0 = time.perf_counter()
-    grad = gradient_search(problem, spec["budget"], spec["batch"], warm_start=spec.get("warm_start", 0), seed=seed)
+    grad = gradient_search(problem, spec["budget"], spec["batch"], warm_start=spec.get("warm_start", 0), seed=seed,
+                           method=spec["method"])
     t_grad = time.perf_counter() - t0
     rand = random_search(problem, spec["budget"], spec["batch"], seed)
     t_rand = time.perf_counter() - t0 - t_grad
     candidates = {"default": space.default, "tuned": tuple(grad.values[-1]),
                   "random_search": tuple(rand.values[rand.best])}
     report = {"controller": spec["controller"], "keys": list(space.keys), "objective": settings.objective,
-              "estimator": spec["estimator"], "warm_start": spec.get("warm_start", 0),
+              "estimator": spec["estimator"], "method": spec["method"], "warm_start": spec.get("warm_start", 0),
               "budget": spec["budget"], "batch": spec["batch"], "validation_samples": validation,
               "gradient_seconds": t_grad, "random_seconds": t_rand,
               "gradient_rollouts": int(grad.rollouts[-1]), "random_rollouts": int(rand.rollouts[-1])}
     grid_rollouts = 0
-    if grid and len(space.keys) == 2:
+    if grid and spec.get("grid", True) and len(space.keys) == 2:
         progress(f"{name}: grid of {grid} x {grid} points, {validation} samples each")
         t = np.linspace(0.5 / grid, 1 - 0.5 / grid, grid)
         pts = np.asarray(space.from_unit(jnp.asarray(np.stack(np.meshgrid(t, t, indexing="ij"), -1).reshape(-1, 2),
@@ -88,6 +94,11 @@ def _case(name, spec, seed, validation, grid, progress):
                       grid_values=pts.tolist())
     progress(f"{name}: validating {', '.join(candidates)} on {validation} held-out samples")
     val = validate(cfg, spec["controller"], space, settings, candidates, seed + 1, validation, ref)
+    from ..tune.objectives import paired_difference
+    horizon = cfg.n_steps * cfg.dt
+    report["paired_differences"] = {f"tuned - {m}": paired_difference(settings, val["tuned"].metrics,
+                                                                      val[m].metrics, horizon)._asdict()
+                                    for m in val if m != "tuned"}
     report["methods"] = {m: {"values": dict(zip(space.keys, v.values)), **v.estimate._asdict(),
                              "rollouts": {"default": 0, "tuned": report["gradient_rollouts"],
                                           "random_search": report["random_rollouts"], "grid": grid_rollouts}[m]}
@@ -110,7 +121,8 @@ def format_tuning(report: dict) -> str:
     """The benchmark's table: one row per case and method."""
     lines = []
     for name, case in report["cases"].items():
-        lines.append(f"{name}: {case['objective']} over {', '.join(case['keys'])} ({case['estimator']} gradient"
+        lines.append(f"{name}: {case['objective']} over {', '.join(case['keys'])} ({case.get('method', 'adam')}, "
+                     f"{case['estimator']} gradient"
                      + (f", started from the best of {case['warm_start']} random points" if case.get("warm_start") else "")
                      + "); validated on "
                      f"{case['validation_samples']} held-out samples (seed {report['seed'] + 1})")
@@ -119,6 +131,8 @@ def format_tuning(report: dict) -> str:
         for m, r in case["methods"].items():
             gains = ", ".join(f"{k.split('.')[-1]}={v:.3g}" for k, v in r["values"].items())
             lines.append(f"  {m:14s}{gains:44s}{r['value']:9.4f}  [{r['lo']:.4f}, {r['hi']:.4f}]  {r['rollouts']:>9d}")
+        for k, d in case.get("paired_differences", {}).items():
+            lines.append(f"  {k}: {d['value']:+.4f} [{d['lo']:+.4f}, {d['hi']:+.4f}] (paired bootstrap 95%)")
         lines.append(f"  gradient search {case['gradient_seconds']:.0f} s, random search {case['random_seconds']:.0f} s"
                      + (f", grid {case['grid_seconds']:.0f} s" if "grid_seconds" in case else "") + " (wall)")
     return "\n".join(lines)

@@ -9,12 +9,13 @@ Results file layout (all NumPy; P keys, K gradient steps, n random points, N val
 samples):
     /               attrs: config (JSON), seed, provenance, kind = "tune", identity,
                     controller, keys (JSON), objective, label, alpha, cvar_of, temperature,
-                    budget, batch, validation_seed, validated (JSON: the table),
+                    estimator, method, budget, batch, validation_seed, validated (JSON: the table),
                     paired_differences (JSON: tuned − default and tuned − random_search on the
                     shared draws, paired bootstrap 95% intervals)
     /space          attrs: keys, kinds, lo, hi, default (the box)
     /gradient       z (K+1, P), values (K+1, P), smooth (K,), exact (K,), grad_norm (K,),
-                    rollouts (K,), seconds (K,); attrs learning_rate, steps
+                    rollouts (K,), seconds (K,), batch (K,) (the samples of each step's batch);
+                    attrs learning_rate, steps, batch, method
     /random_search  values (n, P), smooth (n,), exact (n,), best_so_far (n,), rollouts (n,),
                     seconds (n,); attrs best
     /validation/<default|tuned|random_search>
@@ -53,6 +54,9 @@ def add_parser(sub, common) -> None:
                    help="pathwise (default): jax.grad through the rollouts (a central difference for keys "
                         "without a pathwise derivative, e.g. tracker.closeness); difference: central "
                         "differences on the same batch for every key (2 x batch rollouts per key and step)")
+    p.add_argument("--method", default="adam", choices=("adam", "bfgs"),
+                   help="adam (default): Adam on fresh batches each step; bfgs: quasi-Newton with a line search "
+                        "on one fixed batch, doubled each time the search stalls on it (see the README)")
     p.add_argument("--warm-start", default="0", metavar="N",
                    help="start the gradient search from the best of N random points of the box (N x batch "
                         "rollouts of the budget) instead of the config's values (default 0)")
@@ -60,7 +64,7 @@ def add_parser(sub, common) -> None:
                    help="rollouts for the gradient search, and the same for random search (default 32768)")
     p.add_argument("--batch", default="512", metavar="B", help="samples per gradient step (default 512)")
     p.add_argument("--learning-rate", default="0.15", metavar="LR",
-                   help="Adam's first step in the reparameterised variables (default 0.15)")
+                   help="Adam's first step in the reparameterised variables (default 0.15; adam only)")
     p.add_argument("--temperature", default="0.05", metavar="TAU",
                    help="smoothing width of the objectives in m (default 0.05)")
     p.add_argument("--seed", metavar="S", help="seed of the training draws (default: the config's seed)")
@@ -96,7 +100,7 @@ def _checked(args):
     from ..controllers import CONTROLLERS
     from ..config import group_name
     from .objectives import Settings
-    from .search import rollouts_per_step
+    from .search import largest_batch, rollouts_per_step
     from .space import make_space, parse_keys
 
     if ":" not in args.controller and args.controller not in CONTROLLERS:
@@ -134,14 +138,16 @@ def _checked(args):
     # the kept trajectories and, for a reverse pass, the scan's residuals: XLA's memory analysis
     # of the CLF's gradient step gives 232 bytes per sample and step in float32; 512 leaves room
     # for the trackers' larger carry
-    need = batch * (cfg.n_steps + 1) * (512 if any(space.pathwise) else 64) + 2**28
+    most = largest_batch(args.method, batch)  # bfgs doubles its batch when it stalls
+    need = most * (cfg.n_steps + 1) * (512 if any(space.pathwise) else 64) + 2**28
     avail = available_memory()
     if avail is not None and need > avail:
-        raise ConfigError(f"--batch = {batch}: a step needs about {need / 2**30:.1f} GiB of memory for "
+        grown = f" (--method bfgs grows it to {most})" if most > batch else ""
+        raise ConfigError(f"--batch = {batch}: a step{grown} needs about {need / 2**30:.1f} GiB of memory for "
                           f"{cfg.n_steps} steps but {avail / 2**30:.1f} GiB is available; use a smaller --batch")
     run = dict(controller=args.controller, keys=list(keys), objective=settings.objective, alpha=settings.alpha,
                cvar_of=settings.cvar_of, temperature=settings.temperature, estimator=args.estimator,
-               budget=budget, batch=batch,
+               method=args.method, budget=budget, batch=batch,
                learning_rate=lr, warm_start=warm, seed=seed, validation_seed=vseed, validation_samples=cfg.samples)
     return cfg, space, settings, run
 
@@ -191,7 +197,7 @@ def cmd_tune(args) -> int:
     problem = make_problem(cfg, run["controller"], space, settings, run["seed"], ref)
     grad = gradient_search(problem, run["budget"], run["batch"], run["learning_rate"], run["warm_start"],
                            run["seed"], progress=lambda k, s, v: say(f"  step {k + 1}: smooth objective {s:.5g} at "
-                                                        + _values_text(space, v)))
+                                                        + _values_text(space, v)), method=run["method"])
     t_grad = time.perf_counter() - t0
     rand = random_search(problem, run["budget"], run["batch"], run["seed"])
     t_rand = time.perf_counter() - t0 - t_grad
@@ -274,7 +280,7 @@ def write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs=None) -> No
     write_provenance(fh, cfg.to_json(), run["seed"])
     fh.attrs["kind"] = "tune"
     fh.attrs["identity"] = json.dumps({"config": cfg.to_dict(), **{k: run[k] for k in (
-        "controller", "keys", "objective", "alpha", "cvar_of", "temperature", "estimator", "budget", "batch",
+        "controller", "keys", "objective", "alpha", "cvar_of", "temperature", "estimator", "method", "budget", "batch",
         "learning_rate", "warm_start", "seed", "validation_seed")}}, sort_keys=True)
     for k, v in run.items():
         fh.attrs[k] = json.dumps(v) if isinstance(v, list) else v
@@ -285,7 +291,8 @@ def write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs=None) -> No
     g.attrs.update(keys=json.dumps(list(space.keys)), kinds=json.dumps(list(space.kinds)),
                    lo=np.asarray(space.lo), hi=np.asarray(space.hi), default=np.asarray(space.default))
     write_arrays(fh.create_group("gradient"), grad._asdict(),
-                 {"learning_rate": run["learning_rate"], "steps": len(grad.smooth), "batch": run["batch"]})
+                 {"learning_rate": run["learning_rate"], "steps": len(grad.smooth), "batch": run["batch"],
+                  "method": run["method"]})
     write_arrays(fh.create_group("random_search"), {k: v for k, v in rand._asdict().items() if k != "best"},
                  {"best": rand.best, "batch": run["batch"]})
     for m in METHODS:
