@@ -12,16 +12,18 @@ import pytest
 DUBINS_JAX = os.path.join(os.path.dirname(sys.executable), "dubins-jax")
 
 
-def _default_sigint():
-    # A shell's background job (and so a test run started with `&`) ignores SIGINT, and a child
-    # inherits that: the command would rightly go on ignoring it.  Ctrl-C at a terminal reaches a
-    # process whose SIGINT is the default, which is what these tests are about.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+# A shell's background job (and so a test run started with `&`) ignores SIGINT, and a child
+# inherits that: the command would rightly go on ignoring it.  Ctrl-C at a terminal reaches a
+# process whose SIGINT is the default, which is what these tests are about, so the command is
+# exec'd from a tiny Python that first sets it to the default (kept across exec; a preexec_fn
+# would make subprocess fork this multithreaded, JAX-importing process).
+_EXEC_WITH_DEFAULT_SIGINT = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+                             "os.execv(sys.argv[1], sys.argv[1:])")
 
 
 def _interrupt(cmd, when, cwd):
-    p = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         preexec_fn=_default_sigint)
+    p = subprocess.Popen([sys.executable, "-c", _EXEC_WITH_DEFAULT_SIGINT, *cmd], cwd=cwd,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     when(p)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
