@@ -44,6 +44,11 @@ CASES = {
     # the same, the gradient started from the best of 48 random points (24,576 of its rollouts)
     "mclf_cvar_warm": dict(controller="mclf", keys=_TRACKER, objective="cvar", estimator="difference",
                            method="bfgs", budget=48 * 7 * 512, batch=512, warm_start=48),
+    "mclf_cvar_warm_adam": dict(controller="mclf", keys=_TRACKER, objective="cvar", estimator="difference",
+                                method="adam", budget=48 * 7 * 512, batch=512, warm_start=48),
+    # bfgs on the cost's pathwise gradient: where its bias stops it
+    "mclf_pathwise": dict(controller="mclf", keys=_TRACKER, objective="cost", estimator="pathwise", method="bfgs",
+                          budget=48 * 3 * 512, batch=512),
 }
 GRID = 13  # points per key of the CLF's grid (13 × 13 = 169 studies)
 VALIDATION = 4096

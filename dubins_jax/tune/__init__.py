@@ -3,7 +3,8 @@
 
   space.py       the tunable keys, their boxes and the sigmoid reparameterisation
   objectives.py  smooth objectives (for the gradient) paired with exact ones (for evaluation)
-  search.py      gradient search (optax, fresh batches), random search, held-out validation
+  search.py      gradient search (Adam on fresh batches, or BFGS on growing fixed ones), random
+                 search, held-out validation
   command.py     the command line: checks, results file, figure, JSON
 """
 from .objectives import OBJECTIVES, Estimate, Settings, estimate, exact_loss, smooth_loss

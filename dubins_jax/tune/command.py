@@ -225,7 +225,7 @@ def cmd_tune(args) -> int:
               "validated": {m: table[m]["value"] for m in METHODS}, "rollouts": run["gradient_rollouts"],
               "random_search_params": dict(zip(space.keys, candidates["random_search"])),
               "intervals": {m: [table[m]["lo"], table[m]["hi"]] for m in METHODS},
-              "objective": _label(settings), "validation_samples": cfg.samples,
+              "objective": _label(settings), "method": run["method"], "validation_samples": cfg.samples,
               "paired_differences": {k: [d.value, d.lo, d.hi] for k, d in diffs.items()}}
     if args.json:
         print(json.dumps(result))
