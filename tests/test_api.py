@@ -83,9 +83,10 @@ def test_gradients_through_the_gains_need_allow_int_for_the_lookahead():
     loss = lambda p: jnp.sum(dj.step(dj.step(x0, p.clf.a + 0.3, p.vehicle, p.dt), 0.2, p.vehicle, p.dt) ** 2)
     with pytest.raises(TypeError, match="int"):
         jax.grad(loss)(params)
-    g = jax.grad(loss, allow_int=True)(params)
+    g = jax.jit(jax.grad(loss, allow_int=True))(params)  # jitted: one program, not one per primitive
     assert g.tracker.lookahead.dtype == jax.dtypes.float0
     assert np.isfinite(float(g.vehicle.speed)) and float(g.vehicle.speed) != 0.0
     # or differentiate a float leaf (or sub-pytree) only, the lookahead left out
-    speed = jax.grad(lambda v: loss(params._replace(vehicle=params.vehicle._replace(speed=v))))(params.vehicle.speed)
+    speed = jax.jit(jax.grad(lambda v: loss(params._replace(vehicle=params.vehicle._replace(speed=v)))))(
+        params.vehicle.speed)
     np.testing.assert_allclose(float(speed), float(g.vehicle.speed), rtol=1e-6)

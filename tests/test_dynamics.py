@@ -54,7 +54,7 @@ def test_exact_step_agrees_with_fine_rk4(frac, theta, dt):
 def test_step_is_smooth_at_zero_rate(x64):
     veh = Vehicle()
     s = jnp.array([0.0, 0.0, 0.3])
-    g = jax.jacfwd(lambda u: step(s, u, veh, 0.1))(0.0)
+    g = jax.jit(jax.jacfwd(lambda u: step(s, u, veh, 0.1)))(0.0)  # one program, not one per primitive
     # d/du at u = 0: position moves by -v dt²/2 sin θ, v dt²/2 cos θ; heading by dt.
     np.testing.assert_allclose(g, [-0.005 * np.sin(0.3), 0.005 * np.cos(0.3), 0.1], atol=1e-12)
 

@@ -139,6 +139,6 @@ def test_grad_through_a_plan_raises_instead_of_nan(method):
         jax.grad(lambda r: plan_jit(x0, Vehicle(1.0, r), Orbit(), 0.05, 256,
                                     PlannerOptions(method=method)).time_to_orbit)(2.0)
     # differentiating something else through a fixed plan is fine
-    g = jax.grad(lambda k: k * plan(x0, Vehicle(), Orbit(), 0.05, 64,
-                                    PlannerOptions(method="exact")).time_to_orbit)(1.0)
+    g = jax.jit(jax.grad(lambda k: k * plan(x0, Vehicle(), Orbit(), 0.05, 64,
+                                            PlannerOptions(method="exact")).time_to_orbit))(1.0)
     assert float(g) == pytest.approx(EXACT_TIME, abs=1e-3)

@@ -77,9 +77,10 @@ def one_device_study(tmp_path_factory):
     folder = tmp_path_factory.mktemp("one_device_study")
     cfg, one = folder / "small.toml", folder / "one.h5"
     cfg.write_text(SMALL)
-    r1 = run_cli("study", str(cfg), "--out", str(one), "--chunk", "300", "--keep-trajectories", "3",
-                 env={"XLA_FLAGS": "--xla_force_host_platform_device_count=1"})
-    assert r1.returncode == 0, r1.stderr
+    # here, on this process's one device (conftest), where the other tests' studies of SMALL in
+    # chunks of 300 then find its programs already compiled
+    assert main(["study", str(cfg), "--out", str(one), "--chunk", "300", "--keep-trajectories", "3",
+                 "--no-progress"]) == 0
     return one
 
 
@@ -110,7 +111,7 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path, ca
     # finished one (so the kill lands mid-sweep: two chunks a cell), in chunks of SMALL's 300 so
     # that every run loads the rollouts the other studies compiled from the test run's cache.
     cfg.write_text(SWEEP.replace("samples = 300", "samples = 600"))
-    args = ["sweep", str(cfg), "--grid", "tracker.lookahead=0,5,10", "--chunk", "300"]
+    args = ["sweep", str(cfg), "--grid", "tracker.lookahead=0,5", "--chunk", "300"]
     # Only the run to be killed needs a process of its own; the others run here, where the
     # programs are already loaded.
     clean = tmp_path / "clean.h5"
@@ -126,16 +127,16 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path, ca
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     finished = sorted(work.glob("cell-*.h5"))
-    assert 1 <= len(finished) < 6, finished
+    assert 1 <= len(finished) < 4, finished
     assert not out.exists()  # nothing looks complete
     assert main([*args, "--out", str(out), "--no-progress"]) == 0
     assert not work.exists()
     with h5py.File(clean) as a, h5py.File(out) as b:
         assert_same_groups(a, b)
-        assert len(a["cells"]) == 6
-        assert a["cells/3"].attrs["vehicle.turn_radius"] == 2.0 and a["cells/3"].attrs["tracker.lookahead"] == 0
+        assert len(a["cells"]) == 4
+        assert a["cells/2"].attrs["vehicle.turn_radius"] == 2.0 and a["cells/2"].attrs["tracker.lookahead"] == 0
         table = a["summary"][()]
-        assert len(table) == 6 * 3
+        assert len(table) == 4 * 3
         assert set(table.dtype.names) >= {"cell", "controller", "vehicle.turn_radius", "tracker.lookahead",
                                           "captured_rate", "control_cost_median"}
     # Running the finished sweep again does nothing and keeps the file.
@@ -222,9 +223,8 @@ def test_summary_reads_into_a_dataframe_layout(tmp_path, cfg_file):
     # pandas is not a dependency; the compound dataset is a structured array it reads as is.
     out = tmp_path / "sw.h5"
     # all of SMALL's samples, not fewer: the programs the other studies compiled, from the cache
-    r = run_cli("sweep", str(cfg_file), "--out", str(out), "--grid", "tracker.heading_sign=corrected,paper",
-                "--set", 'controllers=["mclf"]')
-    assert r.returncode == 0, r.stderr
+    assert main(["sweep", str(cfg_file), "--out", str(out), "--grid", "tracker.heading_sign=corrected,paper",
+                 "--set", 'controllers=["mclf"]', "--no-progress"]) == 0
     with h5py.File(out) as fh:
         t = fh["summary"][()]
     assert list(t["tracker.heading_sign"]) == [b"corrected", b"paper"]

@@ -5,8 +5,12 @@ import numpy as np
 import pytest
 
 from dubins_jax import (Reference, SimParams, TrackerGains, Vehicle, as_params, error_coordinates,
-                        lookahead_init, lookahead_target, rollout_jit, tracking_law)
+                        lookahead_init, rollout_jit, tracking_law)
+from dubins_jax import lookahead_target as _lookahead_target
 from dubins_jax.controllers import CORRECTED, PAPER
+
+# jitted (the window a static size): one program per reference length, not one per primitive
+lookahead_target = jax.jit(_lookahead_target, static_argnames=("window", "batch_axis"))
 
 
 def straight_reference(n, dt=0.05, v=1.0):
