@@ -8,16 +8,23 @@ the same held-out draws (seed S + 1) and reported with 95% intervals.  The grid'
 are scored on draws of their own (seed S + 2), so that its best point, like the others, is
 validated on draws it was not chosen on.
 
-    case       controller  keys                          objective                 estimator
-    clf        clf         clf.a, clf.eps                capture (captured rate)   pathwise
-    mclf       mclf        tracker.k_y, tracker.k_theta, cost (t_reach + ∫u²)     pathwise (closeness:
-                           tracker.closeness                                       differences)
-    mclf_cvar  mclf        the same                      cvar (CVaR_0.1 of the     difference
-                                                         final error)
-    mclf_warm, mclf_cvar_warm   the same two, the gradient started from the best of 48 random points
+    case            controller  keys                         objective                method  estimator
+    clf             clf         clf.a, clf.eps               capture (captured rate)  bfgs    pathwise
+    clf_adam        the same                                                          adam    pathwise
+    mclf            mclf        tracker.k_y, tracker.k_theta, cost (t_reach + ∫u²)    bfgs    difference
+                                tracker.closeness
+    mclf_adam       the same                                                          adam    pathwise (closeness:
+                                                                                              differences)
+    mclf_pathwise   the same                                                          bfgs    the same
+    mclf_cvar       the same                     cvar (CVaR_0.1 of the final error)   bfgs    difference
+    mclf_cvar_adam  the same                                                          adam    difference
+    mclf_cvar_warm, mclf_cvar_warm_adam   the same two, started from the best of 48 random points
 
-Each case gets 48 steps of 512 samples (the rollouts of a step: 512 per pathwise gradient,
-1,024 more per key estimated by differences).
+Each case's budget is that of 48 Adam steps of 512 samples with its adam twin's estimator (the
+rollouts of a step: 512 per pathwise gradient, 1,024 more per key estimated by differences; mclf
+and mclf_pathwise have mclf_adam's 73,728, so mclf's differences buy fewer gradients); `bfgs` may leave a remainder
+unspent (`tune.search`).  The paired differences (tuned − each other method, on the shared
+held-out draws) are in each case's report.
 """
 from __future__ import annotations
 
