@@ -77,6 +77,12 @@ from .space import Space, config_override, with_values
 FD_STEP = 0.2  # h in z of the central difference of a non-pathwise key
 DEFAULT_LEARNING_RATE = 0.15
 DEFAULT_BATCH = 512
+METHODS = ("adam", "bfgs")
+DEFAULT_METHOD = "adam"
+FIRST_STEP = 0.2  # BFGS: the length of a trial step along the gradient, in the unit box
+ARMIJO = 1e-4  # BFGS: sufficient decrease c₁ of the backtracking line search
+MAX_HALVINGS = 6  # BFGS: trial steps of one line search (1, 1/2, …, 1/32) before H is reset
+MAX_GROWTH = 4  # BFGS: its batches are B, 2B, 4B (memory: `largest_batch`)
 
 
 class Problem(NamedTuple):
@@ -208,14 +214,6 @@ def rollouts_per_step(space: Space, batch: int) -> int:
     return batch * (1 + 2 * sum(not p for p in space.pathwise))
 
 
-METHODS = ("adam", "bfgs")
-DEFAULT_METHOD = "adam"
-FIRST_STEP = 0.2  # BFGS: the length of a trial step along the gradient, in the unit box
-ARMIJO = 1e-4  # BFGS: sufficient decrease c₁ of the backtracking line search
-MAX_HALVINGS = 6  # BFGS: trial steps of one line search (1, 1/2, …, 1/32) before H is reset
-MAX_GROWTH = 4  # BFGS: its batches are B, 2B, 4B (memory: `largest_batch`)
-
-
 def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
                     learning_rate: float = DEFAULT_LEARNING_RATE, warm_start: int = 0, seed: int = 0,
                     progress: Optional[Callable] = None, method: str = DEFAULT_METHOD) -> GradientHistory:
@@ -225,8 +223,10 @@ def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
         problem: from `make_problem`.
         budget: total rollouts. adam: K = (budget − warm_start·B) // rollouts_per_step(space, B)
             steps, the budget spent to within a step; bfgs: gradients and line-search values
-            until the next pair would not fit, or until the line search fails twice in a row.
-        batch: B samples per step (adam: fresh ones each step; bfgs: one fixed batch).
+            until the next step (a trial and the gradient after it) would not fit, or until the
+            line search fails on the largest batch; a remainder may be left.
+        batch: B samples per step (adam: fresh ones each step; bfgs: the first stage's fixed
+            batch, then 2B and 4B).
         learning_rate: Adam's initial step in z (cosine-decayed to a tenth); not used by bfgs.
         warm_start: start from the best of the first `warm_start` points of `random_search`
             (with `seed`; scored the same way, B rollouts each, counted in the budget) rather
