@@ -70,9 +70,16 @@ def test_capture_time_is_the_last_entry():
     assert float(m.metrics.t_reach) == pytest.approx(np.argmax(inside) * 0.05)
 
 
+# The disturbance, horizon and batch size of test_vmap_equals_python_loop's programs, which the
+# tests below reuse (a new shape or a new static switch is a new compilation, most of this
+# file's time).
+NOISE = Disturbance(control_sigma=0.02, process_sigma=(0.01, 0.01, 0.0))
+STEPS = 400
+
+
 @pytest.mark.parametrize("controller", ["clf", "open_loop", "mclf", "mclf_paper"])
 def test_vmap_equals_python_loop(controller, paper_plan):
-    params = as_params(SimParams(disturbance=Disturbance(control_sigma=0.02, process_sigma=(0.01, 0.01, 0.0))))
+    params = as_params(SimParams(disturbance=NOISE))
     keys = study_keys(3)
     x0s = jnp.asarray(PAPER_X0, jnp.float32) + 0.5 * jax.random.normal(keys.start, (5, 3))
     nkeys = sample_keys(keys.noise, np.arange(5))
@@ -87,22 +94,24 @@ def test_vmap_equals_python_loop(controller, paper_plan):
 
 
 def test_noise_depends_on_keys_only(paper_plan):
-    params = as_params(SimParams(disturbance=Disturbance(control_sigma=0.05)))
-    x0 = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (3, 1))
-    k = sample_keys(jax.random.PRNGKey(1), [0, 0, 1])
-    out = rollout_batch("mclf", params, x0, k, paper_plan.reference(), 300, noisy=True)
+    params = as_params(SimParams(disturbance=NOISE))
+    x0 = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (5, 1))
+    k = sample_keys(jax.random.PRNGKey(1), [0, 0, 1, 2, 3])
+    out = rollout_batch("mclf", params, x0, k, paper_plan.reference(), STEPS, noisy=True)
     fe = np.asarray(out.metrics.control_cost)
     assert fe[0] == fe[1] and fe[0] != fe[2]
 
 
 def _small_cfg(**kw):
-    # 20 s, as test_vmap_equals_python_loop's 400 steps, so that chunks of 5 are its programs
-    base = Config(samples=13, horizon=20.0)
+    # 20 s and NOISE, as test_vmap_equals_python_loop's 400 steps, so that chunks of 5 are its
+    # programs; the chunking does not depend on the controller: one without and one with a plan
+    base = Config(samples=13, horizon=20.0, controllers=("clf", "mclf"))
     return dataclasses.replace(base, **kw)
 
 
 def test_same_seed_same_results_and_chunk_invariance(paper_plan):
-    cfg = _small_cfg(disturbance=dataclasses.replace(Config().disturbance, control_sigma=0.03))
+    cfg = _small_cfg(disturbance=dataclasses.replace(Config().disturbance, control_sigma=NOISE.control_sigma,
+                                                     process_sigma=NOISE.process_sigma))
     ref = paper_plan.reference()
     a = run_samples(cfg, ref, study_keys(7), chunk=13)
     b = run_samples(cfg, ref, study_keys(7), chunk=5)  # 5 + 5 + 3, the last chunk padded
@@ -118,13 +127,14 @@ def test_same_seed_same_results_and_chunk_invariance(paper_plan):
 
 def test_second_call_with_new_numbers_does_not_recompile(paper_plan):
     ref = paper_plan.reference()
-    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (4, 1))
-    keys = sample_keys(jax.random.PRNGKey(0), np.arange(4))
-    p1 = as_params(SimParams())
-    rollout_batch("mclf", p1, x0s, keys, ref, 100)
+    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (5, 1))
+    keys = sample_keys(jax.random.PRNGKey(0), np.arange(5))
+    p1 = as_params(SimParams(disturbance=NOISE))
+    rollout_batch("mclf", p1, x0s, keys, ref, STEPS, noisy=True)
     size = rollout_batch._cache_size()
-    p2 = as_params(SimParams(vehicle=Vehicle(1.0, 1.0), tracker=p1.tracker._replace(lookahead=2)))
-    rollout_batch("mclf", p2, x0s, keys, ref, 100)
+    p2 = as_params(SimParams(vehicle=Vehicle(1.0, 1.0), tracker=p1.tracker._replace(lookahead=2),
+                             disturbance=Disturbance(control_sigma=0.1, process_sigma=(0.02, 0.0, 0.01))))
+    rollout_batch("mclf", p2, x0s, keys, ref, STEPS, noisy=True)
     assert rollout_batch._cache_size() == size
 
 
@@ -163,19 +173,21 @@ def test_process_noise_is_a_diffusion():
 
 @pytest.mark.parametrize("controller", ["clf", "mclf"])
 def test_tiles_devices_and_search_skipping_change_nothing(controller, paper_plan):
-    # 19 starts (not a multiple of any tile), some far from the plan so that some tiles stop
+    # 5 starts (not a multiple of tiles 2 and 3), some far from the plan so that some tiles stop
     # searching for the nearest point early and others never do: tile size is a speed knob only.
+    # (The default tile and the single rollouts are test_vmap_equals_python_loop's programs.)
     keys = study_keys(5)
-    x0s = jnp.asarray(PAPER_X0, jnp.float32) + jnp.array([3.0, 3.0, 1.0]) * jax.random.normal(keys.start, (19, 3))
-    nkeys = sample_keys(keys.noise, np.arange(19))
-    params, ref = as_params(SimParams()), paper_plan.reference()
-    outs = [rollout_batch(controller, params, x0s, nkeys, ref, 300, tile=t).metrics for t in (2, 5, 4096)]
+    x0s = jnp.asarray(PAPER_X0, jnp.float32) + jnp.array([3.0, 3.0, 1.0]) * jax.random.normal(keys.start, (5, 3))
+    nkeys = sample_keys(keys.noise, np.arange(5))
+    params, ref = as_params(SimParams(disturbance=NOISE)), paper_plan.reference()
+    outs = [rollout_batch(controller, params, x0s, nkeys, ref, STEPS, noisy=True, tile=t).metrics
+            for t in (2, 3, 4096)]
     for other in outs[1:]:
         for name in other._fields:
             np.testing.assert_array_equal(np.asarray(getattr(outs[0], name)), np.asarray(getattr(other, name)),
                                           err_msg=name)
-    for i in (0, 7, 18):
-        one = rollout_jit(controller, params, x0s[i], nkeys[i], ref, 300).metrics
+    for i in (0, 2, 4):
+        one = rollout_jit(controller, params, x0s[i], nkeys[i], ref, STEPS, noisy=True).metrics
         np.testing.assert_allclose(float(one.final_error), float(outs[0].final_error[i]), rtol=1e-5, atol=1e-6)
 
 
