@@ -1,7 +1,7 @@
 """Command line: bad input is one line and exit 2 with nothing written; reproduce end to end."""
+import contextlib
+import io
 import json
-import subprocess
-import sys
 
 import h5py
 import numpy as np
@@ -58,12 +58,14 @@ def test_out_that_is_a_file_is_refused(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def reproduced(tmp_path_factory):
+    # In this process (its one device, as conftest sets; a subprocess would also get one, and
+    # would import and load every program again): the whole main job, as `dubins-jax reproduce`.
     out = tmp_path_factory.mktemp("paper")
-    proc = subprocess.run([sys.executable, "-m", "dubins_jax", "reproduce", "--out", str(out),
-                           "--samples", "96", "--seed", "3", "--no-progress"],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    return out, proc.stdout
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = main(["reproduce", "--out", str(out), "--samples", "96", "--seed", "3", "--no-progress"])
+    assert code == 0
+    return out, printed.getvalue()
 
 
 def test_reproduce_prints_the_table(reproduced):
