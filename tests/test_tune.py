@@ -143,6 +143,7 @@ def test_closeness_has_no_pathwise_derivative_and_gets_a_central_difference():
     assert rollouts_per_step(space, 100) == 300
 
 
+@pytest.mark.slow  # its three stages compile a gradient and a line search for each batch size: ~20 s
 def test_bfgs_counts_every_rollout_stays_in_the_box_and_descends_its_fixed_batch():
     from dubins_jax.tune.search import gradient_search, largest_batch, rollouts_per_step
     problem, _ = _clf_problem(jnp.float32, Settings("cost"))
