@@ -638,7 +638,8 @@ def build_tune_figure(path):
     k = max(1, len(g["exact"]) // 10)
     if len(g["exact"]) >= k:
         mean = np.convolve(g["exact"], np.ones(k) / k, mode="valid")
-        ax.plot(g["rollouts"][k - 1:], mean, color="tab:blue", label=f"gradient: running mean of {k} steps")
+        ax.plot(g["rollouts"][k - 1:], mean, color="tab:blue",
+                label=f"gradient: running mean of {k} steps" if k > 1 else "gradient: exact objective, joined")
     ax.plot(g["rollouts"], g["smooth"], "--", color="tab:blue", lw=1, label="gradient: smooth objective")
     ax.plot(r["rollouts"], r["exact"], ".", color="tab:orange", alpha=0.35, ms=4,
             label="random search: each point (common batch)")
