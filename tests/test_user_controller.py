@@ -8,7 +8,6 @@ import textwrap
 from typing import NamedTuple
 
 import h5py
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest

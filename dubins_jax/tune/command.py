@@ -188,7 +188,7 @@ def cmd_tune(args) -> int:
     from ..study import controller_of
     if lookup(controller_of(cfg, run["controller"])).uses_reference:
         plan = nominal_plan(cfg)
-        check = cli._plan_checked(cfg, plan) if not args.json else _quiet_check(cfg, plan)
+        cli._plan_checked(cfg, plan) if not args.json else _quiet_check(cfg, plan)  # refuses a bad plan
         ref = plan.reference()
     else:
         ref = dummy_reference()

@@ -288,7 +288,7 @@ def _bfgs(problem, z, budget, spent, batch, learning_rate, progress):
     gradient at iterate k and the line search from it, iterate k + 1 the point it accepted
     (iterate k if none)."""
     del learning_rate  # the step comes from the line search and the curvature pairs
-    space, dtype = problem.space, problem.x_nom.dtype
+    space = problem.space
     grad_fn = jax.jit(lambda z, x0s, keys: gradient(problem, z, x0s, keys))
     value_fn = jax.jit(lambda z, x0s, keys: smooth_objective(problem, z, x0s, keys)[0])
     step_cost = lambda b: 2 * rollouts_per_step(space, b) + b  # a gradient, a trial, the next gradient
