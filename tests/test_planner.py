@@ -27,6 +27,33 @@ def test_dense_planner_is_within_one_percent(paper_model):
     assert 0.0 <= (float(p.time_to_orbit) - EXACT_TIME) / EXACT_TIME < 0.01
 
 
+def test_one_compiled_solve_serves_every_grid(paper_plan):
+    # plan_jit compiles the solve apart from its grid: a new horizon or step reuses the solve
+    # that paper_plan (the default config's) compiled, and the two programs give the answer of
+    # one program for the whole plan, bit for bit (checked with the exact method: the shooting
+    # one's single program takes seconds to compile; it was compared by hand for 4 starts in
+    # float32 and float64, every field equal).
+    import jax
+    from dubins_jax import PlannerOptions, plan, plan_jit
+    from dubins_jax.config import Config
+    from dubins_jax.planning import solve_jit
+    from dubins_jax.study import planner_options, sim_params
+    cfg = Config()
+    params = sim_params(cfg, jnp.float32)
+    x0 = jnp.asarray(paper_plan.x0)
+    before = solve_jit._cache_size()
+    for dt, n in ((0.05, 300), (0.1, 300), (0.05, 2000)):
+        p = plan_jit(x0, params.vehicle, params.orbit, jnp.float32(dt), n, planner_options(cfg))
+        assert p.states.shape == (n + 1, 3)
+        assert float(p.time_to_orbit) == float(paper_plan.time_to_orbit)
+    assert solve_jit._cache_size() == before  # no new solve compiled
+    opts = PlannerOptions(method="exact")
+    whole = jax.jit(plan, static_argnames=("n_steps", "options"))(x0, params.vehicle, params.orbit, 0.05, 256, opts)
+    split = plan_jit(x0, params.vehicle, params.orbit, 0.05, 256, opts)
+    for k in whole._fields:
+        np.testing.assert_array_equal(np.asarray(getattr(split, k)), np.asarray(getattr(whole, k)), err_msg=k)
+
+
 GRID = 512  # one grid length for the batched tests, so they share one compilation
 FIXED_STARTS = np.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5], [-9.0, 4.0, 2.0], [0.0, 11.0, -1.0],
                          [-4.0, -10.0, 3.0], [11.0, -11.0, -2.5], [-11.5, 0.5, 0.0], [3.5, 3.5, 0.8],

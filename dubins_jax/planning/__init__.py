@@ -3,7 +3,9 @@ the exact Dubins solution (`exact`) and the gap measurement (`evaluate`).
 
 `plan(x0, vehicle, orbit, dt, n_steps, options)` dispatches on `options.method`
 (static) and returns a `Plan` on the rollout grid; `plan_jit` and `plan_batch` are its
-jitted and vmapped forms.
+jitted and vmapped forms.  A plan is a `Solution` (`solve`: the knots, independent of the
+grid) put on the grid (`solution_on_grid`); `plan_jit` compiles the two apart, so that one
+compiled solve serves every horizon.
 """
 from functools import partial
 
@@ -16,10 +18,10 @@ from ..devices import AXIS
 from ..dynamics import Vehicle
 from ..frames import Orbit
 
-from .dense import plan_dense
+from .dense import plan_dense, solve_dense
 from .exact import WORDS, ExactSolution, exact_join, exact_join_batch
-from .plan import METHODS, Plan, PlannerOptions, plan_on_grid, resample
-from .shooting import plan_shooting
+from .plan import METHODS, Plan, PlannerOptions, Solution, plan_on_grid, resample, solution_on_grid
+from .shooting import plan_shooting, solve_shooting
 
 
 def _exact_on_host(x0, speed, turn_radius, cx, cy, radius):
@@ -44,8 +46,8 @@ def _exact_on_host(x0, speed, turn_radius, cx, cy, radius):
             lengths.reshape(shape + (3,)).astype(dtype), controls.reshape(shape + (3,)).astype(dtype))
 
 
-def plan_exact(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
-    """The exact solution as a `Plan` (knots: its three segments).
+def solve_exact(x0, vehicle, orbit, options: PlannerOptions = PlannerOptions()) -> Solution:
+    """The exact solution as a `Solution` (knots: its three segments).
 
     The solution is computed in float64 on the host (`jax.pure_callback`), whatever the
     dtype of x0, and rounded to it; so it is not differentiable (`jax.grad` raises).
@@ -57,19 +59,42 @@ def plan_exact(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = P
     time, word, lengths, controls = jax.pure_callback(
         _exact_on_host, shapes, x0, *(jnp.asarray(a, dtype) for a in (
             vehicle.speed, vehicle.turn_radius, c[0], c[1], orbit.radius)), vmap_method="broadcast_all")
-    return exact_plan_on_grid(x0, time, word, lengths, controls, vehicle, orbit, dt, n_steps)
+    return exact_solution(time, word, lengths, controls, vehicle)
+
+
+def exact_solution(time, word, lengths, controls, vehicle) -> Solution:
+    """The `Solution` of an exact solution (time, word, segment lengths (3,) and controls (3,))."""
+    empty = jnp.zeros((0,), lengths.dtype)
+    return Solution(knots_controls=controls, knots_durations=lengths / vehicle.speed,
+                    converged=jnp.isfinite(time), final_loss=time, direction=jnp.sign(controls),
+                    loss_history=empty, grad_norm_history=empty, word=jnp.asarray(word, jnp.int32))
+
+
+def plan_exact(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
+    """The exact solution as a `Plan` (`solve_exact`, on the rollout grid)."""
+    return solution_on_grid(x0, solve_exact(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
 
 
 def exact_plan_on_grid(x0, time, word, lengths, controls, vehicle, orbit, dt, n_steps: int) -> Plan:
     """The `Plan` of an exact solution (time, word, segment lengths (3,) and controls (3,))."""
-    empty = jnp.zeros((0,), x0.dtype)
-    return plan_on_grid(x0, controls, lengths / vehicle.speed, vehicle, orbit,
-                        dt, n_steps, converged=jnp.isfinite(time), final_loss=time,
-                        direction=jnp.sign(controls), loss_history=empty,
-                        grad_norm_history=empty, word=jnp.asarray(word, jnp.int32))
+    return solution_on_grid(x0, exact_solution(time, word, lengths, controls, vehicle), vehicle, orbit,
+                            dt, n_steps)
 
 
-_PLANNERS = {"shooting": plan_shooting, "dense": plan_dense, "exact": plan_exact}
+_SOLVERS = {"shooting": solve_shooting, "dense": solve_dense, "exact": solve_exact}
+
+
+def solve(x0, vehicle, orbit, options: PlannerOptions = PlannerOptions()) -> Solution:
+    """The minimum-time join of C from x0 with `options.method`, before it is put on a grid.
+
+    Returns:
+        `Solution`: the knots, and how the planner got there.  `solution_on_grid` (or `plan`,
+        which is the two together) puts it on a rollout grid.
+
+    Not differentiable (see `plan`).
+    """
+    x0, vehicle, orbit = _not_differentiable((x0, vehicle, orbit))
+    return _SOLVERS[options.method](x0, vehicle, orbit, options)
 
 
 def plan(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
@@ -88,8 +113,8 @@ def plan(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = Planner
     rather than returning NaN (the derivative of the exact time, where the word does not
     change, is a possible extension).
     """
-    inputs = _not_differentiable((x0, vehicle, orbit, dt))
-    return _PLANNERS[options.method](*inputs, n_steps, options)
+    x0, vehicle, orbit, dt = _not_differentiable((x0, vehicle, orbit, dt))
+    return solution_on_grid(x0, solve(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
 
 
 @jax.custom_jvp
@@ -104,7 +129,20 @@ def _refuse_derivative(primals, tangents):
                     "finite differences of exact_join for the minimum time")
 
 
-plan_jit = jax.jit(plan, static_argnames=("n_steps", "options"))
+solve_jit = jax.jit(solve, static_argnames=("options",))
+_on_grid_jit = jax.jit(solution_on_grid, static_argnames=("n_steps",))
+
+
+def plan_jit(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
+    """`plan`, compiled as two programs: the solve (`solve_jit`, one per `options` and dtype,
+    whatever the horizon, grid step or lookahead: it is most of the compilation) and its
+    sampling on the N-step grid (one per N).  The answer is bitwise `jax.jit(plan)`'s, but for
+    the dense planner's `time_to_orbit`, the sum of its equal durations, which one fused program
+    simplifies to a product (a difference of 1–2 ulp).
+
+    Under an outer `jax.jit` or `jax.vmap` both are traced into the caller's program."""
+    x0, vehicle, orbit, dt = _not_differentiable((x0, vehicle, orbit, dt))
+    return _on_grid_jit(x0, solve_jit(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
 
 
 @partial(jax.jit, static_argnames=("n_steps", "options"))
@@ -131,4 +169,5 @@ from .batch import BUCKETS, plan_gap, plan_grid_steps, plan_starts  # noqa: E402
 
 __all__ = ["BUCKETS", "plan_gap", "plan_grid_steps", "plan_starts", "METHODS", "WORDS", "ExactSolution", "Plan", "PlannerOptions", "exact_join",
            "exact_join_batch", "plan", "plan_batch", "plan_dense", "plan_exact", "plan_jit",
-           "plan_on_grid", "plan_shooting", "resample"]
+           "plan_on_grid", "plan_shooting", "resample", "Solution", "solution_on_grid", "solve", "solve_dense",
+           "solve_exact", "solve_jit", "solve_shooting"]

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 
 from ..dynamics import Vehicle, plain_sincos, step
 from ..frames import Orbit, orbit_distance, tangent_heading_error
-from .plan import Plan, PlannerOptions, minimise_with_penalty, on_orbit, plan_on_grid
+from .plan import Plan, PlannerOptions, Solution, minimise_with_penalty, on_orbit, solution_on_grid
 
 
 DEFAULT_ITERATIONS = 4000
@@ -83,9 +83,34 @@ def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
     return u, t_final, on_orbit(s_n, orbit, opts), losses, gnorms
 
 
+def solve_dense(x0, vehicle: Vehicle, orbit: Orbit, options: PlannerOptions = PlannerOptions()) -> Solution:
+    """The (near) minimum-time join of C from x0 by dense multi-start shooting.
+
+    Args:
+        x0: (3,) start.
+        vehicle, orbit: model (numeric leaves).
+        options: `PlannerOptions` (static).
+
+    Returns:
+        `Solution` with `options.n_intervals` knots of equal duration; `direction` holds the
+        first-turn sign, last-turn sign and tanh amplitude of the winning initial guess.
+    """
+    dirs = _initial_guesses(vehicle, orbit, x0.dtype)
+    u, t_final, ok, losses, gnorms = jax.vmap(
+        lambda d: _solve_one(x0, d, vehicle, orbit, options))(dirs)
+    score = jnp.where(ok, t_final, jnp.inf)
+    best = jnp.where(jnp.any(ok), jnp.argmin(score), jnp.argmin(losses[:, -1]))
+    n = options.n_intervals
+    return Solution(knots_controls=u[best], knots_durations=jnp.full((n,), t_final[best] / n),
+                    converged=ok[best], final_loss=losses[best, -1], direction=dirs[best],
+                    loss_history=losses[best], grad_norm_history=gnorms[best],
+                    word=jnp.asarray(-1, jnp.int32))
+
+
 def plan_dense(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
                options: PlannerOptions = PlannerOptions()) -> Plan:
-    """Plan the (near) minimum-time join of C from x0 by dense multi-start shooting.
+    """Plan the (near) minimum-time join of C from x0 by dense multi-start shooting
+    (`solve_dense`, on the rollout grid).
 
     Args:
         x0: (3,) start.
@@ -102,13 +127,4 @@ def plan_dense(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
         >>> p = plan_dense(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 1300)
         >>> p.time_to_orbit   # ≈ 8.698 (exact optimum 8.6895)
     """
-    dirs = _initial_guesses(vehicle, orbit, x0.dtype)
-    u, t_final, ok, losses, gnorms = jax.vmap(
-        lambda d: _solve_one(x0, d, vehicle, orbit, options))(dirs)
-    score = jnp.where(ok, t_final, jnp.inf)
-    best = jnp.where(jnp.any(ok), jnp.argmin(score), jnp.argmin(losses[:, -1]))
-    n = options.n_intervals
-    return plan_on_grid(x0, u[best], jnp.full((n,), t_final[best] / n), vehicle, orbit, dt, n_steps,
-                        converged=ok[best], final_loss=losses[best, -1], direction=dirs[best],
-                        loss_history=losses[best], grad_norm_history=gnorms[best],
-                        word=jnp.asarray(-1, jnp.int32))
+    return solution_on_grid(x0, solve_dense(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)

@@ -79,6 +79,29 @@ class Plan(NamedTuple):
             [self.controls, self.controls[-1:]]))
 
 
+class Solution(NamedTuple):
+    """A planner's answer before it is put on a grid: the `Plan` fields that depend on
+    neither dt nor N (see `Plan` for each).  `planning.solve` returns it; `solution_on_grid`
+    makes the `Plan`.  Splitting the two lets one compiled solve serve every horizon, grid
+    step and lookahead (`plan_jit` compiles them as two programs)."""
+
+    knots_controls: jnp.ndarray
+    knots_durations: jnp.ndarray
+    converged: jnp.ndarray
+    final_loss: jnp.ndarray
+    direction: jnp.ndarray
+    loss_history: jnp.ndarray
+    grad_norm_history: jnp.ndarray
+    word: jnp.ndarray
+
+
+def solution_on_grid(x0, solution: Solution, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int) -> Plan:
+    """The `Plan` of `solution` from x0 on the dt grid of N = `n_steps` steps."""
+    fields = solution._asdict()
+    return plan_on_grid(x0, fields.pop("knots_controls"), fields.pop("knots_durations"), vehicle, orbit,
+                        dt, n_steps, **fields)
+
+
 def on_orbit(state, orbit: Orbit, opts: PlannerOptions):
     """Whether a terminal state is on C within the planner's tolerances (bool scalar)."""
     return ((jnp.abs(orbit_distance(state, orbit)) <= opts.tol_distance * orbit.radius)

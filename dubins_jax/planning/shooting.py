@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from ..dynamics import Vehicle, plain_sincos, step, wrap_angle
 from ..frames import Orbit, orbit_distance, tangent_heading_error
 from .exact import WORD_SIGNS
-from .plan import Plan, PlannerOptions, minimise_with_penalty, on_orbit, plan_on_grid
+from .plan import Plan, PlannerOptions, Solution, minimise_with_penalty, on_orbit, solution_on_grid
 
 DEFAULT_ITERATIONS = 200
 DEFAULT_LEARNING_RATE = 0.07
@@ -184,9 +184,32 @@ def _starts(dtype):
     return signs, turns, words
 
 
+def solve_shooting(x0, vehicle: Vehicle, orbit: Orbit, options: PlannerOptions = PlannerOptions()) -> Solution:
+    """The minimum-time join of C from x0 by multi-start switching-time shooting.
+
+    Args:
+        x0: (3,) start.
+        vehicle, orbit: model (numeric leaves).
+        options: `PlannerOptions` (static).
+
+    Returns:
+        `Solution` whose knots (3,) are the segments; `direction` holds the winning start's
+        signs (3,), `word` its word index.
+    """
+    signs, turns, words = _starts(x0.dtype)
+    tau, ok, losses, gnorms = jax.vmap(
+        lambda s, t: _solve_one(x0, s, t, vehicle, orbit, options))(signs, turns)
+    total = jnp.sum(tau, axis=1)
+    best = jnp.where(jnp.any(ok), jnp.argmin(jnp.where(ok, total, jnp.inf)), jnp.argmin(losses[:, -1]))
+    return Solution(knots_controls=signs[best] * vehicle.u_max, knots_durations=tau[best],
+                    converged=ok[best], final_loss=losses[best, -1], direction=signs[best],
+                    loss_history=losses[best], grad_norm_history=gnorms[best], word=words[best])
+
+
 def plan_shooting(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
                   options: PlannerOptions = PlannerOptions()) -> Plan:
-    """Plan the minimum-time join of C from x0 by multi-start switching-time shooting.
+    """Plan the minimum-time join of C from x0 by multi-start switching-time shooting
+    (`solve_shooting`, on the rollout grid).
 
     Args:
         x0: (3,) start.
@@ -203,11 +226,4 @@ def plan_shooting(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
         >>> p = plan_shooting(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 1300)
         >>> p.time_to_orbit   # 8.6895, the exact optimum
     """
-    signs, turns, words = _starts(x0.dtype)
-    tau, ok, losses, gnorms = jax.vmap(
-        lambda s, t: _solve_one(x0, s, t, vehicle, orbit, options))(signs, turns)
-    total = jnp.sum(tau, axis=1)
-    best = jnp.where(jnp.any(ok), jnp.argmin(jnp.where(ok, total, jnp.inf)), jnp.argmin(losses[:, -1]))
-    return plan_on_grid(x0, signs[best] * vehicle.u_max, tau[best], vehicle, orbit, dt, n_steps,
-                        converged=ok[best], final_loss=losses[best, -1], direction=signs[best],
-                        loss_history=losses[best], grad_norm_history=gnorms[best], word=words[best])
+    return solution_on_grid(x0, solve_shooting(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
