@@ -304,10 +304,39 @@ def _with_gains(controller, params: SimParams):
     return law, params
 
 
-def _follow_noise(jitted):
+SMALL_BATCH = 128  # a batch of fewer starts is padded to this many (see `padded_rows`)
+_SMALL_BATCH_STEPS = 2 ** 22  # ... while that costs at most this many extra sample-steps
+
+
+def padded_rows(s: int, n_steps) -> int:
+    """The rows `rollout_batch` runs a batch of s starts with: fewer than `SMALL_BATCH` are
+    padded to `SMALL_BATCH` (copies of the first start, cut off again), so that every small
+    batch of one rollout shares one compiled program, at a cost of at most 2^22 sample-steps
+    (~30 ms); more, or longer horizons, run as they are.  Results do not depend on it."""
+    if isinstance(n_steps, (int, np.integer)) and 1 <= s < SMALL_BATCH and SMALL_BATCH * n_steps <= _SMALL_BATCH_STEPS:
+        return SMALL_BATCH
+    return s
+
+
+def _batch_size(arguments):
+    """S when x0s and keys (or z) are 2-D batches of S ≥ 1 rows, else None (no padding: the
+    jitted function's `check_batch_inputs` then reports the shapes as given)."""
+    rows = {np.shape(arguments[n])[0] if np.ndim(arguments[n]) == 2 else -1
+            for n in ("x0s", "keys", "z") if arguments.get(n) is not None}
+    return rows.pop() if len(rows) == 1 and min(rows) >= 1 else None
+
+
+def _pad_batch(a, pad: int):
+    if isinstance(a, np.ndarray):  # on the host: no eager device program per shape
+        return np.concatenate([a, np.broadcast_to(a[:1], (pad,) + a.shape[1:])])
+    return _pad_rows(a, pad)
+
+
+def _follow_noise(jitted, pad_small: bool = False):
     """`jitted` (a jitted rollout) with its static `noisy` resolved by `noise_flag` and a
     user's `Controller` by `_with_gains`, at the Python boundary, before the cache lookup;
-    `lower` and `_cache_size` as on `jitted`."""
+    `lower` and `_cache_size` as on `jitted`.  With `pad_small` (a batch rollout), a small
+    batch runs padded to `padded_rows` and is cut back to its own rows."""
     sig = inspect.signature(jitted.__wrapped__)
 
     def resolve(args, kwargs):
@@ -320,16 +349,23 @@ def _follow_noise(jitted):
         bound.arguments["controller"] = controller if isinstance(controller, str) else law
         bound.arguments["params"] = params
         bound.arguments["noisy"] = noise_flag(params.disturbance, bound.arguments.get("noisy"))
-        return bound.args, bound.kwargs
+        return bound
 
     @functools.wraps(jitted.__wrapped__)
     def call(*args, **kwargs):
-        a, k = resolve(args, kwargs)
-        return jitted(*a, **k)
+        bound = resolve(args, kwargs)
+        s = _batch_size(bound.arguments) if pad_small else None
+        rows = s if s is None else padded_rows(s, bound.arguments["n_steps"])
+        if rows == s:
+            return jitted(*bound.args, **bound.kwargs)
+        for name in ("x0s", "keys", "z"):
+            if bound.arguments.get(name) is not None:
+                bound.arguments[name] = _pad_batch(bound.arguments[name], rows - s)
+        return jax.tree_util.tree_map(lambda a: a[:s], jitted(*bound.args, **bound.kwargs))
 
     def lower(*args, **kwargs):
-        a, k = resolve(args, kwargs)
-        return jitted.lower(*a, **k)
+        bound = resolve(args, kwargs)
+        return jitted.lower(*bound.args, **bound.kwargs)
 
     call.lower, call._cache_size, call.jitted = lower, jitted._cache_size, jitted
     return call
@@ -409,7 +445,8 @@ def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_st
     """`rollout` vmapped over starts and keys, jitted, spread over every device.
 
     Args:
-        x0s: (S, 3) start states, any S (padded internally).
+        x0s: (S, 3) start states, any S (padded internally; fewer than `SMALL_BATCH` run
+            padded to it, so that small batches of any size share one program: `padded_rows`).
         keys: (S, 2) per-sample noise keys (see `disturbances.sample_keys`).
         unroll, tile: steps per loop iteration and samples per device per tile (static;
             speed only, results do not depend on them).
@@ -469,4 +506,4 @@ def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_st
     return jax.tree_util.tree_map(lambda a: a[:s], out) if pad else out
 
 
-rollout_batch = _follow_noise(rollout_batch)
+rollout_batch = _follow_noise(rollout_batch, pad_small=True)

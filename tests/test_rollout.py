@@ -138,6 +138,28 @@ def test_second_call_with_new_numbers_does_not_recompile(paper_plan):
     assert rollout_batch._cache_size() == size
 
 
+def test_small_batches_share_one_program_and_the_padding_changes_nothing(paper_plan):
+    from dubins_jax.rollout import SMALL_BATCH, noise_flag, padded_rows
+    assert padded_rows(3, STEPS) == padded_rows(5, STEPS) == SMALL_BATCH
+    assert padded_rows(SMALL_BATCH + 1, STEPS) == SMALL_BATCH + 1 and padded_rows(5, 10 ** 6) == 5
+    ref = paper_plan.reference()
+    params = as_params(SimParams(disturbance=NOISE))
+    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (5, 1))
+    keys = sample_keys(jax.random.PRNGKey(4), np.arange(5))
+    five = rollout_batch("clf", params, x0s, keys, ref, STEPS, noisy=True)
+    size = rollout_batch._cache_size()
+    three = rollout_batch("clf", params, x0s[:3], keys[:3], ref, STEPS, noisy=True)
+    assert rollout_batch._cache_size() == size  # 3 and 5 rows: one program of SMALL_BATCH rows
+    # the 5 rows as they are, in a program of their own, without the padding
+    alone = rollout_batch.jitted("clf", params, x0s, keys, ref, STEPS, noisy=noise_flag(params.disturbance, True))
+    for m in five.metrics._fields:
+        a = np.asarray(getattr(five.metrics, m))
+        assert a.shape == (5,)
+        np.testing.assert_array_equal(a, np.asarray(getattr(alone.metrics, m)), err_msg=m)
+        np.testing.assert_array_equal(a[:3], np.asarray(getattr(three.metrics, m)), err_msg=m)
+    assert len(set(np.asarray(five.metrics.control_cost).tolist())) == 5  # five different noises
+
+
 def test_metrics_only_mode_returns_no_trajectory(paper_plan):
     x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (2, 1))
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
