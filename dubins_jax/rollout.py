@@ -308,12 +308,14 @@ SMALL_BATCH = 128  # a batch of fewer starts is padded to this many (see `padded
 _SMALL_BATCH_STEPS = 2 ** 22  # ... while that costs at most this many extra sample-steps
 
 
-def padded_rows(s: int, n_steps) -> int:
+def padded_rows(s: int, n_steps, keep_trajectory: bool = False) -> int:
     """The rows `rollout_batch` runs a batch of s starts with: fewer than `SMALL_BATCH` are
     padded to `SMALL_BATCH` (copies of the first start, cut off again), so that every small
     batch of one rollout shares one compiled program, at a cost of at most 2^22 sample-steps
-    (~30 ms); more, or longer horizons, run as they are.  Results do not depend on it."""
-    if isinstance(n_steps, (int, np.integer)) and 1 <= s < SMALL_BATCH and SMALL_BATCH * n_steps <= _SMALL_BATCH_STEPS:
+    (~30 ms); more, longer horizons, or kept trajectories (whose memory grows with the rows),
+    run as they are.  Results do not depend on it."""
+    if (not keep_trajectory and isinstance(n_steps, (int, np.integer)) and 1 <= s < SMALL_BATCH
+            and SMALL_BATCH * n_steps <= _SMALL_BATCH_STEPS):
         return SMALL_BATCH
     return s
 
@@ -355,7 +357,8 @@ def _follow_noise(jitted, pad_small: bool = False):
     def call(*args, **kwargs):
         bound = resolve(args, kwargs)
         s = _batch_size(bound.arguments) if pad_small else None
-        rows = s if s is None else padded_rows(s, bound.arguments["n_steps"])
+        rows = s if s is None else padded_rows(s, bound.arguments["n_steps"],
+                                               bool(bound.arguments.get("keep_trajectory")))
         if rows == s:
             return jitted(*bound.args, **bound.kwargs)
         for name in ("x0s", "keys", "z"):
@@ -446,7 +449,8 @@ def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_st
 
     Args:
         x0s: (S, 3) start states, any S (padded internally; fewer than `SMALL_BATCH` run
-            padded to it, so that small batches of any size share one program: `padded_rows`).
+            padded to it unless trajectories are kept, so that small batches of any size share
+            one program: `padded_rows`).
         keys: (S, 2) per-sample noise keys (see `disturbances.sample_keys`).
         unroll, tile: steps per loop iteration and samples per device per tile (static;
             speed only, results do not depend on them).

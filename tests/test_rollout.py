@@ -142,6 +142,7 @@ def test_small_batches_share_one_program_and_the_padding_changes_nothing(paper_p
     from dubins_jax.rollout import SMALL_BATCH, noise_flag, padded_rows
     assert padded_rows(3, STEPS) == padded_rows(5, STEPS) == SMALL_BATCH
     assert padded_rows(SMALL_BATCH + 1, STEPS) == SMALL_BATCH + 1 and padded_rows(5, 10 ** 6) == 5
+    assert padded_rows(5, STEPS, keep_trajectory=True) == 5
     ref = paper_plan.reference()
     params = as_params(SimParams(disturbance=NOISE))
     x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (5, 1))
