@@ -69,6 +69,13 @@ def _trajectories(cfg, controller, params, ref, x0s, keys):
     return rec
 
 
+def _starts_only(dist: DisturbanceConfig) -> bool:
+    """Whether a disturbance acts on the starts alone (every rollout-time value at its default
+    of none, whatever its kind and scale, which then scale nothing but the start σ)."""
+    return dataclasses.replace(dist, start_sigma=(0.0, 0.0, 0.0), kind="gaussian",
+                               scale=1.0) == DisturbanceConfig(start_sigma=(0.0, 0.0, 0.0))
+
+
 def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None,
               on_plan: Optional[Callable] = None) -> PaperResults:
     """Plan, then roll every controller out on the nominal, alternate and disturbed starts.
@@ -91,17 +98,26 @@ def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None
     x_nom = jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32)
 
     quiet = dataclasses.replace(cfg, disturbance=DisturbanceConfig(start_sigma=(0.0, 0.0, 0.0)))
-    nominal = {}
-    for c in cfg.controllers:
-        rec = _trajectories(quiet, c, sim_params(quiet), ref, x_nom[None], sample_keys(keys.noise, [0]))
-        nominal[c] = {k: v[0] for k, v in rec.items()}
-    tick("nominal", 0)
-
     alt_start, alt_noise = jax.random.split(keys.alternates)
     alt_idx = np.arange(N_ALTERNATES)
     alt_x0 = disturbed_starts(alt_start, alt_idx, x_nom, params.disturbance, cfg.disturbance.kind)
-    alternates = {c: _trajectories(cfg, c, params, ref, alt_x0, sample_keys(alt_noise, alt_idx))
-                  for c in cfg.controllers}
+    alt_keys = sample_keys(alt_noise, alt_idx)
+    nominal, alternates = {}, {}
+    if _starts_only(cfg.disturbance):
+        # The rollouts see no disturbance but the starts' (the paper's case): the nominal start
+        # flies with the alternates, in one program per controller, not two (per sample the
+        # same numbers: results do not depend on the batch).
+        for c in cfg.controllers:
+            rec = _trajectories(cfg, c, params, ref, jnp.concatenate([x_nom[None], alt_x0]),
+                                jnp.concatenate([sample_keys(keys.noise, [0]), alt_keys]))
+            nominal[c] = {k: v[0] for k, v in rec.items()}
+            alternates[c] = {k: v[1:] for k, v in rec.items()}
+    else:
+        for c in cfg.controllers:
+            rec = _trajectories(quiet, c, sim_params(quiet), ref, x_nom[None], sample_keys(keys.noise, [0]))
+            nominal[c] = {k: v[0] for k, v in rec.items()}
+        alternates = {c: _trajectories(cfg, c, params, ref, alt_x0, alt_keys) for c in cfg.controllers}
+    tick("nominal", 0)
     tick("alternates", 0)
 
     batches = run_samples(cfg, ref, keys, progress=lambda n: tick("samples", n))
