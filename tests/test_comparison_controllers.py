@@ -156,10 +156,10 @@ def test_new_controllers_run_in_a_study_with_the_same_draws(tmp_path):
     from dubins_jax.cli import main
     from dubins_jax.results import read_results
     out, cfg = tmp_path / "s.h5", tmp_path / "s.toml"
-    # the horizon and planner of test_study_cli's SMALL, whose plan the test run has cached
+    # the horizon of test_study_cli's SMALL, and the default planner, whose solve the test run
+    # has cached
     cfg.write_text('samples = 16\nhorizon = 20.0\n'
                    'controllers = ["clf", "tvlqr", "vector_field", "pure_pursuit", "kanayama_v"]\n'
-                   '[planner]\niterations = 300\n'
                    '[vehicle]\nspeed_authority = true\n')
     assert main(["study", str(cfg), "--out", str(out), "--no-progress"]) == 0
     res = read_results(out)

@@ -18,8 +18,6 @@ SMALL = """
 samples = 300
 horizon = 20.0
 controllers = ["clf", "open_loop", "mclf"]
-[planner]
-iterations = 300
 [disturbance]
 control_sigma = 0.02
 process_sigma = [0.01, 0.01, 0.0]
@@ -96,7 +94,7 @@ def test_study_is_chunk_and_device_invariant(tmp_path, cfg_file, one_device_stud
         assert a["mclf/trajectories/states"].shape == (3, 401, 3)
         assert a["clf/x0"].shape == (300, 3)
         cfg = json.loads(a.attrs["config"])
-        assert cfg["samples"] == 300 and cfg["planner"]["iterations"] == 300
+        assert cfg["samples"] == 300 and cfg["disturbance"]["control_sigma"] == 0.02
 
 
 SWEEP = SMALL + """

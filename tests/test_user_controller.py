@@ -79,8 +79,8 @@ def test_a_user_copy_of_the_clf_is_bitwise_the_builtin(dist):
 
 def test_a_user_open_loop_reads_the_plan_like_the_builtin():
     params, x0s, keys = batch()
-    plan = dj.plan_jit(jnp.asarray(X0, jnp.float32), params.vehicle, params.orbit, params.dt, H + 50,
-                       dj.PlannerOptions(iterations=100))
+    # the default planner: the solve that the rest of the test run compiles
+    plan = dj.plan_jit(jnp.asarray(X0, jnp.float32), params.vehicle, params.orbit, params.dt, H + 50)
     ref = plan.reference()
     same(dj.rollout_batch("open_loop", params, x0s, keys, ref, H).metrics,
          dj.rollout_batch(replay, params, x0s, keys, ref, H).metrics)
