@@ -87,11 +87,13 @@ def _check_against_central_differences(problem, points, x0s, keys, h=1e-5, objec
                                                                  objectives)))
     jacs = []
     for z0, (x, k) in zip(points, zip(x0s, keys)):
+        z0 = np.asarray(z0)  # the perturbed points made on the host: no eager program for each
         jac = np.asarray(jac_fn(z0, x, k))
         assert np.all(np.isfinite(jac))
         scale = 1e-6 * (1 + float(np.max(np.abs(f(z0, x, k)))))
         for j in range(z0.shape[0]):
-            e = jnp.zeros_like(z0).at[j].set(h)
+            e = np.zeros_like(z0)
+            e[j] = h
             fd = (np.asarray(f(z0 + e, x, k)) - np.asarray(f(z0 - e, x, k))) / (2 * h)
             np.testing.assert_allclose(jac[:, j], fd, rtol=1e-2, atol=scale)
         jacs.append((jac, f_all(z0, x, k)))
