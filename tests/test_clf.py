@@ -39,23 +39,40 @@ def test_vdot_closed_form_and_nonpositive_under_clf(x, y, th, a, eps):
         assert float(vdot) <= 1e-12
 
 
+_lyapunov_along = jax.jit(jax.vmap(lambda s: lyapunov(s, ORB)))  # one program, not one per operation
+
+
 def test_v_does_not_grow_along_closed_loop(x64):
     params = as_params(SimParams(vehicle=VEH, orbit=ORB, dt=0.05), jnp.float64)
     for x0 in ([10.0, 1.0, np.pi - 0.2], [-6.0, 4.0, 0.3], [1.0, -1.5, 2.0]):
         out = rollout_jit("clf", params, jnp.array(x0), jax.random.PRNGKey(0), dummy_reference(2, jnp.float64),
                           800, keep_trajectory=True)
-        v = jax.vmap(lambda s: lyapunov(s, ORB))(out.states)
+        v = np.asarray(_lyapunov_along(out.states))
         # V̇ ≤ 0 in continuous time; the held-over-a-step rate allows O(dt²) growth per step.
-        assert float(jnp.max(jnp.diff(v))) <= 2e-3
+        assert float(np.max(np.diff(v))) <= 2e-3
         assert float(v[-1]) < float(v[0])
+
+
+_ESCAPE_DT, _ESCAPE_STEPS = 1e-3, 5200  # one length for every case: one program
+
+
+@jax.jit
+def _escape(xbar0, ybar0):
+    """From (x̄0, ȳ0, θ = 0.4) on the orbit at the origin: the start's shifted frame, and the
+    first time x̄ < 0 flying the full-rate turn, by the exact arc step (dt = 1 ms)."""
+    veh, orb = Vehicle(1.0, 2.0), Orbit((0.0, 0.0), 2.0)
+    s = from_shifted_frame(xbar0, ybar0, jnp.asarray(0.4, xbar0.dtype), orb)
+    states = simulate_controls(s, jnp.full(_ESCAPE_STEPS, veh.u_max, xbar0.dtype), veh, _ESCAPE_DT)
+    xbar = jax.vmap(lambda q: shifted_frame(q, orb)[0])(states)
+    return shifted_frame(s, orb), jnp.argmax(xbar < 0.0) * _ESCAPE_DT
 
 
 @pytest.mark.parametrize("ybar0", [-2.0, 0.0, 1.5])
 def test_escape_time_of_section_3c(x64, ybar0):
-    veh, orb = Vehicle(1.0, 2.0), Orbit((0.0, 0.0), 2.0)
+    veh = Vehicle(1.0, 2.0)
     xbar0 = 1.2
-    s = from_shifted_frame(jnp.asarray(xbar0), jnp.asarray(ybar0), jnp.asarray(0.4), orb)
-    np.testing.assert_allclose(shifted_frame(s, orb), [xbar0, ybar0], atol=1e-12)
+    frame, t = _escape(jnp.float64(xbar0), jnp.float64(ybar0))
+    np.testing.assert_allclose(frame, [xbar0, ybar0], atol=1e-12)
     if ybar0 < 0:  # the three cases as printed in Section III-C
         expected = -np.arctan(xbar0 / ybar0) / veh.u_max
     elif ybar0 == 0:
@@ -63,11 +80,8 @@ def test_escape_time_of_section_3c(x64, ybar0):
     else:
         expected = (np.pi - np.arctan(xbar0 / ybar0)) / veh.u_max
     np.testing.assert_allclose(escape_time(xbar0, ybar0, veh), expected, rtol=1e-12)
-    dt = 1e-3
-    states = simulate_controls(s, jnp.full(int(expected / dt) + 200, veh.u_max), veh, dt)
-    xbar = jax.vmap(lambda q: shifted_frame(q, orb)[0])(states)
-    t = float(jnp.argmax(xbar < 0.0)) * dt
-    assert abs(t - expected) <= 2 * dt
+    assert expected < _ESCAPE_STEPS * _ESCAPE_DT - 0.2
+    assert abs(float(t) - expected) <= 2 * _ESCAPE_DT
 
 
 def test_clf_captures_the_paper_start_with_default_gains():
@@ -94,10 +108,10 @@ def test_gradients_finite_at_blend_edges(x64):
 
 def test_kbar_values():
     gains = ClfGains(a=-0.2, eps=1.0)
-    assert float(kbar(0.0, gains, 0.5)) == pytest.approx(0.5)
-    assert float(kbar(-1.0, gains, 0.5)) == pytest.approx(-0.2)
-    assert float(kbar(-5.0, gains, 0.5)) == pytest.approx(-0.2)
+    k = jax.jit(jax.vmap(lambda x: kbar(x, gains, 0.5)))  # one program for every value below
+    assert np.asarray(k(jnp.asarray([0.0, -1.0, -5.0]))) == pytest.approx([0.5, -0.2, -0.2])
     # The blend is symmetric about its midpoint: exponent 1/(x+ε) + 1/x = 0 at x = −ε/2.
-    assert float(kbar(-0.5, gains, 0.5)) == pytest.approx(0.15, abs=1e-6)
-    xs = jnp.linspace(-1.0, 0.0, 101)
-    assert bool(jnp.all(jnp.diff(jax.vmap(lambda x: kbar(x, gains, 0.5))(xs)) >= -1e-6))
+    xs = np.linspace(-1.0, 0.0, 101)
+    ks = np.asarray(k(jnp.asarray(xs, jnp.float32)))
+    assert ks[50] == pytest.approx(0.15, abs=1e-6) and xs[50] == -0.5
+    assert bool(np.all(np.diff(ks) >= -1e-6))
