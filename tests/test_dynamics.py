@@ -80,7 +80,7 @@ def test_sincos_matches_numpy_to_a_few_ulp():
         assert np.abs(np.asarray(s) - np.sin(x)).max() < 1e-12
         assert np.abs(np.asarray(c) - np.cos(x)).max() < 1e-12
         # exact at the quadrant points, and differentiable with the right derivative
-        np.testing.assert_allclose(sincos(jnp.array([0.0, np.pi / 2, np.pi, -np.pi / 2]))[0], [0, 1, 0, -1],
-                                   atol=1e-15)
-        ds = jax.vmap(jax.grad(lambda a: sincos(a)[0]))(jnp.array([0.3, 2.0, -7.0]))
+        np.testing.assert_allclose(jax.jit(sincos)(jnp.array([0.0, np.pi / 2, np.pi, -np.pi / 2]))[0],
+                                   [0, 1, 0, -1], atol=1e-15)
+        ds = jax.jit(jax.vmap(jax.grad(lambda a: sincos(a)[0])))(jnp.array([0.3, 2.0, -7.0]))
         np.testing.assert_allclose(ds, np.cos([0.3, 2.0, -7.0]), rtol=1e-12)

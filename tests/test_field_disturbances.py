@@ -219,7 +219,7 @@ def test_a_delayed_rollout_is_the_undelayed_rollout_of_the_delayed_commands():
     assert np.all(applied[:, :d] == 0.0)  # nothing commanded yet
     # the rate applied at step i is the command of step i − d: the CLF's at the state of step i − d
     # (it is memoryless; its law clips to the nominal limit, which the true vehicle shares here)
-    clf_u = jax.vmap(jax.vmap(lambda s: dubins_jax.loiter_clf(params.clf, s, params.orbit, params.vehicle)))
+    clf_u = jax.jit(jax.vmap(jax.vmap(lambda s: dubins_jax.loiter_clf(params.clf, s, params.orbit, params.vehicle))))
     commanded = np.asarray(clf_u(delayed.states[:, :-1]))
     np.testing.assert_allclose(applied[:, d:], commanded[:, :-d], rtol=1e-5, atol=1e-6)
     # replayed without delay, the applied sequence flies the same states, bit for bit

@@ -70,7 +70,7 @@ def test_shooting_gap_on_fixed_starts(r):
     from dubins_jax.planning.evaluate import join_time
     veh, orb = Vehicle(1.0, r), Orbit()
     x0s = jnp.asarray(FIXED_STARTS, jnp.float32)
-    measure = jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb))
+    measure = jax.jit(jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb)))
     # plan_starts pads to one bucket: every test here shares one compiled planner
     shoot = plan_starts(x0s, veh, orb, 0.05, GRID)
     exact = plan_starts(x0s, veh, orb, 0.05, GRID, PlannerOptions(method="exact"))
@@ -147,7 +147,7 @@ def test_shooting_gap_on_1000_random_starts(r):
     from dubins_jax.planning.evaluate import join_time
     veh, orb = Vehicle(1.0, r), Orbit()
     x0s = jnp.asarray(random_starts(1000, seed=0), jnp.float32)
-    measure = jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb))
+    measure = jax.jit(jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb)))
     shoot = plan_batch(x0s, veh, orb, 0.05, 20)
     exact = plan_batch(x0s, veh, orb, 0.05, 20, PlannerOptions(method="exact"))
     js = np.asarray(measure(x0s, shoot.knots_controls, shoot.knots_durations))
