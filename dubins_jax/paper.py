@@ -97,7 +97,6 @@ def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None
     params = sim_params(cfg)
     x_nom = jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32)
 
-    quiet = dataclasses.replace(cfg, disturbance=DisturbanceConfig(start_sigma=(0.0, 0.0, 0.0)))
     alt_start, alt_noise = jax.random.split(keys.alternates)
     alt_idx = np.arange(N_ALTERNATES)
     alt_x0 = disturbed_starts(alt_start, alt_idx, x_nom, params.disturbance, cfg.disturbance.kind)
@@ -113,6 +112,7 @@ def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None
             nominal[c] = {k: v[0] for k, v in rec.items()}
             alternates[c] = {k: v[1:] for k, v in rec.items()}
     else:
+        quiet = dataclasses.replace(cfg, disturbance=DisturbanceConfig(start_sigma=(0.0, 0.0, 0.0)))
         for c in cfg.controllers:
             rec = _trajectories(quiet, c, sim_params(quiet), ref, x_nom[None], sample_keys(keys.noise, [0]))
             nominal[c] = {k: v[0] for k, v in rec.items()}

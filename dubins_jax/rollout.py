@@ -357,8 +357,9 @@ def _follow_noise(jitted, pad_small: bool = False):
     def call(*args, **kwargs):
         bound = resolve(args, kwargs)
         s = _batch_size(bound.arguments) if pad_small else None
-        rows = s if s is None else padded_rows(s, bound.arguments["n_steps"],
-                                               bool(bound.arguments.get("keep_trajectory")))
+        if s is None:
+            return jitted(*bound.args, **bound.kwargs)
+        rows = padded_rows(s, bound.arguments["n_steps"], bool(bound.arguments.get("keep_trajectory")))
         if rows == s:
             return jitted(*bound.args, **bound.kwargs)
         for name in ("x0s", "keys", "z"):

@@ -114,7 +114,7 @@ def plan(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = Planner
     change, is a possible extension).
     """
     x0, vehicle, orbit, dt = _not_differentiable((x0, vehicle, orbit, dt))
-    return solution_on_grid(x0, solve(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
+    return solution_on_grid(x0, _SOLVERS[options.method](x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
 
 
 @jax.custom_jvp
