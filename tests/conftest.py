@@ -79,8 +79,8 @@ from dubins_jax import Orbit, Vehicle  # noqa: E402
 # device counts or processes of their own), started first so that neither worker is left with
 # one at the end.  A scheduling hint only: a name that no longer matches changes the order,
 # nothing else.
-_LONG_FIRST = ("test_study_cli.py", "test_rollout.py", "test_plan_cli.py", "test_comparison_controllers.py",
-               "test_sweep_cells.py", "test_cli.py")
+_LONG_FIRST = ("test_study_cli.py", "test_field_disturbances.py", "test_rollout.py", "test_plan_cli.py",
+               "test_comparison_controllers.py", "test_sweep_cells.py", "test_cli.py")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -95,8 +95,8 @@ def test_pure_pursuit_turns_towards_the_aim_point_with_curvature_2_sin_alpha_ove
     assert bool(m.captured) and float(m.final_error) < 0.05
 
 
-def _relaxed(authority):
-    cfg = dataclasses.replace(Config(), vehicle=VehicleConfig(turn_radius=1.0, speed_authority=authority))
+def _relaxed(authority, horizon=60.0):
+    cfg = dataclasses.replace(Config(horizon=horizon), vehicle=VehicleConfig(turn_radius=1.0, speed_authority=authority))
     return cfg, sim_params(cfg), nominal_plan(cfg).reference()
 
 
@@ -126,12 +126,13 @@ def test_without_speed_authority_every_other_controller_is_unchanged():
     # speed authority only reaches the controller that commands a speed
     x0s = jnp.asarray(PAPER_X0, jnp.float32) + jnp.array([[0.3, -0.2, 0.1], [-0.5, 0.4, -0.2]])
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
-    (_, p_off, ref), (_, p_on, _) = _relaxed(False), _relaxed(True)
+    # the horizon of the study below, whose programs (of the same shapes) these then share
+    (cfg, p_off, ref), (_, p_on, _) = _relaxed(False, 20.0), _relaxed(True, 20.0)
     for c in CONTROLLERS:
         if CONTROLLERS[c].commands_speed:
             continue
-        a = rollout_batch(c, p_off, x0s, keys, ref, 300).metrics
-        b = rollout_batch(c, p_on, x0s, keys, ref, 300).metrics
+        a = rollout_batch(c, p_off, x0s, keys, ref, cfg.n_steps).metrics
+        b = rollout_batch(c, p_on, x0s, keys, ref, cfg.n_steps).metrics
         np.testing.assert_array_equal(np.asarray(a.final_error), np.asarray(b.final_error), err_msg=c)
 
 

@@ -6,10 +6,6 @@ that what the disturbance does is the only thing left to check.
 """
 import dataclasses
 import json
-import os
-import subprocess
-import sys
-import textwrap
 from typing import NamedTuple
 
 import jax
@@ -295,7 +291,8 @@ def test_measurement_noise_changes_what_the_controller_sees_not_the_truth():
     assert err.std() == pytest.approx(0.2, rel=0.05)  # 6,400 draws: 0.9% standard error
 
 
-# ---------------------------------------------------------------- (f) chunk and device invariance, all on
+# ---------------------------------------------------------------- (f) chunk invariance, all on
+# (and device invariance: tests/test_study_cli.py, whose four-device process runs ALL_ON_CFG)
 
 ALL_ON_CFG = dict(samples=16, horizon=4.0, controllers=["clf", "mclf"],
                   disturbance={"control_sigma": 0.05, "process_sigma": [0.02, 0.02, 0.01], "drift": [0.05, -0.02],
@@ -305,23 +302,9 @@ ALL_ON_CFG = dict(samples=16, horizon=4.0, controllers=["clf", "mclf"],
                                "wind": {"mean": [0.05, 0.02], "sigma": [0.05, 0.05], "gust_sigma": [0.1, 0.05],
                                         "gust_tau": 1.0}})
 
-_DEVICES_SCRIPT = textwrap.dedent("""
-    import json, sys
-    import numpy as np
-    from dubins_jax import study_keys
-    from dubins_jax.config import from_dict
-    from dubins_jax.study import nominal_plan, reference_steps, run_samples
-    from test_field_disturbances import ALL_ON_CFG, orbit_reference
-    import jax
-    assert jax.device_count() == 2, jax.devices()
-    cfg = from_dict(ALL_ON_CFG)
-    out = run_samples(cfg, orbit_reference(reference_steps(cfg)), study_keys(7), chunk=8)
-    np.savez(sys.argv[1], **{f"{c}.{k}": v for c, b in out.items() for k, v in b.metrics.items()},
-             x0=out["clf"].x0)
-""")
 
-
-def _all_on_ref(cfg):
+def all_on_reference(cfg):
+    """The orbit as the reference of a study of `ALL_ON_CFG`."""
     from dubins_jax.study import reference_steps
     return orbit_reference(reference_steps(cfg))
 
@@ -330,7 +313,7 @@ def _all_on_ref(cfg):
 def all_on_study():
     """Samples 0–15 in two chunks of 8 (one device)."""
     cfg = from_dict(ALL_ON_CFG)
-    return run_samples(cfg, _all_on_ref(cfg), study_keys(7), chunk=8)
+    return run_samples(cfg, all_on_reference(cfg), study_keys(7), chunk=8)
 
 
 def test_chunk_invariance_with_every_disturbance_on(all_on_study):
@@ -338,7 +321,7 @@ def test_chunk_invariance_with_every_disturbance_on(all_on_study):
     # result is that of sample n in the chunks 0–7 and 8–15, wherever its chunk starts.
     a = all_on_study
     cfg = from_dict(ALL_ON_CFG)
-    b = next(iter_chunks(cfg, _all_on_ref(cfg), study_keys(7), n_samples=8, chunk=8, first=4))
+    b = next(iter_chunks(cfg, all_on_reference(cfg), study_keys(7), n_samples=8, chunk=8, first=4))
     assert b.start == 4 and b.n == 8
     for c in a:
         np.testing.assert_array_equal(a[c].x0[4:12], b.x0)
@@ -348,41 +331,27 @@ def test_chunk_invariance_with_every_disturbance_on(all_on_study):
     assert np.all(np.isfinite(a["clf"].metrics["final_error"]))
 
 
-def test_device_invariance_with_every_disturbance_on(all_on_study, tmp_path):
-    here = os.path.dirname(os.path.abspath(__file__))
-    kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]  # conftest's flags
-    env = dict(os.environ, XLA_FLAGS=" ".join(["--xla_force_host_platform_device_count=2", *kept]),
-               PYTHONPATH=os.pathsep.join([here, os.environ.get("PYTHONPATH", "")]))
-    out = tmp_path / "two.npz"
-    proc = subprocess.run([sys.executable, "-c", _DEVICES_SCRIPT, str(out)], env=env, capture_output=True, text=True,
-                          timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    two = np.load(out)
-    np.testing.assert_array_equal(two["x0"], all_on_study["clf"].x0)
-    for c, batch in all_on_study.items():
-        for k, v in batch.metrics.items():
-            np.testing.assert_array_equal(two[f"{c}.{k}"], v, err_msg=f"{c}.{k}")
-
-
 # ---------------------------------------------------------------- (g) z-space
 
 def test_z_space_equals_the_keys_with_every_disturbance_on_and_is_differentiable():
-    h, s = 40, 6
+    # ALL_ON_CFG's horizon and reference: the keyed rollout is the chunk-invariance test's program
+    cfg = from_dict(ALL_ON_CFG)
+    h, s, ref = cfg.n_steps, 6, all_on_reference(cfg)
     params = as_params(SimParams(disturbance=ALL_ON))
     keys = study_keys(5)
     idx = np.arange(s)
     x0 = jnp.asarray(X0, jnp.float32)
     x0s = disturbed_starts(keys.start, idx, x0, ALL_ON)
-    by_keys = rollout_batch("clf", params, x0s, sample_keys(keys.noise, idx), dummy_reference(), h).metrics
+    by_keys = rollout_batch("clf", params, x0s, sample_keys(keys.noise, idx), ref, h).metrics
     layout = latent_layout(params, h)
     f = layout.features
     assert (f.step_noise, f.measurement, f.gusts, f.mismatch, f.wind, f.delay, f.lag) == (
         True, True, True, True, True, 3, True)
     assert layout.dim == 3 + 6 + h * 9
     z = z_from_keys(layout, keys.start, keys.noise, idx)
-    by_z = rollout_z("clf", params, x0, z, dummy_reference(), h).metrics
+    by_z = rollout_z("clf", params, x0, z, ref, h).metrics
     _assert_metrics_equal(by_keys, by_z)
-    grad = jax.grad(lambda z: rollout_z("clf", params, x0, z, dummy_reference(), h).metrics.final_error.sum())(z)
+    grad = jax.grad(lambda z: rollout_z("clf", params, x0, z, ref, h).metrics.final_error.sum())(z)
     grad = np.asarray(grad)
     assert grad.shape == z.shape and np.all(np.isfinite(grad))
     # every kind of draw reaches the result: start, per-sample (mismatch, wind, gust start), per step

@@ -20,10 +20,12 @@ def orbit_reference(n, orbit=Orbit(), dt=0.05, v=1.0):
     return Reference(states=states, controls=jnp.full(n, v / orbit.radius))
 
 
+# The three open-loop tests below fly one program: 400 steps along a reference of 400 points.
+
 def test_on_the_orbit_the_open_loop_stays_captured():
-    ref = orbit_reference(700)
+    ref = orbit_reference(400)
     params = as_params(SimParams())
-    out = rollout_jit("open_loop", params, ref.states[0], jax.random.PRNGKey(0), ref, 600)
+    out = rollout_jit("open_loop", params, ref.states[0], jax.random.PRNGKey(0), ref, 400)
     m = out.metrics
     assert float(m.t_reach) == 0.0 and bool(m.captured) and float(m.t_capture) == 0.0
     assert float(m.final_error) < 1e-4 and float(m.control_cost) == 0.0
@@ -31,20 +33,21 @@ def test_on_the_orbit_the_open_loop_stays_captured():
 
 
 def test_never_reached_is_nan_and_costs_the_whole_horizon():
-    ref = Reference(states=jnp.zeros((300, 3)), controls=jnp.zeros(300))
+    ref = Reference(states=jnp.zeros((400, 3)), controls=jnp.zeros(400))
     params = as_params(SimParams())
     x0 = jnp.array([10.0, 0.0, 0.0])  # heading straight away from C
-    out = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 200)
+    out = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 400)
     m = out.metrics
     assert not bool(m.reached) and np.isnan(float(m.t_reach))
     assert not bool(m.captured) and np.isnan(float(m.t_capture))
-    assert float(m.final_error) == pytest.approx(10.0 + 200 * 0.05 - 2.0, abs=1e-4)
+    # float32 positions near 30 m, summed over 400 steps: some 1e-4 of round-off
+    assert float(m.final_error) == pytest.approx(10.0 + 400 * 0.05 - 2.0, abs=5e-4)
     assert float(m.control_cost) == 0.0
 
     # Same start, turning at +0.1 rad/s for the whole horizon: cost = u² · H · dt.
-    ref = ref._replace(controls=jnp.full(300, 0.1))
-    m = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 200).metrics
-    assert float(m.control_cost) == pytest.approx(0.01 * 200 * 0.05, rel=1e-5)
+    ref = ref._replace(controls=jnp.full(400, 0.1))
+    m = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 400).metrics
+    assert float(m.control_cost) == pytest.approx(0.01 * 400 * 0.05, rel=1e-5)
 
 
 def test_reach_then_leave_is_reached_but_not_captured():
@@ -164,7 +167,9 @@ def test_small_batches_share_one_program_and_the_padding_changes_nothing(paper_p
 def test_metrics_only_mode_returns_no_trajectory(paper_plan):
     x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (2, 1))
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
-    out = rollout_batch("clf", as_params(SimParams()), x0s, keys, paper_plan.reference(), 50)
+    # test_vmap_equals_python_loop's program (no compilation of its own)
+    out = rollout_batch("clf", as_params(SimParams(disturbance=NOISE)), x0s, keys, paper_plan.reference(), STEPS,
+                        noisy=True)
     assert out.states is None and out.controls is None
     # params built inside the trace are traced: noisy cannot follow them, so it is given
     jaxpr = jax.make_jaxpr(lambda x: rollout_batch("clf", as_params(SimParams()), x, keys,
@@ -230,9 +235,10 @@ def test_metrics_only_rollout_allocates_no_samples_by_steps_array(paper_plan):
         assert temp[1] - temp[0] <= 16 * n and temp[0] < s * n * 4 / 8, (controller, temp)
 
 
-def test_a_non_finite_state_is_reported_not_raised():
-    params = as_params(SimParams())
+def test_a_non_finite_state_is_reported_not_raised(paper_plan):
+    # test_vmap_equals_python_loop's program (no compilation of its own)
+    params = as_params(SimParams(disturbance=NOISE))
     x0s = jnp.array([[5.0, 1.0, 0.0], [jnp.nan, 1.0, 0.0], [5.0, jnp.inf, 0.0]], jnp.float32)
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(3))
-    m = rollout_batch("clf", params, x0s, keys, dummy_reference(), 50).metrics
+    m = rollout_batch("clf", params, x0s, keys, paper_plan.reference(), STEPS, noisy=True).metrics
     assert np.asarray(m.finite).tolist() == [True, False, False]

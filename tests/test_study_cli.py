@@ -4,6 +4,7 @@ import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -11,8 +12,11 @@ import h5py
 import numpy as np
 import pytest
 
+from dubins_jax import study_keys
 from dubins_jax.cli import main
+from dubins_jax.config import from_dict
 from dubins_jax.provenance import RUN_ATTRS
+from dubins_jax.study import run_samples
 
 SMALL = """
 samples = 300
@@ -68,10 +72,82 @@ def cfg_file(tmp_path):
     return p
 
 
+SWEEP = SMALL + """
+[grid]
+"vehicle.turn_radius" = [1.0, 2.0]
+"""
+SWEEP_ARGS = ["--grid", "tracker.lookahead=0,5", "--chunk", "300"]
+
+# One process on four devices does every device-count check of the suite, since each process
+# with a device count of its own compiles everything again (none of this process's compiled
+# programs serve it): SMALL as a study in chunks of 64; every field disturbance of
+# tests/test_field_disturbances.py through the API; then SWEEP, during which it is killed.
+_FOUR_DEVICES_SCRIPT = textwrap.dedent("""
+    import sys
+    import jax
+    import numpy as np
+    from dubins_jax import study_keys
+    from dubins_jax.cli import main
+    from dubins_jax.config import from_dict
+    from dubins_jax.study import run_samples
+    from test_field_disturbances import ALL_ON_CFG, all_on_reference
+    assert jax.device_count() == 4, jax.devices()
+    small, four, all_on, sweep, killed = sys.argv[1:6]
+    assert main(["study", small, "--out", four, "--chunk", "64", "--keep-trajectories", "3", "--no-progress"]) == 0
+    cfg = from_dict(ALL_ON_CFG)
+    out = run_samples(cfg, all_on_reference(cfg), study_keys(7), chunk=8)
+    np.savez(all_on, **{f"{c}.{k}": v for c, b in out.items() for k, v in b.metrics.items()}, x0=out["clf"].x0)
+    main(["sweep", sweep, *sys.argv[6:], "--out", killed, "--no-progress"])  # killed in its second cell or later
+""")
+
+
+class FourDevices:
+    """The four-device process, started at once (it runs beside this process's own studies)
+    and killed once the sweep has written its first cell (`result`)."""
+
+    def __init__(self, folder: Path):
+        self.folder = folder
+        (folder / "small.toml").write_text(SMALL)
+        (folder / "sweep.toml").write_text(SWEEP)
+        self.four, self.all_on, self.killed = folder / "four.h5", folder / "all_on.npz", folder / "killed.h5"
+        self.cells = folder / ".killed.h5.cells"
+        here = os.path.dirname(os.path.abspath(__file__))
+        kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]  # conftest's flags
+        env = dict(os.environ, XLA_FLAGS=" ".join(["--xla_force_host_platform_device_count=4", *kept]),
+                   PYTHONPATH=os.pathsep.join([here, os.environ.get("PYTHONPATH", "")]))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _FOUR_DEVICES_SCRIPT, str(folder / "small.toml"), str(self.four), str(self.all_on),
+             str(folder / "sweep.toml"), str(self.killed), *SWEEP_ARGS],
+            env=env, stdout=subprocess.DEVNULL, stderr=open(folder / "stderr.txt", "w"))
+        self.finished = None
+
+    def result(self) -> "FourDevices":
+        """Wait for the sweep's first cell (or the process's end), then kill -9 the process."""
+        if self.finished is None:
+            deadline = time.time() + 600
+            while time.time() < deadline and self.proc.poll() is None and not list(self.cells.glob("cell-*.h5")):
+                time.sleep(0.02)
+            os.kill(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+            self.finished = sorted(self.cells.glob("cell-*.h5"))
+            assert self.all_on.exists(), (self.folder / "stderr.txt").read_text()[-3000:]
+        return self
+
+
 @pytest.fixture(scope="module")
-def one_device_study(tmp_path_factory):
+def four_devices(tmp_path_factory):
+    run = FourDevices(tmp_path_factory.mktemp("four_devices"))
+    yield run
+    if run.proc.poll() is None:
+        run.proc.kill()
+        run.proc.wait()
+
+
+@pytest.fixture(scope="module")
+def one_device_study(tmp_path_factory, four_devices):
     """SMALL as one chunk on one device, 3 trajectories kept: the reference of the
-    invariance test, and the file the plot test draws (one study run, not two)."""
+    invariance test, and the file the plot test draws (one study run, not two).  It asks for
+    `four_devices` first, so that the four-device process runs while this one computes."""
     folder = tmp_path_factory.mktemp("one_device_study")
     cfg, one = folder / "small.toml", folder / "one.h5"
     cfg.write_text(SMALL)
@@ -82,12 +158,8 @@ def one_device_study(tmp_path_factory):
     return one
 
 
-def test_study_is_chunk_and_device_invariant(tmp_path, cfg_file, one_device_study):
-    one = one_device_study
-    four = tmp_path / "four.h5"
-    r4 = run_cli("study", str(cfg_file), "--out", str(four), "--chunk", "64", "--keep-trajectories", "3",
-                 env={"XLA_FLAGS": "--xla_force_host_platform_device_count=4"})
-    assert r4.returncode == 0, r4.stderr
+def test_study_is_chunk_and_device_invariant(one_device_study, four_devices):
+    one, four = one_device_study, four_devices.result().four
     with h5py.File(one) as a, h5py.File(four) as b:
         assert a.attrs["device_count"] == 1 and b.attrs["device_count"] == 4
         assert_same_groups(a, b)
@@ -97,40 +169,21 @@ def test_study_is_chunk_and_device_invariant(tmp_path, cfg_file, one_device_stud
         assert cfg["samples"] == 300 and cfg["disturbance"]["control_sigma"] == 0.02
 
 
-SWEEP = SMALL + """
-[grid]
-"vehicle.turn_radius" = [1.0, 2.0]
-"""
-
-
-def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path, capsys):
-    cfg = tmp_path / "sweep.toml"
-    # Enough samples that a cell takes far longer than the 20 ms between looks for the first
-    # finished one (so the kill lands mid-sweep: two chunks a cell), in chunks of SMALL's 300 so
-    # that every run loads the rollouts the other studies compiled from the test run's cache.
-    cfg.write_text(SWEEP.replace("samples = 300", "samples = 600"))
-    args = ["sweep", str(cfg), "--grid", "tracker.lookahead=0,5", "--chunk", "300"]
-    # Only the run to be killed needs a process of its own; the others run here, where the
-    # programs are already loaded.
+def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path, capsys, one_device_study, four_devices):
+    # The sweep was killed in the four-device process once its first cell was written (a cell
+    # takes far longer than the 20 ms between looks); it is resumed here, on one device, in
+    # chunks of SMALL's 300, whose programs `one_device_study` compiled.
+    args = ["sweep", str(four_devices.folder / "sweep.toml"), *SWEEP_ARGS]
     clean = tmp_path / "clean.h5"
     assert main([*args, "--out", str(clean), "--no-progress"]) == 0
-
-    out = tmp_path / "killed.h5"
-    work = tmp_path / ".killed.h5.cells"
-    proc = subprocess.Popen([sys.executable, "-m", "dubins_jax", *args, "--out", str(out), "--no-progress"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while time.time() < deadline and not list(work.glob("cell-*.h5")):
-        time.sleep(0.02)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    finished = sorted(work.glob("cell-*.h5"))
-    assert 1 <= len(finished) < 4, finished
+    run = four_devices.result()
+    out, work = run.killed, run.cells
+    assert 1 <= len(run.finished) < 4, run.finished
     assert not out.exists()  # nothing looks complete
     assert main([*args, "--out", str(out), "--no-progress"]) == 0
     assert not work.exists()
     with h5py.File(clean) as a, h5py.File(out) as b:
-        assert_same_groups(a, b)
+        assert_same_groups(a, b)  # the cells of four devices and of one are the same
         assert len(a["cells"]) == 4
         assert a["cells/2"].attrs["vehicle.turn_radius"] == 2.0 and a["cells/2"].attrs["tracker.lookahead"] == 0
         table = a["summary"][()]
@@ -228,3 +281,17 @@ def test_summary_reads_into_a_dataframe_layout(tmp_path, cfg_file):
     assert list(t["tracker.heading_sign"]) == [b"corrected", b"paper"]
     assert list(t["controller"]) == [b"mclf", b"mclf"]
     assert Path(str(out) + "").exists()
+
+
+def test_device_invariance_with_every_disturbance_on(four_devices):
+    # tests/test_field_disturbances.py's run with every disturbance on, here on one device, there
+    # on four.  Last in this file, so that the other worker (which starts that file second,
+    # conftest.py) has most likely compiled its programs for the test run's cache by now.
+    from test_field_disturbances import ALL_ON_CFG, all_on_reference
+    cfg = from_dict(ALL_ON_CFG)
+    one = run_samples(cfg, all_on_reference(cfg), study_keys(7), chunk=8)
+    four = np.load(four_devices.result().all_on)
+    np.testing.assert_array_equal(four["x0"], one["clf"].x0)
+    for c, batch in one.items():
+        for k, v in batch.metrics.items():
+            np.testing.assert_array_equal(four[f"{c}.{k}"], v, err_msg=f"{c}.{k}")

@@ -20,10 +20,12 @@ OFFSETS = [(1e4, 1e4), (1e6, 1e6), (1e7, -1e7), (-3141592.5, 2718281.75)]
 METRICS = ("t_reach", "control_cost", "reached", "t_capture", "captured", "final_error", "lag", "finite")
 
 # The start disturbance only (per-step noise doubles the compile time of every controller; it
-# is translated with the rest in `test_kept_trajectories_...` below).
+# is translated with the rest in `test_kept_trajectories_...` below).  The horizon of
+# tests/test_comparison_controllers.py's runs, whose programs these share through the test
+# run's compilation cache.
 STUDY = f"""
 samples = 64
-horizon = 12.0
+horizon = 20.0
 controllers = {CONTROLLERS!r}
 """
 
@@ -68,7 +70,8 @@ def test_every_metric_of_a_study_is_invariant_to_translation(tmp_path, base, off
 
 def test_kept_trajectories_with_per_step_noise_and_drift_are_translated(tmp_path):
     """mclf with control and process noise and a drift, its kept trajectories in float64."""
-    noisy = ["--set", "controllers=[\"mclf\"]", "--set", "disturbance.control_sigma=0.02",
+    # 12 s: long enough to be captured, not so long that the drift carries the vehicle out again
+    noisy = ["--set", "horizon=12.0", "--set", "controllers=[\"mclf\"]", "--set", "disturbance.control_sigma=0.02",
              "--set", "disturbance.process_sigma=[0.01, 0.01, 0.0]", "--set", "disturbance.drift=[0.05, -0.02]",
              "--keep-trajectories", "3"]
     files = [_study(tmp_path, f"s{i}", o, *noisy) for i, o in enumerate([(0.0, 0.0), (1e6, 1e6)])]
