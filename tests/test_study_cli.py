@@ -28,15 +28,6 @@ process_sigma = [0.01, 0.01, 0.0]
 """
 
 
-def run_cli(*args, env=None, timeout=600):
-    full_env = {**os.environ, **(env or {})}
-    if env and "XLA_FLAGS" in env:  # a device count of its own, with the suite's other flags (conftest)
-        kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]
-        full_env["XLA_FLAGS"] = " ".join([env["XLA_FLAGS"], *kept])
-    return subprocess.run([sys.executable, "-m", "dubins_jax", *args, "--no-progress"],
-                          capture_output=True, text=True, timeout=timeout, env=full_env)
-
-
 def assert_same_groups(a, b, skip_root_attrs=RUN_ATTRS):
     """Recursively equal datasets and attributes (NaN equal to NaN), but for the root
     attributes that describe the run (its command line, time, devices)."""
@@ -76,12 +67,13 @@ SWEEP = SMALL + """
 [grid]
 "vehicle.turn_radius" = [1.0, 2.0]
 """
-SWEEP_ARGS = ["--grid", "tracker.lookahead=0,5", "--chunk", "300"]
+SWEEP_GRID = ["--grid", "tracker.lookahead=0,5"]
 
 # One process on four devices does every device-count check of the suite, since each process
 # with a device count of its own compiles everything again (none of this process's compiled
 # programs serve it): SMALL as a study in chunks of 64; every field disturbance of
-# tests/test_field_disturbances.py through the API; then SWEEP, during which it is killed.
+# tests/test_field_disturbances.py through the API; then SWEEP, also in chunks of 64 (the
+# study's programs), during which it is killed.
 _FOUR_DEVICES_SCRIPT = textwrap.dedent("""
     import sys
     import jax
@@ -97,7 +89,7 @@ _FOUR_DEVICES_SCRIPT = textwrap.dedent("""
     cfg = from_dict(ALL_ON_CFG)
     out = run_samples(cfg, all_on_reference(cfg), study_keys(7), chunk=8)
     np.savez(all_on, **{f"{c}.{k}": v for c, b in out.items() for k, v in b.metrics.items()}, x0=out["clf"].x0)
-    main(["sweep", sweep, *sys.argv[6:], "--out", killed, "--no-progress"])  # killed in its second cell or later
+    main(["sweep", sweep, *sys.argv[6:], "--chunk", "64", "--out", killed, "--no-progress"])  # killed mid-sweep
 """)
 
 
@@ -115,11 +107,21 @@ class FourDevices:
         kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]  # conftest's flags
         env = dict(os.environ, XLA_FLAGS=" ".join(["--xla_force_host_platform_device_count=4", *kept]),
                    PYTHONPATH=os.pathsep.join([here, os.environ.get("PYTHONPATH", "")]))
+        self._stderr = open(folder / "stderr.txt", "w")
         self.proc = subprocess.Popen(
             [sys.executable, "-c", _FOUR_DEVICES_SCRIPT, str(folder / "small.toml"), str(self.four), str(self.all_on),
-             str(folder / "sweep.toml"), str(self.killed), *SWEEP_ARGS],
-            env=env, stdout=subprocess.DEVNULL, stderr=open(folder / "stderr.txt", "w"))
+             str(folder / "sweep.toml"), str(self.killed), *SWEEP_GRID],
+            env=env, stdout=subprocess.DEVNULL, stderr=self._stderr)
         self.finished = None
+
+    def stderr(self) -> str:
+        return (self.folder / "stderr.txt").read_text()[-3000:]
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            os.kill(self.proc.pid, signal.SIGKILL)
+        self.proc.wait()
+        self._stderr.close()
 
     def result(self) -> "FourDevices":
         """Wait for the sweep's first cell (or the process's end), then kill -9 the process."""
@@ -127,10 +129,9 @@ class FourDevices:
             deadline = time.time() + 600
             while time.time() < deadline and self.proc.poll() is None and not list(self.cells.glob("cell-*.h5")):
                 time.sleep(0.02)
-            os.kill(self.proc.pid, signal.SIGKILL)
-            self.proc.wait()
+            self.stop()
             self.finished = sorted(self.cells.glob("cell-*.h5"))
-            assert self.all_on.exists(), (self.folder / "stderr.txt").read_text()[-3000:]
+            assert self.all_on.exists(), self.stderr()
         return self
 
 
@@ -138,9 +139,7 @@ class FourDevices:
 def four_devices(tmp_path_factory):
     run = FourDevices(tmp_path_factory.mktemp("four_devices"))
     yield run
-    if run.proc.poll() is None:
-        run.proc.kill()
-        run.proc.wait()
+    run.stop()
 
 
 @pytest.fixture(scope="module")
@@ -170,20 +169,20 @@ def test_study_is_chunk_and_device_invariant(one_device_study, four_devices):
 
 
 def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path, capsys, one_device_study, four_devices):
-    # The sweep was killed in the four-device process once its first cell was written (a cell
-    # takes far longer than the 20 ms between looks); it is resumed here, on one device, in
-    # chunks of SMALL's 300, whose programs `one_device_study` compiled.
-    args = ["sweep", str(four_devices.folder / "sweep.toml"), *SWEEP_ARGS]
+    # The sweep was killed in the four-device process, in chunks of 64, once its first cell was
+    # written (a cell takes far longer than the 20 ms between looks); it is resumed here, on one
+    # device, in chunks of SMALL's 300, whose programs `one_device_study` compiled.
+    args = ["sweep", str(four_devices.folder / "sweep.toml"), *SWEEP_GRID, "--chunk", "300"]
     clean = tmp_path / "clean.h5"
     assert main([*args, "--out", str(clean), "--no-progress"]) == 0
     run = four_devices.result()
     out, work = run.killed, run.cells
-    assert 1 <= len(run.finished) < 4, run.finished
+    assert 1 <= len(run.finished) < 4, (run.finished, run.stderr())
     assert not out.exists()  # nothing looks complete
     assert main([*args, "--out", str(out), "--no-progress"]) == 0
     assert not work.exists()
     with h5py.File(clean) as a, h5py.File(out) as b:
-        assert_same_groups(a, b)  # the cells of four devices and of one are the same
+        assert_same_groups(a, b)  # the cells of four devices and of one, in either chunk size, are the same
         assert len(a["cells"]) == 4
         assert a["cells/2"].attrs["vehicle.turn_radius"] == 2.0 and a["cells/2"].attrs["tracker.lookahead"] == 0
         table = a["summary"][()]
