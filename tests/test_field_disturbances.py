@@ -309,11 +309,17 @@ def all_on_reference(cfg):
     return orbit_reference(reference_steps(cfg))
 
 
-@pytest.fixture(scope="module")
-def all_on_study():
-    """Samples 0–15 in two chunks of 8 (one device)."""
+def run_all_on():
+    """Samples 0–15 of `ALL_ON_CFG` in two chunks of 8, on this process's devices (also the
+    run that tests/test_study_cli.py compares across device counts)."""
     cfg = from_dict(ALL_ON_CFG)
     return run_samples(cfg, all_on_reference(cfg), study_keys(7), chunk=8)
+
+
+@pytest.fixture(scope="module")
+def all_on_study():
+    """`run_all_on` on one device."""
+    return run_all_on()
 
 
 def test_chunk_invariance_with_every_disturbance_on(all_on_study):

@@ -12,11 +12,8 @@ import h5py
 import numpy as np
 import pytest
 
-from dubins_jax import study_keys
 from dubins_jax.cli import main
-from dubins_jax.config import from_dict
 from dubins_jax.provenance import RUN_ATTRS
-from dubins_jax.study import run_samples
 
 SMALL = """
 samples = 300
@@ -78,16 +75,12 @@ _FOUR_DEVICES_SCRIPT = textwrap.dedent("""
     import sys
     import jax
     import numpy as np
-    from dubins_jax import study_keys
     from dubins_jax.cli import main
-    from dubins_jax.config import from_dict
-    from dubins_jax.study import run_samples
-    from test_field_disturbances import ALL_ON_CFG, all_on_reference
+    from test_field_disturbances import run_all_on
     assert jax.device_count() == 4, jax.devices()
     small, four, all_on, sweep, killed = sys.argv[1:6]
     assert main(["study", small, "--out", four, "--chunk", "64", "--keep-trajectories", "3", "--no-progress"]) == 0
-    cfg = from_dict(ALL_ON_CFG)
-    out = run_samples(cfg, all_on_reference(cfg), study_keys(7), chunk=8)
+    out = run_all_on()
     np.savez(all_on, **{f"{c}.{k}": v for c, b in out.items() for k, v in b.metrics.items()}, x0=out["clf"].x0)
     main(["sweep", sweep, *sys.argv[6:], "--chunk", "64", "--out", killed, "--no-progress"])  # killed mid-sweep
 """)
@@ -286,9 +279,8 @@ def test_device_invariance_with_every_disturbance_on(four_devices):
     # tests/test_field_disturbances.py's run with every disturbance on, here on one device, there
     # on four.  Last in this file, so that the other worker (which starts that file second,
     # conftest.py) has most likely compiled its programs for the test run's cache by now.
-    from test_field_disturbances import ALL_ON_CFG, all_on_reference
-    cfg = from_dict(ALL_ON_CFG)
-    one = run_samples(cfg, all_on_reference(cfg), study_keys(7), chunk=8)
+    from test_field_disturbances import run_all_on
+    one = run_all_on()
     four = np.load(four_devices.result().all_on)
     np.testing.assert_array_equal(four["x0"], one["clf"].x0)
     for c, batch in one.items():
