@@ -115,3 +115,18 @@ def test_kbar_values():
     ks = np.asarray(k(jnp.asarray(xs, jnp.float32)))
     assert ks[50] == pytest.approx(0.15, abs=1e-6) and xs[50] == -0.5
     assert bool(np.all(np.diff(ks) >= -1e-6))
+
+
+def test_kbar_near_both_ends_of_the_blend_is_the_formula(x64):
+    """k̄ evaluates its blend at x̄ clipped to [−ε + c, −c] (c = 10⁻³·min(ε, 1)): on the clipped
+    stretches the formula itself is saturated, so k̄ is the formula there, down to x̄ = −5e-324."""
+    a, u_top = -0.2, 0.5
+    for eps in (0.02, 1.0, 50.0):
+        c = 1e-3 * min(eps, 1.0)
+        xs = np.concatenate([-np.logspace(-320, np.log10(2 * c), 60), -eps + np.logspace(-12, np.log10(2 * c), 40),
+                             np.linspace(-1.5 * eps, 0.0, 301), [0.0, 5e-324, 1e-3, -5e-324]])
+        k = np.asarray(jax.jit(jax.vmap(lambda x: kbar(x, ClfGains(a, eps), u_top)))(jnp.asarray(xs)))
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            blend = (u_top - a) / (1.0 + np.exp(1.0 / (xs + eps) + 1.0 / xs)) + a
+        want = np.where(xs >= 0.0, u_top, np.where(xs > -eps, blend, a))
+        np.testing.assert_allclose(k, want, rtol=2e-15, atol=1e-15, err_msg=f"eps={eps}")

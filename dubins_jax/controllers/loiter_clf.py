@@ -46,19 +46,24 @@ def top_rate(vehicle: Vehicle, orbit: Orbit):
 def kbar(xbar, gains: ClfGains, u_top):
     """The feedback k̄(x̄) (scalar; shapes broadcast).
 
-    Uses the double-`where` pattern: the blend is evaluated at a safe point
-    outside (−ε, 0), so neither the value nor the gradient is ever inf/NaN,
-    at x̄ = 0 and x̄ = −ε included.
+    The blend is evaluated at x̄ clipped to [−ε + c, −c], c = 10⁻³·min(ε, 1), so neither the
+    value nor the gradient is ever inf/NaN, at x̄ = 0 and x̄ = −ε included.  At both clip bounds
+    the sigmoid is saturated (|s| > 999), so on x̄ ∈ (−ε, −ε + c] and [−c, 0) the clipped blend
+    is exactly the blend at x̄ (a, and (u_top − a)·1 + a), and its gradients are the same zeros.
+    No output depends on two comparisons of x̄ that could disagree.  XLA may compute x̄ in two
+    fused kernels that round it differently; with one mask choosing a safe point −ε/2 and another
+    choosing the output, an x̄ within round-off of 0 gave the blend at −ε/2 instead of u_top
+    (0.15 for a = −0.2, ε = 2, u_top = 0.5, under XLA's older CPU emitters).
 
     Example:
         >>> kbar(0.0, ClfGains(a=0.0, eps=1.0), 0.5)   # -> 0.5
     """
     a, eps = gains.a, gains.eps
-    inside = (xbar > -eps) & (xbar < 0.0)
-    xs = jnp.where(inside, xbar, -0.5 * eps)
+    c = 1e-3 * jnp.minimum(eps, 1.0)
+    xs = jnp.clip(xbar, c - eps, -c)
     s = 1.0 / (xs + eps) + 1.0 / xs
     blend = (u_top - a) * jax.nn.sigmoid(-s) + a
-    return jnp.where(xbar >= 0.0, u_top, jnp.where(inside, blend, a))
+    return jnp.where(xbar >= 0.0, u_top, jnp.where(xbar > -eps, blend, a))
 
 
 def loiter_clf(gains: ClfGains, state, orbit: Orbit, vehicle: Vehicle):
