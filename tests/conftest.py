@@ -18,6 +18,8 @@ the cache (it needs the `filelock` package, a test extra), which makes the shari
 """
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 
 _RUN_CACHE = "_DUBINS_JAX_TEST_RUN_CACHE"  # the folder of this run, made by its first process
@@ -49,14 +51,43 @@ os.environ.update({
 # compiled for another device count under other XLA_FLAGS, would share nothing with this
 # process's.  The tests about devices set the count themselves.
 # Most of the suite's time is XLA compiling small programs that then run for milliseconds, so
-# the tests (and the subprocesses they start, which inherit XLA_FLAGS) compile with LLVM's cheap
-# pipeline: 30% less CPU for tests/test_rollout.py.  Results are still compared only between
-# programs compiled alike (no test compares against a timing or against a bitwise value from a
-# differently compiled run); set DUBINS_JAX_TEST_FULL_OPT=1 to test with XLA's default pipeline.
-if not os.environ.get("DUBINS_JAX_TEST_FULL_OPT"):
+# the tests (and the subprocesses they start, which inherit XLA_FLAGS) compile cheaply:
+#  - LLVM's cheap pipeline (O0): 30% less CPU for tests/test_rollout.py;
+#  - XLA's older CPU emitters (`--xla_cpu_use_fusion_emitters=false`), a third of the compile
+#    time of each rollout program and a fifth of the suite's CPU.  Two programs built
+#    differently can round differently in this mode where the default one does not: the
+#    z-space rollout's control cost came out one ulp from the keyed rollout's.  The tests that
+#    compare such programs bit for bit are marked `fusion_emitters` and run (in a subprocess of
+#    their own) with XLA's default emitters, as users run.  The flag is used only on the
+#    jaxlib versions it was measured on (an XLA that no longer knows a flag aborts).
+# Results are still compared only between programs compiled alike (no test compares against a
+# timing or against a bitwise value from a differently compiled run); set
+# DUBINS_JAX_TEST_FULL_OPT=1 to test with XLA's default pipeline and emitters throughout.
+_FULL_OPT = bool(os.environ.get("DUBINS_JAX_TEST_FULL_OPT"))
+_FUSION_EMITTERS_ENV = "DUBINS_JAX_TEST_FUSION_EMITTERS"  # set: this process keeps XLA's default emitters
+_OLD_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _old_emitters_known():
+    """Whether this jaxlib is one the older emitters' flag was measured on (0.10.x)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("jaxlib").split(".")[:2] == ["0", "10"]
+    except PackageNotFoundError:
+        return False
+
+
+def _add_flag(flag):
+    if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
+
+
+if not _FULL_OPT:
     for flag in ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true"):
-        if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
-            os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
+        _add_flag(flag)
+OLD_EMITTERS = not _FULL_OPT and not os.environ.get(_FUSION_EMITTERS_ENV) and _old_emitters_known()
+if OLD_EMITTERS:
+    _add_flag(_OLD_EMITTERS)
 if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
 
@@ -92,6 +123,24 @@ def pytest_collection_modifyitems(config, items):
         name = item.nodeid.split("::")[0].split("/")[-1]
         return _LONG_FIRST.index(name) if name in _LONG_FIRST else len(_LONG_FIRST)
     items.sort(key=rank)  # stable: the order within a rank is the collection's
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem):
+    """A test marked `fusion_emitters` runs in a pytest subprocess with XLA's default emitters
+    when this process compiles with the older ones (see the flags above); it shares this run's
+    compilation cache, whose keys tell the two kinds of program apart."""
+    if not (OLD_EMITTERS and pyfuncitem.get_closest_marker("fusion_emitters")):
+        return None
+    flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if f != _OLD_EMITTERS)
+    env = {**os.environ, "XLA_FLAGS": flags, _FUSION_EMITTERS_ENV: "1"}
+    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider", "-o", "addopts=",
+           pyfuncitem.nodeid]
+    r = subprocess.run(cmd, cwd=str(pyfuncitem.config.rootpath), env=env, capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.fail(f"{pyfuncitem.nodeid} failed with XLA's default CPU emitters:\n{r.stdout[-8000:]}\n{r.stderr[-2000:]}",
+                    pytrace=False)
+    return True
 
 
 def pytest_unconfigure(config):

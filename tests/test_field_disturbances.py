@@ -339,6 +339,7 @@ def test_chunk_invariance_with_every_disturbance_on(all_on_study):
 
 # ---------------------------------------------------------------- (g) z-space
 
+@pytest.mark.fusion_emitters  # one ulp apart in control_cost with the older emitters
 def test_z_space_equals_the_keys_with_every_disturbance_on_and_is_differentiable():
     # ALL_ON_CFG's horizon and reference: the keyed rollout is the chunk-invariance test's program
     cfg = from_dict(ALL_ON_CFG)
