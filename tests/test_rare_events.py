@@ -167,6 +167,19 @@ def test_bad_flags_are_one_line_and_exit_2(tiny_config, tmp_path, capsys, flags,
     assert not out.exists()
 
 
+@pytest.mark.parametrize("command", ["falsify", "failure"])
+def test_a_starts_file_is_refused_not_ignored(tmp_path, capsys, command):
+    # the start is part of z (Gaussian around start.nominal): a file's rows cannot be searched
+    np.save(tmp_path / "s.npy", np.array([[10.0, 1.0, 3.0], [9.0, 2.0, 3.0]]))
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('horizon = 3.0\ncontrollers = ["vector_field"]\n[start]\nfile = "s.npy"\n')
+    out = tmp_path / "r.h5"
+    assert _run([command, str(cfg), "--spec", "not_reached", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "start.file = 's.npy'" in err, err
+    assert not out.exists()
+
+
 def test_failure_json_and_file(tiny_config, tmp_path, capsys):
     out = tmp_path / "f.h5"
     assert _run(["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "mc", "--budget", "256",
