@@ -522,7 +522,7 @@ def hostile_cases(w):
     cases += [
         ["study", "latin.toml", "--out", "o.h5"], ["study", "dir.toml", "--out", "o.h5"], ["study", "nope.toml", "--out", "o.h5"],
         ["sweep", "latin.toml", "--out", "o.h5", "--grid", "seed=0,1"],
-        S + ["--out", "blk/o.h5"], S + ["--out", "/proc/o.h5"], S + ["--out", "missing/o.h5"], S + ["--out", "."],
+        S + ["--out", "blk/o.h5"], S + ["--out", "/proc/o.h5"], S + ["--out", "c.toml/o.h5"], S + ["--out", "."],
         S + ["--out", "c.toml", "--force"], S + ["--out", "s.h5"], S + ["--chunk", "0"], S + ["--chunk", "1e3"],
         S + ["--keep-trajectories", "65"], S + ["--keep-trajectories", "-1"],
         W_ + ["--out", "blk/o.h5"], W_ + ["--out", "/proc/o.h5"], W_ + ["--out", "c.toml", "--force"], W_ + ["--out", "s.h5"],
