@@ -54,7 +54,7 @@ os.environ.update({
 # the tests (and the subprocesses they start, which inherit XLA_FLAGS) compile cheaply:
 #  - LLVM's cheap pipeline (O0): 30% less CPU for tests/test_rollout.py;
 #  - XLA's older CPU emitters (`--xla_cpu_use_fusion_emitters=false`), a third of the compile
-#    time of each rollout program and a fifth of the suite's CPU.  Two programs built
+#    time of each rollout program and a third of the suite's CPU.  Two programs built
 #    differently can round differently in this mode where the default one does not: the
 #    z-space rollout's control cost came out one ulp from the keyed rollout's.  The tests that
 #    compare such programs bit for bit are marked `fusion_emitters` and run (in a subprocess of
@@ -88,8 +88,7 @@ if not _FULL_OPT:
 OLD_EMITTERS = not _FULL_OPT and not os.environ.get(_FUSION_EMITTERS_ENV) and _old_emitters_known()
 if OLD_EMITTERS:
     _add_flag(_OLD_EMITTERS)
-if "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=1").strip()
+_add_flag("--xla_force_host_platform_device_count=1")
 
 import jax  # noqa: E402  (after the environment above, which jax reads on import)
 import numpy as np  # noqa: E402

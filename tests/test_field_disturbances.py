@@ -341,7 +341,8 @@ def test_chunk_invariance_with_every_disturbance_on(all_on_study):
 
 @pytest.mark.fusion_emitters  # one ulp apart in control_cost with the older emitters
 def test_z_space_equals_the_keys_with_every_disturbance_on_and_is_differentiable():
-    # ALL_ON_CFG's horizon and reference: the keyed rollout is the chunk-invariance test's program
+    # ALL_ON_CFG's horizon and reference (with XLA's default emitters this runs in a subprocess of
+    # its own, so it shares no program with the chunk-invariance test any more)
     cfg = from_dict(ALL_ON_CFG)
     h, s, ref = cfg.n_steps, 6, all_on_reference(cfg)
     params = as_params(SimParams(disturbance=ALL_ON))
