@@ -42,6 +42,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 class Disturbance(NamedTuple):
@@ -193,7 +194,8 @@ class Features(NamedTuple):
 
 
 def _nonzero(*leaves) -> bool:
-    return any(bool((jnp.asarray(v) != 0).any()) for v in leaves)
+    # NumPy, not jnp: under an outer jit a jnp comparison of concrete values is traced too
+    return any(bool(np.any(np.asarray(v) != 0)) for v in leaves)
 
 
 def features(dist: Disturbance, step_noise=None) -> Features:

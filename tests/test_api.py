@@ -42,6 +42,9 @@ def test_under_an_outer_jit_noisy_must_be_given(batch):
         jax.jit(run)(params)
     inside = jax.jit(lambda p: run(p, True))(params)
     np.testing.assert_allclose(inside, run(params), rtol=1e-6, atol=1e-6)
+    # parameters closed over are concrete, so they are followed under an outer jit too
+    closed = jax.jit(lambda k: dj.rollout_batch("clf", params, x0, k, dj.dummy_reference(), H).metrics.final_error)
+    np.testing.assert_allclose(closed(keys), inside, rtol=1e-6, atol=1e-6)
 
 
 # The default cell of tests/test_provenance.py's sweep, so the two share their compilations.
