@@ -90,19 +90,21 @@ if OLD_EMITTERS:
     _add_flag(_OLD_EMITTERS)
 _add_flag("--xla_force_host_platform_device_count=1")
 
-import jax  # noqa: E402  (after the environment above, which jax reads on import)
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-# In case a plugin imported jax before this file: the same settings, for this process.
-jax.config.update("jax_enable_compilation_cache", True)
-jax.config.update("jax_compilation_cache_dir", CACHE_DIR)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
-if _LOCKED:
-    jax.config.update("jax_compilation_cache_max_size", int(_LOCKED["JAX_COMPILATION_CACHE_MAX_SIZE"]))
-
-from dubins_jax import Orbit, Vehicle  # noqa: E402
+# jax reads the environment above when it is first imported, by a test module.  This file does
+# not import it: the process that starts the xdist workers runs no test, and importing jax
+# there (2-3 s) would delay the workers' start.  In case a plugin imported jax before this
+# file: the same settings, for this process.
+if "jax" in sys.modules:
+    import jax
+    jax.config.update("jax_enable_compilation_cache", True)
+    jax.config.update("jax_compilation_cache_dir", CACHE_DIR)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    if _LOCKED:
+        jax.config.update("jax_compilation_cache_max_size", int(_LOCKED["JAX_COMPILATION_CACHE_MAX_SIZE"]))
 
 
 # The test files whose tests take longest (a minute or more each, most of it compiling for
@@ -154,12 +156,14 @@ EXACT_TIME = 8.6895  # exact minimum time to join C from PAPER_X0 (r = R = 2, v 
 @pytest.fixture
 def x64():
     """Run a test in float64."""
+    import jax
     with jax.enable_x64(True):
         yield
 
 
 @pytest.fixture
 def paper_model():
+    from dubins_jax import Orbit, Vehicle
     return Vehicle(1.0, 2.0), Orbit((0.0, 0.0), 2.0)
 
 
@@ -174,6 +178,7 @@ def paper_plan():
 def rk4(f, s, u, dt, substeps):
     """Classical RK4 with `substeps` equal steps over dt (a `fori_loop`, so that a caller
     can jit it once rather than dispatch 4·substeps evaluations of f one op at a time)."""
+    import jax
     h = dt / substeps
 
     def one(_, s):

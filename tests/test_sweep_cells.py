@@ -188,17 +188,18 @@ def test_a_cell_damaged_after_it_was_checked_is_never_assembled(tmp_path, cfg, c
 
 # ---------------------------------------------------------------- independent jobs
 
-def test_three_cells_jobs_at_once_then_a_plain_sweep_equal_one_plain_run(tmp_path, cfg, clean, capsys):
+def test_two_cells_jobs_at_once_then_a_plain_sweep_equal_one_plain_run(tmp_path, cfg, clean, capsys):
+    # two processes at once (the locks are the same for any number), the first with two cells
     out = tmp_path / "jobs.h5"
     script = tmp_path / "stand_in.py"
     script.write_text(STAND_IN)
     jobs = [subprocess.Popen([sys.executable, str(script), "sweep", str(cfg), "--out", str(out),
-                              "--cells", f"{i}/3", *GRID], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True) for i in range(3)]
+                              "--cells", f"{i}/2", *GRID], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True) for i in range(2)]
     results = [(p.wait(timeout=600), *p.communicate()) for p in jobs]
-    for i, (code, stdout, stderr) in enumerate(results):
+    for i, (code, stdout, stderr), cells in zip(range(2), results, ("1, 3", "2")):
         assert code == 0, stderr
-        assert f"job {i}/3: its share is cells {i + 1} of 3" in stdout, stdout
+        assert f"job {i}/2: its share is cells {cells} of 3" in stdout, stdout
     assert not out.exists()  # jobs never assemble
     assert len(list(WorkDir.for_output(out).path.glob("cell-*.h5"))) == 3
     code, err, stdout = run(["sweep", cfg, "--out", out, *GRID], capsys)
