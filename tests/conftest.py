@@ -58,8 +58,14 @@ os.environ.update({
 #    differently can round differently in this mode where the default one does not: the
 #    z-space rollout's control cost came out one ulp from the keyed rollout's.  The tests that
 #    compare such programs bit for bit are marked `fusion_emitters` and run (in a subprocess of
-#    their own) with XLA's default emitters, as users run.  The flag is used only on the
-#    jaxlib versions it was measured on (an XLA that no longer knows a flag aborts).
+#    their own) with XLA's default emitters, as users run;
+#  - LLVM's module compiled whole (`--xla_cpu_parallel_codegen_split_count=1`, not split into
+#    up to 32 parts compiled in parallel): 28% less CPU per rollout program (0.26 s against
+#    0.36 s for mclf), since each part builds its own LLVM target machine, and the two test
+#    workers keep both cores busy anyway.  It changes how the module is partitioned, not what
+#    a test sees: every test passes with and without it.
+# These two flags are used only on the jaxlib versions they were measured on (an XLA that no
+# longer knows a flag aborts).
 # Results are still compared only between programs compiled alike (no test compares against a
 # timing or against a bitwise value from a differently compiled run); set
 # DUBINS_JAX_TEST_FULL_OPT=1 to test with XLA's default pipeline and emitters throughout.
@@ -68,8 +74,9 @@ _FUSION_EMITTERS_ENV = "DUBINS_JAX_TEST_FUSION_EMITTERS"  # set: this process ke
 _OLD_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
 
 
-def _old_emitters_known():
-    """Whether this jaxlib is one the older emitters' flag was measured on (0.10.x)."""
+def _measured_jaxlib():
+    """Whether this jaxlib is one the older emitters' and the split count's flags were
+    measured on (0.10.x)."""
     from importlib.metadata import PackageNotFoundError, version
     try:
         return version("jaxlib").split(".")[:2] == ["0", "10"]
@@ -85,9 +92,11 @@ def _add_flag(flag):
 if not _FULL_OPT:
     for flag in ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true"):
         _add_flag(flag)
-OLD_EMITTERS = not _FULL_OPT and not os.environ.get(_FUSION_EMITTERS_ENV) and _old_emitters_known()
+OLD_EMITTERS = not _FULL_OPT and not os.environ.get(_FUSION_EMITTERS_ENV) and _measured_jaxlib()
 if OLD_EMITTERS:
     _add_flag(_OLD_EMITTERS)
+if not _FULL_OPT and _measured_jaxlib():
+    _add_flag("--xla_cpu_parallel_codegen_split_count=1")
 _add_flag("--xla_force_host_platform_device_count=1")
 
 import numpy as np  # noqa: E402
