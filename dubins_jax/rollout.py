@@ -349,6 +349,9 @@ def _follow_noise(jitted, pad_small: bool = False):
 
     def resolve(args, kwargs):
         bound = sig.bind(*args, **kwargs)
+        # every argument passed, defaults too, so that a call that spells a default out and one
+        # that leaves it out find one compiled program (jit keys on the arguments as passed)
+        bound.apply_defaults()
         controller = bound.arguments["controller"]
         if isinstance(controller, str) and controller not in CONTROLLERS:
             raise ValueError(f"controller = {controller!r}: must be one of {sorted(CONTROLLERS)} "

@@ -139,6 +139,12 @@ def test_second_call_with_new_numbers_does_not_recompile(paper_plan):
                              disturbance=Disturbance(control_sigma=0.1, process_sigma=(0.02, 0.0, 0.01))))
     rollout_batch("mclf", p2, x0s, keys, ref, STEPS, noisy=True)
     assert rollout_batch._cache_size() == size
+    # defaults spelled out, positionally or by name, are the same call
+    from dubins_jax.rollout import DEFAULT_TILE, DEFAULT_UNROLL, DEFAULT_WINDOW
+    rollout_batch("mclf", p2, x0s, keys, ref, STEPS, DEFAULT_WINDOW, True, keep_trajectory=False)
+    rollout_batch("mclf", p2, x0s, keys, ref, n_steps=STEPS, window=DEFAULT_WINDOW, noisy=True,
+                  noise_kind="gaussian", unroll=DEFAULT_UNROLL, tile=DEFAULT_TILE, z=None)
+    assert rollout_batch._cache_size() == size
 
 
 def test_small_batches_share_one_program_and_the_padding_changes_nothing(paper_plan):
