@@ -347,11 +347,10 @@ def _follow_noise(jitted, pad_small: bool = False):
     batch runs padded to `padded_rows` and is cut back to its own rows."""
     sig = inspect.signature(jitted.__wrapped__)
 
-    def resolve(args, kwargs):
+    def resolve(args, kwargs, defaults=True):
         bound = sig.bind(*args, **kwargs)
-        # every argument passed, defaults too, so that a call that spells a default out and one
-        # that leaves it out find one compiled program (jit keys on the arguments as passed)
-        bound.apply_defaults()
+        if defaults:  # every argument passed, so that a call that spells a default out and one
+            bound.apply_defaults()  # that leaves it out find one program (jit keys on them as passed)
         controller = bound.arguments["controller"]
         if isinstance(controller, str) and controller not in CONTROLLERS:
             raise ValueError(f"controller = {controller!r}: must be one of {sorted(CONTROLLERS)} "
@@ -377,7 +376,8 @@ def _follow_noise(jitted, pad_small: bool = False):
         return jax.tree_util.tree_map(lambda a: a[:s], jitted(*bound.args, **bound.kwargs))
 
     def lower(*args, **kwargs):
-        bound = resolve(args, kwargs)
+        # as given: the compiled program is then called with the same dynamic arguments
+        bound = resolve(args, kwargs, defaults=False)
         return jitted.lower(*bound.args, **bound.kwargs)
 
     call.lower, call._cache_size, call.jitted = lower, jitted._cache_size, jitted
