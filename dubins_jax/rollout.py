@@ -331,9 +331,10 @@ def _batch_size(arguments):
 def _pad_batch(a, pad: int):
     """A small batch (fewer than `SMALL_BATCH` rows) padded on the host, where copying rows
     needs no eager device program per shape (about 30 ms each to compile); a traced array
-    (under an outer jit), a weakly typed one or an array of typed keys is padded by jnp."""
-    if (isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer) and not getattr(a, "weak_type", False)
-            and not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key)):
+    (under an outer jit), a weakly typed one, an array of typed keys or one spread over other
+    processes' devices (`jax.distributed`) is padded by jnp."""
+    if (isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer) and a.is_fully_addressable
+            and not getattr(a, "weak_type", False) and not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key)):
         a = np.asarray(a)
     if isinstance(a, np.ndarray):
         return np.concatenate([a, np.broadcast_to(a[:1], (pad,) + a.shape[1:])])
