@@ -547,6 +547,14 @@ def validate(cfg: Config) -> None:
 
 # ---------------------------------------------------------------- user controllers
 
+def refuse_start_file(cfg: Config, why: str) -> None:
+    """For a command that draws its own starts around start.nominal: a start.file is refused
+    (`ConfigError`), `why` saying what the command draws."""
+    if cfg.start.file:
+        raise ConfigError(f"start.file = {cfg.start.file!r}: {why}, which a file's rows cannot give; "
+                          "leave start.file out")
+
+
 def group_name(spec: str) -> str:
     """The results group of a controller entry: the name, or the attribute of 'module:attr'."""
     return spec.rpartition(":")[2] if ":" in spec else spec

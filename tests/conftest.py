@@ -92,10 +92,11 @@ def _add_flag(flag):
 if not _FULL_OPT:
     for flag in ("--xla_backend_optimization_level=0", "--xla_llvm_disable_expensive_passes=true"):
         _add_flag(flag)
-OLD_EMITTERS = not _FULL_OPT and not os.environ.get(_FUSION_EMITTERS_ENV) and _measured_jaxlib()
+_MEASURED = not _FULL_OPT and _measured_jaxlib()
+OLD_EMITTERS = _MEASURED and not os.environ.get(_FUSION_EMITTERS_ENV)
 if OLD_EMITTERS:
     _add_flag(_OLD_EMITTERS)
-if not _FULL_OPT and _measured_jaxlib():
+if _MEASURED:
     _add_flag("--xla_cpu_parallel_codegen_split_count=1")
 _add_flag("--xla_force_host_platform_device_count=1")
 

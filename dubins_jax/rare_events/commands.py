@@ -33,7 +33,7 @@ import math
 import sys
 import time
 
-from ..config import SEED_MAX, ConfigError
+from ..config import SEED_MAX, ConfigError, refuse_start_file
 
 METHODS = ("mc", "is", "ce", "subset")
 
@@ -99,10 +99,8 @@ def _checked(args):
         raise ConfigError(f"--controller = {controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}")
     # validated, for this controller alone (the [gains.NAME] of the file's other controllers dropped)
     cfg = from_dict({"controllers": [controller]}, base=dataclasses.replace(base, gains={}))
-    if cfg.start.file:
-        raise ConfigError(f"start.file = {cfg.start.file!r}: falsify and failure search the Gaussian start "
-                          "around start.nominal (the start is part of z), which a file's rows cannot give; "
-                          "leave start.file out")
+    refuse_start_file(cfg, "falsify and failure search the Gaussian start around start.nominal (the start is "
+                           "part of z)")
     if spec.kind == "t_reach" and spec.threshold >= cfg.horizon:
         raise ConfigError(f"--spec = {args.spec!r}: T must be below the horizon {cfg.horizon:g} s "
                           "(t_reach>T with T ≥ horizon is not_reached)")

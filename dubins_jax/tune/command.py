@@ -31,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..config import SEED_MAX, ConfigError
+from ..config import SEED_MAX, ConfigError, refuse_start_file
 
 METHODS = ("default", "tuned", "random_search")
 
@@ -112,9 +112,7 @@ def _checked(args):
     own = {k: v for k, v in base.gains.items() if k == group_name(args.controller)}  # the others' dropped
     cfg = from_dict({"controllers": [args.controller]}, base=dataclasses.replace(base, gains=own))  # validated
     keys = parse_keys(args.params, args.controller, cfg)
-    if getattr(cfg.start, "file", None):
-        raise ConfigError(f"start.file = {cfg.start.file!r}: tune draws fresh starts around start.nominal at "
-                          "every step, which a file's rows cannot give; leave start.file out")
+    refuse_start_file(cfg, "tune draws fresh starts around start.nominal at every step")
     settings = Settings(args.objective, _number("--alpha", args.alpha, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
                         args.cvar_of, _number("--temperature", args.temperature, lo=0.0, lo_open=True))
     batch = _number("--batch", args.batch, int, 1, 65536)
