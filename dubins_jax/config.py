@@ -34,11 +34,9 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 
-from .controllers import CONTROLLERS
-
-
-class ConfigError(ValueError):
-    """A bad configuration value: `str(err)` is the one line shown to the user."""
+from .controllers import (CONTROLLERS, CORRECTED, PAPER, ClfGains, KanayamaGains, PurePursuitGains, TrackerGains,
+                          TvlqrGains, VectorFieldGains, import_controller)
+from .errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -451,9 +449,12 @@ def validate(cfg: Config) -> None:
              f"must name each controller once ({', '.join(repeated)} repeated)")
     users = user_controllers(cfg)  # imports them: a missing module or attribute is refused here
     for name, table in cfg.gains.items():
-        _require(name in users, f"gains.{name}", table,
-                 f"no user controller {name!r} in controllers (gains tables are for 'module:attribute' "
-                 f"controllers: {', '.join(users) or 'none listed'})")
+        _require(name in users or name in CONTROLLERS, f"gains.{name}", table,
+                 f"no controller {name!r}: [gains.NAME] is for a built-in ({', '.join(sorted(CONTROLLERS))}) "
+                 f"or a 'module:attribute' controller of controllers ({', '.join(users) or 'none listed'})")
+        if name in CONTROLLERS:
+            _check_builtin_gains(name, table)
+    effective = builtin_gains(cfg)  # unknown fields and wrong shapes are refused here
     v = cfg.vehicle
     _finite_positive("vehicle.speed", v.speed)
     _finite_positive("vehicle.turn_radius", v.turn_radius)
@@ -506,7 +507,8 @@ def validate(cfg: Config) -> None:
     if any(c in CLF_CONTROLLERS for c in cfg.controllers):
         u_max = v.speed / v.turn_radius
         u_top = min(u_max, v.speed / o.radius)
-        _require(-u_max <= cfg.clf.a < u_top, "clf.a", cfg.clf.a,
+        a, where = effective["clf"].a, "gains.clf.a" if "a" in cfg.gains.get("clf", {}) else "clf.a"
+        _require(-u_max <= a < u_top, where, a,
                  f"must satisfy -u_max <= a < min(u_max, v/R), i.e. [{-u_max:g}, {u_top:g})")
     _finite_positive("clf.eps", cfg.clf.eps)
     t = cfg.tracker
@@ -527,7 +529,9 @@ def validate(cfg: Config) -> None:
     _finite_positive("pure_pursuit.distance", cfg.pure_pursuit.distance)
     if "pure_pursuit" in cfg.controllers:
         reach = 4 * t.window * v.speed * cfg.dt
-        _require(cfg.pure_pursuit.distance <= reach, "pure_pursuit.distance", cfg.pure_pursuit.distance,
+        distance = effective["pure_pursuit"].distance
+        where = "gains.pure_pursuit.distance" if "distance" in cfg.gains.get("pure_pursuit", {}) else "pure_pursuit.distance"
+        _require(distance <= reach, where, distance,
                  f"must be > 0 and at most 4 * tracker.window * speed * dt = {reach:g} (the aim-point "
                  "search; pure_pursuit runs)")
     _finite_positive("kanayama.k_x", cfg.kanayama.k_x)
@@ -560,53 +564,55 @@ def group_name(spec: str) -> str:
     return spec.rpartition(":")[2] if ":" in spec else spec
 
 
-_IMPORTED = {}
+def _check_builtin_gains(name: str, table: dict) -> None:
+    """The ranges of a built-in's `[gains.NAME]` values (those of the section keys they stand for)."""
+    for field_name, value in table.items():
+        key = f"gains.{name}.{field_name}"
+        if field_name == "a":
+            _require(not isinstance(value, tuple) and math.isfinite(value), key, value, "must be a finite number")
+        elif field_name == "lookahead":
+            _require(not isinstance(value, tuple) and float(value).is_integer(), key, value,
+                     "must be an integer (reference steps)")
+            _require(0 <= value <= LIMITS["tracker.lookahead"], key, value,
+                     f"must be an integer in [0, {LIMITS['tracker.lookahead']:,}]")
+        elif field_name == "heading_sign":
+            _require(name == "mclf", key, value, "only mclf has a heading sign to set (mclf_paper's is the "
+                     "paper's, -1, by definition; kanayama_v's is +1)")
+            _require(value in (CORRECTED, PAPER), key, value, "must be 1 (corrected) or -1 (the paper's sign)")
+        elif field_name in ("q", "q_final"):
+            _require(isinstance(value, tuple) and all(x >= 0 and math.isfinite(x) for x in value), key,
+                     list(value) if isinstance(value, tuple) else value, "must be 3 finite numbers >= 0")
+        elif not isinstance(value, tuple):
+            _finite_positive(key, value)
 
 
-def import_controller(spec: str, folder: str = ""):
-    """The `Controller` named by 'module:attribute' (importlib only; the module is looked for
-    on sys.path and in `folder`), renamed after its attribute.  `ConfigError` naming what is
-    missing otherwise."""
-    import importlib
-    import sys
+def _section_gains(cfg: Config) -> dict:
+    """Name → gains of every built-in from the sections `[clf]`, `[tracker]` (all three
+    trackers' k_y and k_theta, mclf's and mclf_paper's lookahead and closeness), `[tvlqr]`,
+    `[vector_field]`, `[pure_pursuit]` and `[kanayama]`."""
+    t = cfg.tracker
+    sign = CORRECTED if t.heading_sign == "corrected" else PAPER
+    return {
+        "clf": ClfGains(cfg.clf.a, cfg.clf.eps),
+        "open_loop": (),
+        "mclf": TrackerGains(t.k_y, t.k_theta, sign, t.lookahead, t.closeness),
+        "mclf_paper": TrackerGains(t.k_y, t.k_theta, PAPER, t.lookahead, t.closeness),
+        "tvlqr": TvlqrGains(tuple(cfg.tvlqr.q), cfg.tvlqr.r, tuple(cfg.tvlqr.q_final)),
+        "vector_field": VectorFieldGains(cfg.vector_field.k_orbit, cfg.vector_field.k_chi),
+        "pure_pursuit": PurePursuitGains(cfg.pure_pursuit.distance),
+        "kanayama_v": KanayamaGains(cfg.kanayama.k_x, t.k_y, t.k_theta),
+    }
 
-    from .controllers import Controller, check_gains
 
-    cache_key = (spec, folder)
-    if cache_key in _IMPORTED:
-        return _IMPORTED[cache_key]
-    module_name, _, attr = spec.partition(":")
-    where = f"sys.path and {folder!r}" if folder else "sys.path"
-    if not module_name or not attr.isidentifier() or not all(p.isidentifier() for p in module_name.split(".")):
-        _fail("controllers", spec, "a user controller is 'module:attribute', e.g. 'my_module:heading_p'")
-    if attr in CONTROLLERS:
-        _fail("controllers", spec, f"the attribute {attr!r} is a built-in controller's name; rename it")
-    added = bool(folder) and folder not in sys.path
-    if added:
-        sys.path.insert(0, folder)
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as err:
-        if err.name and module_name.startswith(err.name):
-            _fail("controllers", spec, f"no module named {module_name!r} (looked on {where})")
-        _fail("controllers", spec, f"importing {module_name!r} failed: {err}")
-    except Exception as err:  # the user's module raised while importing: one line, not a traceback
-        _fail("controllers", spec, f"importing {module_name!r} raised {type(err).__name__}: {err}")
-    finally:
-        if added:
-            sys.path.remove(folder)
-    if not hasattr(module, attr):
-        _fail("controllers", spec, f"module {module_name!r} has no attribute {attr!r}")
-    obj = getattr(module, attr)
-    if not isinstance(obj, Controller):
-        _fail("controllers", spec, f"{module_name}.{attr} is a {type(obj).__name__}, not a dubins_jax.Controller")
-    try:
-        check_gains(obj)
-    except TypeError as err:
-        _fail("controllers", spec, str(err))
-    obj = obj._replace(name=attr)
-    _IMPORTED[cache_key] = obj
-    return obj
+def builtin_gains(cfg: Config) -> dict:
+    """Name → gains (a NamedTuple of Python numbers) of every built-in controller: the
+    sections' values (see `_section_gains`), with each controller's own `[gains.NAME]` table
+    on top.  `ConfigError` on a field the controller does not have."""
+    out = {}
+    for name, gains in _section_gains(cfg).items():
+        table = cfg.gains.get(name)
+        out[name] = _with_gain_values(CONTROLLERS[name]._replace(gains=gains), table).gains if table else gains
+    return out
 
 
 def _with_gain_values(ctrl, values: dict):

@@ -96,14 +96,14 @@ def starts_from_z(layout: LatentLayout, params: SimParams, x0, z, kind: str = "g
     return x0 + sigma * from_normal(z[:, :3], kind)
 
 
-def rollout_z(controller, params: SimParams, x0, z, ref: Reference, n_steps: int,
+def rollout_z(controller, params: SimParams, x0, z, ref: Reference, n_steps: int, *,
               window: int = DEFAULT_WINDOW, noisy=None, noise_kind: str = "gaussian",
               keep_trajectory: bool = False, unroll: int = DEFAULT_UNROLL) -> Rollout:
     """Closed loops whose every random input is the standard-normal z (jitted; differentiable
     in z and params).
 
     Args:
-        controller: a name in `CONTROLLERS` or a `Controller`.
+        controller: a built-in's name in `BUILTINS` or a `Controller`.
         params: `SimParams` (concrete here, so that the layout can be derived; pass `noisy`
             as a `Features` to differentiate with respect to the disturbance's own values).
         x0: (3,) the nominal start.
@@ -126,8 +126,8 @@ def rollout_z(controller, params: SimParams, x0, z, ref: Reference, n_steps: int
         raise ValueError(f"z has shape {tuple(np.shape(z))}: expected (S, {layout.dim}) for this disturbance "
                          f"(3 + {layout.n_sample} + {n_steps} × {layout.n_step})")
     x0s = starts_from_z(layout, params, jnp.asarray(x0), z, noise_kind)
-    return rollout_batch(controller, params, x0s, None, ref, n_steps, window, feats, keep_trajectory,
-                         noise_kind, unroll, z=z)
+    return rollout_batch(controller, params, x0s, None, ref, n_steps, window=window, noisy=feats,
+                         keep_trajectory=keep_trajectory, noise_kind=noise_kind, unroll=unroll, z=z)
 
 
 __all__ = ["LatentLayout", "latent_layout", "rollout_z", "split", "starts_from_z", "z_from_keys"]

@@ -31,8 +31,7 @@ import numpy as np
 from jax.extend.core import concrete_or_error as _concrete_or_error
 from jax.sharding import Mesh, PartitionSpec
 
-from .controllers import (CONTROLLERS, ClfGains, Controller, KanayamaGains, PurePursuitGains, TrackerGains, TvlqrGains,
-                          VectorFieldGains, check_gains, lookup)
+from .controllers import BUILTINS, Controller, Observation, identity, no_lag, resolve, time_lag
 from .disturbances import Disturbance, Features, features, sample_draws, split_draws, step_draws
 from .dynamics import Vehicle, clip_rate, step
 from .frames import Orbit
@@ -41,20 +40,23 @@ from .reference import DEFAULT_WINDOW, Reference
 
 
 class SimParams(NamedTuple):
-    """Every numeric parameter of a rollout."""
+    """Every numeric parameter of a rollout.
+
+    Attributes:
+        vehicle: the nominal `Vehicle`; orbit: the `Orbit` to join.
+        disturbance: the `Disturbance` parameters.
+        dt: the step (s); delta: the capture tolerance δ of the metrics.
+        gains: controller name → its gains pytree, for built-ins and user controllers alike
+            (`Controller.name` is the key).  A controller that has no entry runs with its own
+            default gains (`Controller.gains`).
+    """
 
     vehicle: Vehicle = Vehicle()
     orbit: Orbit = Orbit()
-    clf: ClfGains = ClfGains()
-    tracker: TrackerGains = TrackerGains()
-    tvlqr: TvlqrGains = TvlqrGains()
-    vector_field: VectorFieldGains = VectorFieldGains()
-    pure_pursuit: PurePursuitGains = PurePursuitGains()
-    kanayama: KanayamaGains = KanayamaGains()
     disturbance: Disturbance = Disturbance()
     dt: float = 0.05
     delta: float = 0.5
-    gains: dict = {}  # a user's controller name → its gains pytree (see controllers.contract)
+    gains: dict = {}
 
 
 class Rollout(NamedTuple):
@@ -76,20 +78,42 @@ def dummy_reference(n_points: int = 2, dtype=jnp.float32) -> Reference:
     return Reference(states=jnp.zeros((n_points, 3), dtype), controls=jnp.zeros((n_points,), dtype))
 
 
+def _cast_leaf(path, x, dtype):
+    if path and getattr(path[-1], "name", None) == "lookahead":
+        return jnp.asarray(x, jnp.int32)
+    return jnp.asarray(x, dtype)
+
+
 def as_params(params: SimParams, dtype=jnp.float32) -> SimParams:
-    """Cast every leaf of `params` to an array of `dtype` (lookahead stays int32)."""
-    def cast(path, x):
-        if path and getattr(path[-1], "name", None) == "lookahead":
-            return jnp.asarray(x, jnp.int32)
-        return jnp.asarray(x, dtype)
-    return jax.tree_util.tree_map_with_path(cast, params)
+    """Cast every leaf of `params` to an array of `dtype` (a tracker's lookahead stays int32)."""
+    return jax.tree_util.tree_map_with_path(lambda path, x: _cast_leaf(path, x, dtype), params)
+
+
+def with_gains(controller, params: SimParams):
+    """(controller, params): the `Controller` of `controller` (a built-in's name or a
+    `Controller`, see `controllers.resolve`) named by its identity, and `params` whose
+    `gains` hold an entry under that name: the one there already (from a config, or a sweep
+    over a gain), else the controller's own default gains, cast to the vehicle's dtype."""
+    ctrl = resolve(controller)
+    name = identity(ctrl, params.gains)
+    if name not in params.gains:
+        dtype = next((jnp.result_type(x) for x in jax.tree_util.tree_leaves(params.vehicle)), jnp.float32)
+        own = jax.tree_util.tree_map_with_path(lambda path, x: _cast_leaf(path, x, dtype), ctrl.gains)
+        params = params._replace(gains={**params.gains, name: own})
+    return ctrl._replace(name=name), params
+
+
+def _static(controller: Controller):
+    """What a jitted rollout keys its cache on: the controller without its gains (they travel
+    in `params.gains`), so equal functions find one compiled program."""
+    return controller._replace(gains=())
 
 
 DEFAULT_TILE = 4096  # samples per device per tile of `rollout_batch` (the carry stays in L2)
 DEFAULT_UNROLL = 1
 
 
-def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int,
+def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int, *,
             window: int = DEFAULT_WINDOW, noisy=None,
             keep_trajectory: bool = False, noise_kind: str = "gaussian",
             unroll: int = DEFAULT_UNROLL, batch_axis=None, data=None,
@@ -97,10 +121,9 @@ def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int
     """Simulate one closed loop for `n_steps` steps and return its metrics.
 
     Args:
-        controller: a name in `CONTROLLERS` ("clf", "open_loop", "mclf", "mclf_paper",
-            "tvlqr", "vector_field", "pure_pursuit", "kanayama_v"), or a `Law` (see
-            `controllers.contract`; a user's `Controller` goes through `rollout_jit` or
-            `rollout_batch`, which put its gains into `params.gains`).
+        controller: a built-in's name in `BUILTINS` ("clf", "open_loop", "mclf", "mclf_paper",
+            "tvlqr", "vector_field", "pure_pursuit", "kanayama_v") or a `Controller` (see
+            `controllers.contract`); its gains are `params.gains[name]` (see `with_gains`).
         params: `SimParams` (numeric leaves).
         x0: (3,) start state (already disturbed).
         key: this sample's noise key (used only when some disturbance draws per step or
@@ -126,18 +149,16 @@ def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int
     Returns:
         `Rollout`.
     """
-    if isinstance(controller, Controller):  # its gains go into params.gains, as rollout_batch does
-        controller, params = _with_gains(controller, params)
+    ctrl, params = with_gains(controller, params)
     feats = noise_flag(params.disturbance, noisy)
-    law = lookup(controller)
-    body = closed_loop_step(law, params, ref, key, n_steps, window, feats, noise_kind,
-                            batch_axis, data, z_sample)
+    body = closed_loop_step(ctrl, params, ref, key, n_steps, window=window, noisy=feats, noise_kind=noise_kind,
+                            batch_axis=batch_axis, data=data, z_sample=z_sample)
 
     def scan_body(carry, xs):
         carry, out = body(carry, xs)
         return carry, (out if keep_trajectory else None)
 
-    init = initial_carry(law, params, x0, feats, key, z_sample)
+    init = initial_carry(ctrl, params, x0, feats, key=key, z_sample=z_sample)
     idx = jnp.arange(n_steps, dtype=jnp.int32)
     xs = idx if z_steps is None else (idx, z_steps)
     (xyt, _, m, _), traj = jax.lax.scan(scan_body, init, xs, unroll=max(1, min(unroll, n_steps)))
@@ -161,7 +182,7 @@ def _sample_draws(feats: Features, key, z_sample, dtype):
     return sample_draws(key, feats, dtype) if z_sample is None else z_sample
 
 
-def initial_carry(law, params: SimParams, x0, feats: Features, key=None, z_sample=None):
+def initial_carry(controller: Controller, params: SimParams, x0, feats: Features, *, key=None, z_sample=None):
     """The carry before step 0: ((x, y, θ), controller carry, `MetricsCarry`, `ActuatorCarry`)."""
     dtype = x0.dtype
     dist = params.disturbance
@@ -174,10 +195,10 @@ def initial_carry(law, params: SimParams, x0, feats: Features, key=None, z_sampl
             gust = jnp.asarray(dist.gust_sigma, dtype) * zs[j:j + 2]
         act = ActuatorCarry(delayed=jnp.zeros((feats.delay,), dtype) if feats.delay else (),
                             lagged=jnp.zeros((), dtype) if feats.lag else (), gust=gust)
-    return ((x0[0], x0[1], x0[2]), law.init(), metrics_init(x0, params.orbit, params.delta), act)
+    return ((x0[0], x0[1], x0[2]), controller.init(), metrics_init(x0, params.orbit, params.delta), act)
 
 
-def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps: int,
+def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps: int, *,
                      window: int = DEFAULT_WINDOW, noisy=False,
                      noise_kind: str = "gaussian", batch_axis=None, data=None, z_sample=None):
     """The rollout's loop body: step i of one closed loop, as a function of the carry.
@@ -192,11 +213,14 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
         also applies it elementwise, without a scan, to measure the ceiling of the same
         arithmetic.
     """
-    law = lookup(controller)
+    ctrl, params = with_gains(controller, params)
+    gains = params.gains[ctrl.name]
     feats = noisy if isinstance(noisy, Features) else Features(step_noise=bool(noisy))
     vehicle, orbit, dist, dt = params.vehicle, params.orbit, params.disturbance, params.dt
-    if data is None and law.prepare is not None:
-        data = law.prepare(params, ref)
+    if data is None and ctrl.prepare is not None:
+        data = ctrl.prepare(gains, ref, vehicle, dt)
+    lag_of = ctrl.lag if ctrl.lag is not None else (
+        (lambda g, obs, c: time_lag(obs)) if ctrl.uses_reference else (lambda g, obs, c: no_lag(obs)))
     true_vehicle, scale = vehicle, None
     wind = jnp.asarray(dist.drift) + jnp.asarray(dist.wind_mean)  # + 0 leaves the drift bitwise as is
     if feats.n_sample or feats.mismatch or feats.wind:
@@ -209,7 +233,7 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
         if feats.wind:
             j = 2 * feats.mismatch
             wind = wind + jnp.asarray(dist.wind_sigma) * zs[j:j + 2]  # the mean is in `wind` already
-    must_clip = (not law.clipped) or feats.step_noise or feats.mismatch or feats.delay or feats.lag
+    must_clip = (not ctrl.clipped) or feats.step_noise or feats.mismatch or feats.delay or feats.lag
     limit = true_vehicle.u_max  # once, outside the loop (at a commanded speed: per step)
 
     def body(carry, xs):
@@ -222,8 +246,11 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
         seen = s
         if feats.measurement:
             seen = s + jnp.asarray(dist.measurement_sigma, s.dtype) * extra[:3]
-        u_cmd, c, lag = law.act(params, c, seen, ref, i, window, batch_axis, data)
-        u, speed = u_cmd if law.commands_speed else (u_cmd, None)
+        obs = observe(ctrl, params, seen, ref, i, window, batch_axis, data)
+        u_cmd, c = ctrl.act(gains, obs, c)
+        lag = lag_of(gains, obs._replace(state=s), c)  # the metric is of the true state
+        u, speed = ((jnp.asarray(u_cmd[0], s.dtype), jnp.asarray(u_cmd[1], s.dtype)) if ctrl.commands_speed
+                    else (jnp.asarray(u_cmd, s.dtype), None))
         if feats.step_noise:
             u = u + dist.control_sigma * z[0]
             ds = jnp.asarray(dist.process_sigma) * jnp.sqrt(dt) * z[1:4]
@@ -254,6 +281,21 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
         return (xyt, c, m, a), (s1, u)
 
     return body
+
+
+def observe(controller: Controller, params: SimParams, state, ref: Reference, i, window: int = DEFAULT_WINDOW,
+            batch_axis=None, data=None) -> Observation:
+    """The `Observation` of step i (the plan's fields zero and `ref` None for a controller
+    without a reference: nothing it could read by mistake)."""
+    dtype = state.dtype
+    if controller.uses_reference:
+        k = jnp.clip(i, 0, ref.states.shape[0] - 1)
+        ref_state, ref_u, seen_ref = ref.states[k], ref.controls[k], ref
+    else:
+        ref_state, ref_u, seen_ref = jnp.zeros((3,), dtype), jnp.zeros((), dtype), None
+    return Observation(state=state, t=i * params.dt, i=i, vehicle=params.vehicle, orbit=params.orbit,
+                       ref_state=ref_state, ref_u=ref_u, dt=params.dt, ref=seen_ref, window=window,
+                       batch_axis=batch_axis, data=data)
 
 
 _STATIC = ("controller", "n_steps", "window", "noisy", "keep_trajectory", "noise_kind", "unroll")
@@ -288,20 +330,6 @@ def noise_flag(dist: Disturbance, noisy=None) -> Features:
                          f"{tuple(float(v) for v in dist.process_sigma)}), which would be dropped: "
                          "pass noisy=True, or leave noisy out to follow the parameters")
     return feats._replace(step_noise=bool(noisy))
-
-
-def _with_gains(controller, params: SimParams):
-    """(law, params): a user's `Controller` becomes its `Law`, and its gains go into
-    `params.gains[name]` unless the caller put some there already (a sweep over a gain)."""
-    law = lookup(controller)
-    if isinstance(controller, Controller):
-        check_gains(controller)
-        gains = dict(params.gains)
-        if law.name not in gains:
-            dtype = next((jnp.result_type(x) for x in jax.tree_util.tree_leaves(params.vehicle)), jnp.float32)
-            gains[law.name] = jax.tree_util.tree_map(lambda g: jnp.asarray(g, dtype), controller.gains)
-            params = params._replace(gains=gains)
-    return law, params
 
 
 SMALL_BATCH = 128  # a batch of fewer starts is padded to this many (see `padded_rows`)
@@ -353,11 +381,8 @@ def _follow_noise(jitted, pad_small: bool = False):
         if defaults:  # every argument passed, so that a call that spells a default out and one
             bound.apply_defaults()  # that leaves it out find one program (jit keys on them as passed)
         controller = bound.arguments["controller"]
-        if isinstance(controller, str) and controller not in CONTROLLERS:
-            raise ValueError(f"controller = {controller!r}: must be one of {sorted(CONTROLLERS)} "
-                             "or a dubins_jax.Controller")
-        law, params = _with_gains(controller, bound.arguments["params"])
-        bound.arguments["controller"] = controller if isinstance(controller, str) else law
+        ctrl, params = with_gains(controller, bound.arguments["params"])
+        bound.arguments["controller"] = controller if isinstance(controller, str) else _static(ctrl)
         bound.arguments["params"] = params
         bound.arguments["noisy"] = noise_flag(params.disturbance, bound.arguments.get("noisy"))
         return bound
@@ -399,11 +424,11 @@ def _pad_rows(a, pad: int):
     return jnp.concatenate([a, jnp.broadcast_to(a[:1], (pad,) + a.shape[1:])])
 
 
-def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window, z=None) -> None:
+def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, *, window=DEFAULT_WINDOW, z=None) -> None:
     """The public boundary of `rollout_batch`: shapes, lengths and dtypes, checked on the
     static shapes (at trace time, so a compiled call pays nothing); a bad argument raises
     `ValueError` (a value) or `TypeError` (a type) saying what was expected."""
-    law = lookup(controller)
+    law = resolve(controller)
     for name, v, lo in (("n_steps", n_steps, 1), ("window", window, 1)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise TypeError(f"{name} = {v!r}: must be a Python int ≥ {lo} (a static argument)")
@@ -443,7 +468,7 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window, z=No
             raise ValueError(f"ref has states {m} and controls {tuple(np.shape(ref.controls))}: "
                              "expected (M, 3) and (M,)")
         if m[0] < n_steps + 2:
-            raise ValueError(f"ref has {m[0]} points but {controller} needs at least n_steps + 2 = "
+            raise ValueError(f"ref has {m[0]} points but {law.key} needs at least n_steps + 2 = "
                              f"{n_steps + 2} (plus the lookahead k: M ≥ H + k + 2; see "
                              "study.reference_steps)")
         if jnp.result_type(ref.states) != dtype:
@@ -452,7 +477,7 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window, z=No
 
 
 @partial(jax.jit, static_argnames=_STATIC + ("tile",))
-def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_steps: int,
+def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_steps: int, *,
                   window: int = DEFAULT_WINDOW, noisy: Optional[bool] = None,
                   keep_trajectory: bool = False, noise_kind: str = "gaussian",
                   unroll: int = DEFAULT_UNROLL, tile: int = DEFAULT_TILE, z=None) -> Rollout:
@@ -482,22 +507,23 @@ def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_st
         >>> out = rollout_batch("clf", as_params(SimParams()), x0s, keys, dummy_reference(), 1200)
         >>> out.metrics.captured.mean()
     """
-    check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window, z)
-    prepare = lookup(controller).prepare
-    data = prepare(params, ref) if prepare is not None else None  # once for all samples
+    check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window=window, z=z)
+    ctrl, params = with_gains(controller, params)
+    data = (ctrl.prepare(params.gains[ctrl.name], ref, params.vehicle, params.dt)
+            if ctrl.prepare is not None else None)  # once for all samples
 
     feats = noisy if isinstance(noisy, Features) else Features(step_noise=bool(noisy))
     if z is not None:
         keys = z  # cut into tiles and shards like keys; split per sample below
 
     def one(x0, k, data):
+        options = dict(window=window, noisy=noisy, keep_trajectory=keep_trajectory, noise_kind=noise_kind,
+                       unroll=unroll, batch_axis=_TILE_AXIS, data=data)
         if z is None:
-            return rollout(controller, params, x0, k, ref, n_steps, window, noisy,
-                           keep_trajectory, noise_kind, unroll, _TILE_AXIS, data)
+            return rollout(ctrl, params, x0, k, ref, n_steps, **options)
         _, per_sample, steps = split_draws(k, feats, n_steps, noise_kind)  # x0 has its start already
-        return rollout(controller, params, x0, None, ref, n_steps, window, noisy, keep_trajectory,
-                       noise_kind, unroll, _TILE_AXIS, data, per_sample if feats.n_sample else None,
-                       steps if feats.n_step else None)
+        return rollout(ctrl, params, x0, None, ref, n_steps, **options,
+                       z_sample=per_sample if feats.n_sample else None, z_steps=steps if feats.n_step else None)
 
     def local(x0_local, keys_local, data):
         tile_fn = jax.vmap(lambda x0, k: one(x0, k, data), axis_name=_TILE_AXIS)

@@ -17,11 +17,8 @@ from typing import Iterator, NamedTuple, Optional
 import jax.numpy as jnp
 import numpy as np
 
-from .config import Config, group_name, user_controllers
+from .config import Config, builtin_gains, group_name, user_controllers
 from .starts import read_starts, resolve
-from .controllers import (ClfGains, KanayamaGains, PurePursuitGains, TrackerGains, TvlqrGains,
-                          VectorFieldGains)
-from .controllers.tracking import CORRECTED, PAPER
 from .devices import gather, round_chunk, shard_samples
 from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_keys
 from .dynamics import Vehicle
@@ -62,20 +59,13 @@ def sim_params(cfg: Config, dtype=jnp.float32) -> SimParams:
 
     The orbit is centred at the origin (`centred`): pass starts and references in those
     coordinates, e.g. `centred(cfg, x0s)`."""
-    t, d = cfg.tracker, cfg.disturbance
+    d = cfg.disturbance
     k = d.scale
     params = SimParams(
         vehicle=Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius,
                         *((cfg.vehicle.v_min, cfg.vehicle.v_max) if cfg.vehicle.speed_authority
                           else (math.nan, math.nan))),
         orbit=Orbit((0.0, 0.0), cfg.orbit.radius),  # centred: see `centred`
-        clf=ClfGains(cfg.clf.a, cfg.clf.eps),
-        tracker=TrackerGains(t.k_y, t.k_theta, CORRECTED if t.heading_sign == "corrected" else PAPER,
-                             t.lookahead, t.closeness),
-        tvlqr=TvlqrGains(tuple(cfg.tvlqr.q), cfg.tvlqr.r, tuple(cfg.tvlqr.q_final)),
-        vector_field=VectorFieldGains(cfg.vector_field.k_orbit, cfg.vector_field.k_chi),
-        pure_pursuit=PurePursuitGains(cfg.pure_pursuit.distance),
-        kanayama=KanayamaGains(cfg.kanayama.k_x),
         disturbance=Disturbance(
             tuple(k * s for s in d.start_sigma), k * d.control_sigma, tuple(k * s for s in d.process_sigma),
             tuple(d.drift), measurement_sigma=tuple(k * s for s in d.measurement_sigma),
@@ -85,7 +75,7 @@ def sim_params(cfg: Config, dtype=jnp.float32) -> SimParams:
             wind_sigma=tuple(k * s for s in d.wind.sigma), gust_sigma=tuple(k * s for s in d.wind.gust_sigma),
             gust_tau=d.wind.gust_tau),
         dt=cfg.dt, delta=cfg.delta,
-        gains={name: c.gains for name, c in user_controllers(cfg).items()})
+        gains={**builtin_gains(cfg), **{name: c.gains for name, c in user_controllers(cfg).items()}})
     return as_params(params, dtype)
 
 
@@ -99,7 +89,10 @@ def planner_options(cfg: Config) -> PlannerOptions:
 def reference_steps(cfg: Config, max_lookahead: Optional[int] = None) -> int:
     """Grid length of the plan: the horizon plus the lookahead and search margins (pure
     pursuit looks up to 4W points past its nearest point)."""
-    k = cfg.tracker.lookahead if max_lookahead is None else max_lookahead
+    if max_lookahead is None:
+        gains = builtin_gains(cfg)
+        max_lookahead = max(int(gains[name].lookahead) for name in ("mclf", "mclf_paper"))
+    k = max_lookahead
     return cfg.n_steps + max(k + cfg.tracker.window, 5 * cfg.tracker.window) + 2
 
 
@@ -174,8 +167,8 @@ def run_batch(cfg: Config, controller: str, params: SimParams, ref: Reference, x
               keep_trajectory: bool = False):
     """Roll one controller (a `controllers` entry) out on given starts (S, 3) and noise keys (S, 2)."""
     return rollout_batch(controller_of(cfg, controller), params, x0s, keys, ref, cfg.n_steps,
-                         cfg.tracker.window, has_step_noise(params.disturbance), keep_trajectory,
-                         cfg.disturbance.kind)
+                         window=cfg.tracker.window, noisy=has_step_noise(params.disturbance),
+                         keep_trajectory=keep_trajectory, noise_kind=cfg.disturbance.kind)
 
 
 def nominal_starts(cfg: Config, dtype=jnp.float32):

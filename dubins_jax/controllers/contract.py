@@ -2,7 +2,9 @@
 
 Notation: state s = (x, y, θ), shape (3,); u the yaw rate (rad/s); time index i, t = i·dt.
 
-A user writes a pure JAX function and its gains (any pytree of floats):
+One type, `Controller`, is what every controller is: the eight built-ins are values of it
+(each defined in its own file, registered by name in `registry.BUILTINS`), and a user's is
+built with the same constructor:
 
     class Gains(NamedTuple):
         k: float = 1.5
@@ -11,23 +13,26 @@ A user writes a pure JAX function and its gains (any pytree of floats):
         u = -gains.k * wrap_angle(obs.state[2] - heading_to(obs.orbit.center))
         return u, carry                    # the harness clips u to the vehicle's true limit
 
-    heading_p = Controller(act=act, gains=Gains(), init=lambda: (), uses_reference=False)
+    heading_p = Controller(act=act, gains=Gains(), name="heading_p")
 
 and passes `heading_p` wherever a controller name goes (`rollout_batch(heading_p, ...)`,
 `controllers = ["clf", "my_module:heading_p"]` in a study's TOML).  The harness traces `act`
 once, vmaps and jits it, and runs it exactly like a built-in: the same draws, the same
 disturbances (the controller sees the *measured* state and the *nominal* vehicle), the same
-metrics.
+metrics (measured from the *true* state).
 
-Internally every controller, built-in or not, is a `Law` (the richer interface the rollout
-dispatches on); `law_of` wraps a `Controller` into one without loss: its gains travel in
-`SimParams.gains[name]` (so a sweep over a gain does not recompile), its carry is the law's
-carry, and the along-track lag metric is measured against the time-synchronous reference
-point when it `uses_reference` (NaN otherwise).
+Its gains travel in `SimParams.gains[name]`, so a sweep over a gain does not recompile; a
+controller's `name` is its one identity, in the config, the results file and the API.
+
+Beyond `act`, `gains` and `init`, the optional parts of the contract are what some
+built-ins need and any user may use (as optax's richer transformations keep the one type):
+`uses_reference` (obs carries the plan), `prepare` (computed once per batch, seen as
+`obs.data`), `commands_speed` (act returns (rate, speed)), `clipped` (act's rate is already
+within the nominal limit, so the harness need not clip it again) and `lag` (the along-track
+error the `lag` metric records).
 """
 from __future__ import annotations
 
-import functools
 from typing import Any, Callable, NamedTuple, Optional
 
 import jax
@@ -42,7 +47,8 @@ class Observation(NamedTuple):
     """What a controller sees at step i (each field a scalar or a (3,) array).
 
     Attributes:
-        state: (3,) the measured state ŝ_i (the true state unless measurement noise is on).
+        state: (3,) the measured state ŝ_i (the true state unless measurement noise is on;
+            in `Controller.lag`, the true state s_i).
         t: time i·dt (s).
         i: the step index (int32).
         vehicle: the nominal `Vehicle` the controller is designed for (the true one may differ).
@@ -52,6 +58,10 @@ class Observation(NamedTuple):
         dt: the step (s).
         ref: the whole `Reference` (M points), for a law that searches it; None when
             `uses_reference` is false.
+        window: the half-width W of a nearest-point search of the reference (a static int).
+        batch_axis: the vmap axis name of a batched rollout (None unbatched); a controller may
+            use it only to skip work that no sample needs, never to change a result.
+        data: what `Controller.prepare` computed for this batch (None without `prepare`).
     """
 
     state: Any
@@ -63,93 +73,63 @@ class Observation(NamedTuple):
     ref_u: Any
     dt: Any
     ref: Optional[Reference] = None
+    window: int = 20
+    batch_axis: Any = None
+    data: Any = None
 
 
-def _no_carry():
+def no_carry():
+    """The carry of a controller that keeps none: ()."""
     return ()
 
 
 class Controller(NamedTuple):
-    """A controller: a pure function, its gains and its carry (the public contract).
+    """A controller: a pure function, its gains and its carry (the one public contract).
 
     Attributes:
         act: act(gains, obs: Observation, carry) -> (u, carry), pure JAX on scalars; u the
-            commanded yaw rate (clipped by the harness to the true limit).
-        gains: any pytree of floats (a NamedTuple with defaults, so every field can be set
-            from TOML as `[gains.NAME] field = value`).
+            commanded yaw rate, or (rate, speed) when `commands_speed`.
+        gains: any pytree of numbers (a NamedTuple with defaults, so every field can be set
+            from TOML as `[gains.NAME] field = value`); the defaults the controller runs with
+            when `SimParams.gains` has no entry for it.
         init: init() -> the carry before the first step (any pytree; () for none).
         uses_reference: whether `act` reads the plan (obs.ref_state, obs.ref_u, obs.ref).
-        name: the name of its results group and of its `[gains.NAME]` table (a study takes
-            the attribute name it was imported by; from Python it defaults to act's name).
+        name: its identity: the results group, the `[gains.NAME]` table and the key of
+            `SimParams.gains` (a study takes the attribute name it was imported by).
+        prepare: optional prepare(gains, ref, vehicle, dt) -> data, computed once per batch
+            (not per sample) from the reference, and passed to `act` as `obs.data`.
+        commands_speed: whether `act` returns (rate, speed): a vehicle with speed authority.
+        clipped: whether act's rate is already within the nominal limit ±v/r (the harness
+            clips it anyway whenever a disturbance can move it off).
+        lag: optional lag(gains, obs, carry) -> the along-track error x̃ recorded by the `lag`
+            metric, given the *true* state and the carry `act` returned.  Without it: x̃
+            against the time-synchronous plan point when `uses_reference`, else NaN.
     """
 
     act: Callable
     gains: Any = ()
-    init: Callable = _no_carry
+    init: Callable = no_carry
     uses_reference: bool = False
     name: Optional[str] = None
+    prepare: Optional[Callable] = None
+    commands_speed: bool = False
+    clipped: bool = False
+    lag: Optional[Callable] = None
 
     @property
     def key(self) -> str:
-        """The name it goes by: `name`, or the qualified name of `act`."""
+        """The name it goes by: `name`, or the name of `act` for an unnamed controller."""
         return self.name or getattr(self.act, "__name__", "controller")
 
 
-class Law(NamedTuple):
-    """A controller as the rollout dispatches on it (built-ins and wrapped `Controller`s).
-
-    Attributes:
-        init: init() -> carry.
-        act: act(params, carry, state, ref, i, window, batch_axis, data) -> (u, carry, lag):
-            u the rate, or (rate, speed) when `commands_speed`; lag the along-track error
-            (NaN without a reference).  `batch_axis` names the vmap axis (only for skipping
-            work, never for changing a result).
-        uses_reference: whether the rollout must be given a plan.
-        prepare: optional prepare(params, ref) -> data, computed once per batch.
-        commands_speed: whether u is (rate, speed).
-        clipped: whether act's rate is already clipped to the nominal limit (every built-in);
-            a user's rate is clipped by the harness.
-        name: the gains key in `SimParams.gains` of a wrapped `Controller` (None for built-ins).
-    """
-
-    init: Callable
-    act: Callable
-    uses_reference: bool
-    prepare: Optional[Callable] = None
-    commands_speed: bool = False
-    clipped: bool = True
-    name: Optional[str] = None
+def time_lag(obs: Observation):
+    """x̃ of `obs.state` against the time-synchronous reference point (the default `lag`)."""
+    return error_coordinates(obs.state, obs.ref.states[time_index(obs.ref, obs.i)])[0]
 
 
-@functools.lru_cache(maxsize=None)
-def _wrap(act: Callable, init: Callable, uses_reference: bool, name: str) -> Law:
-    """One `Law` per (act, init, uses_reference, name): the same object every call, so the
-    jit cache of a rollout keyed on it hits again for the same user function."""
-
-    def law_act(params, carry, state, ref, i, window, batch_axis=None, data=None):
-        dtype = state.dtype
-        if uses_reference:
-            k = time_index(ref, i)
-            ref_state, ref_u = ref.states[k], ref.controls[k]
-            lag = error_coordinates(state, ref_state)[0]
-        else:
-            ref_state, ref_u, lag = jnp.zeros((3,), dtype), jnp.zeros((), dtype), jnp.asarray(jnp.nan, dtype)
-        obs = Observation(state=state, t=i * params.dt, i=i, vehicle=params.vehicle, orbit=params.orbit,
-                          ref_state=ref_state, ref_u=ref_u, dt=params.dt,
-                          ref=ref if uses_reference else None)
-        u, carry = act(params.gains[name], obs, carry)
-        return jnp.asarray(u, dtype), carry, lag
-
-    return Law(init=init, act=law_act, uses_reference=bool(uses_reference), clipped=False, name=name)
-
-
-def law_of(controller: Controller) -> Law:
-    """The `Law` of a user's `Controller` (its gains read from `SimParams.gains[controller.key]`)."""
-    if not isinstance(controller, Controller):
-        raise TypeError(f"{controller!r} is not a dubins_jax.Controller")
-    if not callable(controller.act) or not callable(controller.init):
-        raise TypeError(f"controller {controller.key!r}: act and init must be callables")
-    return _wrap(controller.act, controller.init, bool(controller.uses_reference), controller.key)
+def no_lag(obs: Observation):
+    """NaN: a controller without a reference has no along-track error."""
+    return jnp.asarray(jnp.nan, obs.state.dtype)
 
 
 def check_gains(controller: Controller) -> None:
@@ -158,3 +138,16 @@ def check_gains(controller: Controller) -> None:
         if isinstance(leaf, bool) or not isinstance(leaf, (int, float)) and not hasattr(leaf, "dtype"):
             raise TypeError(f"controller {controller.key!r}: gains must be a pytree of numbers, "
                             f"got a leaf {leaf!r}")
+
+
+def check_controller(controller: Controller) -> None:
+    """Raise TypeError unless `controller` is a `Controller` with callable parts."""
+    if not isinstance(controller, Controller):
+        raise TypeError(f"{controller!r} is not a dubins_jax.Controller")
+    for part in ("act", "init"):
+        if not callable(getattr(controller, part)):
+            raise TypeError(f"controller {controller.key!r}: {part} must be a callable")
+    for part in ("prepare", "lag"):
+        if getattr(controller, part) is not None and not callable(getattr(controller, part)):
+            raise TypeError(f"controller {controller.key!r}: {part} must be a callable or None")
+    check_gains(controller)

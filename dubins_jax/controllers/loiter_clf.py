@@ -24,6 +24,7 @@ import jax.numpy as jnp
 
 from ..dynamics import Vehicle, clip_rate
 from ..frames import Orbit, body_frame
+from .contract import Controller
 
 
 class ClfGains(NamedTuple):
@@ -102,3 +103,11 @@ def escape_time(xbar0, ybar0, vehicle: Vehicle):
     Equivalently (π − atan2(x̄0, ȳ0)) / u_max.
     """
     return (jnp.pi - jnp.arctan2(xbar0, ybar0)) / vehicle.u_max
+
+
+def _act(gains: ClfGains, obs, carry):
+    return loiter_clf(gains, obs.state, obs.orbit, obs.vehicle), carry
+
+
+CLF = Controller(act=_act, gains=ClfGains(), name="clf", clipped=True)
+"""The loiter CLF as a `Controller` (needs no plan)."""

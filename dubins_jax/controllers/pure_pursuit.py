@@ -17,6 +17,7 @@ import jax.numpy as jnp
 
 from ..dynamics import Vehicle, clip_rate, sincos
 from ..reference import Reference, nearest_in_window
+from .contract import Controller
 
 AHEAD_FACTOR = 4  # aim points are searched among the 4W points after the nearest one
 
@@ -50,3 +51,17 @@ def pure_pursuit_law(gains: PurePursuitGains, state, aim_xy, vehicle: Vehicle):
     dist = jnp.sqrt(dx * dx + dy * dy)
     sin_alpha = lateral / jnp.maximum(dist, 1e-9)
     return clip_rate(vehicle.speed * 2.0 * sin_alpha / gains.distance, vehicle)
+
+
+def _init():
+    return jnp.asarray(0, jnp.int32)  # the nearest reference index j
+
+
+def _act(gains: PurePursuitGains, obs, carry):
+    aim, j = pursuit_target(obs.ref, carry, obs.state, gains.distance, obs.window)
+    return pure_pursuit_law(gains, obs.state, obs.ref.states[aim], obs.vehicle), j.astype(jnp.int32)
+
+
+PURE_PURSUIT = Controller(act=_act, gains=PurePursuitGains(), init=_init, name="pure_pursuit",
+                          uses_reference=True, clipped=True)
+"""Pure pursuit of the plan as a `Controller`."""

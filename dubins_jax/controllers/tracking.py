@@ -26,6 +26,8 @@ import jax.numpy as jnp
 
 from ..dynamics import Vehicle, clip_rate, sincos
 from ..frames import error_coordinates
+from ..reference import lookahead_init, lookahead_target, pose_at, time_index
+from .contract import Controller
 
 CORRECTED = 1.0
 PAPER = -1.0
@@ -50,11 +52,17 @@ class TrackerGains(NamedTuple):
 
 
 class KanayamaGains(NamedTuple):
-    """Attributes:
-        k_x: along-track gain K_x > 0 of the speed law (used by `kanayama_v` only).
+    """Gains of Kanayama's full law (`kanayama_v`: the speed law and the rate law).
+
+    Attributes:
+        k_x: along-track gain K_x > 0 of the speed law.
+        k_y: cross-track gain K_y > 0 of the rate law.
+        k_theta: heading gain K_θ > 0 of the rate law.
     """
 
     k_x: float = 1.0
+    k_y: float = 2.0
+    k_theta: float = 1.0
 
 
 def tracking_law(gains: TrackerGains, state, ref_pose, u_ref, vehicle: Vehicle, speed=None):
@@ -88,3 +96,45 @@ def kanayama_speed(gains: KanayamaGains, state, ref_pose, vehicle: Vehicle):
     cos_e = sincos(state[2] - ref_pose[2])[1]
     lo, hi = vehicle.speed_range()
     return jnp.clip(vehicle.speed * cos_e - gains.k_x * e[0], lo, hi)
+
+
+def _tracker(sign):
+    """The lookahead tracker's `act` with the heading sign σ = `sign` (None: the gains')."""
+    def act(gains: TrackerGains, obs, carry):
+        if sign is not None:
+            gains = gains._replace(heading_sign=sign)
+        target, carry = lookahead_target(obs.ref, carry, obs.state, obs.i, gains.lookahead, gains.closeness,
+                                         obs.window, obs.batch_axis)
+        return tracking_law(gains, obs.state, target.pose, target.u_ref, obs.vehicle), carry
+    return act
+
+
+def _tracker_lag(gains, obs, carry):
+    """x̃ against the synchronous point: states[i] before the switch, states[j] after it (the
+    carry `act` returned holds j + 1 once close)."""
+    m = obs.ref.states.shape[0]
+    sync = jnp.clip(jnp.where(carry.close, carry.j - 1, obs.i), 0, m - 1)
+    return error_coordinates(obs.state, pose_at(obs.ref, sync))[0]
+
+
+def _kanayama_v_act(gains: KanayamaGains, obs, carry):
+    # Kanayama's full law on the time-indexed reference (no lookahead rule: the speed law
+    # is what removes the along-track error, so the schedule is not re-based at a switch).
+    k = time_index(obs.ref, obs.i)
+    rate_gains = TrackerGains(gains.k_y, gains.k_theta, CORRECTED)
+    v = kanayama_speed(gains, obs.state, obs.ref.states[k], obs.vehicle)
+    u = tracking_law(rate_gains, obs.state, obs.ref.states[k], obs.ref.controls[k], obs.vehicle, speed=v)
+    return (u, v), carry
+
+
+MCLF = Controller(act=_tracker(None), gains=TrackerGains(), init=lookahead_init, name="mclf",
+                  uses_reference=True, clipped=True, lag=_tracker_lag)
+"""The Robust mCLF: Kanayama tracking of the plan with the lookahead rule (corrected sign)."""
+
+MCLF_PAPER = Controller(act=_tracker(PAPER), gains=TrackerGains(heading_sign=PAPER), init=lookahead_init,
+                        name="mclf_paper", uses_reference=True, clipped=True, lag=_tracker_lag)
+"""The same tracker with the heading sign as printed in the paper (σ = −1, always)."""
+
+KANAYAMA_V = Controller(act=_kanayama_v_act, gains=KanayamaGains(), name="kanayama_v", uses_reference=True,
+                        commands_speed=True, clipped=True)
+"""Kanayama's full law (v, ω) on the time-indexed plan: needs speed authority to use v."""

@@ -20,6 +20,8 @@ import jax
 import jax.numpy as jnp
 
 from ..dynamics import Vehicle, clip_rate, step, wrap_angle
+from ..reference import time_index
+from .contract import Controller
 
 
 class TvlqrGains(NamedTuple):
@@ -72,3 +74,17 @@ def tvlqr_law(k_i, state, ref_pose, u_ref, vehicle: Vehicle):
     """u = clip(u_ref − K_i e), e = (x − x_r, y − y_r, wrap(θ − θ_r)) (scalar)."""
     e = jnp.stack([state[0] - ref_pose[0], state[1] - ref_pose[1], wrap_angle(state[2] - ref_pose[2])])
     return clip_rate(u_ref - k_i @ e, vehicle)
+
+
+def _prepare(gains: TvlqrGains, ref, vehicle: Vehicle, dt):
+    return tvlqr_gains(gains, ref.states, ref.controls, vehicle, dt)
+
+
+def _act(gains: TvlqrGains, obs, carry):
+    k = time_index(obs.ref, obs.i)
+    return tvlqr_law(obs.data[k], obs.state, obs.ref.states[k], obs.ref.controls[k], obs.vehicle), carry
+
+
+TVLQR = Controller(act=_act, gains=TvlqrGains(), name="tvlqr", uses_reference=True, prepare=_prepare,
+                   clipped=True)
+"""TVLQR about the plan as a `Controller` (its gains K_i computed once per batch by `prepare`)."""

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from ..dynamics import Vehicle, clip_rate, sincos, wrap_angle
 from ..frames import Orbit
+from .contract import Controller
 
 
 class VectorFieldGains(NamedTuple):
@@ -57,3 +58,11 @@ def vector_field_law(gains: VectorFieldGains, state, orbit: Orbit, vehicle: Vehi
     z = gains.k_orbit * (d - orbit.radius) / orbit.radius
     chi_dot = v * s / d_safe + (gains.k_orbit / orbit.radius) * v * c / (1.0 + z * z)
     return clip_rate(gains.k_chi * wrap_angle(chi_d - state[2]) + chi_dot, vehicle)
+
+
+def _act(gains: VectorFieldGains, obs, carry):
+    return vector_field_law(gains, obs.state, obs.orbit, obs.vehicle), carry
+
+
+VECTOR_FIELD = Controller(act=_act, gains=VectorFieldGains(), name="vector_field", clipped=True)
+"""The orbit vector field as a `Controller` (needs no plan)."""

@@ -70,7 +70,8 @@ import numpy as np
 import optax
 
 from ..disturbances import sample_keys, study_keys
-from ..rollout import noise_flag, rollout
+from ..controllers import resolve
+from ..rollout import noise_flag, rollout, with_gains
 from .objectives import Estimate, Settings, estimate, exact_loss, smooth_loss
 from .space import Space, config_override, with_values
 
@@ -90,7 +91,7 @@ class Problem(NamedTuple):
 
     Attributes:
         controller: its `controllers` entry (a built-in's name or 'module:attr'); law: its
-            `controllers.Law`; cfg: the `Config`; params: the config's `SimParams`; ref: its
+            `Controller`; cfg: the `Config`; params: the config's `SimParams`; ref: its
             `Reference`.
         n_steps: H; window; noisy (`rollout.noise_flag` of the config); noise_kind: as
             `rollout_batch` takes them.
@@ -116,12 +117,11 @@ class Problem(NamedTuple):
 def make_problem(cfg, controller: str, space: Space, settings: Settings, seed: int, ref,
                  dtype=jnp.float32) -> Problem:
     """The inputs of the search, drawn as `dubins-jax study` draws them with `seed`."""
-    from ..controllers import lookup
     from ..study import controller_of, nominal_starts, sim_params
     params = sim_params(cfg, dtype)
     # resolved here, on concrete parameters: under the search's jit they are traced
     noisy = noise_flag(params.disturbance, None)
-    return Problem(controller, lookup(controller_of(cfg, controller)), cfg, params, ref, cfg.n_steps,
+    return Problem(controller, resolve(controller_of(cfg, controller)), cfg, params, ref, cfg.n_steps,
                    cfg.tracker.window, noisy, cfg.disturbance.kind, nominal_starts(cfg, dtype),
                    study_keys(seed), space, settings)
 
@@ -145,11 +145,12 @@ def batch_rollout(problem: Problem, params, x0s, keys):
     (JAX rejects the mesh of its gradient), and the search differentiates this.  On one
     device the two are the same program (`rollout_batch` vmaps `rollout` the same way).
     """
-    prepare = problem.law.prepare
-    data = prepare(params, problem.ref) if prepare is not None else None  # once for the batch
-    one = lambda x0, k: rollout(problem.law, params, x0, k, problem.ref, problem.n_steps,
-                                problem.window, problem.noisy, True, problem.noise_kind,
-                                batch_axis=_AXIS, data=data)
+    ctrl, params = with_gains(problem.law, params)
+    data = (ctrl.prepare(params.gains[ctrl.name], problem.ref, params.vehicle, params.dt)
+            if ctrl.prepare is not None else None)  # once for the batch
+    one = lambda x0, k: rollout(ctrl, params, x0, k, problem.ref, problem.n_steps,
+                                window=problem.window, noisy=problem.noisy, keep_trajectory=True,
+                                noise_kind=problem.noise_kind, batch_axis=_AXIS, data=data)
     return jax.vmap(one, axis_name=_AXIS)(x0s, keys)
 
 

@@ -40,8 +40,9 @@ class KeySpec(NamedTuple):
     """A tunable configuration key.
 
     Attributes:
-        section, field: where it lives in both the `Config` and the `SimParams` pytree.
-        controllers: the built-in controllers that read it.
+        section, field: where it lives in the `Config` (`field` is also its name in the gains
+            of each built-in that reads it).
+        controllers: the built-in controllers that read it (their `SimParams.gains[name].field`).
         kind: "interval" (clf.a) or "positive".
         pathwise: False when its derivative through the rollout is 0 almost everywhere.
     """
@@ -149,21 +150,18 @@ def _set_gain(gains, field, value):
 def with_values(params, space: Space, values):
     """`params` (a `SimParams`) with the tuned fields replaced by `values` (P,), cast to the
     dtype of the field they replace (a user controller's gain in `params.gains[NAME]`)."""
-    sections = {}
+    gains = dict(params.gains)
     for i, key in enumerate(space.keys):
         user = _user_key(key)
         if user:
-            name, field = user
-            gains = dict(sections.get("gains", params.gains))
+            targets = [user]
+        else:  # a built-in's key: the same field of every built-in that reads it
+            spec = TUNABLE[key]
+            targets = [(name, spec.field) for name in spec.controllers if name in gains]
+        for name, field in targets:
             old = _gain(gains[name], field)
             gains[name] = _set_gain(gains[name], field, jnp.asarray(values[i], jnp.result_type(old)))
-            sections["gains"] = gains
-            continue
-        spec = TUNABLE[key]
-        sec = sections.get(spec.section, getattr(params, spec.section))
-        old = getattr(sec, spec.field)
-        sections[spec.section] = sec._replace(**{spec.field: jnp.asarray(values[i], jnp.result_type(old))})
-    return params._replace(**sections)
+    return params._replace(gains=gains)
 
 
 def user_gains(cfg, controller: str) -> dict:
