@@ -37,7 +37,7 @@ def constants(params) -> LoopConstants:
     v, r = float(params.vehicle.speed), float(params.vehicle.turn_radius)
     big_r = float(params.orbit.radius)
     cx, cy = (float(c) for c in np.asarray(params.orbit.center))
-    return LoopConstants(v, v / r, min(v / r, v / big_r), float(params.clf.a), float(params.clf.eps),
+    return LoopConstants(v, v / r, min(v / r, v / big_r), float(params.gains["clf"].a), float(params.gains["clf"].eps),
                          cx, cy, big_r, float(params.delta), float(params.dt))
 
 

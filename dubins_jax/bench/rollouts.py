@@ -37,14 +37,14 @@ def _user_clf_act(gains, obs, carry):
     return loiter_clf(gains, obs.state, obs.orbit, obs.vehicle), carry
 
 
-# The loiter CLF written as a user would write it, through the public contract: the harness
-# must run it as fast as the built-in `clf` (the same arithmetic), issue 13's target.
+# The loiter CLF written as a user would write it, through the public contract (no `clipped`
+# flag: the harness clips its rate): it must run as fast as the built-in `clf`, the same law.
 USER_CLF = Controller(act=_user_clf_act, gains=ClfGains(), name="user_clf")
 DTYPES = ("float32", "float64")
 REFERENCE_POINTS = 1200
 
-# Targets of issue 5 (CPU, float32), printed next to the measured ratios.
-TARGETS = {"clf_over_numpy": 3.0, "clf_over_numba": 1.0, "clf_over_fused": 0.6, "user_clf_over_clf": 0.9,
+# Targets (CPU, float32), printed next to the measured ratios.
+TARGETS = {"clf_over_numpy": 3.0, "clf_over_numba": 1.0, "clf_over_fused": 0.6, "user_clf_over_clf": 0.95,
            "mclf_time_per_step_over_clf": 2.0, "compile_s": 5.0, "summary_rel_diff": 1e-3}
 
 
@@ -192,7 +192,7 @@ def bench_rollouts(samples: int = 65536, n_steps: int = 1000, repeats: int = 3, 
                 say(f"{c} {dtype}")
                 ctrl, p = c, params
                 if c == "user_clf":  # its gains travel in params, as rollout_batch would put them
-                    ctrl, p = USER_CLF, params._replace(gains={"user_clf": _cast(params.clf, dtype)})
+                    ctrl, p = USER_CLF, params._replace(gains={**params.gains, "user_clf": params.gains["clf"]})
                 results[c + suffix] = {"dtype": dtype, **bench_jax(ctrl, p, ref, x0s, jnp.asarray(keys),
                                                                    n_steps, repeats)}
             if fused:
