@@ -39,6 +39,9 @@ from .metrics import Metrics, metrics_finalize, metrics_init, metrics_update
 from .reference import DEFAULT_WINDOW, Reference
 
 
+DEFAULT_GAINS = {name: c.gains for name, c in BUILTINS.items()}  # SimParams().gains
+
+
 class SimParams(NamedTuple):
     """Every numeric parameter of a rollout.
 
@@ -47,8 +50,9 @@ class SimParams(NamedTuple):
         disturbance: the `Disturbance` parameters.
         dt: the step (s); delta: the capture tolerance δ of the metrics.
         gains: controller name → its gains pytree, for built-ins and user controllers alike
-            (`Controller.name` is the key).  A controller that has no entry runs with its own
-            default gains (`Controller.gains`).
+            (`Controller.name` is the key; every built-in's defaults unless replaced).  A
+            controller that has no entry runs with its own default gains (`Controller.gains`).
+            Replace the mapping, never change it in place: the default is shared.
     """
 
     vehicle: Vehicle = Vehicle()
@@ -56,7 +60,7 @@ class SimParams(NamedTuple):
     disturbance: Disturbance = Disturbance()
     dt: float = 0.05
     delta: float = 0.5
-    gains: dict = {}
+    gains: dict = DEFAULT_GAINS
 
 
 class Rollout(NamedTuple):

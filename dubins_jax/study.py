@@ -280,6 +280,8 @@ class StudyInputs(NamedTuple):
     noisy: bool  # whether the config has per-step noise
     noise_kind: str
     offset: np.ndarray  # (3,) float64 (c_x, c_y, 0): world coordinates = starts + offset
+    controllers: dict  # results group → what `rollout_batch` takes for it: a built-in's name, or
+    #                    the imported `Controller`, named, with the config's gains
 
 
 def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs:
@@ -299,7 +301,7 @@ def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs
     Example:
         >>> s = load_study("studies/million.toml", samples=1000)
         >>> out = rollout_batch("mclf", s.params, s.starts, s.keys, s.reference, s.n_steps,
-        ...                     s.window, s.noisy, noise_kind=s.noise_kind)
+        ...                     window=s.window, noisy=s.noisy, noise_kind=s.noise_kind)
     """
     from .config import load_toml
     from .disturbances import study_keys
@@ -313,7 +315,8 @@ def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs
     return StudyInputs(config=cfg, params=params, starts=starts, keys=sample_keys(keys.noise, idx),
                        plan=plan, reference=plan.reference(), n_steps=cfg.n_steps,
                        window=cfg.tracker.window, noisy=has_step_noise(params.disturbance),
-                       noise_kind=cfg.disturbance.kind, offset=orbit_offset(cfg))
+                       noise_kind=cfg.disturbance.kind, offset=orbit_offset(cfg),
+                       controllers={group_name(c): controller_of(cfg, c) for c in cfg.controllers})
 
 __all__ = ["Batch", "Chunk", "PlanCheck", "check_plan", "iter_chunks", "nominal_plan", "planner_options",
            "reference_steps", "relative_gap", "run_batch", "run_samples", "sim_params",

@@ -63,8 +63,8 @@ def test_load_study_gives_the_inputs_of_rollout_batch_and_the_studys_draws(tmp_p
     s = dj.load_study(path)
     assert s.starts.shape == (12, 3) and s.keys.shape == (12, 2) and not s.noisy
     assert s.n_steps == 80 and s.config.samples == 12
-    out = dj.rollout_batch("mclf", s.params, s.starts, s.keys, s.reference, s.n_steps, s.window,
-                           s.noisy, noise_kind=s.noise_kind)
+    out = dj.rollout_batch("mclf", s.params, s.starts, s.keys, s.reference, s.n_steps, window=s.window,
+                           noisy=s.noisy, noise_kind=s.noise_kind)
     same = run_samples(s.config, s.reference, study_keys(s.config.seed))["mclf"]
     np.testing.assert_array_equal(np.asarray(s.starts), same.x0)
     for name in ("final_error", "control_cost", "captured"):
@@ -78,16 +78,17 @@ def test_load_study_gives_the_inputs_of_rollout_batch_and_the_studys_draws(tmp_p
 
 
 def test_gradients_through_the_gains_need_allow_int_for_the_lookahead():
-    """As the README says: the lookahead is the one integer leaf of SimParams."""
+    """As the README says: the trackers' lookahead is the one integer gain of SimParams."""
     params = dj.as_params(dj.SimParams())
-    assert [leaf.dtype.kind for leaf in jax.tree_util.tree_leaves(params)].count("i") == 1
+    ints = [jax.tree_util.keystr(p) for p, leaf in jax.tree_util.tree_leaves_with_path(params) if leaf.dtype.kind == "i"]
+    assert ints == [".gains['mclf'].lookahead", ".gains['mclf_paper'].lookahead"]
     x0 = jnp.array([10.5, 1.5, jnp.pi - 0.1])
     # any function of the whole pytree, e.g. a few exact steps at a rate set by the gains
-    loss = lambda p: jnp.sum(dj.step(dj.step(x0, p.clf.a + 0.3, p.vehicle, p.dt), 0.2, p.vehicle, p.dt) ** 2)
+    loss = lambda p: jnp.sum(dj.step(dj.step(x0, p.gains["clf"].a + 0.3, p.vehicle, p.dt), 0.2, p.vehicle, p.dt) ** 2)
     with pytest.raises(TypeError, match="int"):
         jax.grad(loss)(params)
     g = jax.jit(jax.grad(loss, allow_int=True))(params)  # jitted: one program, not one per primitive
-    assert g.tracker.lookahead.dtype == jax.dtypes.float0
+    assert g.gains["mclf"].lookahead.dtype == jax.dtypes.float0
     assert np.isfinite(float(g.vehicle.speed)) and float(g.vehicle.speed) != 0.0
     # or differentiate a float leaf (or sub-pytree) only, the lookahead left out
     speed = jax.jit(jax.grad(lambda v: loss(params._replace(vehicle=params.vehicle._replace(speed=v)))))(

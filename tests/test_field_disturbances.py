@@ -136,7 +136,7 @@ def test_a_study_with_the_new_keys_at_zero_is_bitwise_the_old_one():
     params = p._replace(disturbance=old)
     x0s = disturbed_starts(keys.start, np.arange(7), jnp.asarray(Config().start.nominal, jnp.float32), old)
     m = rollout_batch("clf", params, x0s, sample_keys(keys.noise, np.arange(7)), dummy_reference(),
-                      base.n_steps, base.tracker.window, True).metrics
+                      base.n_steps, window=base.tracker.window, noisy=True).metrics
     np.testing.assert_array_equal(a.x0, np.asarray(x0s, np.float64))
     for name in m._fields:
         np.testing.assert_array_equal(a.metrics[name], np.asarray(getattr(m, name)), err_msg=name)
@@ -215,7 +215,7 @@ def test_a_delayed_rollout_is_the_undelayed_rollout_of_the_delayed_commands():
     assert np.all(applied[:, :d] == 0.0)  # nothing commanded yet
     # the rate applied at step i is the command of step i − d: the CLF's at the state of step i − d
     # (it is memoryless; its law clips to the nominal limit, which the true vehicle shares here)
-    clf_u = jax.jit(jax.vmap(jax.vmap(lambda s: dubins_jax.loiter_clf(params.clf, s, params.orbit, params.vehicle))))
+    clf_u = jax.jit(jax.vmap(jax.vmap(lambda s: dubins_jax.loiter_clf(params.gains["clf"], s, params.orbit, params.vehicle))))
     commanded = np.asarray(clf_u(delayed.states[:, :-1]))
     np.testing.assert_allclose(applied[:, d:], commanded[:, :-d], rtol=1e-5, atol=1e-6)
     # replayed without delay, the applied sequence flies the same states, bit for bit

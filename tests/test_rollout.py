@@ -135,13 +135,13 @@ def test_second_call_with_new_numbers_does_not_recompile(paper_plan):
     p1 = as_params(SimParams(disturbance=NOISE))
     rollout_batch("mclf", p1, x0s, keys, ref, STEPS, noisy=True)
     size = rollout_batch._cache_size()
-    p2 = as_params(SimParams(vehicle=Vehicle(1.0, 1.0), tracker=p1.tracker._replace(lookahead=2),
+    p2 = as_params(SimParams(vehicle=Vehicle(1.0, 1.0), gains={**p1.gains, "mclf": p1.gains["mclf"]._replace(lookahead=2)},
                              disturbance=Disturbance(control_sigma=0.1, process_sigma=(0.02, 0.0, 0.01))))
     rollout_batch("mclf", p2, x0s, keys, ref, STEPS, noisy=True)
     assert rollout_batch._cache_size() == size
     # defaults spelled out, positionally or by name, are the same call
     from dubins_jax.rollout import DEFAULT_TILE, DEFAULT_UNROLL, DEFAULT_WINDOW
-    rollout_batch("mclf", p2, x0s, keys, ref, STEPS, DEFAULT_WINDOW, True, keep_trajectory=False)
+    rollout_batch("mclf", p2, x0s, keys, ref, STEPS, window=DEFAULT_WINDOW, noisy=True, keep_trajectory=False)
     rollout_batch("mclf", p2, x0s, keys, ref, n_steps=STEPS, window=DEFAULT_WINDOW, noisy=True,
                   noise_kind="gaussian", unroll=DEFAULT_UNROLL, tile=DEFAULT_TILE, z=None)
     assert rollout_batch._cache_size() == size
@@ -248,3 +248,23 @@ def test_a_non_finite_state_is_reported_not_raised(paper_plan):
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(3))
     m = rollout_batch("clf", params, x0s, keys, paper_plan.reference(), STEPS, noisy=True).metrics
     assert np.asarray(m.finite).tolist() == [True, False, False]
+
+
+def test_the_lag_metric_is_measured_from_the_true_state_under_measurement_noise(paper_plan):
+    """The controller sees the measured state; the metrics, the lag included, see the true one."""
+    from dubins_jax.frames import error_coordinates
+    ref = paper_plan.reference()
+    params = as_params(SimParams(disturbance=Disturbance(measurement_sigma=(0.3, 0.3, 0.05))))
+    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (3, 1))
+    keys = sample_keys(jax.random.PRNGKey(3), np.arange(3))
+    for controller in ("open_loop", "mclf", "tvlqr"):
+        out = rollout_batch(controller, params, x0s, keys, ref, STEPS, keep_trajectory=True)
+        if controller == "mclf":  # the lookahead's synchronous point moves with j: check the others exactly
+            assert np.all(np.isfinite(np.asarray(out.metrics.lag)))
+            continue
+        steps = np.arange(STEPS)
+        last = steps + 1 > STEPS - STEPS // 4
+        lag = jax.vmap(jax.vmap(lambda s, r: error_coordinates(s, r)[0]), in_axes=(0, None))(
+            out.states[:, :-1], ref.states[:STEPS])
+        expected = np.mean(np.abs(np.asarray(lag))[:, last], axis=1)
+        np.testing.assert_allclose(np.asarray(out.metrics.lag), expected, rtol=2e-5, err_msg=controller)

@@ -31,10 +31,10 @@ def test_error_coordinates_signs():
 
 def _straight_run(sign, lookahead, x0=(0.0, 0.4, 0.3), n=1200):
     ref = straight_reference(n + 50)
-    params = as_params(SimParams(vehicle=Vehicle(1.0, 0.5),
-                                 tracker=TrackerGains(heading_sign=sign, lookahead=lookahead)))
-    x0 = jnp.array(x0)
     name = "mclf" if sign == CORRECTED else "mclf_paper"
+    params = as_params(SimParams(vehicle=Vehicle(1.0, 0.5),
+                                 gains={name: TrackerGains(heading_sign=sign, lookahead=lookahead)}))
+    x0 = jnp.array(x0)
     return rollout_jit(name, params, x0, jax.random.PRNGKey(0), ref, n, keep_trajectory=True)
 
 

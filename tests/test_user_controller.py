@@ -207,7 +207,7 @@ def test_an_unknown_gain_is_refused(project, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "gains.heading_p.kk" in err[0] and "unknown gain" in err[0] and "k" in err[0]
     assert not out.exists()
-    with pytest.raises(ConfigError, match="no user controller 'other'"):
+    with pytest.raises(ConfigError, match="no controller 'other'"):
         from_dict({"gains": {"other": {"k": 1.0}}})
 
 
@@ -235,3 +235,75 @@ def test_the_readme_example_runs_in_a_study_and_a_sweep(tmp_path, capsys):
         assert {"clf", "mclf", "heading_p"} <= set(fh)
         assert float(np.mean(fh["heading_p"]["captured"][()])) == 1.0
     assert main(["sweep", str(cfg), "--grid", "gains.heading_p.k=0.5,2", "--out", str(tmp_path / "k"), *small]) == 0
+
+
+def _readme_block(tag):
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    return re.search(rf"<!-- {tag} -->\s*```\w+\n(.*?)```", text, re.S).group(1)
+
+
+def test_the_readme_path_runs_a_users_controller_with_the_configs_gains(tmp_path, monkeypatch):
+    """load_study, then rollout_batch(my_module.ctrl, ...) from Python, as the README shows:
+    the controller object has no name, yet it runs with the TOML's [gains.NAME], exactly as
+    the study does, not with its defaults."""
+    import importlib
+    import sys
+
+    from dubins_jax.study import run_samples
+
+    (tmp_path / "readme_controllers.py").write_text(_readme_block("user-controller-module"))
+    toml = _readme_block("user-controller-toml").replace("samples = 1000", "samples = 48\nhorizon = 20.0")
+    toml = toml.replace("my_controllers:", "readme_controllers:").replace("k = 2.0", "k = 0.4")
+    (tmp_path / "heading.toml").write_text(toml)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    s = dj.load_study(tmp_path / "heading.toml")
+    module = importlib.import_module("readme_controllers")
+    assert module.heading_p.name is None and float(s.params.gains["heading_p"].k) == np.float32(0.4)
+    run = lambda ctrl, params: dj.rollout_batch(ctrl, params, s.starts, s.keys, s.reference, s.n_steps,
+                                                window=s.window, noisy=s.noisy, noise_kind=s.noise_kind).metrics
+    mine = run(module.heading_p, s.params)
+    study = run_samples(s.config, s.reference, study_keys(s.config.seed))["heading_p"]
+    for name in ("final_error", "control_cost", "captured", "t_reach"):
+        np.testing.assert_array_equal(np.asarray(getattr(mine, name)), study.metrics[name], err_msg=name)
+    np.testing.assert_array_equal(np.asarray(run(s.controllers["heading_p"], s.params).final_error),
+                                  study.metrics["final_error"])
+    # its defaults (k = 1.5) fly differently: the check above is not vacuous
+    defaults = run(module.heading_p._replace(name="fresh"), s.params)
+    assert not np.array_equal(np.asarray(defaults.final_error), study.metrics["final_error"])
+    # a gradient with respect to the TOML's gain is not zero
+    import jax
+    grad = jax.grad(lambda k: run(module.heading_p, s.params._replace(
+        gains={**s.params.gains, "heading_p": s.params.gains["heading_p"]._replace(k=k)})).control_cost.sum())(
+        s.params.gains["heading_p"].k)
+    assert np.isfinite(float(grad)) and float(grad) != 0.0
+    sys.modules.pop("readme_controllers", None)
+
+
+def test_an_unnamed_controller_that_no_config_imported_is_refused_next_to_a_configs_gains():
+    def act(gains, obs, carry):
+        return jnp.zeros(()), carry
+
+    params = dj.as_params(dj.SimParams())._replace(gains={**dj.SimParams().gains, "carrot": Gains()})
+    x0s = jnp.asarray([X0], jnp.float32)
+    with pytest.raises(ValueError, match="has no name.*'carrot'.*name="):
+        dj.rollout_batch(dj.Controller(act=act, gains=Gains()), params, x0s, sample_keys(study_keys(0).noise, [0]),
+                         dj.dummy_reference(), 20)
+    # named, it runs with its own gains next to the other's
+    out = dj.rollout_batch(dj.Controller(act=act, gains=Gains(), name="mine"), params, x0s,
+                           sample_keys(study_keys(0).noise, [0]), dj.dummy_reference(), 20)
+    assert out.metrics.final_error.shape == (1,)
+
+
+def test_builtins_are_controllers_of_the_public_contract():
+    from dubins_jax.controllers import BUILTINS, resolve
+    assert sorted(BUILTINS) == ["clf", "kanayama_v", "mclf", "mclf_paper", "open_loop", "pure_pursuit", "tvlqr",
+                                "vector_field"]
+    for name, ctrl in BUILTINS.items():
+        assert isinstance(ctrl, dj.Controller) and ctrl.name == name and resolve(name) is ctrl
+    with pytest.raises(TypeError):
+        BUILTINS["mine"] = BUILTINS["clf"]  # read-only
+    assert resolve(heading_p) is heading_p
+    with pytest.raises(ValueError, match="must be one of"):
+        resolve("nope")

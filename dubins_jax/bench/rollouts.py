@@ -99,7 +99,7 @@ def bench_jax(controller, params, ref, x0s, keys, n_steps, repeats):
     """One controller in the dtype of `x0s`: steps/s, compile time, temp memory, summary."""
     window = Config().tracker.window
     t0 = time.perf_counter()
-    compiled = rollout_batch.lower(controller, params, x0s, keys, ref, n_steps, window).compile()
+    compiled = rollout_batch.lower(controller, params, x0s, keys, ref, n_steps, window=window).compile()
     compile_s = time.perf_counter() - t0
     run = lambda: jax.block_until_ready(compiled(params, x0s, keys, ref))
     seconds, out = _median_time(run, repeats)
