@@ -152,7 +152,8 @@ def step(state, u, vehicle: Vehicle, dt, speed=None, trig=sincos):
         (3,) next state; θ is not wrapped (it stays continuous).
 
     Example:
-        >>> step(jnp.zeros(3), 0.0, Vehicle(), 1.0)   # -> [1, 0, 0]
+        >>> step(jnp.zeros(3), 0.0, Vehicle(), 1.0)   # u = 0: a straight line of length v·dt
+        Array([1., 0., 0.], dtype=float32)
     """
     x, y, th = state[0], state[1], state[2]
     half = 0.5 * u * dt

@@ -116,9 +116,13 @@ def rollout_z(controller, params: SimParams, x0, z, ref: Reference, n_steps: int
         are `starts_from_z(...)`.
 
     Example:
-        >>> lay = latent_layout(params, H)
-        >>> z = jax.random.normal(key, (1000, lay.dim))
-        >>> g = jax.grad(lambda z: rollout_z("clf", params, x0, z, ref, H).metrics.final_error.sum())(z)
+        >>> params = as_params(SimParams(disturbance=Disturbance(control_sigma=0.05)))
+        >>> lay = latent_layout(params, 50)
+        >>> z = jax.random.normal(jax.random.PRNGKey(0), (8, lay.dim))
+        >>> x0 = jnp.array([10.0, 1.0, jnp.pi - 0.2])
+        >>> loss = lambda z: rollout_z("clf", params, x0, z, dummy_reference(), 50).metrics.final_error.sum()
+        >>> jax.grad(loss)(z).shape == z.shape
+        True
     """
     feats = noise_flag(params.disturbance, noisy)
     layout = LatentLayout(3, feats.n_sample, feats.n_step, int(n_steps), feats)

@@ -508,8 +508,11 @@ def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_st
         uses one, params of another float dtype than the starts).
 
     Example:
-        >>> out = rollout_batch("clf", as_params(SimParams()), x0s, keys, dummy_reference(), 1200)
-        >>> out.metrics.captured.mean()
+        >>> x0s = jnp.tile(jnp.array([10.0, 1.0, jnp.pi - 0.2]), (4, 1))
+        >>> keys = sample_keys(jax.random.PRNGKey(0), jnp.arange(4))
+        >>> out = rollout_batch("clf", as_params(SimParams()), x0s, keys, dummy_reference(), 400)
+        >>> float(out.metrics.captured.mean())
+        1.0
     """
     check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window=window, z=z)
     ctrl, params = with_gains(controller, params)

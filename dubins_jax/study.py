@@ -299,9 +299,14 @@ def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs
         start or a state, in float64, for world coordinates.
 
     Example:
-        >>> s = load_study("studies/million.toml", samples=1000)
+        >>> import pathlib, tempfile
+        >>> path = pathlib.Path(tempfile.mkdtemp()) / "s.toml"
+        >>> _ = path.write_text("samples = 16\\nhorizon = 20.0\\n")
+        >>> s = load_study(path)
         >>> out = rollout_batch("mclf", s.params, s.starts, s.keys, s.reference, s.n_steps,
         ...                     window=s.window, noisy=s.noisy, noise_kind=s.noise_kind)
+        >>> out.metrics.captured.shape
+        (16,)
     """
     from .config import load_toml
     from .disturbances import study_keys

@@ -57,7 +57,8 @@ def kbar(xbar, gains: ClfGains, u_top):
     (0.15 for a = −0.2, ε = 2, u_top = 0.5, under XLA's older CPU emitters).
 
     Example:
-        >>> kbar(0.0, ClfGains(a=0.0, eps=1.0), 0.5)   # -> 0.5
+        >>> float(kbar(0.0, ClfGains(a=0.0, eps=1.0), 0.5))   # x̄ ≥ 0: u_top
+        0.5
     """
     a, eps = gains.a, gains.eps
     c = 1e-3 * jnp.minimum(eps, 1.0)

@@ -124,7 +124,8 @@ def plan_dense(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
         sign, last-turn sign and tanh amplitude of the winning initial guess.
 
     Example:
-        >>> p = plan_dense(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 1300)
-        >>> p.time_to_orbit   # ≈ 8.698 (exact optimum 8.6895)
+        >>> p = plan_dense(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 300)
+        >>> abs(float(p.time_to_orbit) - 8.6895) < 0.05   # ≈ 8.698, the exact optimum 8.6895
+        True
     """
     return solution_on_grid(x0, solve_dense(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)

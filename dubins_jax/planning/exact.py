@@ -130,7 +130,8 @@ def word_lengths(q0, q1, rho, words=tuple(range(6))):
     rho (the turn radius) for arc lengths.  `words` picks which (indices into `WORDS`).
 
     Example:
-        >>> word_lengths(np.zeros(3), np.array([4.0, 0.0, 0.0]), 1.0)[0]   # LSL: (0, 4, 0)
+        >>> word_lengths(np.zeros(3), np.array([4.0, 0.0, 0.0]), 1.0)[0]   # LSL: a straight 4
+        array([0., 4., 0.])
     """
     q0 = np.asarray(q0, np.float64)
     q1 = np.asarray(q1, np.float64)
@@ -357,7 +358,8 @@ def exact_join(x0, vehicle, orbit) -> ExactSolution:
         for a batch.
 
     Example:
-        >>> exact_join([10., 1., np.pi - 0.2], Vehicle(), Orbit()).time   # 8.689519...
+        >>> round(float(exact_join([10., 1., np.pi - 0.2], Vehicle(), Orbit()).time), 4)
+        8.6895
     """
     x = np.asarray(x0, np.float64)
     single = x.ndim == 1

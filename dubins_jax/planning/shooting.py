@@ -223,7 +223,8 @@ def plan_shooting(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
         `direction` holds the winning start's signs (3,); `word` its word index.
 
     Example:
-        >>> p = plan_shooting(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 1300)
-        >>> p.time_to_orbit   # 8.6895, the exact optimum
+        >>> p = plan_shooting(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 300)
+        >>> abs(float(p.time_to_orbit) - 8.6895) < 1e-3   # the exact optimum
+        True
     """
     return solution_on_grid(x0, solve_shooting(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
