@@ -35,10 +35,8 @@ import tomllib
 from dataclasses import dataclass, field
 
 from .controllers import CONTROLLERS
-
-
-class ConfigError(ValueError):
-    """A bad configuration value: `str(err)` is the one line shown to the user."""
+from .errors import ConfigError
+from .starts import read_starts, resolve
 
 
 @dataclass(frozen=True)
@@ -498,7 +496,6 @@ def validate(cfg: Config) -> None:
                  "must be 2 finite numbers ≥ 0")
     _finite_positive("disturbance.wind.gust_tau", w.gust_tau)
     if cfg.start.file:
-        from .starts import read_starts, resolve
         rows = read_starts(resolve(cfg.start.file, cfg.folder)).shape[0]
         _require(cfg.samples <= rows, "samples", cfg.samples,
                  f"must be at most the {rows} rows of start.file {cfg.start.file!r} (leave samples out to run them all)")
@@ -675,7 +672,6 @@ def load_toml(path, allow_grid: bool = False, overrides=(), check: bool = True):
     merged = merge(data, overrides_dict(list(overrides)))
     cfg = from_dict(merged, base=Config(folder=folder), check=False)
     if cfg.start.file and "samples" not in merged:  # the file's rows, all of them
-        from .starts import read_starts, resolve
         cfg = dataclasses.replace(cfg, samples=read_starts(resolve(cfg.start.file, folder)).shape[0])
     if check:
         validate(cfg)

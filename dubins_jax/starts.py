@@ -17,7 +17,7 @@ import os
 
 import numpy as np
 
-from .config import ConfigError
+from .errors import ConfigError
 
 COLUMNS = ("x", "y", "theta")
 
