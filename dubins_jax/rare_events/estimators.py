@@ -44,6 +44,7 @@ import numpy as np
 
 from ..statistics import wilson_interval
 from .falsify import FalsifyOptions, Falsification, design_points, falsify
+from .host_rng import rng
 from .limit_state import LimitState
 
 METHODS = ("mc", "is", "ce", "subset")
@@ -85,13 +86,6 @@ class Estimate(NamedTuple):
             text += (f"  NOT CONVERGED: no failure after {len(self.info['thresholds'])} levels "
                      "(its levels say p < p0^levels, which bounds nothing; more --budget, or is with --screen)")
         return text
-
-
-def rng(key) -> np.random.Generator:
-    """A NumPy generator seeded by a JAX PRNG key (the key decides every draw; NumPy draws on
-    the host need no compilation for each new shape, which jax.random would)."""
-    data = jax.random.key_data(key) if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key) else key
-    return np.random.default_rng([int(v) for v in np.asarray(data, np.uint32).ravel()])
 
 
 def fold(key, i: int):

@@ -29,12 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .host_rng import rng
 from .limit_state import LimitState
-
-
-def _rng(key):
-    from .estimators import rng
-    return rng(key)
 
 
 def normal_sf(beta: float) -> float:
@@ -108,7 +104,7 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions()) -> 
     if o.screen:
         z, rollouts = _screened_starts(ls, key, r, int(o.screen), o.screen_scale)
     else:
-        z = o.init_scale * _rng(key).standard_normal((r, d))
+        z = o.init_scale * rng(key).standard_normal((r, d))
     # a decaying rate settles each restart onto the boundary instead of circling it
     opt = optax.adam(optax.cosine_decay_schedule(o.learning_rate, o.steps, alpha=0.05))
     state = opt.init(jnp.asarray(z))
@@ -156,7 +152,7 @@ def _screened_starts(ls: LimitState, key, r: int, m: int, scale: float):
     controller that switches, a loop taken or not), so a failure mode whose basin the
     restarts do not start in is never found; an inflated screen puts starts inside the
     basins of modes that plain sampling would almost never visit."""
-    z = scale * _rng(key).standard_normal((m, ls.dim))
+    z = scale * rng(key).standard_normal((m, ls.dim))
     g = ls.g(z)
     norm = np.linalg.norm(z, axis=1)
     order = np.lexsort((np.where(g <= 0, norm, np.inf), np.where(g <= 0, -np.inf, g)))
