@@ -17,8 +17,9 @@ import numpy as np
 from functools import partial
 
 from ..devices import gather, round_chunk, shard_samples
-from . import PlannerOptions, exact_plan_on_grid, plan_batch
+from .dispatch import exact_plan_on_grid, plan_batch
 from .exact import exact_join
+from .plan import PlannerOptions
 
 #: batch sizes the planner is compiled for (rounded up to a multiple of the device count).
 #: Kept small: on two XLA CPU host devices a 256-start planner batch was seen to hang with both
