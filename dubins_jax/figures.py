@@ -27,10 +27,10 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import textwrap
 from pathlib import Path
 
+import h5py
 import matplotlib
 
 matplotlib.use("Agg")
@@ -38,10 +38,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .plotting import DEFAULT_DPI, FORMATS, POSITION, draw_start, orbit_axes, save_all, save_figure  # noqa: E402, F401 (FORMATS, POSITION: still reachable here)
+from .rare_events.figures import rare_figures  # noqa: E402
 from .results import read_results  # noqa: E402
-
-FORMATS = ("png", "pdf", "svg")
-DEFAULT_DPI = 110
 
 COLORS = {"clf": "tab:blue", "open_loop": "tab:red", "mclf": "tab:green", "mclf_paper": "tab:orange",
           "tvlqr": "tab:purple", "vector_field": "tab:brown", "pure_pursuit": "tab:pink",
@@ -72,27 +71,8 @@ CAPTIONS = {
                              "a gap below 1 would be samples whose state became non-finite.",
 }
 
-POSITION = ("x (m)", "y (m)")
-
-
 def _color(name):
     return COLORS.get(name, "tab:gray")
-
-
-def _save(fig, out_dir: Path, name: str, fmt: str = "png", dpi: int = DEFAULT_DPI) -> Path:
-    path = out_dir / f"{name}.{fmt}"
-    tmp = out_dir / f".{name}.partial-{os.getpid()}.{fmt}"
-    fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
-
-
-def _save_all(figs: dict, out_dir, fmt: str, dpi: int) -> list:
-    if fmt not in FORMATS:
-        raise ValueError(f"fmt = {fmt!r}: must be one of {', '.join(FORMATS)}")
-    out_dir = Path(out_dir)
-    return [_save(fig, out_dir, stem, fmt, dpi) for stem, fig in figs.items()]
 
 
 def _caption(fig, ax, text):
@@ -105,26 +85,8 @@ def _caption(fig, ax, text):
     fig.add_artist(box)
 
 
-def _orbit_axes(ax, cfg):
-    """C as a thin grey dashed circle under everything else, and position labels with units."""
-    c, radius = cfg["orbit"]["center"], cfg["orbit"]["radius"]
-    phi = np.linspace(0, 2 * np.pi, 400)
-    ax.plot(c[0] + radius * np.cos(phi), c[1] + radius * np.sin(phi), ls="--", color="0.45", lw=0.9,
-            zorder=1.5, label="C")
-    ax.set_aspect("equal")
-    ax.set_xlabel(POSITION[0])
-    ax.set_ylabel(POSITION[1])
-    ax.grid(alpha=0.3)
-
-
 def _path(ax, states, **kw):
     ax.plot(states[:, 0], states[:, 1], **kw)
-
-
-def _start(ax, x0, color="k", label=None):
-    ax.plot(x0[0], x0[1], "o", color=color, ms=4, label=label, zorder=4)
-    ax.arrow(x0[0], x0[1], 0.8 * np.cos(x0[2]), 0.8 * np.sin(x0[2]), color=color, width=0.03,
-             length_includes_head=True, zorder=4)
 
 
 def _pose(x0):
@@ -281,9 +243,9 @@ def build_paper_figures(res: dict) -> dict:
     if "clf" in res.get("nominal", {}):
         nom = res["nominal"]["clf"]
         fig, ax = plt.subplots(figsize=(6, 5))
-        _orbit_axes(ax, cfg)
+        orbit_axes(ax, cfg)
         _path(ax, nom["states"], color=_color("clf"), label="loiter CLF")
-        _start(ax, nom["states"][0], label=f"x0 = {_pose(nom['states'][0])}")
+        draw_start(ax, nom["states"][0], label=f"x0 = {_pose(nom['states'][0])}")
         ax.set_title(f"Fig. 2: loiter CLF from x0 (t_reach = {nom['t_reach']:.2f} s)")
         ax.legend(fontsize=8)
         figs["fig02_clf_trajectory"] = fig
@@ -298,14 +260,14 @@ def build_paper_figures(res: dict) -> dict:
         figs["fig03_clf_control"] = fig
 
     fig, ax = plt.subplots(figsize=(6, 5))
-    _orbit_axes(ax, cfg)
+    orbit_axes(ax, cfg)
     j = int(plan["attrs"]["join_index"])
     _path(ax, plan["states"][: j + 1], color="k", lw=2, label=f"plan, T = {t_join:.3f} s", zorder=3)
     # Wider and coloured, above C, so that it is not lost under the dashed circle.
     _path(ax, plan["states"][j:n_show], color="tab:purple", lw=3.5, alpha=0.45, zorder=2,
           label="then on C (one lap)", gid="then_on_C")
     ax.plot(*plan["states"][j, :2], "D", color="tab:purple", ms=5, zorder=4, label="joins C")
-    _start(ax, plan["x0"], label=f"x0 = {_pose(plan['x0'])}")
+    draw_start(ax, plan["x0"], label=f"x0 = {_pose(plan['x0'])}")
     ax.set_title(f"Fig. 4: {plan['attrs'].get('method', 'shooting')} plan from x0")
     ax.legend(fontsize=8)
     figs["fig04_optimal_trajectory"] = fig
@@ -334,14 +296,14 @@ def build_paper_figures(res: dict) -> dict:
     alts = res.get("alternates", {})
     if alts:
         fig, ax = plt.subplots(figsize=(6, 5))
-        _orbit_axes(ax, cfg)
+        orbit_axes(ax, cfg)
         _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan (from the nominal x0)")
         for name in names:
             if name in alts:
                 _path(ax, alts[name]["states"][0], color=_color(name), lw=1,
                       label=f"{name}: {_outcome(alts[name], 0)}")
         x0 = alts[names[0]]["x0"][0]
-        _start(ax, x0, label=f"start = {_pose(x0)}")
+        draw_start(ax, x0, label=f"start = {_pose(x0)}")
         n_alt = len(alts[names[0]]["x0"])
         ax.set_title(f"Fig. 6: alternate start 1 of {n_alt}, every controller", fontsize=10)
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
@@ -352,14 +314,14 @@ def build_paper_figures(res: dict) -> dict:
             a = alts[name]
             cap = np.asarray(a["captured"], bool)
             fig, ax = plt.subplots(figsize=(6, 5))
-            _orbit_axes(ax, cfg)
+            orbit_axes(ax, cfg)
             _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan (from the nominal x0)")
             for i in range(len(a["x0"])):
                 first = i == int(np.argmax(cap == cap[i]))
                 label = (f"captured ({cap.sum()})" if cap[i] else f"not captured ({(~cap).sum()})") if first else None
                 _path(ax, a["states"][i], color=_color(name), lw=0.9 if cap[i] else 0.8,
                       ls="-" if cap[i] else ":", alpha=0.85, label=label)
-                _start(ax, a["x0"][i], color=_color(name))
+                draw_start(ax, a["x0"][i], color=_color(name))
                 ax.annotate(str(i + 1), a["x0"][i][:2], xytext=(3, 3), textcoords="offset points",
                             fontsize=6, color=_color(name))
             ax.set_title(f"Fig. {fig_no}: {title} on the {len(cap)} alternate starts "
@@ -389,7 +351,7 @@ def paper_figures(path, out_dir, res=None, fmt: str = "png", dpi: int = DEFAULT_
         the paths written.
     """
     res = res if res is not None else read_results(path)
-    return _save_all(build_paper_figures(res), out_dir, fmt, dpi)
+    return save_all(build_paper_figures(res), out_dir, fmt, dpi)
 
 
 def _trajectory_figure(res, cfg, names):
@@ -401,7 +363,7 @@ def _trajectory_figure(res, cfg, names):
                             sharex=True, sharey=True)
     plan = res.get("plan")
     for ax, c in zip(axs.ravel(), names):
-        _orbit_axes(ax, cfg)
+        orbit_axes(ax, cfg)
         if plan is not None:
             j = int(plan["attrs"]["join_index"])
             _path(ax, plan["states"][: j + 1], color="k", lw=1.2, label="plan", zorder=3)
@@ -434,7 +396,7 @@ def build_study_figures(res: dict) -> dict:
 def study_figures(path, out_dir, res=None, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
     """Distributions, success rates and stored trajectories of a study (or reproduce) file."""
     res = res if res is not None else read_results(path)
-    return _save_all(build_study_figures(res), out_dir, fmt, dpi)
+    return save_all(build_study_figures(res), out_dir, fmt, dpi)
 
 
 def _axes_of(keys):
@@ -540,7 +502,6 @@ def build_sweep_figures(path) -> dict:
     Returns:
         {stem: Figure}.
     """
-    import h5py
     with h5py.File(path, "r") as fh:
         grid = json.loads(fh.attrs["grid"])
         table = fh["summary"][()]
@@ -587,7 +548,7 @@ def build_sweep_figures(path) -> dict:
 
 def sweep_figures(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
     """Draw `build_sweep_figures(path)` into `out_dir`; returns the paths written."""
-    return _save_all(build_sweep_figures(path), out_dir, fmt, dpi)
+    return save_all(build_sweep_figures(path), out_dir, fmt, dpi)
 
 
 def plot_file(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
@@ -596,13 +557,11 @@ def plot_file(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
     Args:
         fmt: "png", "pdf" or "svg"; dpi: resolution of raster output.
     """
-    import h5py
     with h5py.File(path, "r") as fh:
         kind = "sweep" if "cells" in fh else "paper" if "alternates" in fh else "study"
         kind = "tune" if fh.attrs.get("kind") == "tune" else kind
         kind = "rare" if fh.attrs.get("kind") in ("falsify", "failure") else kind
     if kind == "rare":  # `dubins-jax falsify` and `failure` (issue 14)
-        from .rare_events.figures import rare_figures
         return rare_figures(path, out_dir, fmt, dpi)
     if kind == "tune":
         return [tune_figure(path, Path(out_dir) / f"tune_objective.{fmt}", dpi)]
@@ -624,7 +583,6 @@ def build_tune_figure(path):
     Every value is drawn as the loss that was minimised (a captured rate as its miss rate
     1 − captured), so lower is better on both panels.
     """
-    import h5py
     with h5py.File(path, "r") as fh:
         label, objective = str(fh.attrs["label"]), str(fh.attrs["objective"])
         g = {k: fh["gradient"][k][()] for k in ("rollouts", "smooth", "exact")}
@@ -671,4 +629,4 @@ def tune_figure(path, out_file, dpi: int = DEFAULT_DPI) -> Path:
     """Draw `build_tune_figure(path)` to `out_file` (its suffix gives the format); returns it."""
     out_file = Path(out_file)
     fmt = out_file.suffix.lstrip(".") or "png"
-    return _save(build_tune_figure(path), out_file.parent, out_file.stem, fmt, dpi)
+    return save_figure(build_tune_figure(path), out_file.parent, out_file.stem, fmt, dpi)

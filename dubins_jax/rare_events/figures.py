@@ -9,23 +9,23 @@
 from __future__ import annotations
 
 import json
+import textwrap
 from pathlib import Path
 
+import h5py
 import numpy as np
 
-from ..figures import _orbit_axes, _save_all, _start  # matplotlib is set up (Agg) there
+from ..plotting import draw_start, orbit_axes, save_all  # sets matplotlib up (Agg) before pyplot below
+import matplotlib.pyplot as plt  # noqa: E402
 
 
 def _note(fig, text):
     """A caption under the whole figure (not under one panel, where it would run into the next)."""
-    import textwrap
     fig.text(0.01, -0.01, textwrap.fill(text, int(fig.get_figwidth() * 17)), ha="left", va="top", fontsize=7.5)
 
 
 def build_rare_figures(path) -> dict:
     """{stem: Figure} for every figure the file supports (see the module notes)."""
-    import h5py
-    import matplotlib.pyplot as plt
     figs = {}
     with h5py.File(path, "r") as fh:
         cfg = json.loads(fh.attrs["config"])
@@ -37,15 +37,15 @@ def build_rare_figures(path) -> dict:
             hist = g["history_norm"][()]
             hist_g = g["history_g"][()]
             fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 4.6), gridspec_kw={"width_ratios": [1.25, 1]})
-            _orbit_axes(ax, cfg)
+            orbit_axes(ax, cfg)
             c, radius, delta = cfg["orbit"]["center"], cfg["orbit"]["radius"], cfg["delta"]
             phi = np.linspace(0, 2 * np.pi, 400)
             for rr in (radius - delta, radius + delta):
                 ax.plot(c[0] + rr * np.cos(phi), c[1] + rr * np.sin(phi), color="0.75", lw=0.6, zorder=1)
             ax.plot(nominal[:, 0], nominal[:, 1], color="tab:blue", lw=1.2, label="nominal (z = 0)")
             ax.plot(states[:, 0], states[:, 1], color="tab:red", lw=1.4, label="most likely failure z*")
-            _start(ax, nominal[0], "tab:blue")
-            _start(ax, states[0], "tab:red")
+            draw_start(ax, nominal[0], "tab:blue")
+            draw_start(ax, states[0], "tab:red")
             ax.legend(loc="best", fontsize=8)
             ax.set_title(f"{controller}, {spec}: β = ‖z*‖ = {a['beta']:.3f}", fontsize=10)
             steps = np.arange(hist.shape[0])
@@ -107,7 +107,7 @@ def build_rare_figures(path) -> dict:
 
 def rare_figures(path, out_dir, fmt: str = "png", dpi: int = 110) -> list:
     """Draw `build_rare_figures(path)` into `out_dir`; returns the paths written."""
-    return _save_all(build_rare_figures(path), Path(out_dir), fmt, dpi)
+    return save_all(build_rare_figures(path), Path(out_dir), fmt, dpi)
 
 
 __all__ = ["build_rare_figures", "rare_figures"]
