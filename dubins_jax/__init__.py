@@ -19,60 +19,57 @@ Public API (everything else is private or reachable through its module):
     load_study, StudyInputs                                   (study: a TOML config → rollout_batch's inputs)
     use_all_cores                                             (devices: the command line's one device per core)
 """
-__version__ = "0.1.0"
+# `import dubins_jax` imports nothing and changes nothing (no signal handler, no JAX): every
+# name below is imported from its module on first use (PEP 562).  Python imports this file
+# before any submodule, `dubins_jax.cli.main` included, so it must stay this light for the
+# command line to handle a Ctrl-C from its first import of JAX (see `cli.signals`); and a
+# program using one module pays for that one only.
+import importlib
+
+# module -> the names it gives the package
+_EXPORTS = {
+    "dynamics": ("Vehicle", "clip_rate", "step", "wrap_angle"),
+    "frames": ("Orbit", "body_frame", "error_coordinates", "from_shifted_frame", "orbit_distance", "orbit_pose",
+               "shifted_frame", "tangent_heading_error"),
+    "controllers": ("CONTROLLERS", "ClfGains", "Controller", "Observation", "TrackerGains", "escape_time", "kbar",
+                    "loiter_clf", "lyapunov", "lyapunov_rate", "open_loop", "tracking_law"),
+    "reference": ("Reference", "extend_on_orbit", "lookahead_init", "lookahead_target"),
+    "disturbances": ("Disturbance", "Features", "disturbed_starts", "sample_keys", "study_keys"),
+    "metrics": ("Metrics",),
+    "rollout": ("Rollout", "SimParams", "as_params", "dummy_reference", "rollout", "rollout_batch", "rollout_jit"),
+    "planning": ("WORDS", "Plan", "PlannerOptions", "exact_join", "exact_join_batch", "plan", "plan_batch",
+                 "plan_jit", "plan_starts"),
+    "latent": ("latent_layout", "rollout_z", "z_from_keys"),
+    "config": ("Config", "ConfigError", "from_dict", "load_toml"),
+    "study": ("StudyInputs", "load_study"),
+    "devices": ("use_all_cores",),
+}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 
 
-def _interrupted_while_importing(signum, frame):
-    import os
-    import sys
-    sys.stderr.write("\ndubins-jax: interrupted; nothing was written\n")
-    sys.stderr.flush()
-    os._exit(130)
+def __getattr__(name):
+    if name == "__version__":  # written in pyproject.toml alone, read from the installed metadata
+        from importlib.metadata import PackageNotFoundError, version
+        try:
+            value = version("dubins_jax")
+        except PackageNotFoundError:  # run from a source tree that was never installed
+            value = "unknown"
+    elif name in _MODULE_OF:
+        value = getattr(importlib.import_module(f".{_MODULE_OF[name]}", __name__), name)
+    else:
+        try:  # a submodule, as `dubins_jax.study` after `import dubins_jax`
+            value = importlib.import_module(f".{name}", __name__)
+        except ModuleNotFoundError as err:
+            if err.name != f"{__name__}.{name}":
+                raise
+            raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
+    globals()[name] = value
+    return value
 
 
-def _quiet_interrupt_on_the_command_line():
-    """`dubins-jax` and `python -m dubins_jax`: a Ctrl-C before `cli.main` has its own handling
-    (while JAX is still being imported, seconds on a loaded machine) is one line and exit
-    status 130, not Python's traceback.  It is a signal handler that exits at once, because a
-    KeyboardInterrupt raised there is turned by jaxlib's initialisation into an ImportError, or
-    swallowed by a garbage-collector callback, or once crashed it (SIGSEGV).  `cli.main` puts
-    Python's own handler back (`_interrupts_raise`).  Imported by any other program, nothing
-    changes."""
-    import os
-    import signal
-    import sys
-    orig = list(getattr(sys, "orig_argv", ()))
-    by_module = "-m" in orig[:-1] and orig[orig.index("-m") + 1].split(".")[0] == __name__
-    if not (by_module or os.path.basename(sys.argv[0] if sys.argv else "") == "dubins-jax"):
-        return
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not when SIGINT is ignored
-        signal.signal(signal.SIGINT, _interrupted_while_importing)
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
 
-
-def _interrupts_raise():
-    """Ctrl-C raises KeyboardInterrupt again (from `cli.main`, once the imports are done)."""
-    import signal
-    if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-
-
-_quiet_interrupt_on_the_command_line()
-
-from .dynamics import Vehicle, clip_rate, step, wrap_angle
-from .frames import (Orbit, body_frame, error_coordinates, from_shifted_frame, orbit_distance,
-                     orbit_pose, shifted_frame, tangent_heading_error)
-from .controllers import (CONTROLLERS, ClfGains, Controller, Observation, TrackerGains, escape_time, kbar, loiter_clf,
-                          lyapunov, lyapunov_rate, open_loop, tracking_law)
-from .reference import Reference, extend_on_orbit, lookahead_init, lookahead_target
-from .disturbances import Disturbance, Features, disturbed_starts, sample_keys, study_keys
-from .metrics import Metrics
-from .rollout import Rollout, SimParams, as_params, dummy_reference, rollout, rollout_batch, rollout_jit
-from .planning import (WORDS, Plan, PlannerOptions, exact_join, exact_join_batch, plan, plan_batch, plan_jit,
-                       plan_starts)
-from .latent import latent_layout, rollout_z, z_from_keys
-from .config import Config, ConfigError, from_dict, load_toml
-from .study import StudyInputs, load_study
-from .devices import use_all_cores
 
 __all__ = [
     "Vehicle", "clip_rate", "step", "wrap_angle",

@@ -128,13 +128,13 @@ def test_study_and_sweep_create_a_missing_output_folder(tmp_path, capsys):
 
 
 def test_a_failed_run_removes_the_folders_it_created(tmp_path, capsys, monkeypatch):
-    import dubins_jax.cli as cli
+    import dubins_jax.cli.study as study_command
     cfg = tmp_path / "small.toml"
     cfg.write_text(SMALL)
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
-    monkeypatch.setattr(cli, "_run_study_into", interrupted)
+    monkeypatch.setattr(study_command, "run_study_into", interrupted)
     (tmp_path / "kept").mkdir()
     out = tmp_path / "kept" / "new" / "deeper" / "s.h5"
     assert main(["study", str(cfg), "--out", str(out), "--no-progress"]) != 0

@@ -5,7 +5,8 @@
   objectives.py  smooth objectives (for the gradient) paired with exact ones (for evaluation)
   search.py      gradient search (Adam on fresh batches, or BFGS on growing fixed ones), random
                  search, held-out validation
-  command.py     the command line: checks, results file, figure, JSON
+
+The command line, `dubins-jax tune`, is `dubins_jax.cli.tune`.
 """
 from .objectives import OBJECTIVES, Estimate, Settings, estimate, exact_loss, smooth_loss
 from .search import (GradientHistory, Problem, RandomHistory, Validation, gradient, gradient_search,

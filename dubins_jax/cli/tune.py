@@ -1,4 +1,4 @@
-"""`dubins-jax tune CONFIG.toml --controller NAME --params KEY,...`: the command line edge.
+"""`dubins-jax tune CONFIG.toml --controller NAME --params KEY,...`: tune a controller's gains.
 
 Everything is checked before any work (one line naming the flag, the value and what is
 allowed; exit 2; nothing written); the results file is written through a temporary file
@@ -31,14 +31,27 @@ import sys
 import time
 from pathlib import Path
 
-from ..config import SEED_MAX, ConfigError, refuse_start_file
+import numpy as np
+
+from .. import results, study as studies
+from ..config import SEED_MAX, ConfigError, from_dict, group_name, load_toml, refuse_start_file
+from ..controllers import CONTROLLERS, lookup
+from ..figures import tune_figure
+from ..results import atomic_h5, write_arrays, write_provenance
+from ..rollout import dummy_reference
+from ..study import controller_of
+from ..tune.objectives import CVAR_OF, DEFAULT_ALPHA, OBJECTIVES, Settings, label, paired_difference
+from ..tune.search import gradient_search, largest_batch, make_problem, random_search, rollouts_per_step, validate
+from ..tune.space import make_space, parse_keys
+from .context import RunContext
+from .outputs import output_path, prepare_output, refuse_existing, remove_on_failure
+from .plans import plan_checked
 
 METHODS = ("default", "tuned", "random_search")
 
 
 def add_parser(sub, common) -> None:
     """Register `tune` on the CLI's subparsers (`common` adds --set and --no-progress)."""
-    from .objectives import CVAR_OF, DEFAULT_ALPHA, OBJECTIVES
     p = sub.add_parser("tune", help="tune a controller's gains by gradient descent through the rollouts")
     p.add_argument("config", metavar="CONFIG.toml", help="the study's config (its disturbance, horizon, gains)")
     p.add_argument("--controller", required=True, metavar="NAME", help="the controller to tune, e.g. clf or mclf")
@@ -77,6 +90,7 @@ def add_parser(sub, common) -> None:
     p.add_argument("--force", action="store_true", help="replace an existing results file and figure")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     common(p)
+    p.set_defaults(run=run)
 
 
 def _number(flag, text, kind=float, lo=None, hi=None, lo_open=False, hi_open=False):
@@ -96,13 +110,6 @@ def _number(flag, text, kind=float, lo=None, hi=None, lo_open=False, hi_open=Fal
 
 def _checked(args):
     """Every input, checked before any work: (cfg, space, settings, run dict)."""
-    from ..config import from_dict, load_toml
-    from ..controllers import CONTROLLERS
-    from ..config import group_name
-    from .objectives import Settings
-    from .search import largest_batch, rollouts_per_step
-    from .space import make_space, parse_keys
-
     if ":" not in args.controller and args.controller not in CONTROLLERS:
         raise ConfigError(f"--controller = {args.controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}, "
                           "or a user controller 'module:attribute'")
@@ -132,13 +139,12 @@ def _checked(args):
         step = f"{per_step} rollouts (--batch {batch}{' x (1 + 2 per key estimated by differences)' if per_step > batch else ''})"
         warmth = f" after the --warm-start's {warm} x {batch}" if warm else ""
         raise ConfigError(f"--budget = {budget}: must leave at least one gradient step, {step}{warmth}")
-    from ..results import available_memory
     # the kept trajectories and, for a reverse pass, the scan's residuals: XLA's memory analysis
     # of the CLF's gradient step gives 232 bytes per sample and step in float32; 512 leaves room
     # for the trackers' larger carry
     most = largest_batch(args.method, batch)  # bfgs doubles its batch when it stalls
     need = most * (cfg.n_steps + 1) * (512 if any(space.pathwise) else 64) + 2**28
-    avail = available_memory()
+    avail = results.available_memory()
     if avail is not None and need > avail:
         grown = f" (--method bfgs grows it to {most})" if most > batch else ""
         raise ConfigError(f"--batch = {batch}: a step{grown} needs about {need / 2**30:.1f} GiB of memory for "
@@ -153,40 +159,29 @@ def _checked(args):
 def _paths(args, run):
     """(results file, figure file), checked: writable folder, not an input, no overwrite
     without --force."""
-    from .. import cli
     if args.out is None:
         args.out = str(Path("runs") / f"{Path(args.config).stem}_tune_{run['controller']}.h5")
         Path(args.out).parent.mkdir(exist_ok=True)
-    out = cli._output_path(args, [("CONFIG", args.config)])
+    out = output_path(args, [("CONFIG", args.config)])
     fig = out.with_name(out.stem + "_objective.png")
-    cli._refuse_existing(out, args.force)
+    refuse_existing(out, args.force)
     if fig.exists() and not args.force:
         raise ConfigError(f"--out = {str(out)!r}: its figure {str(fig)!r} exists; pass --force to replace it")
     return out, fig
 
 
-def cmd_tune(args) -> int:
+def run(args, ctx: RunContext) -> int:
     """The `tune` command (see the module docstring); returns the exit status."""
-    from .. import cli
     cfg, space, settings, run = _checked(args)
     out, fig = _paths(args, run)
-    cli._lock(out)
-    cli._refuse_existing(out, args.force)  # again, now that no other run can write it
-    cli._kept(f"nothing was written ({str(out)!r} is unchanged)" if out.exists()
-              else f"nothing was written ({str(out)!r} was not created)")
+    prepare_output(ctx, out, args.force)
     say = (lambda msg: None) if args.json or args.no_progress else (
         lambda msg: print(msg, file=sys.stderr, flush=True))
 
-    from ..rollout import dummy_reference
-    from ..study import nominal_plan
-    from .search import gradient_search, make_problem, random_search, validate
-
     t0 = time.perf_counter()
-    from ..controllers import lookup
-    from ..study import controller_of
     if lookup(controller_of(cfg, run["controller"])).uses_reference:
-        plan = nominal_plan(cfg)
-        cli._plan_checked(cfg, plan) if not args.json else _quiet_check(cfg, plan)  # refuses a bad plan
+        plan = studies.nominal_plan(cfg)
+        plan_checked(cfg, plan, quiet=args.json)  # refuses a bad plan
         ref = plan.reference()
     else:
         ref = dummy_reference()
@@ -205,19 +200,15 @@ def cmd_tune(args) -> int:
         f"(seed {run['validation_seed']})")
     val = validate(cfg, run["controller"], space, settings, candidates, run["validation_seed"], cfg.samples, ref)
     table = {m: val[m].estimate._asdict() for m in METHODS}
-    from .objectives import paired_difference
     horizon = cfg.n_steps * cfg.dt
     diffs = {f"tuned - {m}": paired_difference(settings, val["tuned"].metrics, val[m].metrics, horizon)
              for m in ("default", "random_search")}
     run.update(gradient_rollouts=int(grad.rollouts[-1]) if len(grad.rollouts) else 0,
                random_rollouts=int(rand.rollouts[-1]), gradient_seconds=t_grad, random_seconds=t_rand)
 
-    from ..results import atomic_h5
-    if not out.exists():
-        cli._STACK.callback(cli._if_failed, lambda: out.unlink(missing_ok=True))
+    remove_on_failure(ctx, out)
     with atomic_h5(out) as fh:
         write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs)
-    from ..figures import tune_figure
     tune_figure(out, fig)
     result = {"params": dict(zip(space.keys, candidates["tuned"])), "default": dict(zip(space.keys, space.default)),
               "validated": {m: table[m]["value"] for m in METHODS}, "rollouts": run["gradient_rollouts"],
@@ -235,18 +226,7 @@ def cmd_tune(args) -> int:
     return 0
 
 
-def _quiet_check(cfg, plan):
-    from .. import cli
-    from ..study import check_plan
-    check = check_plan(cfg, plan)
-    if not check.ok and not check.allowed:
-        raise cli._Refused(f"plan from start.nominal did not succeed: {check.describe()}; the run stops "
-                           "(set planner.allow_unconverged = true to use it anyway)")
-    return check
-
-
 def _label(settings):
-    from .objectives import label
     return label(settings)
 
 
@@ -272,9 +252,6 @@ def format_table(space, settings, val: dict, run: dict) -> str:
 
 def write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs=None) -> None:
     """Write a tuning run into an open, empty file (the layout of the module docstring)."""
-    import numpy as np
-
-    from ..results import write_arrays, write_provenance
     write_provenance(fh, cfg.to_json(), run["seed"])
     fh.attrs["kind"] = "tune"
     fh.attrs["identity"] = json.dumps({"config": cfg.to_dict(), **{k: run[k] for k in (

@@ -1,0 +1,93 @@
+"""`dubins-jax plot`: the figures of a results file (reproduce, study, sweep, tune, falsify,
+failure), drawn from the file alone."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import h5py
+
+from ..figures import plot_file
+from .context import RunContext
+from .errors import Refused, one_line
+from .flags import figure_args
+from .locks import lock
+from .outputs import figures_into, folder_output, make_folder
+
+
+def add_parser(sub, common) -> None:
+    p = sub.add_parser("plot", help="figures from a results file")
+    p.add_argument("file", help="a results file written by reproduce, study or sweep")
+    p.add_argument("--out", help="output folder (default: next to the file, <name>_figures)")
+    p.add_argument("--force", action="store_true", help="write into a folder that already holds files")
+    figure_args(p)
+    p.set_defaults(run=run)
+
+
+def plottable(path: Path, text: str) -> None:
+    """Refuse a file `plot` cannot draw: not HDF5, not ours, a `plan` file, or missing the
+    groups its config names (a truncated or damaged file)."""
+    try:
+        with h5py.File(path, "r") as fh:
+            if "config" not in fh.attrs:
+                raise Refused(f"FILE = {text!r}: not a dubins-jax results file (no config attribute)")
+            try:
+                cfg = json.loads(fh.attrs["config"])
+            except (TypeError, ValueError):
+                raise Refused(f"FILE = {text!r}: its config attribute is not JSON; the file is damaged") from None
+            if fh.attrs.get("kind") in ("falsify", "failure"):  # their figures read these
+                for g in ("falsify/states", "failure/g"):
+                    if g.split("/")[0] in fh:
+                        fh[g][()]
+                return
+            if fh.attrs.get("kind") == "tune":  # `dubins-jax tune`: its figure reads these
+                for g in ("gradient/rollouts", "random_search/best_so_far", "validation/tuned/values"):
+                    fh[g][()]
+                return
+            if "cells" in fh:
+                groups = [f"cells/{i}" for i in range(len(fh["cells"]))]
+                if not groups or "summary" not in fh:
+                    raise Refused(f"FILE = {text!r}: a sweep file without cells or summary; it is incomplete")
+                names = [(g, c.rpartition(":")[2]) for g in groups
+                         for c in json.loads(fh[g].attrs["config"])["controllers"]]
+            elif isinstance(cfg, dict) and "controllers" in cfg:
+                names = [("", c.rpartition(":")[2]) for c in cfg["controllers"]]
+            elif "plan" in fh:
+                raise Refused(f"FILE = {text!r}: is a `dubins-jax plan` file; plot draws the files of "
+                              "reproduce, study and sweep")
+            else:
+                raise Refused(f"FILE = {text!r}: not a results file of reproduce, study or sweep")
+            for g, c in names:
+                grp = fh[g] if g else fh
+                if c not in grp or "final_error" not in grp[c]:
+                    raise Refused(f"FILE = {text!r}: group {(g + '/' + c).lstrip('/')!r} is missing or "
+                                  "incomplete; the file is damaged")
+                grp[c]["final_error"][()]  # reads the data: a truncated file fails here
+    except (OSError, KeyError, ValueError, TypeError) as err:
+        raise Refused(f"FILE = {text!r}: cannot be read as a results file ({one_line(err)})") from None
+
+
+def run(args, ctx: RunContext) -> int:
+    path = Path(args.file)
+    plottable(path, args.file)
+    out = Path(args.out) if args.out else path.with_name(path.stem + "_figures")
+    folder_output(out, args.force)
+    make_folder(ctx, out.parent)
+    lock(ctx, out)
+    folder_output(out, args.force)
+    ctx.keep(f"no figures were written to {str(out)!r}")
+
+    def draw(tmp):
+        try:
+            return plot_file(path, tmp, args.format, args.dpi)
+        except OSError as err:
+            if str(getattr(err, "filename", "") or "").startswith(str(tmp)):
+                raise  # writing a figure failed: reported as a write error
+            raise Refused(f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is "
+                          "damaged or incomplete") from None
+        except (KeyError, ValueError, TypeError, IndexError) as err:
+            raise Refused(f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is "
+                          "damaged or incomplete") from None
+    written = figures_into(ctx, out, draw, (path,))
+    print(f"wrote {len(written)} figures to {out}")
+    return 0
