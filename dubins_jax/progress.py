@@ -22,6 +22,7 @@ import threading
 import time
 import weakref
 
+import jax.monitoring
 from tqdm import tqdm
 
 # jax._src.dispatch's event names (strings, so that importing this module does not import jax)
@@ -45,7 +46,6 @@ def _on_duration(event, seconds, **_):
 def _listen():
     with _LOCK:
         if not _LISTENING:
-            import jax.monitoring
             jax.monitoring.register_event_duration_secs_listener(_on_duration)
             _LISTENING.append(_on_duration)
 

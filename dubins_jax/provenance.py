@@ -27,6 +27,7 @@ import sys
 from pathlib import Path
 
 import h5py
+import jax
 import numpy as np
 
 from . import __version__
@@ -93,7 +94,6 @@ def _version_of(dist: str) -> str:
 
 def root_attributes(config_json: str, seed: int) -> dict:
     """Every root attribute of a results file (see the module docstring)."""
-    import jax
 
     commit, dirty = package_commit()
     argv = _COMMAND_LINE if _COMMAND_LINE is not None else sys.argv

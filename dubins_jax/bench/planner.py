@@ -17,6 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import h5py
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -203,7 +204,6 @@ def command_timings(sizes=(1, 1024), seed: int = 0, turn_radius: float = 2.0,
                 if done.returncode != 0:
                     raise RuntimeError(f"plan command failed: {done.stderr.strip()[-500:]}")
                 files.append(res)
-            import h5py
             with h5py.File(files[0]) as a, h5py.File(files[1]) as b:
                 row["same_result"] = all(np.array_equal(a["plan"][k][()], b["plan"][k][()]) for k in a["plan"])
             out[str(n)] = row

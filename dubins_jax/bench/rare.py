@@ -18,6 +18,12 @@ import time
 import jax
 import numpy as np
 
+from ..config import from_dict
+from ..rare_events.estimators import cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
+from ..rare_events.falsify import FalsifyOptions, falsify, normal_sf
+from ..rare_events.limit_state import linear_limit_state, problem_from_config, rollout_limit_state
+from ..rare_events.margins import parse_spec
+
 CASES = {
     "vf_start": {"controller": "vector_field", "spec": "t_reach>13", "overrides": {"horizon": 20.0}},
     "vf_noise": {"controller": "vector_field", "spec": "t_reach>13",
@@ -26,8 +32,6 @@ CASES = {
 
 
 def _problem(case):
-    from ..config import from_dict
-    from ..rare_events import parse_spec, problem_from_config
     cfg = from_dict({**case["overrides"], "controllers": [case["controller"]]})
     return cfg, problem_from_config(cfg, case["controller"], parse_spec(case["spec"]))
 
@@ -53,9 +57,6 @@ def grad_cost(ls, dim, rows: int = 64, repeats: int = 3) -> dict:
 def coverage(repeats: int = 20, beta: float = 4.75, dims=(3, 500), budget: int = 100_000) -> dict:
     """Fraction of `repeats` runs whose 95% interval holds Φ(−β), and the spread of p̂ against
     the reported CoV, on the linear limit state (no rollouts)."""
-    from ..rare_events.estimators import estimate
-    from ..rare_events.falsify import normal_sf
-    from ..rare_events.limit_state import linear_limit_state
     p = normal_sf(beta)
     out = {}
     for d in dims:
@@ -72,9 +73,6 @@ def coverage(repeats: int = 20, beta: float = 4.75, dims=(3, 500), budget: int =
 def bench_rare(budget: int = 100_000, mc_samples: int = 1_000_000, seed: int = 0, cases=None,
                repeats: int = 20, progress=None) -> dict:
     """Run every case (see the module notes); returns a JSON-able report."""
-    from ..rare_events.estimators import cross_entropy, importance_sampling, monte_carlo, subset_simulation
-    from ..rare_events.falsify import FalsifyOptions, falsify
-    from ..rare_events.limit_state import rollout_limit_state
     say = progress or (lambda msg: None)
     report = {"budget": budget, "mc_samples": mc_samples, "cases": {}}
     for name in (cases or CASES):

@@ -30,7 +30,16 @@ from __future__ import annotations
 
 import time
 
+import jax.numpy as jnp
 import numpy as np
+
+from ..config import from_dict
+from ..controllers import CONTROLLERS
+from ..rollout import dummy_reference
+from ..study import nominal_plan
+from ..tune.objectives import Settings, paired_difference
+from ..tune.search import gradient_search, make_problem, random_search, validate
+from ..tune.space import make_space
 
 _TRACKER = ("tracker.k_y", "tracker.k_theta", "tracker.closeness")
 CASES = {
@@ -62,13 +71,7 @@ VALIDATION = 4096
 
 
 def _case(name, spec, seed, validation, grid, progress):
-    import jax.numpy as jnp
 
-    from ..config import from_dict
-    from ..controllers import CONTROLLERS
-    from ..rollout import dummy_reference
-    from ..study import nominal_plan
-    from ..tune import Settings, gradient_search, make_problem, make_space, random_search, validate
 
     cfg = from_dict({"controllers": [spec["controller"]], "samples": validation, "seed": seed})
     ref = nominal_plan(cfg).reference() if CONTROLLERS[spec["controller"]].uses_reference else dummy_reference()
@@ -106,7 +109,6 @@ def _case(name, spec, seed, validation, grid, progress):
                       grid_values=pts.tolist())
     progress(f"{name}: validating {', '.join(candidates)} on {validation} held-out samples")
     val = validate(cfg, spec["controller"], space, settings, candidates, seed + 1, validation, ref)
-    from ..tune.objectives import paired_difference
     horizon = cfg.n_steps * cfg.dt
     report["paired_differences"] = {f"tuned - {m}": paired_difference(settings, val["tuned"].metrics,
                                                                       val[m].metrics, horizon)._asdict()

@@ -39,7 +39,6 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Optional
 
-import jax
 import numpy as np
 
 from ..statistics import wilson_interval

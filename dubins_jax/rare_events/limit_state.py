@@ -16,6 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..latent import latent_layout, rollout_z
+from ..study import centred, nominal_plan, sim_params
 from .margins import DEFAULT_TAU, Spec, batch_margin, spec_failed
 
 GRAD_COST = 3.0  # rollout-equivalents of one sample's value and gradient (reverse mode; measured in bench rare)
@@ -104,8 +106,6 @@ def problem_from_config(cfg, controller: str, spec: Spec, tau: float = DEFAULT_T
         spec: the failure `Spec`.
         plan: the nominal plan, if already computed (else `study.nominal_plan(cfg)`).
     """
-    from ..latent import latent_layout
-    from ..study import centred, nominal_plan, sim_params
     params = sim_params(cfg)
     layout = latent_layout(params, cfg.n_steps)
     noisy = layout.features
@@ -119,7 +119,6 @@ def problem_from_config(cfg, controller: str, spec: Spec, tau: float = DEFAULT_T
 
 
 def _rollout(problem: FailureProblem, params, x0, ref, z):
-    from ..latent import rollout_z
     return rollout_z(problem.controller, params, x0, z, ref, problem.n_steps, window=problem.window,
                      noisy=problem.noisy, noise_kind=problem.noise_kind, keep_trajectory=True)
 

@@ -36,6 +36,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..statistics import wilson_interval
+
 OBJECTIVES = ("capture", "cost", "cvar")
 CVAR_OF = ("final_error", "t_reach")
 DEFAULT_ALPHA = 0.1
@@ -188,7 +190,6 @@ def label(settings: Settings) -> str:
 def estimate(settings: Settings, metrics: dict, horizon: float, resamples: int = 2000,
              seed: int = 0) -> Estimate:
     """The validated value of one study's per-sample `metrics` (NumPy) with its interval."""
-    from ..statistics import wilson_interval
     x = np.asarray(_per_sample(settings, {k: np.asarray(v) for k, v in metrics.items()}, horizon),
                    np.float64)
     n = x.shape[0]

@@ -69,8 +69,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ..config import from_dict, group_name
+from ..controllers import lookup
 from ..disturbances import sample_keys, study_keys
 from ..rollout import noise_flag, rollout
+from ..statistics import summarize
+from ..study import controller_of, nominal_starts, run_samples, sim_params, study_starts
 from .objectives import Estimate, Settings, estimate, exact_loss, smooth_loss
 from .space import Space, config_override, with_values
 
@@ -116,8 +120,6 @@ class Problem(NamedTuple):
 def make_problem(cfg, controller: str, space: Space, settings: Settings, seed: int, ref,
                  dtype=jnp.float32) -> Problem:
     """The inputs of the search, drawn as `dubins-jax study` draws them with `seed`."""
-    from ..controllers import lookup
-    from ..study import controller_of, nominal_starts, sim_params
     params = sim_params(cfg, dtype)
     # resolved here, on concrete parameters: under the search's jit they are traced
     noisy = noise_flag(params.disturbance, None)
@@ -129,7 +131,6 @@ def make_problem(cfg, controller: str, space: Space, settings: Settings, seed: i
 def draw_batch(problem: Problem, first: int, size: int):
     """Starts (size, 3) and noise keys (size, 2) of samples [first, first + size) of the
     study with the problem's seed (`study.study_starts`, as `dubins-jax study` draws them)."""
-    from ..study import study_starts
     idx = np.arange(first, first + size)
     x0s = study_starts(problem.cfg, problem.keys.start, idx, problem.x_nom, problem.params)
     return x0s, sample_keys(problem.keys.noise, idx)
@@ -442,9 +443,6 @@ def validate(cfg, controller: str, space: Space, settings: Settings, candidates:
     Returns:
         name → `Validation`, all on the same held-out draws.
     """
-    from ..config import from_dict, group_name
-    from ..statistics import summarize
-    from ..study import run_samples
     horizon = cfg.n_steps * cfg.dt
     out = {}
     for name, values in candidates.items():

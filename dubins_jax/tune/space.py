@@ -33,7 +33,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..config import ConfigError
+from ..config import ConfigError, group_name, user_controllers
 
 
 class KeySpec(NamedTuple):
@@ -171,7 +171,6 @@ def user_gains(cfg, controller: str) -> dict:
     `cfg.controllers`), with the config's [gains.NAME] applied; {} for a built-in."""
     if ":" not in controller:
         return {}
-    from ..config import group_name, user_controllers
     gains = user_controllers(cfg)[group_name(controller)].gains
     fields = list(gains) if isinstance(gains, dict) else list(getattr(gains, "_fields", ()))
     return {f: float(_gain(gains, f)) for f in fields if isinstance(_gain(gains, f), (int, float))
