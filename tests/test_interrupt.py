@@ -66,3 +66,19 @@ def test_ctrl_c_once_main_runs_still_cleans_up(tmp_path):
     assert code == 130, (code, err)
     assert err.strip().startswith("dubins-jax: interrupted;") and len(err.strip().splitlines()) == 1, err
     assert sorted(os.listdir(tmp_path)) == ["s.npy"]
+
+
+def test_importing_the_package_installs_no_signal_handler():
+    """Only the command line handles Ctrl-C its own way: a program that imports dubins_jax
+    (its names, the cli package included) keeps Python's default SIGINT handler."""
+    script = ("import signal, sys\n"
+              "import dubins_jax\n"
+              "assert 'jax' not in sys.modules, 'import dubins_jax imported jax'\n"
+              "import dubins_jax.cli\n"
+              "dubins_jax.Vehicle, dubins_jax.__version__\n"
+              "handler = signal.getsignal(signal.SIGINT)\n"
+              "assert handler is signal.default_int_handler, handler\n"
+              "print('default')\n")
+    r = subprocess.run([sys.executable, "-c", _EXEC_WITH_DEFAULT_SIGINT, sys.executable, "-c", script],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "default", r.stdout + r.stderr
