@@ -1,4 +1,6 @@
-"""The package's own exception types (the bottom layer: imports nothing of the package)."""
+"""The package's one error type for bad input, in a module of its own so that every module
+that reads input (`config`, `starts`) can raise it without importing the others."""
+from __future__ import annotations
 
 
 class ConfigError(ValueError):
