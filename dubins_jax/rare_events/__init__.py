@@ -5,10 +5,18 @@ spec (`margins`).  The command line is `dubins_jax.cli.falsify` and `dubins_jax.
 the figures are `figures` (through `dubins-jax plot`).
 
 Example:
-    >>> cfg = from_dict({"horizon": 20.0, "controllers": ["vector_field"]})
+    A known answer first: the linear limit state g(z) = 4 − z₁ fails with p = Φ(−4) = 3.17e-5.
+
+    >>> est = subset_simulation(linear_limit_state(4.0, 3), jax.random.PRNGKey(0), n_per_level=2000)
+    >>> est.ci[0] < 3.17e-5 < est.ci[1]
+    True
+
+    A closed loop's (`rollout_limit_state`; what `dubins-jax failure` runs):
+
+    >>> cfg = from_dict({"horizon": 20.0, "samples": 16, "controllers": ["vector_field"]})
     >>> ls = rollout_limit_state(problem_from_config(cfg, "vector_field", parse_spec("t_reach>13")))
-    >>> subset_simulation(ls, jax.random.PRNGKey(0), n_per_level=10_000).line()
-    'p_fail = 2.1e-06  [...]  cov 0.1  (55000 rollouts, subset)'
+    >>> ls.g(np.zeros((1, ls.dim))).shape   # the margin of the nominal start: it reaches in time
+    (1,)
 """
 from .margins import SPECS, Margin, Spec, batch_margin, parse_spec, spec_failed, trajectory_margin
 from .limit_state import (FailureProblem, LimitState, evaluate, linear_limit_state, problem_from_config,

@@ -93,8 +93,10 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions()) -> 
         `Falsification`.
 
     Example:
+        >>> from dubins_jax.rare_events import linear_limit_state
         >>> res = falsify(linear_limit_state(4.0, 3), jax.random.PRNGKey(0))
-        >>> round(res.beta, 3)   # 4.0, z* = (4, 0, 0)
+        >>> round(res.beta, 3)   # z* = (4, 0, 0)
+        4.0
     """
     if ls.value_and_grad is None:
         raise ValueError(f"limit state {ls.name!r} has no gradient: falsify needs one")
