@@ -103,7 +103,7 @@ def nominal_plan(cfg: Config, dtype=jnp.float32, n_steps: Optional[int] = None) 
     params = sim_params(cfg, dtype)
     x0 = jnp.asarray(centred(cfg, cfg.start.nominal), dtype)
     return plan_jit(x0, params.vehicle, params.orbit, params.dt, n_steps or reference_steps(cfg),
-                    planner_options(cfg))
+                    options=planner_options(cfg))
 
 
 class PlanCheck(NamedTuple):

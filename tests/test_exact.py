@@ -184,7 +184,7 @@ def test_batched_equals_single_and_is_float64_whatever_the_input():
 
 def test_exact_planner_inside_jit_uses_the_float64_solution():
     x0 = jnp.asarray(PAPER_X0, jnp.float32)
-    p = plan_jit(x0, Vehicle(), Orbit(), 0.05, 256, PlannerOptions(method="exact"))
+    p = plan_jit(x0, Vehicle(), Orbit(), 0.05, 256, options=PlannerOptions(method="exact"))
     truth = exact_join(np.asarray(x0, np.float64), Vehicle(), Orbit()).time
     assert float(p.time_to_orbit) == pytest.approx(float(truth), rel=1e-6)
     assert bool(p.converged)

@@ -134,7 +134,7 @@ def test_batch_sizes_share_one_compilation():
         x = np.c_[rng.uniform(-9, 9, (b, 2)), rng.uniform(-3, 3, b)]
         x = x[np.hypot(x[:, 0], x[:, 1]) > 3]
         before = batch._exact_plans._cache_size()
-        p = plan_starts(x, Vehicle(), Orbit(), 0.05, plan_grid_steps(20.0 + b / 100, 0.05), opts)
+        p = plan_starts(x, Vehicle(), Orbit(), 0.05, plan_grid_steps(20.0 + b / 100, 0.05), options=opts)
         sizes.append(batch._exact_plans._cache_size() - before)
         assert p.controls.shape[0] == x.shape[0]
     assert sizes[1] == 0  # the second size compiled nothing new

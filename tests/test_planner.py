@@ -22,7 +22,7 @@ def test_plan_joins_within_two_percent_of_the_exact_time(paper_plan):
 def test_dense_planner_is_within_one_percent(paper_model):
     from dubins_jax import PlannerOptions, plan_jit
     veh, orb = paper_model
-    p = plan_jit(jnp.array([10.0, 1.0, np.pi - 0.2]), veh, orb, 0.05, 400, PlannerOptions(method="dense"))
+    p = plan_jit(jnp.array([10.0, 1.0, np.pi - 0.2]), veh, orb, 0.05, 400, options=PlannerOptions(method="dense"))
     assert bool(p.converged)
     assert 0.0 <= (float(p.time_to_orbit) - EXACT_TIME) / EXACT_TIME < 0.01
 
@@ -43,13 +43,13 @@ def test_one_compiled_solve_serves_every_grid(paper_plan):
     x0 = jnp.asarray(paper_plan.x0)
     before = solve_jit._cache_size()
     for dt, n in ((0.05, 300), (0.1, 300), (0.05, 2000)):
-        p = plan_jit(x0, params.vehicle, params.orbit, jnp.float32(dt), n, planner_options(cfg))
+        p = plan_jit(x0, params.vehicle, params.orbit, jnp.float32(dt), n, options=planner_options(cfg))
         assert p.states.shape == (n + 1, 3)
         assert float(p.time_to_orbit) == float(paper_plan.time_to_orbit)
     assert solve_jit._cache_size() == before  # no new solve compiled
     opts = PlannerOptions(method="exact")
-    whole = jax.jit(plan, static_argnames=("n_steps", "options"))(x0, params.vehicle, params.orbit, 0.05, 256, opts)
-    split = plan_jit(x0, params.vehicle, params.orbit, 0.05, 256, opts)
+    whole = jax.jit(plan, static_argnames=("n_steps", "options"))(x0, params.vehicle, params.orbit, 0.05, 256, options=opts)
+    split = plan_jit(x0, params.vehicle, params.orbit, 0.05, 256, options=opts)
     for k in whole._fields:
         np.testing.assert_array_equal(np.asarray(getattr(split, k)), np.asarray(getattr(whole, k)), err_msg=k)
 
@@ -73,7 +73,7 @@ def test_shooting_gap_on_fixed_starts(r):
     measure = jax.jit(jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb)))
     # plan_starts pads to one bucket: every test here shares one compiled planner
     shoot = plan_starts(x0s, veh, orb, 0.05, GRID)
-    exact = plan_starts(x0s, veh, orb, 0.05, GRID, PlannerOptions(method="exact"))
+    exact = plan_starts(x0s, veh, orb, 0.05, GRID, options=PlannerOptions(method="exact"))
     js = np.asarray(measure(x0s, shoot.knots_controls, shoot.knots_durations))
     je = np.asarray(measure(x0s, exact.knots_controls, exact.knots_durations))
     assert np.all(np.isfinite(js)) and np.all(np.isfinite(je))
@@ -149,7 +149,7 @@ def test_shooting_gap_on_1000_random_starts(r):
     x0s = jnp.asarray(random_starts(1000, seed=0), jnp.float32)
     measure = jax.jit(jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb)))
     shoot = plan_batch(x0s, veh, orb, 0.05, 20)
-    exact = plan_batch(x0s, veh, orb, 0.05, 20, PlannerOptions(method="exact"))
+    exact = plan_batch(x0s, veh, orb, 0.05, 20, options=PlannerOptions(method="exact"))
     js = np.asarray(measure(x0s, shoot.knots_controls, shoot.knots_durations))
     je = np.asarray(measure(x0s, exact.knots_controls, exact.knots_durations))
     assert np.all(np.isfinite(js))
@@ -164,8 +164,8 @@ def test_grad_through_a_plan_raises_instead_of_nan(method):
     x0 = jnp.array([10.0, 1.0, np.pi - 0.2])
     with pytest.raises(TypeError, match="not differentiable"):
         jax.grad(lambda r: plan_jit(x0, Vehicle(1.0, r), Orbit(), 0.05, 256,
-                                    PlannerOptions(method=method)).time_to_orbit)(2.0)
+                                    options=PlannerOptions(method=method)).time_to_orbit)(2.0)
     # differentiating something else through a fixed plan is fine
     g = jax.jit(jax.grad(lambda k: k * plan(x0, Vehicle(), Orbit(), 0.05, 64,
-                                            PlannerOptions(method="exact")).time_to_orbit))(1.0)
+                                            options=PlannerOptions(method="exact")).time_to_orbit))(1.0)
     assert float(g) == pytest.approx(EXACT_TIME, abs=1e-3)

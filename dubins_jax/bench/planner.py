@@ -134,13 +134,13 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     n_grid = 20  # plans are timed with a short rollout grid; the knots are what is measured
     results = {}
     exact, t_exact = _time(lambda: exact_join_batch(x0s, vehicle, orbit))  # float64, on the host
-    exact_plan = plan_starts(x0s, vehicle, orbit, 0.05, n_grid, PlannerOptions(method="exact"))
+    exact_plan = plan_starts(x0s, vehicle, orbit, 0.05, n_grid, options=PlannerOptions(method="exact"))
     exact_join_t = _measure(x0s, exact_plan.knots_controls, exact_plan.knots_durations, vehicle, orbit)
     exact_time = np.asarray(exact.time)
     results["exact"] = _stats("exact", n_starts, t_exact, exact_join_t, exact_join_t, exact_time)
     if progress:
         progress("exact")
-    shoot, t_shoot = _time(lambda: plan_starts(x0s, vehicle, orbit, 0.05, n_grid, PlannerOptions()))
+    shoot, t_shoot = _time(lambda: plan_starts(x0s, vehicle, orbit, 0.05, n_grid, options=PlannerOptions()))
     j = _measure(x0s, shoot.knots_controls, shoot.knots_durations, vehicle, orbit)
     results["shooting"] = _stats("shooting", n_starts, t_shoot, j, exact_join_t, exact_time,
                                  np.asarray(shoot.time_to_orbit))

@@ -117,7 +117,7 @@ def run(args, ctx: RunContext) -> int:
     # the /plan datasets (float64 states, float32 controls) and the planner's arrays
     check_resources(out.parent, b * (n_grid + 1) * 40 + 2**20, b * (n_grid + 1) * 96 + 2**26,
                     f"--out = {args.out!r}")
-    p = plan_starts(starts, vehicle, orbit, args.dt, n_grid, PlannerOptions(method=args.method))
+    p = plan_starts(starts, vehicle, orbit, args.dt, n_grid, options=PlannerOptions(method=args.method))
     seconds = time.perf_counter() - t0
     gap = plan_gap(np.asarray(p.time_to_orbit, np.float64), exact_t)
     config = {"method": args.method, "vehicle": {"speed": args.speed, "turn_radius": args.turn_radius},

@@ -1,7 +1,7 @@
 """Planning: switching-time shooting (`shooting`, the default), dense shooting (`dense`),
 the exact Dubins solution (`exact`) and the gap measurement (`evaluate`).
 
-`plan(x0, vehicle, orbit, dt, n_steps, options)` dispatches on `options.method`
+`plan(x0, vehicle, orbit, dt, n_steps, options=options)` dispatches on `options.method`
 (static) and returns a `Plan` on the rollout grid; `plan_jit` and `plan_batch` are its
 jitted and vmapped forms.  A plan is a `Solution` (`solve`: the knots, independent of the
 grid) put on the grid (`solution_on_grid`); `plan_jit` compiles the two apart, so that one

@@ -46,7 +46,7 @@ def _exact_plans(x0s, time, word, lengths, controls, vehicle, orbit, dt, n_steps
         x0s, time, word, lengths, controls)
 
 
-def plan_starts(starts, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()):
+def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()):
     """`plan_batch` over starts (B, 3), in fixed-size padded chunks sharded over all devices.
 
     The planner runs in float32 in coordinates centred on the orbit: the starts are moved by
@@ -77,7 +77,7 @@ def plan_starts(starts, vehicle, orbit, dt, n_steps: int, options: PlannerOption
                              sol.segment_lengths.astype(np.float32),
                              sol.segment_controls.astype(np.float32), vehicle, orbit, dt, n_steps)
         else:
-            p = plan_batch(shard_samples(padded), vehicle, orbit, dt, n_steps, options)
+            p = plan_batch(shard_samples(padded), vehicle, orbit, dt, n_steps, options=options)
         parts.append(jax.tree_util.tree_map(lambda a: gather(a)[:n], p))
     out = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
     return out._replace(x0=world, states=out.states.astype(np.float64) + offset)

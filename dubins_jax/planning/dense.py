@@ -83,7 +83,7 @@ def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
     return u, t_final, on_orbit(s_n, orbit, opts), losses, gnorms
 
 
-def solve_dense(x0, vehicle: Vehicle, orbit: Orbit, options: PlannerOptions = PlannerOptions()) -> Solution:
+def solve_dense(x0, vehicle: Vehicle, orbit: Orbit, *, options: PlannerOptions = PlannerOptions()) -> Solution:
     """The (near) minimum-time join of C from x0 by dense multi-start shooting.
 
     Args:
@@ -108,7 +108,7 @@ def solve_dense(x0, vehicle: Vehicle, orbit: Orbit, options: PlannerOptions = Pl
 
 
 def plan_dense(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
-               options: PlannerOptions = PlannerOptions()) -> Plan:
+               *, options: PlannerOptions = PlannerOptions()) -> Plan:
     """Plan the (near) minimum-time join of C from x0 by dense multi-start shooting
     (`solve_dense`, on the rollout grid).
 
@@ -128,4 +128,4 @@ def plan_dense(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
         >>> abs(float(p.time_to_orbit) - 8.6895) < 0.05   # ≈ 8.698, the exact optimum 8.6895
         True
     """
-    return solution_on_grid(x0, solve_dense(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
+    return solution_on_grid(x0, solve_dense(x0, vehicle, orbit, options=options), vehicle, orbit, dt, n_steps)

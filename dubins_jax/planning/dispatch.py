@@ -40,7 +40,7 @@ def _exact_on_host(x0, speed, turn_radius, cx, cy, radius):
             lengths.reshape(shape + (3,)).astype(dtype), controls.reshape(shape + (3,)).astype(dtype))
 
 
-def solve_exact(x0, vehicle, orbit, options: PlannerOptions = PlannerOptions()) -> Solution:
+def solve_exact(x0, vehicle, orbit, *, options: PlannerOptions = PlannerOptions()) -> Solution:
     """The exact solution as a `Solution` (knots: its three segments).
 
     The solution is computed in float64 on the host (`jax.pure_callback`), whatever the
@@ -64,9 +64,9 @@ def exact_solution(time, word, lengths, controls, vehicle) -> Solution:
                     loss_history=empty, grad_norm_history=empty, word=jnp.asarray(word, jnp.int32))
 
 
-def plan_exact(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
+def plan_exact(x0, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()) -> Plan:
     """The exact solution as a `Plan` (`solve_exact`, on the rollout grid)."""
-    return solution_on_grid(x0, solve_exact(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
+    return solution_on_grid(x0, solve_exact(x0, vehicle, orbit, options=options), vehicle, orbit, dt, n_steps)
 
 
 def exact_plan_on_grid(x0, time, word, lengths, controls, vehicle, orbit, dt, n_steps: int) -> Plan:
@@ -78,7 +78,7 @@ def exact_plan_on_grid(x0, time, word, lengths, controls, vehicle, orbit, dt, n_
 _SOLVERS = {"shooting": solve_shooting, "dense": solve_dense, "exact": solve_exact}
 
 
-def solve(x0, vehicle, orbit, options: PlannerOptions = PlannerOptions()) -> Solution:
+def solve(x0, vehicle, orbit, *, options: PlannerOptions = PlannerOptions()) -> Solution:
     """The minimum-time join of C from x0 with `options.method`, before it is put on a grid.
 
     Returns:
@@ -88,10 +88,10 @@ def solve(x0, vehicle, orbit, options: PlannerOptions = PlannerOptions()) -> Sol
     Not differentiable (see `plan`).
     """
     x0, vehicle, orbit = _not_differentiable((x0, vehicle, orbit))
-    return _SOLVERS[options.method](x0, vehicle, orbit, options)
+    return _SOLVERS[options.method](x0, vehicle, orbit, options=options)
 
 
-def plan(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
+def plan(x0, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()) -> Plan:
     """Plan the minimum-time join of C from x0 with `options.method`.
 
     Args:
@@ -108,7 +108,7 @@ def plan(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = Planner
     change, is a possible extension).
     """
     x0, vehicle, orbit, dt = _not_differentiable((x0, vehicle, orbit, dt))
-    return solution_on_grid(x0, _SOLVERS[options.method](x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
+    return solution_on_grid(x0, _SOLVERS[options.method](x0, vehicle, orbit, options=options), vehicle, orbit, dt, n_steps)
 
 
 @jax.custom_jvp
@@ -127,7 +127,7 @@ solve_jit = jax.jit(solve, static_argnames=("options",))
 _on_grid_jit = jax.jit(solution_on_grid, static_argnames=("n_steps",))
 
 
-def plan_jit(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
+def plan_jit(x0, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()) -> Plan:
     """`plan`, compiled as two programs: the solve (`solve_jit`, one per `options` and dtype,
     whatever the horizon, grid step or lookahead: it is most of the compilation) and its
     sampling on the N-step grid (one per N).  The answer is bitwise `jax.jit(plan)`'s, but for
@@ -136,11 +136,11 @@ def plan_jit(x0, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = Pla
 
     Under an outer `jax.jit` or `jax.vmap` both are traced into the caller's program."""
     x0, vehicle, orbit, dt = _not_differentiable((x0, vehicle, orbit, dt))
-    return _on_grid_jit(x0, solve_jit(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
+    return _on_grid_jit(x0, solve_jit(x0, vehicle, orbit, options=options), vehicle, orbit, dt, n_steps)
 
 
 @partial(jax.jit, static_argnames=("n_steps", "options"))
-def plan_batch(x0s, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = PlannerOptions()) -> Plan:
+def plan_batch(x0s, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()) -> Plan:
     """`plan` vmapped over starts x0s (B, 3); every field gains a leading B axis.
 
     With several devices and B a multiple of their count, each device plans its own share
@@ -148,7 +148,7 @@ def plan_batch(x0s, vehicle, orbit, dt, n_steps: int, options: PlannerOptions = 
     other under load (a 1,024-start plan once hung with both devices in a rendezvous).
     """
     def local(x, vehicle, orbit, dt):
-        return jax.vmap(lambda x0: plan(x0, vehicle, orbit, dt, n_steps, options))(x)
+        return jax.vmap(lambda x0: plan(x0, vehicle, orbit, dt, n_steps, options=options))(x)
 
     devices = jax.devices()
     if len(devices) == 1 or x0s.shape[0] % len(devices):

@@ -184,7 +184,7 @@ def _starts(dtype):
     return signs, turns, words
 
 
-def solve_shooting(x0, vehicle: Vehicle, orbit: Orbit, options: PlannerOptions = PlannerOptions()) -> Solution:
+def solve_shooting(x0, vehicle: Vehicle, orbit: Orbit, *, options: PlannerOptions = PlannerOptions()) -> Solution:
     """The minimum-time join of C from x0 by multi-start switching-time shooting.
 
     Args:
@@ -207,7 +207,7 @@ def solve_shooting(x0, vehicle: Vehicle, orbit: Orbit, options: PlannerOptions =
 
 
 def plan_shooting(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
-                  options: PlannerOptions = PlannerOptions()) -> Plan:
+                  *, options: PlannerOptions = PlannerOptions()) -> Plan:
     """Plan the minimum-time join of C from x0 by multi-start switching-time shooting
     (`solve_shooting`, on the rollout grid).
 
@@ -227,4 +227,4 @@ def plan_shooting(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
         >>> abs(float(p.time_to_orbit) - 8.6895) < 1e-3   # the exact optimum
         True
     """
-    return solution_on_grid(x0, solve_shooting(x0, vehicle, orbit, options), vehicle, orbit, dt, n_steps)
+    return solution_on_grid(x0, solve_shooting(x0, vehicle, orbit, options=options), vehicle, orbit, dt, n_steps)
