@@ -5,19 +5,15 @@ Nothing this file produces is committed, so the generated pages cannot drift fro
 - `reference/cli.md` holds the marker `<!-- generated:cli -->`, replaced by every command of
   `dubins_jax.cli.build_parser()` (its usage, description and a table of its arguments);
 - `reference/configuration.md` holds `<!-- generated:config -->`, replaced by
-  `dubins_jax.config.reference_markdown()` when the package has it, else by a table of keys,
-  types and defaults read from `dubins_jax.config.Config`'s nested dataclasses and the upper
-  bounds in `dubins_jax.config.LIMITS`;
+  `dubins_jax.config.reference_markdown()`, written from the configuration schema (every key's
+  type, default, bounds and meaning);
 - the PNGs of `studies/figures/` are served as `figures/<name>.png` (a page in `findings/`
   links them as `../figures/<name>.png`), without a second copy in `docs/`.
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import html
-import math
 import re
 import sys
 from pathlib import Path
@@ -147,50 +143,8 @@ def cli_markdown() -> str:
     return "\n".join(out)
 
 
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, (tuple, list)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, float) and math.isfinite(value) and value == int(value) and abs(value) < 1e6:
-        return f"{value:.1f}"
-    return repr(value)
-
-
-def _type_name(annotation) -> str:
-    name = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
-    return {"tuple": "list", "str": "string", "bool": "boolean", "int": "integer", "dict": "table"}.get(name, name)
-
-
-def _config_rows(instance, prefix=""):
-    for f in dataclasses.fields(instance):
-        if not f.compare:  # not part of the configuration (e.g. the config file's folder)
-            continue
-        value = getattr(instance, f.name)
-        key = f"{prefix}{f.name}"
-        if dataclasses.is_dataclass(value):
-            yield from _config_rows(value, prefix=f"{key}.")
-        elif isinstance(value, dict):  # a table of user entries, e.g. gains.NAME.FIELD
-            yield f"{key}.NAME.FIELD", "number or list", "the controller's own"
-        else:
-            yield key, _type_name(f.type), _toml_value(value)
-
-
 def config_markdown() -> str:
     _import_checkout()
-    import dubins_jax.config as config
+    from dubins_jax.config import reference_markdown
 
-    if callable(getattr(config, "reference_markdown", None)):
-        return config.reference_markdown()
-    limits = dict(getattr(config, "LIMITS", {}))
-    if hasattr(config, "SEED_MAX"):
-        limits.setdefault("seed", config.SEED_MAX)
-    out = ["| key | type | default | upper bound |", "| --- | --- | --- | --- |"]
-    for key, kind, default in _config_rows(config.Config()):
-        bound = f"{limits[key]:,}" if key in limits else ""
-        out.append(f"| `{key}` | {kind} | `{default}` | {bound} |")
-    if hasattr(config, "MAX_STEPS"):
-        out += ["", f"A run has at most {config.MAX_STEPS:,} steps (`horizon / dt`)."]
-    return "\n".join(out)
+    return reference_markdown()

@@ -5,11 +5,12 @@ the keys, types, defaults and bounds on the page are those the code declares and
 """
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import re
 
-from .schema import BUILTIN_GAIN_KEYS, GAINS, MAX_STEPS, Key, keys
+from .schema import BUILTIN_GAIN_KEYS, GAINS, MAX_STEPS, Config, Key, keys, value
 
 _CODE = re.compile(r"(`[^`]*`|\[[^\]]*\]\([^)]*\))")  # code spans and links, written as they are
 
@@ -67,9 +68,11 @@ def reference_markdown() -> str:
              f"A run has at most {MAX_STEPS:,} steps (`horizon / dt`).")
     out = [intro, ""]
     for name, specs in sections.items():
-        out += [f"### {f'`[{name}]`' if name else 'Top level'}", ""] + _table(specs) + [""]
-    rule = GAINS.rule[:1].upper() + GAINS.rule[1:]
-    out += ["### `[gains.NAME]`", "", f"{_cell(GAINS.doc)}. {_cell(rule)}.", "",
+        doc = inspect.getdoc(type(value(Config(), name)) if name else Config) or ""
+        out += [f"### {f'`[{name}]`' if name else 'Top level'}", "", _cell(doc), ""] + _table(specs) + [""]
+    gains = (f"`{GAINS.name}` ({GAINS.type}; default: the controller's own): {_cell(GAINS.doc)}. "
+             f"Checked: {_cell(GAINS.rule)}.")
+    out += ["### `[gains.NAME]`", "", gains, "",
             "| controller | its gains (the section key each stands for) |", "| --- | --- |"]
     out += [f"| `{name}` | {_gain_fields(name)} |" for name in BUILTIN_GAIN_KEYS]
     return "\n".join(out) + "\n"

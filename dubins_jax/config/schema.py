@@ -71,7 +71,8 @@ class Key(NamedTuple):
     def bounds(self) -> str:
         """The bounds in a few symbols, for the reference: "> 0", "[1, 1,000]", "finite"."""
         if self.choices:
-            return " or ".join(f'"{c}"' for c in self.choices)
+            names = [f'"{c}"' for c in self.choices]
+            return f"{', '.join(names[:-1])} or {names[-1]}" if len(names) > 1 else names[0]
         if self.type == "integer":
             return f"[{self.lo:,}, {self.hi:,}]"
         if not self.numeric:
@@ -112,6 +113,8 @@ _BIAS = {"lo": -1.0, "lo_open": True, "allowed": "must be a finite number > −1
 
 @dataclass(frozen=True)
 class VehicleConfig:
+    """The vehicle: its nominal speed and minimum turn radius, and the speeds `kanayama_v` may command."""
+
     speed: float = key(1.0, "constant forward speed v (m/s)", **_POSITIVE)
     turn_radius: float = key(2.0, "minimum turn radius r (m); the yaw rate is clipped to ±u_max = v/r", **_POSITIVE)
     speed_authority: bool = key(False, "whether `kanayama_v` may command a speed, in [v_min, v_max] (no other "
@@ -124,12 +127,16 @@ class VehicleConfig:
 
 @dataclass(frozen=True)
 class OrbitConfig:
+    """The loiter circle C the vehicle is to join."""
+
     center: tuple = key((0.0, 0.0), "centre of the loiter circle C (m)", allowed="must be finite")
     radius: float = key(2.0, "radius R of the loiter circle C (m)", **_POSITIVE)
 
 
 @dataclass(frozen=True)
 class StartConfig:
+    """Where the rollouts start: draws around a nominal start, or the rows of a file."""
+
     nominal: tuple = key((10.0, 1.0, math.pi - 0.2), "the nominal start x, y, θ (m, m, rad; θ = π − 0.2), "
                          "around which starts are drawn; also the start of the plan",
                          allowed="must be 3 finite numbers (x, y, theta)")
@@ -142,6 +149,8 @@ class StartConfig:
 
 @dataclass(frozen=True)
 class WindConfig:
+    """Wind: a constant wind per sample and Ornstein–Uhlenbeck gusts, on top of `disturbance.drift`."""
+
     mean: tuple = key((0.0, 0.0), "mean of the constant wind of each sample (m/s), on top of `disturbance.drift`")
     sigma: tuple = key((0.0, 0.0), "σ per axis of the constant wind of each sample, ~ N(mean, diag σ²) (m/s)",
                        **_NONNEGATIVE)
@@ -152,6 +161,8 @@ class WindConfig:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
+    """What perturbs a rollout: start offsets, noises, model mismatch, actuator delay and lag, wind."""
+
     kind: str = key("gaussian", "distribution of every noise: gaussian, or uniform with the same standard "
                     "deviation, U(−√3σ, √3σ)", choices=("gaussian", "uniform"))
     scale: float = key(1.0, "multiplies every σ of this section (not the drift): a one-number disturbance "
@@ -178,6 +189,9 @@ class DisturbanceConfig:
 
 @dataclass(frozen=True)
 class ClfConfig:
+    """The loiter CLF's gains (`clf`).  `[gains.clf]` is the preferred way to set them: its values
+    go on top of these."""
+
     a: float = key(0.0, "the loiter CLF's a, the yaw rate far outside C (rad/s)",
                    rule="−u_max ≤ a < min(u_max, v/R), checked only when `clf` runs")
     eps: float = key(1.0, "the loiter CLF's ε, the width of its blend (m)", **_POSITIVE)
@@ -185,6 +199,10 @@ class ClfConfig:
 
 @dataclass(frozen=True)
 class TrackerConfig:
+    """The trackers' gains (`mclf`, `mclf_paper`; k_y and k_theta also `kanayama_v`'s) and the
+    nearest-point search along the plan.  `[gains.NAME]` is the preferred way to set one
+    controller's gain: its values go on top of these."""
+
     lookahead: int = key(5, "reference steps the tracker (mclf, mclf_paper) aims ahead of the nearest point",
                          lo=0, hi=LIMITS["tracker.lookahead"])
     closeness: float = key(0.25, "distance to the reference under which the tracker stops looking ahead (m)",
@@ -199,6 +217,9 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class TvlqrConfig:
+    """The weights of `tvlqr`.  `[gains.tvlqr]` is the preferred way to set them: its values go
+    on top of these."""
+
     q: tuple = key((1.0, 1.0, 1.0), "diagonal state weights of tvlqr on x, y, θ", **_NONNEGATIVE,
                    allowed="must be 3 finite numbers >= 0")
     r: float = key(1.0, "control weight of tvlqr", **_POSITIVE)
@@ -208,12 +229,18 @@ class TvlqrConfig:
 
 @dataclass(frozen=True)
 class VectorFieldConfig:
+    """The gains of `vector_field`.  `[gains.vector_field]` is the preferred way to set them: its
+    values go on top of these."""
+
     k_orbit: float = key(2.0, "vector_field's gain on the distance to C", **_POSITIVE)
     k_chi: float = key(1.0, "vector_field's gain on the course error", **_POSITIVE)
 
 
 @dataclass(frozen=True)
 class PurePursuitConfig:
+    """The look-ahead of `pure_pursuit`.  `[gains.pure_pursuit]` is the preferred way to set it:
+    its value goes on top of this."""
+
     distance: float = key(1.5, "pure_pursuit's look-ahead distance L along the plan (m)", **_POSITIVE,
                           rule="≤ 4 · tracker.window · speed · dt (the aim-point search), checked only when "
                           "`pure_pursuit` runs")
@@ -221,12 +248,17 @@ class PurePursuitConfig:
 
 @dataclass(frozen=True)
 class KanayamaConfig:
+    """`kanayama_v`'s own gain (its k_y, k_theta are `[tracker]`'s).  `[gains.kanayama_v]` is the
+    preferred way to set its gains: its values go on top of these."""
+
     k_x: float = key(1.0, "kanayama_v's along-track gain K_x (its K_y, K_θ are tracker.k_y, tracker.k_theta)",
                      **_POSITIVE)
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
+    """The plan the tracking controllers follow: the method and its optimiser's settings."""
+
     method: str = key("shooting", "the planner: shooting (switching times), dense (one control per interval) or "
                       "exact (the Dubins solution)", choices=("shooting", "dense", "exact"))
     n_intervals: int = key(100, "control intervals of the dense planner", lo=1, hi=LIMITS["planner.n_intervals"])
@@ -250,6 +282,9 @@ class PlannerConfig:
 
 @dataclass(frozen=True)
 class Config:
+    """The whole configuration. Its top-level keys are the seed, the number of samples, the time
+    grid and the controllers to run; each section is a frozen dataclass of its own."""
+
     seed: int = key(0, "root seed of every random draw (the PRNG key keeps 32 bits: larger seeds would alias)",
                     lo=0, hi=SEED_MAX, allowed=f"must be an integer in [0, 2^32 − 1 = {SEED_MAX}] (the PRNG key "
                     "keeps 32 bits of the seed)")
