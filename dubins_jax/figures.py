@@ -561,7 +561,7 @@ def plot_file(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
         kind = "sweep" if "cells" in fh else "paper" if "alternates" in fh else "study"
         kind = "tune" if fh.attrs.get("kind") == "tune" else kind
         kind = "rare" if fh.attrs.get("kind") in ("falsify", "failure") else kind
-    if kind == "rare":  # `dubins-jax falsify` and `failure` (issue 14)
+    if kind == "rare":  # `dubins-jax falsify` and `failure`
         return rare_figures(path, out_dir, fmt, dpi)
     if kind == "tune":
         return [tune_figure(path, Path(out_dir) / f"tune_objective.{fmt}", dpi)]

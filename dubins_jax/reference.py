@@ -115,7 +115,7 @@ def lookahead_target(ref: Reference, la: LookaheadState, state, i, lookahead, cl
             search is skipped (a real `lax.cond`, not a select) on the steps where every
             sample of the batch is already close: its result is used only before the
             switch, so skipping it changes nothing but the time (the search is most of
-            the tracker's cost per step; see README, "Throughput").
+            the tracker's cost per step; see the docs' Benchmarks page).
 
     Returns:
         (`Target`, next `LookaheadState`).

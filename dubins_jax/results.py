@@ -8,7 +8,7 @@ run on the same output refuses at once; partial files of dead runs are removed t
 
 Every dataset gets `units`, `long_name` and named dimension scales (`provenance.describe_group`).
 
-Layout (see README "Results file"):
+Layout (see the docs' Results file reference):
     /               attrs: config (JSON), seed, and the run's provenance
                     (`provenance.root_attributes`: versions, commit, devices, command, time)
     /plan           x0 (3,), controls (N,), states (N+1, 3); attrs dt, time_to_orbit, ...

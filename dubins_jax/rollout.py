@@ -9,7 +9,7 @@ noisy (whether per-step noise is drawn), noise_kind, keep_trajectory.  Everythin
 in the `SimParams` pytree, so sweeping a gain or a radius does not recompile.
 
 How the batched rollout is laid out for speed (none of it changes a result; see
-`dubins-jax bench` and the README's throughput table):
+`dubins-jax bench` and the docs' Benchmarks page):
   * the scan carries x, y and θ as three scalars, so that vmapped they are three
     contiguous (S,) arrays rather than one (S, 3) array read with stride 3;
   * the batch is cut into tiles of `tile` samples (`lax.map(batch_size=...)`), so the

@@ -32,11 +32,11 @@ from .rollout import SimParams, as_params, rollout_batch
 DEFAULT_CHUNK = 16384  # samples per batch; results do not depend on it
 
 
-# Every study runs in coordinates centred on the orbit (STYLE.md, "Numbers that must hold
+# Every study runs in coordinates centred on the orbit (CONTRIBUTING.md, "Numbers that must hold
 # anywhere"): a start is moved by −c in float64, before any cast to float32, and what goes out
 # (results files, `Chunk`, `Batch`) is moved back by +c in float64.  In float32 a start at
 # 1e6 from the origin has a resolution of 0.06 (0.5 at 1e7): uncentred, a problem shifted by
-# (1e6, 1e6) captured 6% with mclf instead of 100% (README, "Reliability").
+# (1e6, 1e6) captured 6% with mclf instead of 100% (the docs' Reliability page).
 
 def orbit_offset(cfg: Config) -> np.ndarray:
     """(3,) float64 (c_x, c_y, 0): a world state minus this is the state the rollouts see."""

@@ -138,7 +138,7 @@ def test_without_speed_authority_every_other_controller_is_unchanged():
 
 @pytest.mark.parametrize("bad, field", [
     ({"vehicle": {"speed_authority": 1}}, "vehicle.speed_authority"),
-    # cross-field rules hold where they apply (issue 11): v_min/v_max with speed authority,
+    # cross-field rules hold where they apply: v_min/v_max with speed authority,
     # the pure-pursuit distance when pure pursuit runs
     ({"vehicle": {"v_min": 1.5, "speed_authority": True}}, "vehicle.v_min"),
     ({"vehicle": {"v_max": 0.5, "speed_authority": True}}, "vehicle.v_max"),

@@ -97,3 +97,17 @@ def test_mkdocs_build_strict(tmp_path):
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert (tmp_path / "site" / "reference" / "cli" / "index.html").read_text().count("dubins-jax sweep") > 0
     assert "vehicle.turn_radius" in (tmp_path / "site" / "reference" / "configuration" / "index.html").read_text()
+
+
+def test_every_module_is_in_the_where_things_are_table():
+    table = (DOCS / "reference" / "api" / "index.md").read_text().split("## Where things are", 1)[1]
+    rows = table.splitlines()
+    missing = []
+    for path in sorted((ROOT / "dubins_jax").rglob("*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        folder = path.parent.relative_to(ROOT).as_posix() + "/"
+        listed = (f"`{rel}`" in table or f"`{folder}`" in table
+                  or any(f"`{folder}" in row and f"`{path.name}`" in row for row in rows))
+        if not listed:
+            missing.append(rel)
+    assert not missing, f"modules missing from docs/reference/api/index.md: {missing}"

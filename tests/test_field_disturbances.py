@@ -1,4 +1,4 @@
-"""The field disturbances of issue 13 (see `disturbances`): known answers for each one.
+"""The field disturbances (see `disturbances`): known answers for each one.
 
 Notation: state s = (x, y, θ); u the yaw rate; H steps of dt; S samples.  Most tests fly a
 user `Controller` whose answer is known (u = 0, a replayed sequence, a saturated turn), so
@@ -23,7 +23,7 @@ from dubins_jax.study import iter_chunks, run_samples, sim_params
 DT = 0.05
 OLD = Disturbance(start_sigma=(1.0, 1.0, 0.2), control_sigma=0.05, process_sigma=(0.02, 0.02, 0.01),
                   drift=(0.05, -0.02))
-# Every disturbance of issue 13 on at once (and the old four).
+# Every field disturbance on at once (and the four of the paper's model).
 ALL_ON = OLD._replace(measurement_sigma=(0.1, 0.1, 0.02), speed_bias=0.05, speed_sigma=0.05,
                       turn_radius_bias=0.1, turn_radius_sigma=0.05, actuator_delay=3.0, actuator_tau=0.2,
                       wind_mean=(0.05, 0.02), wind_sigma=(0.05, 0.05), gust_sigma=(0.1, 0.05), gust_tau=1.0)

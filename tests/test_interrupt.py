@@ -1,4 +1,4 @@
-"""Ctrl-C at any moment of a command-line run is one line and exit status 130 (issue 11, item 7),
+"""Ctrl-C at any moment of a command-line run is one line and exit status 130,
 including the first seconds, while Python is still importing JAX (before `cli.main` runs)."""
 import os
 import signal

@@ -62,7 +62,7 @@ FIXED_STARTS = np.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5], [-9.0, 4.0,
 
 @pytest.mark.parametrize("r", [2.0, 1.0])
 def test_shooting_gap_on_fixed_starts(r):
-    # Measured as the planner issue defines it: flown with the exact arc step, joined within
+    # Measured as the planner's targets define it: flown with the exact arc step, joined within
     # 2% of R and 0.02 rad and staying there 2 s, against the exact plan measured the same way.
     import jax
     from dubins_jax import PlannerOptions
@@ -140,7 +140,7 @@ def test_more_turn_authority_is_never_slower():
 @pytest.mark.slow
 @pytest.mark.parametrize("r", [2.0, 1.0])
 def test_shooting_gap_on_1000_random_starts(r):
-    # The planner issue's targets: median gap ≤ 0.5%, p95 ≤ 2%, no start failing to join.
+    # The planner's targets: median gap ≤ 0.5%, p95 ≤ 2%, no start failing to join.
     import jax
     from dubins_jax import PlannerOptions, plan_batch
     from dubins_jax.bench import random_starts

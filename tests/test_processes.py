@@ -1,4 +1,4 @@
-"""Multi-process runs (issue 11): `--coordinator HOST:PORT --num-processes N --process-id I`
+"""Multi-process runs: `--coordinator HOST:PORT --num-processes N --process-id I`
 (or DUBINS_JAX_COORDINATOR, DUBINS_JAX_NUM_PROCESSES, DUBINS_JAX_PROCESS_ID) start
 `jax.distributed` with gloo CPU collectives; process 0 alone writes.
 

@@ -1,4 +1,4 @@
-"""Rare failures (issue 14): margins whose sign is the metric's, each estimator against a
+"""Rare failures: margins whose sign is the metric's, each estimator against a
 known answer (a limit state linear in z, p = Φ(−β) exactly) and against plain Monte Carlo on
 a rollout, falsify's design point, and the two commands' errors and JSON."""
 import json
@@ -45,7 +45,7 @@ def test_falsify_finds_the_design_point_of_a_linear_limit_state(dim):
 @pytest.mark.parametrize("dim", [3, 100])
 def test_each_method_on_a_linear_limit_state(method, dim):
     """p = Φ(−β) exactly: the estimate is within 4 reported CoVs, its interval holds p, and the
-    CoV is at most the issue's 0.3 within 30,000 evaluations."""
+    CoV is at most 0.3 within 30,000 evaluations."""
     p = normal_sf(BETA)
     ls = linear_limit_state(BETA, dim, np.arange(1, dim + 1))
     est = estimate(method, ls, jax.random.PRNGKey(7), 30_000)

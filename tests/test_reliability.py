@@ -1,4 +1,4 @@
-"""Reliability (issue 11): bad input, misuse and faults get one line and a non-zero exit,
+"""Reliability: bad input, misuse and faults get one line and a non-zero exit,
 and no command loses, overwrites or silently corrupts a result.
 
 Most cases call `main` in-process and are refused before any computation; where a run

@@ -1,4 +1,4 @@
-"""Sweep cells (issue 11): checksummed cell files, recomputed when damaged and never
+"""Sweep cells: checksummed cell files, recomputed when damaged and never
 assembled unverified; a sweep spread over independent `--cells I/N` jobs.
 
 "Equal" below is dataset-for-dataset and attribute-for-attribute (values, dtypes, shapes,

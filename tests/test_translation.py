@@ -1,11 +1,11 @@
-"""Translation invariance (issue 11, item 2): a study or a plan gives the same answer wherever
+"""Translation invariance: a study or a plan gives the same answer wherever
 the problem sits, in float32, because every computation runs in coordinates centred on the
 orbit and only the edges (results files, returned starts and trajectories) add the centre
-back, in float64 (STYLE.md, "Numbers that must hold anywhere").
+back, in float64 (CONTRIBUTING.md, "Numbers that must hold anywhere").
 
 The offsets and the starts below are exactly representable, and so is start − centre, so the
 centred problem the rollouts see is the same float32 problem at every offset: the metrics are
-then bitwise equal (stronger than the issue's target, 1e-5 relative up to offsets of 1e7).
+then bitwise equal (stronger than 1e-5 relative up to offsets of 1e7).
 """
 import h5py
 import numpy as np
@@ -62,7 +62,7 @@ def test_every_metric_of_a_study_is_invariant_to_translation(tmp_path, base, off
                                        err_msg=f"{c}.x0 at {offset}")
         np.testing.assert_array_equal(b["plan"]["x0"][()], np.array(NOMINAL) + shift)
         np.testing.assert_allclose(b["plan"]["states"][()] - shift, a["plan"]["states"][()], rtol=0, atol=1e-8)
-        # the shooting plan: the issue saw 8.897 s instead of 8.6895 s at (1e6, 1e6)
+        # the shooting plan: uncentred, it gave 8.897 s instead of 8.6895 s at (1e6, 1e6)
         assert a["plan"].attrs["time_to_orbit"] == pytest.approx(8.6895, abs=2e-3)
         for k in ("time_to_orbit", "exact_time", "gap", "converged", "word"):
             assert b["plan"].attrs[k] == a["plan"].attrs[k], (k, offset)
@@ -79,7 +79,7 @@ def test_kept_trajectories_with_per_step_noise_and_drift_are_translated(tmp_path
     with h5py.File(files[0], "r") as a, h5py.File(files[1], "r") as b:
         for m in METRICS:
             np.testing.assert_array_equal(b["mclf"][m][()], a["mclf"][m][()], err_msg=m)
-        assert a["mclf"]["captured"][()].mean() > 0.9  # the problem the issue saw fall to 0%
+        assert a["mclf"]["captured"][()].mean() > 0.9  # uncentred, this fell to 0%
         sa, sb = a["mclf/trajectories/states"][()], b["mclf/trajectories/states"][()]
         assert sb.dtype == np.float64 and sa.shape == sb.shape == (3, 241, 3)
         np.testing.assert_allclose(sb - shift, sa, rtol=0, atol=1e-8)
@@ -116,7 +116,7 @@ def test_the_plan_command_is_invariant_to_translation(tmp_path, method):
         got = results[offset]
         np.testing.assert_array_equal(got["x0"], starts + shift)  # as read, in float64
         assert got["states"].dtype == np.float64
-        # the stored trajectory starts at the start and never jumps (the issue saw 229,900 units)
+        # the stored trajectory starts at the start and never jumps (uncentred, it jumped by 229,900 units)
         np.testing.assert_allclose(got["states"][:, 0], (starts + shift), rtol=0, atol=1e-6)
         step = np.hypot(*np.diff(got["states"][:, :, :2], axis=1).transpose(2, 0, 1))
         assert step.max() <= 0.05 * 1.0 + 1e-4  # v·dt, but for float32 round-off
@@ -133,7 +133,7 @@ def test_the_plan_command_is_invariant_to_translation(tmp_path, method):
 
 
 def test_a_plan_start_too_far_from_c_for_float32_is_refused_in_one_line(tmp_path, capsys):
-    """Centring cannot help a start that is itself 1.4e6 from C (the issue's 679 MB file with
+    """Centring cannot help a start that is itself 1.4e6 from C (a 679 MB file with
     jumps of 229,900 units): one line, exit 2, nothing written, before any planning."""
     path = tmp_path / "far.npy"
     np.save(path, np.array([[1e6, 1e6, 0.0]]))

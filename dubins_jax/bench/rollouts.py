@@ -1,6 +1,6 @@
 """`dubins-jax bench` (rollouts): closed-loop steps per second, measured side by side.
 
-Workload (the issue's): S = 65,536 starts × N = 1,000 steps of dt = 0.05, metrics only
+Workload: S = 65,536 starts × N = 1,000 steps of dt = 0.05, metrics only
 (no trajectory kept, no per-step noise), the default study's disturbed starts around
 the paper's start, and a reference of 1,200 points (the nominal plan, then the orbit).
 Every JAX controller runs in float32 and float64 on the same starts and reference;

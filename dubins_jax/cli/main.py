@@ -7,7 +7,7 @@ create unless --force, nor over one of its inputs; a run holds its output's lock
 second run on the same output refuses at once (exit 2; `sweep --cells` jobs share the
 lock, see `sweep`); a write error is one line (exit
 1) with the partial file removed; Ctrl-C or SIGTERM says what was kept (exit 130 / 143).
-See README "Reliability".
+See the docs' Reliability page.
 
 On a CPU the commands use every core: unless XLA_FLAGS already sets it, they ask XLA
 for one host device per core, and the sample axis is sharded over them.

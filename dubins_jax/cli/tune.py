@@ -69,7 +69,7 @@ def add_parser(sub, common) -> None:
                         "differences on the same batch for every key (2 x batch rollouts per key and step)")
     p.add_argument("--method", default="adam", choices=("adam", "bfgs"),
                    help="adam (default): Adam on fresh batches each step; bfgs: quasi-Newton with a line search "
-                        "on one fixed batch, doubled each time the search stalls on it (see the README)")
+                        "on one fixed batch, doubled each time the search stalls on it (see docs/guides/tuning.md)")
     p.add_argument("--warm-start", default="0", metavar="N",
                    help="start the gradient search from the best of N random points of the box (N x batch "
                         "rollouts of the budget) instead of the config's values (default 0)")

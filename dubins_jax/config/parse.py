@@ -158,7 +158,7 @@ def from_dict(data: dict, base: Config | None = None, check: bool = True) -> Con
         elif key in {f.name for f in dataclasses.fields(Config)} and key != "folder":
             top[key] = _converter(Config, key)(key, value)
         else:
-            _fail(key, value, "unknown key; see README 'Configuration' for the keys")
+            _fail(key, value, "unknown key; see the configuration reference (docs/reference/configuration.md) for the keys")
     replaced = {name: _section(name, SECTIONS[name], sections[name], getattr(base, name))
                 for name in SECTIONS}
     cfg = dataclasses.replace(base, **top, **replaced, gains=gains)

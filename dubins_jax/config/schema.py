@@ -273,7 +273,7 @@ class PlannerConfig:
     penalty_end: float = key(1.0e4, "weight of the terminal-constraint penalty at the last iteration", **_POSITIVE)
     effort_weight: float = key(1.0e-3, "weight of the control effort in the planner's cost", **_NONNEGATIVE)
     # A plan that did not converge, or whose time is more than gap_tolerance (relative) off the
-    # exact minimum time, stops a study unless allow_unconverged (see README "Reliability").
+    # exact minimum time, stops a study unless allow_unconverged (see the docs' Reliability page).
     gap_tolerance: float = key(0.02, "the largest |T − T*| / max(T*, 1 s) of a usable plan (T* the exact "
                                "minimum time)", **_POSITIVE)
     allow_unconverged: bool = key(False, "use a plan that did not converge or is off by more than gap_tolerance "

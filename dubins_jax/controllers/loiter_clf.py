@@ -9,7 +9,7 @@ V = x̄² + ȳ², and along the vehicle's motion V̇ = 2 x̄ (v − R u).
 
 with u_top = min(u_max, v/R) (= u_max = 1/r in the paper, where R = r and v = 1) and
 −u_max ≤ a < u_top.  The paper prints the range of a as a < −u_max and the blend
-interval as (ε, 0): both are typos (see README, "Deviations from the paper").
+interval as (ε, 0): both are typos (see the docs' findings, "Deviations from the paper").
 For R ≥ r, u_top = v/R: on x̄ < 0, k̄ ≤ v/R gives V̇ ≤ 0, and on x̄ ≥ 0, V̇ = 0.  For R < r
 the circle is tighter than the vehicle can turn and V̇ > 0 on x̄ > 0: C cannot be flown.
 

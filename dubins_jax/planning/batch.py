@@ -51,7 +51,7 @@ def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOpt
 
     The planner runs in float32 in coordinates centred on the orbit: the starts are moved by
     −c in float64 first, and the plans' x0 and states are moved back by +c in float64 (x0 is
-    `starts` as given), so that the answer does not depend on where the problem sits (STYLE.md,
+    `starts` as given), so that the answer does not depend on where the problem sits (CONTRIBUTING.md,
     "Numbers that must hold anywhere"; a start at 1e6 has a float32 resolution of 0.06).
 
     Returns:

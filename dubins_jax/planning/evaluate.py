@@ -1,4 +1,4 @@
-"""How far a plan is from the optimum, measured the way the planner issue defines it.
+"""How far a plan is from the optimum, measured the way the planner's targets define it.
 
 The plan's own knots (rates held for given durations) are flown with the exact arc
 step, then u = v/R for `hold` seconds after the plan ends.  The pose at any time is

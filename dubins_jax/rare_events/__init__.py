@@ -1,4 +1,4 @@
-"""Rare failures (issue 14): the most likely failure (`falsify`) and failure probabilities far
+"""Rare failures: the most likely failure (`falsify`) and failure probabilities far
 below 1/samples (`estimators`: mc, is, ce, subset), on the rollout as a function of its
 standard-normal disturbance vector z (`limit_state`, over `dubins_jax.latent`), for a failure
 spec (`margins`).  The command line is `dubins_jax.cli.falsify` and `dubins_jax.cli.failure`;

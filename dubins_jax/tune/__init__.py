@@ -1,5 +1,5 @@
 """Tuning a controller's gains for robustness by differentiating through its rollouts
-(`dubins-jax tune`, README "Tuning gains").
+(`dubins-jax tune`, the docs' Tuning guide).
 
   space.py       the tunable keys, their boxes and the sigmoid reparameterisation
   objectives.py  smooth objectives (for the gradient) paired with exact ones (for evaluation)
