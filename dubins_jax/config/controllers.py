@@ -46,7 +46,7 @@ def check_builtin_gains(name: str, table: dict) -> None:
             _require(isinstance(v, tuple), key, v, spec.refusal())
             check(spec, v, key)
         elif not isinstance(v, tuple):  # every other gain of a built-in is a number > 0
-            section_key = BUILTIN_GAIN_KEYS[name].get(field_name)
+            section_key = BUILTIN_GAIN_KEYS.get(name, {}).get(field_name)
             check(schema[section_key] if section_key else _POSITIVE, v, key)
 
 
@@ -61,9 +61,9 @@ def _section_gains(cfg: Config) -> dict:
     (`[clf]`, `[tracker]` (all three trackers' k_y and k_theta, mclf's and mclf_paper's
     lookahead and closeness), `[tvlqr]`, `[vector_field]`, `[pure_pursuit]`, `[kanayama]`)."""
     out = {}
-    for name, fields in BUILTIN_GAIN_KEYS.items():
-        gains = CONTROLLERS[name].gains
-        out[name] = gains._replace(**{f: _section_value(cfg, k) for f, k in fields.items()}) if fields else gains
+    for name, ctrl in CONTROLLERS.items():  # a built-in with no section entry: its own defaults
+        fields = BUILTIN_GAIN_KEYS.get(name, {})
+        out[name] = ctrl.gains._replace(**{f: _section_value(cfg, k) for f, k in fields.items()}) if fields else ctrl.gains
     return out
 
 
