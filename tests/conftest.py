@@ -198,3 +198,105 @@ def rk4(f, s, u, dt, substeps):
         k4 = f(s + h * k3, u)
         return s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
     return jax.lax.fori_loop(0, substeps, one, s)
+
+
+# Fixtures shared by several test files.  Their imports are inside them: this file imports
+# neither jax nor the package (see above), and tests/helpers.py imports both.
+
+@pytest.fixture
+def quick_cfg(tmp_path):
+    """`helpers.QUICK` as small.toml in the test's folder: the config of the refusal tests."""
+    from helpers import QUICK
+    p = tmp_path / "small.toml"
+    p.write_text(QUICK)
+    return p
+
+
+@pytest.fixture
+def cfg_file(tmp_path):
+    """`helpers.SMALL` as small.toml in the test's folder: the study the command-line tests run."""
+    from helpers import SMALL
+    p = tmp_path / "small.toml"
+    p.write_text(SMALL)
+    return p
+
+
+@pytest.fixture
+def stand_in(monkeypatch):
+    """Replace the planner and the exact solver: returns a setter for the plan's outcome."""
+    import dubins_jax.planning
+    import dubins_jax.study
+    from helpers import _Exact, fake_plan
+    state = {"time": 8.6895, "converged": True, "exact": 8.6895}
+
+    def nominal_plan(cfg, dtype=None, n_steps=None):
+        return fake_plan(cfg, state["time"], state["converged"])
+    monkeypatch.setattr(dubins_jax.study, "nominal_plan", nominal_plan)
+    monkeypatch.setattr(dubins_jax.planning, "exact_join", lambda x0, v, o: _Exact(state["exact"]))
+    return state
+
+
+@pytest.fixture(scope="session")
+def plan_cfg():
+    """The default config, its rollout parameters and its plan's reference (once per session)."""
+    from dubins_jax.config import Config
+    from dubins_jax.study import nominal_plan, sim_params
+    cfg = Config()
+    return cfg, sim_params(cfg), nominal_plan(cfg).reference()
+
+
+@pytest.fixture
+def project(tmp_path):
+    """A folder with a user's controller module (`helpers.MODULE`) and a study config that
+    imports it: (folder, config path)."""
+    import textwrap
+
+    from helpers import MODULE
+    (tmp_path / "my_uc_module.py").write_text(MODULE)
+    cfg = tmp_path / "study.toml"
+    cfg.write_text(textwrap.dedent("""
+        samples = 64
+        horizon = 15.0
+        controllers = ["clf", "my_uc_module:heading_p"]
+        [planner]
+        method = "exact"   # no controller here tracks the plan: the cheapest one to compile
+        [gains.heading_p]
+        k = 0.3
+    """))
+    return tmp_path, cfg
+
+
+@pytest.fixture
+def tiny_config(tmp_path):
+    """A three-second study of the vector field: the config of the rare-event commands."""
+    path = tmp_path / "tiny.toml"
+    path.write_text('horizon = 3.0\ncontrollers = ["vector_field"]\n')
+    return path
+
+
+@pytest.fixture(scope="module")
+def synthetic_sweep_file(tmp_path_factory):
+    """A sweep summary where the cheapest controller (clf) has the smallest values."""
+    import json
+
+    import h5py
+
+    from dubins_jax.config import Config
+    from dubins_jax.sweep import Grid, summary_table
+    grid = Grid(keys=("vehicle.turn_radius", "tracker.lookahead"), values=((1.0, 2.0), (0, 5, 10)))
+    scale = {"clf": 0.5, "mclf": 1.3, "mclf_paper": 5.0}
+    summaries = []
+    for i, _ in enumerate(grid.cells()):
+        summaries.append({c: {"captured_rate": 0.5 + 0.05 * i, "control_cost_median": s * (i + 1) / 6}
+                          for c, s in scale.items()})
+    path = tmp_path_factory.mktemp("sweep") / "s.h5"
+    with h5py.File(path, "w") as fh:
+        fh.attrs["config"] = Config().to_json()
+        fh.attrs["grid"] = grid.to_json()
+        for i in range(len(summaries)):
+            cell = fh.create_group(f"cells/{i}")
+            cell.attrs["config"] = json.dumps({"controllers": list(scale)})
+            for c in scale:
+                cell.create_dataset(f"{c}/final_error", data=np.zeros(4))
+        fh.create_dataset("summary", data=summary_table(grid, summaries))
+    return path, scale

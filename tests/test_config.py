@@ -5,19 +5,38 @@ import ast
 import dataclasses
 import json
 import math
+import re
 from pathlib import Path
 
 import pytest
 
 from dubins_jax import config
-from dubins_jax.config import (BUILTIN_GAIN_KEYS, GAINS, Config, ConfigError, builtin_gains, from_dict, keys,
-                               known_keys, reference_markdown, validate, with_overrides)
+from dubins_jax.config import (
+    BUILTIN_GAIN_KEYS,
+    GAINS,
+    Config,
+    ConfigError,
+    builtin_gains,
+    from_dict,
+    keys,
+    known_keys,
+    load_toml,
+    reference_markdown,
+    validate,
+    with_overrides,
+)
 from dubins_jax.config.schema import type_name, value
 from dubins_jax.controllers import CONTROLLERS
+from dubins_jax.sweep import make_grid
 
 KEYS = keys()
+
+
 NUMBERS = [k for k in KEYS.values() if k.numeric]
+
+
 BOUNDED = [k for k in NUMBERS if k.lo is not None or k.hi is not None]
+
 
 # Keys whose value, though within its own bounds, a rule between keys would refuse in the
 # default configuration: the keys set with it so that the rule holds.
@@ -80,9 +99,6 @@ def _inside(spec):
     return out
 
 
-# ---------------------------------------------------------------- the schema
-
-
 def test_the_schema_describes_every_key_that_parsing_accepts():
     # known_keys() also lists `folder`, the config file's folder, which no file or flag can set.
     assert set(KEYS) == known_keys() - {"folder"}
@@ -140,9 +156,6 @@ def test_each_builtin_gain_comes_from_its_section_key_and_gains_name_goes_on_top
     assert getattr(builtin_gains(cfg)[name], field) == gain
 
 
-# ---------------------------------------------------------------- the bounds are enforced
-
-
 @pytest.mark.parametrize("spec", BOUNDED, ids=lambda s: s.name)
 def test_a_value_just_outside_a_bound_is_refused_naming_the_key(spec):
     element = spec.type.endswith(" numbers")
@@ -173,8 +186,8 @@ def test_a_string_key_takes_exactly_its_choices(spec):
     _refused(spec, _nested({spec.name: "nonsense"}))
 
 
-def test_the_refusals_read_as_before():
-    # The messages users and tests already know, now written from the bounds.
+def test_each_refusal_message_is_written_from_its_bounds():
+    # The messages users read, for each kind of bound.
     assert KEYS["vehicle.speed"].refusal() == "must be a finite number > 0"
     assert KEYS["disturbance.scale"].refusal() == "must be a finite number ≥ 0"
     assert KEYS["samples"].refusal() == "must be an integer in [1, 2,147,483,647]"
@@ -191,9 +204,6 @@ def test_a_builtin_gain_is_held_to_its_section_keys_bounds():
         from_dict({"gains": {"mclf": {"lookahead": 1001}}})
     with pytest.raises(ConfigError, match=r"^gains\.tvlqr\.q = \[1\.0, -1\.0, 1\.0\]: must be 3 finite numbers >= 0$"):
         from_dict({"gains": {"tvlqr": {"q": [1, -1, 1]}}})
-
-
-# ---------------------------------------------------------------- rules between keys
 
 
 def test_the_rules_between_keys_apply_only_where_they_do():
@@ -223,9 +233,6 @@ def test_validation_sees_the_whole_config_after_every_override():
         with_overrides(Config(), ["tracker.window=1", "pure_pursuit.distance=1.0", "controllers=['pure_pursuit']"])
 
 
-# ---------------------------------------------------------------- parsing
-
-
 def test_parsing_converts_types_and_refuses_unknown_keys():
     cfg = from_dict({"samples": 64.0, "orbit": {"center": [1, 2]}, "disturbance": {"wind.mean": [0.5, 0]}})
     assert cfg.samples == 64 and type(cfg.samples) is int
@@ -247,9 +254,6 @@ def test_parsing_does_not_check_ranges():
     assert cfg.vehicle.speed == -1.0
     with pytest.raises(ConfigError, match=r"^vehicle\.speed = -1\.0"):
         validate(cfg)
-
-
-# ---------------------------------------------------------------- round trips
 
 
 def _unusual() -> Config:
@@ -280,9 +284,6 @@ def test_the_stored_dict_has_every_key_and_only_those():
     assert set(flat(Config().to_dict())) == set(KEYS) | {"gains"}
 
 
-# ---------------------------------------------------------------- the reference page
-
-
 def test_the_reference_names_every_key_its_default_and_every_builtin_gain():
     md = reference_markdown()
     for name, spec in KEYS.items():
@@ -295,9 +296,6 @@ def test_the_reference_names_every_key_its_default_and_every_builtin_gain():
         assert all(f"`{f}` (`{k}`" in row for f, k in fields.items()), row
 
 
-# ---------------------------------------------------------------- the package
-
-
 def test_the_package_init_only_re_exports():
     tree = ast.parse(Path(config.__file__).read_text())
     for node in tree.body:
@@ -308,7 +306,7 @@ def test_the_package_init_only_re_exports():
     assert all(hasattr(config, n) for n in config.__all__)
 
 
-def test_the_names_the_package_exported_before_are_still_there():
+def test_the_package_exports_its_public_names():
     for name in ["Config", "VehicleConfig", "OrbitConfig", "StartConfig", "WindConfig", "DisturbanceConfig",
                  "ClfConfig", "TrackerConfig", "TvlqrConfig", "VectorFieldConfig", "PurePursuitConfig",
                  "KanayamaConfig", "PlannerConfig", "ConfigError", "SEED_MAX", "LIMITS", "MAX_STEPS",
@@ -319,3 +317,106 @@ def test_the_names_the_package_exported_before_are_still_there():
     from dubins_jax.errors import ConfigError as Original
     assert ConfigError is Original
     assert [f.name for f in dataclasses.fields(Config)][-2:] == ["gains", "folder"]
+
+
+BAD = [
+    ("disturbance.measurement_sigma", "[0.1, -0.1, 0]"),
+    ("disturbance.measurement_sigma", "[0.1, 0.1]"),
+    ("disturbance.speed_bias", "-1.0"),
+    ("disturbance.speed_bias", "inf"),
+    ("disturbance.speed_sigma", "-0.1"),
+    ("disturbance.turn_radius_bias", "-2"),
+    ("disturbance.turn_radius_sigma", "nan"),
+    ("disturbance.actuator_delay", "-1"),
+    ("disturbance.actuator_delay", "2.5"),
+    ("disturbance.actuator_delay", "1200"),  # the whole horizon (60 s / 0.05)
+    ("disturbance.actuator_tau", "-0.1"),
+    ("disturbance.actuator_tau", "inf"),
+    ("disturbance.wind.mean", "[0.1]"),
+    ("disturbance.wind.mean", "[inf, 0]"),
+    ("disturbance.wind.sigma", "[-0.1, 0]"),
+    ("disturbance.wind.gust_sigma", "[0, -1]"),
+    ("disturbance.wind.gust_tau", "0"),
+    ("disturbance.wind.gust_tau", "-1"),
+    ("disturbance.wind.gusts", "1"),  # no such key
+]
+
+
+@pytest.mark.parametrize("key,value", BAD)
+def test_a_bad_field_disturbance_value_is_refused_naming_its_key(key, value):
+    with pytest.raises(ConfigError) as err:
+        with_overrides(Config(), [f"{key}={value}"])
+    assert str(err.value).startswith(key), str(err.value)
+
+
+@pytest.mark.parametrize("bad, field", [
+    ({"vehicle": {"speed_authority": 1}}, "vehicle.speed_authority"),
+    # cross-field rules hold where they apply: v_min/v_max with speed authority,
+    # the pure-pursuit distance when pure pursuit runs
+    ({"vehicle": {"v_min": 1.5, "speed_authority": True}}, "vehicle.v_min"),
+    ({"vehicle": {"v_max": 0.5, "speed_authority": True}}, "vehicle.v_max"),
+    ({"tvlqr": {"r": 0.0}}, "tvlqr.r"),
+    ({"tvlqr": {"q": [1.0, -1.0, 1.0]}}, "tvlqr.q"),
+    ({"vector_field": {"k_orbit": 0.0}}, "vector_field.k_orbit"),
+    ({"pure_pursuit": {"distance": 50.0}, "controllers": ["pure_pursuit"]}, "pure_pursuit.distance"),
+    ({"kanayama": {"k_x": -1.0}}, "kanayama.k_x"),
+])
+def test_bad_comparison_settings_name_the_field(bad, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        from_dict(bad)
+
+
+def test_overrides_are_applied_first_and_validated_once_where_rules_apply(tmp_path):
+    assert from_dict({"dt": 0.01}).dt == 0.01  # pure pursuit does not run
+    with pytest.raises(ConfigError, match="pure_pursuit.distance"):
+        from_dict({"dt": 0.01, "controllers": ["pure_pursuit"]})
+    assert from_dict({"vehicle": {"speed": 0.4}}).vehicle.speed == 0.4  # no speed authority
+    with pytest.raises(ConfigError, match="vehicle.v_min"):
+        from_dict({"vehicle": {"speed": 0.4, "speed_authority": True}})
+    sets = ["vehicle.speed_authority=true", "vehicle.speed=3.0", "vehicle.v_max=4.0"]
+    a, b = with_overrides(Config(), sets), with_overrides(Config(), sets[::-1])
+    assert a == b and a.vehicle.v_max == 4.0
+    cfg = tmp_path / "pp.toml"
+    cfg.write_text('dt = 0.01\ncontrollers = ["pure_pursuit"]\n')
+    assert load_toml(cfg, overrides=["pure_pursuit.distance=0.5"]).pure_pursuit.distance == 0.5
+
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+SECTIONS = ("vehicle", "orbit", "start", "disturbance", "clf", "tracker", "tvlqr", "vector_field",
+            "pure_pursuit", "kanayama", "planner")
+
+
+def test_readme_example_config_is_complete_and_gives_the_defaults(tmp_path):
+    block = re.search(r"<!-- example-config -->\s*```toml\n(.*?)```", README.read_text(), re.S)
+    assert block, "README lost its complete example config"
+    text = block.group(1)
+    p = tmp_path / "example.toml"
+    p.write_text(text)
+    cfg, grid = load_toml(p, allow_grid=True)
+    assert cfg == Config()
+    g = make_grid(grid, [])
+    assert g.keys == ("seed", "vehicle.turn_radius", "tracker.lookahead") and len(g.cells()) == 8
+    # every key is written out, each once
+    written = set()
+    section = ""
+    for line in text.splitlines():
+        line = line.split("#")[0].strip()
+        if line.startswith("["):
+            section = line.strip("[]")
+        elif "=" in line and not section.startswith("grid"):
+            key = line.split("=")[0].strip()
+            name = f"{section}.{key}" if section else key
+            assert name not in written, name
+            written.add(name)
+    # every key written is a configuration key, and every section is there (a key added since
+    # belongs in this example too: its default is checked above once it is written out)
+    assert written <= known_keys(), written - known_keys()
+    assert {k.split(".")[0] for k in written} >= set(SECTIONS) | {"seed", "samples", "horizon", "dt",
+                                                                  "delta", "controllers"}
+    # a study file without the grid, and refused with it
+    with pytest.raises(ConfigError, match="sweep"):
+        load_toml(p)
+    p.write_text(text.split("# sweeps only")[0])
+    assert load_toml(p) == Config()

@@ -11,21 +11,34 @@ import numpy as np
 import pytest
 
 matplotlib.use("Agg")
+
 import matplotlib.pyplot as plt  # noqa: E402
 
 from dubins_jax import figures  # noqa: E402
-from dubins_jax.cli import main  # noqa: E402
 from dubins_jax.config import Config  # noqa: E402
 from dubins_jax.results import atomic_h5, write_arrays, write_provenance  # noqa: E402
 from dubins_jax.statistics import summarize  # noqa: E402
 from dubins_jax.sweep import Grid, summary_table  # noqa: E402
 
+
 N = 200
+
+
 H = 240
+
+
 DT = 0.05
+
+
 NAMES = ["clf", "open_loop", "mclf", "mclf_paper"]
+
+
 N_ZERO = 70  # clf samples of cost exactly 0
+
+
 N_UNREACHED = 12  # open_loop samples that never reach the band; their cost is the whole horizon's
+
+
 ALT_CAPTURED = {"clf": [1] * 10, "open_loop": [0] * 8 + [1, 0], "mclf": [1] * 10,
                 "mclf_paper": [0, 1, 1, 1, 1, 1, 1, 0, 1, 1]}
 
@@ -290,31 +303,8 @@ def test_study_figures_trajectories_are_small_multiples(paper_file, tmp_path):
             plt.close(f)
 
 
-@pytest.fixture(scope="module")
-def sweep_file(tmp_path_factory):
-    """A sweep summary where the cheapest controller (clf) has the smallest values."""
-    import h5py
-    grid = Grid(keys=("vehicle.turn_radius", "tracker.lookahead"), values=((1.0, 2.0), (0, 5, 10)))
-    scale = {"clf": 0.5, "mclf": 1.3, "mclf_paper": 5.0}
-    summaries = []
-    for i, _ in enumerate(grid.cells()):
-        summaries.append({c: {"captured_rate": 0.5 + 0.05 * i, "control_cost_median": s * (i + 1) / 6}
-                          for c, s in scale.items()})
-    path = tmp_path_factory.mktemp("sweep") / "s.h5"
-    with h5py.File(path, "w") as fh:
-        fh.attrs["config"] = Config().to_json()
-        fh.attrs["grid"] = grid.to_json()
-        for i in range(len(summaries)):
-            cell = fh.create_group(f"cells/{i}")
-            cell.attrs["config"] = json.dumps({"controllers": list(scale)})
-            for c in scale:
-                cell.create_dataset(f"{c}/final_error", data=np.zeros(4))
-        fh.create_dataset("summary", data=summary_table(grid, summaries))
-    return path, scale
-
-
-def test_sweep_heat_maps_share_one_colour_scale_and_write_each_value(sweep_file):
-    path, scale = sweep_file
+def test_sweep_heat_maps_share_one_colour_scale_and_write_each_value(synthetic_sweep_file):
+    path, scale = synthetic_sweep_file
     figs = figures.build_sweep_figures(path)
     try:
         fig = figs["sweep_control_cost_median"]
@@ -335,36 +325,6 @@ def test_sweep_heat_maps_share_one_colour_scale_and_write_each_value(sweep_file)
     finally:
         for f in figs.values():
             plt.close(f)
-
-
-@pytest.mark.parametrize("fmt,magic", [("png", b"\x89PNG"), ("pdf", b"%PDF"), ("svg", b"<?xml")])
-def test_plot_writes_the_asked_format(sweep_file, tmp_path, fmt, magic):
-    out = tmp_path / "figs"
-    assert main(["plot", str(sweep_file[0]), "--out", str(out), "--format", fmt, "--dpi", "40"]) == 0
-    files = sorted(out.iterdir())
-    assert [p.name for p in files] == [f"sweep_captured_rate.{fmt}", f"sweep_control_cost_median.{fmt}"]
-    assert files[0].read_bytes()[:len(magic)] == magic
-
-
-def test_dpi_sets_the_raster_size(sweep_file, tmp_path):
-    path, _ = sweep_file
-    sizes = {}
-    for dpi in (40, 80):
-        out = tmp_path / str(dpi)
-        assert main(["plot", str(path), "--out", str(out), "--dpi", str(dpi)]) == 0
-        sizes[dpi] = matplotlib.image.imread(out / "sweep_captured_rate.png").shape[:2]
-    ratio = np.array(sizes[80]) / np.array(sizes[40])
-    np.testing.assert_allclose(ratio, 2.0, rtol=0.05)
-
-
-@pytest.mark.parametrize("args,field", [(["--format", "jpg"], "--format"), (["--dpi", "0"], "--dpi")])
-def test_bad_figure_options_are_one_line_exit_2(sweep_file, tmp_path, capsys, args, field):
-    with pytest.raises(SystemExit) as exc:
-        main(["plot", str(sweep_file[0]), "--out", str(tmp_path / "f"), *args])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and field in err[0]
-    assert not (tmp_path / "f").exists()
 
 
 def test_config_order_of_controllers_is_kept(paper_figs):

@@ -1,19 +1,28 @@
 """Rare failures: margins whose sign is the metric's, each estimator against a
 known answer (a limit state linear in z, p = Φ(−β) exactly) and against plain Monte Carlo on
 a rollout, falsify's design point, and the two commands' errors and JSON."""
-import json
 import math
 
-import h5py
 import jax
 import numpy as np
 import pytest
 
 from dubins_jax.config import from_dict
-from dubins_jax.rare_events import (batch_margin, linear_limit_state, parse_spec, problem_from_config,
-                                    rollout_limit_state, spec_failed)
-from dubins_jax.rare_events.estimators import (cross_entropy, estimate, importance_sampling, monte_carlo,
-                                               subset_simulation)
+from dubins_jax.rare_events import (
+    batch_margin,
+    linear_limit_state,
+    parse_spec,
+    problem_from_config,
+    rollout_limit_state,
+    spec_failed,
+)
+from dubins_jax.rare_events.estimators import (
+    cross_entropy,
+    estimate,
+    importance_sampling,
+    monte_carlo,
+    subset_simulation,
+)
 from dubins_jax.rare_events.falsify import FalsifyOptions, falsify, normal_sf
 
 
@@ -25,8 +34,6 @@ def test_parse_spec():
         with pytest.raises(ValueError, match="--spec"):
             parse_spec(bad)
 
-
-# ---------------------------------------------------------------- known answers
 
 BETA = 4.75  # p = Φ(−4.75) = 1.017e-6
 
@@ -90,8 +97,6 @@ def test_cross_entropy_mean_moves_to_the_failure_region():
     assert est.info["means"][-1][0] > BETA - 0.5
 
 
-# ---------------------------------------------------------------- rollouts
-
 def test_margin_signs_agree_with_the_metrics():
     """g ≤ 0 exactly when the boolean metric computed inside the scan says failed, for every
     spec, on 2,048 samples with both outcomes common (inflated offsets, per-step noise)."""
@@ -129,84 +134,3 @@ def test_each_method_against_plain_monte_carlo_on_a_rollout(method):
     est = estimate(method, ls, jax.random.PRNGKey(5), 20_000)
     sd = math.hypot(mc.cov * mc.p, est.cov * est.p)
     assert abs(est.p - mc.p) <= 4 * sd, (est.line(), mc.line())
-
-
-# ---------------------------------------------------------------- command line
-
-@pytest.fixture
-def tiny_config(tmp_path):
-    path = tmp_path / "tiny.toml"
-    path.write_text('horizon = 3.0\ncontrollers = ["vector_field"]\n')
-    return path
-
-
-def _run(argv):
-    """main(argv)'s exit status, whether argparse exits or main returns."""
-    from dubins_jax.cli import main
-    try:
-        return main(argv)
-    except SystemExit as exc:
-        return exc.code
-
-
-@pytest.mark.parametrize("flags, needle", [
-    (["falsify", "--spec", "t_reach<3"], "--spec = 't_reach<3'"),
-    (["failure", "--spec", "not_reached", "--method", "bogus"], "--method"),
-    (["failure", "--spec", "not_reached", "--budget", "5"], "--budget = 5"),
-    (["falsify", "--spec", "not_reached", "--restarts", "0"], "--restarts = 0"),
-    (["falsify", "--spec", "not_reached", "--controller", "nope"], "--controller = 'nope'"),
-    (["falsify", "--spec", "t_reach>3.5"], "below the horizon"),
-    (["failure", "--spec", "not_reached", "--method", "is", "--budget", "1000"], "--budget = 1000"),
-])
-def test_bad_flags_are_one_line_and_exit_2(tiny_config, tmp_path, capsys, flags, needle):
-    out = tmp_path / "r.h5"
-    code = _run([flags[0], str(tiny_config), *flags[1:], "--out", str(out)])
-    err = capsys.readouterr().err.strip()
-    assert code == 2
-    assert len(err.splitlines()) == 1 and needle in err, err
-    assert not out.exists()
-
-
-@pytest.mark.parametrize("command", ["falsify", "failure"])
-def test_a_starts_file_is_refused_not_ignored(tmp_path, capsys, command):
-    # the start is part of z (Gaussian around start.nominal): a file's rows cannot be searched
-    np.save(tmp_path / "s.npy", np.array([[10.0, 1.0, 3.0], [9.0, 2.0, 3.0]]))
-    cfg = tmp_path / "c.toml"
-    cfg.write_text('horizon = 3.0\ncontrollers = ["vector_field"]\n[start]\nfile = "s.npy"\n')
-    out = tmp_path / "r.h5"
-    assert _run([command, str(cfg), "--spec", "not_reached", "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "start.file = 's.npy'" in err, err
-    assert not out.exists()
-
-
-def test_failure_json_and_file(tiny_config, tmp_path, capsys):
-    out = tmp_path / "f.h5"
-    assert _run(["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "mc", "--budget", "256",
-                 "--json", "--out", str(out)]) == 0
-    res = json.loads(capsys.readouterr().out)
-    assert set(res) >= {"p", "ci", "cov", "rollouts", "method"}
-    assert res["method"] == "mc" and res["rollouts"] == 256
-    with h5py.File(out, "r") as fh:
-        assert fh.attrs["kind"] == "failure"
-        assert fh["failure"].attrs["p"] == pytest.approx(res["p"])
-        assert fh["failure"].attrs["rollouts"] == 256
-    # no overwriting without --force
-    assert _run(["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "mc", "--budget", "256",
-                 "--out", str(out)]) == 2
-    assert "--force" in capsys.readouterr().err
-
-
-@pytest.mark.slow
-def test_falsify_json_and_file(tiny_config, tmp_path, capsys):
-    fout = tmp_path / "z.h5"
-    assert _run(["falsify", str(tiny_config), "--spec", "t_reach>2.0", "--restarts", "2", "--steps", "30",
-                 "--json", "--out", str(fout)]) == 0
-    res = json.loads(capsys.readouterr().out)
-    assert set(res) >= {"beta", "form_p", "verified", "x0", "rollouts"}
-    assert res["verified"] is True and res["beta"] > 0 and len(res["x0"]) == 3
-    assert res["form_p"] == pytest.approx(normal_sf(res["beta"]))
-    with h5py.File(fout, "r") as fh:
-        g = fh["falsify"]
-        assert g.attrs["verified"] and g["states"].shape == (61, 3)
-        assert np.linalg.norm(g["z"][()]) == pytest.approx(res["beta"], rel=1e-5)

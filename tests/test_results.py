@@ -6,7 +6,7 @@ import pytest
 from dubins_jax.results import atomic_h5, read_results, write_arrays, write_provenance
 
 
-def test_crash_while_writing_keeps_the_old_file_and_leaves_no_partial(tmp_path):
+def test_crash_while_writing_keeps_the_existing_file_and_leaves_no_partial(tmp_path):
     path = tmp_path / "r.h5"
     with atomic_h5(path) as fh:
         write_arrays(fh.create_group("a"), {"x": np.arange(3)}, {"n": 3})

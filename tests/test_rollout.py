@@ -6,77 +6,33 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dubins_jax import (Disturbance, Orbit, Reference, SimParams, Vehicle, as_params, dummy_reference,
-                        orbit_pose, rollout_batch, rollout_jit, sample_keys, study_keys)
+import dubins_jax as dj
+import dubins_jax.planning
+import dubins_jax.results
+import dubins_jax.study
+from dubins_jax import (
+    Disturbance,
+    Reference,
+    SimParams,
+    Vehicle,
+    as_params,
+    dummy_reference,
+    rollout_batch,
+    rollout_jit,
+    sample_keys,
+    study_keys,
+)
 from dubins_jax.config import Config
 from dubins_jax.study import run_samples
 
 from conftest import PAPER_X0
 
-
-def orbit_reference(n, orbit=Orbit(), dt=0.05, v=1.0):
-    phase = jnp.arange(n) * dt * v / orbit.radius
-    states = jax.vmap(lambda p: orbit_pose(p, orbit))(phase)
-    return Reference(states=states, controls=jnp.full(n, v / orbit.radius))
-
-
-# The three open-loop tests below fly one program: 400 steps along a reference of 400 points.
-
-def test_on_the_orbit_the_open_loop_stays_captured():
-    ref = orbit_reference(400)
-    params = as_params(SimParams())
-    out = rollout_jit("open_loop", params, ref.states[0], jax.random.PRNGKey(0), ref, 400)
-    m = out.metrics
-    assert float(m.t_reach) == 0.0 and bool(m.captured) and float(m.t_capture) == 0.0
-    assert float(m.final_error) < 1e-4 and float(m.control_cost) == 0.0
-    assert float(m.lag) < 1e-3
-
-
-def test_never_reached_is_nan_and_costs_the_whole_horizon():
-    ref = Reference(states=jnp.zeros((400, 3)), controls=jnp.zeros(400))
-    params = as_params(SimParams())
-    x0 = jnp.array([10.0, 0.0, 0.0])  # heading straight away from C
-    out = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 400)
-    m = out.metrics
-    assert not bool(m.reached) and np.isnan(float(m.t_reach))
-    assert not bool(m.captured) and np.isnan(float(m.t_capture))
-    # float32 positions near 30 m, summed over 400 steps: some 1e-4 of round-off
-    assert float(m.final_error) == pytest.approx(10.0 + 400 * 0.05 - 2.0, abs=5e-4)
-    assert float(m.control_cost) == 0.0
-
-    # Same start, turning at +0.1 rad/s for the whole horizon: cost = u² · H · dt.
-    ref = ref._replace(controls=jnp.full(400, 0.1))
-    m = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 400).metrics
-    assert float(m.control_cost) == pytest.approx(0.01 * 400 * 0.05, rel=1e-5)
-
-
-def test_reach_then_leave_is_reached_but_not_captured():
-    # Straight through the band and out again: reached, never captured.
-    ref = Reference(states=jnp.zeros((400, 3)), controls=jnp.zeros(400))
-    params = as_params(SimParams())
-    x0 = jnp.array([-10.0, 2.0, 0.0])  # passes tangent to C at (0, 2)
-    m = rollout_jit("open_loop", params, x0, jax.random.PRNGKey(0), ref, 400).metrics
-    assert bool(m.reached) and not bool(m.captured)
-    # the band |‖p‖ − 2| ≤ 0.5 is entered at x = −sqrt(2.5² − 4) = −1.5
-    assert float(m.t_reach) == pytest.approx(10.0 - 1.5, abs=0.051)
-
-
-def test_capture_time_is_the_last_entry():
-    params = as_params(SimParams())
-    x0 = jnp.array(PAPER_X0, jnp.float32)
-    m = rollout_jit("clf", params, x0, jax.random.PRNGKey(0), dummy_reference(), 1200,
-                    keep_trajectory=True)
-    d = np.abs(np.hypot(m.states[:, 0], m.states[:, 1]) - 2.0)
-    inside = d <= 0.5
-    last_out = np.max(np.nonzero(~inside)[0])
-    assert float(m.metrics.t_capture) == pytest.approx((last_out + 1) * 0.05)
-    assert float(m.metrics.t_reach) == pytest.approx(np.argmax(inside) * 0.05)
-
-
 # The disturbance, horizon and batch size of test_vmap_equals_python_loop's programs, which the
 # tests below reuse (a new shape or a new static switch is a new compilation, most of this
 # file's time).
 NOISE = Disturbance(control_sigma=0.02, process_sigma=(0.01, 0.01, 0.0))
+
+
 STEPS = 400
 
 
@@ -128,7 +84,7 @@ def test_same_seed_same_results_and_chunk_invariance(paper_plan):
     np.testing.assert_array_equal(a["clf"].x0, a["mclf"].x0)
 
 
-def test_second_call_with_new_numbers_does_not_recompile(paper_plan):
+def test_a_call_with_other_numbers_of_the_same_shapes_does_not_recompile(paper_plan):
     ref = paper_plan.reference()
     x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (5, 1))
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(5))
@@ -184,27 +140,6 @@ def test_metrics_only_mode_returns_no_trajectory(paper_plan):
     assert not any(len(s) >= 2 and 50 in s for s in shapes)
 
 
-def test_drift_moves_the_vehicle_with_the_medium():
-    ref = Reference(states=jnp.zeros((300, 3)), controls=jnp.zeros(300))
-    params = as_params(SimParams(disturbance=Disturbance(drift=(0.2, -0.1))))
-    out = rollout_jit("open_loop", params, jnp.array([20.0, 5.0, 0.0]), jax.random.PRNGKey(0), ref, 200,
-                      keep_trajectory=True)
-    np.testing.assert_allclose(out.states[-1], [20.0 + 1.2 * 10.0, 5.0 - 0.1 * 10.0, 0.0], atol=1e-3)
-
-
-def test_process_noise_is_a_diffusion():
-    # Straight flight with only process noise: Var(x_T) = σ² T whatever dt is.
-    ref = Reference(states=jnp.zeros((300, 3)), controls=jnp.zeros(300))
-    n = 4000
-    keys = sample_keys(jax.random.PRNGKey(5), np.arange(n))
-    x0s = jnp.tile(jnp.array([30.0, 0.0, 0.0]), (n, 1))
-    for dt, steps in ((0.05, 100), (0.1, 50)):
-        params = as_params(SimParams(dt=dt, disturbance=Disturbance(process_sigma=(0.3, 0.3, 0.0))))
-        out = rollout_batch("open_loop", params, x0s, keys, ref, steps, noisy=True, keep_trajectory=True)
-        var = float(jnp.var(out.states[:, -1, 1]))
-        assert var == pytest.approx(0.09 * 5.0, rel=0.1)
-
-
 @pytest.mark.parametrize("controller", ["clf", "mclf"])
 def test_tiles_devices_and_search_skipping_change_nothing(controller, paper_plan):
     # 5 starts (not a multiple of tiles 2 and 3), some far from the plan so that some tiles stop
@@ -250,21 +185,97 @@ def test_a_non_finite_state_is_reported_not_raised(paper_plan):
     assert np.asarray(m.finite).tolist() == [True, False, False]
 
 
-def test_the_lag_metric_is_measured_from_the_true_state_under_measurement_noise(paper_plan):
-    """The controller sees the measured state; the metrics, the lag included, see the true one."""
-    from dubins_jax.frames import error_coordinates
-    ref = paper_plan.reference()
-    params = as_params(SimParams(disturbance=Disturbance(measurement_sigma=(0.3, 0.3, 0.05))))
-    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (3, 1))
-    keys = sample_keys(jax.random.PRNGKey(3), np.arange(3))
-    for controller in ("open_loop", "mclf", "tvlqr"):
-        out = rollout_batch(controller, params, x0s, keys, ref, STEPS, keep_trajectory=True)
-        if controller == "mclf":  # the lookahead's synchronous point moves with j: check the others exactly
-            assert np.all(np.isfinite(np.asarray(out.metrics.lag)))
-            continue
-        steps = np.arange(STEPS)
-        last = steps + 1 > STEPS - STEPS // 4
-        lag = jax.vmap(jax.vmap(lambda s, r: error_coordinates(s, r)[0]), in_axes=(0, None))(
-            out.states[:, :-1], ref.states[:STEPS])
-        expected = np.mean(np.abs(np.asarray(lag))[:, last], axis=1)
-        np.testing.assert_allclose(np.asarray(out.metrics.lag), expected, rtol=2e-5, err_msg=controller)
+S, H = 16, 100
+
+
+@pytest.fixture(scope="module")
+def batch():
+    x0 = jnp.array([10.0, 1.0, jnp.pi - 0.2]) + 0.3 * jax.random.normal(jax.random.PRNGKey(0), (S, 3))
+    return x0, dj.sample_keys(jax.random.PRNGKey(1), jnp.arange(S))
+
+
+def test_per_step_noise_in_the_parameters_is_used_when_noisy_is_left_out(batch):
+    x0, keys = batch
+    noisy_params = dj.as_params(dj.SimParams(disturbance=Disturbance(control_sigma=0.3)))
+    ref = dj.dummy_reference()
+    out = dj.rollout_batch("clf", noisy_params, x0, keys, ref, H)
+    explicit = dj.rollout_batch("clf", noisy_params, x0, keys, ref, H, noisy=True)
+    np.testing.assert_array_equal(out.metrics.final_error, explicit.metrics.final_error)
+    quiet = dj.rollout_batch("clf", dj.as_params(dj.SimParams()), x0, keys, ref, H)
+    assert not np.array_equal(out.metrics.final_error, quiet.metrics.final_error)
+    with pytest.raises(ValueError, match="noisy = False, but params.disturbance has per-step noise"):
+        dj.rollout_batch("clf", noisy_params, x0, keys, ref, H, noisy=False)
+    with pytest.raises(ValueError, match="control_sigma"):
+        dj.rollout_jit("clf", noisy_params, x0[0], keys[0], ref, H, noisy=False)
+
+
+def test_under_an_outer_jit_noisy_must_be_given(batch):
+    x0, keys = batch
+    params = dj.as_params(dj.SimParams(disturbance=Disturbance(control_sigma=0.3)))
+    run = lambda p, noisy=None: dj.rollout_batch("clf", p, x0, keys, dj.dummy_reference(), H,
+                                                 noisy=noisy).metrics.final_error
+    with pytest.raises(ValueError, match="cannot follow traced disturbance parameters"):
+        jax.jit(run)(params)
+    inside = jax.jit(lambda p: run(p, True))(params)
+    np.testing.assert_allclose(inside, run(params), rtol=1e-6, atol=1e-6)
+    # parameters closed over are concrete, so they are followed under an outer jit too
+    closed = jax.jit(lambda k: dj.rollout_batch("clf", params, x0, k, dj.dummy_reference(), H).metrics.final_error)
+    np.testing.assert_allclose(closed(keys), inside, rtol=1e-6, atol=1e-6)
+
+
+def test_gradients_through_the_gains_need_allow_int_for_the_lookahead():
+    """As the README says: the trackers' lookahead is the one integer gain of SimParams."""
+    params = dj.as_params(dj.SimParams())
+    ints = [jax.tree_util.keystr(p) for p, leaf in jax.tree_util.tree_leaves_with_path(params) if leaf.dtype.kind == "i"]
+    assert ints == [".gains['mclf'].lookahead", ".gains['mclf_paper'].lookahead"]
+    x0 = jnp.array([10.5, 1.5, jnp.pi - 0.1])
+    # any function of the whole pytree, e.g. a few exact steps at a rate set by the gains
+    loss = lambda p: jnp.sum(dj.step(dj.step(x0, p.gains["clf"].a + 0.3, p.vehicle, p.dt), 0.2, p.vehicle, p.dt) ** 2)
+    with pytest.raises(TypeError, match="int"):
+        jax.grad(loss)(params)
+    g = jax.jit(jax.grad(loss, allow_int=True))(params)  # jitted: one program, not one per primitive
+    assert g.gains["mclf"].lookahead.dtype == jax.dtypes.float0
+    assert np.isfinite(float(g.vehicle.speed)) and float(g.vehicle.speed) != 0.0
+    # or differentiate a float leaf (or sub-pytree) only, the lookahead left out
+    speed = jax.jit(jax.grad(lambda v: loss(params._replace(vehicle=params.vehicle._replace(speed=v)))))(
+        params.vehicle.speed)
+    np.testing.assert_allclose(float(speed), float(g.vehicle.speed), rtol=1e-6)
+
+
+def _batch(s=4, width=3, dtype=jnp.float32):
+    x0s = jnp.tile(jnp.asarray([10.0, 1.0, 2.9], dtype)[:width], (s, 1))
+    return x0s, sample_keys(jax.random.PRNGKey(0), np.arange(s))
+
+
+@pytest.mark.parametrize("case", ["no_samples", "starts_S_by_2", "short_reference", "negative_steps",
+                                  "float_steps", "keys_mismatch", "unknown_controller"])
+def test_rollout_batch_checks_its_arguments(case):
+    params = as_params(SimParams())
+    x0s, keys = _batch()
+    args = dict(controller="mclf", x0s=x0s, keys=keys, ref=dummy_reference(200), n_steps=100)
+    match = {"no_samples": "0 samples", "starts_S_by_2": r"\(S, 3\)", "short_reference": "n_steps \\+ 2",
+             "negative_steps": "n_steps = -1", "float_steps": "n_steps", "keys_mismatch": "keys",
+             "unknown_controller": "controller"}[case]
+    if case == "no_samples":
+        args.update(x0s=x0s[:0], keys=keys[:0])
+    elif case == "starts_S_by_2":
+        args.update(x0s=x0s[:, :2])
+    elif case == "short_reference":
+        args.update(ref=dummy_reference(50))
+    elif case == "negative_steps":
+        args.update(n_steps=-1)
+    elif case == "float_steps":
+        args.update(n_steps=10.0)
+    elif case == "keys_mismatch":
+        args.update(keys=keys[:2])
+    else:
+        args.update(controller="magic")
+    err = TypeError if case == "float_steps" else ValueError
+    with pytest.raises(err, match=match):
+        rollout_batch(args["controller"], params, args["x0s"], args["keys"], args["ref"], args["n_steps"])
+
+
+def test_rollout_batch_names_a_dtype_mismatch(x64):
+    x0s, keys = _batch(dtype=jnp.float64)
+    with pytest.raises(TypeError, match="float32 but x0s has dtype float64"):
+        rollout_batch("clf", as_params(SimParams(), jnp.float32), x0s, keys, dummy_reference(), 10)

@@ -1,8 +1,14 @@
+"""Statistics: Wilson intervals, quantiles that skip NaN, and the finite rate."""
 import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from dubins_jax.disturbances import sample_keys
+from dubins_jax.paper import format_table
+from dubins_jax.rollout import SimParams, as_params, dummy_reference, rollout_batch
 from dubins_jax.statistics import summarize, wilson_interval
 
 
@@ -24,3 +30,19 @@ def test_summary_quantiles_skip_nan():
     assert s["control_cost_p95"] == pytest.approx(3.8)
     none = summarize({"reached": np.zeros(2, bool), "t_reach": np.full(2, np.nan)})
     assert math.isnan(none["t_reach_median"])
+
+
+def test_finite_rate_counts_non_finite_final_errors_and_no_medians_are_printed():
+    params = as_params(SimParams())
+    x0s = jnp.asarray([[1e30, 1e30, 0.0], [10.0, 1.0, 2.9]], jnp.float32)
+    out = rollout_batch("clf", params, x0s, sample_keys(jax.random.PRNGKey(0), np.arange(2)),
+                        dummy_reference(), 20)
+    assert not bool(out.metrics.finite[0]) and bool(out.metrics.finite[1])
+    n = 5
+    metrics = {"reached": np.zeros(n, bool), "captured": np.zeros(n, bool), "finite": np.ones(n, bool),
+               "final_error": np.full(n, np.inf, np.float32), "control_cost": np.ones(n, np.float32),
+               "t_reach": np.full(n, np.nan), "t_capture": np.full(n, np.nan), "lag": np.full(n, np.nan)}
+    s = summarize(metrics)
+    assert s["finite_rate"] == 0.0 and np.isnan(s["control_cost_median"]) and np.isnan(s["final_error_p95"])
+    row = format_table({"clf": s}).splitlines()[-1]
+    assert "1.000" not in row and "—" in row

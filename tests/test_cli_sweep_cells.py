@@ -16,59 +16,16 @@ import subprocess
 import sys
 
 import h5py
-import numpy as np
 import pytest
 
 import dubins_jax.planning
 import dubins_jax.study
 from dubins_jax.cli import main
-from dubins_jax.provenance import RUN_ATTRS
 from dubins_jax.results import OutputBusy, output_lock
 from dubins_jax.sweep import CHECKSUM_ATTR, WorkDir, cell_digest
 
-# Run as a script by the jobs, and executed here for the in-process runs.
-STAND_IN = """
-import sys
+from helpers import STAND_IN, TINY, assert_equal_files, run
 
-import numpy as np
-
-import dubins_jax.planning
-import dubins_jax.study
-from dubins_jax.planning import Plan
-
-
-class _Exact:
-    time = 8.6895
-
-
-def nominal_plan(cfg, dtype=None, n_steps=None):
-    n = n_steps or dubins_jax.study.reference_steps(cfg)
-    f = np.float32
-    t = np.arange(n, dtype=f) * f(cfg.dt)
-    states = np.stack([10 - np.arange(n + 1, dtype=f) * f(cfg.dt), np.ones(n + 1, f), np.full(n + 1, 2.94, f)], 1)
-    return Plan(x0=np.asarray(cfg.start.nominal, f), controls=0.1 * np.sin(t), states=states,
-                time_to_orbit=f(8.6895), join_index=np.int32(n // 2), converged=np.bool_(True),
-                final_loss=f(8.6895), direction=np.zeros(3, f), loss_history=np.zeros(2, f),
-                grad_norm_history=np.zeros(2, f), knots_controls=np.zeros(3, f),
-                knots_durations=np.zeros(3, f), word=np.int32(2))
-
-
-def exact_join(x0, vehicle, orbit):
-    return _Exact()
-
-
-if __name__ == "__main__":
-    dubins_jax.study.nominal_plan = nominal_plan
-    dubins_jax.planning.exact_join = exact_join
-    from dubins_jax.cli import main
-    sys.exit(main(sys.argv[1:]))
-"""
-
-TINY = """
-samples = 16
-horizon = 5.0
-controllers = ["mclf"]
-"""
 GRID = ["--grid", "seed=0,1,2", "--no-progress"]
 
 
@@ -80,9 +37,9 @@ def cfg(tmp_path_factory):
 
 
 @pytest.fixture(scope="module", autouse=True)
-def stand_in():
+def stand_in_planner():
     with pytest.MonkeyPatch.context() as mp:
-        namespace = {"__name__": "stand_in"}
+        namespace = {"__name__": "stand_in_planner"}
         exec(compile(STAND_IN, "STAND_IN", "exec"), namespace)
         mp.setattr(dubins_jax.study, "nominal_plan", namespace["nominal_plan"])
         mp.setattr(dubins_jax.planning, "exact_join", namespace["exact_join"])
@@ -97,37 +54,6 @@ def clean(cfg):
     return out
 
 
-def run(argv, capsys):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse
-        code = exc.code
-    out, err = capsys.readouterr()
-    return code, err.strip().splitlines(), out
-
-
-def assert_equal_files(a_path, b_path):
-    with h5py.File(a_path) as a, h5py.File(b_path) as b:
-        def same(ga, gb):
-            assert sorted(ga) == sorted(gb), ga.name
-            names = set(ga.attrs) | set(gb.attrs)
-            for k in names - ({"DIMENSION_LIST", "REFERENCE_LIST"} | (set(RUN_ATTRS) if ga.name == "/" else set())):
-                va, vb = np.asarray(ga.attrs[k]), np.asarray(gb.attrs[k])
-                assert va.dtype == vb.dtype and np.array_equal(va, vb, equal_nan=va.dtype.kind == "f"), (ga.name, k)
-            for k in ga:
-                if isinstance(ga[k], h5py.Group):
-                    same(ga[k], gb[k])
-                    continue
-                assert [d.label for d in ga[k].dims] == [d.label for d in gb[k].dims], ga[k].name
-                x, y = ga[k][()], gb[k][()]
-                assert x.dtype == y.dtype and x.shape == y.shape, ga[k].name
-                if x.dtype.hasobject:  # variable-length strings (labels): their values
-                    assert x.tolist() == y.tolist(), ga[k].name
-                else:
-                    assert x.tobytes() == y.tobytes(), ga[k].name  # bitwise, NaN payloads included
-        same(a, b)
-
-
 def flip_a_data_byte(path, dataset):
     with h5py.File(path, "r") as fh:
         offset = fh[dataset].id.get_offset()  # contiguous data: its bytes lie here in the file
@@ -137,8 +63,6 @@ def flip_a_data_byte(path, dataset):
         raw.seek(offset + 1)
         raw.write(bytes([byte[0] ^ 0xFF]))
 
-
-# ---------------------------------------------------------------- item 8: checksummed cells
 
 def test_damaged_cells_are_recomputed_with_one_line_each_and_the_file_equals_a_clean_run(
         tmp_path, cfg, clean, capsys):
@@ -186,12 +110,10 @@ def test_a_cell_damaged_after_it_was_checked_is_never_assembled(tmp_path, cfg, c
     assert_equal_files(clean, out)
 
 
-# ---------------------------------------------------------------- independent jobs
-
 def test_two_cells_jobs_at_once_then_a_plain_sweep_equal_one_plain_run(tmp_path, cfg, clean, capsys):
     # two processes at once (the locks are the same for any number), the first with two cells
     out = tmp_path / "jobs.h5"
-    script = tmp_path / "stand_in.py"
+    script = tmp_path / "stand_in_planner.py"
     script.write_text(STAND_IN)
     jobs = [subprocess.Popen([sys.executable, str(script), "sweep", str(cfg), "--out", str(out),
                               "--cells", f"{i}/2", *GRID], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -4,21 +4,24 @@ Known answers: a user's copy of a built-in law (the same arithmetic through the 
 `Controller`) gives bitwise the built-in's metrics, with and without disturbances, so the
 public contract and the built-ins are one harness.
 """
-import textwrap
 from typing import NamedTuple
 
-import h5py
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import dubins_jax as dj
-from dubins_jax.cli import main
-from dubins_jax.config import ConfigError, from_dict, load_toml, user_controllers
-from dubins_jax.controllers import loiter_clf
+from dubins_jax import rollout_batch
+from dubins_jax.controllers import CONTROLLERS, loiter_clf
 from dubins_jax.disturbances import Disturbance, disturbed_starts, sample_keys, study_keys
 
+from conftest import PAPER_X0
+from helpers import _relaxed
+
 H = 300
+
+
 X0 = (10.0, 1.0, np.pi - 0.2)
 
 
@@ -88,7 +91,7 @@ def test_a_user_open_loop_reads_the_plan_like_the_builtin():
         dj.rollout_batch(replay, params, x0s, keys, dj.dummy_reference(), H)
 
 
-def test_gains_travel_in_params_and_a_new_value_does_not_recompile():
+def test_gains_travel_in_params_and_another_value_does_not_recompile():
     params, x0s, keys = batch()
     ref = dj.dummy_reference()
     weak = dj.rollout_batch(heading_p._replace(gains=Gains(0.3)), params, x0s, keys, ref, H).metrics
@@ -130,111 +133,6 @@ def test_the_observation_has_the_contracts_fields():
     obs = seen["obs"]
     assert obs.state.shape == (3,) and obs.ref_state.shape == (3,) and obs.ref is None
     assert isinstance(obs.vehicle, dj.Vehicle) and isinstance(obs.orbit, dj.Orbit)
-
-
-# ---------------------------------------------------------------- TOML and the command line
-
-MODULE = '''
-from typing import NamedTuple
-import jax.numpy as jnp
-import dubins_jax as dj
-
-class Gains(NamedTuple):
-    k: float = 1.5
-
-def act(gains, obs, carry):
-    x, y, th = obs.state
-    c = obs.orbit.center
-    desired = (jnp.arctan2(y - c[1], x - c[0]) + jnp.pi / 2
-               + jnp.arctan(gains.k * (jnp.hypot(x - c[0], y - c[1]) - obs.orbit.radius)))
-    return -gains.k * dj.wrap_angle(th - desired), carry
-
-heading_p = dj.Controller(act=act, gains=Gains(), init=lambda: (), uses_reference=False)
-not_a_controller = 3
-'''
-
-
-@pytest.fixture
-def project(tmp_path):
-    (tmp_path / "my_uc_module.py").write_text(MODULE)
-    cfg = tmp_path / "study.toml"
-    cfg.write_text(textwrap.dedent("""
-        samples = 64
-        horizon = 15.0
-        controllers = ["clf", "my_uc_module:heading_p"]
-        [planner]
-        method = "exact"   # no controller here tracks the plan: the cheapest one to compile
-        [gains.heading_p]
-        k = 0.3
-    """))
-    return tmp_path, cfg
-
-
-def test_toml_imports_the_controller_from_the_config_folder(project, capsys):
-    folder, cfg = project
-    c = load_toml(cfg)
-    users = user_controllers(c)
-    assert list(users) == ["heading_p"] and users["heading_p"].gains.k == 0.3
-    assert c.groups == ("clf", "heading_p")
-    out = folder / "o.h5"
-    assert main(["study", str(cfg), "--out", str(out), "--no-progress",
-                 "--set", "gains.heading_p.k=2.0"]) == 0
-    with h5py.File(out, "r") as fh:
-        assert "heading_p" in fh and "clf" in fh
-        assert float(np.mean(fh["heading_p"]["captured"][()])) == 1.0  # k = 2 captures, k = 0.3 does not
-
-
-@pytest.mark.parametrize("entry, expected", [
-    ("no_such_module_xyz:heading_p", "no module named 'no_such_module_xyz'"),
-    ("my_uc_module:missing", "has no attribute 'missing'"),
-    ("my_uc_module:not_a_controller", "is a int, not a dubins_jax.Controller"),
-    ("my_uc_module:vector_field", "built-in controller's name"),
-])
-def test_a_bad_controller_entry_is_one_line_and_exit_2(project, capsys, entry, expected):
-    folder, cfg = project
-    out = folder / "o.h5"
-    code = main(["study", str(cfg), "--out", str(out), "--no-progress", "--set", f'controllers=["clf", "{entry}"]',
-                 "--set", "gains={}"])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and expected in err[0] and "controllers" in err[0], err
-    assert not out.exists()
-
-
-def test_an_unknown_gain_is_refused(project, capsys):
-    folder, cfg = project
-    out = folder / "o.h5"
-    assert main(["study", str(cfg), "--out", str(out), "--no-progress", "--set", "gains.heading_p.kk=1"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "gains.heading_p.kk" in err[0] and "unknown gain" in err[0] and "k" in err[0]
-    assert not out.exists()
-    with pytest.raises(ConfigError, match="no controller 'other'"):
-        from_dict({"gains": {"other": {"k": 1.0}}})
-
-
-def test_a_sweep_over_a_user_gain(project, capsys):
-    folder, cfg = project
-    out = folder / "sweep"
-    assert main(["sweep", str(cfg), "--out", str(out), "--no-progress", "--grid", "gains.heading_p.k=0.3,2.0"]) == 0
-    table = capsys.readouterr().out
-    assert "gains.heading_p.k" in table and "heading_p" in table
-
-
-def test_the_readme_example_runs_in_a_study_and_a_sweep(tmp_path, capsys):
-    import re
-    from pathlib import Path
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    module = re.search(r"<!-- user-controller-module -->\s*```python\n(.*?)```", text, re.S).group(1)
-    toml = re.search(r"<!-- user-controller-toml -->\s*```toml\n(.*?)```", text, re.S).group(1)
-    assert len(module.strip().splitlines()) < 25
-    (tmp_path / "my_controllers.py").write_text(module)
-    cfg = tmp_path / "heading.toml"
-    cfg.write_text(toml)
-    small = ["--set", "samples=64", "--set", "horizon=15.0", "--no-progress"]
-    assert main(["study", str(cfg), "--out", str(tmp_path / "heading.h5"), *small]) == 0
-    with h5py.File(tmp_path / "heading.h5", "r") as fh:
-        assert {"clf", "mclf", "heading_p"} <= set(fh)
-        assert float(np.mean(fh["heading_p"]["captured"][()])) == 1.0
-    assert main(["sweep", str(cfg), "--grid", "gains.heading_p.k=0.5,2", "--out", str(tmp_path / "k"), *small]) == 0
 
 
 def _readme_block(tag):
@@ -307,3 +205,17 @@ def test_builtins_are_controllers_of_the_public_contract():
     assert resolve(heading_p) is heading_p
     with pytest.raises(ValueError, match="must be one of"):
         resolve("nope")
+
+
+def test_without_speed_authority_every_other_controller_is_unchanged():
+    # speed authority only reaches the controller that commands a speed
+    x0s = jnp.asarray(PAPER_X0, jnp.float32) + jnp.array([[0.3, -0.2, 0.1], [-0.5, 0.4, -0.2]])
+    keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
+    # the horizon of the study below, whose programs (of the same shapes) these then share
+    (cfg, p_off, ref), (_, p_on, _) = _relaxed(False, 20.0), _relaxed(True, 20.0)
+    for c in CONTROLLERS:
+        if CONTROLLERS[c].commands_speed:
+            continue
+        a = rollout_batch(c, p_off, x0s, keys, ref, cfg.n_steps).metrics
+        b = rollout_batch(c, p_on, x0s, keys, ref, cfg.n_steps).metrics
+        np.testing.assert_array_equal(np.asarray(a.final_error), np.asarray(b.final_error), err_msg=c)

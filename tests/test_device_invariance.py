@@ -1,4 +1,7 @@
-"""`study`, `sweep` and `plot`: invariances, resume after kill -9, bad input."""
+"""One study and one sweep on four devices against one device: a study is chunk and device
+invariant, so is every field disturbance, and a sweep killed (kill -9) on four devices
+resumes on one into the file of an uninterrupted run; `plot` draws the one-device study from
+its file alone (the same study run, not a second one)."""
 import json
 import os
 import signal
@@ -15,14 +18,7 @@ import pytest
 from dubins_jax.cli import main
 from dubins_jax.provenance import RUN_ATTRS
 
-SMALL = """
-samples = 300
-horizon = 20.0
-controllers = ["clf", "open_loop", "mclf"]
-[disturbance]
-control_sigma = 0.02
-process_sigma = [0.01, 0.01, 0.0]
-"""
+from helpers import SMALL
 
 
 def assert_same_groups(a, b, skip_root_attrs=RUN_ATTRS):
@@ -53,30 +49,26 @@ def assert_same_groups(a, b, skip_root_attrs=RUN_ATTRS):
                     assert np.array_equal(xf, yf), f"{a.name}/{k}.{f}"
 
 
-@pytest.fixture
-def cfg_file(tmp_path):
-    p = tmp_path / "small.toml"
-    p.write_text(SMALL)
-    return p
+SWEEP_GRID = ["--grid", "tracker.lookahead=0,5"]
 
 
 SWEEP = SMALL + """
 [grid]
 "vehicle.turn_radius" = [1.0, 2.0]
 """
-SWEEP_GRID = ["--grid", "tracker.lookahead=0,5"]
+
 
 # One process on four devices does every device-count check of the suite, since each process
 # with a device count of its own compiles everything again (none of this process's compiled
-# programs serve it): SMALL as a study in chunks of 64; every field disturbance of
-# tests/test_field_disturbances.py through the API; then SWEEP, also in chunks of 64 (the
+# programs serve it): SMALL as a study in chunks of 64; every field disturbance
+# through the API (`helpers.run_all_on`); then SWEEP, also in chunks of 64 (the
 # study's programs), during which it is killed.
 _FOUR_DEVICES_SCRIPT = textwrap.dedent("""
     import sys
     import jax
     import numpy as np
     from dubins_jax.cli import main
-    from test_field_disturbances import run_all_on
+    from helpers import run_all_on
     assert jax.device_count() == 4, jax.devices()
     small, four, all_on, sweep, killed = sys.argv[1:6]
     assert main(["study", small, "--out", four, "--chunk", "64", "--keep-trajectories", "3", "--no-progress"]) == 0
@@ -197,89 +189,11 @@ def test_plot_draws_from_the_file_alone(tmp_path, one_device_study):
             "success_rates.png", "trajectories.png"} <= names
 
 
-BAD_FILES = {
-    "malformed": ("samples = [", "malformed TOML"),
-    "unknown": ("wingspan = 3", "wingspan"),
-    "unknown_section_key": ("[vehicle]\nwingspan = 3", "vehicle.wingspan"),
-    "wrong_type": ("samples = \"many\"", "samples"),
-    "wrong_type_vector": ("[orbit]\ncenter = 3", "orbit.center"),
-    "out_of_range": ("[vehicle]\nturn_radius = -1", "vehicle.turn_radius"),
-    "kind": ("[disturbance]\nkind = \"cauchy\"", "disturbance.kind"),
-    "grid_in_study": ("[grid]\n\"vehicle.turn_radius\" = [1, 2]", "grid"),
-}
-
-
-@pytest.mark.parametrize("name", sorted(BAD_FILES))
-def test_bad_config_files(tmp_path, capsys, name):
-    text, field = BAD_FILES[name]
-    cfg = tmp_path / "bad.toml"
-    cfg.write_text(text)
-    out = tmp_path / "out.h5"
-    assert main(["study", str(cfg), "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and field in err[0], err
-    assert not out.exists()
-
-
-BAD_ARGS = [
-    (["study", "{cfg}", "--out", "{cfg}/missing/out.h5"], "is a file, not a folder"),  # a missing folder is created
-    (["study", "{tmp}/nope.toml", "--out", "{tmp}/o.h5"], "cannot be read"),
-    (["study", "{cfg}", "--out", "{tmp}/o.h5", "--chunk", "0"], "--chunk"),
-    (["study", "{cfg}", "--out", "{tmp}/o.h5", "--keep-trajectories", "301"], "--keep-trajectories"),
-    (["study", "{cfg}", "--out", "{tmp}/o.h5", "--set", "clf.eps=-1"], "clf.eps"),
-    (["sweep", "{cfg}", "--out", "{tmp}/o.h5", "--grid", "vehicle.wingspan=1,2"], "vehicle.wingspan"),
-    (["sweep", "{cfg}", "--out", "{tmp}/o.h5", "--grid", "vehicle.turn_radius=1,-2"], "vehicle.turn_radius"),
-    (["sweep", "{cfg}", "--out", "{tmp}/o.h5", "--grid", "tracker.lookahead="], "tracker.lookahead"),
-    (["sweep", "{cfg}", "--out", "{tmp}/o.h5"], "--grid"),
-    (["plot", "{tmp}/nope.h5"], "FILE"),
-]
-
-
-@pytest.mark.parametrize("args,field", BAD_ARGS, ids=[" ".join(a[:1] + a[3:]) for a, _ in BAD_ARGS])
-def test_bad_arguments(tmp_path, cfg_file, capsys, args, field):
-    argv = [a.format(cfg=cfg_file, tmp=tmp_path) for a in args]
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    assert code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and field in err[0], err
-    assert not (tmp_path / "o.h5").exists()
-
-
-def test_existing_output_from_another_config_is_refused_unless_forced(tmp_path, cfg_file, capsys):
-    out = tmp_path / "o.h5"
-    with h5py.File(out, "w") as fh:
-        fh.attrs["config"] = json.dumps({"samples": 1})
-    before = out.read_bytes()
-    assert main(["study", str(cfg_file), "--out", str(out), "--no-progress"]) == 2
-    assert "different config" in capsys.readouterr().err
-    assert out.read_bytes() == before
-    # SMALL as it is (not fewer samples): the same programs as the other studies, from the cache
-    assert main(["study", str(cfg_file), "--out", str(out), "--no-progress", "--force"]) == 0
-    with h5py.File(out) as fh:
-        assert fh["clf/x0"].shape == (300, 3)
-
-
-def test_summary_reads_into_a_dataframe_layout(tmp_path, cfg_file):
-    # pandas is not a dependency; the compound dataset is a structured array it reads as is.
-    out = tmp_path / "sw.h5"
-    # all of SMALL's samples, not fewer: the programs the other studies compiled, from the cache
-    assert main(["sweep", str(cfg_file), "--out", str(out), "--grid", "tracker.heading_sign=corrected,paper",
-                 "--set", 'controllers=["mclf"]', "--no-progress"]) == 0
-    with h5py.File(out) as fh:
-        t = fh["summary"][()]
-    assert list(t["tracker.heading_sign"]) == [b"corrected", b"paper"]
-    assert list(t["controller"]) == [b"mclf", b"mclf"]
-    assert Path(str(out) + "").exists()
-
-
 def test_device_invariance_with_every_disturbance_on(four_devices):
-    # tests/test_field_disturbances.py's run with every disturbance on, here on one device, there
-    # on four.  Last in this file, so that the other worker (which starts that file second,
+    # `helpers.run_all_on`, the run with every disturbance on, here on one device, there on four.
+    # Last in this file, so that the other worker (which starts tests/test_study.py early,
     # conftest.py) has most likely compiled its programs for the test run's cache by now.
-    from test_field_disturbances import run_all_on
+    from helpers import run_all_on
     one = run_all_on()
     four = np.load(four_devices.result().all_on)
     np.testing.assert_array_equal(four["x0"], one["clf"].x0)

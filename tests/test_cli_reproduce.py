@@ -1,4 +1,5 @@
-"""Command line: bad input is one line and exit 2 with nothing written; reproduce end to end."""
+"""`dubins-jax reproduce`: bad input is one line and exit 2 with nothing written; the paper's
+run end to end (table, results layout, figures)."""
 import contextlib
 import io
 import json
@@ -8,6 +9,8 @@ import numpy as np
 import pytest
 
 from dubins_jax.cli import main
+
+from helpers import refused
 
 BAD = [
     (["--samples", "0"], "--samples"),
@@ -120,16 +123,9 @@ def test_reproduce_writes_every_figure_and_no_partial_files(reproduced):
     assert not [n for n in names if n.startswith(".")]
 
 
-def test_the_nominal_start_flies_with_the_alternates_only_when_nothing_but_the_starts_is_disturbed():
-    # reproduce rolls the nominal start out in the alternates' batch (one program per controller,
-    # not two) when the rollouts see no disturbance; checked by hand: all 172 datasets of
-    # paper.h5 bitwise those of the separate runs
-    import dataclasses
-    from dubins_jax.config import Config, DisturbanceConfig, WindConfig
-    from dubins_jax.paper import _starts_only
-    d = Config().disturbance
-    assert _starts_only(d) and _starts_only(dataclasses.replace(d, kind="uniform", scale=3.0))
-    for change in ({"control_sigma": 0.1}, {"drift": (0.1, 0.0)}, {"actuator_delay": 2},
-                   {"wind": WindConfig(mean=(0.1, 0.0))}, {"speed_bias": 0.05}):
-        assert not _starts_only(dataclasses.replace(d, **change)), change
-    assert isinstance(d, DisturbanceConfig)
+def test_reproduce_refuses_a_folder_that_holds_files_unless_forced(tmp_path, capsys):
+    out = tmp_path / "paper"
+    out.mkdir()
+    (out / "paper.h5").write_text("from another config")
+    refused(["reproduce", "--out", out, "--samples", "4"], capsys, "--force")
+    assert (out / "paper.h5").read_text() == "from another config"

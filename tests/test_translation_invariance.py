@@ -15,13 +15,20 @@ from dubins_jax.cli import main
 
 # every controller of the default config, and the comparison controllers
 CONTROLLERS = ["clf", "open_loop", "mclf", "mclf_paper", "vector_field", "pure_pursuit", "tvlqr"]
+
+
 NOMINAL = (10.0, 1.0, 2.9415926)
+
+
 OFFSETS = [(1e4, 1e4), (1e6, 1e6), (1e7, -1e7), (-3141592.5, 2718281.75)]
+
+
 METRICS = ("t_reach", "control_cost", "reached", "t_capture", "captured", "final_error", "lag", "finite")
+
 
 # The start disturbance only (per-step noise doubles the compile time of every controller; it
 # is translated with the rest in `test_kept_trajectories_...` below).  The horizon of
-# tests/test_comparison_controllers.py's runs, whose programs these share through the test
+# the comparison controllers' runs (tests/test_controllers_*.py), whose programs these share through the test
 # run's compilation cache.
 STUDY = f"""
 samples = 64

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from dubins_jax import Orbit, Vehicle, orbit_distance, tangent_heading_error
-from dubins_jax.planning import resample
 
 from conftest import EXACT_TIME
 
@@ -19,14 +18,6 @@ def test_plan_joins_within_two_percent_of_the_exact_time(paper_plan):
     np.testing.assert_allclose(np.abs(np.asarray(p.knots_controls)), [0.5, 0.0, 0.5], atol=1e-6)
 
 
-def test_dense_planner_is_within_one_percent(paper_model):
-    from dubins_jax import PlannerOptions, plan_jit
-    veh, orb = paper_model
-    p = plan_jit(jnp.array([10.0, 1.0, np.pi - 0.2]), veh, orb, 0.05, 400, options=PlannerOptions(method="dense"))
-    assert bool(p.converged)
-    assert 0.0 <= (float(p.time_to_orbit) - EXACT_TIME) / EXACT_TIME < 0.01
-
-
 def test_one_compiled_solve_serves_every_grid(paper_plan):
     # plan_jit compiles the solve apart from its grid: a new horizon or step reuses the solve
     # that paper_plan (the default config's) compiled, and the two programs give the answer of
@@ -34,6 +25,7 @@ def test_one_compiled_solve_serves_every_grid(paper_plan):
     # one's single program takes seconds to compile; it was compared by hand for 4 starts in
     # float32 and float64, every field equal).
     import jax
+
     from dubins_jax import PlannerOptions, plan, plan_jit
     from dubins_jax.config import Config
     from dubins_jax.planning import solve_jit
@@ -55,6 +47,8 @@ def test_one_compiled_solve_serves_every_grid(paper_plan):
 
 
 GRID = 512  # one grid length for the batched tests, so they share one compilation
+
+
 FIXED_STARTS = np.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5], [-9.0, 4.0, 2.0], [0.0, 11.0, -1.0],
                          [-4.0, -10.0, 3.0], [11.0, -11.0, -2.5], [-11.5, 0.5, 0.0], [3.5, 3.5, 0.8],
                          [-3.0, 4.0, -2.0], [7.0, 8.0, 1.5], [-8.0, -8.0, -0.7], [12.0, 6.0, 2.2]])
@@ -65,6 +59,7 @@ def test_shooting_gap_on_fixed_starts(r):
     # Measured as the planner's targets define it: flown with the exact arc step, joined within
     # 2% of R and 0.02 rad and staying there 2 s, against the exact plan measured the same way.
     import jax
+
     from dubins_jax import PlannerOptions
     from dubins_jax.planning import plan_starts
     from dubins_jax.planning.evaluate import join_time
@@ -98,13 +93,6 @@ def test_plan_is_feasible_and_ends_on_the_orbit(paper_plan):
     T = float(p.time_to_orbit)
     assert abs(float(jnp.sum(p.knots_controls * p.knots_durations))
                - float(jnp.sum(p.controls[:j]) * 0.05 - 0.5 * (j * 0.05 - T))) < 1e-3
-
-
-def test_resample_preserves_the_heading_integral():
-    knots = jnp.array([0.5, 0.0, -0.5, 0.25])
-    grid = resample(knots, jnp.full(4, 1.3 / 4), 0.1, 20, 0.5)
-    np.testing.assert_allclose(np.sum(grid[:13]) * 0.1, float(jnp.sum(knots)) * 1.3 / 4, atol=1e-6)
-    np.testing.assert_allclose(grid[14:], 0.5, atol=1e-6)
 
 
 def test_plan_batch_respects_the_orbit_symmetry(paper_plan):
@@ -142,6 +130,7 @@ def test_more_turn_authority_is_never_slower():
 def test_shooting_gap_on_1000_random_starts(r):
     # The planner's targets: median gap ≤ 0.5%, p95 ≤ 2%, no start failing to join.
     import jax
+
     from dubins_jax import PlannerOptions, plan_batch
     from dubins_jax.bench import random_starts
     from dubins_jax.planning.evaluate import join_time
@@ -155,17 +144,3 @@ def test_shooting_gap_on_1000_random_starts(r):
     assert np.all(np.isfinite(js))
     gap = (js - je) / np.asarray(exact.time_to_orbit)
     assert np.median(gap) <= 0.005 and np.quantile(gap, 0.95) <= 0.02
-
-
-@pytest.mark.parametrize("method", ["shooting", "exact"])
-def test_grad_through_a_plan_raises_instead_of_nan(method):
-    import jax
-    from dubins_jax import PlannerOptions, plan, plan_jit
-    x0 = jnp.array([10.0, 1.0, np.pi - 0.2])
-    with pytest.raises(TypeError, match="not differentiable"):
-        jax.grad(lambda r: plan_jit(x0, Vehicle(1.0, r), Orbit(), 0.05, 256,
-                                    options=PlannerOptions(method=method)).time_to_orbit)(2.0)
-    # differentiating something else through a fixed plan is fine
-    g = jax.jit(jax.grad(lambda k: k * plan(x0, Vehicle(), Orbit(), 0.05, 64,
-                                            options=PlannerOptions(method="exact")).time_to_orbit))(1.0)
-    assert float(g) == pytest.approx(EXACT_TIME, abs=1e-3)

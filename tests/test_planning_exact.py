@@ -111,6 +111,8 @@ def _every_feasible_word_lands_on_its_goal_pose(x0, y0, t0, x1, y1, t1, rho):
 
 test_every_feasible_word_lands_on_its_goal_pose = settings(max_examples=25, deadline=None)(
     _POSES(_every_feasible_word_lands_on_its_goal_pose))
+
+
 test_every_feasible_word_lands_on_its_goal_pose_thorough = pytest.mark.slow(
     settings(max_examples=240, deadline=None)(_POSES(_every_feasible_word_lands_on_its_goal_pose)))
 
@@ -136,6 +138,8 @@ def _never_above_a_dense_brute_force(m, radius, bearing, heading, snap):
 
 test_never_above_a_dense_brute_force = settings(max_examples=15, deadline=None)(
     _STARTS(_never_above_a_dense_brute_force))
+
+
 test_never_above_a_dense_brute_force_thorough = pytest.mark.slow(
     settings(max_examples=160, deadline=None)(_STARTS(_never_above_a_dense_brute_force)))
 

@@ -6,9 +6,22 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dubins_jax import (ClfGains, Orbit, SimParams, Vehicle, as_params, dummy_reference, escape_time,
-                        from_shifted_frame, kbar, loiter_clf, lyapunov, lyapunov_rate, rollout_jit,
-                        shifted_frame)
+from dubins_jax import (
+    ClfGains,
+    Orbit,
+    SimParams,
+    Vehicle,
+    as_params,
+    dummy_reference,
+    escape_time,
+    from_shifted_frame,
+    kbar,
+    loiter_clf,
+    lyapunov,
+    lyapunov_rate,
+    rollout_jit,
+    shifted_frame,
+)
 from dubins_jax.dynamics import vector_field
 from dubins_jax.reference import simulate_controls
 

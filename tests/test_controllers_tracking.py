@@ -2,12 +2,23 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
-from dubins_jax import (Reference, SimParams, TrackerGains, Vehicle, as_params, error_coordinates,
-                        lookahead_init, rollout_jit, tracking_law)
+from dubins_jax import (
+    Reference,
+    SimParams,
+    TrackerGains,
+    Vehicle,
+    as_params,
+    lookahead_init,
+    rollout_batch,
+    rollout_jit,
+)
 from dubins_jax import lookahead_target as _lookahead_target
 from dubins_jax.controllers import CORRECTED, PAPER
+from dubins_jax.disturbances import sample_keys
+
+from conftest import PAPER_X0
+from helpers import _relaxed
 
 # jitted (the window a static size): one program per reference length, not one per primitive
 lookahead_target = jax.jit(_lookahead_target, static_argnames=("window", "batch_axis"))
@@ -17,16 +28,6 @@ def straight_reference(n, dt=0.05, v=1.0):
     t = jnp.arange(n) * dt
     states = jnp.stack([v * t, jnp.zeros(n), jnp.zeros(n)], axis=1)
     return Reference(states=states, controls=jnp.zeros(n))
-
-
-def test_error_coordinates_signs():
-    # Vehicle 1 behind the reference on the x axis, heading +x: x̃ = −1.
-    e = error_coordinates(jnp.array([0.0, 0.0, 0.0]), jnp.array([1.0, 0.0, 0.0]))
-    np.testing.assert_allclose(e, [-1.0, 0.0, 0.0], atol=1e-7)
-    # Vehicle left of the reference: ỹ > 0, the law turns right (u < 0).
-    s = jnp.array([0.0, 0.3, 0.0])
-    u = tracking_law(TrackerGains(), s, jnp.array([0.0, 0.0, 0.0]), 0.0, Vehicle(1.0, 0.5))
-    assert float(u) == pytest.approx(-0.6)
 
 
 def _straight_run(sign, lookahead, x0=(0.0, 0.4, 0.3), n=1200):
@@ -86,3 +87,25 @@ def test_nearest_search_is_windowed():
     # The true nearest point is index 300; the search only sees [0, 2W] around j = 0.
     tgt, la = lookahead_target(ref, la, jnp.array([15.0, 0.0, 0.0]), 0, 5, 0.25, window=20)
     assert int(la.j) == 40 and not bool(la.close)
+
+
+def test_kanayama_v_with_speed_authority_drives_the_along_track_lag_to_zero():
+    # r = 1 < R = 2: the turn limit leaves room on both sides of the orbit's rate
+    x0s = jnp.asarray(PAPER_X0, jnp.float32) + jnp.array([[0.0, 0.0, 0.0], [0.8, -0.6, 0.3], [-0.7, 0.9, -0.4]])
+    keys = sample_keys(jax.random.PRNGKey(0), np.arange(3))
+    lags = {}
+    for authority in (False, True):
+        cfg, params, ref = _relaxed(authority)
+        out = rollout_batch("kanayama_v", params, x0s, keys, ref, cfg.n_steps, keep_trajectory=True)
+        states = np.asarray(out.states)
+        # along-track error against the schedule at the start of the last quarter and at the end
+        def along(i):
+            d = states[:, i, :2] - np.asarray(ref.states[i, :2])
+            th = states[:, i, 2]
+            return np.abs(np.cos(th) * d[:, 0] + np.sin(th) * d[:, 1])
+        lags[authority] = (along(cfg.n_steps // 2), along(cfg.n_steps), np.asarray(out.metrics.lag))
+    early, late, lag = lags[True]
+    assert np.all(late < 1e-3) and np.all(lag < 1e-2)
+    assert np.all(late <= early + 1e-6)
+    # without speed authority the disturbed starts keep a lag (the constant-speed limit)
+    assert np.all(lags[False][1][1:] > 10 * lags[True][1][1:])

@@ -1,0 +1,47 @@
+"""`dubins-jax bench` and `bench planner`: every measurement runs and is reported (no timing
+assertions), and a bad starts list is refused."""
+import json
+
+import pytest
+
+from dubins_jax.cli import main
+
+
+def test_bench_planner_smoke(capsys):
+    # Small sizes, no timing assertions: the benchmark runs and reports every method.
+    assert main(["bench", "planner", "--starts", "8", "--nlp-starts", "2", "--command-starts", "none",
+                 "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    res = report["results"]
+    assert res["exact"]["gap_max"] == 0.0
+    assert res["shooting"]["failed"] == 0 and res["shooting"]["plans_per_s"] > 0
+    assert "nlp_ipopt" in res  # measured when casadi is installed, else marked skipped
+
+
+def test_bench_rollouts_smoke(capsys):
+    # Small sizes, no timing assertions: every measurement runs and is reported, and the NumPy
+    # (and Numba, where installed) versions compute the same closed loop as the JAX CLF.
+    assert main(["bench", "--samples", "64", "--steps", "40", "--repeats", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    r = report["results"]
+    for name in ("clf", "mclf", "open_loop", "numpy_clf", "numba_clf", "xla_fused_clf"):
+        for suffix in ("", ":float64"):
+            entry = r[name + suffix]
+            assert entry["dtype"] == ("float32" if not suffix else "float64")
+            assert "skipped" in entry or (entry["steps_per_s"] > 0 and entry["compile_s"] >= 0), name
+    for name in ("numpy_clf", "numba_clf"):
+        if "skipped" not in r[name]:
+            for stat in ("captured", "reached", "final_error_median", "control_cost_mean"):
+                assert r[name]["summary"][stat] == pytest.approx(r["clf"]["summary"][stat], rel=1e-4, abs=1e-5)
+    assert report["ratios"]["summary_rel_diff_max"] <= 1e-3
+    assert set(report["machine"]) >= {"cpu", "cores", "jax", "devices"}
+    # the text form (what `bench` prints without --json) of the same report
+    from dubins_jax.bench import format_rollouts
+    out = format_rollouts(report)
+    assert "clf_over_numpy" in out and "mclf_time_per_step_over_clf" in out and "user_clf_over_clf" in out
+
+
+def test_bench_planner_refuses_a_bad_command_starts_list(capsys):
+    assert main(["bench", "planner", "--command-starts", "1,x"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--command-starts" in err[0]

@@ -1,0 +1,68 @@
+"""`dubins-jax plot`: formats and raster size, bad options, and refusals that leave the output
+folder as it was."""
+import json
+import os
+
+import h5py
+import matplotlib
+import numpy as np
+import pytest
+
+from dubins_jax.cli import main
+
+from helpers import listing, refused, study_file
+
+
+def test_plot_refuses_a_folder_that_holds_files_unless_forced(tmp_path, capsys):
+    src = study_file(tmp_path / "s.h5")
+    out = tmp_path / "figs"
+    out.mkdir()
+    (out / "success_rates.png").write_text("a figure I edited")
+    refused(["plot", src, "--out", out], capsys, "--force")
+    assert listing(out) == ["success_rates.png"]
+
+
+def test_plot_on_a_plan_file_or_a_damaged_file_is_one_line_and_leaves_no_folder(tmp_path, capsys):
+    plan = tmp_path / "plan.h5"
+    with h5py.File(plan, "w") as fh:
+        fh.attrs["config"] = json.dumps({"method": "shooting"})
+        fh.create_dataset("plan/x0", data=np.zeros((2, 3)))
+    refused(["plot", plan, "--out", tmp_path / "f1"], capsys, "plan")
+    good = study_file(tmp_path / "s.h5", n=100_000)
+    damaged = tmp_path / "damaged.h5"
+    damaged.write_bytes(good.read_bytes()[:-200_000])
+    refused(["plot", damaged, "--out", tmp_path / "f2"], capsys, "FILE")
+    noise = tmp_path / "noise.h5"
+    noise.write_bytes(os.urandom(4096))
+    refused(["plot", noise, "--out", tmp_path / "f3"], capsys, "FILE")
+    assert listing(tmp_path) == ["damaged.h5", "noise.h5", "plan.h5", "s.h5"]
+
+
+@pytest.mark.parametrize("fmt,magic", [("png", b"\x89PNG"), ("pdf", b"%PDF"), ("svg", b"<?xml")])
+def test_plot_writes_the_asked_format(synthetic_sweep_file, tmp_path, fmt, magic):
+    out = tmp_path / "figs"
+    assert main(["plot", str(synthetic_sweep_file[0]), "--out", str(out), "--format", fmt, "--dpi", "40"]) == 0
+    files = sorted(out.iterdir())
+    assert [p.name for p in files] == [f"sweep_captured_rate.{fmt}", f"sweep_control_cost_median.{fmt}"]
+    assert files[0].read_bytes()[:len(magic)] == magic
+
+
+def test_dpi_sets_the_raster_size(synthetic_sweep_file, tmp_path):
+    path, _ = synthetic_sweep_file
+    sizes = {}
+    for dpi in (40, 80):
+        out = tmp_path / str(dpi)
+        assert main(["plot", str(path), "--out", str(out), "--dpi", str(dpi)]) == 0
+        sizes[dpi] = matplotlib.image.imread(out / "sweep_captured_rate.png").shape[:2]
+    ratio = np.array(sizes[80]) / np.array(sizes[40])
+    np.testing.assert_allclose(ratio, 2.0, rtol=0.05)
+
+
+@pytest.mark.parametrize("args,field", [(["--format", "jpg"], "--format"), (["--dpi", "0"], "--dpi")])
+def test_bad_figure_options_are_one_line_exit_2(synthetic_sweep_file, tmp_path, capsys, args, field):
+    with pytest.raises(SystemExit) as exc:
+        main(["plot", str(synthetic_sweep_file[0]), "--out", str(tmp_path / "f"), *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and field in err[0]
+    assert not (tmp_path / "f").exists()
