@@ -121,8 +121,11 @@ if "jax" in sys.modules:
 # device counts or processes of their own), started first so that neither worker is left with
 # one at the end.  A scheduling hint only: a name that no longer matches changes the order,
 # nothing else.
-_LONG_FIRST = ("test_study_cli.py", "test_field_disturbances.py", "test_rollout.py", "test_plan_cli.py",
-               "test_comparison_controllers.py", "test_sweep_cells.py", "test_cli.py")
+# test_study.py comes second: its study with every disturbance on compiles the programs that
+# test_device_invariance.py's last test then finds in the run's cache.
+_LONG_FIRST = ("test_device_invariance.py", "test_study.py", "test_disturbances.py", "test_rollout.py",
+               "test_cli_machinery.py", "test_cli_bench.py", "test_cli_sweep_cells.py", "test_cli_reproduce.py",
+               "test_controllers.py", "test_docs.py", "test_doctests.py", "test_compile_cache.py", "test_cli_plan.py")
 
 
 def pytest_collection_modifyitems(config, items):
