@@ -268,8 +268,9 @@ def _interrupt(cmd, when, cwd):
 @pytest.mark.parametrize("delay", [0.2, 0.6, 1.2])
 @pytest.mark.parametrize("prog", ["module", "script"])
 def test_ctrl_c_while_importing_is_one_line_and_exit_130(tmp_path, prog, delay):
-    """Before: 7 to 44 lines (a KeyboardInterrupt turned into jaxlib's ImportError, or one
-    swallowed by a garbage-collector callback, then the command ran on), once a SIGSEGV."""
+    """One line and exit 130, not a traceback: neither a KeyboardInterrupt turned into jaxlib's
+    ImportError, nor one swallowed by a garbage-collector callback with the command running on,
+    nor a SIGSEGV."""
     cmd = [sys.executable, "-m", "dubins_jax"] if prog == "module" else [DUBINS_JAX]
     code, err = _interrupt(cmd + ["plan", "--starts", "missing.npy", "--out", "p.h5"],
                            lambda p: time.sleep(delay), tmp_path)
