@@ -127,7 +127,7 @@ def to_normal(x, kind: str = "gaussian"):
     return jax.scipy.special.ndtri((x / jnp.sqrt(3.0).astype(x.dtype) + 1.0) / 2.0)
 
 
-def split_draws(z, feats: "Features", n_steps: int, kind: str = "gaussian"):
+def split_draws(z, feats: Features, n_steps: int, kind: str = "gaussian"):
     """One sample's standard-normal vector z (3 + n_sample + H·n_step,) → (start draws (3,),
     per-sample draws (n_sample,), per-step draws (H, n_step)), the start and the control and
     process columns mapped to `kind` (see `latent`)."""

@@ -34,13 +34,13 @@ import h5py
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.ticker  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import matplotlib.ticker
+import numpy as np
 
-from .plotting import DEFAULT_DPI, FORMATS, POSITION, draw_start, orbit_axes, save_all, save_figure  # noqa: E402, F401 (FORMATS, POSITION: still reachable here)
-from .rare_events.figures import rare_figures  # noqa: E402
-from .results import read_results  # noqa: E402
+from .plotting import DEFAULT_DPI, FORMATS, POSITION, draw_start, orbit_axes, save_all, save_figure  # noqa: F401 (FORMATS, POSITION: still reachable here)
+from .rare_events.figures import rare_figures
+from .results import read_results
 
 COLORS = {"clf": "tab:blue", "open_loop": "tab:red", "mclf": "tab:green", "mclf_paper": "tab:orange",
           "tvlqr": "tab:purple", "vector_field": "tab:brown", "pure_pursuit": "tab:pink",

@@ -29,7 +29,6 @@ from .reference import DEFAULT_WINDOW, Reference
 from .rollout import DEFAULT_UNROLL, Rollout, SimParams, noise_flag, rollout_batch
 
 
-
 class LatentLayout(NamedTuple):
     """The widths of z's parts (static Python ints).
 

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, NamedTuple, Optional
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -37,7 +38,7 @@ class PaperResults(NamedTuple):
     alternates: dict  # controller → {"x0", "states", "controls", metrics...}
 
 
-def plan_record(p: Plan, dt: float, method: str = "shooting", check=None, cfg: Optional[Config] = None):
+def plan_record(p: Plan, dt: float, method: str = "shooting", check=None, cfg: Config | None = None):
     """The /plan datasets and attributes of a plan (with `check`, a `study.PlanCheck`, also
     its exact minimum time, gap and tolerance).
 
@@ -76,8 +77,8 @@ def _starts_only(dist: DisturbanceConfig) -> bool:
                                scale=1.0) == DisturbanceConfig(start_sigma=(0.0, 0.0, 0.0))
 
 
-def run_paper(cfg: Config, progress: Optional[Callable[[str, int], None]] = None,
-              on_plan: Optional[Callable] = None) -> PaperResults:
+def run_paper(cfg: Config, progress: Callable[[str, int], None] | None = None,
+              on_plan: Callable | None = None) -> PaperResults:
     """Plan, then roll every controller out on the nominal, alternate and disturbed starts.
 
     Args:

@@ -39,7 +39,7 @@ def _on_duration(event, seconds, **_):
     for bar in list(_BARS):
         try:
             bar._compile_event(event, seconds)
-        except Exception:  # noqa: BLE001  (a progress bar must never fail a compilation)
+        except Exception:  # a progress bar must never fail a compilation
             pass
 
 
@@ -115,7 +115,7 @@ class Progress(tqdm):
         """Time the work from now: what ran since the last update (planning) is not in the rate."""
         self._since, self._compile_s = time.perf_counter(), 0.0
 
-    def per(self, units: int) -> "_Scaled":
+    def per(self, units: int) -> _Scaled:
         """A view whose `update(n)` counts n × `units` (a sweep cell's samples as sample-steps)."""
         return _Scaled(self, units)
 

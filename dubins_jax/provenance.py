@@ -115,7 +115,7 @@ def root_attributes(config_json: str, seed: int) -> dict:
         "process_count": int(jax.process_count()),
         "prng_impl": str(jax.config.jax_default_prng_impl),
         "command_line": shlex.join(argv),
-        "created_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "created_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
 
 

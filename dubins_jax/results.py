@@ -20,19 +20,17 @@ Layout (see the docs' Results file reference):
 from __future__ import annotations
 
 import contextlib
-import threading
 import fcntl
 import glob
 import os
 import shutil
 import socket
+import threading
 import time
 from pathlib import Path
 
 import h5py
 import numpy as np
-
-from . import __version__
 
 
 class WriteFailed(Exception):

@@ -23,7 +23,7 @@ from __future__ import annotations
 import functools
 import inspect
 from functools import partial
-from typing import Any, NamedTuple, Optional
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -37,7 +37,6 @@ from .dynamics import Vehicle, clip_rate, step
 from .frames import Orbit
 from .metrics import Metrics, metrics_finalize, metrics_init, metrics_update
 from .reference import DEFAULT_WINDOW, Reference
-
 
 DEFAULT_GAINS = {name: c.gains for name, c in BUILTINS.items()}  # SimParams().gains
 
@@ -73,8 +72,8 @@ class Rollout(NamedTuple):
     """
 
     metrics: Metrics
-    states: Optional[jnp.ndarray]
-    controls: Optional[jnp.ndarray]
+    states: jnp.ndarray | None
+    controls: jnp.ndarray | None
 
 
 def dummy_reference(n_points: int = 2, dtype=jnp.float32) -> Reference:
@@ -482,7 +481,7 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, *, window=DE
 
 @partial(jax.jit, static_argnames=_STATIC + ("tile",))
 def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_steps: int, *,
-                  window: int = DEFAULT_WINDOW, noisy: Optional[bool] = None,
+                  window: int = DEFAULT_WINDOW, noisy: bool | None = None,
                   keep_trajectory: bool = False, noise_kind: str = "gaussian",
                   unroll: int = DEFAULT_UNROLL, tile: int = DEFAULT_TILE, z=None) -> Rollout:
     """`rollout` vmapped over starts and keys, jitted, spread over every device.

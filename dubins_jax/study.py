@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import Iterator, NamedTuple, Optional
+from collections.abc import Iterator
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
 from .config import Config, builtin_gains, group_name, user_controllers
-from .starts import read_starts, resolve
 from .devices import gather, round_chunk, shard_samples
 from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_keys
 from .dynamics import Vehicle
@@ -27,7 +27,7 @@ from .metrics import METRIC_NAMES
 from .planning import Plan, PlannerOptions, plan_gap, plan_jit
 from .reference import Reference
 from .rollout import SimParams, as_params, rollout_batch
-
+from .starts import read_starts, resolve
 
 DEFAULT_CHUNK = 16384  # samples per batch; results do not depend on it
 
@@ -86,7 +86,7 @@ def planner_options(cfg: Config) -> PlannerOptions:
                           penalty_end=p.penalty_end, effort_weight=p.effort_weight)
 
 
-def reference_steps(cfg: Config, max_lookahead: Optional[int] = None) -> int:
+def reference_steps(cfg: Config, max_lookahead: int | None = None) -> int:
     """Grid length of the plan: the horizon plus the lookahead and search margins (pure
     pursuit looks up to 4W points past its nearest point)."""
     if max_lookahead is None:
@@ -96,7 +96,7 @@ def reference_steps(cfg: Config, max_lookahead: Optional[int] = None) -> int:
     return cfg.n_steps + max(k + cfg.tracker.window, 5 * cfg.tracker.window) + 2
 
 
-def nominal_plan(cfg: Config, dtype=jnp.float32, n_steps: Optional[int] = None) -> Plan:
+def nominal_plan(cfg: Config, dtype=jnp.float32, n_steps: int | None = None) -> Plan:
     """The shooting plan from the nominal start, on the rollout grid, in orbit-centred
     coordinates (the rollouts' reference; `paper.plan_record(..., cfg=cfg)` writes it in world
     coordinates)."""
@@ -198,8 +198,8 @@ class Chunk(NamedTuple):
     controls: dict  # controller → (k, H)
 
 
-def iter_chunks(cfg: Config, ref: Reference, keys, controllers=None, n_samples: Optional[int] = None,
-                chunk: Optional[int] = None, first: int = 0, keep_trajectories: int = 0,
+def iter_chunks(cfg: Config, ref: Reference, keys, controllers=None, n_samples: int | None = None,
+                chunk: int | None = None, first: int = 0, keep_trajectories: int = 0,
                 dtype=jnp.float32) -> Iterator[Chunk]:
     """Yield the results of `n_samples` disturbed starts, one chunk at a time.
 
@@ -247,8 +247,8 @@ class Batch(NamedTuple):
     metrics: dict
 
 
-def run_samples(cfg: Config, ref: Reference, keys, controllers=None, n_samples: Optional[int] = None,
-                chunk: Optional[int] = None, dtype=jnp.float32, progress=None) -> dict:
+def run_samples(cfg: Config, ref: Reference, keys, controllers=None, n_samples: int | None = None,
+                chunk: int | None = None, dtype=jnp.float32, progress=None) -> dict:
     """All of `iter_chunks` gathered in memory: controller → `Batch` of length S.
 
     `progress`, if given, is called with the number of samples of each chunk.
@@ -284,7 +284,7 @@ class StudyInputs(NamedTuple):
     #                    the imported `Controller`, named, with the config's gains
 
 
-def load_study(path, overrides=(), samples: Optional[int] = None) -> StudyInputs:
+def load_study(path, overrides=(), samples: int | None = None) -> StudyInputs:
     """Read a study's TOML config into the inputs of `rollout_batch`: the same parameters,
     starts, noise keys and plan as `dubins-jax study` uses.
 

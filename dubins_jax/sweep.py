@@ -283,7 +283,7 @@ class WorkDir(NamedTuple):
     path: Path
 
     @classmethod
-    def for_output(cls, out: Path) -> "WorkDir":
+    def for_output(cls, out: Path) -> WorkDir:
         return cls(out.with_name(f".{out.name}.cells"))
 
     def identity(self):

@@ -20,7 +20,7 @@ class RunContext:
         self._locked: set[str] = set()
         self._stack = contextlib.ExitStack()
 
-    def __enter__(self) -> "RunContext":
+    def __enter__(self) -> RunContext:
         self._stack.__enter__()
         return self
 

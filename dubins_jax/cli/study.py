@@ -7,14 +7,15 @@ from __future__ import annotations
 
 import time
 
-from .. import results, study as studies
+from .. import results
+from .. import study as studies
 from ..devices import initialize_distributed, is_writer
 from ..disturbances import study_keys
 from ..paper import format_table, plan_record
 from .bars import bar
 from .context import RunContext
-from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes
 from .errors import Refused
+from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes
 from .outputs import output_path, prepare_output
 from .plans import plan_checked
 from .resources import check_resources, study_needs

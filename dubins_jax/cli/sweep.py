@@ -14,8 +14,7 @@ from ..devices import from_writer, initialize_distributed, is_writer
 from ..paper import format_value
 from ..provenance import describe_sweep
 from ..results import WriteFailed, atomic_h5, remove_stale_partials, write_provenance
-from ..sweep import (WorkDir, cell_configs, make_grid, read_cell_summaries, share, summary_table,
-                     sweep_identity)
+from ..sweep import WorkDir, cell_configs, make_grid, read_cell_summaries, share, summary_table, sweep_identity
 from . import study as study_command
 from .bars import bar
 from .context import RunContext
@@ -222,7 +221,7 @@ def sweep_table(grid, cells, summaries) -> str:
     lines = [head, "-" * len(head)]
     for cell, summ in zip(cells, summaries):
         for c, s in summ.items():
-            lines.append("".join(f"{str(cell[k]):>22}" for k in keys) + f"{c:>12}"
+            lines.append("".join(f"{cell[k]!s:>22}" for k in keys) + f"{c:>12}"
                          f"{s['captured_rate']:>10.1%}{format_value('{:.2f}', s['t_reach_median']):>13}"
                          f"{format_value('{:.3f}', s['control_cost_median']):>10}"
                          f"{format_value('{:.3f}', s['final_error_median']):>10}"

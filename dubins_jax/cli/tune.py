@@ -33,7 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import results, study as studies
+from .. import results
+from .. import study as studies
 from ..config import SEED_MAX, ConfigError, from_dict, group_name, load_toml, refuse_start_file
 from ..controllers import CONTROLLERS, resolve
 from ..figures import tune_figure

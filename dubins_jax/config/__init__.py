@@ -13,14 +13,33 @@ line turns that into one line and exit 2).
 """
 from ..errors import ConfigError
 from .controllers import builtin_gains, check_builtin_gains, user_controllers
-from .parse import (from_dict, known_keys, load_toml, merge, overrides_dict, parse_override, read_toml,
-                    with_overrides)
+from .parse import from_dict, known_keys, load_toml, merge, overrides_dict, parse_override, read_toml, with_overrides
 from .reference import reference_markdown
 from .rules import refuse_start_file, validate
-from .schema import (BUILTIN_GAIN_KEYS, CLF_CONTROLLERS, GAINS, LIMITS, MAX_STEPS, SEED_MAX, ClfConfig, Config,
-                     DisturbanceConfig, KanayamaConfig, Key, OrbitConfig, PlannerConfig, PurePursuitConfig,
-                     StartConfig, TrackerConfig, TvlqrConfig, VectorFieldConfig, VehicleConfig, WindConfig,
-                     group_name, keys)
+from .schema import (
+                    BUILTIN_GAIN_KEYS,
+                    CLF_CONTROLLERS,
+                    GAINS,
+                    LIMITS,
+                    MAX_STEPS,
+                    SEED_MAX,
+                    ClfConfig,
+                    Config,
+                    DisturbanceConfig,
+                    KanayamaConfig,
+                    Key,
+                    OrbitConfig,
+                    PlannerConfig,
+                    PurePursuitConfig,
+                    StartConfig,
+                    TrackerConfig,
+                    TvlqrConfig,
+                    VectorFieldConfig,
+                    VehicleConfig,
+                    WindConfig,
+                    group_name,
+                    keys,
+)
 
 __all__ = [
     "BUILTIN_GAIN_KEYS", "CLF_CONTROLLERS", "GAINS", "LIMITS", "MAX_STEPS", "SEED_MAX", "ClfConfig", "Config",

@@ -19,8 +19,17 @@ from .loiter_clf import CLF, ClfGains, escape_time, kbar, loiter_clf, lyapunov, 
 from .open_loop import OPEN_LOOP, open_loop
 from .pure_pursuit import PURE_PURSUIT, PurePursuitGains, pure_pursuit_law, pursuit_target
 from .registry import BUILTINS, identity, import_controller, resolve
-from .tracking import (CORRECTED, KANAYAMA_V, MCLF, MCLF_PAPER, PAPER, KanayamaGains, TrackerGains, kanayama_speed,
-                       tracking_law)
+from .tracking import (
+                       CORRECTED,
+                       KANAYAMA_V,
+                       MCLF,
+                       MCLF_PAPER,
+                       PAPER,
+                       KanayamaGains,
+                       TrackerGains,
+                       kanayama_speed,
+                       tracking_law,
+)
 from .tvlqr import TVLQR, TvlqrGains, riccati_gains, tvlqr_gains, tvlqr_law
 from .vector_field import VECTOR_FIELD, VectorFieldGains, vector_field_law
 

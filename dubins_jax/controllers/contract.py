@@ -33,7 +33,8 @@ error the `lag` metric records).
 """
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, Optional
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -72,7 +73,7 @@ class Observation(NamedTuple):
     ref_state: Any
     ref_u: Any
     dt: Any
-    ref: Optional[Reference] = None
+    ref: Reference | None = None
     window: int = 20
     batch_axis: Any = None
     data: Any = None
@@ -110,11 +111,11 @@ class Controller(NamedTuple):
     gains: Any = ()
     init: Callable = no_carry
     uses_reference: bool = False
-    name: Optional[str] = None
-    prepare: Optional[Callable] = None
+    name: str | None = None
+    prepare: Callable | None = None
     commands_speed: bool = False
     clipped: bool = False
-    lag: Optional[Callable] = None
+    lag: Callable | None = None
 
     @property
     def key(self) -> str:
@@ -135,7 +136,7 @@ def no_lag(obs: Observation):
 def check_gains(controller: Controller) -> None:
     """Raise TypeError unless the gains are a pytree of numbers (what TOML can set)."""
     for leaf in jax.tree_util.tree_leaves(controller.gains):
-        if isinstance(leaf, bool) or not isinstance(leaf, (int, float)) and not hasattr(leaf, "dtype"):
+        if isinstance(leaf, bool) or (not isinstance(leaf, (int, float)) and not hasattr(leaf, "dtype")):
             raise TypeError(f"controller {controller.key!r}: gains must be a pytree of numbers, "
                             f"got a leaf {leaf!r}")
 

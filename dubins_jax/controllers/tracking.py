@@ -23,7 +23,6 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-
 from ..dynamics import Vehicle, clip_rate, sincos
 from ..frames import error_coordinates
 from ..reference import lookahead_init, lookahead_target, pose_at, time_index

@@ -9,8 +9,17 @@ compiled solve serves every horizon.
 """
 from .batch import BUCKETS, plan_gap, plan_grid_steps, plan_starts
 from .dense import plan_dense, solve_dense
-from .dispatch import (exact_plan_on_grid, exact_solution, plan, plan_batch, plan_exact, plan_jit,  # noqa: F401
-                       solve, solve_exact, solve_jit)
+from .dispatch import (  # noqa: F401
+                       exact_plan_on_grid,
+                       exact_solution,
+                       plan,
+                       plan_batch,
+                       plan_exact,
+                       plan_jit,
+                       solve,
+                       solve_exact,
+                       solve_jit,
+)
 from .exact import WORDS, ExactSolution, exact_join, exact_join_batch
 from .plan import METHODS, Plan, PlannerOptions, Solution, plan_on_grid, resample, solution_on_grid
 from .shooting import plan_shooting, solve_shooting

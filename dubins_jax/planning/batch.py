@@ -10,11 +10,10 @@ the persistent compilation cache, see `compile_cache`).
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import jax
 import numpy as np
-
-from functools import partial
 
 from ..devices import gather, round_chunk, shard_samples
 from .dispatch import exact_plan_on_grid, plan_batch

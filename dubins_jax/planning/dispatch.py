@@ -11,7 +11,6 @@ from jax.sharding import Mesh, PartitionSpec
 from ..devices import AXIS
 from ..dynamics import Vehicle
 from ..frames import Orbit
-
 from .dense import solve_dense
 from .exact import exact_join
 from .plan import Plan, PlannerOptions, Solution, solution_on_grid

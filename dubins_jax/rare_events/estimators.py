@@ -37,12 +37,12 @@ Every estimator returns an `Estimate`; rollouts count every rollout spent.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import numpy as np
 
 from ..statistics import wilson_interval
-from .falsify import FalsifyOptions, Falsification, design_points, falsify
+from .falsify import Falsification, FalsifyOptions, design_points, falsify
 from .host_rng import rng
 from .limit_state import LimitState
 
@@ -172,7 +172,7 @@ def _normal_ci(p, sd):
     return (max(0.0, p - Z95 * sd), p + Z95 * sd)
 
 
-def importance_sampling(ls: LimitState, key, budget: int, falsification: Optional[Falsification] = None,
+def importance_sampling(ls: LimitState, key, budget: int, falsification: Falsification | None = None,
                         falsify_options: FalsifyOptions = FalsifyOptions(), chunk: int = 16384) -> Estimate:
     """Importance sampling around the design point(s) of `falsify`.
 
@@ -285,7 +285,7 @@ def _gamma(indicator: np.ndarray) -> float:
 
 
 def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 0.1, max_levels: int = 20,
-                      budget: Optional[int] = None, sigma0: float = 0.6, adapt: bool = True) -> Estimate:
+                      budget: int | None = None, sigma0: float = 0.6, adapt: bool = True) -> Estimate:
     """Subset simulation with vectorised pCN moves (see the module notes).
 
     Args:

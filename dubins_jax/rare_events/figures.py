@@ -16,7 +16,9 @@ import h5py
 import numpy as np
 
 from ..plotting import draw_start, orbit_axes, save_all  # sets matplotlib up (Agg) before pyplot below
-import matplotlib.pyplot as plt  # noqa: E402
+
+# isort: split
+import matplotlib.pyplot as plt
 
 
 def _note(fig, text):

@@ -9,8 +9,9 @@ with a known answer (`linear_limit_state`) is built the same way, for the tests.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
-from typing import Callable, NamedTuple, Optional
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -36,7 +37,7 @@ class LimitState(NamedTuple):
 
     dim: int
     g: Callable
-    value_and_grad: Optional[Callable] = None
+    value_and_grad: Callable | None = None
     grad_cost: float = GRAD_COST
     name: str = ""
 

@@ -62,7 +62,8 @@ broken by the smooth one.  Its best point is validated like the tuned one.
 from __future__ import annotations
 
 import time
-from typing import Callable, NamedTuple, Optional
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -218,7 +219,7 @@ def rollouts_per_step(space: Space, batch: int) -> int:
 
 def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
                     learning_rate: float = DEFAULT_LEARNING_RATE, warm_start: int = 0, seed: int = 0,
-                    progress: Optional[Callable] = None, method: str = DEFAULT_METHOD) -> GradientHistory:
+                    progress: Callable | None = None, method: str = DEFAULT_METHOD) -> GradientHistory:
     """The gradient search until `budget` rollouts are spent (see module docstring).
 
     Args:
@@ -398,7 +399,7 @@ class RandomHistory(NamedTuple):
 
 
 def random_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH, seed: int = 0,
-                  progress: Optional[Callable] = None) -> RandomHistory:
+                  progress: Callable | None = None) -> RandomHistory:
     """budget // batch uniform points of the box, scored on one common batch."""
     space = problem.space
     n = max(1, budget // batch)
@@ -435,7 +436,7 @@ class Validation(NamedTuple):
 
 
 def validate(cfg, controller: str, space: Space, settings: Settings, candidates: dict,
-             validation_seed: int, n_samples: int, ref, chunk: Optional[int] = None) -> dict:
+             validation_seed: int, n_samples: int, ref, chunk: int | None = None) -> dict:
     """Run `dubins-jax study` (seed `validation_seed`, N samples) at each set of gains.
 
     Args:
