@@ -10,6 +10,7 @@ Nothing this file produces is committed, so the generated pages cannot drift fro
 - the PNGs of `studies/figures/` are served as `figures/<name>.png` (a page in `findings/`
   links them as `../figures/<name>.png`), without a second copy in `docs/`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,15 +38,21 @@ def _import_checkout():
 
 def on_files(files, config):
     for png in sorted(FIGURES.glob("*.png")):
-        files.append(File(f"figures/{png.name}", src_dir=str(FIGURES.parent),
-                          dest_dir=config["site_dir"], use_directory_urls=config["use_directory_urls"]))
+        files.append(
+            File(
+                f"figures/{png.name}",
+                src_dir=str(FIGURES.parent),
+                dest_dir=config["site_dir"],
+                use_directory_urls=config["use_directory_urls"],
+            )
+        )
     return files
 
 
 # --- generated pages ---------------------------------------------------------------------
 
 
-_AUTOREF = re.compile(r'<autoref (?P<attrs>[^>]*)>(?P<title>.*?)</autoref>', re.S)
+_AUTOREF = re.compile(r"<autoref (?P<attrs>[^>]*)>(?P<title>.*?)</autoref>", re.S)
 _IDENTIFIER = re.compile(r'identifier="(?P<id>[^"]*)"')
 
 

@@ -14,6 +14,7 @@ Where it lives (first that applies):
     ~/Library/Caches/dubins_jax on macOS, %LOCALAPPDATA%\\dubins_jax on Windows.
 Only the command line turns it on; `import dubins_jax` leaves JAX's settings alone.
 """
+
 from __future__ import annotations
 
 import os
@@ -62,6 +63,7 @@ def enable(path: Path | None) -> Path | None:
     if not os.access(path, os.W_OK):
         return None
     import jax  # lazy: cli.main imports this module before JAX, to handle Ctrl-C first (cli.signals)
+
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -8,6 +8,7 @@ addressable shards; the results are gathered back to every process.
 
 On a CPU, `XLA_FLAGS=--xla_force_host_platform_device_count=N` gives N host devices.
 """
+
 from __future__ import annotations
 
 import os
@@ -50,8 +51,10 @@ def use_all_cores(n=None) -> int:
         try:
             jax.config.update("jax_num_cpu_devices", count)
         except RuntimeError:
-            raise RuntimeError("use_all_cores: JAX has already started its devices (a computation ran "
-                               "before this call); call it right after importing dubins_jax") from None
+            raise RuntimeError(
+                "use_all_cores: JAX has already started its devices (a computation ran "
+                "before this call); call it right after importing dubins_jax"
+            ) from None
     return jax.device_count()
 
 

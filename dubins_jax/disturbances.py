@@ -36,6 +36,7 @@ they existed: each is a static `Features` switch, off unless its value is not ze
 
 Every draw is also a slice of one standard-normal vector z per sample (see `latent`).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -211,7 +212,8 @@ def features(dist: Disturbance, step_noise=None) -> Features:
         mismatch=_nonzero(dist.speed_bias, dist.speed_sigma, dist.turn_radius_bias, dist.turn_radius_sigma),
         wind=_nonzero(dist.wind_sigma),
         delay=int(d),
-        lag=_nonzero(dist.actuator_tau))
+        lag=_nonzero(dist.actuator_tau),
+    )
 
 
 SAMPLE_DRAWS = 2**32 - 1  # fold_in data of the per-sample draws (no step index reaches it)

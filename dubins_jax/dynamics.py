@@ -12,6 +12,7 @@ The helpers every other module uses: `clip_rate` (the only clip to ±u_max),
 `wrap_angle` (the only angle wrap) and `sincos` (the sine and cosine of the rollout's
 inner loop, see its docstring for why it is not `jnp.sin`/`jnp.cos`).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -73,14 +74,32 @@ def wrap_angle(a):
 # Cody–Waite split of π/2 and the minimax polynomials on [−π/4, π/4] of Cephes
 # (sinf/cosf for float32, sin/cos for float64), Moshier, "Methods and Programs for
 # Mathematical Functions" (1989).
-_PIO2 = {4: (1.5703125, 4.837512969970703125e-4, 7.54978995489188216e-8),
-         8: (1.57079625129699707031, 7.54978941586159635335e-8, 5.39030252995776476554e-15)}
-_SIN = {4: (-1.9515295891e-4, 8.3321608736e-3, -1.6666654611e-1),
-        8: (1.58962301576546568060e-10, -2.50507477628578072866e-8, 2.75573136213857245213e-6,
-            -1.98412698295895385996e-4, 8.33333333332211858878e-3, -1.66666666666666307295e-1)}
-_COS = {4: (2.443315711809948e-5, -1.388731625493765e-3, 4.166664568298827e-2),
-        8: (-1.13585365213876817300e-11, 2.08757008419747316778e-9, -2.75573141792967388112e-7,
-            2.48015872888517045348e-5, -1.38888888888730564116e-3, 4.16666666666665929218e-2)}
+_PIO2 = {
+    4: (1.5703125, 4.837512969970703125e-4, 7.54978995489188216e-8),
+    8: (1.57079625129699707031, 7.54978941586159635335e-8, 5.39030252995776476554e-15),
+}
+_SIN = {
+    4: (-1.9515295891e-4, 8.3321608736e-3, -1.6666654611e-1),
+    8: (
+        1.58962301576546568060e-10,
+        -2.50507477628578072866e-8,
+        2.75573136213857245213e-6,
+        -1.98412698295895385996e-4,
+        8.33333333332211858878e-3,
+        -1.66666666666666307295e-1,
+    ),
+}
+_COS = {
+    4: (2.443315711809948e-5, -1.388731625493765e-3, 4.166664568298827e-2),
+    8: (
+        -1.13585365213876817300e-11,
+        2.08757008419747316778e-9,
+        -2.75573141792967388112e-7,
+        2.48015872888517045348e-5,
+        -1.38888888888730564116e-3,
+        4.16666666666665929218e-2,
+    ),
+}
 
 
 def _horner(z, coefs):
@@ -169,8 +188,10 @@ def step(state, u, vehicle: Vehicle, dt, speed=None, trig=sincos):
 def vector_field(state, u, vehicle: Vehicle):
     """Continuous-time right-hand side f(s, u), shape (3,) (for reference integrators)."""
     st, ct = sincos(state[2])
-    return jnp.stack([
-        vehicle.speed * ct,
-        vehicle.speed * st,
-        jnp.asarray(u, dtype=jnp.result_type(state)),
-    ])
+    return jnp.stack(
+        [
+            vehicle.speed * ct,
+            vehicle.speed * st,
+            jnp.asarray(u, dtype=jnp.result_type(state)),
+        ]
+    )

@@ -23,6 +23,7 @@ v is given per second; the labels say m).
 Each `*_figures` function has a `build_*` twin that returns {stem: Figure} without saving,
 for inspection.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -42,34 +43,46 @@ from .plotting import DEFAULT_DPI, FORMATS, POSITION, draw_start, orbit_axes, sa
 from .rare_events.figures import rare_figures
 from .results import read_results
 
-COLORS = {"clf": "tab:blue", "open_loop": "tab:red", "mclf": "tab:green", "mclf_paper": "tab:orange",
-          "tvlqr": "tab:purple", "vector_field": "tab:brown", "pure_pursuit": "tab:pink",
-          "kanayama_v": "tab:olive"}
+COLORS = {
+    "clf": "tab:blue",
+    "open_loop": "tab:red",
+    "mclf": "tab:green",
+    "mclf_paper": "tab:orange",
+    "tvlqr": "tab:purple",
+    "vector_field": "tab:brown",
+    "pure_pursuit": "tab:pink",
+    "kanayama_v": "tab:olive",
+}
 
-LABELS = {"control_cost": "control cost ∫u² dt (rad²/s)", "t_reach": "time to reach the δ-band (s)",
-          "final_error": "final distance to C, | ‖p − c‖ − R | (m)", "t_capture": "capture time (s)",
-          "lag": "along-track lag |x̃| (m)"}
+LABELS = {
+    "control_cost": "control cost ∫u² dt (rad²/s)",
+    "t_reach": "time to reach the δ-band (s)",
+    "final_error": "final distance to C, | ‖p − c‖ − R | (m)",
+    "t_capture": "capture time (s)",
+    "lag": "along-track lag |x̃| (m)",
+}
 
 # What each distribution counts (the caption under the figure).
 CAPTIONS = {
     ("violin", "t_reach"): "Reached samples only: the unreached ones have no t_reach; "
-                           "their count is under each violin.",
+    "their count is under each violin.",
     ("violin", "control_cost"): "Reached samples only, cost ∫u² dt up to t_reach (an unreached "
-                                "sample's cost runs over the whole horizon, so it is not a cost "
-                                "to reach); the unreached count is under each violin.",
+    "sample's cost runs over the whole horizon, so it is not a cost "
+    "to reach); the unreached count is under each violin.",
     ("violin", "final_error"): "Every sample with a finite final state: | ‖p − c‖ − R | at the "
-                               "horizon, density on a log scale (values below 10⁻⁶ drawn at 10⁻⁶); "
-                               "the non-finite count is under each violin.",
+    "horizon, density on a log scale (values below 10⁻⁶ drawn at 10⁻⁶); "
+    "the non-finite count is under each violin.",
     ("ecdf", "t_reach"): "Each curve counts all N samples: its height at t is the fraction that "
-                         "had reached the δ-band by t, so the gap below 1 is the never-reached "
-                         "fraction (in the legend).",
+    "had reached the δ-band by t, so the gap below 1 is the never-reached "
+    "fraction (in the legend).",
     ("ecdf", "control_cost"): "Each curve counts all N samples: its height at c is the fraction "
-                              "that reached the δ-band with cost-to-reach ≤ c; the gap below 1 is "
-                              "the never-reached fraction, the jump at 0 the samples of cost "
-                              "exactly 0 (both in the legend). Linear axis below 10⁻², log above.",
+    "that reached the δ-band with cost-to-reach ≤ c; the gap below 1 is "
+    "the never-reached fraction, the jump at 0 the samples of cost "
+    "exactly 0 (both in the legend). Linear axis below 10⁻², log above.",
     ("ecdf", "final_error"): "Each curve counts all N samples (every sample has a final error); "
-                             "a gap below 1 would be samples whose state became non-finite.",
+    "a gap below 1 would be samples whose state became non-finite.",
 }
+
 
 def _color(name):
     return COLORS.get(name, "tab:gray")
@@ -78,10 +91,18 @@ def _color(name):
 def _caption(fig, ax, text):
     """`text` under everything the axes draw (tick labels included), wrapped to the figure."""
     width = int(fig.get_figwidth() * 16)
-    box = matplotlib.text.Annotation(textwrap.fill(text, width), xy=(0, 0),
-                                     xycoords=lambda renderer: ax.get_tightbbox(renderer),
-                                     xytext=(0, -4), textcoords="offset points", ha="left", va="top",
-                                     fontsize=7.5, annotation_clip=False, gid="caption")
+    box = matplotlib.text.Annotation(
+        textwrap.fill(text, width),
+        xy=(0, 0),
+        xycoords=lambda renderer: ax.get_tightbbox(renderer),
+        xytext=(0, -4),
+        textcoords="offset points",
+        ha="left",
+        va="top",
+        fontsize=7.5,
+        annotation_clip=False,
+        gid="caption",
+    )
     fig.add_artist(box)
 
 
@@ -98,8 +119,10 @@ def _controllers(res):
     skip = {"attrs", "plan", "nominal", "alternates", "cells", "summary"}
     found = [k for k in res if k not in skip]
     try:
-        order = [c.rpartition(":")[2]  # 'module:attr' → its group, attr
-                 for c in json.loads(res["attrs"]["config"]).get("controllers", [])]
+        order = [
+            c.rpartition(":")[2]  # 'module:attr' → its group, attr
+            for c in json.loads(res["attrs"]["config"]).get("controllers", [])
+        ]
     except (KeyError, TypeError, ValueError):
         order = []
     return [c for c in order if c in found] + [c for c in found if c not in order]
@@ -137,8 +160,10 @@ def _violins(res, names, metric, prefix=""):
             parts[key].set_color("k")
             parts[key].set_linewidth(0.8)
     what = "unreached" if metric in ("t_reach", "control_cost") else "non-finite"
-    ticks = [f"{c}\n{d.size} shown\n{k} {what} left out" if d.size else f"{c}\nnone shown\n{k} {what}"
-             for c, d, k in zip(names, data, left_out)]
+    ticks = [
+        f"{c}\n{d.size} shown\n{k} {what} left out" if d.size else f"{c}\nnone shown\n{k} {what}"
+        for c, d, k in zip(names, data, left_out)
+    ]
     ax.set_xticks(np.arange(1, len(names) + 1), ticks, fontsize=8)
     ax.set_xlim(0.4, len(names) + 0.6)
     ax.set_ylabel(LABELS[metric])
@@ -198,10 +223,21 @@ def _rates(res, names):
     for off, rate, hatch in ((-0.19, "reached", ""), (0.19, "captured", "//")):
         a = [res[c]["attrs"] for c in names]
         val = np.array([s[f"{rate}_rate"] for s in a])
-        err = np.array([[v - s[f"{rate}_rate_lo"] for v, s in zip(val, a)],
-                        [s[f"{rate}_rate_hi"] - v for v, s in zip(val, a)]])
-        bars = ax.bar(x + off, val, 0.36, yerr=err, capsize=3, color=[_color(c) for c in names],
-                      hatch=hatch, edgecolor="k", label=rate, gid=rate)
+        err = np.array(
+            [[v - s[f"{rate}_rate_lo"] for v, s in zip(val, a)], [s[f"{rate}_rate_hi"] - v for v, s in zip(val, a)]]
+        )
+        bars = ax.bar(
+            x + off,
+            val,
+            0.36,
+            yerr=err,
+            capsize=3,
+            color=[_color(c) for c in names],
+            hatch=hatch,
+            edgecolor="k",
+            label=rate,
+            gid=rate,
+        )
         ax.bar_label(bars, [f"{v:.1%}" for v in val], padding=2, fontsize=7, rotation=90 if len(names) > 6 else 0)
     ax.set_xticks(x, names, fontsize=8)
     ax.set_ylim(0, 1.18)
@@ -235,8 +271,10 @@ def build_paper_figures(res: dict) -> dict:
     names = _controllers(res)
     plan = res["plan"]
     t_join = float(plan["attrs"]["time_to_orbit"])
-    n_show = min(len(plan["states"]), int(np.ceil(t_join / dt))
-                 + int(2 * np.pi * cfg["orbit"]["radius"] / (cfg["vehicle"]["speed"] * dt)))
+    n_show = min(
+        len(plan["states"]),
+        int(np.ceil(t_join / dt)) + int(2 * np.pi * cfg["orbit"]["radius"] / (cfg["vehicle"]["speed"] * dt)),
+    )
     u_max = cfg["vehicle"]["speed"] / cfg["vehicle"]["turn_radius"]
     figs = {}
 
@@ -264,8 +302,16 @@ def build_paper_figures(res: dict) -> dict:
     j = int(plan["attrs"]["join_index"])
     _path(ax, plan["states"][: j + 1], color="k", lw=2, label=f"plan, T = {t_join:.3f} s", zorder=3)
     # Wider and coloured, above C, so that it is not lost under the dashed circle.
-    _path(ax, plan["states"][j:n_show], color="tab:purple", lw=3.5, alpha=0.45, zorder=2,
-          label="then on C (one lap)", gid="then_on_C")
+    _path(
+        ax,
+        plan["states"][j:n_show],
+        color="tab:purple",
+        lw=3.5,
+        alpha=0.45,
+        zorder=2,
+        label="then on C (one lap)",
+        gid="then_on_C",
+    )
     ax.plot(*plan["states"][j, :2], "D", color="tab:purple", ms=5, zorder=4, label="joins C")
     draw_start(ax, plan["x0"], label=f"x0 = {_pose(plan['x0'])}")
     ax.set_title(f"Fig. 4: {plan['attrs'].get('method', 'shooting')} plan from x0")
@@ -277,11 +323,16 @@ def build_paper_figures(res: dict) -> dict:
     tk = np.concatenate([[0.0], np.cumsum(plan["knots_durations"])])
     word = plan["attrs"].get("word", "")
     # baseline=None: no vertical edges down to 0 at the first and the last knot.
-    ax.stairs(knots, tk, baseline=None, color="k", lw=2,
-              label=f"planned u{' (' + word + ')' if word else ''}")
+    ax.stairs(knots, tk, baseline=None, color="k", lw=2, label=f"planned u{' (' + word + ')' if word else ''}")
     n_u = min(n_show, len(plan["controls"]))
-    ax.step(_time(n_u, dt), plan["controls"][:n_u], where="post", color="tab:gray", lw=1,
-            label="on the rollout grid (interval means), then v/R on C")
+    ax.step(
+        _time(n_u, dt),
+        plan["controls"][:n_u],
+        where="post",
+        color="tab:gray",
+        lw=1,
+        label="on the rollout grid (interval means), then v/R on C",
+    )
     ax.axhline(u_max, color="k", lw=0.5, ls=":")
     ax.axhline(-u_max, color="k", lw=0.5, ls=":")
     ax.axvline(t_join, color="tab:purple", lw=0.8, ls="--", label=f"joins C, t = {t_join:.3f} s")
@@ -300,8 +351,7 @@ def build_paper_figures(res: dict) -> dict:
         _path(ax, plan["states"][:n_show], color="k", lw=1.5, label="plan (from the nominal x0)")
         for name in names:
             if name in alts:
-                _path(ax, alts[name]["states"][0], color=_color(name), lw=1,
-                      label=f"{name}: {_outcome(alts[name], 0)}")
+                _path(ax, alts[name]["states"][0], color=_color(name), lw=1, label=f"{name}: {_outcome(alts[name], 0)}")
         x0 = alts[names[0]]["x0"][0]
         draw_start(ax, x0, label=f"start = {_pose(x0)}")
         n_alt = len(alts[names[0]]["x0"])
@@ -319,22 +369,38 @@ def build_paper_figures(res: dict) -> dict:
             for i in range(len(a["x0"])):
                 first = i == int(np.argmax(cap == cap[i]))
                 label = (f"captured ({cap.sum()})" if cap[i] else f"not captured ({(~cap).sum()})") if first else None
-                _path(ax, a["states"][i], color=_color(name), lw=0.9 if cap[i] else 0.8,
-                      ls="-" if cap[i] else ":", alpha=0.85, label=label)
+                _path(
+                    ax,
+                    a["states"][i],
+                    color=_color(name),
+                    lw=0.9 if cap[i] else 0.8,
+                    ls="-" if cap[i] else ":",
+                    alpha=0.85,
+                    label=label,
+                )
                 draw_start(ax, a["x0"][i], color=_color(name))
-                ax.annotate(str(i + 1), a["x0"][i][:2], xytext=(3, 3), textcoords="offset points",
-                            fontsize=6, color=_color(name))
-            ax.set_title(f"Fig. {fig_no}: {title} on the {len(cap)} alternate starts "
-                         f"({cap.sum()}/{len(cap)} captured)", fontsize=10)
+                ax.annotate(
+                    str(i + 1),
+                    a["x0"][i][:2],
+                    xytext=(3, 3),
+                    textcoords="offset points",
+                    fontsize=6,
+                    color=_color(name),
+                )
+            ax.set_title(
+                f"Fig. {fig_no}: {title} on the {len(cap)} alternate starts ({cap.sum()}/{len(cap)} captured)",
+                fontsize=10,
+            )
             ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
             stem = "fig07_mclf_disturbed" if fig_no == 7 else "fig08_open_loop_disturbed"
             figs[stem] = fig
 
-    for fig_no, metric, stem in ((9, "control_cost", "fig09_control_cost"),
-                                 (10, "t_reach", "fig10_time_cost")):
+    for fig_no, metric, stem in ((9, "control_cost", "fig09_control_cost"), (10, "t_reach", "fig10_time_cost")):
         figs[stem] = _violins(res, names, metric, f"Fig. {fig_no}: ")
-    for fig_no, metric, stem in ((11, "t_reach", "fig11_time_cost_ecdf"),
-                                 (12, "control_cost", "fig12_control_cost_ecdf")):
+    for fig_no, metric, stem in (
+        (11, "t_reach", "fig11_time_cost_ecdf"),
+        (12, "control_cost", "fig12_control_cost_ecdf"),
+    ):
         figs[stem] = _ecdf(res, names, metric, f"Fig. {fig_no}: ")
     figs["success_rates"] = _rates(res, names)
     return figs
@@ -359,8 +425,7 @@ def _trajectory_figure(res, cfg, names):
     names = [c for c in names if "trajectories" in res[c]]
     cols = min(4, len(names))
     rows = -(-len(names) // cols)
-    fig, axs = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False,
-                            sharex=True, sharey=True)
+    fig, axs = plt.subplots(rows, cols, figsize=(3.6 * cols, 3.4 * rows), squeeze=False, sharex=True, sharey=True)
     plan = res.get("plan")
     for ax, c in zip(axs.ravel(), names):
         orbit_axes(ax, cfg)
@@ -374,7 +439,7 @@ def _trajectory_figure(res, cfg, names):
             _path(ax, s, color=_color(c), lw=0.7, alpha=alpha, label=f"{k} samples" if i == 0 else None)
         ax.set_title(c, fontsize=9)
         ax.legend(fontsize=7, loc="upper right")
-    for ax in axs.ravel()[len(names):]:
+    for ax in axs.ravel()[len(names) :]:
         ax.set_visible(False)
     fig.suptitle("stored sample trajectories, one panel per controller", fontsize=10)
     fig.tight_layout()
@@ -435,10 +500,11 @@ def _heatmaps(table, controllers, axes, metric, label, cmap):
         vmin, vmax = 0.0, (float(finite.max()) if finite.size and finite.max() > 0 else 1.0)
     cols = min(4, len(controllers))  # more panels wrap onto further rows
     rows = -(-len(controllers) // cols)
-    fig, axs = plt.subplots(rows, cols, figsize=(3.9 * cols + 1.2, 3.5 * rows + 0.3),
-                            squeeze=False, layout="constrained")
-    panels = axs.ravel()[:len(controllers)]
-    for ax in axs.ravel()[len(controllers):]:
+    fig, axs = plt.subplots(
+        rows, cols, figsize=(3.9 * cols + 1.2, 3.5 * rows + 0.3), squeeze=False, layout="constrained"
+    )
+    panels = axs.ravel()[: len(controllers)]
+    for ax in axs.ravel()[len(controllers) :]:
         ax.set_visible(False)
     norm = matplotlib.colors.Normalize(vmin, vmax)
     for ax, c, (ys, xs, z) in zip(panels, controllers, grids):
@@ -447,15 +513,26 @@ def _heatmaps(table, controllers, axes, metric, label, cmap):
             for xi in range(len(xs)):
                 v = z[yi, xi]
                 text = "–" if not np.isfinite(v) else (f"{v:.1%}" if metric.endswith("_rate") else f"{v:.3g}")
-                ax.text(xi, yi, text, ha="center", va="center", fontsize=8,
-                        color="w" if np.isfinite(v) and norm(v) < 0.55 else "k")
+                ax.text(
+                    xi,
+                    yi,
+                    text,
+                    ha="center",
+                    va="center",
+                    fontsize=8,
+                    color="w" if np.isfinite(v) and norm(v) < 0.55 else "k",
+                )
         ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs])
         ax.set_yticks(np.arange(len(ys)), [_fmt(v) for v in ys])
         ax.set_xlabel(axes[0])
         ax.set_ylabel(axes[1])
         ax.set_title(c)
-    fig.colorbar(im, ax=axs.ravel().tolist(), shrink=0.85 if rows == 1 else 0.6,
-                 label=f"{label} (one scale for all panels)" if len(controllers) > 1 else label)
+    fig.colorbar(
+        im,
+        ax=axs.ravel().tolist(),
+        shrink=0.85 if rows == 1 else 0.6,
+        label=f"{label} (one scale for all panels)" if len(controllers) > 1 else label,
+    )
     return fig
 
 
@@ -463,9 +540,11 @@ def _switch_lines(table, xkey, switch, controllers):
     """Captured rate, median final error and median lag against `xkey`, a line per
     controller, solid / dashed for the two values of the on-off key `switch`."""
     fig, axs = plt.subplots(1, 3, figsize=(15, 4.4))
-    panels = (("captured_rate", "captured rate", "linear"),
-              ("final_error_median", "median final error | ‖p − c‖ − R | (m)", "symlog"),
-              ("lag_median", "median along-track lag |x̃| (m)", "symlog"))
+    panels = (
+        ("captured_rate", "captured rate", "linear"),
+        ("final_error_median", "median final error | ‖p − c‖ − R | (m)", "symlog"),
+        ("lag_median", "median along-track lag |x̃| (m)", "symlog"),
+    )
     states = list(dict.fromkeys(_decode(table[switch])))
     styles = {v: ("-" if v.lower() in ("false", "0") else "--") for v in states}
     for ax, (metric, label, scale) in zip(axs, panels):
@@ -474,8 +553,15 @@ def _switch_lines(table, xkey, switch, controllers):
                 rows = table[(_decode(table["controller"]) == c) & (_decode(table[switch]) == v)]
                 if not len(rows) or not np.isfinite(rows[metric]).any():
                     continue
-                ax.plot(rows[xkey], rows[metric], styles[v], marker="o", ms=3, color=_color(c),
-                        label=c if styles[v] == "-" else None)
+                ax.plot(
+                    rows[xkey],
+                    rows[metric],
+                    styles[v],
+                    marker="o",
+                    ms=3,
+                    color=_color(c),
+                    label=c if styles[v] == "-" else None,
+                )
         ax.set_xlabel(xkey)
         ax.set_title(label, fontsize=10)
         if scale == "symlog":
@@ -491,8 +577,10 @@ def _switch_lines(table, xkey, switch, controllers):
     return fig
 
 
-SWEEP_METRICS = (("captured_rate", "captured rate", "viridis"),
-                 ("control_cost_median", "median control cost (rad²/s)", "magma"))
+SWEEP_METRICS = (
+    ("captured_rate", "captured rate", "viridis"),
+    ("control_cost_median", "median control cost (rad²/s)", "magma"),
+)
 
 
 def build_sweep_figures(path) -> dict:
@@ -576,6 +664,7 @@ def plot_file(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
 
 # ---------------------------------------------------------------- tuning (`dubins-jax tune`)
 
+
 def build_tune_figure(path):
     """The objective of a `tune` results file against rollouts spent, for the gradient
     search and random search, and the three validated values with their 95% intervals.
@@ -591,16 +680,34 @@ def build_tune_figure(path):
     miss = objective == "capture"
     name = "miss rate 1 − captured" if miss else label
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 4.2), gridspec_kw={"width_ratios": [2.2, 1]})
-    ax.plot(g["rollouts"], g["exact"], ".", color="tab:blue", alpha=0.35, ms=4,
-            label="gradient: exact objective of each step's batch")
+    ax.plot(
+        g["rollouts"],
+        g["exact"],
+        ".",
+        color="tab:blue",
+        alpha=0.35,
+        ms=4,
+        label="gradient: exact objective of each step's batch",
+    )
     k = max(1, len(g["exact"]) // 10)
     if len(g["exact"]) >= k:
         mean = np.convolve(g["exact"], np.ones(k) / k, mode="valid")
-        ax.plot(g["rollouts"][k - 1:], mean, color="tab:blue",
-                label=f"gradient: running mean of {k} steps" if k > 1 else "gradient: exact objective, joined")
+        ax.plot(
+            g["rollouts"][k - 1 :],
+            mean,
+            color="tab:blue",
+            label=f"gradient: running mean of {k} steps" if k > 1 else "gradient: exact objective, joined",
+        )
     ax.plot(g["rollouts"], g["smooth"], "--", color="tab:blue", lw=1, label="gradient: smooth objective")
-    ax.plot(r["rollouts"], r["exact"], ".", color="tab:orange", alpha=0.35, ms=4,
-            label="random search: each point (common batch)")
+    ax.plot(
+        r["rollouts"],
+        r["exact"],
+        ".",
+        color="tab:orange",
+        alpha=0.35,
+        ms=4,
+        label="random search: each point (common batch)",
+    )
     ax.step(r["rollouts"], r["best_so_far"], where="post", color="tab:orange", label="random search: best so far")
     ax.set_xlabel("rollouts spent")
     ax.set_ylabel(name)
@@ -613,8 +720,9 @@ def build_tune_figure(path):
     for i, m in enumerate(names):
         e = val[m]
         v, lo, hi = (1 - e["value"], 1 - e["hi"], 1 - e["lo"]) if miss else (e["value"], e["lo"], e["hi"])
-        bx.errorbar([i], [v], yerr=[[v - lo], [hi - v]], fmt="o", capsize=5,
-                    color=("tab:gray", "tab:blue", "tab:orange")[i])
+        bx.errorbar(
+            [i], [v], yerr=[[v - lo], [hi - v]], fmt="o", capsize=5, color=("tab:gray", "tab:blue", "tab:orange")[i]
+        )
     bx.set_xticks(range(3), ["default", "tuned", "random\nsearch"])
     bx.set_xlim(-0.5, 2.5)
     bx.set_ylabel(name)

@@ -11,6 +11,7 @@ The counter-clockwise loiter circle C is the set of poses c + R(sin θ, −cos �
 heading θ.  The paper writes the shift with r because it uses R = r; for R ≠ r the
 shift must use the circle radius R, which is what this module does.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple

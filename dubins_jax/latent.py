@@ -16,6 +16,7 @@ round-off, for the uniform one).  `rollout_z` is differentiable in z and in para
 reliability methods (FORM, importance sampling, subset simulation) and falsification work
 in this space, where the distribution is N(0, I).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -64,8 +65,7 @@ def split(layout: LatentLayout, z, kind: str = "gaussian"):
     return split_draws(z, layout.features, layout.n_steps, kind)
 
 
-def z_from_keys(layout: LatentLayout, start_key, noise_key, indices, kind: str = "gaussian",
-                dtype=jnp.float32):
+def z_from_keys(layout: LatentLayout, start_key, noise_key, indices, kind: str = "gaussian", dtype=jnp.float32):
     """The z (S, dim) of a key-based study's samples `indices` (S,): the same draws as
     `disturbed_starts(start_key, ...)` and `rollout_batch(..., sample_keys(noise_key, ...))`."""
     f = layout.features
@@ -76,8 +76,7 @@ def z_from_keys(layout: LatentLayout, start_key, noise_key, indices, kind: str =
         if f.n_sample:
             parts.append(sample_draws(kn, f, dtype))
         if f.n_step:
-            steps = jax.vmap(lambda i: step_draws(kn, i, f, kind, dtype))(
-                jnp.arange(layout.n_steps, dtype=jnp.int32))
+            steps = jax.vmap(lambda i: step_draws(kn, i, f, kind, dtype))(jnp.arange(layout.n_steps, dtype=jnp.int32))
             if f.step_noise and kind != "gaussian":
                 steps = jnp.concatenate([to_normal(steps[:, :4], kind), steps[:, 4:]], axis=1)
             parts.append(steps.reshape(-1))
@@ -95,9 +94,20 @@ def starts_from_z(layout: LatentLayout, params: SimParams, x0, z, kind: str = "g
     return x0 + sigma * from_normal(z[:, :3], kind)
 
 
-def rollout_z(controller, params: SimParams, x0, z, ref: Reference, n_steps: int, *,
-              window: int = DEFAULT_WINDOW, noisy=None, noise_kind: str = "gaussian",
-              keep_trajectory: bool = False, unroll: int = DEFAULT_UNROLL) -> Rollout:
+def rollout_z(
+    controller,
+    params: SimParams,
+    x0,
+    z,
+    ref: Reference,
+    n_steps: int,
+    *,
+    window: int = DEFAULT_WINDOW,
+    noisy=None,
+    noise_kind: str = "gaussian",
+    keep_trajectory: bool = False,
+    unroll: int = DEFAULT_UNROLL,
+) -> Rollout:
     """Closed loops whose every random input is the standard-normal z (jitted; differentiable
     in z and params).
 
@@ -126,11 +136,25 @@ def rollout_z(controller, params: SimParams, x0, z, ref: Reference, n_steps: int
     feats = noise_flag(params.disturbance, noisy)
     layout = LatentLayout(3, feats.n_sample, feats.n_step, int(n_steps), feats)
     if np.ndim(z) != 2 or np.shape(z)[1] != layout.dim:
-        raise ValueError(f"z has shape {tuple(np.shape(z))}: expected (S, {layout.dim}) for this disturbance "
-                         f"(3 + {layout.n_sample} + {n_steps} × {layout.n_step})")
+        raise ValueError(
+            f"z has shape {tuple(np.shape(z))}: expected (S, {layout.dim}) for this disturbance "
+            f"(3 + {layout.n_sample} + {n_steps} × {layout.n_step})"
+        )
     x0s = starts_from_z(layout, params, jnp.asarray(x0), z, noise_kind)
-    return rollout_batch(controller, params, x0s, None, ref, n_steps, window=window, noisy=feats,
-                         keep_trajectory=keep_trajectory, noise_kind=noise_kind, unroll=unroll, z=z)
+    return rollout_batch(
+        controller,
+        params,
+        x0s,
+        None,
+        ref,
+        n_steps,
+        window=window,
+        noisy=feats,
+        keep_trajectory=keep_trajectory,
+        noise_kind=noise_kind,
+        unroll=unroll,
+        z=z,
+    )
 
 
 __all__ = ["LatentLayout", "latent_layout", "rollout_z", "split", "starts_from_z", "z_from_keys"]

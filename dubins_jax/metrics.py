@@ -16,6 +16,7 @@ Notation: H steps of length dt, states s_0..s_H; band B = {| ‖p − c‖ − R
                  themselves), so s_H is finite exactly when every s_i was.  A per-step
                  check cost 15% of the CLF's step.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -68,13 +69,14 @@ def metrics_init(s0, orbit: Orbit, delta) -> MetricsCarry:
     return MetricsCarry(
         reach_index=jnp.where(inb, 0, -1).astype(jnp.int32),
         last_out=jnp.where(inb, -1, 0).astype(jnp.int32),
-        cost=zero, lag_sum=zero, lag_count=zero,
+        cost=zero,
+        lag_sum=zero,
+        lag_count=zero,
         finite=_all_finite(s0),
     )
 
 
-def metrics_update(m: MetricsCarry, i, s_next, u, lag_error, orbit: Orbit, delta, dt,
-                   n_steps: int) -> MetricsCarry:
+def metrics_update(m: MetricsCarry, i, s_next, u, lag_error, orbit: Orbit, delta, dt, n_steps: int) -> MetricsCarry:
     """Account for step i (from s_i to s_next = s_{i+1} under the applied rate u)."""
     inb = in_band(s_next, orbit, delta)
     not_yet = m.reach_index < 0

@@ -7,6 +7,7 @@ Runs, for every controller of the config, on the same draws:
   * N disturbed starts, metrics only                            → /<c>
 The paper does not list its 10 starts; these are a fixed, seeded stand-in.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -47,18 +48,29 @@ def plan_record(p: Plan, dt: float, method: str = "shooting", check=None, cfg: C
     x0, states = np.asarray(p.x0), np.asarray(p.states)
     if cfg is not None:
         x0, states = np.asarray(cfg.start.nominal, np.float64), world(cfg, states)
-    arrays = {"x0": x0, "controls": np.asarray(p.controls),
-              "states": states, "knots_controls": np.asarray(p.knots_controls),
-              "knots_durations": np.asarray(p.knots_durations),
-              "loss_history": np.asarray(p.loss_history),
-              "grad_norm_history": np.asarray(p.grad_norm_history)}
-    attrs = {"dt": float(dt), "time_to_orbit": float(p.time_to_orbit),
-             "join_index": int(p.join_index), "converged": bool(p.converged),
-             "final_loss": float(p.final_loss), "direction": np.asarray(p.direction),
-             "word": WORDS[int(p.word)] if int(p.word) >= 0 else "", "method": method}
+    arrays = {
+        "x0": x0,
+        "controls": np.asarray(p.controls),
+        "states": states,
+        "knots_controls": np.asarray(p.knots_controls),
+        "knots_durations": np.asarray(p.knots_durations),
+        "loss_history": np.asarray(p.loss_history),
+        "grad_norm_history": np.asarray(p.grad_norm_history),
+    }
+    attrs = {
+        "dt": float(dt),
+        "time_to_orbit": float(p.time_to_orbit),
+        "join_index": int(p.join_index),
+        "converged": bool(p.converged),
+        "final_loss": float(p.final_loss),
+        "direction": np.asarray(p.direction),
+        "word": WORDS[int(p.word)] if int(p.word) >= 0 else "",
+        "method": method,
+    }
     if check is not None:
-        attrs.update(exact_time=check.exact_time, gap=check.gap, gap_tolerance=check.tolerance,
-                     allow_unconverged=check.allowed)
+        attrs.update(
+            exact_time=check.exact_time, gap=check.gap, gap_tolerance=check.tolerance, allow_unconverged=check.allowed
+        )
     return arrays, attrs
 
 
@@ -73,12 +85,14 @@ def _trajectories(cfg, controller, params, ref, x0s, keys):
 def _starts_only(dist: DisturbanceConfig) -> bool:
     """Whether a disturbance acts on the starts alone (every rollout-time value at its default
     of none, whatever its kind and scale, which then scale nothing but the start σ)."""
-    return dataclasses.replace(dist, start_sigma=(0.0, 0.0, 0.0), kind="gaussian",
-                               scale=1.0) == DisturbanceConfig(start_sigma=(0.0, 0.0, 0.0))
+    return dataclasses.replace(dist, start_sigma=(0.0, 0.0, 0.0), kind="gaussian", scale=1.0) == DisturbanceConfig(
+        start_sigma=(0.0, 0.0, 0.0)
+    )
 
 
-def run_paper(cfg: Config, progress: Callable[[str, int], None] | None = None,
-              on_plan: Callable | None = None) -> PaperResults:
+def run_paper(
+    cfg: Config, progress: Callable[[str, int], None] | None = None, on_plan: Callable | None = None
+) -> PaperResults:
     """Plan, then roll every controller out on the nominal, alternate and disturbed starts.
 
     Args:
@@ -108,8 +122,14 @@ def run_paper(cfg: Config, progress: Callable[[str, int], None] | None = None,
         # flies with the alternates, in one program per controller, not two (per sample the
         # same numbers: results do not depend on the batch).
         for c in cfg.controllers:
-            rec = _trajectories(cfg, c, params, ref, jnp.concatenate([x_nom[None], alt_x0]),
-                                jnp.concatenate([sample_keys(keys.noise, [0]), alt_keys]))
+            rec = _trajectories(
+                cfg,
+                c,
+                params,
+                ref,
+                jnp.concatenate([x_nom[None], alt_x0]),
+                jnp.concatenate([sample_keys(keys.noise, [0]), alt_keys]),
+            )
             nominal[c] = {k: v[0] for k, v in rec.items()}
             alternates[c] = {k: v[1:] for k, v in rec.items()}
     else:
@@ -125,16 +145,23 @@ def run_paper(cfg: Config, progress: Callable[[str, int], None] | None = None,
     disturbed = {c: {"x0": b.x0, **b.metrics} for c, b in batches.items()}
     summaries = {c: summarize(b.metrics) for c, b in batches.items()}
     arrays, attrs = plan_record(p, cfg.dt, cfg.planner.method, check, cfg=cfg)
-    return PaperResults(plan=arrays, plan_attrs=attrs, disturbed=disturbed, summaries=summaries,
-                        nominal=nominal, alternates=alternates)
+    return PaperResults(
+        plan=arrays, plan_attrs=attrs, disturbed=disturbed, summaries=summaries, nominal=nominal, alternates=alternates
+    )
 
 
 def format_table(summaries: dict) -> str:
     """The per-controller table `reproduce` prints."""
-    cols = [("reached", "reached_rate", "{:.1%}"), ("captured", "captured_rate", "{:.1%}"),
-            ("t_reach med", "t_reach_median", "{:.2f}"), ("t_reach p95", "t_reach_p95", "{:.2f}"),
-            ("cost med", "control_cost_median", "{:.3f}"), ("cost p95", "control_cost_p95", "{:.3f}"),
-            ("err med", "final_error_median", "{:.3f}"), ("err p95", "final_error_p95", "{:.3f}")]
+    cols = [
+        ("reached", "reached_rate", "{:.1%}"),
+        ("captured", "captured_rate", "{:.1%}"),
+        ("t_reach med", "t_reach_median", "{:.2f}"),
+        ("t_reach p95", "t_reach_p95", "{:.2f}"),
+        ("cost med", "control_cost_median", "{:.3f}"),
+        ("cost p95", "control_cost_p95", "{:.3f}"),
+        ("err med", "final_error_median", "{:.3f}"),
+        ("err p95", "final_error_p95", "{:.3f}"),
+    ]
     head = f"{'controller':<12}" + "".join(f"{c:>13}" for c, _, _ in cols)
     lines = [head, "-" * len(head)]
     for name, s in summaries.items():

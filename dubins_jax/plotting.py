@@ -1,6 +1,7 @@
 """What every figure module draws with: matplotlib set up to write files (Agg), a figure saved
 through a temporary name, C with position axes in m, and a start's marker.  `figures` and
 `rare_events.figures` both import it (neither imports the other for these)."""
+
 from __future__ import annotations
 
 import os
@@ -37,8 +38,9 @@ def orbit_axes(ax, cfg):
     """C as a thin grey dashed circle under everything else, and position labels with units."""
     c, radius = cfg["orbit"]["center"], cfg["orbit"]["radius"]
     phi = np.linspace(0, 2 * np.pi, 400)
-    ax.plot(c[0] + radius * np.cos(phi), c[1] + radius * np.sin(phi), ls="--", color="0.45", lw=0.9,
-            zorder=1.5, label="C")
+    ax.plot(
+        c[0] + radius * np.cos(phi), c[1] + radius * np.sin(phi), ls="--", color="0.45", lw=0.9, zorder=1.5, label="C"
+    )
     ax.set_aspect("equal")
     ax.set_xlabel(POSITION[0])
     ax.set_ylabel(POSITION[1])
@@ -48,5 +50,13 @@ def orbit_axes(ax, cfg):
 def draw_start(ax, x0, color="k", label=None):
     """A start x0 = (x, y, θ): a dot and an arrow along its heading."""
     ax.plot(x0[0], x0[1], "o", color=color, ms=4, label=label, zorder=4)
-    ax.arrow(x0[0], x0[1], 0.8 * np.cos(x0[2]), 0.8 * np.sin(x0[2]), color=color, width=0.03,
-             length_includes_head=True, zorder=4)
+    ax.arrow(
+        x0[0],
+        x0[1],
+        0.8 * np.cos(x0[2]),
+        0.8 * np.sin(x0[2]),
+        color=color,
+        width=0.03,
+        length_includes_head=True,
+        zorder=4,
+    )

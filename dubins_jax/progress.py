@@ -16,6 +16,7 @@ is counted in whatever unit the caller updates with: samples for a study, sample
 This is the terminal edge of the package (it reads clocks and writes to stderr); nothing in the
 computing modules uses it.
 """
+
 from __future__ import annotations
 
 import threading

@@ -16,6 +16,7 @@ the H control intervals, `state` for (x, y, theta), `knot`, `iteration`), so net
 statistic as an array over (controller, grid key 1, grid key 2, ...) with the grid values as
 coordinates (`describe_sweep`).
 """
+
 from __future__ import annotations
 
 import datetime
@@ -33,8 +34,16 @@ import numpy as np
 from . import __version__
 
 # Attributes that differ between two runs of the same computation; equality checks skip them.
-RUN_ATTRS = ("command_line", "created_utc", "device_count", "device_kind", "backend",
-             "process_count", "git_commit", "git_dirty")
+RUN_ATTRS = (
+    "command_line",
+    "created_utc",
+    "device_count",
+    "device_kind",
+    "backend",
+    "process_count",
+    "git_commit",
+    "git_dirty",
+)
 
 _COMMAND_LINE = None
 
@@ -47,8 +56,7 @@ def record_command_line(argv) -> None:
 
 def _git(folder: Path, *args) -> str | None:
     try:
-        out = subprocess.run(["git", "-C", str(folder), *args], capture_output=True, text=True,
-                             timeout=5)
+        out = subprocess.run(["git", "-C", str(folder), *args], capture_output=True, text=True, timeout=5)
     except (OSError, subprocess.SubprocessError):
         return None
     return out.stdout.strip() if out.returncode == 0 else None
@@ -128,15 +136,20 @@ POSE_UNITS = "m, m, rad"  # per component of the `state` axis (x, y, theta)
 DATASETS = {
     "x0": ("start pose (x, y, theta)", POSE_UNITS, ("state",)),
     "t_reach": ("first time with | |p - c| - R | <= delta (NaN: never)", "s", ()),
-    "control_cost": ("integral of u^2 dt of the applied rate up to t_reach "
-                     "(over the whole horizon if never reached)", "rad2 s-1", ()),
+    "control_cost": (
+        "integral of u^2 dt of the applied rate up to t_reach (over the whole horizon if never reached)",
+        "rad2 s-1",
+        (),
+    ),
     "reached": ("t_reach is finite", "1", ()),
-    "t_capture": ("time from which the state stays in the delta-band up to the horizon "
-                  "(NaN: not captured)", "s", ()),
+    "t_capture": ("time from which the state stays in the delta-band up to the horizon (NaN: not captured)", "s", ()),
     "captured": ("t_capture is finite", "1", ()),
     "final_error": ("| |p - c| - R | at the horizon", "m", ()),
-    "lag": ("mean |x~| against the synchronous reference point over the last quarter of the "
-            "horizon (NaN for clf)", "m", ()),
+    "lag": (
+        "mean |x~| against the synchronous reference point over the last quarter of the horizon (NaN for clf)",
+        "m",
+        (),
+    ),
     "finite": ("no state became inf or NaN", "1", ()),
     "states": ("pose (x, y, theta) at time index i, t = i dt", POSE_UNITS, ("step", "state")),
     "controls": ("yaw rate u held over [i dt, (i + 1) dt)", "rad s-1", ("interval",)),
@@ -184,8 +197,7 @@ def _scale(group: h5py.Group, name: str, n: int):
             ds.make_scale(name)
         return ds if ok else None
     if name == "state" and n == 3:
-        ds = group.create_dataset(name, data=np.array(["x", "y", "theta"], dtype=object),
-                                  dtype=h5py.string_dtype())
+        ds = group.create_dataset(name, data=np.array(["x", "y", "theta"], dtype=object), dtype=h5py.string_dtype())
     else:
         ds = group.create_dataset(name, data=np.arange(n, dtype=np.int64))
         ds.attrs["units"] = "1"
@@ -223,11 +235,13 @@ def describe_group(group: h5py.Group, lead: str | None = None) -> None:
 
 def _drop_dimension_attrs(group: h5py.Group) -> None:
     """Remove the dimension-scale bookkeeping a cross-file copy leaves dangling."""
+
     def visit(_, obj):
         if isinstance(obj, h5py.Dataset):
             for attr in ("DIMENSION_LIST", "REFERENCE_LIST"):
                 if attr in obj.attrs:
                     del obj.attrs[attr]
+
     group.visititems(visit)
 
 
@@ -239,8 +253,7 @@ def describe_tree(group: h5py.Group) -> None:
         describe_group(g)
 
 
-_STAT_UNITS = {"t_reach": "s", "t_capture": "s", "control_cost": "rad2 s-1", "final_error": "m",
-               "lag": "m"}
+_STAT_UNITS = {"t_reach": "s", "t_capture": "s", "control_cost": "rad2 s-1", "final_error": "m", "lag": "m"}
 _STAT_WORDS = {"median": "median", "p05": "5th percentile", "p95": "95th percentile"}
 
 
@@ -249,7 +262,7 @@ def _stat_description(name: str):
         return "samples", "1"
     for metric, units in _STAT_UNITS.items():
         if name.startswith(metric + "_"):
-            q = name[len(metric) + 1:]
+            q = name[len(metric) + 1 :]
             over = {"t_reach": " over reached samples", "t_capture": " over captured samples"}.get(metric, "")
             return f"{_STAT_WORDS.get(q, q)} of {metric}{over}", units
     if "_rate" in name:
@@ -277,8 +290,9 @@ def describe_sweep(fh: h5py.File, keys, values) -> None:
         describe_tree(fh["cells"])
     table = fh["summary"][()]
     summary = fh["summary"]
-    summary.attrs["long_name"] = ("one row per (cell, controller): the grid values and the "
-                                  "summary statistics of that cell")
+    summary.attrs["long_name"] = (
+        "one row per (cell, controller): the grid values and the summary statistics of that cell"
+    )
     if not summary.dims[0].keys():
         row = fh.create_dataset("row", data=np.arange(len(table), dtype=np.int64))
         row.attrs["long_name"] = "row of /summary"
@@ -288,8 +302,7 @@ def describe_sweep(fh: h5py.File, keys, values) -> None:
     g = fh.create_group("grid")
     g.attrs["long_name"] = "summary statistics over the grid (from /summary)"
     controllers = list(dict.fromkeys(_text(table["controller"])))
-    scales = [g.create_dataset("controller", data=np.array(controllers, dtype=object),
-                               dtype=h5py.string_dtype())]
+    scales = [g.create_dataset("controller", data=np.array(controllers, dtype=object), dtype=h5py.string_dtype())]
     scales[0].attrs["long_name"] = "controller"
     index = [{c: i for i, c in enumerate(controllers)}]
     columns = [_text(table["controller"])]
@@ -305,8 +318,7 @@ def describe_sweep(fh: h5py.File, keys, values) -> None:
         s.make_scale(name)
     shape = tuple(len(ix) for ix in index)
     where = tuple(np.array([ix[v] for v in col]) for ix, col in zip(index, columns))
-    stats = [n for n in table.dtype.names if n not in ("cell", "controller", *keys)
-             and table.dtype[n].kind == "f"]
+    stats = [n for n in table.dtype.names if n not in ("cell", "controller", *keys) and table.dtype[n].kind == "f"]
     for stat in stats:
         z = np.full(shape, np.nan)
         z[where] = table[stat]

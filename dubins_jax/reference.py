@@ -16,6 +16,7 @@ Reading of Algorithm 1 implemented here (the paper's pseudo-code is ambiguous):
     before the switch and states[j] after it.
 Indices are clamped to [0, M − 1]; build references long enough (`extend_on_orbit`).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -99,8 +100,9 @@ def nearest_in_window(ref: Reference, pos, center, window: int):
     return start + jnp.minimum(k, n - 1), jnp.sqrt(best)
 
 
-def lookahead_target(ref: Reference, la: LookaheadState, state, i, lookahead, closeness,
-                     window: int = DEFAULT_WINDOW, batch_axis=None):
+def lookahead_target(
+    ref: Reference, la: LookaheadState, state, i, lookahead, closeness, window: int = DEFAULT_WINDOW, batch_axis=None
+):
     """One step of Algorithm 1: the aim point, its u_ref and the rule's next state.
 
     Args:
@@ -136,13 +138,11 @@ def lookahead_target(ref: Reference, la: LookaheadState, state, i, lookahead, cl
     u_idx = jnp.where(close, j_now, i + lookahead - 1)
     sync = jnp.where(close, j_now, i)
     nxt = LookaheadState(close=close, j=jnp.where(close, j_now + 1, jn).astype(jnp.int32))
-    target = Target(pose=pose_at(ref, clamp(aim)), u_ref=ref.controls[clamp(u_idx)],
-                    sync_index=clamp(sync))
+    target = Target(pose=pose_at(ref, clamp(aim)), u_ref=ref.controls[clamp(u_idx)], sync_index=clamp(sync))
     return target, nxt
 
 
-def extend_on_orbit(states, controls, join_index, n_points: int, orbit: Orbit,
-                    vehicle: Vehicle, dt):
+def extend_on_orbit(states, controls, join_index, n_points: int, orbit: Orbit, vehicle: Vehicle, dt):
     """A reference of `n_points` points: the plan up to `join_index`, then the orbit.
 
     From the join index on, the pose is projected onto C (same bearing, tangent
@@ -164,8 +164,7 @@ def extend_on_orbit(states, controls, join_index, n_points: int, orbit: Orbit,
     s_join = states[join_index]
     phase0 = s_join[2] - tangent_heading_error(s_join, orbit)
     idx = jnp.arange(n_points)
-    on_orbit = jax.vmap(lambda t: orbit_pose(phase0 + omega * dt * t, orbit))(
-        (idx - join_index).astype(states.dtype))
+    on_orbit = jax.vmap(lambda t: orbit_pose(phase0 + omega * dt * t, orbit))((idx - join_index).astype(states.dtype))
     plan_states = states[jnp.clip(idx, 0, n)]
     plan_controls = controls[jnp.clip(idx, 0, n - 1)]
     before = idx < join_index
@@ -176,8 +175,10 @@ def extend_on_orbit(states, controls, join_index, n_points: int, orbit: Orbit,
 
 def simulate_controls(x0, controls, vehicle: Vehicle, dt):
     """States (N+1, 3) from replaying `controls` (N,) with the exact step."""
+
     def body(s, u):
         s1 = step(s, u, vehicle, dt)
         return s1, s1
+
     _, traj = jax.lax.scan(body, x0, controls)
     return jnp.concatenate([x0[None], traj], axis=0)

@@ -17,6 +17,7 @@ Layout (see the docs' Results file reference):
     /nominal/<controller>     states (H+1, 3), controls (H,) from the nominal start
     /alternates/<controller>  x0 (10, 3), states (10, H+1, 3), controls (10, H), metrics
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -136,8 +137,9 @@ def output_lock(path, shared: bool = False):
                 departing += 1
                 time.sleep(0.01)
                 continue
-            raise OutputBusy(f"{str(path)!r} is in use by another dubins-jax run ({holder}); "
-                             f"it holds the lock {str(lock)!r}") from None
+            raise OutputBusy(
+                f"{str(path)!r} is in use by another dubins-jax run ({holder}); it holds the lock {str(lock)!r}"
+            ) from None
         try:  # the holder before us may have removed the file after we opened it
             same = os.path.samestat(os.fstat(fd), os.stat(lock))
         except FileNotFoundError:
@@ -203,11 +205,9 @@ def atomic_h5(path):
                 raise KeyboardInterrupt
             os.replace(tmp, path)
         except (OSError, RuntimeError) as err:
-            raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was "
-                              "removed") from None
+            raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was removed") from None
     except OSError as err:  # raised by the caller's writes
-        raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was "
-                          "removed") from None
+        raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was removed") from None
     finally:
         with contextlib.suppress(OSError):
             tmp.unlink()
@@ -231,8 +231,7 @@ def replace_into(files: dict, forbidden=()) -> None:
     Raises `WriteFailed` if a target is one of `forbidden` (an input), before moving any.
     """
     for tmp, target in files.items():
-        if any(Path(target).exists() and Path(f).exists() and os.path.samefile(target, f)
-               for f in forbidden):
+        if any(Path(target).exists() and Path(f).exists() and os.path.samefile(target, f) for f in forbidden):
             raise WriteFailed(f"{str(target)!r} is an input of this run; refusing to write over it")
     for tmp, target in files.items():
         try:
@@ -244,6 +243,7 @@ def replace_into(files: dict, forbidden=()) -> None:
 def free_space(folder):
     """(free bytes on the file system of `folder`, the file-size limit in bytes or None)."""
     import resource
+
     free = shutil.disk_usage(folder).free
     soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
     return free, (None if soft == resource.RLIM_INFINITY else soft)
@@ -261,8 +261,9 @@ def available_memory():
     return None
 
 
-def study_bytes(n_controllers: int, n_samples: int, n_steps: int, keep_trajectories: int = 0,
-                ref_points: int = 0) -> int:
+def study_bytes(
+    n_controllers: int, n_samples: int, n_steps: int, keep_trajectories: int = 0, ref_points: int = 0
+) -> int:
     """An upper estimate of a study file's size: the per-sample datasets, the kept
     trajectories, the plan, and 1 MiB of metadata."""
     per_sample = 24 + sum(4 if d == "f4" else 1 for d in METRIC_DTYPES.values())  # x0 in float64
@@ -273,12 +274,14 @@ def study_bytes(n_controllers: int, n_samples: int, n_steps: int, keep_trajector
 def git_commit() -> str:
     """The commit of the package's own checkout, or "" when it is not one."""
     from .provenance import package_commit
+
     return package_commit()[0]
 
 
 def write_provenance(fh: h5py.File, config_json: str, seed: int) -> None:
     """Root attributes every results file carries (`provenance.root_attributes`)."""
     from .provenance import root_attributes
+
     for name, value in root_attributes(config_json, seed).items():
         fh.attrs[name] = value
 
@@ -286,6 +289,7 @@ def write_provenance(fh: h5py.File, config_json: str, seed: int) -> None:
 def write_arrays(group: h5py.Group, arrays: dict, attrs: dict | None = None) -> None:
     """Store name → array as datasets of `group` and `attrs` as its attributes."""
     from .provenance import describe_group
+
     for name, value in arrays.items():
         group.create_dataset(name, data=np.asarray(value))
     for name, value in (attrs or {}).items():
@@ -309,13 +313,31 @@ def read_results(path) -> dict:
 
 # ---------------------------------------------------------------- study files
 
-METRIC_DTYPES = {"t_reach": "f4", "control_cost": "f4", "reached": "?", "t_capture": "f4",
-                 "captured": "?", "final_error": "f4", "lag": "f4", "finite": "?"}
+METRIC_DTYPES = {
+    "t_reach": "f4",
+    "control_cost": "f4",
+    "reached": "?",
+    "t_capture": "f4",
+    "captured": "?",
+    "final_error": "f4",
+    "lag": "f4",
+    "finite": "?",
+}
 
 
-def write_study(fh: h5py.File, config_json: str, seed: int, plan_arrays: dict, plan_attrs: dict,
-                chunks, controllers, n_samples: int, n_steps: int, keep_trajectories: int = 0,
-                progress=None) -> dict:
+def write_study(
+    fh: h5py.File,
+    config_json: str,
+    seed: int,
+    plan_arrays: dict,
+    plan_attrs: dict,
+    chunks,
+    controllers,
+    n_samples: int,
+    n_steps: int,
+    keep_trajectories: int = 0,
+    progress=None,
+) -> dict:
     """Stream a study's chunks into an open file (the study layout) and add the summaries.
 
     Per-sample datasets are preallocated and filled chunk by chunk, so memory holds one
@@ -361,8 +383,8 @@ def write_study(fh: h5py.File, config_json: str, seed: int, plan_arrays: dict, p
                 g[name][sl] = ch.metrics[c][name]
             if c in ch.states:
                 k = ch.states[c].shape[0]
-                g["trajectories/states"][ch.start:ch.start + k] = ch.states[c]
-                g["trajectories/controls"][ch.start:ch.start + k] = ch.controls[c]
+                g["trajectories/states"][ch.start : ch.start + k] = ch.states[c]
+                g["trajectories/controls"][ch.start : ch.start + k] = ch.controls[c]
         if progress:
             progress(ch.n)
     summaries = {}

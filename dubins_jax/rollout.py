@@ -18,6 +18,7 @@ How the batched rollout is laid out for speed (none of it changes a result; see
     the tiles of its own shard (`shard_map`), with no communication during the loop;
   * `unroll` steps are fused into one loop iteration, amortising the loop's overhead.
 """
+
 from __future__ import annotations
 
 import functools
@@ -116,11 +117,24 @@ DEFAULT_TILE = 4096  # samples per device per tile of `rollout_batch` (the carry
 DEFAULT_UNROLL = 1
 
 
-def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int, *,
-            window: int = DEFAULT_WINDOW, noisy=None,
-            keep_trajectory: bool = False, noise_kind: str = "gaussian",
-            unroll: int = DEFAULT_UNROLL, batch_axis=None, data=None,
-            z_sample=None, z_steps=None) -> Rollout:
+def rollout(
+    controller,
+    params: SimParams,
+    x0,
+    key,
+    ref: Reference,
+    n_steps: int,
+    *,
+    window: int = DEFAULT_WINDOW,
+    noisy=None,
+    keep_trajectory: bool = False,
+    noise_kind: str = "gaussian",
+    unroll: int = DEFAULT_UNROLL,
+    batch_axis=None,
+    data=None,
+    z_sample=None,
+    z_steps=None,
+) -> Rollout:
     """Simulate one closed loop for `n_steps` steps and return its metrics.
 
     Args:
@@ -154,8 +168,19 @@ def rollout(controller, params: SimParams, x0, key, ref: Reference, n_steps: int
     """
     ctrl, params = with_gains(controller, params)
     feats = noise_flag(params.disturbance, noisy)
-    body = closed_loop_step(ctrl, params, ref, key, n_steps, window=window, noisy=feats, noise_kind=noise_kind,
-                            batch_axis=batch_axis, data=data, z_sample=z_sample)
+    body = closed_loop_step(
+        ctrl,
+        params,
+        ref,
+        key,
+        n_steps,
+        window=window,
+        noisy=feats,
+        noise_kind=noise_kind,
+        batch_axis=batch_axis,
+        data=data,
+        z_sample=z_sample,
+    )
 
     def scan_body(carry, xs):
         carry, out = body(carry, xs)
@@ -195,15 +220,29 @@ def initial_carry(controller: Controller, params: SimParams, x0, feats: Features
         gust = ()
         if feats.gusts:
             j = 2 * feats.mismatch + 2 * feats.wind
-            gust = jnp.asarray(dist.gust_sigma, dtype) * zs[j:j + 2]
-        act = ActuatorCarry(delayed=jnp.zeros((feats.delay,), dtype) if feats.delay else (),
-                            lagged=jnp.zeros((), dtype) if feats.lag else (), gust=gust)
+            gust = jnp.asarray(dist.gust_sigma, dtype) * zs[j : j + 2]
+        act = ActuatorCarry(
+            delayed=jnp.zeros((feats.delay,), dtype) if feats.delay else (),
+            lagged=jnp.zeros((), dtype) if feats.lag else (),
+            gust=gust,
+        )
     return ((x0[0], x0[1], x0[2]), controller.init(), metrics_init(x0, params.orbit, params.delta), act)
 
 
-def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps: int, *,
-                     window: int = DEFAULT_WINDOW, noisy=False,
-                     noise_kind: str = "gaussian", batch_axis=None, data=None, z_sample=None):
+def closed_loop_step(
+    controller,
+    params: SimParams,
+    ref: Reference,
+    key,
+    n_steps: int,
+    *,
+    window: int = DEFAULT_WINDOW,
+    noisy=False,
+    noise_kind: str = "gaussian",
+    batch_axis=None,
+    data=None,
+    z_sample=None,
+):
     """The rollout's loop body: step i of one closed loop, as a function of the carry.
 
     The order within a step is the disturbance model's (see `disturbances`): measure,
@@ -222,8 +261,11 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
     vehicle, orbit, dist, dt = params.vehicle, params.orbit, params.disturbance, params.dt
     if data is None and ctrl.prepare is not None:
         data = ctrl.prepare(gains, ref, vehicle, dt)
-    lag_of = ctrl.lag if ctrl.lag is not None else (
-        (lambda g, obs, c: time_lag(obs)) if ctrl.uses_reference else (lambda g, obs, c: no_lag(obs)))
+    lag_of = (
+        ctrl.lag
+        if ctrl.lag is not None
+        else ((lambda g, obs, c: time_lag(obs)) if ctrl.uses_reference else (lambda g, obs, c: no_lag(obs)))
+    )
     true_vehicle, scale = vehicle, None
     wind = jnp.asarray(dist.drift) + jnp.asarray(dist.wind_mean)  # + 0 leaves the drift bitwise as is
     if feats.n_sample or feats.mismatch or feats.wind:
@@ -232,10 +274,11 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
             scale = 1 + dist.speed_bias + dist.speed_sigma * zs[0]
             true_vehicle = vehicle._replace(
                 speed=vehicle.speed * scale,
-                turn_radius=vehicle.turn_radius * (1 + dist.turn_radius_bias + dist.turn_radius_sigma * zs[1]))
+                turn_radius=vehicle.turn_radius * (1 + dist.turn_radius_bias + dist.turn_radius_sigma * zs[1]),
+            )
         if feats.wind:
             j = 2 * feats.mismatch
-            wind = wind + jnp.asarray(dist.wind_sigma) * zs[j:j + 2]  # the mean is in `wind` already
+            wind = wind + jnp.asarray(dist.wind_sigma) * zs[j : j + 2]  # the mean is in `wind` already
     must_clip = (not ctrl.clipped) or feats.step_noise or feats.mismatch or feats.delay or feats.lag
     limit = true_vehicle.u_max  # once, outside the loop (at a commanded speed: per step)
 
@@ -252,8 +295,11 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
         obs = observe(ctrl, params, seen, ref, i, window, batch_axis, data)
         u_cmd, c = ctrl.act(gains, obs, c)
         lag = lag_of(gains, obs._replace(state=s), c)  # the metric is of the true state
-        u, speed = ((jnp.asarray(u_cmd[0], s.dtype), jnp.asarray(u_cmd[1], s.dtype)) if ctrl.commands_speed
-                    else (jnp.asarray(u_cmd, s.dtype), None))
+        u, speed = (
+            (jnp.asarray(u_cmd[0], s.dtype), jnp.asarray(u_cmd[1], s.dtype))
+            if ctrl.commands_speed
+            else (jnp.asarray(u_cmd, s.dtype), None)
+        )
         if feats.step_noise:
             u = u + dist.control_sigma * z[0]
             ds = jnp.asarray(dist.process_sigma) * jnp.sqrt(dt) * z[1:4]
@@ -286,8 +332,16 @@ def closed_loop_step(controller, params: SimParams, ref: Reference, key, n_steps
     return body
 
 
-def observe(controller: Controller, params: SimParams, state, ref: Reference, i, window: int = DEFAULT_WINDOW,
-            batch_axis=None, data=None) -> Observation:
+def observe(
+    controller: Controller,
+    params: SimParams,
+    state,
+    ref: Reference,
+    i,
+    window: int = DEFAULT_WINDOW,
+    batch_axis=None,
+    data=None,
+) -> Observation:
     """The `Observation` of step i (the plan's fields zero and `ref` None for a controller
     without a reference: nothing it could read by mistake)."""
     dtype = state.dtype
@@ -296,13 +350,23 @@ def observe(controller: Controller, params: SimParams, state, ref: Reference, i,
         ref_state, ref_u, seen_ref = ref.states[k], ref.controls[k], ref
     else:
         ref_state, ref_u, seen_ref = jnp.zeros((3,), dtype), jnp.zeros((), dtype), None
-    return Observation(state=state, t=i * params.dt, i=i, vehicle=params.vehicle, orbit=params.orbit,
-                       ref_state=ref_state, ref_u=ref_u, dt=params.dt, ref=seen_ref, window=window,
-                       batch_axis=batch_axis, data=data)
+    return Observation(
+        state=state,
+        t=i * params.dt,
+        i=i,
+        vehicle=params.vehicle,
+        orbit=params.orbit,
+        ref_state=ref_state,
+        ref_u=ref_u,
+        dt=params.dt,
+        ref=seen_ref,
+        window=window,
+        batch_axis=batch_axis,
+        data=data,
+    )
 
 
 _STATIC = ("controller", "n_steps", "window", "noisy", "keep_trajectory", "noise_kind", "unroll")
-
 
 
 def noise_flag(dist: Disturbance, noisy=None) -> Features:
@@ -320,23 +384,27 @@ def noise_flag(dist: Disturbance, noisy=None) -> Features:
         concrete = jax.tree_util.tree_map(lambda v: np.asarray(_concrete_or_error(None, v)), dist)
     except jax.errors.ConcretizationTypeError:
         if noisy is None:
-            raise ValueError("noisy: cannot follow traced disturbance parameters (under jit or vmap); "
-                             "pass noisy=disturbances.Features(...) (or True/False for the control and "
-                             "process noise alone)") from None
+            raise ValueError(
+                "noisy: cannot follow traced disturbance parameters (under jit or vmap); "
+                "pass noisy=disturbances.Features(...) (or True/False for the control and "
+                "process noise alone)"
+            ) from None
         return Features(step_noise=bool(noisy))
     feats = features(concrete)
     if noisy is None:
         return feats
     if feats.step_noise and not noisy:
-        raise ValueError(f"noisy = False, but params.disturbance has per-step noise (control_sigma = "
-                         f"{float(dist.control_sigma):g}, process_sigma = "
-                         f"{tuple(float(v) for v in dist.process_sigma)}), which would be dropped: "
-                         "pass noisy=True, or leave noisy out to follow the parameters")
+        raise ValueError(
+            f"noisy = False, but params.disturbance has per-step noise (control_sigma = "
+            f"{float(dist.control_sigma):g}, process_sigma = "
+            f"{tuple(float(v) for v in dist.process_sigma)}), which would be dropped: "
+            "pass noisy=True, or leave noisy out to follow the parameters"
+        )
     return feats._replace(step_noise=bool(noisy))
 
 
 SMALL_BATCH = 128  # a batch of fewer starts is padded to this many (see `padded_rows`)
-_SMALL_BATCH_STEPS = 2 ** 22  # ... while that costs at most this many extra sample-steps
+_SMALL_BATCH_STEPS = 2**22  # ... while that costs at most this many extra sample-steps
 
 
 def padded_rows(s: int, n_steps, keep_trajectory: bool = False) -> int:
@@ -345,8 +413,12 @@ def padded_rows(s: int, n_steps, keep_trajectory: bool = False) -> int:
     batch of one rollout shares one compiled program, at a cost of at most 2^22 sample-steps
     (~30 ms); more, longer horizons, or kept trajectories (whose memory grows with the rows),
     run as they are.  Results do not depend on it."""
-    if (not keep_trajectory and isinstance(n_steps, (int, np.integer)) and 1 <= s < SMALL_BATCH
-            and SMALL_BATCH * n_steps <= _SMALL_BATCH_STEPS):
+    if (
+        not keep_trajectory
+        and isinstance(n_steps, (int, np.integer))
+        and 1 <= s < SMALL_BATCH
+        and SMALL_BATCH * n_steps <= _SMALL_BATCH_STEPS
+    ):
         return SMALL_BATCH
     return s
 
@@ -354,8 +426,11 @@ def padded_rows(s: int, n_steps, keep_trajectory: bool = False) -> int:
 def _batch_size(arguments):
     """S when x0s and keys (or z) are 2-D batches of S ≥ 1 rows, else None (no padding: the
     jitted function's `check_batch_inputs` then reports the shapes as given)."""
-    rows = {np.shape(arguments[n])[0] if np.ndim(arguments[n]) == 2 else -1
-            for n in ("x0s", "keys", "z") if arguments.get(n) is not None}
+    rows = {
+        np.shape(arguments[n])[0] if np.ndim(arguments[n]) == 2 else -1
+        for n in ("x0s", "keys", "z")
+        if arguments.get(n) is not None
+    }
     return rows.pop() if len(rows) == 1 and min(rows) >= 1 else None
 
 
@@ -364,8 +439,13 @@ def _pad_batch(a, pad: int):
     needs no eager device program per shape (about 30 ms each to compile); a traced array
     (under an outer jit), a weakly typed one, an array of typed keys or one spread over other
     processes' devices (`jax.distributed`) is padded by jnp."""
-    if (isinstance(a, jax.Array) and not isinstance(a, jax.core.Tracer) and a.is_fully_addressable
-            and not getattr(a, "weak_type", False) and not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key)):
+    if (
+        isinstance(a, jax.Array)
+        and not isinstance(a, jax.core.Tracer)
+        and a.is_fully_addressable
+        and not getattr(a, "weak_type", False)
+        and not jax.dtypes.issubdtype(a.dtype, jax.dtypes.prng_key)
+    ):
         a = np.asarray(a)
     if isinstance(a, np.ndarray):
         return np.concatenate([a, np.broadcast_to(a[:1], (pad,) + a.shape[1:])])
@@ -446,11 +526,14 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, *, window=DE
     typed = jax.dtypes.issubdtype(getattr(keys, "dtype", None), jax.dtypes.prng_key)
     if z is not None:
         if tuple(np.shape(z))[:1] != shape[:1] or np.ndim(z) != 2:
-            raise ValueError(f"z has shape {tuple(np.shape(z))}: expected ({shape[0]}, dim), one row per start "
-                             "(see latent.latent_layout)")
+            raise ValueError(
+                f"z has shape {tuple(np.shape(z))}: expected ({shape[0]}, dim), one row per start "
+                "(see latent.latent_layout)"
+            )
     elif kshape[:1] != shape[:1] or (not typed and kshape[1:] != (2,)):
-        raise ValueError(f"keys has shape {kshape}: expected ({shape[0]}, 2), one key per start "
-                         "(see disturbances.sample_keys)")
+        raise ValueError(
+            f"keys has shape {kshape}: expected ({shape[0]}, 2), one key per start (see disturbances.sample_keys)"
+        )
     dtype = jnp.result_type(x0s)
     if not jnp.issubdtype(dtype, jnp.floating):
         raise TypeError(f"x0s has dtype {dtype}: expected a floating dtype (float32, or float64 under x64)")
@@ -462,28 +545,47 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, *, window=DE
             return  # a Python scalar adapts to the starts' dtype
         d = jnp.result_type(leaf)
         if jnp.issubdtype(d, jnp.floating) and d != dtype:
-            raise TypeError(f"params{jax.tree_util.keystr(path)} has dtype {d} but x0s has dtype {dtype}: "
-                            f"cast them alike, e.g. as_params(params, x0s.dtype)")
+            raise TypeError(
+                f"params{jax.tree_util.keystr(path)} has dtype {d} but x0s has dtype {dtype}: "
+                f"cast them alike, e.g. as_params(params, x0s.dtype)"
+            )
+
     jax.tree_util.tree_map_with_path(same_dtype, params)
     if law.uses_reference:
         m = tuple(np.shape(ref.states))
         if len(m) != 2 or m[1] != 3 or tuple(np.shape(ref.controls)) != m[:1]:
-            raise ValueError(f"ref has states {m} and controls {tuple(np.shape(ref.controls))}: "
-                             "expected (M, 3) and (M,)")
+            raise ValueError(
+                f"ref has states {m} and controls {tuple(np.shape(ref.controls))}: expected (M, 3) and (M,)"
+            )
         if m[0] < n_steps + 2:
-            raise ValueError(f"ref has {m[0]} points but {law.key} needs at least n_steps + 2 = "
-                             f"{n_steps + 2} (plus the lookahead k: M ≥ H + k + 2; see "
-                             "study.reference_steps)")
+            raise ValueError(
+                f"ref has {m[0]} points but {law.key} needs at least n_steps + 2 = "
+                f"{n_steps + 2} (plus the lookahead k: M ≥ H + k + 2; see "
+                "study.reference_steps)"
+            )
         if jnp.result_type(ref.states) != dtype:
-            raise TypeError(f"ref.states has dtype {jnp.result_type(ref.states)} but x0s has dtype "
-                            f"{dtype}: cast them alike")
+            raise TypeError(
+                f"ref.states has dtype {jnp.result_type(ref.states)} but x0s has dtype {dtype}: cast them alike"
+            )
 
 
 @partial(jax.jit, static_argnames=_STATIC + ("tile",))
-def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_steps: int, *,
-                  window: int = DEFAULT_WINDOW, noisy: bool | None = None,
-                  keep_trajectory: bool = False, noise_kind: str = "gaussian",
-                  unroll: int = DEFAULT_UNROLL, tile: int = DEFAULT_TILE, z=None) -> Rollout:
+def rollout_batch(
+    controller,
+    params: SimParams,
+    x0s,
+    keys,
+    ref: Reference,
+    n_steps: int,
+    *,
+    window: int = DEFAULT_WINDOW,
+    noisy: bool | None = None,
+    keep_trajectory: bool = False,
+    noise_kind: str = "gaussian",
+    unroll: int = DEFAULT_UNROLL,
+    tile: int = DEFAULT_TILE,
+    z=None,
+) -> Rollout:
     """`rollout` vmapped over starts and keys, jitted, spread over every device.
 
     Args:
@@ -515,21 +617,38 @@ def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_st
     """
     check_batch_inputs(controller, params, x0s, keys, ref, n_steps, window=window, z=z)
     ctrl, params = with_gains(controller, params)
-    data = (ctrl.prepare(params.gains[ctrl.name], ref, params.vehicle, params.dt)
-            if ctrl.prepare is not None else None)  # once for all samples
+    data = (
+        ctrl.prepare(params.gains[ctrl.name], ref, params.vehicle, params.dt) if ctrl.prepare is not None else None
+    )  # once for all samples
 
     feats = noisy if isinstance(noisy, Features) else Features(step_noise=bool(noisy))
     if z is not None:
         keys = z  # cut into tiles and shards like keys; split per sample below
 
     def one(x0, k, data):
-        options = dict(window=window, noisy=noisy, keep_trajectory=keep_trajectory, noise_kind=noise_kind,
-                       unroll=unroll, batch_axis=_TILE_AXIS, data=data)
+        options = dict(
+            window=window,
+            noisy=noisy,
+            keep_trajectory=keep_trajectory,
+            noise_kind=noise_kind,
+            unroll=unroll,
+            batch_axis=_TILE_AXIS,
+            data=data,
+        )
         if z is None:
             return rollout(ctrl, params, x0, k, ref, n_steps, **options)
         _, per_sample, steps = split_draws(k, feats, n_steps, noise_kind)  # x0 has its start already
-        return rollout(ctrl, params, x0, None, ref, n_steps, **options,
-                       z_sample=per_sample if feats.n_sample else None, z_steps=steps if feats.n_step else None)
+        return rollout(
+            ctrl,
+            params,
+            x0,
+            None,
+            ref,
+            n_steps,
+            **options,
+            z_sample=per_sample if feats.n_sample else None,
+            z_steps=steps if feats.n_step else None,
+        )
 
     def local(x0_local, keys_local, data):
         tile_fn = jax.vmap(lambda x0, k: one(x0, k, data), axis_name=_TILE_AXIS)
@@ -548,8 +667,9 @@ def rollout_batch(controller, params: SimParams, x0s, keys, ref: Reference, n_st
     x0s, keys = _pad_rows(x0s, pad), _pad_rows(keys, pad)
     mesh = Mesh(np.asarray(devices), (_MESH_AXIS,))
     spec = PartitionSpec(_MESH_AXIS)
-    out = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec, PartitionSpec()), out_specs=spec,
-                        check_vma=False)(x0s, keys, data)
+    out = jax.shard_map(local, mesh=mesh, in_specs=(spec, spec, PartitionSpec()), out_specs=spec, check_vma=False)(
+        x0s, keys, data
+    )
     return jax.tree_util.tree_map(lambda a: a[:s], out) if pad else out
 
 

@@ -10,6 +10,7 @@ centring them on the orbit, so that large coordinates keep their precision).
 Every problem (a missing file, another extension, a wrong shape, a missing column, a
 value that is not a finite number) is a `ConfigError` naming the file and what is wrong.
 """
+
 from __future__ import annotations
 
 import csv

@@ -5,6 +5,7 @@ the finite samples (`finite_samples`) where it is finite (t_reach over reached s
 t_capture over captured ones), NaN when there are none: a run whose samples all diverged
 has no cost or error quantiles, and its finite_rate is 0.
 """
+
 from __future__ import annotations
 
 import math

@@ -8,6 +8,7 @@ and fold_in(keys.noise, n) (its per-step noise), and every controller sees the s
 draws, so per-sample results depend neither on the chunk size nor on the number of
 devices the chunk is sharded over.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,6 +39,7 @@ DEFAULT_CHUNK = 16384  # samples per batch; results do not depend on it
 # 1e6 from the origin has a resolution of 0.06 (0.5 at 1e7): uncentred, a problem shifted by
 # (1e6, 1e6) captured 6% with mclf instead of 100% (the docs' Reliability page).
 
+
 def orbit_offset(cfg: Config) -> np.ndarray:
     """(3,) float64 (c_x, c_y, 0): a world state minus this is the state the rollouts see."""
     cx, cy = cfg.orbit.center
@@ -62,28 +64,47 @@ def sim_params(cfg: Config, dtype=jnp.float32) -> SimParams:
     d = cfg.disturbance
     k = d.scale
     params = SimParams(
-        vehicle=Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius,
-                        *((cfg.vehicle.v_min, cfg.vehicle.v_max) if cfg.vehicle.speed_authority
-                          else (math.nan, math.nan))),
+        vehicle=Vehicle(
+            cfg.vehicle.speed,
+            cfg.vehicle.turn_radius,
+            *((cfg.vehicle.v_min, cfg.vehicle.v_max) if cfg.vehicle.speed_authority else (math.nan, math.nan)),
+        ),
         orbit=Orbit((0.0, 0.0), cfg.orbit.radius),  # centred: see `centred`
         disturbance=Disturbance(
-            tuple(k * s for s in d.start_sigma), k * d.control_sigma, tuple(k * s for s in d.process_sigma),
-            tuple(d.drift), measurement_sigma=tuple(k * s for s in d.measurement_sigma),
-            speed_bias=d.speed_bias, speed_sigma=k * d.speed_sigma, turn_radius_bias=d.turn_radius_bias,
-            turn_radius_sigma=k * d.turn_radius_sigma, actuator_delay=d.actuator_delay,
-            actuator_tau=d.actuator_tau, wind_mean=tuple(d.wind.mean),
-            wind_sigma=tuple(k * s for s in d.wind.sigma), gust_sigma=tuple(k * s for s in d.wind.gust_sigma),
-            gust_tau=d.wind.gust_tau),
-        dt=cfg.dt, delta=cfg.delta,
-        gains={**builtin_gains(cfg), **{name: c.gains for name, c in user_controllers(cfg).items()}})
+            tuple(k * s for s in d.start_sigma),
+            k * d.control_sigma,
+            tuple(k * s for s in d.process_sigma),
+            tuple(d.drift),
+            measurement_sigma=tuple(k * s for s in d.measurement_sigma),
+            speed_bias=d.speed_bias,
+            speed_sigma=k * d.speed_sigma,
+            turn_radius_bias=d.turn_radius_bias,
+            turn_radius_sigma=k * d.turn_radius_sigma,
+            actuator_delay=d.actuator_delay,
+            actuator_tau=d.actuator_tau,
+            wind_mean=tuple(d.wind.mean),
+            wind_sigma=tuple(k * s for s in d.wind.sigma),
+            gust_sigma=tuple(k * s for s in d.wind.gust_sigma),
+            gust_tau=d.wind.gust_tau,
+        ),
+        dt=cfg.dt,
+        delta=cfg.delta,
+        gains={**builtin_gains(cfg), **{name: c.gains for name, c in user_controllers(cfg).items()}},
+    )
     return as_params(params, dtype)
 
 
 def planner_options(cfg: Config) -> PlannerOptions:
     p = cfg.planner
-    return PlannerOptions(method=p.method, n_intervals=p.n_intervals, iterations=p.iterations or None,
-                          learning_rate=p.learning_rate or None, penalty_start=p.penalty_start,
-                          penalty_end=p.penalty_end, effort_weight=p.effort_weight)
+    return PlannerOptions(
+        method=p.method,
+        n_intervals=p.n_intervals,
+        iterations=p.iterations or None,
+        learning_rate=p.learning_rate or None,
+        penalty_start=p.penalty_start,
+        penalty_end=p.penalty_end,
+        effort_weight=p.effort_weight,
+    )
 
 
 def reference_steps(cfg: Config, max_lookahead: int | None = None) -> int:
@@ -102,8 +123,9 @@ def nominal_plan(cfg: Config, dtype=jnp.float32, n_steps: int | None = None) -> 
     coordinates)."""
     params = sim_params(cfg, dtype)
     x0 = jnp.asarray(centred(cfg, cfg.start.nominal), dtype)
-    return plan_jit(x0, params.vehicle, params.orbit, params.dt, n_steps or reference_steps(cfg),
-                    options=planner_options(cfg))
+    return plan_jit(
+        x0, params.vehicle, params.orbit, params.dt, n_steps or reference_steps(cfg), options=planner_options(cfg)
+    )
 
 
 class PlanCheck(NamedTuple):
@@ -132,8 +154,10 @@ class PlanCheck(NamedTuple):
 
     def describe(self) -> str:
         gap = f"{self.gap:.3%}" if math.isfinite(self.gap) else "undefined"
-        return (f"time to orbit {self.time:.4f} s, exact minimum {self.exact_time:.4f} s, gap {gap} "
-                f"(tolerance {self.tolerance:.2%}), converged={bool(self.converged)}")
+        return (
+            f"time to orbit {self.time:.4f} s, exact minimum {self.exact_time:.4f} s, gap {gap} "
+            f"(tolerance {self.tolerance:.2%}), converged={bool(self.converged)}"
+        )
 
 
 #: (T − T*) / max(T*, 1 s): 0 for a start on C, the same definition as the `plan` command's
@@ -143,6 +167,7 @@ relative_gap = plan_gap
 def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
     """Measure the nominal plan against the exact solution (see `PlanCheck`)."""
     from .planning import exact_join
+
     x0 = centred(cfg, cfg.start.nominal)  # the same problem as the plan's
     vehicle = Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius)
     orbit = Orbit((0.0, 0.0), cfg.orbit.radius)
@@ -152,9 +177,14 @@ def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
         warnings.filterwarnings("ignore", message="Explicitly requested dtype float64", category=UserWarning)
         exact = float(exact_join(x0, vehicle, orbit).time)
     time = float(plan.time_to_orbit)
-    return PlanCheck(time=time, exact_time=exact, gap=float(relative_gap(time, exact)),
-                     converged=bool(plan.converged), tolerance=cfg.planner.gap_tolerance,
-                     allowed=cfg.planner.allow_unconverged)
+    return PlanCheck(
+        time=time,
+        exact_time=exact,
+        gap=float(relative_gap(time, exact)),
+        converged=bool(plan.converged),
+        tolerance=cfg.planner.gap_tolerance,
+        allowed=cfg.planner.allow_unconverged,
+    )
 
 
 def controller_of(cfg: Config, spec: str):
@@ -163,12 +193,22 @@ def controller_of(cfg: Config, spec: str):
     return user_controllers(cfg)[group_name(spec)] if ":" in spec else spec
 
 
-def run_batch(cfg: Config, controller: str, params: SimParams, ref: Reference, x0s, keys,
-              keep_trajectory: bool = False):
+def run_batch(
+    cfg: Config, controller: str, params: SimParams, ref: Reference, x0s, keys, keep_trajectory: bool = False
+):
     """Roll one controller (a `controllers` entry) out on given starts (S, 3) and noise keys (S, 2)."""
-    return rollout_batch(controller_of(cfg, controller), params, x0s, keys, ref, cfg.n_steps,
-                         window=cfg.tracker.window, noisy=has_step_noise(params.disturbance),
-                         keep_trajectory=keep_trajectory, noise_kind=cfg.disturbance.kind)
+    return rollout_batch(
+        controller_of(cfg, controller),
+        params,
+        x0s,
+        keys,
+        ref,
+        cfg.n_steps,
+        window=cfg.tracker.window,
+        noisy=has_step_noise(params.disturbance),
+        keep_trajectory=keep_trajectory,
+        noise_kind=cfg.disturbance.kind,
+    )
 
 
 def nominal_starts(cfg: Config, dtype=jnp.float32):
@@ -198,9 +238,17 @@ class Chunk(NamedTuple):
     controls: dict  # controller → (k, H)
 
 
-def iter_chunks(cfg: Config, ref: Reference, keys, controllers=None, n_samples: int | None = None,
-                chunk: int | None = None, first: int = 0, keep_trajectories: int = 0,
-                dtype=jnp.float32) -> Iterator[Chunk]:
+def iter_chunks(
+    cfg: Config,
+    ref: Reference,
+    keys,
+    controllers=None,
+    n_samples: int | None = None,
+    chunk: int | None = None,
+    first: int = 0,
+    keep_trajectories: int = 0,
+    dtype=jnp.float32,
+) -> Iterator[Chunk]:
     """Yield the results of `n_samples` disturbed starts, one chunk at a time.
 
     Args:
@@ -235,8 +283,9 @@ def iter_chunks(cfg: Config, ref: Reference, keys, controllers=None, n_samples: 
             if n_keep:
                 traj = run_batch(cfg, spec, params, ref, x0s[:n_keep], nkeys[:n_keep], keep_trajectory=True)
                 states[c], controls[c] = world(cfg, traj.states), np.asarray(traj.controls)
-        yield Chunk(start=lo, n=valid, x0=world(cfg, np.asarray(x0s)[:valid]), metrics=metrics, states=states,
-                    controls=controls)
+        yield Chunk(
+            start=lo, n=valid, x0=world(cfg, np.asarray(x0s)[:valid]), metrics=metrics, states=states, controls=controls
+        )
 
 
 class Batch(NamedTuple):
@@ -247,8 +296,16 @@ class Batch(NamedTuple):
     metrics: dict
 
 
-def run_samples(cfg: Config, ref: Reference, keys, controllers=None, n_samples: int | None = None,
-                chunk: int | None = None, dtype=jnp.float32, progress=None) -> dict:
+def run_samples(
+    cfg: Config,
+    ref: Reference,
+    keys,
+    controllers=None,
+    n_samples: int | None = None,
+    chunk: int | None = None,
+    dtype=jnp.float32,
+    progress=None,
+) -> dict:
     """All of `iter_chunks` gathered in memory: controller → `Batch` of length S.
 
     `progress`, if given, is called with the number of samples of each chunk.
@@ -260,10 +317,10 @@ def run_samples(cfg: Config, ref: Reference, keys, controllers=None, n_samples: 
         if progress:
             progress(ch.n)
     x0_all = np.concatenate([ch.x0 for ch in chunks])
-    return {c: Batch(x0=x0_all, metrics={k: np.concatenate([ch.metrics[c][k] for ch in chunks])
-                                         for k in METRIC_NAMES})
-            for c in map(group_name, controllers)}
-
+    return {
+        c: Batch(x0=x0_all, metrics={k: np.concatenate([ch.metrics[c][k] for ch in chunks]) for k in METRIC_NAMES})
+        for c in map(group_name, controllers)
+    }
 
 
 class StudyInputs(NamedTuple):
@@ -317,12 +374,38 @@ def load_study(path, overrides=(), samples: int | None = None) -> StudyInputs:
     idx = np.arange(cfg.samples if samples is None else int(samples))
     starts = study_starts(cfg, keys.start, idx, nominal_starts(cfg), params)
     plan = nominal_plan(cfg)
-    return StudyInputs(config=cfg, params=params, starts=starts, keys=sample_keys(keys.noise, idx),
-                       plan=plan, reference=plan.reference(), n_steps=cfg.n_steps,
-                       window=cfg.tracker.window, noisy=has_step_noise(params.disturbance),
-                       noise_kind=cfg.disturbance.kind, offset=orbit_offset(cfg),
-                       controllers={group_name(c): controller_of(cfg, c) for c in cfg.controllers})
+    return StudyInputs(
+        config=cfg,
+        params=params,
+        starts=starts,
+        keys=sample_keys(keys.noise, idx),
+        plan=plan,
+        reference=plan.reference(),
+        n_steps=cfg.n_steps,
+        window=cfg.tracker.window,
+        noisy=has_step_noise(params.disturbance),
+        noise_kind=cfg.disturbance.kind,
+        offset=orbit_offset(cfg),
+        controllers={group_name(c): controller_of(cfg, c) for c in cfg.controllers},
+    )
 
-__all__ = ["Batch", "Chunk", "PlanCheck", "check_plan", "iter_chunks", "nominal_plan", "planner_options",
-           "reference_steps", "relative_gap", "run_batch", "run_samples", "sim_params",
-           "StudyInputs", "load_study", "centred", "world", "orbit_offset"]
+
+__all__ = [
+    "Batch",
+    "Chunk",
+    "PlanCheck",
+    "check_plan",
+    "iter_chunks",
+    "nominal_plan",
+    "planner_options",
+    "reference_steps",
+    "relative_gap",
+    "run_batch",
+    "run_samples",
+    "sim_params",
+    "StudyInputs",
+    "load_study",
+    "centred",
+    "world",
+    "orbit_offset",
+]

@@ -25,6 +25,7 @@ cell is computed under its own lock (`cell-NNNNN.lock`), and the jobs share the
 output's lock (`results.output_lock(shared=True)`), so they never refuse each other,
 while a plain sweep on the same output refuses until they are done.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -99,8 +100,10 @@ def _check_key(key: str, source: str):
     if key not in keys:
         near = sorted(k for k in keys if k.rpartition(".")[2] == key.rpartition(".")[2])
         hint = f" (did you mean {' or '.join(near)}?)" if near else ""
-        raise ConfigError(f"{source} {key}: unknown key{hint}; grid keys are configuration keys such as "
-                          f"vehicle.turn_radius or tracker.lookahead")
+        raise ConfigError(
+            f"{source} {key}: unknown key{hint}; grid keys are configuration keys such as "
+            f"vehicle.turn_radius or tracker.lookahead"
+        )
 
 
 def _example(key: str) -> str:
@@ -132,8 +135,10 @@ def parse_grid_arg(text: str):
     return key, tuple(values)
 
 
-_GRID_FORMS = ('write a grid key as a section table, [grid.tracker] then lookahead = [0, 5], '
-               'or as a quoted key under [grid], "tracker.lookahead" = [0, 5]')
+_GRID_FORMS = (
+    "write a grid key as a section table, [grid.tracker] then lookahead = [0, 5], "
+    'or as a quoted key under [grid], "tracker.lookahead" = [0, 5]'
+)
 
 
 def flatten_grid(file_grid: dict) -> dict:
@@ -154,14 +159,17 @@ def flatten_grid(file_grid: dict) -> dict:
             if isinstance(value, dict):
                 user_gains = name == "gains" or (name.startswith("gains.") and name.count(".") == 1)
                 if name not in sections and not user_gains:
-                    raise ConfigError(f"[grid.{name}]: {name!r} is not a configuration section (sections: "
-                                      f"{', '.join(sorted(s for s in sections if '.' not in s))}); "
-                                      f"{_GRID_FORMS}")
+                    raise ConfigError(
+                        f"[grid.{name}]: {name!r} is not a configuration section (sections: "
+                        f"{', '.join(sorted(s for s in sections if '.' not in s))}); "
+                        f"{_GRID_FORMS}"
+                    )
                 walk(name, value)
             elif name in flat:
                 raise ConfigError(f"[grid] {name}: given twice (once quoted, once as a table); keep one")
             else:
                 flat[name] = value
+
     walk("", file_grid or {})
     return flat
 
@@ -173,8 +181,9 @@ def make_grid(file_grid: dict, args) -> Grid:
     for key, values in flatten_grid(file_grid).items():
         _check_key(key, "[grid]")
         if not isinstance(values, list) or not values:
-            raise ConfigError(f"[grid] {key} = {values!r}: must be a non-empty list of values, "
-                              f"e.g. {key} = [{_example(key)}]")
+            raise ConfigError(
+                f"[grid] {key} = {values!r}: must be a non-empty list of values, e.g. {key} = [{_example(key)}]"
+            )
         entries[key] = tuple(values)
     for text in args:
         key, values = parse_grid_arg(text)
@@ -224,8 +233,9 @@ def parse_cells(text: str):
     """`I/N` of `sweep --cells` → (I, N), with N ≥ 1 and 0 ≤ I < N; ValueError (one line) else."""
     job, sep, jobs = text.partition("/")
     if not sep or not job.strip().isdigit() or not jobs.strip().isdigit():
-        raise ValueError(f"--cells = {text!r}: expected I/N, this job's number I of N jobs, "
-                         "e.g. 0/3 (cell k goes to job k mod N)")
+        raise ValueError(
+            f"--cells = {text!r}: expected I/N, this job's number I of N jobs, e.g. 0/3 (cell k goes to job k mod N)"
+        )
     job, jobs = int(job), int(jobs)
     if not 1 <= jobs <= MAX_JOBS:
         raise ValueError(f"--cells = {text!r}: the job count N must be in [1, {MAX_JOBS}]")
@@ -275,6 +285,7 @@ def cell_digest(fh: h5py.File) -> str:
                 h.update(data.dtype.str.encode() + repr(data.shape).encode())
                 h.update(repr(data.tolist()).encode() if data.dtype.hasobject else data.tobytes())
                 attrs(item)
+
     visit(fh)
     return h.hexdigest()
 
@@ -296,6 +307,7 @@ class WorkDir(NamedTuple):
         folder: the record is created once, by a hard link from a name of this process's own,
         so of two different sweeps started at once exactly one is recorded."""
         from .results import partial_path
+
         self.path.mkdir(exist_ok=True)
         target = self.path / "sweep.json"
         if not target.exists():
@@ -334,6 +346,7 @@ class WorkDir(NamedTuple):
     def write_cell(self, i: int):
         """Write cell i through `results.atomic_h5`, its digest stored before it is closed."""
         from .results import atomic_h5
+
         with atomic_h5(self.cell_path(i)) as fh:
             yield fh
             fh.attrs[CHECKSUM_ATTR] = cell_digest(fh)
@@ -341,6 +354,7 @@ class WorkDir(NamedTuple):
     def check(self, i: int):
         """None if cell i's file is present and matches its stored digest, else why not."""
         from .results import _reason
+
         path = self.cell_path(i)
         if not path.exists():
             return "is missing"
@@ -365,6 +379,7 @@ class WorkDir(NamedTuple):
 
 
 # ---------------------------------------------------------------- summary table
+
 
 def summary_table(grid: Grid, cell_summaries: list) -> np.ndarray:
     """One row per (cell, controller): cell, controller, grid keys, summary statistics.

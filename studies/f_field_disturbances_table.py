@@ -6,19 +6,22 @@ One row per disturbance level (the zero level of each sweep is the same baseline
 one column per controller.  `--figure` also draws that table as one heat map (from the files
 alone, like `dubins-jax plot`).
 """
+
 import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
 
-SWEEPS = [("measurement", "disturbance.measurement_sigma", "measurement σ = "),
-          ("speed", "disturbance.speed_bias", "speed bias "),
-          ("turn_radius", "disturbance.turn_radius_bias", "turn-radius bias "),
-          ("delay", "disturbance.actuator_delay", "delay (steps of 0.05 s) "),
-          ("lag", "disturbance.actuator_tau", "lag τ (s) = "),
-          ("wind", "disturbance.wind.sigma", "random wind σ = "),
-          ("gusts", "disturbance.wind.gust_sigma", "gusts σ = ")]
+SWEEPS = [
+    ("measurement", "disturbance.measurement_sigma", "measurement σ = "),
+    ("speed", "disturbance.speed_bias", "speed bias "),
+    ("turn_radius", "disturbance.turn_radius_bias", "turn-radius bias "),
+    ("delay", "disturbance.actuator_delay", "delay (steps of 0.05 s) "),
+    ("lag", "disturbance.actuator_tau", "lag τ (s) = "),
+    ("wind", "disturbance.wind.sigma", "random wind σ = "),
+    ("gusts", "disturbance.wind.gust_sigma", "gusts σ = "),
+]
 
 
 def _s(v):
@@ -46,8 +49,13 @@ def main(folder, metric="captured_rate", figure=None):
                 continue  # the baseline, already shown
             m = t[key] == level
             vals = {c: v for c, v in zip(np.array(ctrl)[m], t[metric][m])}
-            head = "none (start offsets only)" if _is_zero(level) else f"{label}{_s(level):g}" \
-                if not isinstance(_s(level), str) else f"{label}{_s(level)}"
+            head = (
+                "none (start offsets only)"
+                if _is_zero(level)
+                else f"{label}{_s(level):g}"
+                if not isinstance(_s(level), str)
+                else f"{label}{_s(level)}"
+            )
             rows.append((head, [vals[c] for c in controllers]))
     pct = metric.endswith("_rate")
     print("| disturbance | " + " | ".join(controllers) + " |")
@@ -60,14 +68,23 @@ def main(folder, metric="captured_rate", figure=None):
 
 def _figure(rows, controllers, metric, pct, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     data = np.array([v for _, v in rows], float)
     fig, ax = plt.subplots(figsize=(1.1 * len(controllers) + 3.5, 0.38 * len(rows) + 1.6))
     im = ax.imshow(data, cmap="viridis", vmin=0, vmax=1 if pct else None, aspect="auto")
     for (i, j), v in np.ndenumerate(data):
-        ax.text(j, i, f"{v:.0%}" if pct else f"{v:.2f}", ha="center", va="center", fontsize=7,
-                color="black" if (v > 0.6 if pct else v > np.nanmax(data) * 0.6) else "white")
+        ax.text(
+            j,
+            i,
+            f"{v:.0%}" if pct else f"{v:.2f}",
+            ha="center",
+            va="center",
+            fontsize=7,
+            color="black" if (v > 0.6 if pct else v > np.nanmax(data) * 0.6) else "white",
+        )
     ax.set_xticks(range(len(controllers)), controllers, rotation=30, ha="right")
     ax.set_yticks(range(len(rows)), [h for h, _ in rows], fontsize=8)
     ax.set_title(f"{metric.replace('_', ' ')}, one disturbance at a time (study f)")
@@ -83,5 +100,5 @@ if __name__ == "__main__":
     if "--figure" in args:
         i = args.index("--figure")
         fig = args[i + 1]
-        del args[i:i + 2]
+        del args[i : i + 2]
     main(*args, figure=fig)

@@ -1,7 +1,8 @@
 """Print the README's study tables from the results files (run after the sweeps).
 
-    python studies/tables.py runs
+python studies/tables.py runs
 """
+
 import sys
 from pathlib import Path
 
@@ -44,29 +45,47 @@ def main(folder):
     folder = Path(folder)
     a = load(folder / "a_disturbance.h5")
     scales = list(dict.fromkeys(col(a, "disturbance.scale")))
-    print("(a) captured rate\n" + table(a, "controller", ["clf", "open_loop", "mclf", "mclf_paper"],
-                                       "disturbance.scale", scales, "captured_rate"))
-    print("(a) median lag\n" + table(a, "controller", ["open_loop", "mclf", "mclf_paper"],
-                                    "disturbance.scale", scales, "lag_median", pct=False))
+    print(
+        "(a) captured rate\n"
+        + table(
+            a, "controller", ["clf", "open_loop", "mclf", "mclf_paper"], "disturbance.scale", scales, "captured_rate"
+        )
+    )
+    print(
+        "(a) median lag\n"
+        + table(
+            a, "controller", ["open_loop", "mclf", "mclf_paper"], "disturbance.scale", scales, "lag_median", pct=False
+        )
+    )
     b = load(folder / "b_radius_lookahead.h5")
     rs = list(dict.fromkeys(col(b, "vehicle.turn_radius")))
     ks = list(dict.fromkeys(col(b, "tracker.lookahead")))
     for c in ("open_loop", "mclf", "mclf_paper"):
         m = col(b, "controller") == c
-        for metric, pct in (("captured_rate", True), ("control_cost_median", False),
-                            ("final_error_median", False), ("lag_median", False)):
-            print(f"(b) {c} {metric}\n" + table(b, "tracker.lookahead", ks, "vehicle.turn_radius", rs,
-                                               metric, pct, mask=m))
+        for metric, pct in (
+            ("captured_rate", True),
+            ("control_cost_median", False),
+            ("final_error_median", False),
+            ("lag_median", False),
+        ):
+            print(
+                f"(b) {c} {metric}\n"
+                + table(b, "tracker.lookahead", ks, "vehicle.turn_radius", rs, metric, pct, mask=m)
+            )
     cc = load(folder / "c_heading_sign.h5")
     sc = list(dict.fromkeys(col(cc, "disturbance.scale")))
     for metric, pct in (("captured_rate", True), ("final_error_median", False)):
-        print(f"(c) {metric}\n" + table(cc, "tracker.heading_sign", ["corrected", "paper"],
-                                        "disturbance.scale", sc, metric, pct))
+        print(
+            f"(c) {metric}\n"
+            + table(cc, "tracker.heading_sign", ["corrected", "paper"], "disturbance.scale", sc, metric, pct)
+        )
     d = load(folder / "d_clf_gains.h5")
     aa = list(dict.fromkeys(col(d, "clf.a")))
     ee = list(dict.fromkeys(col(d, "clf.eps")))
-    print("(d) captured (median t_reach)\n" + table(d, "clf.a", aa, "clf.eps", ee, "captured_rate",
-                                                    extra="t_reach_median"))
+    print(
+        "(d) captured (median t_reach)\n"
+        + table(d, "clf.a", aa, "clf.eps", ee, "captured_rate", extra="t_reach_median")
+    )
     print("(d) final error\n" + table(d, "clf.a", aa, "clf.eps", ee, "final_error_median", pct=False))
 
 

@@ -10,6 +10,7 @@ outside it and the control cost up to reaching it, plus the final distance to C.
 
 Their arithmetic runs in the dtype of the starts (float32 or float64).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -37,8 +38,18 @@ def constants(params) -> LoopConstants:
     v, r = float(params.vehicle.speed), float(params.vehicle.turn_radius)
     big_r = float(params.orbit.radius)
     cx, cy = (float(c) for c in np.asarray(params.orbit.center))
-    return LoopConstants(v, v / r, min(v / r, v / big_r), float(params.gains["clf"].a), float(params.gains["clf"].eps),
-                         cx, cy, big_r, float(params.delta), float(params.dt))
+    return LoopConstants(
+        v,
+        v / r,
+        min(v / r, v / big_r),
+        float(params.gains["clf"].a),
+        float(params.gains["clf"].eps),
+        cx,
+        cy,
+        big_r,
+        float(params.delta),
+        float(params.dt),
+    )
 
 
 def numpy_clf(x0s: np.ndarray, n_steps: int, c: LoopConstants):
@@ -98,7 +109,19 @@ def _numba_kernel():
             # k: `LoopConstants`, then 1 and 1/2, all in the working dtype (a Python
             # literal would promote float32 arithmetic to float64)
             v, u_max, u_top, a, eps, cx, cy, radius, delta, dt, one, half_c = (
-                k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11])
+                k[0],
+                k[1],
+                k[2],
+                k[3],
+                k[4],
+                k[5],
+                k[6],
+                k[7],
+                k[8],
+                k[9],
+                k[10],
+                k[11],
+            )
             for b in numba.prange(x0s.shape[0]):
                 x, y, th = x0s[b, 0], x0s[b, 1], x0s[b, 2]
                 inb = abs(np.sqrt((x - cx) ** 2 + (y - cy) ** 2) - radius) <= delta
@@ -145,6 +168,5 @@ def numba_clf(x0s: np.ndarray, n_steps: int, c: LoopConstants):
     cost = np.empty(s, x0s.dtype)
     final_error = np.empty(s, x0s.dtype)
     k = np.asarray(tuple(c) + (1.0, 0.5), x0s.dtype)
-    _numba_kernel()(np.ascontiguousarray(x0s), n_steps, k, reach, last_out,
-                    cost, final_error)
+    _numba_kernel()(np.ascontiguousarray(x0s), n_steps, k, reach, last_out, cost, final_error)
     return reach, last_out, cost, final_error

@@ -7,6 +7,7 @@ by IPOPT through CasADi, an optional benchmark dependency (`pip install '.[bench
 Every plan is flown with the exact arc step and its join time measured the same way
 (`planning.evaluate.join_time`), and compared with the exact solution measured the same way.
 """
+
 from __future__ import annotations
 
 import math
@@ -43,8 +44,9 @@ def random_starts(n: int, seed: int = 0, half_width: float = 12.0, orbit: Orbit 
 
 def _measure(x0s, knots_u, knots_t, vehicle, orbit):
     f = jax.jit(jax.vmap(lambda a, b, c: join_time(a, b, c, vehicle, orbit)))
-    return np.array(f(jnp.asarray(x0s, jnp.float32), jnp.asarray(knots_u, jnp.float32),
-                        jnp.asarray(knots_t, jnp.float32)))
+    return np.array(
+        f(jnp.asarray(x0s, jnp.float32), jnp.asarray(knots_u, jnp.float32), jnp.asarray(knots_t, jnp.float32))
+    )
 
 
 def _time(fn, repeats=1):
@@ -89,8 +91,9 @@ def nlp_plan(casadi, vehicle: Vehicle, orbit: Orbit, n: int = 100):
         s = np.linspace(0.0, 1.0, n + 1)
         heading = math.atan2(goal[1] - x0[1], goal[0] - x0[0])
         opti.set_value(P, x0)
-        opti.set_initial(X, np.vstack([x0[0] + s * (goal[0] - x0[0]), x0[1] + s * (goal[1] - x0[1]),
-                                       np.full(n + 1, heading)]))
+        opti.set_initial(
+            X, np.vstack([x0[0] + s * (goal[0] - x0[0]), x0[1] + s * (goal[1] - x0[1]), np.full(n + 1, heading)])
+        )
         opti.set_initial(U, np.zeros((1, n)))
         opti.set_initial(T, dist / v)
         try:
@@ -98,6 +101,7 @@ def nlp_plan(casadi, vehicle: Vehicle, orbit: Orbit, n: int = 100):
             return float(sol.value(T)), np.asarray(sol.value(U)).reshape(n), True
         except RuntimeError:
             return float(opti.debug.value(T)), np.asarray(opti.debug.value(U)).reshape(n), False
+
     return solve
 
 
@@ -109,17 +113,34 @@ def _stats(name, n, seconds, join, exact_join_t, exact_time, planned_time=None):
     gap = (join - exact_join_t) / exact_time
     ok = np.isfinite(gap)
     g = gap[ok]
-    return {"plans_per_s": n / seconds, "seconds": seconds, "n": int(n), "failed": int((~ok).sum()),
-            "gap_median": float(np.median(g)) if g.size else math.nan,
-            "gap_p95": float(np.quantile(g, 0.95)) if g.size else math.nan,
-            "gap_max": float(g.max()) if g.size else math.nan,
-            **({} if planned_time is None else {
+    return {
+        "plans_per_s": n / seconds,
+        "seconds": seconds,
+        "n": int(n),
+        "failed": int((~ok).sum()),
+        "gap_median": float(np.median(g)) if g.size else math.nan,
+        "gap_p95": float(np.quantile(g, 0.95)) if g.size else math.nan,
+        "gap_max": float(g.max()) if g.size else math.nan,
+        **(
+            {}
+            if planned_time is None
+            else {
                 "claimed_gap_median": float(np.median((planned_time - exact_time) / exact_time)),
-                "claimed_gap_p95": float(np.quantile((planned_time - exact_time) / exact_time, 0.95))})}
+                "claimed_gap_p95": float(np.quantile((planned_time - exact_time) / exact_time, 0.95)),
+            }
+        ),
+    }
 
 
-def bench_planner(n_starts: int = 1024, nlp_starts: int | None = None, turn_radius: float = 2.0,
-                  orbit_radius: float = 2.0, seed: int = 0, progress=None, command_sizes=(1, 1024)) -> dict:
+def bench_planner(
+    n_starts: int = 1024,
+    nlp_starts: int | None = None,
+    turn_radius: float = 2.0,
+    orbit_radius: float = 2.0,
+    seed: int = 0,
+    progress=None,
+    command_sizes=(1, 1024),
+) -> dict:
     """Plans per second and optimality gaps of shooting, exact and NLP, on the same starts;
     then the wall time of the `plan` command on `command_sizes` starts, cold and warm."""
     report = _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progress)
@@ -142,8 +163,9 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
         progress("exact")
     shoot, t_shoot = _time(lambda: plan_starts(x0s, vehicle, orbit, 0.05, n_grid, options=PlannerOptions()))
     j = _measure(x0s, shoot.knots_controls, shoot.knots_durations, vehicle, orbit)
-    results["shooting"] = _stats("shooting", n_starts, t_shoot, j, exact_join_t, exact_time,
-                                 np.asarray(shoot.time_to_orbit))
+    results["shooting"] = _stats(
+        "shooting", n_starts, t_shoot, j, exact_join_t, exact_time, np.asarray(shoot.time_to_orbit)
+    )
     results["shooting"]["converged"] = float(np.mean(np.asarray(shoot.converged)))
     if progress:
         progress("shooting")
@@ -151,8 +173,7 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
         import casadi
     except ImportError:
         results["nlp_ipopt"] = {"skipped": "casadi is not installed: pip install '.[bench]'"}
-        return {"results": results, "starts": n_starts, "turn_radius": turn_radius,
-                "orbit_radius": orbit_radius}
+        return {"results": results, "starts": n_starts, "turn_radius": turn_radius, "orbit_radius": orbit_radius}
     m = n_starts if nlp_starts is None else min(nlp_starts, n_starts)
     solve = nlp_plan(casadi, vehicle, orbit)
     seconds, times, controls, solved = 0.0, [], [], []
@@ -167,17 +188,14 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     durations = np.repeat(np.asarray(times)[:, None] / controls.shape[1], controls.shape[1], axis=1)
     j = _measure(x0s[:m], controls, durations, vehicle, orbit)
     j[~np.asarray(solved)] = np.nan
-    results["nlp_ipopt"] = _stats("nlp_ipopt", m, seconds, j, exact_join_t[:m], exact_time[:m],
-                                  np.asarray(times))
+    results["nlp_ipopt"] = _stats("nlp_ipopt", m, seconds, j, exact_join_t[:m], exact_time[:m], np.asarray(times))
     results["nlp_ipopt"]["solver_failed"] = int(m - np.sum(solved))
     if progress:
         progress("nlp_ipopt")
-    return {"results": results, "starts": n_starts, "turn_radius": turn_radius,
-            "orbit_radius": orbit_radius}
+    return {"results": results, "starts": n_starts, "turn_radius": turn_radius, "orbit_radius": orbit_radius}
 
 
-def command_timings(sizes=(1, 1024), seed: int = 0, turn_radius: float = 2.0,
-                    orbit_radius: float = 2.0) -> dict:
+def command_timings(sizes=(1, 1024), seed: int = 0, turn_radius: float = 2.0, orbit_radius: float = 2.0) -> dict:
     """Wall time of the whole `dubins-jax plan` command, as a user runs it: a fresh Python
     process each time, Python start-up included, first with an empty persistent compilation
     cache (cold), then again with the cache that run left (warm).
@@ -196,10 +214,25 @@ def command_timings(sizes=(1, 1024), seed: int = 0, turn_radius: float = 2.0,
             for phase in ("cold", "warm"):
                 res = Path(tmp) / f"plan_{n}_{phase}.h5"
                 t0 = time.perf_counter()
-                done = subprocess.run([sys.executable, "-m", "dubins_jax", "plan", "--starts", str(starts),
-                                       "--out", str(res), "--turn-radius", str(turn_radius),
-                                       "--orbit-radius", str(orbit_radius)],
-                                      env=env, capture_output=True, text=True)
+                done = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "dubins_jax",
+                        "plan",
+                        "--starts",
+                        str(starts),
+                        "--out",
+                        str(res),
+                        "--turn-radius",
+                        str(turn_radius),
+                        "--orbit-radius",
+                        str(orbit_radius),
+                    ],
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                )
                 row[f"{phase}_s"] = time.perf_counter() - t0
                 if done.returncode != 0:
                     raise RuntimeError(f"plan command failed: {done.stderr.strip()[-500:]}")
@@ -214,21 +247,33 @@ def format_planner(report: dict) -> str:
     """The table `dubins-jax bench planner` prints, with the ratios to the NLP."""
     res = report["results"]
     nlp = res.get("nlp_ipopt", {}).get("plans_per_s")
-    head = (f"{'method':<11}{'plans/s':>11}{'vs NLP':>9}{'gap med':>10}{'gap p95':>10}{'gap max':>10}"
-            f"{'failed':>8}{'starts':>8}")
-    lines = [f"planner benchmark: r = {report['turn_radius']}, R = {report['orbit_radius']}, "
-             f"{report['starts']} random starts, {jax.device_count()} device(s)", head, "-" * len(head)]
+    head = (
+        f"{'method':<11}{'plans/s':>11}{'vs NLP':>9}{'gap med':>10}{'gap p95':>10}{'gap max':>10}"
+        f"{'failed':>8}{'starts':>8}"
+    )
+    lines = [
+        f"planner benchmark: r = {report['turn_radius']}, R = {report['orbit_radius']}, "
+        f"{report['starts']} random starts, {jax.device_count()} device(s)",
+        head,
+        "-" * len(head),
+    ]
     for name in ("shooting", "exact", "nlp_ipopt"):
         r = res.get(name, {})
         if "skipped" in r:
             lines.append(f"{name:<11}  skipped: {r['skipped']}")
             continue
         ratio = f"{r['plans_per_s'] / nlp:.1f}x" if nlp else "-"
-        lines.append(f"{name:<11}{r['plans_per_s']:>11.1f}{ratio:>9}{r['gap_median']:>10.2%}"
-                     f"{r['gap_p95']:>10.2%}{r['gap_max']:>10.2%}{r['failed']:>8}{r['n']:>8}")
-    lines.append("gap: (join time of the plan flown with the exact arc step − the same for the exact "
-                 "solution) / exact time; failed: did not stay on C (2% R, 0.02 rad) for 2 s")
+        lines.append(
+            f"{name:<11}{r['plans_per_s']:>11.1f}{ratio:>9}{r['gap_median']:>10.2%}"
+            f"{r['gap_p95']:>10.2%}{r['gap_max']:>10.2%}{r['failed']:>8}{r['n']:>8}"
+        )
+    lines.append(
+        "gap: (join time of the plan flown with the exact arc step − the same for the exact "
+        "solution) / exact time; failed: did not stay on C (2% R, 0.02 rad) for 2 s"
+    )
     for n, row in report.get("command", {}).items():
-        lines.append(f"dubins-jax plan, {n} start(s), whole command: cold cache {row['cold_s']:.1f} s, "
-                     f"warm {row['warm_s']:.1f} s, same result: {row['same_result']}")
+        lines.append(
+            f"dubins-jax plan, {n} start(s), whole command: cold cache {row['cold_s']:.1f} s, "
+            f"warm {row['warm_s']:.1f} s, same result: {row['same_result']}"
+        )
     return "\n".join(lines)

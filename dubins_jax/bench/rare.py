@@ -10,6 +10,7 @@ same CoV would need, (1 − p)/(p·CoV²), as a ratio.  Also: the measured cost 
 row against one rollout, and the 95% intervals' coverage on the linear limit state
 (p = Φ(−β) exactly) over repeated runs.
 """
+
 from __future__ import annotations
 
 import math
@@ -26,8 +27,11 @@ from ..rare_events.margins import parse_spec
 
 CASES = {
     "vf_start": {"controller": "vector_field", "spec": "t_reach>13", "overrides": {"horizon": 20.0}},
-    "vf_noise": {"controller": "vector_field", "spec": "t_reach>13",
-                 "overrides": {"horizon": 20.0, "disturbance": {"control_sigma": 0.05}}},
+    "vf_noise": {
+        "controller": "vector_field",
+        "spec": "t_reach>13",
+        "overrides": {"horizon": 20.0, "disturbance": {"control_sigma": 0.05}},
+    },
 }
 
 
@@ -37,9 +41,15 @@ def _problem(case):
 
 
 def _row(est, seconds):
-    return {"p": est.p, "ci": list(est.ci), "cov": est.cov, "rollouts": est.rollouts, "seconds": seconds,
-            "mc_needed": (1 - est.p) / (est.p * 0.09) if est.p > 0 else math.inf,
-            **{k: v for k, v in est.info.items() if isinstance(v, (int, float, bool))}}
+    return {
+        "p": est.p,
+        "ci": list(est.ci),
+        "cov": est.cov,
+        "rollouts": est.rollouts,
+        "seconds": seconds,
+        "mc_needed": (1 - est.p) / (est.p * 0.09) if est.p > 0 else math.inf,
+        **{k: v for k, v in est.info.items() if isinstance(v, (int, float, bool))},
+    }
 
 
 def grad_cost(ls, dim, rows: int = 64, repeats: int = 3) -> dict:
@@ -48,10 +58,17 @@ def grad_cost(ls, dim, rows: int = 64, repeats: int = 3) -> dict:
     ls.g(z), ls.value_and_grad(z)
     tf, tg = [], []
     for _ in range(repeats):
-        t = time.perf_counter(); ls.g(z); tf.append(time.perf_counter() - t)
-        t = time.perf_counter(); ls.value_and_grad(z); tg.append(time.perf_counter() - t)
-    return {"forward_s": float(np.median(tf)), "grad_s": float(np.median(tg)),
-            "ratio": float(np.median(tg) / np.median(tf))}
+        t = time.perf_counter()
+        ls.g(z)
+        tf.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        ls.value_and_grad(z)
+        tg.append(time.perf_counter() - t)
+    return {
+        "forward_s": float(np.median(tf)),
+        "grad_s": float(np.median(tg)),
+        "ratio": float(np.median(tg) / np.median(tf)),
+    }
 
 
 def coverage(repeats: int = 20, beta: float = 4.75, dims=(3, 500), budget: int = 100_000) -> dict:
@@ -64,18 +81,22 @@ def coverage(repeats: int = 20, beta: float = 4.75, dims=(3, 500), budget: int =
         for m in ("is", "ce", "subset"):
             ests = [estimate(m, ls, jax.random.PRNGKey(1000 + i), budget) for i in range(repeats)]
             ps = np.array([e.p for e in ests])
-            out[f"{m}:D={d}"] = {"covered": float(np.mean([e.ci[0] <= p <= e.ci[1] for e in ests])),
-                                 "observed_cov": float(ps.std(ddof=1) / p), "reported_cov": float(np.mean([e.cov for e in ests])),
-                                 "mean_rel_error": float(ps.mean() / p - 1)}
+            out[f"{m}:D={d}"] = {
+                "covered": float(np.mean([e.ci[0] <= p <= e.ci[1] for e in ests])),
+                "observed_cov": float(ps.std(ddof=1) / p),
+                "reported_cov": float(np.mean([e.cov for e in ests])),
+                "mean_rel_error": float(ps.mean() / p - 1),
+            }
     return {"exact_p": p, "repeats": repeats, "results": out}
 
 
-def bench_rare(budget: int = 100_000, mc_samples: int = 1_000_000, seed: int = 0, cases=None,
-               repeats: int = 20, progress=None) -> dict:
+def bench_rare(
+    budget: int = 100_000, mc_samples: int = 1_000_000, seed: int = 0, cases=None, repeats: int = 20, progress=None
+) -> dict:
     """Run every case (see the module notes); returns a JSON-able report."""
     say = progress or (lambda msg: None)
     report = {"budget": budget, "mc_samples": mc_samples, "cases": {}}
-    for name in (cases or CASES):
+    for name in cases or CASES:
         case = CASES[name]
         cfg, problem = _problem(case)
         ls = rollout_limit_state(problem)
@@ -85,11 +106,17 @@ def bench_rare(budget: int = 100_000, mc_samples: int = 1_000_000, seed: int = 0
         say(f"{name}: falsify (D = {problem.dim})")
         t = time.perf_counter()
         fal = falsify(ls, kf, FalsifyOptions())
-        rows["falsify"] = {"beta": fal.beta, "form_p": fal.form_p, "rollouts": fal.rollouts,
-                           "seconds": time.perf_counter() - t}
-        for m, run in (("is", lambda: importance_sampling(ls, ki, budget, falsification=fal)),
-                       ("ce", lambda: cross_entropy(ls, kc, budget, n_per_level=budget // 20)),
-                       ("subset", lambda: subset_simulation(ls, ks, n_per_level=10_000, budget=budget))):
+        rows["falsify"] = {
+            "beta": fal.beta,
+            "form_p": fal.form_p,
+            "rollouts": fal.rollouts,
+            "seconds": time.perf_counter() - t,
+        }
+        for m, run in (
+            ("is", lambda: importance_sampling(ls, ki, budget, falsification=fal)),
+            ("ce", lambda: cross_entropy(ls, kc, budget, n_per_level=budget // 20)),
+            ("subset", lambda: subset_simulation(ls, ks, n_per_level=10_000, budget=budget)),
+        ):
             say(f"{name}: {m}")
             t = time.perf_counter()
             rows[m] = _row(run(), time.perf_counter() - t)
@@ -99,8 +126,13 @@ def bench_rare(budget: int = 100_000, mc_samples: int = 1_000_000, seed: int = 0
         mc = monte_carlo(ls, km, n_mc)
         rows["mc"] = {**_row(mc, time.perf_counter() - t), "min_failure_norm": mc.info["min_failure_norm"]}
         rows["grad_cost"] = grad_cost(ls, problem.dim)
-        report["cases"][name] = {"controller": case["controller"], "spec": case["spec"], "dim": problem.dim,
-                                 "n_steps": problem.n_steps, "rows": rows}
+        report["cases"][name] = {
+            "controller": case["controller"],
+            "spec": case["spec"],
+            "dim": problem.dim,
+            "n_steps": problem.n_steps,
+            "rows": rows,
+        }
     say("coverage on the linear limit state")
     report["coverage"] = coverage(repeats)
     return report
@@ -114,21 +146,34 @@ def format_rare(report: dict) -> str:
         f = r["falsify"]
         lines.append(f"### {name}: {c['controller']}, {c['spec']}, D = {c['dim']}, H = {c['n_steps']}")
         lines.append("")
-        lines.append("| method | p | 95% interval | CoV | rollouts | s | MC for CoV 0.3 | ÷ rollouts | "
-                     "MC for this CoV | ÷ rollouts |")
+        lines.append(
+            "| method | p | 95% interval | CoV | rollouts | s | MC for CoV 0.3 | ÷ rollouts | "
+            "MC for this CoV | ÷ rollouts |"
+        )
         lines.append("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         for m in ("is", "ce", "subset", "mc"):
             x = r[m]
             same = (1 - x["p"]) / (x["p"] * x["cov"] ** 2) if x["p"] > 0 and math.isfinite(x["cov"]) else math.nan
-            cells = ("–", "–", "–", "–") if m == "mc" else (
-                f"{x['mc_needed']:.2e}", f"{x['mc_needed'] / x['rollouts']:.0f}×", f"{same:.2e}",
-                f"{same / x['rollouts']:.0f}×")
-            lines.append(f"| {m} | {x['p']:.3e} | [{x['ci'][0]:.2e}, {x['ci'][1]:.2e}] | {x['cov']:.3f} | "
-                         f"{x['rollouts']:.0f} | {x['seconds']:.0f} | " + " | ".join(cells) + " |")
+            cells = (
+                ("–", "–", "–", "–")
+                if m == "mc"
+                else (
+                    f"{x['mc_needed']:.2e}",
+                    f"{x['mc_needed'] / x['rollouts']:.0f}×",
+                    f"{same:.2e}",
+                    f"{same / x['rollouts']:.0f}×",
+                )
+            )
+            lines.append(
+                f"| {m} | {x['p']:.3e} | [{x['ci'][0]:.2e}, {x['ci'][1]:.2e}] | {x['cov']:.3f} | "
+                f"{x['rollouts']:.0f} | {x['seconds']:.0f} | " + " | ".join(cells) + " |"
+            )
         lines.append("")
-        lines.append(f"falsify: β = {f['beta']:.3f}, Φ(−β) = {f['form_p']:.2e}, {f['rollouts']:.0f} rollout-equivalents "
-                     f"({f['seconds']:.0f} s); plain MC with {r['mc']['rollouts']:.0f} samples: most likely failure at "
-                     f"‖z‖ = {r['mc']['min_failure_norm']:.3f}; a gradient row costs {r['grad_cost']['ratio']:.2f} rollouts")
+        lines.append(
+            f"falsify: β = {f['beta']:.3f}, Φ(−β) = {f['form_p']:.2e}, {f['rollouts']:.0f} rollout-equivalents "
+            f"({f['seconds']:.0f} s); plain MC with {r['mc']['rollouts']:.0f} samples: most likely failure at "
+            f"‖z‖ = {r['mc']['min_failure_norm']:.3f}; a gradient row costs {r['grad_cost']['ratio']:.2f} rollouts"
+        )
         lines.append("")
     cov = report["coverage"]
     lines.append(f"Linear limit state, p = Φ(−4.75) = {cov['exact_p']:.3e}, {cov['repeats']} runs each:")
@@ -136,8 +181,10 @@ def format_rare(report: dict) -> str:
     lines.append("| method | 95% interval covers p | observed CoV | reported CoV | mean relative error |")
     lines.append("| --- | ---: | ---: | ---: | ---: |")
     for k, v in cov["results"].items():
-        lines.append(f"| {k} | {v['covered']:.0%} | {v['observed_cov']:.3f} | {v['reported_cov']:.3f} | "
-                     f"{v['mean_rel_error']:+.3f} |")
+        lines.append(
+            f"| {k} | {v['covered']:.0%} | {v['observed_cov']:.3f} | {v['reported_cov']:.3f} | "
+            f"{v['mean_rel_error']:+.3f} |"
+        )
     return "\n".join(lines)
 
 

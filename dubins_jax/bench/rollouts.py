@@ -10,6 +10,7 @@ elementwise XLA step over all S·N elements at once (no scan: the ceiling of the
 arithmetic on this machine).  A run's time is the median of `repeats` runs after one
 warm-up run.
 """
+
 from __future__ import annotations
 
 import os
@@ -44,8 +45,15 @@ DTYPES = ("float32", "float64")
 REFERENCE_POINTS = 1200
 
 # Targets (CPU, float32), printed next to the measured ratios.
-TARGETS = {"clf_over_numpy": 3.0, "clf_over_numba": 1.0, "clf_over_fused": 0.6, "user_clf_over_clf": 0.95,
-           "mclf_time_per_step_over_clf": 2.0, "compile_s": 5.0, "summary_rel_diff": 1e-3}
+TARGETS = {
+    "clf_over_numpy": 3.0,
+    "clf_over_numba": 1.0,
+    "clf_over_fused": 0.6,
+    "user_clf_over_clf": 0.95,
+    "mclf_time_per_step_over_clf": 2.0,
+    "compile_s": 5.0,
+    "summary_rel_diff": 1e-3,
+}
 
 
 def _median_time(fn, repeats: int):
@@ -61,9 +69,12 @@ def _median_time(fn, repeats: int):
 
 def _summary(m):
     """The summary statistics compared across dtypes and implementations."""
-    out = {"captured": float(np.mean(m["captured"])), "reached": float(np.mean(m["reached"])),
-           "final_error_median": float(np.median(m["final_error"])),
-           "control_cost_mean": float(np.mean(m["control_cost"]))}
+    out = {
+        "captured": float(np.mean(m["captured"])),
+        "reached": float(np.mean(m["reached"])),
+        "final_error_median": float(np.median(m["final_error"])),
+        "control_cost_mean": float(np.mean(m["control_cost"])),
+    }
     t = np.asarray(m["t_reach"], float)
     out["t_reach_median"] = float(np.nanmedian(t)) if np.isfinite(t).any() else float("nan")
     return out
@@ -71,9 +82,13 @@ def _summary(m):
 
 def _baseline_metrics(result, n_steps: int, dt: float):
     reach, last_out, cost, final_error = result
-    return {"captured": last_out < n_steps, "reached": reach >= 0,
-            "t_reach": np.where(reach >= 0, reach * dt, np.nan), "final_error": final_error,
-            "control_cost": cost}
+    return {
+        "captured": last_out < n_steps,
+        "reached": reach >= 0,
+        "t_reach": np.where(reach >= 0, reach * dt, np.nan),
+        "final_error": final_error,
+        "control_cost": cost,
+    }
 
 
 def workload(samples: int, n_steps: int, seed: int = 0):
@@ -84,15 +99,20 @@ def workload(samples: int, n_steps: int, seed: int = 0):
     ref = plan.reference()
     keys = study_keys(seed)
     idx = jnp.arange(samples)
-    x0s = disturbed_starts(keys.start, idx, jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32),
-                           params.disturbance, cfg.disturbance.kind)
+    x0s = disturbed_starts(
+        keys.start,
+        idx,
+        jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32),
+        params.disturbance,
+        cfg.disturbance.kind,
+    )
     return cfg, params, ref, np.asarray(x0s), np.asarray(sample_keys(keys.noise, idx))
 
 
 def _cast(tree, dtype):
     return jax.tree_util.tree_map(
-        lambda a: jnp.asarray(a, dtype) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a,
-        tree)
+        lambda a: jnp.asarray(a, dtype) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, tree
+    )
 
 
 def bench_jax(controller, params, ref, x0s, keys, n_steps, repeats):
@@ -106,8 +126,13 @@ def bench_jax(controller, params, ref, x0s, keys, n_steps, repeats):
     metrics = {k: np.asarray(v) for k, v in out.metrics._asdict().items()}
     mem = compiled.memory_analysis()
     temp = int(getattr(mem, "temp_size_in_bytes", -1)) if mem is not None else -1
-    return {"steps_per_s": x0s.shape[0] * n_steps / seconds, "compile_s": compile_s,
-            "seconds": seconds, "temp_bytes": temp, "summary": _summary(metrics)}
+    return {
+        "steps_per_s": x0s.shape[0] * n_steps / seconds,
+        "compile_s": compile_s,
+        "seconds": seconds,
+        "temp_bytes": temp,
+        "summary": _summary(metrics),
+    }
 
 
 def bench_fused(params, ref, x0s, n_steps, repeats):
@@ -150,8 +175,12 @@ def bench_baseline(name, params, x0s, n_steps, repeats):
     compile_s = time.perf_counter() - t0 if name == "numba_clf" else 0.0
     seconds, result = _median_time(lambda: fn(x0s, n_steps, c), repeats)
     summary = _summary(_baseline_metrics(result, n_steps, float(params.dt)))
-    return {"steps_per_s": x0s.shape[0] * n_steps / seconds, "compile_s": compile_s,
-            "seconds": seconds, "summary": summary}
+    return {
+        "steps_per_s": x0s.shape[0] * n_steps / seconds,
+        "compile_s": compile_s,
+        "seconds": seconds,
+        "summary": summary,
+    }
 
 
 def machine() -> dict:
@@ -170,15 +199,26 @@ def machine() -> dict:
     numba_version = None
     if numba_available():
         import numba
+
         numba_version = numba.__version__
-    return {"cpu": model, "cores": os.cpu_count(), "memory_mib": mem, "platform": platform.platform(),
-            "python": platform.python_version(), "jax": jax.__version__, "numpy": np.__version__,
-            "numba": numba_version, "backend": jax.default_backend(),
-            "devices": jax.device_count(), "device_kind": jax.devices()[0].device_kind}
+    return {
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "memory_mib": mem,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "numpy": np.__version__,
+        "numba": numba_version,
+        "backend": jax.default_backend(),
+        "devices": jax.device_count(),
+        "device_kind": jax.devices()[0].device_kind,
+    }
 
 
-def bench_rollouts(samples: int = 65536, n_steps: int = 1000, repeats: int = 3, fused: bool = True,
-                   progress=None) -> dict:
+def bench_rollouts(
+    samples: int = 65536, n_steps: int = 1000, repeats: int = 3, fused: bool = True, progress=None
+) -> dict:
     """Run every measurement; returns the report (see `format_rollouts`, `--json`)."""
     say = progress or (lambda msg: None)
     cfg, params32, ref32, x0s32, keys = workload(samples, n_steps)
@@ -193,8 +233,10 @@ def bench_rollouts(samples: int = 65536, n_steps: int = 1000, repeats: int = 3, 
                 ctrl, p = c, params
                 if c == "user_clf":  # its gains travel in params, as rollout_batch would put them
                     ctrl, p = USER_CLF, params._replace(gains={**params.gains, "user_clf": params.gains["clf"]})
-                results[c + suffix] = {"dtype": dtype, **bench_jax(ctrl, p, ref, x0s, jnp.asarray(keys),
-                                                                   n_steps, repeats)}
+                results[c + suffix] = {
+                    "dtype": dtype,
+                    **bench_jax(ctrl, p, ref, x0s, jnp.asarray(keys), n_steps, repeats),
+                }
             if fused:
                 say(f"xla_fused_clf {dtype}")
                 results["xla_fused_clf" + suffix] = {"dtype": dtype, **bench_fused(params, ref, x0s, n_steps, repeats)}
@@ -205,10 +247,21 @@ def bench_rollouts(samples: int = 65536, n_steps: int = 1000, repeats: int = 3, 
                 continue
             say(f"{name} {dtype}")
             results[name + suffix] = {"dtype": dtype, **bench_baseline(name, params32, host, n_steps, repeats)}
-    return {"results": results, "machine": machine(), "workload": {
-        "samples": samples, "steps": n_steps, "dt": cfg.dt, "reference_points": int(ref32.states.shape[0]),
-        "repeats": repeats, "window": cfg.tracker.window, "noise": "none (metrics only)"},
-        "ratios": ratios(results), "targets": TARGETS}
+    return {
+        "results": results,
+        "machine": machine(),
+        "workload": {
+            "samples": samples,
+            "steps": n_steps,
+            "dt": cfg.dt,
+            "reference_points": int(ref32.states.shape[0]),
+            "repeats": repeats,
+            "window": cfg.tracker.window,
+            "noise": "none (metrics only)",
+        },
+        "ratios": ratios(results),
+        "targets": TARGETS,
+    }
 
 
 def _sps(results, name):
@@ -243,11 +296,13 @@ def ratios(results: dict) -> dict:
 
 def format_rollouts(report: dict) -> str:
     r, w, m, q = report["results"], report["workload"], report["machine"], report["ratios"]
-    lines = [f"rollouts: {w['samples']:,} starts x {w['steps']:,} steps (dt {w['dt']}), metrics only, "
-             f"reference {w['reference_points']:,} points, median of {w['repeats']}",
-             f"machine: {m['cpu']}, {m['cores']} cores, {m['backend']} backend with {m['devices']} "
-             f"device(s); jax {m['jax']}, numpy {m['numpy']}, numba {m['numba'] or 'not installed'}",
-             f"{'name':<16}{'dtype':<10}{'M steps/s':>11}{'compile s':>11}{'captured':>10}{'err med':>10}"]
+    lines = [
+        f"rollouts: {w['samples']:,} starts x {w['steps']:,} steps (dt {w['dt']}), metrics only, "
+        f"reference {w['reference_points']:,} points, median of {w['repeats']}",
+        f"machine: {m['cpu']}, {m['cores']} cores, {m['backend']} backend with {m['devices']} "
+        f"device(s); jax {m['jax']}, numpy {m['numpy']}, numba {m['numba'] or 'not installed'}",
+        f"{'name':<16}{'dtype':<10}{'M steps/s':>11}{'compile s':>11}{'captured':>10}{'err med':>10}",
+    ]
     for name, e in r.items():
         base = name.split(":")[0]
         if "skipped" in e:
@@ -256,8 +311,9 @@ def format_rollouts(report: dict) -> str:
         s = e.get("summary")
         cap = f"{s['captured']:.2%}" if s else ""
         err = f"{s['final_error_median']:.4f}" if s else ""
-        lines.append(f"{base:<16}{e['dtype']:<10}{e['steps_per_s'] / 1e6:>11.1f}{e['compile_s']:>11.2f}"
-                     f"{cap:>10}{err:>10}")
+        lines.append(
+            f"{base:<16}{e['dtype']:<10}{e['steps_per_s'] / 1e6:>11.1f}{e['compile_s']:>11.2f}{cap:>10}{err:>10}"
+        )
     t = report["targets"]
 
     def ratio(key, target, fmt, better):
@@ -272,15 +328,24 @@ def format_rollouts(report: dict) -> str:
     lines.append("  " + ratio("clf_over_numba", t["clf_over_numba"], "{:.2f}x", ">="))
     lines.append("  " + ratio("clf_over_fused", t["clf_over_fused"], "{:.0%}", ">="))
     lines.append("  " + ratio("mclf_time_per_step_over_clf", t["mclf_time_per_step_over_clf"], "{:.2f}x", "<="))
-    lines.append("  " + ratio("user_clf_over_clf", t["user_clf_over_clf"], "{:.2f}x", ">=")
-                 + " [the CLF as a user's Controller against the built-in]")
+    lines.append(
+        "  "
+        + ratio("user_clf_over_clf", t["user_clf_over_clf"], "{:.2f}x", ">=")
+        + " [the CLF as a user's Controller against the built-in]"
+    )
     lines.append("  " + ratio("compile_s_max", t["compile_s"], "{:.2f} s", "<="))
-    lines.append("  " + ratio("summary_rel_diff_max", t["summary_rel_diff"], "{:.1e}", "<=")
-                 + f" [float32 vs float64, largest at {q['summary_rel_diff_where']}]")
+    lines.append(
+        "  "
+        + ratio("summary_rel_diff_max", t["summary_rel_diff"], "{:.1e}", "<=")
+        + f" [float32 vs float64, largest at {q['summary_rel_diff_where']}]"
+    )
     f64 = [f"{k.split(':')[0]} {v:.2f}x" for k, v in q.items() if k.endswith(":float64") and v]
     lines.append("ratios, float64: " + ", ".join(f64))
     temp = {c: r[c].get("temp_bytes", -1) for c in CONTROLLERS}
     full = w["samples"] * w["steps"] * 4
-    lines.append("temporary memory (float32): " + ", ".join(f"{c} {b / 2**20:.1f} MiB" for c, b in temp.items())
-                 + f"; one samples x steps float32 array would be {full / 2**20:.0f} MiB")
+    lines.append(
+        "temporary memory (float32): "
+        + ", ".join(f"{c} {b / 2**20:.1f} MiB" for c, b in temp.items())
+        + f"; one samples x steps float32 array would be {full / 2**20:.0f} MiB"
+    )
     return "\n".join(lines)

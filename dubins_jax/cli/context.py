@@ -6,6 +6,7 @@ line `main` prints after "interrupted;").  `main` makes one for each run and pas
 the command; nothing outside the `cli` package sees it.
 
 Stdlib only: `main` imports it before the library (see `signals`)."""
+
 from __future__ import annotations
 
 import contextlib

@@ -1,6 +1,7 @@
 """How a command refuses: `Refused` (bad input), and the one line `fail` prints.
 
 Stdlib only: `main` imports it before the library (see `signals`)."""
+
 from __future__ import annotations
 
 import sys

@@ -1,5 +1,6 @@
 """`dubins-jax failure CONFIG.toml --spec SPEC`: a failure probability far below 1/samples,
 by mc, is, ce or subset (the flags and the file: `rare`)."""
+
 from __future__ import annotations
 
 import json
@@ -20,11 +21,19 @@ from .rare import add_shared_args, checked, falsify_record, start, write
 def add_parser(sub, common) -> None:
     p = sub.add_parser("failure", help="a failure probability far below 1/samples (mc, is, ce, subset)")
     add_shared_args(p, common)
-    p.add_argument("--method", default="subset", choices=METHODS,
-                   help="mc: plain Monte Carlo; is: importance sampling around falsify's design points; "
-                        "ce: cross-entropy; subset: subset simulation (default)")
-    p.add_argument("--budget", type=int_arg("--budget", 100, 10**9), default=100_000,
-                   help="rollouts in all, falsify's included (default 100000)")
+    p.add_argument(
+        "--method",
+        default="subset",
+        choices=METHODS,
+        help="mc: plain Monte Carlo; is: importance sampling around falsify's design points; "
+        "ce: cross-entropy; subset: subset simulation (default)",
+    )
+    p.add_argument(
+        "--budget",
+        type=int_arg("--budget", 100, 10**9),
+        default=100_000,
+        help="rollouts in all, falsify's included (default 100000)",
+    )
     p.set_defaults(run=run)
 
 
@@ -35,11 +44,15 @@ def run(args, ctx: RunContext) -> int:
     if args.method == "is":
         need = opts.restarts * (opts.steps * 3.0 + 1) + opts.screen + 1 + 1
         if args.budget <= need:
-            raise ConfigError(f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents "
-                              f"(--restarts {opts.restarts} × --steps {opts.steps} × 3) for --method is")
+            raise ConfigError(
+                f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents "
+                f"(--restarts {opts.restarts} × --steps {opts.steps} × 3) for --method is"
+            )
     out, say, t0, problem, ls, keys = start(args, ctx, cfg, controller, spec, seed)
-    say(f"failure: {controller}, {spec.text}, z of dimension {problem.dim}, method {args.method}, "
-        f"budget {args.budget} rollouts")
+    say(
+        f"failure: {controller}, {spec.text}, z of dimension {problem.dim}, method {args.method}, "
+        f"budget {args.budget} rollouts"
+    )
     groups = {}
     try:
         if args.method == "is":
@@ -59,17 +72,47 @@ def run(args, ctx: RunContext) -> int:
             attrs[k] = v
     groups["failure"] = (arrays, attrs)
     if out is not None:
-        write(ctx, out, cfg, seed, "failure", controller, spec, groups,
-              {"config": cfg.to_dict(), "controller": controller, "spec": spec.text, "seed": seed,
-                "method": args.method, "budget": args.budget, "restarts": args.restarts, "steps": args.steps,
-                "screen": args.screen})
+        write(
+            ctx,
+            out,
+            cfg,
+            seed,
+            "failure",
+            controller,
+            spec,
+            groups,
+            {
+                "config": cfg.to_dict(),
+                "controller": controller,
+                "spec": spec.text,
+                "seed": seed,
+                "method": args.method,
+                "budget": args.budget,
+                "restarts": args.restarts,
+                "steps": args.steps,
+                "screen": args.screen,
+            },
+        )
     if args.json:
-        extra = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in attrs.items()
-                 if isinstance(v, (bool, int, float)) and k not in ("p", "cov", "rollouts")}
-        print(json.dumps({"p": est.p, "ci": [est.ci[0], est.ci[1]],
-                          "cov": est.cov if math.isfinite(est.cov) else None,
-                          "rollouts": int(round(est.rollouts)), "method": est.method, "controller": controller,
-                          "spec": spec.text, **extra}))
+        extra = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in attrs.items()
+            if isinstance(v, (bool, int, float)) and k not in ("p", "cov", "rollouts")
+        }
+        print(
+            json.dumps(
+                {
+                    "p": est.p,
+                    "ci": [est.ci[0], est.ci[1]],
+                    "cov": est.cov if math.isfinite(est.cov) else None,
+                    "rollouts": int(round(est.rollouts)),
+                    "method": est.method,
+                    "controller": controller,
+                    "spec": spec.text,
+                    **extra,
+                }
+            )
+        )
         return 0
     print(est.line())
     print(f"{time.perf_counter() - t0:.1f} s" + (f"; wrote {out}" if out is not None else ""))

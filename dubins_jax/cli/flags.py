@@ -1,4 +1,5 @@
 """Flag types and flag groups that several commands share, and the checks of their values."""
+
 from __future__ import annotations
 
 import argparse
@@ -23,6 +24,7 @@ def int_arg(name, minimum, maximum=None):
         if v < minimum or (maximum is not None and v > maximum):
             raise argparse.ArgumentTypeError(f"{name} = {v}: must be an integer {allowed}")
         return v
+
     return conv
 
 
@@ -33,23 +35,33 @@ def cells_arg(text):
         raise argparse.ArgumentTypeError(str(err)) from None
 
 
-CHUNK_HELP = (f"samples per batch (default {DEFAULT_CHUNK}, or all samples if fewer), rounded up to a multiple "
-              "of the device count; a speed and memory knob only, results do not depend on it")
+CHUNK_HELP = (
+    f"samples per batch (default {DEFAULT_CHUNK}, or all samples if fewer), rounded up to a multiple "
+    "of the device count; a speed and memory knob only, results do not depend on it"
+)
 
 
 def figure_args(p):
     p.add_argument("--format", default="png", choices=("png", "pdf", "svg"), help="figure file format (default png)")
-    p.add_argument("--dpi", type=int_arg("--dpi", 10), default=110, help="figure resolution, dots per inch (default 110)")
+    p.add_argument(
+        "--dpi", type=int_arg("--dpi", 10), default=110, help="figure resolution, dots per inch (default 110)"
+    )
 
 
-PROCESS_VARS = {"coordinator": "DUBINS_JAX_COORDINATOR", "num_processes": "DUBINS_JAX_NUM_PROCESSES",
-                "process_id": "DUBINS_JAX_PROCESS_ID"}
+PROCESS_VARS = {
+    "coordinator": "DUBINS_JAX_COORDINATOR",
+    "num_processes": "DUBINS_JAX_NUM_PROCESSES",
+    "process_id": "DUBINS_JAX_PROCESS_ID",
+}
 
 
 def process_args(p):
-    p.add_argument("--coordinator", metavar="HOST:PORT",
-                   help="run as one of several processes (jax.distributed): the address of process 0, "
-                        "which alone writes (also $DUBINS_JAX_COORDINATOR)")
+    p.add_argument(
+        "--coordinator",
+        metavar="HOST:PORT",
+        help="run as one of several processes (jax.distributed): the address of process 0, "
+        "which alone writes (also $DUBINS_JAX_COORDINATOR)",
+    )
     p.add_argument("--num-processes", metavar="N", help="the number of processes (also $DUBINS_JAX_NUM_PROCESSES)")
     p.add_argument("--process-id", metavar="I", help="this process's id in [0, N) (also $DUBINS_JAX_PROCESS_ID)")
 
@@ -69,8 +81,10 @@ def processes(args):
         return None
     missing = [("--" + f.replace("_", "-")) for f in PROCESS_VARS if f not in given]
     if missing:
-        raise Refused(f"{', '.join(missing)}: missing; --coordinator, --num-processes and --process-id (or "
-                      "$DUBINS_JAX_COORDINATOR, $DUBINS_JAX_NUM_PROCESSES, $DUBINS_JAX_PROCESS_ID) go together")
+        raise Refused(
+            f"{', '.join(missing)}: missing; --coordinator, --num-processes and --process-id (or "
+            "$DUBINS_JAX_COORDINATOR, $DUBINS_JAX_NUM_PROCESSES, $DUBINS_JAX_PROCESS_ID) go together"
+        )
     (cf, coordinator), (nf, n), (pf, i) = given["coordinator"], given["num_processes"], given["process_id"]
     host, _, port = coordinator.rpartition(":")
     if not host or not port.isdigit() or not 1 <= int(port) <= 65535:

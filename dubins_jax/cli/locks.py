@@ -1,4 +1,5 @@
 """An output's lock, held by the run until `main` ends it (see `results.output_lock`)."""
+
 from __future__ import annotations
 
 from pathlib import Path

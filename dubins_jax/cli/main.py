@@ -19,6 +19,7 @@ and the stdlib-only modules of the package at its top: the commands, and with th
 library and JAX, are imported by `build_parser`, after `main` has made a Ctrl-C during those
 seconds of imports one line (see `signals`).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,28 +54,37 @@ class TopParser(Parser):
 
 def common(p):
     """--set and --no-progress, for the commands that run a study's config."""
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key with a TOML value; repeat it for several keys, "
-                        "e.g. --set vehicle.turn_radius=1.5 --set samples=1000")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key with a TOML value; repeat it for several keys, "
+        "e.g. --set vehicle.turn_radius=1.5 --set samples=1000",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def cache_args(p):
-    p.add_argument("--cache-dir", metavar="DIR",
-                   help="persistent compilation cache folder (default $DUBINS_JAX_CACHE_DIR, "
-                        "else ~/.cache/dubins_jax)")
-    p.add_argument("--no-cache", action="store_true",
-                   help="do not use the persistent compilation cache (also DUBINS_JAX_CACHE=0)")
+    p.add_argument(
+        "--cache-dir",
+        metavar="DIR",
+        help="persistent compilation cache folder (default $DUBINS_JAX_CACHE_DIR, else ~/.cache/dubins_jax)",
+    )
+    p.add_argument(
+        "--no-cache", action="store_true", help="do not use the persistent compilation cache (also DUBINS_JAX_CACHE=0)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     # Deliberately lazy: the commands import the library and JAX (seconds), which `main` lets
     # happen only once a Ctrl-C is handled (`signals.quiet_while_importing`).
     from . import bench, failure, falsify, plan, plot, reproduce, study, sweep, tune
+
     parser = TopParser(prog="dubins-jax", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"%(prog)s {dubins_jax.__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser,
-                                title="commands", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, title="commands", metavar="COMMAND")
     for command in (reproduce, study, sweep, plan, bench, plot, tune, falsify, failure):
         command.add_parser(sub, common)  # each sets its `run` as the default of `args.run`
     for p in sub.choices.values():
@@ -101,11 +111,15 @@ def main(argv=None) -> int:
     use_all_cores()
     if enable(cache_dir(args.cache_dir, args.no_cache)) is None and args.cache_dir and not args.no_cache:
         # a speed-up only, so not an error; but say so when the user asked for this folder
-        print(f"dubins-jax: --cache-dir = {args.cache_dir!r} cannot be created or written; "
-              "running without the compilation cache", file=sys.stderr)
+        print(
+            f"dubins-jax: --cache-dir = {args.cache_dir!r} cannot be created or written; "
+            "running without the compilation cache",
+            file=sys.stderr,
+        )
     # Deliberately lazy, as in `build_parser` (which has imported them already: look-ups only).
     from ..provenance import record_command_line
     from ..results import INTERRUPTED, WriteFailed
+
     record_command_line(["dubins-jax", *(sys.argv[1:] if argv is None else argv)])
     ctx = RunContext()
     restore = signals.raise_interrupts(INTERRUPTED)  # from here on a Ctrl-C is handled below

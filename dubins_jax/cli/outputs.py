@@ -2,6 +2,7 @@
 (a writable folder, not one of the run's inputs, not a file this run did not make unless
 --force), its missing folders are created and removed again if the run fails, and figures
 arrive whole or not at all."""
+
 from __future__ import annotations
 
 import contextlib
@@ -36,8 +37,9 @@ def writable_folder(folder: Path, flag: str, value) -> None:
         with open(probe, "wb") as fh:
             fh.write(b"0")
     except OSError as err:
-        raise Refused(f"{flag} = {str(value)!r}: cannot create files in {str(folder)!r} "
-                      f"({err.strerror or err})") from None
+        raise Refused(
+            f"{flag} = {str(value)!r}: cannot create files in {str(folder)!r} ({err.strerror or err})"
+        ) from None
     finally:
         with contextlib.suppress(OSError):
             probe.unlink()
@@ -83,8 +85,10 @@ def folder_output(out: Path, force: bool, flag: str = "--out") -> None:
     if out.exists():
         writable_folder(out, flag, out)
         if any(out.iterdir()) and not force:
-            raise Refused(f"{flag} = {str(out)!r}: folder already holds files; pass --force to write "
-                          "into it (files of the same names are replaced)")
+            raise Refused(
+                f"{flag} = {str(out)!r}: folder already holds files; pass --force to write "
+                "into it (files of the same names are replaced)"
+            )
 
 
 def make_folder(ctx: RunContext, out: Path) -> None:
@@ -104,6 +108,7 @@ def make_folder(ctx: RunContext, out: Path) -> None:
         for q in missing:  # innermost first; only while empty
             with contextlib.suppress(OSError):
                 q.rmdir()
+
     ctx.on_failure(undo)
 
 
@@ -127,9 +132,15 @@ def refuse_existing(out: Path, force: bool, identity=None, flag: str = "--out") 
     made from the same config: it may hold what this run would not (kept trajectories)."""
     if out.exists() and not force:
         old = identity_of(out)
-        what = ("is not a dubins-jax results file" if old is None else
-                "was made from this same config" if identity is not None and old == identity else
-                "was made from a different config" if identity is not None else "holds results")
+        what = (
+            "is not a dubins-jax results file"
+            if old is None
+            else "was made from this same config"
+            if identity is not None and old == identity
+            else "was made from a different config"
+            if identity is not None
+            else "holds results"
+        )
         raise Refused(f"{flag} = {str(out)!r}: exists and {what}; pass --force to replace it")
 
 
@@ -154,8 +165,11 @@ def prepare_output(ctx: RunContext, out: Path, force: bool, identity=None) -> No
     writable_folder(out.parent, "--out", out)
     lock(ctx, out)
     refuse_existing(out, force, identity)
-    ctx.keep(f"nothing was written ({str(out)!r} is unchanged)" if out.exists()
-             else f"nothing was written ({str(out)!r} was not created)")
+    ctx.keep(
+        f"nothing was written ({str(out)!r} is unchanged)"
+        if out.exists()
+        else f"nothing was written ({str(out)!r} was not created)"
+    )
 
 
 def figures_into(ctx: RunContext, out: Path, draw, inputs=()):

@@ -1,5 +1,6 @@
 """`dubins-jax plan`: minimum-time joins of C for a file of starts, with the exact time and
 the gap to it, into one file."""
+
 from __future__ import annotations
 
 import csv
@@ -56,8 +57,10 @@ def read_starts(text: str):
             for n, r in enumerate(rows, start=2):
                 row = [r.get(k) for k in ("x", "y", "theta")]
                 if any(v is None or not v.strip() for v in row) or None in r:
-                    raise Refused(f"--starts = {text!r}: line {n} has {len(r) - (None in r)} of the 3 "
-                                  "columns x, y, theta (or extra ones); every row needs all three")
+                    raise Refused(
+                        f"--starts = {text!r}: line {n} has {len(r) - (None in r)} of the 3 "
+                        "columns x, y, theta (or extra ones); every row needs all three"
+                    )
                 try:
                     values.append([float(v) for v in row])
                 except ValueError:
@@ -79,8 +82,12 @@ def read_starts(text: str):
 
 
 def run(args, ctx: RunContext) -> int:
-    for name, value in (("--turn-radius", args.turn_radius), ("--orbit-radius", args.orbit_radius),
-                        ("--speed", args.speed), ("--dt", args.dt)):
+    for name, value in (
+        ("--turn-radius", args.turn_radius),
+        ("--orbit-radius", args.orbit_radius),
+        ("--speed", args.speed),
+        ("--dt", args.dt),
+    ):
         positive(name, value)
     try:
         center = tuple(float(v) for v in args.center.split(","))
@@ -111,28 +118,47 @@ def run(args, ctx: RunContext) -> int:
         # positions no longer resolve a step (a start at (1e6, 1e6) stored jumps of 229,900 units
         # in 679 MB), so refuse rather than write a wrong trajectory.
         i = int(np.argmax(exact_t))
-        raise Refused(f"--starts = {args.starts!r}: start {i} ({', '.join(f'{v:.6g}' for v in starts[i])}) joins C "
-                      f"after {exact_t[i]:.6g} s, a grid of {n_grid:,} steps of --dt {args.dt:g}; at most "
-                      f"{PLAN_MAX_STEPS:,} steps are planned: use a larger --dt, or starts closer to the orbit")
+        raise Refused(
+            f"--starts = {args.starts!r}: start {i} ({', '.join(f'{v:.6g}' for v in starts[i])}) joins C "
+            f"after {exact_t[i]:.6g} s, a grid of {n_grid:,} steps of --dt {args.dt:g}; at most "
+            f"{PLAN_MAX_STEPS:,} steps are planned: use a larger --dt, or starts closer to the orbit"
+        )
     # the /plan datasets (float64 states, float32 controls) and the planner's arrays
-    check_resources(out.parent, b * (n_grid + 1) * 40 + 2**20, b * (n_grid + 1) * 96 + 2**26,
-                    f"--out = {args.out!r}")
+    check_resources(out.parent, b * (n_grid + 1) * 40 + 2**20, b * (n_grid + 1) * 96 + 2**26, f"--out = {args.out!r}")
     p = plan_starts(starts, vehicle, orbit, args.dt, n_grid, options=PlannerOptions(method=args.method))
     seconds = time.perf_counter() - t0
     gap = plan_gap(np.asarray(p.time_to_orbit, np.float64), exact_t)
-    config = {"method": args.method, "vehicle": {"speed": args.speed, "turn_radius": args.turn_radius},
-              "orbit": {"center": list(center), "radius": args.orbit_radius}, "dt": args.dt,
-              "starts": str(args.starts)}
+    config = {
+        "method": args.method,
+        "vehicle": {"speed": args.speed, "turn_radius": args.turn_radius},
+        "orbit": {"center": list(center), "radius": args.orbit_radius},
+        "dt": args.dt,
+        "starts": str(args.starts),
+    }
     iters = np.full(b, p.loss_history.shape[-1], np.int32)
     with atomic_h5(out) as fh:
         write_provenance(fh, json.dumps(config, sort_keys=True), 0)
-        write_arrays(fh.create_group("plan"), {
-            "x0": starts, "controls": p.controls, "states": p.states, "time_to_orbit": p.time_to_orbit,
-            "join_index": p.join_index, "final_loss": p.final_loss, "iterations": iters,
-            "converged": p.converged, "knots_controls": p.knots_controls,
-            "knots_durations": p.knots_durations,
-            "word": np.array([WORDS[w].encode() if w >= 0 else b"" for w in np.asarray(p.word)]),
-            "exact_time": exact_t, "gap": gap}, {"dt": args.dt, "method": args.method})
-    print(f"planned {b} starts with {args.method} in {seconds:.1f} s: converged {np.mean(p.converged):.1%}, "
-          f"gap to the exact time median {np.median(gap):.3%}, p95 {np.quantile(gap, 0.95):.3%}; wrote {out}")
+        write_arrays(
+            fh.create_group("plan"),
+            {
+                "x0": starts,
+                "controls": p.controls,
+                "states": p.states,
+                "time_to_orbit": p.time_to_orbit,
+                "join_index": p.join_index,
+                "final_loss": p.final_loss,
+                "iterations": iters,
+                "converged": p.converged,
+                "knots_controls": p.knots_controls,
+                "knots_durations": p.knots_durations,
+                "word": np.array([WORDS[w].encode() if w >= 0 else b"" for w in np.asarray(p.word)]),
+                "exact_time": exact_t,
+                "gap": gap,
+            },
+            {"dt": args.dt, "method": args.method},
+        )
+    print(
+        f"planned {b} starts with {args.method} in {seconds:.1f} s: converged {np.mean(p.converged):.1%}, "
+        f"gap to the exact time median {np.median(gap):.3%}, p95 {np.quantile(gap, 0.95):.3%}; wrote {out}"
+    )
     return 0

@@ -1,5 +1,6 @@
 """The nominal plan's check, the same for every command that plans: the line saying how it
 did, and the one refusal when it did not succeed (unless `planner.allow_unconverged`)."""
+
 from __future__ import annotations
 
 import sys
@@ -9,8 +10,10 @@ from .errors import Refused
 
 
 def refusal(check, label: str = "plan") -> Refused:
-    return Refused(f"{label} from start.nominal did not succeed: {check.describe()}; the run stops "
-                   "(set planner.allow_unconverged = true to use it anyway)")
+    return Refused(
+        f"{label} from start.nominal did not succeed: {check.describe()}; the run stops "
+        "(set planner.allow_unconverged = true to use it anyway)"
+    )
 
 
 def report_plan(check, label: str = "plan") -> None:
@@ -21,8 +24,10 @@ def report_plan(check, label: str = "plan") -> None:
     if not check.allowed:
         raise refusal(check, label)
     print(f"{label}: {check.describe()}", flush=True)
-    print(f"dubins-jax: warning: {label} failed its check and is used anyway "
-          "(planner.allow_unconverged = true)", file=sys.stderr)
+    print(
+        f"dubins-jax: warning: {label} failed its check and is used anyway (planner.allow_unconverged = true)",
+        file=sys.stderr,
+    )
 
 
 def plan_checked(cfg, plan, label: str = "plan", quiet: bool = False):

@@ -1,5 +1,6 @@
 """`dubins-jax plot`: the figures of a results file (reproduce, study, sweep, tune, falsify,
 failure), drawn from the file alone."""
+
 from __future__ import annotations
 
 import json
@@ -48,20 +49,24 @@ def plottable(path: Path, text: str) -> None:
                 groups = [f"cells/{i}" for i in range(len(fh["cells"]))]
                 if not groups or "summary" not in fh:
                     raise Refused(f"FILE = {text!r}: a sweep file without cells or summary; it is incomplete")
-                names = [(g, c.rpartition(":")[2]) for g in groups
-                         for c in json.loads(fh[g].attrs["config"])["controllers"]]
+                names = [
+                    (g, c.rpartition(":")[2]) for g in groups for c in json.loads(fh[g].attrs["config"])["controllers"]
+                ]
             elif isinstance(cfg, dict) and "controllers" in cfg:
                 names = [("", c.rpartition(":")[2]) for c in cfg["controllers"]]
             elif "plan" in fh:
-                raise Refused(f"FILE = {text!r}: is a `dubins-jax plan` file; plot draws the files of "
-                              "reproduce, study and sweep")
+                raise Refused(
+                    f"FILE = {text!r}: is a `dubins-jax plan` file; plot draws the files of reproduce, study and sweep"
+                )
             else:
                 raise Refused(f"FILE = {text!r}: not a results file of reproduce, study or sweep")
             for g, c in names:
                 grp = fh[g] if g else fh
                 if c not in grp or "final_error" not in grp[c]:
-                    raise Refused(f"FILE = {text!r}: group {(g + '/' + c).lstrip('/')!r} is missing or "
-                                  "incomplete; the file is damaged")
+                    raise Refused(
+                        f"FILE = {text!r}: group {(g + '/' + c).lstrip('/')!r} is missing or "
+                        "incomplete; the file is damaged"
+                    )
                 grp[c]["final_error"][()]  # reads the data: a truncated file fails here
     except (OSError, KeyError, ValueError, TypeError) as err:
         raise Refused(f"FILE = {text!r}: cannot be read as a results file ({one_line(err)})") from None
@@ -83,11 +88,14 @@ def run(args, ctx: RunContext) -> int:
         except OSError as err:
             if str(getattr(err, "filename", "") or "").startswith(str(tmp)):
                 raise  # writing a figure failed: reported as a write error
-            raise Refused(f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is "
-                          "damaged or incomplete") from None
+            raise Refused(
+                f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is damaged or incomplete"
+            ) from None
         except (KeyError, ValueError, TypeError, IndexError) as err:
-            raise Refused(f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is "
-                          "damaged or incomplete") from None
+            raise Refused(
+                f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is damaged or incomplete"
+            ) from None
+
     written = figures_into(ctx, out, draw, (path,))
     print(f"wrote {len(written)} figures to {out}")
     return 0

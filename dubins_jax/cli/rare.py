@@ -26,6 +26,7 @@ Results file layout (D = len(z), H steps, R restarts, k kept samples, L levels, 
                 mixture_weights; ce: levels, means; attrs p, ci, cov, rollouts, method and the
                 method's scalars (cov_upper, converged, ess, ...)    (failure)
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -52,18 +53,35 @@ from .plans import plan_checked
 def add_shared_args(p, common) -> None:
     """The flags of both commands (`common`: --set, --no-progress)."""
     p.add_argument("config", metavar="CONFIG.toml", help="the study's config (disturbance, horizon, gains)")
-    p.add_argument("--spec", required=True, metavar="SPEC",
-                   help="what counts as a failure: not_captured, not_reached, t_reach>T (s) or final_error>E (m)")
+    p.add_argument(
+        "--spec",
+        required=True,
+        metavar="SPEC",
+        help="what counts as a failure: not_captured, not_reached, t_reach>T (s) or final_error>E (m)",
+    )
     p.add_argument("--controller", metavar="NAME", help="the controller (default: the config's first)")
     p.add_argument("--seed", type=int_arg("--seed", 0, SEED_MAX), help="root seed (default: the config's seed)")
-    p.add_argument("--restarts", type=int_arg("--restarts", 1, 4096), default=8,
-                   help="falsify's restarts, optimised as one batch (default 8)")
-    p.add_argument("--steps", type=int_arg("--steps", 1, 100_000), default=240,
-                   help="falsify's gradient steps per restart (default 240)")
-    p.add_argument("--screen", type=int_arg("--screen", 0, 10**7), default=0, metavar="M",
-                   help="start falsify's restarts at the best of M samples of 2.5·N(0, I) instead of "
-                        "N(0, I) draws (counted in the rollouts; finds failure modes behind a "
-                        "discontinuity, e.g. a loop taken or not; default 0)")
+    p.add_argument(
+        "--restarts",
+        type=int_arg("--restarts", 1, 4096),
+        default=8,
+        help="falsify's restarts, optimised as one batch (default 8)",
+    )
+    p.add_argument(
+        "--steps",
+        type=int_arg("--steps", 1, 100_000),
+        default=240,
+        help="falsify's gradient steps per restart (default 240)",
+    )
+    p.add_argument(
+        "--screen",
+        type=int_arg("--screen", 0, 10**7),
+        default=0,
+        metavar="M",
+        help="start falsify's restarts at the best of M samples of 2.5·N(0, I) instead of "
+        "N(0, I) draws (counted in the rollouts; finds failure modes behind a "
+        "discontinuity, e.g. a loop taken or not; default 0)",
+    )
     p.add_argument("--out", metavar="FILE.h5", help="results file (default: none written)")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -82,11 +100,14 @@ def checked(args):
         raise ConfigError(f"--controller = {controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}")
     # validated, for this controller alone (the [gains.NAME] of the file's other controllers dropped)
     cfg = from_dict({"controllers": [controller]}, base=dataclasses.replace(base, gains={}))
-    refuse_start_file(cfg, "falsify and failure search the Gaussian start around start.nominal (the start is "
-                           "part of z)")
+    refuse_start_file(
+        cfg, "falsify and failure search the Gaussian start around start.nominal (the start is part of z)"
+    )
     if spec.kind == "t_reach" and spec.threshold >= cfg.horizon:
-        raise ConfigError(f"--spec = {args.spec!r}: T must be below the horizon {cfg.horizon:g} s "
-                          "(t_reach>T with T ≥ horizon is not_reached)")
+        raise ConfigError(
+            f"--spec = {args.spec!r}: T must be below the horizon {cfg.horizon:g} s "
+            "(t_reach>T with T ≥ horizon is not_reached)"
+        )
     seed = cfg.seed if args.seed is None else args.seed
     return cfg, controller, spec, seed
 
@@ -120,10 +141,20 @@ def falsify_record(problem, fal, mc=None, cfg=None) -> tuple:
     z = np.where(np.isfinite(fal.z), fal.z, 0.0).astype(np.float32)[None]
     both = np.concatenate([z, np.zeros((1, d), np.float32)])
     ev = evaluate(problem, both)
-    plain = rollout_z(problem.controller, problem.params, problem.x0, jnp.asarray(z), problem.ref, problem.n_steps,
-                      window=problem.window, noisy=problem.noisy, noise_kind=problem.noise_kind)
-    verified = bool(fal.found and np.asarray(spec_failed(problem.spec, plain.metrics, problem.n_steps,
-                                                         problem.params.dt))[0])
+    plain = rollout_z(
+        problem.controller,
+        problem.params,
+        problem.x0,
+        jnp.asarray(z),
+        problem.ref,
+        problem.n_steps,
+        window=problem.window,
+        noisy=problem.noisy,
+        noise_kind=problem.noise_kind,
+    )
+    verified = bool(
+        fal.found and np.asarray(spec_failed(problem.spec, plain.metrics, problem.n_steps, problem.params.dt))[0]
+    )
     lay = problem.layout
     start = lay.n_start + lay.n_sample
     step_noise = z[0, start:].reshape(lay.n_steps, lay.n_step) if lay.n_step else np.zeros((lay.n_steps, 0))
@@ -131,16 +162,30 @@ def falsify_record(problem, fal, mc=None, cfg=None) -> tuple:
     states, nominal = ev.rollout.states[0], ev.rollout.states[1]
     if cfg is not None:  # orbit-centred → world coordinates, as every results file holds them
         x0, states, nominal = studies.world(cfg, x0), studies.world(cfg, states), studies.world(cfg, nominal)
-    arrays = {"z": z[0], "x0": x0, "states": states, "controls": ev.rollout.controls[0],
-              "step_noise": step_noise, "nominal_states": nominal,
-              "restarts_z": fal.restarts_z.astype(np.float32), "restarts_beta": fal.restarts_beta,
-              "history_g": fal.history_g, "history_norm": fal.history_norm}
-    attrs = {"beta": fal.beta, "form_p": fal.form_p, "g": fal.g, "verified": verified, "found": fal.found,
-             "rollouts": fal.rollouts, "t_reach": float(plain.metrics.t_reach[0]),
-             "final_error": float(plain.metrics.final_error[0])}
+    arrays = {
+        "z": z[0],
+        "x0": x0,
+        "states": states,
+        "controls": ev.rollout.controls[0],
+        "step_noise": step_noise,
+        "nominal_states": nominal,
+        "restarts_z": fal.restarts_z.astype(np.float32),
+        "restarts_beta": fal.restarts_beta,
+        "history_g": fal.history_g,
+        "history_norm": fal.history_norm,
+    }
+    attrs = {
+        "beta": fal.beta,
+        "form_p": fal.form_p,
+        "g": fal.g,
+        "verified": verified,
+        "found": fal.found,
+        "rollouts": fal.rollouts,
+        "t_reach": float(plain.metrics.t_reach[0]),
+        "final_error": float(plain.metrics.final_error[0]),
+    }
     if mc is not None:
-        attrs.update(mc_rollouts=mc.rollouts, mc_failures=mc.info["failures"],
-                     mc_min_norm=mc.info["min_failure_norm"])
+        attrs.update(mc_rollouts=mc.rollouts, mc_failures=mc.info["failures"], mc_min_norm=mc.info["min_failure_norm"])
     return arrays, attrs
 
 
@@ -155,8 +200,9 @@ def write(ctx: RunContext, out, cfg, seed, kind, controller, spec, groups, ident
 
 
 def _say(args):
-    return (lambda msg: None) if args.json or args.no_progress else (
-        lambda msg: print(msg, file=sys.stderr, flush=True))
+    return (
+        (lambda msg: None) if args.json or args.no_progress else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    )
 
 
 def start(args, ctx: RunContext, cfg, controller, spec, seed):
@@ -165,5 +211,3 @@ def start(args, ctx: RunContext, cfg, controller, spec, seed):
     out, say, t0 = _output(args, ctx), _say(args), time.perf_counter()
     problem = _problem(cfg, controller, spec, args.json)
     return out, say, t0, problem, rollout_limit_state(problem), _keys(seed)
-
-

@@ -1,4 +1,5 @@
 """`dubins-jax reproduce`: the paper's Section VI as a batched study, its file and figures."""
+
 from __future__ import annotations
 
 import time
@@ -20,8 +21,7 @@ from .resources import check_resources, study_needs
 def add_parser(sub, common) -> None:
     p = sub.add_parser("reproduce", help="the paper's Section VI as a batched study")
     p.add_argument("--out", default="runs/paper", help="output folder (default runs/paper)")
-    p.add_argument("--samples", type=int_arg("--samples", 1), default=4096,
-                   help="disturbed starts (default 4096)")
+    p.add_argument("--samples", type=int_arg("--samples", 1), default=4096, help="disturbed starts (default 4096)")
     p.add_argument("--seed", type=int_arg("--seed", 0, 2**32 - 1), default=0, help="root seed (default 0)")
     p.add_argument("--force", action="store_true", help="write into a folder that already holds files")
     figure_args(p)
@@ -45,8 +45,12 @@ def run(args, ctx: RunContext) -> int:
 
     t0 = time.perf_counter()
     progress_bar = bar(cfg.samples, args.no_progress, "planning")
-    stages = {"plan": "nominal runs", "nominal": "alternate starts", "alternates": "disturbed starts",
-              "samples": "disturbed starts"}
+    stages = {
+        "plan": "nominal runs",
+        "nominal": "alternate starts",
+        "alternates": "disturbed starts",
+        "samples": "disturbed starts",
+    }
 
     def progress(stage, n):
         progress_bar.set_description(stages[stage])
@@ -65,8 +69,10 @@ def run(args, ctx: RunContext) -> int:
             write_arrays(fh.create_group(f"nominal/{c}"), res.nominal[c])
             write_arrays(fh.create_group(f"alternates/{c}"), res.alternates[c])
     figs = figures_into(ctx, out, lambda tmp: paper_figures(h5, tmp, fmt=args.format, dpi=args.dpi), (h5,))
-    print(f"{cfg.samples} disturbed starts, start sigma {list(cfg.disturbance.start_sigma)}, "
-          f"horizon {cfg.horizon} s, dt {cfg.dt}, delta {cfg.delta}")
+    print(
+        f"{cfg.samples} disturbed starts, start sigma {list(cfg.disturbance.start_sigma)}, "
+        f"horizon {cfg.horizon} s, dt {cfg.dt}, delta {cfg.delta}"
+    )
     print(format_table(res.summaries))
     print(f"wrote {h5} and {len(figs)} figures in {time.perf_counter() - t0:.1f} s")
     return 0

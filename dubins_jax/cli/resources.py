@@ -1,4 +1,5 @@
 """What a run will need, checked before any work: disk, the file-size limit and memory."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,15 +20,19 @@ def check_resources(folder: Path, disk: int, memory: int, what: str) -> None:
     file-size limit (ulimit -f) or the available memory."""
     free, limit = results.free_space(folder)
     if disk > free:
-        raise Refused(f"{what}: the results need about {size_text(disk)} but only {size_text(free)} is free "
-                      f"in {str(folder)!r}")
+        raise Refused(
+            f"{what}: the results need about {size_text(disk)} but only {size_text(free)} is free in {str(folder)!r}"
+        )
     if limit is not None and disk > limit:
-        raise Refused(f"{what}: the results need about {size_text(disk)} but the file-size limit "
-                      f"(ulimit -f) is {size_text(limit)}")
+        raise Refused(
+            f"{what}: the results need about {size_text(disk)} but the file-size limit "
+            f"(ulimit -f) is {size_text(limit)}"
+        )
     avail = results.available_memory()
     if avail is not None and memory > avail:
-        raise Refused(f"{what}: the run needs about {size_text(memory)} of memory but only "
-                      f"{size_text(avail)} is available")
+        raise Refused(
+            f"{what}: the run needs about {size_text(memory)} of memory but only {size_text(avail)} is available"
+        )
 
 
 def study_needs(cfg, keep: int = 0, chunk=None):
@@ -36,6 +41,11 @@ def study_needs(cfg, keep: int = 0, chunk=None):
     n_c = len(cfg.controllers)
     disk = results.study_bytes(n_c, cfg.samples, cfg.n_steps, keep, study.reference_steps(cfg))
     per_chunk = min(chunk or study.DEFAULT_CHUNK, cfg.samples)
-    memory = (cfg.samples * 8 * 9 + per_chunk * n_c * 200
-              + keep * n_c * (cfg.n_steps + 1) * 32 + study.reference_steps(cfg) * 64 + 2**26)
+    memory = (
+        cfg.samples * 8 * 9
+        + per_chunk * n_c * 200
+        + keep * n_c * (cfg.n_steps + 1) * 32
+        + study.reference_steps(cfg) * 64
+        + 2**26
+    )
     return disk, memory

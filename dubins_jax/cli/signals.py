@@ -12,6 +12,7 @@ the clean-ups run) and raises SIGTERM the same way.
 
 Stdlib only: it must be importable before the library is.
 """
+
 from __future__ import annotations
 
 import os
@@ -46,6 +47,7 @@ def raise_interrupts(interrupted: threading.Event):
     both setting `interrupted` (`results.INTERRUPTED`, which the writers poll) first, so an
     interrupt swallowed on its way is still seen.  Returns the function that puts the previous
     handlers back."""
+
     def on_sigterm(signum, frame):
         interrupted.set()
         raise Terminated()
@@ -73,4 +75,5 @@ def raise_interrupts(interrupted: threading.Event):
             signal.signal(signal.SIGTERM, previous)
         if previous_int is not None:
             signal.signal(signal.SIGINT, previous_int)
+
     return restore

@@ -1,5 +1,6 @@
 """`dubins-jax sweep`: a Cartesian grid of studies, one cell at a time into a work folder
 (resumable; `--cells I/N` jobs share it), then assembled into one file."""
+
 from __future__ import annotations
 
 import json
@@ -29,17 +30,27 @@ from .resources import check_resources, study_needs
 def add_parser(sub, common) -> None:
     p = sub.add_parser("sweep", help="a Cartesian grid of studies, resumable")
     p.add_argument("config", help="TOML file (may hold a [grid] table)")
-    p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
-                   help="a grid axis; repeat it for several axes, "
-                        "e.g. --grid vehicle.turn_radius=0.5,1,2 --grid tracker.lookahead=0,5")
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a grid axis; repeat it for several axes, "
+        "e.g. --grid vehicle.turn_radius=0.5,1,2 --grid tracker.lookahead=0,5",
+    )
     p.add_argument("--out", help="results file (default runs/<config name>.h5)")
     p.add_argument("--chunk", type=int_arg("--chunk", 1), help=CHUNK_HELP)
-    p.add_argument("--force", action="store_true",
-                   help="recompute from scratch: replace the output and discard unfinished work")
-    p.add_argument("--cells", type=cells_arg, metavar="I/N",
-                   help="one of N independent jobs (e.g. a SLURM array task): compute only the cells k "
-                        "(from 0) with k mod N = I into the shared work folder, and do not assemble; a plain "
-                        "sweep then assembles them (and computes any still missing)")
+    p.add_argument(
+        "--force", action="store_true", help="recompute from scratch: replace the output and discard unfinished work"
+    )
+    p.add_argument(
+        "--cells",
+        type=cells_arg,
+        metavar="I/N",
+        help="one of N independent jobs (e.g. a SLURM array task): compute only the cells k "
+        "(from 0) with k mod N = I into the shared work folder, and do not assemble; a plain "
+        "sweep then assembles them (and computes any still missing)",
+    )
     process_args(p)
     common(p)
     p.set_defaults(run=run)
@@ -54,8 +65,10 @@ def run(args, ctx: RunContext) -> int:
     out = output_path(args, [("CONFIG", args.config)])
     work = WorkDir.for_output(out)
     if job and args.force:
-        raise Refused(f"--force: not with --cells (a job would discard the cells of the others); to start "
-                      f"afresh, remove {str(work.path)!r} (and {str(out)!r}) before the jobs start")
+        raise Refused(
+            f"--force: not with --cells (a job would discard the cells of the others); to start "
+            f"afresh, remove {str(work.path)!r} (and {str(out)!r}) before the jobs start"
+        )
     identity = sweep_identity(base, grid)
     procs = processes(args)
 
@@ -65,8 +78,8 @@ def run(args, ctx: RunContext) -> int:
 
     def other_sweep():
         how = "remove it, or run a plain sweep with --force" if job else "pass --force to discard it"
-        return Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in "
-                       f"{str(work.path)!r}; {how}")
+        return Refused(f"--out = {str(out)!r}: unfinished work of a different sweep is in {str(work.path)!r}; {how}")
+
     complete = False
     if writer:
         if out.parent.exists():
@@ -126,27 +139,39 @@ def run(args, ctx: RunContext) -> int:
 
     def kept():
         n = len(work.done(n_cells)) if work.path.exists() else 0
-        return (f"{n} of {n_cells} cells are finished and kept in {str(work.path)!r}; run the same "
-                "command again to resume")
+        return (
+            f"{n} of {n_cells} cells are finished and kept in {str(work.path)!r}; run the same command again to resume"
+        )
+
     ctx.keep_from(kept)
     t0 = time.perf_counter()
     if job:
-        print(f"{who}: its share is cells {', '.join(str(i + 1) for i in mine) or '(none)'} of {n_cells} "
-              f"(cell k + 1 for every k with k mod {job[1]} = {job[0]}); {len(mine) - len(todo)} already done",
-              flush=True)
+        print(
+            f"{who}: its share is cells {', '.join(str(i + 1) for i in mine) or '(none)'} of {n_cells} "
+            f"(cell k + 1 for every k with k mod {job[1]} = {job[0]}); {len(mine) - len(todo)} already done",
+            flush=True,
+        )
     # The bar counts sample-steps: cells may differ in horizon, and the time left is the
     # sample-steps left over the rate of the cells so far (compilation left out).
     total = sum(configs[i].samples * configs[i].n_steps for i in mine)
-    progress = bar(total, args.no_progress or not writer, f"{who} ({len(mine) - len(todo)}/{len(mine)} cells done)",
-                   unit="sample-step", initial=sum(configs[i].samples * configs[i].n_steps for i in mine if i in done))
+    progress = bar(
+        total,
+        args.no_progress or not writer,
+        f"{who} ({len(mine) - len(todo)}/{len(mine)} cells done)",
+        unit="sample-step",
+        initial=sum(configs[i].samples * configs[i].n_steps for i in mine if i in done),
+    )
     # One reference length for the whole sweep, so that plans of equal cells are equal
     # whichever job computes them.
     max_k = max(c.tracker.lookahead for c in configs)
     plans, checks, keys = {}, {}, {}
 
     def plan_key(cfg):
-        return json.dumps([cfg.to_dict()[k] for k in ("vehicle", "orbit", "start", "planner")]
-                          + [cfg.dt, cfg.horizon, cfg.tracker.window])
+        return json.dumps(
+            [cfg.to_dict()[k] for k in ("vehicle", "orbit", "start", "planner")]
+            + [cfg.dt, cfg.horizon, cfg.tracker.window]
+        )
+
     # Every plan first, each checked, so that a failed plan stops the sweep before any cell.
     for i in todo:
         cfg = configs[i]
@@ -161,26 +186,31 @@ def run(args, ctx: RunContext) -> int:
         progress.set_description(f"{who} cell {i + 1}/{n_cells}")
         steps = progress.per(cfg.n_steps)
         if not writer:
-            study_command.run_study_into(None, cfg, steps, plan=plans[keys[i]], chunk=args.chunk,
-                                         check=checks[keys[i]])
+            study_command.run_study_into(None, cfg, steps, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
             continue
         with work.cell_lock(i):
             if job and work.check(i) is None:  # another job (with an overlapping share) made it
                 progress.skip(cfg.samples * cfg.n_steps)
                 continue
             with work.write_cell(i) as fh:
-                study_command.run_study_into(fh, cfg, steps, plan=plans[keys[i]], chunk=args.chunk,
-                                             check=checks[keys[i]])
+                study_command.run_study_into(
+                    fh, cfg, steps, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]]
+                )
             computed += 1
     progress.close()
     if not writer:
         return 0
     if job:
         n = len(work.done(n_cells))
-        print(f"{who}: computed {computed} cells in {time.perf_counter() - t0:.1f} s; {n} of {n_cells} cells "
-              f"are in {str(work.path)!r}"
-              + ("; run the same sweep without --cells to assemble " + repr(str(out)) if n == n_cells
-                 else "; the other jobs compute the rest, then a plain sweep assembles them"))
+        print(
+            f"{who}: computed {computed} cells in {time.perf_counter() - t0:.1f} s; {n} of {n_cells} cells "
+            f"are in {str(work.path)!r}"
+            + (
+                "; run the same sweep without --cells to assemble " + repr(str(out))
+                if n == n_cells
+                else "; the other jobs compute the rest, then a plain sweep assembles them"
+            )
+        )
         return 0
 
     # Every cell checked again just before the assembly: an unverified cell is never assembled.
@@ -188,12 +218,18 @@ def run(args, ctx: RunContext) -> int:
         reason = work.check(i)
         if reason is not None:
             work.discard(i)
-            raise WriteFailed(f"{cell_name(i)} {reason} just before the assembly; it was removed and "
-                              f"{str(out)!r} was not written; run the same command again to recompute it")
+            raise WriteFailed(
+                f"{cell_name(i)} {reason} just before the assembly; it was removed and "
+                f"{str(out)!r} was not written; run the same command again to recompute it"
+            )
     cells = grid.cells()
     summaries = [read_cell_summaries(work.cell_path(i), configs[i].groups) for i in range(n_cells)]
-    ctx.keep_from(lambda: (f"every cell is kept in {str(work.path)!r}; {str(out)!r} was not "
-                           "written; run the same command again to assemble it"))
+    ctx.keep_from(
+        lambda: (
+            f"every cell is kept in {str(work.path)!r}; {str(out)!r} was not "
+            "written; run the same command again to assemble it"
+        )
+    )
     with atomic_h5(out) as fh:
         write_provenance(fh, base.to_json(), base.seed)
         fh.attrs["grid"] = grid.to_json()
@@ -216,14 +252,18 @@ def run(args, ctx: RunContext) -> int:
 
 def sweep_table(grid, cells, summaries) -> str:
     keys = list(grid.keys)
-    head = "".join(f"{k:>22}" for k in keys) + f"{'controller':>12}{'captured':>10}{'t_reach med':>13}" \
+    head = (
+        "".join(f"{k:>22}" for k in keys) + f"{'controller':>12}{'captured':>10}{'t_reach med':>13}"
         f"{'cost med':>10}{'err med':>10}{'lag med':>10}"
+    )
     lines = [head, "-" * len(head)]
     for cell, summ in zip(cells, summaries):
         for c, s in summ.items():
-            lines.append("".join(f"{cell[k]!s:>22}" for k in keys) + f"{c:>12}"
-                         f"{s['captured_rate']:>10.1%}{format_value('{:.2f}', s['t_reach_median']):>13}"
-                         f"{format_value('{:.3f}', s['control_cost_median']):>10}"
-                         f"{format_value('{:.3f}', s['final_error_median']):>10}"
-                         f"{format_value('{:.3f}', s['lag_median']):>10}")
+            lines.append(
+                "".join(f"{cell[k]!s:>22}" for k in keys) + f"{c:>12}"
+                f"{s['captured_rate']:>10.1%}{format_value('{:.2f}', s['t_reach_median']):>13}"
+                f"{format_value('{:.3f}', s['control_cost_median']):>10}"
+                f"{format_value('{:.3f}', s['final_error_median']):>10}"
+                f"{format_value('{:.3f}', s['lag_median']):>10}"
+            )
     return "\n".join(lines)

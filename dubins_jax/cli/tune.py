@@ -22,6 +22,7 @@ samples):
                     values (P,), the per-sample metrics (N,); attrs value, lo, hi, n, method,
                     higher_is_better and the `statistics.summarize` summary
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -56,38 +57,73 @@ def add_parser(sub, common) -> None:
     p = sub.add_parser("tune", help="tune a controller's gains by gradient descent through the rollouts")
     p.add_argument("config", metavar="CONFIG.toml", help="the study's config (its disturbance, horizon, gains)")
     p.add_argument("--controller", required=True, metavar="NAME", help="the controller to tune, e.g. clf or mclf")
-    p.add_argument("--params", required=True, metavar="KEY,KEY,...",
-                   help="config keys to tune, e.g. clf.a,clf.eps or tracker.k_y,tracker.k_theta,tracker.closeness")
-    p.add_argument("--objective", default="capture", choices=OBJECTIVES,
-                   help="capture: captured rate; cost: mean t_reach + control cost; cvar: the tail "
-                        "(CVaR_alpha) of --cvar-of (default capture)")
+    p.add_argument(
+        "--params",
+        required=True,
+        metavar="KEY,KEY,...",
+        help="config keys to tune, e.g. clf.a,clf.eps or tracker.k_y,tracker.k_theta,tracker.closeness",
+    )
+    p.add_argument(
+        "--objective",
+        default="capture",
+        choices=OBJECTIVES,
+        help="capture: captured rate; cost: mean t_reach + control cost; cvar: the tail "
+        "(CVaR_alpha) of --cvar-of (default capture)",
+    )
     p.add_argument("--alpha", default=DEFAULT_ALPHA, metavar="A", help="CVaR level in (0, 1) (default 0.1)")
-    p.add_argument("--cvar-of", default="final_error", choices=CVAR_OF,
-                   help="what cvar takes the tail of (default final_error)")
-    p.add_argument("--estimator", default="pathwise", choices=("pathwise", "difference"),
-                   help="pathwise (default): jax.grad through the rollouts (a central difference for keys "
-                        "without a pathwise derivative, e.g. tracker.closeness); difference: central "
-                        "differences on the same batch for every key (2 x batch rollouts per key and step)")
-    p.add_argument("--method", default="adam", choices=("adam", "bfgs"),
-                   help="adam (default): Adam on fresh batches each step; bfgs: quasi-Newton with a line search "
-                        "on one fixed batch, doubled each time the search stalls on it (see docs/guides/tuning.md)")
-    p.add_argument("--warm-start", default="0", metavar="N",
-                   help="start the gradient search from the best of N random points of the box (N x batch "
-                        "rollouts of the budget) instead of the config's values (default 0)")
-    p.add_argument("--budget", default="32768", metavar="N",
-                   help="rollouts for the gradient search, and the same for random search (default 32768)")
+    p.add_argument(
+        "--cvar-of", default="final_error", choices=CVAR_OF, help="what cvar takes the tail of (default final_error)"
+    )
+    p.add_argument(
+        "--estimator",
+        default="pathwise",
+        choices=("pathwise", "difference"),
+        help="pathwise (default): jax.grad through the rollouts (a central difference for keys "
+        "without a pathwise derivative, e.g. tracker.closeness); difference: central "
+        "differences on the same batch for every key (2 x batch rollouts per key and step)",
+    )
+    p.add_argument(
+        "--method",
+        default="adam",
+        choices=("adam", "bfgs"),
+        help="adam (default): Adam on fresh batches each step; bfgs: quasi-Newton with a line search "
+        "on one fixed batch, doubled each time the search stalls on it (see docs/guides/tuning.md)",
+    )
+    p.add_argument(
+        "--warm-start",
+        default="0",
+        metavar="N",
+        help="start the gradient search from the best of N random points of the box (N x batch "
+        "rollouts of the budget) instead of the config's values (default 0)",
+    )
+    p.add_argument(
+        "--budget",
+        default="32768",
+        metavar="N",
+        help="rollouts for the gradient search, and the same for random search (default 32768)",
+    )
     p.add_argument("--batch", default="512", metavar="B", help="samples per gradient step (default 512)")
-    p.add_argument("--learning-rate", default="0.15", metavar="LR",
-                   help="Adam's first step in the reparameterised variables (default 0.15; adam only)")
-    p.add_argument("--temperature", default="0.05", metavar="TAU",
-                   help="smoothing width of the objectives in m (default 0.05)")
+    p.add_argument(
+        "--learning-rate",
+        default="0.15",
+        metavar="LR",
+        help="Adam's first step in the reparameterised variables (default 0.15; adam only)",
+    )
+    p.add_argument(
+        "--temperature", default="0.05", metavar="TAU", help="smoothing width of the objectives in m (default 0.05)"
+    )
     p.add_argument("--seed", metavar="S", help="seed of the training draws (default: the config's seed)")
-    p.add_argument("--validation-seed", metavar="S",
-                   help="seed of the held-out validation study (default: seed + 1); its size is the "
-                        "config's samples")
-    p.add_argument("--out", metavar="FILE.h5",
-                   help="results file (default runs/<config name>_tune_<controller>.h5); the figure "
-                        "goes next to it as <name>_objective.png")
+    p.add_argument(
+        "--validation-seed",
+        metavar="S",
+        help="seed of the held-out validation study (default: seed + 1); its size is the config's samples",
+    )
+    p.add_argument(
+        "--out",
+        metavar="FILE.h5",
+        help="results file (default runs/<config name>_tune_<controller>.h5); the figure "
+        "goes next to it as <name>_objective.png",
+    )
     p.add_argument("--force", action="store_true", help="replace an existing results file and figure")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     common(p)
@@ -112,8 +148,10 @@ def _number(flag, text, kind=float, lo=None, hi=None, lo_open=False, hi_open=Fal
 def _checked(args):
     """Every input, checked before any work: (cfg, space, settings, run dict)."""
     if ":" not in args.controller and args.controller not in CONTROLLERS:
-        raise ConfigError(f"--controller = {args.controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}, "
-                          "or a user controller 'module:attribute'")
+        raise ConfigError(
+            f"--controller = {args.controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}, "
+            "or a user controller 'module:attribute'"
+        )
     if ":" not in args.controller:
         parse_keys(args.params, args.controller)  # before the config: the flags first
     base = load_toml(args.config, overrides=args.overrides, check=False)
@@ -121,18 +159,26 @@ def _checked(args):
     cfg = from_dict({"controllers": [args.controller]}, base=dataclasses.replace(base, gains=own))  # validated
     keys = parse_keys(args.params, args.controller, cfg)
     refuse_start_file(cfg, "tune draws fresh starts around start.nominal at every step")
-    settings = Settings(args.objective, _number("--alpha", args.alpha, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
-                        args.cvar_of, _number("--temperature", args.temperature, lo=0.0, lo_open=True))
+    settings = Settings(
+        args.objective,
+        _number("--alpha", args.alpha, lo=0.0, hi=1.0, lo_open=True, hi_open=True),
+        args.cvar_of,
+        _number("--temperature", args.temperature, lo=0.0, lo_open=True),
+    )
     batch = _number("--batch", args.batch, int, 1, 65536)
     budget = _number("--budget", args.budget, int, 1, 10**8)
     lr = _number("--learning-rate", args.learning_rate, lo=0.0, hi=100.0, lo_open=True)
     seed = cfg.seed if args.seed is None else _number("--seed", args.seed, int, 0, SEED_MAX)
     default_vs = seed + 1 if seed < SEED_MAX else seed - 1
-    vseed = default_vs if args.validation_seed is None else _number("--validation-seed", args.validation_seed,
-                                                                     int, 0, SEED_MAX)
+    vseed = (
+        default_vs
+        if args.validation_seed is None
+        else _number("--validation-seed", args.validation_seed, int, 0, SEED_MAX)
+    )
     if vseed == seed:
-        raise ConfigError(f"--validation-seed = {vseed}: must differ from the training seed {seed} "
-                          "(validation is on held-out draws)")
+        raise ConfigError(
+            f"--validation-seed = {vseed}: must differ from the training seed {seed} (validation is on held-out draws)"
+        )
     space = make_space(cfg, keys, args.estimator)
     per_step = rollouts_per_step(space, batch)
     warm = _number("--warm-start", args.warm_start, int, 0, 10**6)
@@ -148,12 +194,27 @@ def _checked(args):
     avail = results.available_memory()
     if avail is not None and need > avail:
         grown = f" (--method bfgs grows it to {most})" if most > batch else ""
-        raise ConfigError(f"--batch = {batch}: a step{grown} needs about {need / 2**30:.1f} GiB of memory for "
-                          f"{cfg.n_steps} steps but {avail / 2**30:.1f} GiB is available; use a smaller --batch")
-    run = dict(controller=args.controller, keys=list(keys), objective=settings.objective, alpha=settings.alpha,
-               cvar_of=settings.cvar_of, temperature=settings.temperature, estimator=args.estimator,
-               method=args.method, budget=budget, batch=batch,
-               learning_rate=lr, warm_start=warm, seed=seed, validation_seed=vseed, validation_samples=cfg.samples)
+        raise ConfigError(
+            f"--batch = {batch}: a step{grown} needs about {need / 2**30:.1f} GiB of memory for "
+            f"{cfg.n_steps} steps but {avail / 2**30:.1f} GiB is available; use a smaller --batch"
+        )
+    run = dict(
+        controller=args.controller,
+        keys=list(keys),
+        objective=settings.objective,
+        alpha=settings.alpha,
+        cvar_of=settings.cvar_of,
+        temperature=settings.temperature,
+        estimator=args.estimator,
+        method=args.method,
+        budget=budget,
+        batch=batch,
+        learning_rate=lr,
+        warm_start=warm,
+        seed=seed,
+        validation_seed=vseed,
+        validation_samples=cfg.samples,
+    )
     return cfg, space, settings, run
 
 
@@ -176,8 +237,7 @@ def run(args, ctx: RunContext) -> int:
     cfg, space, settings, run = _checked(args)
     out, fig = _paths(args, run)
     prepare_output(ctx, out, args.force)
-    say = (lambda msg: None) if args.json or args.no_progress else (
-        lambda msg: print(msg, file=sys.stderr, flush=True))
+    say = (lambda msg: None) if args.json or args.no_progress else (lambda msg: print(msg, file=sys.stderr, flush=True))
 
     t0 = time.perf_counter()
     if resolve(controller_of(cfg, run["controller"])).uses_reference:
@@ -189,34 +249,55 @@ def run(args, ctx: RunContext) -> int:
     for line in space.describe():
         say(f"tune: {line}")
     problem = make_problem(cfg, run["controller"], space, settings, run["seed"], ref)
-    grad = gradient_search(problem, run["budget"], run["batch"], run["learning_rate"], run["warm_start"],
-                           run["seed"], progress=lambda k, s, v: say(f"  step {k + 1}: smooth objective {s:.5g} at "
-                                                        + _values_text(space, v)), method=run["method"])
+    grad = gradient_search(
+        problem,
+        run["budget"],
+        run["batch"],
+        run["learning_rate"],
+        run["warm_start"],
+        run["seed"],
+        progress=lambda k, s, v: say(f"  step {k + 1}: smooth objective {s:.5g} at " + _values_text(space, v)),
+        method=run["method"],
+    )
     t_grad = time.perf_counter() - t0
     rand = random_search(problem, run["budget"], run["batch"], run["seed"])
     t_rand = time.perf_counter() - t0 - t_grad
-    candidates = {"default": space.default, "tuned": tuple(grad.values[-1]),
-                  "random_search": tuple(rand.values[rand.best])}
-    say(f"tune: validating {', '.join(candidates)} on {cfg.samples} held-out samples "
-        f"(seed {run['validation_seed']})")
+    candidates = {
+        "default": space.default,
+        "tuned": tuple(grad.values[-1]),
+        "random_search": tuple(rand.values[rand.best]),
+    }
+    say(f"tune: validating {', '.join(candidates)} on {cfg.samples} held-out samples (seed {run['validation_seed']})")
     val = validate(cfg, run["controller"], space, settings, candidates, run["validation_seed"], cfg.samples, ref)
     table = {m: val[m].estimate._asdict() for m in METHODS}
     horizon = cfg.n_steps * cfg.dt
-    diffs = {f"tuned - {m}": paired_difference(settings, val["tuned"].metrics, val[m].metrics, horizon)
-             for m in ("default", "random_search")}
-    run.update(gradient_rollouts=int(grad.rollouts[-1]) if len(grad.rollouts) else 0,
-               random_rollouts=int(rand.rollouts[-1]), gradient_seconds=t_grad, random_seconds=t_rand)
+    diffs = {
+        f"tuned - {m}": paired_difference(settings, val["tuned"].metrics, val[m].metrics, horizon)
+        for m in ("default", "random_search")
+    }
+    run.update(
+        gradient_rollouts=int(grad.rollouts[-1]) if len(grad.rollouts) else 0,
+        random_rollouts=int(rand.rollouts[-1]),
+        gradient_seconds=t_grad,
+        random_seconds=t_rand,
+    )
 
     remove_on_failure(ctx, out)
     with atomic_h5(out) as fh:
         write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs)
     tune_figure(out, fig)
-    result = {"params": dict(zip(space.keys, candidates["tuned"])), "default": dict(zip(space.keys, space.default)),
-              "validated": {m: table[m]["value"] for m in METHODS}, "rollouts": run["gradient_rollouts"],
-              "random_search_params": dict(zip(space.keys, candidates["random_search"])),
-              "intervals": {m: [table[m]["lo"], table[m]["hi"]] for m in METHODS},
-              "objective": _label(settings), "method": run["method"], "validation_samples": cfg.samples,
-              "paired_differences": {k: [d.value, d.lo, d.hi] for k, d in diffs.items()}}
+    result = {
+        "params": dict(zip(space.keys, candidates["tuned"])),
+        "default": dict(zip(space.keys, space.default)),
+        "validated": {m: table[m]["value"] for m in METHODS},
+        "rollouts": run["gradient_rollouts"],
+        "random_search_params": dict(zip(space.keys, candidates["random_search"])),
+        "intervals": {m: [table[m]["lo"], table[m]["hi"]] for m in METHODS},
+        "objective": _label(settings),
+        "method": run["method"],
+        "validation_samples": cfg.samples,
+        "paired_differences": {k: [d.value, d.lo, d.hi] for k, d in diffs.items()},
+    }
     if args.json:
         print(json.dumps(result))
     else:
@@ -242,12 +323,18 @@ def format_table(space, settings, val: dict, run: dict) -> str:
     for m in METHODS:
         v = val[m]
         e = v.estimate
-        spent = {"default": "", "tuned": f"  ({run['gradient_rollouts']} rollouts)",
-                 "random_search": f"  ({run['random_rollouts']} rollouts)"}[m]
-        lines.append(f"{m:15s}" + "".join(f"{x:18.4g}" for x in v.values)
-                     + f"   {e.value:.4f} [{e.lo:.4f}, {e.hi:.4f}]{spent}")
-    lines.append(f"validated on {val['default'].estimate.n} held-out samples (seed {run['validation_seed']}), "
-                 f"{val['default'].estimate.method} intervals")
+        spent = {
+            "default": "",
+            "tuned": f"  ({run['gradient_rollouts']} rollouts)",
+            "random_search": f"  ({run['random_rollouts']} rollouts)",
+        }[m]
+        lines.append(
+            f"{m:15s}" + "".join(f"{x:18.4g}" for x in v.values) + f"   {e.value:.4f} [{e.lo:.4f}, {e.hi:.4f}]{spent}"
+        )
+    lines.append(
+        f"validated on {val['default'].estimate.n} held-out samples (seed {run['validation_seed']}), "
+        f"{val['default'].estimate.method} intervals"
+    )
     return "\n".join(lines)
 
 
@@ -255,22 +342,59 @@ def write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs=None) -> No
     """Write a tuning run into an open, empty file (the layout of the module docstring)."""
     write_provenance(fh, cfg.to_json(), run["seed"])
     fh.attrs["kind"] = "tune"
-    fh.attrs["identity"] = json.dumps({"config": cfg.to_dict(), **{k: run[k] for k in (
-        "controller", "keys", "objective", "alpha", "cvar_of", "temperature", "estimator", "method", "budget", "batch",
-        "learning_rate", "warm_start", "seed", "validation_seed")}}, sort_keys=True)
+    fh.attrs["identity"] = json.dumps(
+        {
+            "config": cfg.to_dict(),
+            **{
+                k: run[k]
+                for k in (
+                    "controller",
+                    "keys",
+                    "objective",
+                    "alpha",
+                    "cvar_of",
+                    "temperature",
+                    "estimator",
+                    "method",
+                    "budget",
+                    "batch",
+                    "learning_rate",
+                    "warm_start",
+                    "seed",
+                    "validation_seed",
+                )
+            },
+        },
+        sort_keys=True,
+    )
     for k, v in run.items():
         fh.attrs[k] = json.dumps(v) if isinstance(v, list) else v
     fh.attrs["label"] = _label(settings)
     fh.attrs["validated"] = json.dumps({m: val[m].estimate._asdict() for m in METHODS})
     fh.attrs["paired_differences"] = json.dumps({k: d._asdict() for k, d in (diffs or {}).items()})
     g = fh.create_group("space")
-    g.attrs.update(keys=json.dumps(list(space.keys)), kinds=json.dumps(list(space.kinds)),
-                   lo=np.asarray(space.lo), hi=np.asarray(space.hi), default=np.asarray(space.default))
-    write_arrays(fh.create_group("gradient"), grad._asdict(),
-                 {"learning_rate": run["learning_rate"], "steps": len(grad.smooth), "batch": run["batch"],
-                  "method": run["method"]})
-    write_arrays(fh.create_group("random_search"), {k: v for k, v in rand._asdict().items() if k != "best"},
-                 {"best": rand.best, "batch": run["batch"]})
+    g.attrs.update(
+        keys=json.dumps(list(space.keys)),
+        kinds=json.dumps(list(space.kinds)),
+        lo=np.asarray(space.lo),
+        hi=np.asarray(space.hi),
+        default=np.asarray(space.default),
+    )
+    write_arrays(
+        fh.create_group("gradient"),
+        grad._asdict(),
+        {
+            "learning_rate": run["learning_rate"],
+            "steps": len(grad.smooth),
+            "batch": run["batch"],
+            "method": run["method"],
+        },
+    )
+    write_arrays(
+        fh.create_group("random_search"),
+        {k: v for k, v in rand._asdict().items() if k != "best"},
+        {"best": rand.best, "batch": run["batch"]},
+    )
     for m in METHODS:
         v = val[m]
         attrs = {**{k: v for k, v in v.estimate._asdict().items()}, **v.summary}

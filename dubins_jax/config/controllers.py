@@ -4,6 +4,7 @@ from its `Controller.gains`, each with its `[gains.NAME]` table on top.
 The importing of a 'module:attribute' controller is `controllers.registry.import_controller`'s;
 this module applies the config's values to what it returns.
 """
+
 from __future__ import annotations
 
 import math
@@ -34,12 +35,16 @@ def check_builtin_gains(name: str, table: dict) -> None:
             _require(not isinstance(v, tuple), key, v, schema["clf.a"].refusal())
             check(schema["clf.a"], v, key)
         elif field_name == "lookahead":
-            _require(not isinstance(v, tuple) and float(v).is_integer(), key, v,
-                     "must be an integer (reference steps)")
+            _require(not isinstance(v, tuple) and float(v).is_integer(), key, v, "must be an integer (reference steps)")
             check(schema["tracker.lookahead"], v, key)
         elif field_name == "heading_sign":
-            _require(name == "mclf", key, v, "only mclf has a heading sign to set (mclf_paper's is the "
-                     "paper's, -1, by definition; kanayama_v's is +1)")
+            _require(
+                name == "mclf",
+                key,
+                v,
+                "only mclf has a heading sign to set (mclf_paper's is the "
+                "paper's, -1, by definition; kanayama_v's is +1)",
+            )
             _require(v in (CORRECTED, PAPER), key, v, "must be 1 (corrected) or -1 (the paper's sign)")
         elif field_name in ("q", "q_final"):
             spec = schema[f"tvlqr.{field_name}"]
@@ -86,14 +91,21 @@ def _with_gain_values(ctrl, values: dict):
     new = {}
     for k, v in values.items():
         if k not in fields:
-            _fail(f"gains.{ctrl.name}.{k}", v, f"unknown gain; {ctrl.name} has "
-                  f"{', '.join(fields) if fields else 'no named gains (its gains are not a NamedTuple or dict)'}")
+            _fail(
+                f"gains.{ctrl.name}.{k}",
+                v,
+                f"unknown gain; {ctrl.name} has "
+                f"{', '.join(fields) if fields else 'no named gains (its gains are not a NamedTuple or dict)'}",
+            )
         old = g[k] if isinstance(g, dict) else getattr(g, k)
         n_old = len(old) if isinstance(old, (tuple, list)) else None
         n_new = len(v) if isinstance(v, tuple) else None
         if n_old != n_new:
-            _fail(f"gains.{ctrl.name}.{k}", list(v) if n_new else v,
-                  f"must be {'a list of %d numbers' % n_old if n_old else 'a number'} (as its default {old!r})")
+            _fail(
+                f"gains.{ctrl.name}.{k}",
+                list(v) if n_new else v,
+                f"must be {'a list of %d numbers' % n_old if n_old else 'a number'} (as its default {old!r})",
+            )
         if not all(math.isfinite(x) for x in (v if n_new else (v,))):
             _fail(f"gains.{ctrl.name}.{k}", v, "must be finite")
         new[k] = v

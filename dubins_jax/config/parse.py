@@ -6,6 +6,7 @@ take integers, an integral float such as 64.0 too); the bounds and the rules bet
 are `rules.validate`'s, run once on the whole configuration after every override, so the
 order of `--set` flags never decides whether a config is accepted.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -24,6 +25,7 @@ def _fail(name, value, allowed):
 
 
 # ---------------------------------------------------------------- type coercion
+
 
 def _as_float(name, v):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -50,6 +52,7 @@ def _as_vector(n):
         if not isinstance(v, (list, tuple)) or len(v) != n:
             _fail(name, v, f"must be a list of {n} numbers")
         return tuple(_as_float(name, x) for x in v)
+
     return conv
 
 
@@ -71,8 +74,13 @@ def _as_str_list(name, v):
     return tuple(v)
 
 
-_TYPES = {"number": _as_float, "integer": _as_int, "string": _as_str, "boolean": _as_bool,
-          "list of strings": _as_str_list}
+_TYPES = {
+    "number": _as_float,
+    "integer": _as_int,
+    "string": _as_str,
+    "boolean": _as_bool,
+    "list of strings": _as_str_list,
+}
 
 
 def _converter(section_cls, key):
@@ -83,6 +91,7 @@ def _converter(section_cls, key):
 
 
 # ---------------------------------------------------------------- tables
+
 
 def _section(name: str, cls, value: dict, base):
     """A section's dataclass from a table: unknown keys and wrong types are errors; a
@@ -158,9 +167,12 @@ def from_dict(data: dict, base: Config | None = None, check: bool = True) -> Con
         elif key in {f.name for f in dataclasses.fields(Config)} and key != "folder":
             top[key] = _converter(Config, key)(key, value)
         else:
-            _fail(key, value, "unknown key; see the configuration reference (docs/reference/configuration.md) for the keys")
-    replaced = {name: _section(name, SECTIONS[name], sections[name], getattr(base, name))
-                for name in SECTIONS}
+            _fail(
+                key,
+                value,
+                "unknown key; see the configuration reference (docs/reference/configuration.md) for the keys",
+            )
+    replaced = {name: _section(name, SECTIONS[name], sections[name], getattr(base, name)) for name in SECTIONS}
     cfg = dataclasses.replace(base, **top, **replaced, gains=gains)
     if check:
         validate(cfg)
@@ -171,6 +183,7 @@ def known_keys() -> set:
     """Every configuration key, dotted: "samples", "vehicle.turn_radius",
     "disturbance.wind.gust_sigma", ... (a user controller's `gains.NAME.field` keys are
     known only once its module is imported: see `validate`)."""
+
     def walk(prefix, cls):
         out = set()
         for g in dataclasses.fields(cls):
@@ -179,6 +192,7 @@ def known_keys() -> set:
             else:
                 out.add(prefix + g.name)
         return out
+
     keys = set()
     for f in dataclasses.fields(Config):
         if f.name in SECTIONS:
@@ -189,6 +203,7 @@ def known_keys() -> set:
 
 
 # ---------------------------------------------------------------- --set overrides
+
 
 def parse_override(text: str) -> dict:
     """`section.key=value` (value read as a TOML value) → nested dict."""
@@ -202,8 +217,10 @@ def parse_override(text: str) -> dict:
         value = raw.strip()  # a bare word such as paper is read as a string
     parts = key.split(".")
     if len(parts) > 3 or not all(parts):
-        raise ConfigError(f"--set {key} = {raw!r}: KEY must be 'key', 'section.key' or "
-                          "'section.table.key' (disturbance.wind.mean, gains.NAME.k)")
+        raise ConfigError(
+            f"--set {key} = {raw!r}: KEY must be 'key', 'section.key' or "
+            "'section.table.key' (disturbance.wind.mean, gains.NAME.k)"
+        )
     if len(parts) == 3:
         return {parts[0]: {parts[1]: {parts[2]: value}}}
     return {parts[0]: {parts[1]: value}} if len(parts) == 2 else {parts[0]: value}
@@ -224,6 +241,7 @@ def with_overrides(cfg: Config, overrides: list[str], check: bool = True) -> Con
 
 # ---------------------------------------------------------------- files
 
+
 def read_toml(path) -> dict:
     """The raw table of a TOML file; a missing or malformed file is a `ConfigError`."""
     try:
@@ -234,8 +252,10 @@ def read_toml(path) -> dict:
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"config file {str(path)!r}: malformed TOML ({err})") from None
     except UnicodeDecodeError as err:
-        raise ConfigError(f"config file {str(path)!r}: is not UTF-8 text (byte 0x{err.object[err.start]:02x} "
-                          f"at offset {err.start}); TOML files must be UTF-8") from None
+        raise ConfigError(
+            f"config file {str(path)!r}: is not UTF-8 text (byte 0x{err.object[err.start]:02x} "
+            f"at offset {err.start}); TOML files must be UTF-8"
+        ) from None
 
 
 def load_toml(path, allow_grid: bool = False, overrides=(), check: bool = True):

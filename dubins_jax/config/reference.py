@@ -3,6 +3,7 @@
 The documentation build (`docs/hooks.py`) puts it into `docs/reference/configuration.md`, so
 the keys, types, defaults and bounds on the page are those the code declares and enforces.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -63,16 +64,26 @@ def reference_markdown() -> str:
     sections: dict[str, list[Key]] = {}
     for spec in keys().values():
         sections.setdefault(spec.name.rpartition(".")[0], []).append(spec)
-    intro = ("A number is always finite (NaN and ±inf are refused); an integer key takes an integral "
-             "float too (64.0); a bound with a condition (\"when `clf` runs\") is checked only then. "
-             f"A run has at most {MAX_STEPS:,} steps (`horizon / dt`).")
+    intro = (
+        "A number is always finite (NaN and ±inf are refused); an integer key takes an integral "
+        'float too (64.0); a bound with a condition ("when `clf` runs") is checked only then. '
+        f"A run has at most {MAX_STEPS:,} steps (`horizon / dt`)."
+    )
     out = [intro, ""]
     for name, specs in sections.items():
         doc = inspect.getdoc(type(value(Config(), name)) if name else Config) or ""
         out += [f"### {f'`[{name}]`' if name else 'Top level'}", "", _cell(doc), ""] + _table(specs) + [""]
-    gains = (f"`{GAINS.name}` ({GAINS.type}; default: the controller's own): {_cell(GAINS.doc)}. "
-             f"Checked: {_cell(GAINS.rule)}.")
-    out += ["### `[gains.NAME]`", "", gains, "",
-            "| controller | its gains (the section key each stands for) |", "| --- | --- |"]
+    gains = (
+        f"`{GAINS.name}` ({GAINS.type}; default: the controller's own): {_cell(GAINS.doc)}. "
+        f"Checked: {_cell(GAINS.rule)}."
+    )
+    out += [
+        "### `[gains.NAME]`",
+        "",
+        gains,
+        "",
+        "| controller | its gains (the section key each stands for) |",
+        "| --- | --- |",
+    ]
     out += [f"| `{name}` | {_gain_fields(name)} |" for name in BUILTIN_GAIN_KEYS]
     return "\n".join(out) + "\n"

@@ -17,6 +17,7 @@ written here are those between keys, each checked only where it applies:
 - pure_pursuit.distance ≤ 4 · tracker.window · speed · dt (its aim-point search), only when
   pure_pursuit runs.
 """
+
 from __future__ import annotations
 
 from ..controllers import CONTROLLERS
@@ -40,55 +41,97 @@ def validate(cfg: Config) -> None:
     for spec in keys().values():
         check(spec, value(cfg, spec.name))
     _require(cfg.n_steps >= 1, "horizon", cfg.horizon, f"must be at least one step of dt = {cfg.dt}")
-    _require(cfg.n_steps <= MAX_STEPS, "horizon", cfg.horizon,
-             f"must be at most {MAX_STEPS:,} steps of dt = {cfg.dt} (horizon ≤ {MAX_STEPS * cfg.dt:g} s)")
+    _require(
+        cfg.n_steps <= MAX_STEPS,
+        "horizon",
+        cfg.horizon,
+        f"must be at most {MAX_STEPS:,} steps of dt = {cfg.dt} (horizon ≤ {MAX_STEPS * cfg.dt:g} s)",
+    )
     unknown = [c for c in cfg.controllers if c not in CONTROLLERS and ":" not in c]
-    _require(not unknown and cfg.controllers, "controllers", list(cfg.controllers),
-             f"must be a non-empty list from {sorted(CONTROLLERS)} or 'module:attribute' entries "
-             f"naming a dubins_jax.Controller ({', '.join(map(repr, unknown))} is neither)")
+    _require(
+        not unknown and cfg.controllers,
+        "controllers",
+        list(cfg.controllers),
+        f"must be a non-empty list from {sorted(CONTROLLERS)} or 'module:attribute' entries "
+        f"naming a dubins_jax.Controller ({', '.join(map(repr, unknown))} is neither)",
+    )
     names = [group_name(c) for c in cfg.controllers]
     repeated = sorted({c for c in names if names.count(c) > 1})
-    _require(not repeated, "controllers", list(cfg.controllers),
-             f"must name each controller once ({', '.join(repeated)} repeated)")
+    _require(
+        not repeated,
+        "controllers",
+        list(cfg.controllers),
+        f"must name each controller once ({', '.join(repeated)} repeated)",
+    )
     users = user_controllers(cfg)  # imports them: a missing module or attribute is refused here
     for name, table in cfg.gains.items():
-        _require(name in users or name in CONTROLLERS, f"gains.{name}", table,
-                 f"no controller {name!r}: [gains.NAME] is for a built-in ({', '.join(sorted(CONTROLLERS))}) "
-                 f"or a 'module:attribute' controller of controllers ({', '.join(users) or 'none listed'})")
+        _require(
+            name in users or name in CONTROLLERS,
+            f"gains.{name}",
+            table,
+            f"no controller {name!r}: [gains.NAME] is for a built-in ({', '.join(sorted(CONTROLLERS))}) "
+            f"or a 'module:attribute' controller of controllers ({', '.join(users) or 'none listed'})",
+        )
         if name in CONTROLLERS:
             check_builtin_gains(name, table)
     effective = builtin_gains(cfg)  # unknown fields and wrong shapes are refused here
     v = cfg.vehicle
     if v.speed_authority:
-        _require(v.v_min <= v.speed, "vehicle.v_min", v.v_min,
-                 f"must satisfy 0 < v_min <= speed = {v.speed:g} (speed authority is on)")
-        _require(v.v_max >= v.speed, "vehicle.v_max", v.v_max,
-                 f"must be finite and >= speed = {v.speed:g} (speed authority is on)")
+        _require(
+            v.v_min <= v.speed,
+            "vehicle.v_min",
+            v.v_min,
+            f"must satisfy 0 < v_min <= speed = {v.speed:g} (speed authority is on)",
+        )
+        _require(
+            v.v_max >= v.speed,
+            "vehicle.v_max",
+            v.v_max,
+            f"must be finite and >= speed = {v.speed:g} (speed authority is on)",
+        )
     d = cfg.disturbance
-    _require(d.actuator_delay < max(cfg.n_steps, 1), "disturbance.actuator_delay", d.actuator_delay,
-             f"must be fewer steps than the horizon ({cfg.n_steps} steps)")
+    _require(
+        d.actuator_delay < max(cfg.n_steps, 1),
+        "disturbance.actuator_delay",
+        d.actuator_delay,
+        f"must be fewer steps than the horizon ({cfg.n_steps} steps)",
+    )
     if cfg.start.file:
         rows = read_starts(resolve(cfg.start.file, cfg.folder)).shape[0]
-        _require(cfg.samples <= rows, "samples", cfg.samples,
-                 f"must be at most the {rows} rows of start.file {cfg.start.file!r} (leave samples out to run them all)")
+        _require(
+            cfg.samples <= rows,
+            "samples",
+            cfg.samples,
+            f"must be at most the {rows} rows of start.file {cfg.start.file!r} (leave samples out to run them all)",
+        )
     if any(c in CLF_CONTROLLERS for c in cfg.controllers):
         u_max = v.speed / v.turn_radius
         u_top = min(u_max, v.speed / cfg.orbit.radius)
         a, where = effective["clf"].a, "gains.clf.a" if "a" in cfg.gains.get("clf", {}) else "clf.a"
-        _require(-u_max <= a < u_top, where, a,
-                 f"must satisfy -u_max <= a < min(u_max, v/R), i.e. [{-u_max:g}, {u_top:g})")
+        _require(
+            -u_max <= a < u_top, where, a, f"must satisfy -u_max <= a < min(u_max, v/R), i.e. [{-u_max:g}, {u_top:g})"
+        )
     if "pure_pursuit" in cfg.controllers:
         reach = 4 * cfg.tracker.window * v.speed * cfg.dt
         distance = effective["pure_pursuit"].distance
-        where = "gains.pure_pursuit.distance" if "distance" in cfg.gains.get("pure_pursuit", {}) else "pure_pursuit.distance"
-        _require(distance <= reach, where, distance,
-                 f"must be > 0 and at most 4 * tracker.window * speed * dt = {reach:g} (the aim-point "
-                 "search; pure_pursuit runs)")
+        where = (
+            "gains.pure_pursuit.distance"
+            if "distance" in cfg.gains.get("pure_pursuit", {})
+            else "pure_pursuit.distance"
+        )
+        _require(
+            distance <= reach,
+            where,
+            distance,
+            f"must be > 0 and at most 4 * tracker.window * speed * dt = {reach:g} (the aim-point "
+            "search; pure_pursuit runs)",
+        )
 
 
 def refuse_start_file(cfg: Config, why: str) -> None:
     """For a command that draws its own starts around start.nominal: a start.file is refused
     (`ConfigError`), `why` saying what the command draws."""
     if cfg.start.file:
-        raise ConfigError(f"start.file = {cfg.start.file!r}: {why}, which a file's rows cannot give; "
-                          "leave start.file out")
+        raise ConfigError(
+            f"start.file = {cfg.start.file!r}: {why}, which a file's rows cannot give; leave start.file out"
+        )

@@ -12,6 +12,7 @@ of its `choices`, each number of a list lies within the bounds.  A rule between 
 against u_max and v/R, pure_pursuit.distance against the aim-point search, ...) is written
 in `rules.py` and only described here (`Key.rule`), for the reference.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -66,7 +67,7 @@ class Key(NamedTuple):
         bound = f" {'>' if self.lo_open else '≥'} {self.lo:g}" if self.lo is not None else ""
         if self.type == "number":
             return f"must be a finite number{bound}"
-        return f"must be {self.type.removeprefix('list of ')[:-len(' numbers')]} finite numbers{bound}"
+        return f"must be {self.type.removeprefix('list of ')[: -len(' numbers')]} finite numbers{bound}"
 
     def bounds(self) -> str:
         """The bounds in a few symbols, for the reference: "> 0", "[1, 1,000]", "finite"."""
@@ -99,16 +100,25 @@ def type_name(default, name: str = "") -> str:
 # Upper bounds of the integer fields (and of the step count): beyond them a run would take
 # hours or overflow int32 indices.
 SEED_MAX = 2**32 - 1  # jax.random.PRNGKey keeps 32 bits of the seed: larger seeds alias
-LIMITS = {"samples": 2**31 - 1, "tracker.lookahead": 1000, "tracker.window": 1000,
-          "disturbance.actuator_delay": 10_000,
-          "planner.n_intervals": 10_000, "planner.iterations": 100_000}
+LIMITS = {
+    "samples": 2**31 - 1,
+    "tracker.lookahead": 1000,
+    "tracker.window": 1000,
+    "disturbance.actuator_delay": 10_000,
+    "planner.n_intervals": 10_000,
+    "planner.iterations": 100_000,
+}
 MAX_STEPS = 10**6  # horizon / dt
 CLF_CONTROLLERS = ("clf",)  # the controllers that read clf.a and clf.eps
 
 _POSITIVE = {"lo": 0.0, "lo_open": True}
 _NONNEGATIVE = {"lo": 0.0}
 _VEHICLE = "the true value per sample is nominal × (1 + bias + σ·ξ), ξ ~ N(0, 1)"
-_BIAS = {"lo": -1.0, "lo_open": True, "allowed": "must be a finite number > −1 (the true value is nominal × (1 + bias + σ·ξ))"}
+_BIAS = {
+    "lo": -1.0,
+    "lo_open": True,
+    "allowed": "must be a finite number > −1 (the true value is nominal × (1 + bias + σ·ξ))",
+}
 
 
 @dataclass(frozen=True)
@@ -117,12 +127,21 @@ class VehicleConfig:
 
     speed: float = key(1.0, "constant forward speed v (m/s)", **_POSITIVE)
     turn_radius: float = key(2.0, "minimum turn radius r (m); the yaw rate is clipped to ±u_max = v/r", **_POSITIVE)
-    speed_authority: bool = key(False, "whether `kanayama_v` may command a speed, in [v_min, v_max] (no other "
-                                "controller does)")
-    v_min: float = key(0.5, "the lowest speed kanayama_v may command", **_POSITIVE,
-                       rule="v_min ≤ speed, checked only with speed authority (the only use)")
-    v_max: float = key(1.5, "the highest speed kanayama_v may command", **_POSITIVE,
-                       rule="v_max ≥ speed, checked only with speed authority (the only use)")
+    speed_authority: bool = key(
+        False, "whether `kanayama_v` may command a speed, in [v_min, v_max] (no other controller does)"
+    )
+    v_min: float = key(
+        0.5,
+        "the lowest speed kanayama_v may command",
+        **_POSITIVE,
+        rule="v_min ≤ speed, checked only with speed authority (the only use)",
+    )
+    v_max: float = key(
+        1.5,
+        "the highest speed kanayama_v may command",
+        **_POSITIVE,
+        rule="v_max ≥ speed, checked only with speed authority (the only use)",
+    )
 
 
 @dataclass(frozen=True)
@@ -137,14 +156,19 @@ class OrbitConfig:
 class StartConfig:
     """Where the rollouts start: draws around a nominal start, or the rows of a file."""
 
-    nominal: tuple = key((10.0, 1.0, math.pi - 0.2), "the nominal start x, y, θ (m, m, rad; θ = π − 0.2), "
-                         "around which starts are drawn; also the start of the plan",
-                         allowed="must be 3 finite numbers (x, y, theta)")
-    file: str = key("", "a `.npy` (S, 3) or `.csv` (header x, y, theta) file of starts, relative to the config "
-                    "file's folder: the study flies exactly these, in order (`start_sigma` offsets on top); "
-                    "`samples` defaults to its rows. `tune`, `falsify` and `failure` refuse it: they draw "
-                    "starts around `start.nominal`. \"\": none",
-                    rule="samples ≤ the file's rows")
+    nominal: tuple = key(
+        (10.0, 1.0, math.pi - 0.2),
+        "the nominal start x, y, θ (m, m, rad; θ = π − 0.2), around which starts are drawn; also the start of the plan",
+        allowed="must be 3 finite numbers (x, y, theta)",
+    )
+    file: str = key(
+        "",
+        "a `.npy` (S, 3) or `.csv` (header x, y, theta) file of starts, relative to the config "
+        "file's folder: the study flies exactly these, in order (`start_sigma` offsets on top); "
+        "`samples` defaults to its rows. `tune`, `falsify` and `failure` refuse it: they draw "
+        'starts around `start.nominal`. "": none',
+        rule="samples ≤ the file's rows",
+    )
 
 
 @dataclass(frozen=True)
@@ -152,10 +176,10 @@ class WindConfig:
     """Wind: a constant wind per sample and Ornstein–Uhlenbeck gusts, on top of `disturbance.drift`."""
 
     mean: tuple = key((0.0, 0.0), "mean of the constant wind of each sample (m/s), on top of `disturbance.drift`")
-    sigma: tuple = key((0.0, 0.0), "σ per axis of the constant wind of each sample, ~ N(mean, diag σ²) (m/s)",
-                       **_NONNEGATIVE)
-    gust_sigma: tuple = key((0.0, 0.0), "stationary σ per axis of the Ornstein–Uhlenbeck gusts (m/s)",
-                            **_NONNEGATIVE)
+    sigma: tuple = key(
+        (0.0, 0.0), "σ per axis of the constant wind of each sample, ~ N(mean, diag σ²) (m/s)", **_NONNEGATIVE
+    )
+    gust_sigma: tuple = key((0.0, 0.0), "stationary σ per axis of the Ornstein–Uhlenbeck gusts (m/s)", **_NONNEGATIVE)
     gust_tau: float = key(1.0, "correlation time τ of the gusts (s)", **_POSITIVE)
 
 
@@ -163,26 +187,35 @@ class WindConfig:
 class DisturbanceConfig:
     """What perturbs a rollout: start offsets, noises, model mismatch, actuator delay and lag, wind."""
 
-    kind: str = key("gaussian", "distribution of every noise: gaussian, or uniform with the same standard "
-                    "deviation, U(−√3σ, √3σ)", choices=("gaussian", "uniform"))
-    scale: float = key(1.0, "multiplies every σ of this section (not the drift): a one-number disturbance "
-                       "magnitude", **_NONNEGATIVE)
+    kind: str = key(
+        "gaussian",
+        "distribution of every noise: gaussian, or uniform with the same standard deviation, U(−√3σ, √3σ)",
+        choices=("gaussian", "uniform"),
+    )
+    scale: float = key(
+        1.0, "multiplies every σ of this section (not the drift): a one-number disturbance magnitude", **_NONNEGATIVE
+    )
     start_sigma: tuple = key((1.0, 1.0, 0.2), "σ of the start offsets in x, y, θ (m, m, rad)", **_NONNEGATIVE)
-    control_sigma: float = key(0.0, "σ of the noise added to the commanded yaw rate, per step (rad/s)",
-                               **_NONNEGATIVE)
+    control_sigma: float = key(0.0, "σ of the noise added to the commanded yaw rate, per step (rad/s)", **_NONNEGATIVE)
     process_sigma: tuple = key((0.0, 0.0, 0.0), "σ of the process noise on x, y, θ, per √s", **_NONNEGATIVE)
-    drift: tuple = key((0.0, 0.0), "velocity of the medium, added to the vehicle's (m/s)",
-                       allowed="must be finite")
-    measurement_sigma: tuple = key((0.0, 0.0, 0.0), "σ of the noise on the state the controllers see (x, y, θ)",
-                                   **_NONNEGATIVE, allowed="must be 3 finite numbers ≥ 0 (σx, σy, σθ)")
+    drift: tuple = key((0.0, 0.0), "velocity of the medium, added to the vehicle's (m/s)", allowed="must be finite")
+    measurement_sigma: tuple = key(
+        (0.0, 0.0, 0.0),
+        "σ of the noise on the state the controllers see (x, y, θ)",
+        **_NONNEGATIVE,
+        allowed="must be 3 finite numbers ≥ 0 (σx, σy, σθ)",
+    )
     speed_bias: float = key(0.0, f"relative error of the true speed: {_VEHICLE}", **_BIAS)
-    speed_sigma: float = key(0.0, "σ of the true speed's relative error per sample (see speed_bias)",
-                             **_NONNEGATIVE)
-    turn_radius_bias: float = key(0.0, f"relative error of the true minimum turn radius: {_VEHICLE}",
-                                  **_BIAS)
+    speed_sigma: float = key(0.0, "σ of the true speed's relative error per sample (see speed_bias)", **_NONNEGATIVE)
+    turn_radius_bias: float = key(0.0, f"relative error of the true minimum turn radius: {_VEHICLE}", **_BIAS)
     turn_radius_sigma: float = key(0.0, "σ of the true turn radius's relative error per sample", **_NONNEGATIVE)
-    actuator_delay: int = key(0, "steps between a command and its effect", lo=0,
-                              hi=LIMITS["disturbance.actuator_delay"], rule="fewer than the horizon's steps")
+    actuator_delay: int = key(
+        0,
+        "steps between a command and its effect",
+        lo=0,
+        hi=LIMITS["disturbance.actuator_delay"],
+        rule="fewer than the horizon's steps",
+    )
     actuator_tau: float = key(0.0, "time constant of a first-order actuator lag (s); 0: no lag", **_NONNEGATIVE)
     wind: WindConfig = field(default_factory=WindConfig)
 
@@ -192,8 +225,11 @@ class ClfConfig:
     """The loiter CLF's gains (`clf`).  `[gains.clf]` is the preferred way to set them: its values
     go on top of these."""
 
-    a: float = key(0.0, "the loiter CLF's a, the yaw rate far outside C (rad/s)",
-                   rule="−u_max ≤ a < min(u_max, v/R), checked only when `clf` runs")
+    a: float = key(
+        0.0,
+        "the loiter CLF's a, the yaw rate far outside C (rad/s)",
+        rule="−u_max ≤ a < min(u_max, v/R), checked only when `clf` runs",
+    )
     eps: float = key(1.0, "the loiter CLF's ε, the width of its blend (m)", **_POSITIVE)
 
 
@@ -203,16 +239,25 @@ class TrackerConfig:
     nearest-point search along the plan.  `[gains.NAME]` is the preferred way to set one
     controller's gain: its values go on top of these."""
 
-    lookahead: int = key(5, "reference steps the tracker (mclf, mclf_paper) aims ahead of the nearest point",
-                         lo=0, hi=LIMITS["tracker.lookahead"])
-    closeness: float = key(0.25, "distance to the reference under which the tracker stops looking ahead (m)",
-                           **_POSITIVE)
+    lookahead: int = key(
+        5,
+        "reference steps the tracker (mclf, mclf_paper) aims ahead of the nearest point",
+        lo=0,
+        hi=LIMITS["tracker.lookahead"],
+    )
+    closeness: float = key(
+        0.25, "distance to the reference under which the tracker stops looking ahead (m)", **_POSITIVE
+    )
     k_y: float = key(2.0, "cross-track gain K_y of mclf, mclf_paper and kanayama_v", **_POSITIVE)
     k_theta: float = key(1.0, "heading gain K_θ of mclf, mclf_paper and kanayama_v", **_POSITIVE)
-    heading_sign: str = key("corrected", "mclf's sign of the heading term (mclf_paper always uses the paper's)",
-                            choices=("corrected", "paper"))
-    window: int = key(20, "half-width of the nearest-point search along the reference (steps)",
-                      lo=1, hi=LIMITS["tracker.window"])
+    heading_sign: str = key(
+        "corrected",
+        "mclf's sign of the heading term (mclf_paper always uses the paper's)",
+        choices=("corrected", "paper"),
+    )
+    window: int = key(
+        20, "half-width of the nearest-point search along the reference (steps)", lo=1, hi=LIMITS["tracker.window"]
+    )
 
 
 @dataclass(frozen=True)
@@ -220,11 +265,19 @@ class TvlqrConfig:
     """The weights of `tvlqr`.  `[gains.tvlqr]` is the preferred way to set them: its values go
     on top of these."""
 
-    q: tuple = key((1.0, 1.0, 1.0), "diagonal state weights of tvlqr on x, y, θ", **_NONNEGATIVE,
-                   allowed="must be 3 finite numbers >= 0")
+    q: tuple = key(
+        (1.0, 1.0, 1.0),
+        "diagonal state weights of tvlqr on x, y, θ",
+        **_NONNEGATIVE,
+        allowed="must be 3 finite numbers >= 0",
+    )
     r: float = key(1.0, "control weight of tvlqr", **_POSITIVE)
-    q_final: tuple = key((10.0, 10.0, 10.0), "diagonal final-state weights of tvlqr on x, y, θ", **_NONNEGATIVE,
-                         allowed="must be 3 finite numbers >= 0")
+    q_final: tuple = key(
+        (10.0, 10.0, 10.0),
+        "diagonal final-state weights of tvlqr on x, y, θ",
+        **_NONNEGATIVE,
+        allowed="must be 3 finite numbers >= 0",
+    )
 
 
 @dataclass(frozen=True)
@@ -241,9 +294,12 @@ class PurePursuitConfig:
     """The look-ahead of `pure_pursuit`.  `[gains.pure_pursuit]` is the preferred way to set it:
     its value goes on top of this."""
 
-    distance: float = key(1.5, "pure_pursuit's look-ahead distance L along the plan (m)", **_POSITIVE,
-                          rule="≤ 4 · tracker.window · speed · dt (the aim-point search), checked only when "
-                          "`pure_pursuit` runs")
+    distance: float = key(
+        1.5,
+        "pure_pursuit's look-ahead distance L along the plan (m)",
+        **_POSITIVE,
+        rule="≤ 4 · tracker.window · speed · dt (the aim-point search), checked only when `pure_pursuit` runs",
+    )
 
 
 @dataclass(frozen=True)
@@ -251,33 +307,45 @@ class KanayamaConfig:
     """`kanayama_v`'s own gain (its k_y, k_theta are `[tracker]`'s).  `[gains.kanayama_v]` is the
     preferred way to set its gains: its values go on top of these."""
 
-    k_x: float = key(1.0, "kanayama_v's along-track gain K_x (its K_y, K_θ are tracker.k_y, tracker.k_theta)",
-                     **_POSITIVE)
+    k_x: float = key(
+        1.0, "kanayama_v's along-track gain K_x (its K_y, K_θ are tracker.k_y, tracker.k_theta)", **_POSITIVE
+    )
 
 
 @dataclass(frozen=True)
 class PlannerConfig:
     """The plan the tracking controllers follow: the method and its optimiser's settings."""
 
-    method: str = key("shooting", "the planner: shooting (switching times), dense (one control per interval) or "
-                      "exact (the Dubins solution)", choices=("shooting", "dense", "exact"))
+    method: str = key(
+        "shooting",
+        "the planner: shooting (switching times), dense (one control per interval) or exact (the Dubins solution)",
+        choices=("shooting", "dense", "exact"),
+    )
     n_intervals: int = key(100, "control intervals of the dense planner", lo=1, hi=LIMITS["planner.n_intervals"])
-    iterations: int = key(0, "optimiser iterations; 0: the method's default (shooting 200, dense 4000)",
-                          lo=0, hi=LIMITS["planner.iterations"],
-                          allowed=f"must be an integer in [1, {LIMITS['planner.iterations']:,}], or 0 for the "
-                          "method's default")
-    learning_rate: float = key(0.0, "optimiser step size; 0: the method's default (shooting 0.07, dense 0.1)",
-                               **_NONNEGATIVE, allowed="must be a finite number > 0, or 0 for the method's default")
-    penalty_start: float = key(10.0, "weight of the terminal-constraint penalty at the first iteration",
-                               **_POSITIVE)
+    iterations: int = key(
+        0,
+        "optimiser iterations; 0: the method's default (shooting 200, dense 4000)",
+        lo=0,
+        hi=LIMITS["planner.iterations"],
+        allowed=f"must be an integer in [1, {LIMITS['planner.iterations']:,}], or 0 for the method's default",
+    )
+    learning_rate: float = key(
+        0.0,
+        "optimiser step size; 0: the method's default (shooting 0.07, dense 0.1)",
+        **_NONNEGATIVE,
+        allowed="must be a finite number > 0, or 0 for the method's default",
+    )
+    penalty_start: float = key(10.0, "weight of the terminal-constraint penalty at the first iteration", **_POSITIVE)
     penalty_end: float = key(1.0e4, "weight of the terminal-constraint penalty at the last iteration", **_POSITIVE)
     effort_weight: float = key(1.0e-3, "weight of the control effort in the planner's cost", **_NONNEGATIVE)
     # A plan that did not converge, or whose time is more than gap_tolerance (relative) off the
     # exact minimum time, stops a study unless allow_unconverged (see the docs' Reliability page).
-    gap_tolerance: float = key(0.02, "the largest |T − T*| / max(T*, 1 s) of a usable plan (T* the exact "
-                               "minimum time)", **_POSITIVE)
-    allow_unconverged: bool = key(False, "use a plan that did not converge or is off by more than gap_tolerance "
-                                  "(with a warning) rather than stop")
+    gap_tolerance: float = key(
+        0.02, "the largest |T − T*| / max(T*, 1 s) of a usable plan (T* the exact minimum time)", **_POSITIVE
+    )
+    allow_unconverged: bool = key(
+        False, "use a plan that did not converge or is off by more than gap_tolerance (with a warning) rather than stop"
+    )
 
 
 @dataclass(frozen=True)
@@ -285,18 +353,28 @@ class Config:
     """The whole configuration. Its top-level keys are the seed, the number of samples, the time
     grid and the controllers to run; each section is a frozen dataclass of its own."""
 
-    seed: int = key(0, "root seed of every random draw (the PRNG key keeps 32 bits: larger seeds would alias)",
-                    lo=0, hi=SEED_MAX, allowed=f"must be an integer in [0, 2^32 − 1 = {SEED_MAX}] (the PRNG key "
-                    "keeps 32 bits of the seed)")
+    seed: int = key(
+        0,
+        "root seed of every random draw (the PRNG key keeps 32 bits: larger seeds would alias)",
+        lo=0,
+        hi=SEED_MAX,
+        allowed=f"must be an integer in [0, 2^32 − 1 = {SEED_MAX}] (the PRNG key keeps 32 bits of the seed)",
+    )
     samples: int = key(4096, "Monte-Carlo samples (rollouts) per controller", lo=1, hi=LIMITS["samples"])
-    horizon: float = key(60.0, "simulated time (s), H = round(horizon / dt) steps", **_POSITIVE,
-                         rule=f"at least 1 and at most {MAX_STEPS:,} steps of dt")
+    horizon: float = key(
+        60.0,
+        "simulated time (s), H = round(horizon / dt) steps",
+        **_POSITIVE,
+        rule=f"at least 1 and at most {MAX_STEPS:,} steps of dt",
+    )
     dt: float = key(0.05, "time step (s)", **_POSITIVE)
     delta: float = key(0.5, "half-width δ of the band around C that counts as reached (m)", **_POSITIVE)
-    controllers: tuple = key(("clf", "open_loop", "mclf", "mclf_paper"),
-                             "the controllers to run: built-in names and \"module:attribute\" entries naming a "
-                             "`dubins_jax.Controller` (see [Your own controller](../guides/own-controller.md))",
-                             rule="non-empty, each known and named once")
+    controllers: tuple = key(
+        ("clf", "open_loop", "mclf", "mclf_paper"),
+        'the controllers to run: built-in names and "module:attribute" entries naming a '
+        "`dubins_jax.Controller` (see [Your own controller](../guides/own-controller.md))",
+        rule="non-empty, each known and named once",
+    )
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
     start: StartConfig = field(default_factory=StartConfig)
@@ -351,8 +429,11 @@ def group_name(spec: str) -> str:
 
 
 # The sections of `Config` (name → dataclass); `gains` is a table of tables of its own.
-SECTIONS = {f.name: f.default_factory for f in dataclasses.fields(Config)
-            if f.default_factory is not dataclasses.MISSING and f.name != "gains"}
+SECTIONS = {
+    f.name: f.default_factory
+    for f in dataclasses.fields(Config)
+    if f.default_factory is not dataclasses.MISSING and f.name != "gains"
+}
 
 
 def keys() -> dict:
@@ -372,6 +453,7 @@ def _keys() -> tuple:
                 name = prefix + f.name
                 out[name] = Key(name, type_name(f.default, f.name), f.default, **f.metadata["key"])
         return out
+
     return tuple(walk("", Config).items())
 
 
@@ -405,11 +487,15 @@ def check(spec: Key, v, name: str | None = None) -> None:
 
 
 # `[gains.NAME]`: a controller's gains set by name, the fields of its `gains` NamedTuple.
-GAINS = Key("gains.NAME.FIELD", "number or list of numbers", None,
-            "a gain of controller NAME (a built-in's name, or a \"module:attribute\" controller's attribute): "
-            "each field of its `gains` NamedTuple, a number or a list as long as its default; a built-in's "
-            "value goes on top of the section key it stands for (below)",
-            rule="a known controller and field; a built-in's within the bounds of its section key")
+GAINS = Key(
+    "gains.NAME.FIELD",
+    "number or list of numbers",
+    None,
+    "a gain of controller NAME (a built-in's name, or a \"module:attribute\" controller's attribute): "
+    "each field of its `gains` NamedTuple, a number or a list as long as its default; a built-in's "
+    "value goes on top of the section key it stands for (below)",
+    rule="a known controller and field; a built-in's within the bounds of its section key",
+)
 
 # The fields of each built-in's gains and the section key each stands for (its default and its
 # bounds); a `[gains.NAME]` value goes on top of the section's.  mclf_paper's heading sign is
@@ -417,10 +503,19 @@ GAINS = Key("gains.NAME.FIELD", "number or list of numbers", None,
 BUILTIN_GAIN_KEYS = {
     "clf": {"a": "clf.a", "eps": "clf.eps"},
     "open_loop": {},
-    "mclf": {"k_y": "tracker.k_y", "k_theta": "tracker.k_theta", "heading_sign": "tracker.heading_sign",
-             "lookahead": "tracker.lookahead", "closeness": "tracker.closeness"},
-    "mclf_paper": {"k_y": "tracker.k_y", "k_theta": "tracker.k_theta", "lookahead": "tracker.lookahead",
-                   "closeness": "tracker.closeness"},
+    "mclf": {
+        "k_y": "tracker.k_y",
+        "k_theta": "tracker.k_theta",
+        "heading_sign": "tracker.heading_sign",
+        "lookahead": "tracker.lookahead",
+        "closeness": "tracker.closeness",
+    },
+    "mclf_paper": {
+        "k_y": "tracker.k_y",
+        "k_theta": "tracker.k_theta",
+        "lookahead": "tracker.lookahead",
+        "closeness": "tracker.closeness",
+    },
     "tvlqr": {"q": "tvlqr.q", "r": "tvlqr.r", "q_final": "tvlqr.q_final"},
     "vector_field": {"k_orbit": "vector_field.k_orbit", "k_chi": "vector_field.k_chi"},
     "pure_pursuit": {"distance": "pure_pursuit.distance"},

@@ -31,6 +31,7 @@ built-ins need and any user may use (as optax's richer transformations keep the 
 within the nominal limit, so the harness need not clip it again) and `lag` (the along-track
 error the `lag` metric records).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -137,8 +138,7 @@ def check_gains(controller: Controller) -> None:
     """Raise TypeError unless the gains are a pytree of numbers (what TOML can set)."""
     for leaf in jax.tree_util.tree_leaves(controller.gains):
         if isinstance(leaf, bool) or (not isinstance(leaf, (int, float)) and not hasattr(leaf, "dtype")):
-            raise TypeError(f"controller {controller.key!r}: gains must be a pytree of numbers, "
-                            f"got a leaf {leaf!r}")
+            raise TypeError(f"controller {controller.key!r}: gains must be a pytree of numbers, got a leaf {leaf!r}")
 
 
 def check_controller(controller: Controller) -> None:

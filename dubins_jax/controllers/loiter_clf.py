@@ -15,6 +15,7 @@ the circle is tighter than the vehicle can turn and V̇ > 0 on x̄ > 0: C cannot
 
 Reference: the CLF follows the loiter construction cited by the paper as [1].
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple

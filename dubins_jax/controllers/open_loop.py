@@ -2,6 +2,7 @@
 
 u_i = controls[i] of the reference (the plan, then u = v/R on the orbit), clipped.
 """
+
 from __future__ import annotations
 
 from ..dynamics import Vehicle, clip_rate

@@ -9,6 +9,7 @@ is that far).  With α the angle from the heading to the aim point,
 
     κ = 2 sin α / L,   u = clip(v κ).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -24,7 +25,7 @@ AHEAD_FACTOR = 4  # aim points are searched among the 4W points after the neares
 
 class PurePursuitGains(NamedTuple):
     """Attributes:
-        distance: lookahead distance L (> 0); at most 4W·v·dt for the search to reach it.
+    distance: lookahead distance L (> 0); at most 4W·v·dt for the search to reach it.
     """
 
     distance: float = 1.5
@@ -62,6 +63,7 @@ def _act(gains: PurePursuitGains, obs, carry):
     return pure_pursuit_law(gains, obs.state, obs.ref.states[aim], obs.vehicle), j.astype(jnp.int32)
 
 
-PURE_PURSUIT = Controller(act=_act, gains=PurePursuitGains(), init=_init, name="pure_pursuit",
-                          uses_reference=True, clipped=True)
+PURE_PURSUIT = Controller(
+    act=_act, gains=PurePursuitGains(), init=_init, name="pure_pursuit", uses_reference=True, clipped=True
+)
 """Pure pursuit of the plan as a `Controller`."""

@@ -5,6 +5,7 @@ it (adding a built-in: its file, and its entry in `_REGISTERED` below).  `resolv
 what a user may pass (a built-in's name, a "module:attribute" string, a `Controller`) into
 a `Controller`; `identity` finds the name its gains go by in `SimParams.gains`.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -94,8 +95,10 @@ def resolve(controller, folder: str = "") -> Controller:
             return BUILTINS[controller]
         if ":" in controller:
             return import_controller(controller, folder)
-    raise ValueError(f"controller = {controller!r}: must be one of {sorted(BUILTINS)}, a 'module:attribute' "
-                     "string or a dubins_jax.Controller")
+    raise ValueError(
+        f"controller = {controller!r}: must be one of {sorted(BUILTINS)}, a 'module:attribute' "
+        "string or a dubins_jax.Controller"
+    )
 
 
 def identity(controller: Controller, gains: dict) -> str:
@@ -113,8 +116,13 @@ def identity(controller: Controller, gains: dict) -> str:
     """
     if controller.name:
         return controller.name
-    imported = sorted({c.name for c in _IMPORTED.values()
-                       if c.act is controller.act and c.init is controller.init and c.name in gains})
+    imported = sorted(
+        {
+            c.name
+            for c in _IMPORTED.values()
+            if c.act is controller.act and c.init is controller.init and c.name in gains
+        }
+    )
     if len(imported) == 1:
         return imported[0]
     key = controller.key
@@ -125,5 +133,6 @@ def identity(controller: Controller, gains: dict) -> str:
             f"controller {key!r} has no name, and params.gains holds gains for {meant} (a config's user "
             f"controllers): pass the controller by the name whose gains it should run with, e.g. "
             f"load_study(...).controllers[{meant[0]!r}] or Controller(..., name={meant[0]!r}), or give it "
-            "a name of its own")
+            "a name of its own"
+        )
     return key

@@ -17,6 +17,7 @@ uncontrolled at constant speed, hence the lookahead rule in `reference`.
 `kanayama_speed` is the other half of Kanayama's law, for a vehicle with speed authority
 (the relaxed model): v = v_ref cos θe + K_x x_e, which controls the along-track error.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -99,12 +100,15 @@ def kanayama_speed(gains: KanayamaGains, state, ref_pose, vehicle: Vehicle):
 
 def _tracker(sign):
     """The lookahead tracker's `act` with the heading sign σ = `sign` (None: the gains')."""
+
     def act(gains: TrackerGains, obs, carry):
         if sign is not None:
             gains = gains._replace(heading_sign=sign)
-        target, carry = lookahead_target(obs.ref, carry, obs.state, obs.i, gains.lookahead, gains.closeness,
-                                         obs.window, obs.batch_axis)
+        target, carry = lookahead_target(
+            obs.ref, carry, obs.state, obs.i, gains.lookahead, gains.closeness, obs.window, obs.batch_axis
+        )
         return tracking_law(gains, obs.state, target.pose, target.u_ref, obs.vehicle), carry
+
     return act
 
 
@@ -126,14 +130,34 @@ def _kanayama_v_act(gains: KanayamaGains, obs, carry):
     return (u, v), carry
 
 
-MCLF = Controller(act=_tracker(None), gains=TrackerGains(), init=lookahead_init, name="mclf",
-                  uses_reference=True, clipped=True, lag=_tracker_lag)
+MCLF = Controller(
+    act=_tracker(None),
+    gains=TrackerGains(),
+    init=lookahead_init,
+    name="mclf",
+    uses_reference=True,
+    clipped=True,
+    lag=_tracker_lag,
+)
 """The Robust mCLF: Kanayama tracking of the plan with the lookahead rule (corrected sign)."""
 
-MCLF_PAPER = Controller(act=_tracker(PAPER), gains=TrackerGains(heading_sign=PAPER), init=lookahead_init,
-                        name="mclf_paper", uses_reference=True, clipped=True, lag=_tracker_lag)
+MCLF_PAPER = Controller(
+    act=_tracker(PAPER),
+    gains=TrackerGains(heading_sign=PAPER),
+    init=lookahead_init,
+    name="mclf_paper",
+    uses_reference=True,
+    clipped=True,
+    lag=_tracker_lag,
+)
 """The same tracker with the heading sign as printed in the paper (σ = −1, always)."""
 
-KANAYAMA_V = Controller(act=_kanayama_v_act, gains=KanayamaGains(), name="kanayama_v", uses_reference=True,
-                        commands_speed=True, clipped=True)
+KANAYAMA_V = Controller(
+    act=_kanayama_v_act,
+    gains=KanayamaGains(),
+    name="kanayama_v",
+    uses_reference=True,
+    commands_speed=True,
+    clipped=True,
+)
 """Kanayama's full law (v, ω) on the time-indexed plan: needs speed authority to use v."""

@@ -12,6 +12,7 @@ A_i = ∂f/∂s, B_i = ∂f/∂u at (s_r,i, u_r,i).  The backward Riccati recurs
 gives the feedback u_i = clip(u_r,i − K_i e_i).  The gains depend on the reference and the
 parameters only, so the rollout computes them once per batch (`prepare`), not per sample.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -50,6 +51,7 @@ def riccati_gains(a, b, q, r, q_final):
     Args:
         a: (M, 3, 3); b: (M, 3); q: (3, 3); r: scalar; q_final: (3, 3).
     """
+
     def back(p, ab):
         ai, bi = ab
         pb = p @ bi
@@ -85,6 +87,5 @@ def _act(gains: TvlqrGains, obs, carry):
     return tvlqr_law(obs.data[k], obs.state, obs.ref.states[k], obs.ref.controls[k], obs.vehicle), carry
 
 
-TVLQR = Controller(act=_act, gains=TvlqrGains(), name="tvlqr", uses_reference=True, prepare=_prepare,
-                   clipped=True)
+TVLQR = Controller(act=_act, gains=TvlqrGains(), name="tvlqr", uses_reference=True, prepare=_prepare, clipped=True)
 """TVLQR about the plan as a `Controller` (its gains K_i computed once per batch by `prepare`)."""

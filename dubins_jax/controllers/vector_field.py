@@ -18,6 +18,7 @@ feedforward that makes the course error decay as χ̃' = −k_χ χ̃ while unsa
 first-order course loop assumed by the source's convergence argument).  The law needs
 no plan: it is a path-following law, not a trajectory tracker.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -31,8 +32,8 @@ from .contract import Controller
 
 class VectorFieldGains(NamedTuple):
     """Attributes:
-        k_orbit: field gain (> 0).
-        k_chi: course-error gain (> 0, 1/s).
+    k_orbit: field gain (> 0).
+    k_chi: course-error gain (> 0, 1/s).
     """
 
     k_orbit: float = 2.0

@@ -7,6 +7,7 @@ few fixed bucket sizes (and runs larger files as a loop over the largest bucket)
 with any exact times up to the same bucket, reuse one compiled planner (and its entry in
 the persistent compilation cache, see `compile_cache`).
 """
+
 from __future__ import annotations
 
 import math
@@ -41,8 +42,7 @@ def plan_gap(time, exact_time):
 
 @partial(jax.jit, static_argnames=("n_steps",))
 def _exact_plans(x0s, time, word, lengths, controls, vehicle, orbit, dt, n_steps: int):
-    return jax.vmap(lambda *a: exact_plan_on_grid(*a, vehicle, orbit, dt, n_steps))(
-        x0s, time, word, lengths, controls)
+    return jax.vmap(lambda *a: exact_plan_on_grid(*a, vehicle, orbit, dt, n_steps))(x0s, time, word, lengths, controls)
 
 
 def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()):
@@ -65,16 +65,24 @@ def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOpt
     size = round_chunk(next((k for k in BUCKETS if k >= b), BUCKETS[-1]))
     parts = []
     for i in range(0, b, size):
-        chunk = starts[i:i + size]
+        chunk = starts[i : i + size]
         n = chunk.shape[0]
         padded = np.concatenate([chunk, np.repeat(chunk[-1:], size - n, axis=0)])
         if options.method == "exact":
             # Solved on the host in float64 first: then the compiled program has no host
             # callback, and the persistent cache can keep it.
             sol = exact_join(padded, vehicle, orbit)
-            p = _exact_plans(padded, sol.time.astype(np.float32), sol.word,
-                             sol.segment_lengths.astype(np.float32),
-                             sol.segment_controls.astype(np.float32), vehicle, orbit, dt, n_steps)
+            p = _exact_plans(
+                padded,
+                sol.time.astype(np.float32),
+                sol.word,
+                sol.segment_lengths.astype(np.float32),
+                sol.segment_controls.astype(np.float32),
+                vehicle,
+                orbit,
+                dt,
+                n_steps,
+            )
         else:
             p = plan_batch(shard_samples(padded), vehicle, orbit, dt, n_steps, options=options)
         parts.append(jax.tree_util.tree_map(lambda a: gather(a)[:n], p))

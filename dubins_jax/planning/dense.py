@@ -24,6 +24,7 @@ of `shooting`, which reaches the exact optimum at a fraction of the cost.  The d
 method is kept because it can represent any bounded control (it is the one to extend
 with other running costs), and as the smoother alternative for comparison.
 """
+
 from __future__ import annotations
 
 import jax
@@ -42,8 +43,11 @@ _SIGNS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
 def _initial_guesses(vehicle: Vehicle, orbit: Orbit, dtype):
     """(8, 3) rows (first-turn sign, last-turn sign, tanh amplitude) of the multi-start."""
     physical = jnp.arctanh(0.9 * jnp.minimum(1.0, vehicle.speed / orbit.radius / vehicle.u_max))
-    rows = [jnp.stack([jnp.asarray(s1, dtype), jnp.asarray(s3, dtype), jnp.asarray(amp, dtype)])
-            for amp in (1.0, physical) for s1, s3 in _SIGNS]
+    rows = [
+        jnp.stack([jnp.asarray(s1, dtype), jnp.asarray(s3, dtype), jnp.asarray(amp, dtype)])
+        for amp in (1.0, physical)
+        for s1, s3 in _SIGNS
+    ]
     return jnp.stack(rows)
 
 
@@ -60,8 +64,11 @@ def _loss(z, x0, mu, vehicle, orbit, opts: PlannerOptions):
     s_n, u, t_final = _terminal(x0, w, log_t, vehicle, opts.n_intervals)
     d = orbit_distance(s_n, orbit)
     e = tangent_heading_error(s_n, orbit)
-    return (t_final + 0.5 * mu * (d * d + 2.0 * (1.0 - jnp.cos(e)))
-            + opts.effort_weight * t_final / opts.n_intervals * jnp.sum(u * u))
+    return (
+        t_final
+        + 0.5 * mu * (d * d + 2.0 * (1.0 - jnp.cos(e)))
+        + opts.effort_weight * t_final / opts.n_intervals * jnp.sum(u * u)
+    )
 
 
 def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
@@ -70,14 +77,19 @@ def _solve_one(x0, direction, vehicle, orbit, opts: PlannerOptions):
     # straight part (their time cost is second order), so the optimiser keeps whatever
     # kinks the initial guess has: a step-shaped guess leaves visible steps behind.
     r = jnp.linspace(0.0, 1.0, n)
-    w0 = direction[2] * (direction[0] * jnp.clip(1.0 - r / 0.4, 0.0, 1.0) ** 2
-                         + direction[1] * jnp.clip((r - 0.6) / 0.4, 0.0, 1.0) ** 2)
+    w0 = direction[2] * (
+        direction[0] * jnp.clip(1.0 - r / 0.4, 0.0, 1.0) ** 2 + direction[1] * jnp.clip((r - 0.6) / 0.4, 0.0, 1.0) ** 2
+    )
     c = jnp.asarray(orbit.center)
     t0 = jnp.hypot(x0[0] - c[0], x0[1] - c[1]) / vehicle.speed + jnp.pi * vehicle.turn_radius / vehicle.speed
     z = (w0.astype(x0.dtype), jnp.log(t0).astype(x0.dtype))
     z, losses, gnorms = minimise_with_penalty(
-        lambda z, mu: _loss(z, x0, mu, vehicle, orbit, opts), z, opts,
-        opts.iterations or DEFAULT_ITERATIONS, opts.learning_rate or DEFAULT_LEARNING_RATE)
+        lambda z, mu: _loss(z, x0, mu, vehicle, orbit, opts),
+        z,
+        opts,
+        opts.iterations or DEFAULT_ITERATIONS,
+        opts.learning_rate or DEFAULT_LEARNING_RATE,
+    )
     s_n, u, t_final = _terminal(x0, z[0], z[1], vehicle, n)
     return u, t_final, on_orbit(s_n, orbit, opts), losses, gnorms
 
@@ -95,19 +107,25 @@ def solve_dense(x0, vehicle: Vehicle, orbit: Orbit, *, options: PlannerOptions =
         first-turn sign, last-turn sign and tanh amplitude of the winning initial guess.
     """
     dirs = _initial_guesses(vehicle, orbit, x0.dtype)
-    u, t_final, ok, losses, gnorms = jax.vmap(
-        lambda d: _solve_one(x0, d, vehicle, orbit, options))(dirs)
+    u, t_final, ok, losses, gnorms = jax.vmap(lambda d: _solve_one(x0, d, vehicle, orbit, options))(dirs)
     score = jnp.where(ok, t_final, jnp.inf)
     best = jnp.where(jnp.any(ok), jnp.argmin(score), jnp.argmin(losses[:, -1]))
     n = options.n_intervals
-    return Solution(knots_controls=u[best], knots_durations=jnp.full((n,), t_final[best] / n),
-                    converged=ok[best], final_loss=losses[best, -1], direction=dirs[best],
-                    loss_history=losses[best], grad_norm_history=gnorms[best],
-                    word=jnp.asarray(-1, jnp.int32))
+    return Solution(
+        knots_controls=u[best],
+        knots_durations=jnp.full((n,), t_final[best] / n),
+        converged=ok[best],
+        final_loss=losses[best, -1],
+        direction=dirs[best],
+        loss_history=losses[best],
+        grad_norm_history=gnorms[best],
+        word=jnp.asarray(-1, jnp.int32),
+    )
 
 
-def plan_dense(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
-               *, options: PlannerOptions = PlannerOptions()) -> Plan:
+def plan_dense(
+    x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()
+) -> Plan:
     """Plan the (near) minimum-time join of C from x0 by dense multi-start shooting
     (`solve_dense`, on the rollout grid).
 

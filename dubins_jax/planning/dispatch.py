@@ -1,6 +1,7 @@
 """`plan` and its jitted and batched forms (`plan_jit`, `plan_batch`), dispatching on
 `options.method` to the solvers (`shooting`, `dense`, `exact`); see the package's notes
 (`dubins_jax.planning`)."""
+
 from functools import partial
 
 import jax
@@ -20,8 +21,9 @@ from .shooting import solve_shooting
 def _exact_on_host(x0, speed, turn_radius, cx, cy, radius):
     """`exact_join` for the callback: every argument broadcast to the batch shape (...)."""
     shape = x0.shape[:-1]
-    params = np.stack([np.broadcast_to(a, shape).reshape(-1)
-                       for a in (speed, turn_radius, cx, cy, radius)], 1).astype(np.float64)
+    params = np.stack([np.broadcast_to(a, shape).reshape(-1) for a in (speed, turn_radius, cx, cy, radius)], 1).astype(
+        np.float64
+    )
     flat = np.asarray(x0, np.float64).reshape(-1, 3)
     time = np.zeros(flat.shape[0])
     word = np.zeros(flat.shape[0], np.int32)
@@ -35,8 +37,12 @@ def _exact_on_host(x0, speed, turn_radius, cx, cy, radius):
         time[rows], word[rows] = sol.time, sol.word
         lengths[rows], controls[rows] = sol.segment_lengths, sol.segment_controls
     dtype = x0.dtype
-    return (time.reshape(shape).astype(dtype), word.reshape(shape),
-            lengths.reshape(shape + (3,)).astype(dtype), controls.reshape(shape + (3,)).astype(dtype))
+    return (
+        time.reshape(shape).astype(dtype),
+        word.reshape(shape),
+        lengths.reshape(shape + (3,)).astype(dtype),
+        controls.reshape(shape + (3,)).astype(dtype),
+    )
 
 
 def solve_exact(x0, vehicle, orbit, *, options: PlannerOptions = PlannerOptions()) -> Solution:
@@ -46,21 +52,36 @@ def solve_exact(x0, vehicle, orbit, *, options: PlannerOptions = PlannerOptions(
     dtype of x0, and rounded to it; so it is not differentiable (`jax.grad` raises).
     """
     dtype = x0.dtype
-    shapes = (jax.ShapeDtypeStruct((), dtype), jax.ShapeDtypeStruct((), jnp.int32),
-              jax.ShapeDtypeStruct((3,), dtype), jax.ShapeDtypeStruct((3,), dtype))
+    shapes = (
+        jax.ShapeDtypeStruct((), dtype),
+        jax.ShapeDtypeStruct((), jnp.int32),
+        jax.ShapeDtypeStruct((3,), dtype),
+        jax.ShapeDtypeStruct((3,), dtype),
+    )
     c = jnp.asarray(orbit.center, dtype)
     time, word, lengths, controls = jax.pure_callback(
-        _exact_on_host, shapes, x0, *(jnp.asarray(a, dtype) for a in (
-            vehicle.speed, vehicle.turn_radius, c[0], c[1], orbit.radius)), vmap_method="broadcast_all")
+        _exact_on_host,
+        shapes,
+        x0,
+        *(jnp.asarray(a, dtype) for a in (vehicle.speed, vehicle.turn_radius, c[0], c[1], orbit.radius)),
+        vmap_method="broadcast_all",
+    )
     return exact_solution(time, word, lengths, controls, vehicle)
 
 
 def exact_solution(time, word, lengths, controls, vehicle) -> Solution:
     """The `Solution` of an exact solution (time, word, segment lengths (3,) and controls (3,))."""
     empty = jnp.zeros((0,), lengths.dtype)
-    return Solution(knots_controls=controls, knots_durations=lengths / vehicle.speed,
-                    converged=jnp.isfinite(time), final_loss=time, direction=jnp.sign(controls),
-                    loss_history=empty, grad_norm_history=empty, word=jnp.asarray(word, jnp.int32))
+    return Solution(
+        knots_controls=controls,
+        knots_durations=lengths / vehicle.speed,
+        converged=jnp.isfinite(time),
+        final_loss=time,
+        direction=jnp.sign(controls),
+        loss_history=empty,
+        grad_norm_history=empty,
+        word=jnp.asarray(word, jnp.int32),
+    )
 
 
 def plan_exact(x0, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()) -> Plan:
@@ -70,8 +91,7 @@ def plan_exact(x0, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions 
 
 def exact_plan_on_grid(x0, time, word, lengths, controls, vehicle, orbit, dt, n_steps: int) -> Plan:
     """The `Plan` of an exact solution (time, word, segment lengths (3,) and controls (3,))."""
-    return solution_on_grid(x0, exact_solution(time, word, lengths, controls, vehicle), vehicle, orbit,
-                            dt, n_steps)
+    return solution_on_grid(x0, exact_solution(time, word, lengths, controls, vehicle), vehicle, orbit, dt, n_steps)
 
 
 _SOLVERS = {"shooting": solve_shooting, "dense": solve_dense, "exact": solve_exact}
@@ -107,7 +127,9 @@ def plan(x0, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = Plan
     change, is a possible extension).
     """
     x0, vehicle, orbit, dt = _not_differentiable((x0, vehicle, orbit, dt))
-    return solution_on_grid(x0, _SOLVERS[options.method](x0, vehicle, orbit, options=options), vehicle, orbit, dt, n_steps)
+    return solution_on_grid(
+        x0, _SOLVERS[options.method](x0, vehicle, orbit, options=options), vehicle, orbit, dt, n_steps
+    )
 
 
 @jax.custom_jvp
@@ -117,9 +139,11 @@ def _not_differentiable(inputs):
 
 @_not_differentiable.defjvp
 def _refuse_derivative(primals, tangents):
-    raise TypeError("dubins_jax.plan is not differentiable (its start, vehicle, orbit or dt were "
-                    "differentiated): compute the plan outside the differentiated function, or use "
-                    "finite differences of exact_join for the minimum time")
+    raise TypeError(
+        "dubins_jax.plan is not differentiable (its start, vehicle, orbit or dt were "
+        "differentiated): compute the plan outside the differentiated function, or use "
+        "finite differences of exact_join for the minimum time"
+    )
 
 
 solve_jit = jax.jit(solve, static_argnames=("options",))
@@ -146,6 +170,7 @@ def plan_batch(x0s, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions
     (`shard_map`): no collectives, which XLA's CPU backend could leave waiting on each
     other under load (a 1,024-start plan once hung with both devices in a rendezvous).
     """
+
     def local(x, vehicle, orbit, dt):
         return jax.vmap(lambda x0: plan(x0, vehicle, orbit, dt, n_steps, options=options))(x)
 
@@ -154,5 +179,6 @@ def plan_batch(x0s, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions
         return local(x0s, vehicle, orbit, dt)
     mesh = Mesh(np.asarray(devices), (AXIS,))
     rep = PartitionSpec()
-    return jax.shard_map(local, mesh=mesh, in_specs=(PartitionSpec(AXIS), rep, rep, rep),
-                         out_specs=PartitionSpec(AXIS), check_vma=False)(x0s, vehicle, orbit, dt)
+    return jax.shard_map(
+        local, mesh=mesh, in_specs=(PartitionSpec(AXIS), rep, rep, rep), out_specs=PartitionSpec(AXIS), check_vma=False
+    )(x0s, vehicle, orbit, dt)

@@ -35,6 +35,7 @@ the word's segments flown with the exact step land on g(φ).  Inside jitted code
 
 Segment controls: L = +u_max, S = 0, R = −u_max.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -200,8 +201,12 @@ def _golden(x0, lo, hi, word, model: _Model):
         lo = np.where(left, lo, m1)
         new = np.where(left, hi - g * (hi - lo), lo + g * (hi - lo))
         fn = _one_word(x0, new, word, model).sum(-1)
-        m2, f2, m1, f1 = (np.where(left, m1, new), np.where(left, f1, fn),
-                          np.where(left, new, m2), np.where(left, fn, f2))
+        m2, f2, m1, f1 = (
+            np.where(left, m1, new),
+            np.where(left, f1, fn),
+            np.where(left, new, m2),
+            np.where(left, fn, f2),
+        )
     return np.where(f1 <= f2, m1, m2), np.minimum(f1, f2)
 
 
@@ -271,13 +276,15 @@ def _solve_chunk(x0, model: _Model):
     # word are subdivided _SUB times (narrow dips of CCC words hide between coarse samples).
     coarse = np.min(_segments(x0, uniform, model).sum(-1), axis=2)  # (B, G+1)
     low = np.argsort(np.minimum(coarse[:, :-1], coarse[:, 1:]), axis=1)[:, :_TOP]  # (B, TOP)
-    fine = (np.take_along_axis(uniform, low, 1)[:, :, None]
-            + (np.arange(1, _SUB) / _SUB * (_TWO_PI / _GRID))[None, None, :]).reshape(n, -1)
+    fine = (
+        np.take_along_axis(uniform, low, 1)[:, :, None] + (np.arange(1, _SUB) / _SUB * (_TWO_PI / _GRID))[None, None, :]
+    ).reshape(n, -1)
     offsets = np.concatenate([-_NEAR[::-1], [0.0], _NEAR])
     near = (breakpoint_phases(x0, model)[:, :, None] + offsets[None, None, :]).reshape(n, -1)
     # Phases unwrapped into one period [own − π, own + π], sorted, closed at both ends.
-    grid = np.sort(own[:, None] - np.pi + _mod2pi(np.concatenate([uniform[:, :-1], fine, near], 1)
-                                                   - own[:, None] + np.pi), 1)
+    grid = np.sort(
+        own[:, None] - np.pi + _mod2pi(np.concatenate([uniform[:, :-1], fine, near], 1) - own[:, None] + np.pi), 1
+    )
     grid = np.concatenate([grid, grid[:, :1] + _TWO_PI], 1)
     seg = _segments(x0, grid, model)  # (B, K, 6, 3)
     total = seg.sum(-1)  # (B, K, 6), inf where infeasible
@@ -319,7 +326,7 @@ def _solve_chunk(x0, model: _Model):
     # Discrete local minima inside smooth pieces, refined by golden section.
     inner = total[:, 1:-1]
     smooth = ~brk[:, :-1] & ~brk[:, 1:]
-    is_min = ((inner <= level) & smooth & (inner <= total[:, :-2]) & (inner <= total[:, 2:]))
+    is_min = (inner <= level) & smooth & (inner <= total[:, :-2]) & (inner <= total[:, 2:])
     mi, mk, mw = np.nonzero(is_min)
     if mi.size:
         p_m, v_m = _golden(x0[mi], grid[mi, mk], grid[mi, mk + 2], mw, model)
@@ -331,11 +338,14 @@ def _solve_chunk(x0, model: _Model):
 
     # A start that is its own joining pose to round-off has time 0 (there the closed forms
     # are 0/0: the bearing between two coincident points is arbitrary).
-    scale = np.maximum.reduce([np.abs(x0[:, 0]), np.abs(x0[:, 1]), np.full(n, model.radius),
-                               np.full(n, np.abs(model.center).max())])
+    scale = np.maximum.reduce(
+        [np.abs(x0[:, 0]), np.abs(x0[:, 1]), np.full(n, model.radius), np.full(n, np.abs(model.center).max())]
+    )
     gap_pos = np.abs(np.hypot(x0[:, 0] - model.center[0], x0[:, 1] - model.center[1]) - model.radius)
     gap_head = np.abs(_mod2pi(x0[:, 2] - own + np.pi) - np.pi)
-    on_c = (gap_pos <= 8 * np.finfo(np.float64).eps * scale) & (gap_head <= 8 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(x0[:, 2])))
+    on_c = (gap_pos <= 8 * np.finfo(np.float64).eps * scale) & (
+        gap_head <= 8 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(x0[:, 2]))
+    )
     cand_v.append(np.where(on_c, 0.0, np.inf)[:, None])
     cand_p.append(own[:, None])
     cand_w.append(np.zeros((n, 1), int))
@@ -368,7 +378,7 @@ def exact_join(x0, vehicle, orbit) -> ExactSolution:
         raise ValueError(f"exact_join: starts of shape {np.shape(x0)}, expected (3,) or (B, 3)")
     rho = float(vehicle.turn_radius)
     model = _Model(np.asarray(orbit.center, np.float64), float(orbit.radius), rho)
-    parts = [_solve_chunk(x[i:i + _CHUNK], model) for i in range(0, x.shape[0], _CHUNK)]
+    parts = [_solve_chunk(x[i : i + _CHUNK], model) for i in range(0, x.shape[0], _CHUNK)]
     length = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0)
     word = np.concatenate([p[1] for p in parts]).astype(np.int32) if parts else np.zeros(0, np.int32)
     phase = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
@@ -376,9 +386,13 @@ def exact_join(x0, vehicle, orbit) -> ExactSolution:
     seg = np.where(length[:, None] == 0.0, 0.0, seg)  # on C already: the empty path
     signs = np.asarray(WORD_SIGNS, np.float64)[word]
     u_max = float(vehicle.speed) / rho
-    sol = ExactSolution(time=length * rho / float(vehicle.speed), word=word, segment_lengths=seg * rho,
-                        segment_controls=signs * u_max,
-                        phase=np.mod(phase + np.pi, _TWO_PI) - np.pi)
+    sol = ExactSolution(
+        time=length * rho / float(vehicle.speed),
+        word=word,
+        segment_lengths=seg * rho,
+        segment_controls=signs * u_max,
+        phase=np.mod(phase + np.pi, _TWO_PI) - np.pi,
+    )
     return ExactSolution(*(f[0] for f in sol)) if single else sol
 
 

@@ -6,6 +6,7 @@ the plan joins C.  On the rollout grid dt each interval gets the mean planned ra
 it, so the headings agree at every grid point; from the join index on, the reference is
 projected onto C and continued at u = v/R (see `reference.extend_on_orbit`).
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -75,8 +76,7 @@ class Plan(NamedTuple):
 
     def reference(self) -> Reference:
         """The plan as a `Reference` for the rollouts."""
-        return Reference(states=self.states, controls=jnp.concatenate(
-            [self.controls, self.controls[-1:]]))
+        return Reference(states=self.states, controls=jnp.concatenate([self.controls, self.controls[-1:]]))
 
 
 class Solution(NamedTuple):
@@ -98,18 +98,19 @@ class Solution(NamedTuple):
 def solution_on_grid(x0, solution: Solution, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int) -> Plan:
     """The `Plan` of `solution` from x0 on the dt grid of N = `n_steps` steps."""
     fields = solution._asdict()
-    return plan_on_grid(x0, fields.pop("knots_controls"), fields.pop("knots_durations"), vehicle, orbit,
-                        dt, n_steps, **fields)
+    return plan_on_grid(
+        x0, fields.pop("knots_controls"), fields.pop("knots_durations"), vehicle, orbit, dt, n_steps, **fields
+    )
 
 
 def on_orbit(state, orbit: Orbit, opts: PlannerOptions):
     """Whether a terminal state is on C within the planner's tolerances (bool scalar)."""
-    return ((jnp.abs(orbit_distance(state, orbit)) <= opts.tol_distance * orbit.radius)
-            & (jnp.abs(tangent_heading_error(state, orbit)) <= opts.tol_heading))
+    return (jnp.abs(orbit_distance(state, orbit)) <= opts.tol_distance * orbit.radius) & (
+        jnp.abs(tangent_heading_error(state, orbit)) <= opts.tol_heading
+    )
 
 
-def minimise_with_penalty(loss, z0, opts: PlannerOptions, iterations: int, learning_rate: float,
-                          value_and_grad=None):
+def minimise_with_penalty(loss, z0, opts: PlannerOptions, iterations: int, learning_rate: float, value_and_grad=None):
     """Adam (cosine-decayed step) on loss(z, μ), μ geometric from penalty_start to penalty_end.
 
     The optax transformation is built once and iterated inside `lax.scan`.  `value_and_grad`
@@ -128,8 +129,7 @@ def minimise_with_penalty(loss, z0, opts: PlannerOptions, iterations: int, learn
         updates, st = optimizer.update(g, st, z)
         return (optax.apply_updates(z, updates), st), (value, optax.tree.norm(g))
 
-    (z, _), (losses, gnorms) = jax.lax.scan(it, (z0, optimizer.init(z0)),
-                                            jnp.arange(iterations, dtype=dtype))
+    (z, _), (losses, gnorms) = jax.lax.scan(it, (z0, optimizer.init(z0)), jnp.arange(iterations, dtype=dtype))
     return z, losses, gnorms
 
 
@@ -149,8 +149,9 @@ def resample(knots_controls, knots_durations, dt, n_steps: int, omega):
     return jnp.diff(big_u) / dt
 
 
-def plan_on_grid(x0, knots_controls, knots_durations, vehicle: Vehicle, orbit: Orbit, dt,
-                 n_steps: int, **fields) -> Plan:
+def plan_on_grid(
+    x0, knots_controls, knots_durations, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int, **fields
+) -> Plan:
     """Build the `Plan` (controls (N,), states (N+1, 3)) from a planner's knots."""
     omega = vehicle.speed / orbit.radius
     t_final = jnp.sum(knots_durations)
@@ -159,6 +160,13 @@ def plan_on_grid(x0, knots_controls, knots_durations, vehicle: Vehicle, orbit: O
     join = jnp.ceil(t_final / dt - 1e-6).astype(jnp.int32)
     states = simulate_controls(x0, grid_u, vehicle, dt)
     ref = extend_on_orbit(states, grid_u, join, n_steps + 1, orbit, vehicle, dt)
-    return Plan(x0=x0, controls=ref.controls[:-1], states=ref.states, time_to_orbit=t_final,
-                join_index=join, knots_controls=knots_controls, knots_durations=knots_durations,
-                **fields)
+    return Plan(
+        x0=x0,
+        controls=ref.controls[:-1],
+        states=ref.states,
+        time_to_orbit=t_final,
+        join_index=join,
+        knots_controls=knots_controls,
+        knots_durations=knots_durations,
+        **fields,
+    )

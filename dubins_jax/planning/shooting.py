@@ -23,6 +23,7 @@ tolerances) with the smallest T wins.  Time-optimal paths to C are bang-off-bang
 three segments (Dubins), so this parameterisation contains the optimum; what the
 optimiser adds is finding the joining point on C by itself, with no Δθ trick.
 """
+
 from __future__ import annotations
 
 import jax
@@ -78,8 +79,9 @@ def _terminal_terms(tau, x0, signs, vehicle, orbit):
     omega = signs * vehicle.u_max  # (3,)
     p3 = ends[-1, :2]
     rest = p3[None, :] - ends[:, :2]  # (3, 2)
-    dp = (vehicle.speed * jnp.stack([jnp.cos(ends[:, 2]), jnp.sin(ends[:, 2])], 1)
-          + omega[:, None] * jnp.stack([-rest[:, 1], rest[:, 0]], 1))  # (3, 2): row k = ∂p₃/∂τ_k
+    dp = vehicle.speed * jnp.stack([jnp.cos(ends[:, 2]), jnp.sin(ends[:, 2])], 1) + omega[:, None] * jnp.stack(
+        [-rest[:, 1], rest[:, 0]], 1
+    )  # (3, 2): row k = ∂p₃/∂τ_k
     q = p3 - jnp.asarray(orbit.center, p3.dtype)
     rho2 = jnp.dot(q, q)
     rho = jnp.sqrt(rho2)
@@ -98,7 +100,7 @@ def _loss_and_grad(z, mu, x0, signs, vehicle, orbit, opts: PlannerOptions):
     scale = vehicle.turn_radius / vehicle.speed
     tau = jax.nn.softplus(z) * scale
     d, e, d_dist, d_e = _terminal_terms(tau, x0, signs, vehicle, orbit)
-    w = opts.effort_weight * vehicle.u_max ** 2 * jnp.abs(signs)
+    w = opts.effort_weight * vehicle.u_max**2 * jnp.abs(signs)
     loss = jnp.sum(tau) + 0.5 * mu * (d * d + 2.0 * (1.0 - jnp.cos(e))) + jnp.sum(w * tau)
     g_tau = 1.0 + mu * (d * d_dist + jnp.sin(e) * d_e) + w
     return loss, g_tau * jax.nn.sigmoid(z) * scale
@@ -135,8 +137,7 @@ def _polish(x0, tau, signs, vehicle, orbit, opts: PlannerOptions, steps: int = N
         g = _residual(tau, x0, signs, vehicle, orbit)
         jac = _residual_jacobian(tau, x0, signs, vehicle, orbit)
         hess = _lagrangian_hessian(tau, lam, x0, signs, vehicle, orbit)
-        kkt = jnp.block([[hess + 1e-6 * jnp.eye(3, dtype=tau.dtype), jac.T],
-                         [jac, jnp.zeros((2, 2), tau.dtype)]])
+        kkt = jnp.block([[hess + 1e-6 * jnp.eye(3, dtype=tau.dtype), jac.T], [jac, jnp.zeros((2, 2), tau.dtype)]])
         rhs = -jnp.concatenate([jnp.ones(3, tau.dtype) + jac.T @ lam, g])
         sol = jnp.linalg.solve(kkt, rhs)
         new_tau = jnp.maximum(tau + sol[:3], 0.0)
@@ -148,8 +149,12 @@ def _polish(x0, tau, signs, vehicle, orbit, opts: PlannerOptions, steps: int = N
     # also find another stationary point; a penalty minimum is slightly infeasible with a
     # slightly smaller T, so "near" is a relative 5%).
     res_new = _residual(tau_new, x0, signs, vehicle, orbit)
-    ok = (jnp.all(jnp.isfinite(tau_new)) & (jnp.abs(res_new[0]) <= 1e-3 * orbit.radius)
-          & (jnp.abs(res_new[1]) <= 1e-3) & (jnp.sum(tau_new) <= 1.05 * jnp.sum(tau)))
+    ok = (
+        jnp.all(jnp.isfinite(tau_new))
+        & (jnp.abs(res_new[0]) <= 1e-3 * orbit.radius)
+        & (jnp.abs(res_new[1]) <= 1e-3)
+        & (jnp.sum(tau_new) <= 1.05 * jnp.sum(tau))
+    )
     return jnp.where(ok, tau_new, tau)
 
 
@@ -157,7 +162,7 @@ def _loss(z, x0, signs, mu, vehicle, orbit, opts: PlannerOptions):
     s, tau = _terminal(x0, z, signs, vehicle)
     d = orbit_distance(s, orbit)
     e = tangent_heading_error(s, orbit)
-    effort = vehicle.u_max ** 2 * jnp.sum(jnp.abs(signs) * tau)
+    effort = vehicle.u_max**2 * jnp.sum(jnp.abs(signs) * tau)
     return jnp.sum(tau) + 0.5 * mu * (d * d + 2.0 * (1.0 - jnp.cos(e))) + opts.effort_weight * effort
 
 
@@ -169,11 +174,14 @@ def _solve_one(x0, signs, turn, vehicle, orbit, opts: PlannerOptions):
     middle = jnp.where(signs[1] == 0, dist / vehicle.turn_radius, jnp.pi)
     z0 = _softplus_inv(jnp.stack([turn, middle, turn]).astype(x0.dtype))
     z, losses, gnorms = minimise_with_penalty(
-        lambda z, mu: _loss(z, x0, signs, mu, vehicle, orbit, opts), z0, opts, iterations,
+        lambda z, mu: _loss(z, x0, signs, mu, vehicle, orbit, opts),
+        z0,
+        opts,
+        iterations,
         opts.learning_rate or DEFAULT_LEARNING_RATE,
-        value_and_grad=lambda z, mu: _loss_and_grad(z, mu, x0, signs, vehicle, orbit, opts))
-    tau = _polish(x0, jax.nn.softplus(z) * vehicle.turn_radius / vehicle.speed, signs, vehicle, orbit,
-                  opts)
+        value_and_grad=lambda z, mu: _loss_and_grad(z, mu, x0, signs, vehicle, orbit, opts),
+    )
+    tau = _polish(x0, jax.nn.softplus(z) * vehicle.turn_radius / vehicle.speed, signs, vehicle, orbit, opts)
     return tau, on_orbit(_arcs(x0, tau, signs, vehicle), orbit, opts), losses, gnorms
 
 
@@ -197,17 +205,24 @@ def solve_shooting(x0, vehicle: Vehicle, orbit: Orbit, *, options: PlannerOption
         signs (3,), `word` its word index.
     """
     signs, turns, words = _starts(x0.dtype)
-    tau, ok, losses, gnorms = jax.vmap(
-        lambda s, t: _solve_one(x0, s, t, vehicle, orbit, options))(signs, turns)
+    tau, ok, losses, gnorms = jax.vmap(lambda s, t: _solve_one(x0, s, t, vehicle, orbit, options))(signs, turns)
     total = jnp.sum(tau, axis=1)
     best = jnp.where(jnp.any(ok), jnp.argmin(jnp.where(ok, total, jnp.inf)), jnp.argmin(losses[:, -1]))
-    return Solution(knots_controls=signs[best] * vehicle.u_max, knots_durations=tau[best],
-                    converged=ok[best], final_loss=losses[best, -1], direction=signs[best],
-                    loss_history=losses[best], grad_norm_history=gnorms[best], word=words[best])
+    return Solution(
+        knots_controls=signs[best] * vehicle.u_max,
+        knots_durations=tau[best],
+        converged=ok[best],
+        final_loss=losses[best, -1],
+        direction=signs[best],
+        loss_history=losses[best],
+        grad_norm_history=gnorms[best],
+        word=words[best],
+    )
 
 
-def plan_shooting(x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int,
-                  *, options: PlannerOptions = PlannerOptions()) -> Plan:
+def plan_shooting(
+    x0, vehicle: Vehicle, orbit: Orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()
+) -> Plan:
     """Plan the minimum-time join of C from x0 by multi-start switching-time shooting
     (`solve_shooting`, on the rollout grid).
 

@@ -18,20 +18,43 @@ Example:
     >>> ls.g(np.zeros((1, ls.dim))).shape   # the margin of the nominal start: it reaches in time
     (1,)
 """
+
 from .estimators import METHODS, Estimate, cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
 from .falsify import Falsification, FalsifyOptions, design_points, falsify, normal_sf
 from .limit_state import (
-                          FailureProblem,
-                          LimitState,
-                          evaluate,
-                          linear_limit_state,
-                          problem_from_config,
-                          rollout_limit_state,
+    FailureProblem,
+    LimitState,
+    evaluate,
+    linear_limit_state,
+    problem_from_config,
+    rollout_limit_state,
 )
 from .margins import SPECS, Margin, Spec, batch_margin, parse_spec, spec_failed, trajectory_margin
 
-__all__ = ["SPECS", "Margin", "Spec", "batch_margin", "parse_spec", "spec_failed", "trajectory_margin",
-           "FailureProblem", "LimitState", "evaluate", "linear_limit_state", "problem_from_config",
-           "rollout_limit_state", "Falsification", "FalsifyOptions", "design_points", "falsify", "normal_sf",
-           "METHODS", "Estimate", "cross_entropy", "estimate", "importance_sampling", "monte_carlo",
-           "subset_simulation"]
+__all__ = [
+    "SPECS",
+    "Margin",
+    "Spec",
+    "batch_margin",
+    "parse_spec",
+    "spec_failed",
+    "trajectory_margin",
+    "FailureProblem",
+    "LimitState",
+    "evaluate",
+    "linear_limit_state",
+    "problem_from_config",
+    "rollout_limit_state",
+    "Falsification",
+    "FalsifyOptions",
+    "design_points",
+    "falsify",
+    "normal_sf",
+    "METHODS",
+    "Estimate",
+    "cross_entropy",
+    "estimate",
+    "importance_sampling",
+    "monte_carlo",
+    "subset_simulation",
+]

@@ -34,6 +34,7 @@ Notation: z (n, D) rows of standard-normal disturbance vectors, g (n,) their mar
 
 Every estimator returns an `Estimate`; rollouts count every rollout spent.
 """
+
 from __future__ import annotations
 
 import math
@@ -79,18 +80,21 @@ class Estimate(NamedTuple):
 
     def line(self) -> str:
         """`p_fail = p  [lo, hi]  cov c  (n rollouts, method)`."""
-        text = (f"p_fail = {self.p:.3e}  [{self.ci[0]:.3e}, {self.ci[1]:.3e}]  cov {self.cov:.3f}  "
-                f"({int(round(self.rollouts))} rollouts, {self.method})")
+        text = (
+            f"p_fail = {self.p:.3e}  [{self.ci[0]:.3e}, {self.ci[1]:.3e}]  cov {self.cov:.3f}  "
+            f"({int(round(self.rollouts))} rollouts, {self.method})"
+        )
         if self.info.get("converged") is False:
-            text += (f"  NOT CONVERGED: no failure after {len(self.info['thresholds'])} levels "
-                     "(its levels say p < p0^levels, which bounds nothing; more --budget, or is with --screen)")
+            text += (
+                f"  NOT CONVERGED: no failure after {len(self.info['thresholds'])} levels "
+                "(its levels say p < p0^levels, which bounds nothing; more --budget, or is with --screen)"
+            )
         return text
 
 
 def fold(key, i: int):
     """fold_in(key, i) on the host (a named subkey per chunk or level, without a compilation)."""
-    return np.asarray(rng(key).integers(0, 2**32, 2, dtype=np.uint64) ^ np.uint64(i * 0x9E3779B1 % 2**32),
-                      np.uint32)
+    return np.asarray(rng(key).integers(0, 2**32, 2, dtype=np.uint64) ^ np.uint64(i * 0x9E3779B1 % 2**32), np.uint32)
 
 
 def _normal(key, n: int, dim: int) -> np.ndarray:
@@ -105,6 +109,7 @@ def _chunks(total: int, chunk: int):
 
 
 # ---------------------------------------------------------------- mc
+
 
 def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384) -> Estimate:
     """Plain Monte Carlo with n rollouts: p̂ = k/n, a Wilson 95% interval.
@@ -131,11 +136,13 @@ def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384) -> Estimate:
     cov = math.sqrt((1 - p) / (n * p)) if k else math.inf
     z = np.concatenate(kept_z) if kept_z else np.zeros((0, ls.dim))
     g = np.concatenate(kept_g) if kept_g else np.zeros(0)
-    return Estimate(p, (lo, hi), cov, float(n), "mc", z, g, np.ones(len(g)),
-                    {"failures": k, "min_failure_norm": min_norm})
+    return Estimate(
+        p, (lo, hi), cov, float(n), "mc", z, g, np.ones(len(g)), {"failures": k, "min_failure_norm": min_norm}
+    )
 
 
 # ---------------------------------------------------------------- is
+
 
 def _mixture_log_ratio(z, means, log_w):
     """log φ(z)/q(z) for q = Σ_j w_j N(μ_j, I): −log Σ_j w_j exp(μ_j·z − ‖μ_j‖²/2)."""
@@ -172,8 +179,14 @@ def _normal_ci(p, sd):
     return (max(0.0, p - Z95 * sd), p + Z95 * sd)
 
 
-def importance_sampling(ls: LimitState, key, budget: int, falsification: Falsification | None = None,
-                        falsify_options: FalsifyOptions = FalsifyOptions(), chunk: int = 16384) -> Estimate:
+def importance_sampling(
+    ls: LimitState,
+    key,
+    budget: int,
+    falsification: Falsification | None = None,
+    falsify_options: FalsifyOptions = FalsifyOptions(),
+    chunk: int = 16384,
+) -> Estimate:
     """Importance sampling around the design point(s) of `falsify`.
 
     Args:
@@ -191,26 +204,46 @@ def importance_sampling(ls: LimitState, key, budget: int, falsification: Falsifi
     fal = falsification if falsification is not None else falsify(ls, kf, falsify_options)
     spent = fal.rollouts
     if not fal.found:
-        raise RuntimeError("importance sampling: falsify found no failure to sample around "
-                           "(more --restarts, or another method)")
+        raise RuntimeError(
+            "importance sampling: falsify found no failure to sample around (more --restarts, or another method)"
+        )
     means = design_points(fal)
     betas = np.linalg.norm(means, axis=1)
     # each mode weighted by its first-order probability Φ(−β_j), in logs (β may be large)
-    log_w = -0.5 * betas ** 2 - np.log(np.maximum(betas, 1e-12))
+    log_w = -0.5 * betas**2 - np.log(np.maximum(betas, 1e-12))
     log_w -= log_w.max()
     log_w -= np.log(np.exp(log_w).sum())
     n = int(budget - spent)
     if n < 1:
-        raise RuntimeError(f"importance sampling: the budget ({budget}) is spent by falsify "
-                           f"({int(spent)} rollout-equivalents); raise --budget")
+        raise RuntimeError(
+            f"importance sampling: the budget ({budget}) is spent by falsify "
+            f"({int(spent)} rollout-equivalents); raise --budget"
+        )
     p, sd, ess, z, g, w = _is_estimate(ls, ks, n, means, log_w, chunk)
     cov = sd / p if p > 0 else math.inf
-    return Estimate(p, _normal_ci(p, sd), cov, float(spent + n), "is", z, g, w,
-                    {"ess": ess, "design_points": means, "betas": betas, "mixture_weights": np.exp(log_w),
-                     "falsify_rollouts": spent, "beta": fal.beta, "form_p": fal.form_p})
+    return Estimate(
+        p,
+        _normal_ci(p, sd),
+        cov,
+        float(spent + n),
+        "is",
+        z,
+        g,
+        w,
+        {
+            "ess": ess,
+            "design_points": means,
+            "betas": betas,
+            "mixture_weights": np.exp(log_w),
+            "falsify_rollouts": spent,
+            "beta": fal.beta,
+            "form_p": fal.form_p,
+        },
+    )
 
 
 # ---------------------------------------------------------------- ce
+
 
 def _tempered(w, ess_min):
     """w**t with the largest t in {1, 0.7, 0.7², ...} whose effective number (Σw)²/Σw² is at
@@ -218,15 +251,22 @@ def _tempered(w, ess_min):
     their weighted mean is then mostly noise."""
     t = 1.0
     while t > 1e-3:
-        wt = w ** t
+        wt = w**t
         if wt.sum() ** 2 / (wt * wt).sum() >= ess_min:
             return wt
         t *= 0.7
     return np.ones_like(w)
 
 
-def cross_entropy(ls: LimitState, key, budget: int, n_per_level: int = 2000, rho: float = 0.1,
-                  max_levels: int = 30, chunk: int = 16384) -> Estimate:
+def cross_entropy(
+    ls: LimitState,
+    key,
+    budget: int,
+    n_per_level: int = 2000,
+    rho: float = 0.1,
+    max_levels: int = 30,
+    chunk: int = 16384,
+) -> Estimate:
     """The cross-entropy method with a Gaussian N(μ, I) of adapted mean.
 
     Each level draws `n_per_level` rows from N(μ, I), sets b = max(ρ-quantile of g, 0), and
@@ -261,12 +301,27 @@ def cross_entropy(ls: LimitState, key, budget: int, n_per_level: int = 2000, rho
         raise RuntimeError(f"cross entropy: the budget ({budget}) is spent by the adaptation; raise --budget")
     p, sd, ess, z, g, w = _is_estimate(ls, fold(key, 1), n, mu[None], np.zeros(1), chunk)
     cov = sd / p if p > 0 else math.inf
-    return Estimate(p, _normal_ci(p, sd), cov, float(spent + n), "ce", z, g, w,
-                    {"levels": np.asarray(thresholds), "means": np.asarray(means), "ess": ess,
-                     "adapted": converged, "adaptation_rollouts": spent})
+    return Estimate(
+        p,
+        _normal_ci(p, sd),
+        cov,
+        float(spent + n),
+        "ce",
+        z,
+        g,
+        w,
+        {
+            "levels": np.asarray(thresholds),
+            "means": np.asarray(means),
+            "ess": ess,
+            "adapted": converged,
+            "adaptation_rollouts": spent,
+        },
+    )
 
 
 # ---------------------------------------------------------------- subset
+
 
 def _gamma(indicator: np.ndarray) -> float:
     """Au & Beck (2001) eq. 29: γ = 2 Σ_{k=1}^{Ns−1} (1 − k/Ns) ρ(k) for the next-level
@@ -279,13 +334,21 @@ def _gamma(indicator: np.ndarray) -> float:
         return 0.0
     gamma = 0.0
     for k in range(1, ns):
-        rk = (indicator[:, :ns - k] * indicator[:, k:]).sum() / (n - k * nc) - p * p
+        rk = (indicator[:, : ns - k] * indicator[:, k:]).sum() / (n - k * nc) - p * p
         gamma += 2 * (1 - k * nc / n) * rk / r0
     return max(gamma, 0.0)
 
 
-def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 0.1, max_levels: int = 20,
-                      budget: int | None = None, sigma0: float = 0.6, adapt: bool = True) -> Estimate:
+def subset_simulation(
+    ls: LimitState,
+    key,
+    n_per_level: int = 2000,
+    p0: float = 0.1,
+    max_levels: int = 20,
+    budget: int | None = None,
+    sigma0: float = 0.6,
+    adapt: bool = True,
+) -> Estimate:
     """Subset simulation with vectorised pCN moves (see the module notes).
 
     Args:
@@ -327,7 +390,7 @@ def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 
         if b <= 0 or level == max_levels:
             k = int((g <= 0).sum())
             p_last = k / n
-            ind = (g <= 0)
+            ind = g <= 0
             p_levels.append(p_last)
             gam = 0.0 if chains_ind is None else _gamma(ind[chains_ind])
             gammas.append(gam)
@@ -384,11 +447,29 @@ def subset_simulation(ls: LimitState, key, n_per_level: int = 2000, p0: float = 
         # p (a failure region the chains never entered is not in it), so the interval is [0, 1].
         p, cov, cov_upper, ci = 0.0, math.inf, math.inf, (0.0, 1.0)
     take = min(n, KEEP_SAMPLES)
-    return Estimate(p, ci, cov, float(spent), "subset", z[:take], g[:take], np.ones(take),
-                    {"thresholds": np.asarray(thresholds), "p_levels": np.asarray(p_levels),
-                     "gammas": np.asarray(gammas), "acceptance": np.asarray(acc_rates),
-                     "sigmas": np.asarray(sigmas), "level_g": np.stack(level_g), "level_z3": np.stack(level_z),
-                     "cov_upper": cov_upper, "converged": converged, "n_per_level": n, "p0": p0})
+    return Estimate(
+        p,
+        ci,
+        cov,
+        float(spent),
+        "subset",
+        z[:take],
+        g[:take],
+        np.ones(take),
+        {
+            "thresholds": np.asarray(thresholds),
+            "p_levels": np.asarray(p_levels),
+            "gammas": np.asarray(gammas),
+            "acceptance": np.asarray(acc_rates),
+            "sigmas": np.asarray(sigmas),
+            "level_g": np.stack(level_g),
+            "level_z3": np.stack(level_z),
+            "cov_upper": cov_upper,
+            "converged": converged,
+            "n_per_level": n,
+            "p0": p0,
+        },
+    )
 
 
 def estimate(method: str, ls: LimitState, key, budget: int, **kw) -> Estimate:
@@ -411,5 +492,12 @@ def estimate(method: str, ls: LimitState, key, budget: int, **kw) -> Estimate:
     raise ValueError(f"--method = {method!r}: must be one of {', '.join(METHODS)}")
 
 
-__all__ = ["METHODS", "Estimate", "monte_carlo", "importance_sampling", "cross_entropy", "subset_simulation",
-           "estimate"]
+__all__ = [
+    "METHODS",
+    "Estimate",
+    "monte_carlo",
+    "importance_sampling",
+    "cross_entropy",
+    "subset_simulation",
+    "estimate",
+]

@@ -19,6 +19,7 @@ minimised by Adam (optax) for `inner` steps, then λ ← max(0, λ + μ c), μ �
 Each step evaluates g exactly (the margin's sign is the metric's), so every iterate with
 g ≤ 0 is a failure; the restart's answer is the smallest-‖z‖ such iterate.
 """
+
 from __future__ import annotations
 
 import math
@@ -143,9 +144,18 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions()) -> 
     beta = float(best_n[i]) if found else math.inf
     gstar = float(ls.g(zstar[None])[0]) if found else math.nan
     rollouts += 1 if found else 0
-    return Falsification(z=zstar, beta=beta, form_p=normal_sf(beta) if found else 0.0, g=gstar, found=found,
-                         rollouts=rollouts, restarts_z=best_z, restarts_beta=best_n, history_g=hist_g,
-                         history_norm=hist_n)
+    return Falsification(
+        z=zstar,
+        beta=beta,
+        form_p=normal_sf(beta) if found else 0.0,
+        g=gstar,
+        found=found,
+        rollouts=rollouts,
+        restarts_z=best_z,
+        restarts_beta=best_n,
+        history_g=hist_g,
+        history_norm=hist_n,
+    )
 
 
 def _screened_starts(ls: LimitState, key, r: int, m: int, scale: float):

@@ -1,11 +1,12 @@
 """Figures of `dubins-jax falsify` and `dubins-jax failure` files, drawn from the file alone.
 
-    most_likely_failure   the failure trajectory of z* against the nominal one (z = 0), on C
-                          and its δ-band, and each restart's ‖z‖ along the optimisation
-    subset_levels         the samples of each subset-simulation level in the plane of the first
-                          two start offsets (z_x, z_y), and the level thresholds b_j against
-                          the probability p₀^j that each level stands for
+most_likely_failure   the failure trajectory of z* against the nominal one (z = 0), on C
+                      and its δ-band, and each restart's ‖z‖ along the optimisation
+subset_levels         the samples of each subset-simulation level in the plane of the first
+                      two start offsets (z_x, z_y), and the level thresholds b_j against
+                      the probability p₀^j that each level stands for
 """
+
 from __future__ import annotations
 
 import json
@@ -57,17 +58,25 @@ def build_rare_figures(path) -> dict:
                 bx.plot(steps[fail], hist[fail, r], ".", color="tab:red", ms=2)
             bx.axhline(a["beta"], color="tab:red", ls="--", lw=0.8, label=f"β = {a['beta']:.3f}")
             if np.isfinite(a.get("mc_min_norm", np.inf)):
-                bx.axhline(a["mc_min_norm"], color="k", ls=":", lw=0.8,
-                           label=f"plain MC ({int(a['mc_rollouts'])} samples): {a['mc_min_norm']:.3f}")
+                bx.axhline(
+                    a["mc_min_norm"],
+                    color="k",
+                    ls=":",
+                    lw=0.8,
+                    label=f"plain MC ({int(a['mc_rollouts'])} samples): {a['mc_min_norm']:.3f}",
+                )
             bx.set_xlabel("gradient step")
             bx.set_ylabel("‖z‖ of each restart (red: failing iterates)")
             bx.legend(fontsize=8)
             bx.grid(alpha=0.3)
             fig.tight_layout()
-            _note(fig, f"Φ(−β) = {a['form_p']:.2e}; re-run through the plain rollout: "
-                     f"{'fails (verified)' if a['verified'] else 'does not fail'}; "
-                     f"t_reach {a['t_reach']:.2f} s, final error {a['final_error']:.3f} m; "
-                     f"{a['rollouts']:.0f} rollout-equivalents.")
+            _note(
+                fig,
+                f"Φ(−β) = {a['form_p']:.2e}; re-run through the plain rollout: "
+                f"{'fails (verified)' if a['verified'] else 'does not fail'}; "
+                f"t_reach {a['t_reach']:.2f} s, final error {a['final_error']:.3f} m; "
+                f"{a['rollouts']:.0f} rollout-equivalents.",
+            )
             figs["most_likely_failure"] = fig
         if "failure" in fh and str(fh["failure"].attrs["method"]) == "subset":
             g = fh["failure"]
@@ -78,8 +87,14 @@ def build_rare_figures(path) -> dict:
             cmap = plt.get_cmap("viridis")
             n_lev = lg.shape[0]
             for j in range(n_lev):
-                ax.plot(lz[j, :, 0], lz[j, :, 1], ".", ms=1.5, color=cmap(j / max(1, n_lev - 1)),
-                        label=f"level {j}" + (f" (g ≤ {thr[j - 1]:.2f})" if j else " (N(0, I))"))
+                ax.plot(
+                    lz[j, :, 0],
+                    lz[j, :, 1],
+                    ".",
+                    ms=1.5,
+                    color=cmap(j / max(1, n_lev - 1)),
+                    label=f"level {j}" + (f" (g ≤ {thr[j - 1]:.2f})" if j else " (N(0, I))"),
+                )
             fail = lg[-1] <= 0
             ax.plot(lz[-1, fail, 0], lz[-1, fail, 1], "x", ms=3, color="tab:red", label="failures (g ≤ 0)")
             ax.set_xlabel("z_x (start offset in x, in σ)")
@@ -87,8 +102,7 @@ def build_rare_figures(path) -> dict:
             ax.set_aspect("equal")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7, markerscale=4, loc="best")
-            ax.set_title(f"{controller}, {spec}: subset simulation, N = {int(a['n_per_level'])} per level",
-                         fontsize=10)
+            ax.set_title(f"{controller}, {spec}: subset simulation, N = {int(a['n_per_level'])} per level", fontsize=10)
             probs = p0 ** np.arange(1, len(thr) + 1)
             bx.semilogx(probs, thr, "o-", color="tab:blue", label="level threshold b_j")
             bx.axhline(0, color="tab:red", lw=0.8)
@@ -99,10 +113,14 @@ def build_rare_figures(path) -> dict:
             bx.grid(alpha=0.3, which="both")
             bx.legend(fontsize=8)
             fig.tight_layout()
-            _note(fig, f"p_fail = {a['p']:.3e} [{a['ci'][0]:.2e}, {a['ci'][1]:.2e}], CoV {a['cov']:.3f} "
-                     f"(Au–Beck, chain correlation included; {a['cov_upper']:.3f} if the levels were fully "
-                     f"correlated), {a['rollouts']:.0f} rollouts; pCN acceptance per level "
-                     + ", ".join(f"{v:.0%}" for v in g["acceptance"][()]) + ".")
+            _note(
+                fig,
+                f"p_fail = {a['p']:.3e} [{a['ci'][0]:.2e}, {a['ci'][1]:.2e}], CoV {a['cov']:.3f} "
+                f"(Au–Beck, chain correlation included; {a['cov_upper']:.3f} if the levels were fully "
+                f"correlated), {a['rollouts']:.0f} rollouts; pCN acceptance per level "
+                + ", ".join(f"{v:.0%}" for v in g["acceptance"][()])
+                + ".",
+            )
             figs["subset_levels"] = fig
     return figs
 

@@ -1,5 +1,6 @@
 """NumPy generators seeded by JAX keys, shared by `falsify` and `estimators` (a module of its
 own, so that neither imports the other for it)."""
+
 from __future__ import annotations
 
 import jax

@@ -7,6 +7,7 @@ failed.  Every estimator sees the limit state only through `LimitState`: a batch
 (NumPy in, NumPy out) and, for `falsify`, its value and gradient.  A linear limit state
 with a known answer (`linear_limit_state`) is built the same way, for the tests.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -61,10 +62,12 @@ def linear_limit_state(beta: float, dim: int, direction=None) -> LimitState:
     def vg(z):
         z = np.asarray(z, np.float64)
         return beta - z @ a, np.broadcast_to(-a, z.shape).copy()
+
     return LimitState(dim=dim, g=g, value_and_grad=vg, grad_cost=1.0, name=f"linear beta={beta:g}")
 
 
 # ---------------------------------------------------------------- rollouts
+
 
 class FailureProblem(NamedTuple):
     """A config's closed loop and a failure spec, as the arguments of the z-rollout.
@@ -112,21 +115,47 @@ def problem_from_config(cfg, controller: str, spec: Spec, tau: float = DEFAULT_T
     noisy = layout.features
     if plan is None:
         plan = nominal_plan(cfg)
-    return FailureProblem(controller=controller, spec=spec, params=params,
-                          x0=jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32), ref=plan.reference(),
-                          n_steps=cfg.n_steps, window=cfg.tracker.window, noisy=noisy,
-                          noise_kind=cfg.disturbance.kind,
-                          layout=layout, tau=tau)
+    return FailureProblem(
+        controller=controller,
+        spec=spec,
+        params=params,
+        x0=jnp.asarray(centred(cfg, cfg.start.nominal), jnp.float32),
+        ref=plan.reference(),
+        n_steps=cfg.n_steps,
+        window=cfg.tracker.window,
+        noisy=noisy,
+        noise_kind=cfg.disturbance.kind,
+        layout=layout,
+        tau=tau,
+    )
 
 
 def _rollout(problem: FailureProblem, params, x0, ref, z):
-    return rollout_z(problem.controller, params, x0, z, ref, problem.n_steps, window=problem.window,
-                     noisy=problem.noisy, noise_kind=problem.noise_kind, keep_trajectory=True)
+    return rollout_z(
+        problem.controller,
+        params,
+        x0,
+        z,
+        ref,
+        problem.n_steps,
+        window=problem.window,
+        noisy=problem.noisy,
+        noise_kind=problem.noise_kind,
+        keep_trajectory=True,
+    )
 
 
 def _static(problem):
-    return (problem.controller, problem.spec, problem.n_steps, problem.window, problem.noisy,
-            problem.noise_kind, problem.layout, problem.tau)
+    return (
+        problem.controller,
+        problem.spec,
+        problem.n_steps,
+        problem.window,
+        problem.noisy,
+        problem.noise_kind,
+        problem.layout,
+        problem.tau,
+    )
 
 
 class Evaluation(NamedTuple):
@@ -147,8 +176,7 @@ class Evaluation(NamedTuple):
 def _evaluate(static, params, x0, ref, z) -> Evaluation:
     problem = FailureProblem(static[0], static[1], params, x0, ref, *static[2:])
     out = _rollout(problem, params, x0, ref, z)
-    m = batch_margin(problem.spec, out.states, params.orbit, params.delta, params.dt, problem.n_steps,
-                     problem.tau)
+    m = batch_margin(problem.spec, out.states, params.orbit, params.delta, params.dt, problem.n_steps, problem.tau)
     return Evaluation(m, spec_failed(problem.spec, out.metrics, problem.n_steps, params.dt), out)
 
 
@@ -174,7 +202,7 @@ def _chunked(fn, z, chunk: int):
     z = np.asarray(z, np.float32)
     outs = []
     for lo in range(0, z.shape[0], chunk):
-        part = z[lo:lo + chunk]
+        part = z[lo : lo + chunk]
         n = part.shape[0]
         size = _bucket(n, chunk)
         if size > n:
@@ -196,16 +224,26 @@ def rollout_limit_state(problem: FailureProblem, chunk: int = 1024, grad_chunk: 
     st = _static(problem)
 
     def g(z):  # the same compiled program as `evaluate`, its margins kept
-        return _chunked(lambda zz: _evaluate(st, problem.params, problem.x0, problem.ref, zz).margin.value, z,
-                        chunk).astype(np.float64)
+        return _chunked(
+            lambda zz: _evaluate(st, problem.params, problem.x0, problem.ref, zz).margin.value, z, chunk
+        ).astype(np.float64)
 
     def vg(z):
-        v, gr = _chunked(lambda zz: _value_and_grad(st, problem.params, problem.x0, problem.ref, zz), z,
-                         grad_chunk)
+        v, gr = _chunked(lambda zz: _value_and_grad(st, problem.params, problem.x0, problem.ref, zz), z, grad_chunk)
         return v.astype(np.float64), gr.astype(np.float64)
-    return LimitState(dim=problem.dim, g=g, value_and_grad=vg, grad_cost=GRAD_COST,
-                      name=f"{problem.controller} {problem.spec.text}")
+
+    return LimitState(
+        dim=problem.dim, g=g, value_and_grad=vg, grad_cost=GRAD_COST, name=f"{problem.controller} {problem.spec.text}"
+    )
 
 
-__all__ = ["GRAD_COST", "LimitState", "linear_limit_state", "FailureProblem", "problem_from_config",
-           "Evaluation", "evaluate", "rollout_limit_state"]
+__all__ = [
+    "GRAD_COST",
+    "LimitState",
+    "linear_limit_state",
+    "FailureProblem",
+    "problem_from_config",
+    "Evaluation",
+    "evaluate",
+    "rollout_limit_state",
+]

@@ -32,6 +32,7 @@ Each margin has two parts, both computed from the kept trajectory after the scan
     at the boundary) the value is clamped to ±tiny, keeping the soft value's gradient
     (a straight-through estimate), so that g's sign is always the exact one.
 """
+
 from __future__ import annotations
 
 import math
@@ -83,8 +84,10 @@ def parse_spec(text: str) -> Spec:
             v = math.nan
         if math.isfinite(v) and v >= 0:
             return Spec(m.group(1), v, t)
-    raise ValueError(f"--spec = {text!r}: must be one of not_captured, not_reached, t_reach>T (T in s), "
-                     "final_error>E (E in m), with T, E finite numbers ≥ 0")
+    raise ValueError(
+        f"--spec = {text!r}: must be one of not_captured, not_reached, t_reach>T (T in s), "
+        "final_error>E (E in m), with T, E finite numbers ≥ 0"
+    )
 
 
 def spec_failed(spec: Spec, metrics, n_steps: int, dt):
@@ -188,5 +191,4 @@ def batch_margin(spec: Spec, states, orbit, delta, dt, n_steps: int, tau: float 
     return jax.vmap(lambda s: trajectory_margin(spec, s, orbit, delta, dt, n_steps, tau))(states)
 
 
-__all__ = ["SPECS", "DEFAULT_TAU", "Spec", "parse_spec", "spec_failed", "Margin", "trajectory_margin",
-           "batch_margin"]
+__all__ = ["SPECS", "DEFAULT_TAU", "Spec", "parse_spec", "spec_failed", "Margin", "trajectory_margin", "batch_margin"]

@@ -8,21 +8,40 @@
 
 The command line, `dubins-jax tune`, is `dubins_jax.cli.tune`.
 """
+
 from .objectives import OBJECTIVES, Estimate, Settings, estimate, exact_loss, smooth_loss
 from .search import (
-                     GradientHistory,
-                     Problem,
-                     RandomHistory,
-                     Validation,
-                     gradient,
-                     gradient_search,
-                     make_problem,
-                     random_search,
-                     validate,
+    GradientHistory,
+    Problem,
+    RandomHistory,
+    Validation,
+    gradient,
+    gradient_search,
+    make_problem,
+    random_search,
+    validate,
 )
 from .space import TUNABLE, Space, make_space, parse_keys, with_values
 
-__all__ = ["OBJECTIVES", "Estimate", "Settings", "estimate", "exact_loss", "smooth_loss",
-           "GradientHistory", "Problem", "RandomHistory", "Validation", "gradient", "gradient_search",
-           "make_problem", "random_search", "validate", "TUNABLE", "Space", "make_space", "parse_keys",
-           "with_values"]
+__all__ = [
+    "OBJECTIVES",
+    "Estimate",
+    "Settings",
+    "estimate",
+    "exact_loss",
+    "smooth_loss",
+    "GradientHistory",
+    "Problem",
+    "RandomHistory",
+    "Validation",
+    "gradient",
+    "gradient_search",
+    "make_problem",
+    "random_search",
+    "validate",
+    "TUNABLE",
+    "Space",
+    "make_space",
+    "parse_keys",
+    "with_values",
+]

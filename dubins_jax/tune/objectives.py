@@ -27,6 +27,7 @@ A non-finite rollout is data: it counts as not captured, of cost +inf, and as th
 value of a CVaR.  Validation intervals: Wilson for the captured rate, bootstrap
 percentile intervals (2,000 resamples) for a mean or a CVaR.
 """
+
 from __future__ import annotations
 
 import math
@@ -181,17 +182,16 @@ class Estimate(NamedTuple):
 
 def label(settings: Settings) -> str:
     """What `Estimate.value` is, in words."""
-    return {"capture": "captured rate",
-            "cost": "mean of t_reach + control cost (s + rad²/s)",
-            "cvar": f"CVaR_{settings.alpha:g} of {'the final error (m)' if settings.cvar_of == 'final_error' else 't_reach (s)'}",
-            }[settings.objective]
+    return {
+        "capture": "captured rate",
+        "cost": "mean of t_reach + control cost (s + rad²/s)",
+        "cvar": f"CVaR_{settings.alpha:g} of {'the final error (m)' if settings.cvar_of == 'final_error' else 't_reach (s)'}",
+    }[settings.objective]
 
 
-def estimate(settings: Settings, metrics: dict, horizon: float, resamples: int = 2000,
-             seed: int = 0) -> Estimate:
+def estimate(settings: Settings, metrics: dict, horizon: float, resamples: int = 2000, seed: int = 0) -> Estimate:
     """The validated value of one study's per-sample `metrics` (NumPy) with its interval."""
-    x = np.asarray(_per_sample(settings, {k: np.asarray(v) for k, v in metrics.items()}, horizon),
-                   np.float64)
+    x = np.asarray(_per_sample(settings, {k: np.asarray(v) for k, v in metrics.items()}, horizon), np.float64)
     n = x.shape[0]
     if settings.objective == "capture":
         k = int(n - x.sum())
@@ -213,15 +213,18 @@ def estimate(settings: Settings, metrics: dict, horizon: float, resamples: int =
     return Estimate(value, float(lo), float(hi), n, "bootstrap", False)
 
 
-def paired_difference(settings: Settings, metrics_a: dict, metrics_b: dict, horizon: float,
-                      resamples: int = 2000, seed: int = 0) -> Estimate:
+def paired_difference(
+    settings: Settings, metrics_a: dict, metrics_b: dict, horizon: float, resamples: int = 2000, seed: int = 0
+) -> Estimate:
     """The validated value of `metrics_a` minus that of `metrics_b`, both (N,) per-sample
     results on the same draws, with a paired bootstrap 95% interval (the same resampled
     samples for both, so that what the draws share cancels).  Units as `estimate`'s: for
     capture a difference of captured rates (positive: a captures more); otherwise a
     difference of means or CVaRs (negative: a is better)."""
-    xa, xb = (np.asarray(_per_sample(settings, {k: np.asarray(v) for k, v in m.items()}, horizon), np.float64)
-              for m in (metrics_a, metrics_b))
+    xa, xb = (
+        np.asarray(_per_sample(settings, {k: np.asarray(v) for k, v in m.items()}, horizon), np.float64)
+        for m in (metrics_a, metrics_b)
+    )
     n = xa.shape[0]
     sign = -1.0 if settings.objective == "capture" else 1.0  # a miss rate, reported as a captured rate
 
@@ -237,5 +240,4 @@ def paired_difference(settings: Settings, metrics_a: dict, metrics_b: dict, hori
         stats.extend(stat(xa[row], xb[row]) for row in idx)
     with np.errstate(invalid="ignore"):
         lo, hi = np.quantile(np.asarray(stats), [0.025, 0.975])
-    return Estimate(float(stat(xa, xb)), float(lo), float(hi), n, "paired bootstrap",
-                    settings.objective == "capture")
+    return Estimate(float(stat(xa, xb)), float(lo), float(hi), n, "paired bootstrap", settings.objective == "capture")

@@ -59,6 +59,7 @@ every one scored on the same batch (samples [0, B) of the training study: the co
 between points is paired, random search's best chance), by the exact objective with ties
 broken by the smooth one.  Its best point is validated like the tuned one.
 """
+
 from __future__ import annotations
 
 import time
@@ -118,15 +119,26 @@ class Problem(NamedTuple):
     settings: Settings
 
 
-def make_problem(cfg, controller: str, space: Space, settings: Settings, seed: int, ref,
-                 dtype=jnp.float32) -> Problem:
+def make_problem(cfg, controller: str, space: Space, settings: Settings, seed: int, ref, dtype=jnp.float32) -> Problem:
     """The inputs of the search, drawn as `dubins-jax study` draws them with `seed`."""
     params = sim_params(cfg, dtype)
     # resolved here, on concrete parameters: under the search's jit they are traced
     noisy = noise_flag(params.disturbance, None)
-    return Problem(controller, resolve(controller_of(cfg, controller)), cfg, params, ref, cfg.n_steps,
-                   cfg.tracker.window, noisy, cfg.disturbance.kind, nominal_starts(cfg, dtype),
-                   study_keys(seed), space, settings)
+    return Problem(
+        controller,
+        resolve(controller_of(cfg, controller)),
+        cfg,
+        params,
+        ref,
+        cfg.n_steps,
+        cfg.tracker.window,
+        noisy,
+        cfg.disturbance.kind,
+        nominal_starts(cfg, dtype),
+        study_keys(seed),
+        space,
+        settings,
+    )
 
 
 def draw_batch(problem: Problem, first: int, size: int):
@@ -148,11 +160,25 @@ def batch_rollout(problem: Problem, params, x0s, keys):
     device the two are the same program (`rollout_batch` vmaps `rollout` the same way).
     """
     ctrl, params = with_gains(problem.law, params)
-    data = (ctrl.prepare(params.gains[ctrl.name], problem.ref, params.vehicle, params.dt)
-            if ctrl.prepare is not None else None)  # once for the batch
-    one = lambda x0, k: rollout(ctrl, params, x0, k, problem.ref, problem.n_steps,
-                                window=problem.window, noisy=problem.noisy, keep_trajectory=True,
-                                noise_kind=problem.noise_kind, batch_axis=_AXIS, data=data)
+    data = (
+        ctrl.prepare(params.gains[ctrl.name], problem.ref, params.vehicle, params.dt)
+        if ctrl.prepare is not None
+        else None
+    )  # once for the batch
+    one = lambda x0, k: rollout(
+        ctrl,
+        params,
+        x0,
+        k,
+        problem.ref,
+        problem.n_steps,
+        window=problem.window,
+        noisy=problem.noisy,
+        keep_trajectory=True,
+        noise_kind=problem.noise_kind,
+        batch_axis=_AXIS,
+        data=data,
+    )
     return jax.vmap(one, axis_name=_AXIS)(x0s, keys)
 
 
@@ -174,8 +200,7 @@ def gradient(problem: Problem, z, x0s, keys, fd_step: float = FD_STEP):
     """(smooth objective, exact objective, ∂/∂z (P,)) on one batch: pathwise where the key
     has a derivative, a central difference ±fd_step in z where it has none."""
     if any(problem.space.pathwise):
-        (smooth, exact), g = jax.value_and_grad(lambda z: smooth_objective(problem, z, x0s, keys),
-                                                has_aux=True)(z)
+        (smooth, exact), g = jax.value_and_grad(lambda z: smooth_objective(problem, z, x0s, keys), has_aux=True)(z)
     else:  # every component is a difference: no reverse pass
         (smooth, exact), g = smooth_objective(problem, z, x0s, keys), jnp.zeros_like(z)
     for j, pathwise in enumerate(problem.space.pathwise):
@@ -217,9 +242,16 @@ def rollouts_per_step(space: Space, batch: int) -> int:
     return batch * (1 + 2 * sum(not p for p in space.pathwise))
 
 
-def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
-                    learning_rate: float = DEFAULT_LEARNING_RATE, warm_start: int = 0, seed: int = 0,
-                    progress: Callable | None = None, method: str = DEFAULT_METHOD) -> GradientHistory:
+def gradient_search(
+    problem: Problem,
+    budget: int,
+    batch: int = DEFAULT_BATCH,
+    learning_rate: float = DEFAULT_LEARNING_RATE,
+    warm_start: int = 0,
+    seed: int = 0,
+    progress: Callable | None = None,
+    method: str = DEFAULT_METHOD,
+) -> GradientHistory:
     """The gradient search until `budget` rollouts are spent (see module docstring).
 
     Args:
@@ -254,8 +286,16 @@ def gradient_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH,
     zs = np.asarray(zs, np.float64)
     values = np.asarray(jax.vmap(space.to_values)(jnp.asarray(zs, problem.x_nom.dtype)), np.float64)
     cols = np.asarray(rows, np.float64).reshape(-1, 6)
-    return GradientHistory(zs, values, cols[:, 0], cols[:, 1], cols[:, 2], cols[:, 3].astype(np.int64),
-                           cols[:, 4], cols[:, 5].astype(np.int64))
+    return GradientHistory(
+        zs,
+        values,
+        cols[:, 0],
+        cols[:, 1],
+        cols[:, 2],
+        cols[:, 3].astype(np.int64),
+        cols[:, 4],
+        cols[:, 5].astype(np.int64),
+    )
 
 
 def _adam(problem, z, budget, spent, batch, learning_rate, progress):
@@ -263,8 +303,7 @@ def _adam(problem, z, budget, spent, batch, learning_rate, progress):
     space = problem.space
     per_step = rollouts_per_step(space, batch)
     n_steps = max(0, budget - spent) // per_step
-    opt = optax.apply_if_finite(
-        optax.adam(optax.cosine_decay_schedule(learning_rate, max(n_steps, 1), alpha=0.1)), 5)
+    opt = optax.apply_if_finite(optax.adam(optax.cosine_decay_schedule(learning_rate, max(n_steps, 1), alpha=0.1)), 5)
     state = opt.init(z)
 
     @jax.jit
@@ -276,8 +315,9 @@ def _adam(problem, z, budget, spent, batch, learning_rate, progress):
     zs, rows, t0 = [np.asarray(z)], [], time.perf_counter()
     for k in range(n_steps):
         z, state, smooth, exact, gn = step(z, state, *draw_batch(problem, k * batch, batch))
-        rows.append((float(smooth), float(exact), float(gn), spent + (k + 1) * per_step, time.perf_counter() - t0,
-                     batch))
+        rows.append(
+            (float(smooth), float(exact), float(gn), spent + (k + 1) * per_step, time.perf_counter() - t0, batch)
+        )
         zs.append(np.asarray(z))
         if progress:
             progress(k, float(smooth), np.asarray(space.to_values(z)))
@@ -398,8 +438,9 @@ class RandomHistory(NamedTuple):
     best: int
 
 
-def random_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH, seed: int = 0,
-                  progress: Callable | None = None) -> RandomHistory:
+def random_search(
+    problem: Problem, budget: int, batch: int = DEFAULT_BATCH, seed: int = 0, progress: Callable | None = None
+) -> RandomHistory:
     """budget // batch uniform points of the box, scored on one common batch."""
     space = problem.space
     n = max(1, budget // batch)
@@ -417,8 +458,15 @@ def random_search(problem: Problem, budget: int, batch: int = DEFAULT_BATCH, see
     cols = np.asarray(rows, np.float64)
     smooth, exact = cols[:, 0], cols[:, 1]
     best = int(np.lexsort((smooth, exact))[0])
-    return RandomHistory(np.asarray(points, np.float64), smooth, exact, np.minimum.accumulate(exact),
-                         (np.arange(n) + 1) * batch, cols[:, 2], best)
+    return RandomHistory(
+        np.asarray(points, np.float64),
+        smooth,
+        exact,
+        np.minimum.accumulate(exact),
+        (np.arange(n) + 1) * batch,
+        cols[:, 2],
+        best,
+    )
 
 
 class Validation(NamedTuple):
@@ -435,8 +483,17 @@ class Validation(NamedTuple):
     summary: dict
 
 
-def validate(cfg, controller: str, space: Space, settings: Settings, candidates: dict,
-             validation_seed: int, n_samples: int, ref, chunk: int | None = None) -> dict:
+def validate(
+    cfg,
+    controller: str,
+    space: Space,
+    settings: Settings,
+    candidates: dict,
+    validation_seed: int,
+    n_samples: int,
+    ref,
+    chunk: int | None = None,
+) -> dict:
     """Run `dubins-jax study` (seed `validation_seed`, N samples) at each set of gains.
 
     Args:
@@ -451,6 +508,10 @@ def validate(cfg, controller: str, space: Space, settings: Settings, candidates:
         c = from_dict(config_override(space, values), base=cfg)  # validated: a value out of range stops here
         res = run_samples(c, ref, study_keys(validation_seed), (controller,), n_samples, chunk)
         res = res[group_name(controller)]
-        out[name] = Validation(tuple(float(v) for v in values), estimate(settings, res.metrics, horizon),
-                               res.metrics, summarize(res.metrics))
+        out[name] = Validation(
+            tuple(float(v) for v in values),
+            estimate(settings, res.metrics, horizon),
+            res.metrics,
+            summarize(res.metrics),
+        )
     return out

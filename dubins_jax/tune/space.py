@@ -25,6 +25,7 @@ through its scalar gains, keys gains.NAME.FIELD (NAME its attribute): they have 
 documented range, so each gets a decade either side of its value, with its sign kept (a
 gain of 0 is refused: it gives the box no scale).
 """
+
 from __future__ import annotations
 
 import math
@@ -69,12 +70,12 @@ TUNABLE = {
 # Keys a user may name that cannot be tuned here, and why (one line each).
 REFUSED = {
     "tracker.lookahead": "an integer (reference steps), which a gradient cannot move; tune the other "
-                         "gains at a fixed lookahead and sweep it (dubins-jax sweep, \"tracker.lookahead\" "
-                         "in [grid])",
+    'gains at a fixed lookahead and sweep it (dubins-jax sweep, "tracker.lookahead" '
+    "in [grid])",
     "tracker.window": "an integer search width (a speed setting, not a gain)",
     "tracker.heading_sign": "a choice ('corrected' or 'paper'), not a number",
     "pure_pursuit.distance": "its range depends on tracker.window and dt and it acts through a discrete "
-                             "aim-point search; sweep it instead",
+    "aim-point search; sweep it instead",
 }
 DECADES = 1.0  # a positive key's box: [x0 / 10^DECADES, x0 · 10^DECADES]
 _TOP_MARGIN = 1e-3  # of the width of an interval box, kept off its open top end
@@ -103,8 +104,9 @@ class Space(NamedTuple):
     def to_values(self, z):
         """θ (P,) from z (P,): the sigmoid map of the module docstring (jnp; differentiable)."""
         t = jax.nn.sigmoid(jnp.clip(z, -_Z_LIMIT, _Z_LIMIT))
-        return jnp.stack([_from_unit(t[i], kind, lo, hi)
-                          for i, (kind, lo, hi) in enumerate(zip(self.kinds, self.lo, self.hi))])
+        return jnp.stack(
+            [_from_unit(t[i], kind, lo, hi) for i, (kind, lo, hi) in enumerate(zip(self.kinds, self.lo, self.hi))]
+        )
 
     def to_z(self, values):
         """z (P,) of values θ (P,) inside the box (NumPy floats; the inverse of `to_values`)."""
@@ -117,13 +119,17 @@ class Space(NamedTuple):
 
     def from_unit(self, t):
         """θ (…, P) from points t (…, P) of the unit cube (random search's uniform draws)."""
-        return jnp.stack([_from_unit(t[..., i], kind, lo, hi)
-                          for i, (kind, lo, hi) in enumerate(zip(self.kinds, self.lo, self.hi))], axis=-1)
+        return jnp.stack(
+            [_from_unit(t[..., i], kind, lo, hi) for i, (kind, lo, hi) in enumerate(zip(self.kinds, self.lo, self.hi))],
+            axis=-1,
+        )
 
     def describe(self) -> list:
         """One line per key: its box and default."""
-        return [f"{k} in [{lo:.4g}, {hi:.4g}]{' (log scale)' if kind != 'interval' else ''}, default {d:.4g}"
-                for k, kind, lo, hi, d in zip(self.keys, self.kinds, self.lo, self.hi, self.default)]
+        return [
+            f"{k} in [{lo:.4g}, {hi:.4g}]{' (log scale)' if kind != 'interval' else ''}, default {d:.4g}"
+            for k, kind, lo, hi, d in zip(self.keys, self.kinds, self.lo, self.hi, self.default)
+        ]
 
 
 def _from_unit(t, kind, lo, hi):
@@ -171,8 +177,11 @@ def user_gains(cfg, controller: str) -> dict:
         return {}
     gains = user_controllers(cfg)[group_name(controller)].gains
     fields = list(gains) if isinstance(gains, dict) else list(getattr(gains, "_fields", ()))
-    return {f: float(_gain(gains, f)) for f in fields if isinstance(_gain(gains, f), (int, float))
-            and not isinstance(_gain(gains, f), bool)}
+    return {
+        f: float(_gain(gains, f))
+        for f in fields
+        if isinstance(_gain(gains, f), (int, float)) and not isinstance(_gain(gains, f), bool)
+    }
 
 
 def controller_keys(controller: str, cfg=None) -> list:
@@ -223,8 +232,10 @@ def make_space(cfg, keys, estimator: str = "pathwise") -> Space:
         if user:  # a user's gain has no documented range: a decade either side, its sign kept
             x0 = _user_default(cfg, *user)  # the config's [gains.NAME] already applied
             if x0 == 0.0:
-                raise ConfigError(f"--params = {k}: its value is 0, which gives its box no scale; set a "
-                                  f"non-zero start with --set {k}=VALUE")
+                raise ConfigError(
+                    f"--params = {k}: its value is 0, which gives its box no scale; set a "
+                    f"non-zero start with --set {k}=VALUE"
+                )
             a, b = sorted((x0 / 10**DECADES, x0 * 10**DECADES))
             kinds.append("positive" if x0 > 0 else "negative")
             lo.append(a)
