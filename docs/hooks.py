@@ -133,7 +133,7 @@ def cli_markdown() -> str:
         out += ["| option | values | default | what |", "| --- | --- | --- | --- |"]
         out += [f"| {n} | {v} | {d} | {_cell(h)} |" for n, v, d, h in top]
         out.append("")
-    for name, sub, help_text in _subcommands(parser):
+    for _name, sub, help_text in _subcommands(parser):
         out += [f"## `{sub.prog}`", ""]
         if help_text:
             out += [_cell(help_text[:1].upper() + help_text[1:]) + ".", ""]

@@ -230,7 +230,7 @@ def replace_into(files: dict, forbidden=()) -> None:
 
     Raises `WriteFailed` if a target is one of `forbidden` (an input), before moving any.
     """
-    for tmp, target in files.items():
+    for _tmp, target in files.items():
         if any(Path(target).exists() and Path(f).exists() and os.path.samefile(target, f) for f in forbidden):
             raise WriteFailed(f"{str(target)!r} is an input of this run; refusing to write over it")
     for tmp, target in files.items():

@@ -98,7 +98,7 @@ def bench_rare(
     report = {"budget": budget, "mc_samples": mc_samples, "cases": {}}
     for name in cases or CASES:
         case = CASES[name]
-        cfg, problem = _problem(case)
+        _cfg, problem = _problem(case)
         ls = rollout_limit_state(problem)
         key = jax.random.PRNGKey(seed)
         kf, ki, kc, ks, km = jax.random.split(key, 5)
@@ -113,9 +113,10 @@ def bench_rare(
             "seconds": time.perf_counter() - t,
         }
         for m, run in (
-            ("is", lambda: importance_sampling(ls, ki, budget, falsification=fal)),
-            ("ce", lambda: cross_entropy(ls, kc, budget, n_per_level=budget // 20)),
-            ("subset", lambda: subset_simulation(ls, ks, n_per_level=10_000, budget=budget)),
+            # Each lambda runs in the iteration that made it, so the loop variables are the current ones.
+            ("is", lambda: importance_sampling(ls, ki, budget, falsification=fal)),  # noqa: B023
+            ("ce", lambda: cross_entropy(ls, kc, budget, n_per_level=budget // 20)),  # noqa: B023
+            ("subset", lambda: subset_simulation(ls, ks, n_per_level=10_000, budget=budget)),  # noqa: B023
         ):
             say(f"{name}: {m}")
             t = time.perf_counter()

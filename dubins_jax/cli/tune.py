@@ -132,7 +132,10 @@ def add_parser(sub, common) -> None:
 
 def _number(flag, text, kind=float, lo=None, hi=None, lo_open=False, hi_open=False):
     """`text` as a number in the range, or a one-line `ConfigError` naming the flag."""
-    bounds = f"{'(' if lo_open else '['}{lo if lo is not None else '-inf'}, {hi if hi is not None else 'inf'}{')' if hi_open or hi is None else ']'}"
+    bounds = (
+        f"{'(' if lo_open else '['}{lo if lo is not None else '-inf'}, "
+        f"{hi if hi is not None else 'inf'}{')' if hi_open or hi is None else ']'}"
+    )
     what = f"must be {'an integer' if kind is int else 'a number'} in {bounds}"
     try:
         v = kind(text)
@@ -183,7 +186,8 @@ def _checked(args):
     per_step = rollouts_per_step(space, batch)
     warm = _number("--warm-start", args.warm_start, int, 0, 10**6)
     if budget < per_step + warm * batch:
-        step = f"{per_step} rollouts (--batch {batch}{' x (1 + 2 per key estimated by differences)' if per_step > batch else ''})"
+        by_differences = " x (1 + 2 per key estimated by differences)" if per_step > batch else ""
+        step = f"{per_step} rollouts (--batch {batch}{by_differences})"
         warmth = f" after the --warm-start's {warm} x {batch}" if warm else ""
         raise ConfigError(f"--budget = {budget}: must leave at least one gradient step, {step}{warmth}")
     # the kept trajectories and, for a reverse pass, the scan's residuals: XLA's memory analysis

@@ -104,7 +104,7 @@ def _with_gain_values(ctrl, values: dict):
             _fail(
                 f"gains.{ctrl.name}.{k}",
                 list(v) if n_new else v,
-                f"must be {'a list of %d numbers' % n_old if n_old else 'a number'} (as its default {old!r})",
+                f"must be {f'a list of {n_old} numbers' if n_old else 'a number'} (as its default {old!r})",
             )
         if not all(math.isfinite(x) for x in (v if n_new else (v,))):
             _fail(f"gains.{ctrl.name}.{k}", v, "must be finite")

@@ -10,7 +10,7 @@ compiled solve serves every horizon.
 
 from .batch import BUCKETS, plan_gap, plan_grid_steps, plan_starts
 from .dense import plan_dense, solve_dense
-from .dispatch import (  # noqa: F401
+from .dispatch import (  # noqa: F401 (exact_plan_on_grid, exact_solution: reachable here, not in __all__)
     exact_plan_on_grid,
     exact_solution,
     plan,

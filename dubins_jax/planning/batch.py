@@ -85,6 +85,6 @@ def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOpt
             )
         else:
             p = plan_batch(shard_samples(padded), vehicle, orbit, dt, n_steps, options=options)
-        parts.append(jax.tree_util.tree_map(lambda a: gather(a)[:n], p))
+        parts.append(jax.tree_util.tree_map(lambda a: gather(a)[:n], p))  # noqa: B023 (applied at once)
     out = jax.tree_util.tree_map(lambda *a: np.concatenate(a), *parts)
     return out._replace(x0=world, states=out.states.astype(np.float64) + offset)

@@ -120,7 +120,7 @@ def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384) -> Estimate:
     """
     k, kept_z, kept_g = 0, [], []
     min_norm, n_kept = math.inf, 0
-    for c, (lo, m) in enumerate(_chunks(int(n), chunk)):
+    for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
         z = _normal(fold(key, c), m, ls.dim)
         g = ls.g(z)
         f = g <= 0
@@ -157,7 +157,7 @@ def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
     kz, kg, kw = [], [], []
     n_kept = 0
     cum = np.cumsum(np.exp(log_w))
-    for c, (lo, m) in enumerate(_chunks(int(n), chunk)):
+    for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
         kc, ku = fold(key, 2 * c), fold(key, 2 * c + 1)
         comp = np.searchsorted(cum, rng(ku).random(m) * cum[-1])
         comp = np.minimum(comp, len(means) - 1)

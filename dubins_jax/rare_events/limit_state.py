@@ -208,7 +208,7 @@ def _chunked(fn, z, chunk: int):
         if size > n:
             part = np.concatenate([part, np.zeros((size - n, z.shape[1]), np.float32)])
         res = fn(jnp.asarray(part))
-        outs.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[:n], res))
+        outs.append(jax.tree_util.tree_map(lambda a: np.asarray(a)[:n], res))  # noqa: B023 (applied at once)
     return jax.tree_util.tree_map(lambda *a: np.concatenate(a), *outs)
 
 

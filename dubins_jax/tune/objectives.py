@@ -185,7 +185,8 @@ def label(settings: Settings) -> str:
     return {
         "capture": "captured rate",
         "cost": "mean of t_reach + control cost (s + rad²/s)",
-        "cvar": f"CVaR_{settings.alpha:g} of {'the final error (m)' if settings.cvar_of == 'final_error' else 't_reach (s)'}",
+        "cvar": f"CVaR_{settings.alpha:g} of "
+        f"{'the final error (m)' if settings.cvar_of == 'final_error' else 't_reach (s)'}",
     }[settings.objective]
 
 

@@ -33,8 +33,9 @@ Gradient search, two methods (`method`):
 A pathwise key's component is `jax.grad` through the rollouts; a key with no pathwise
 derivative (`space.KeySpec.pathwise`), or every key with `estimator="difference"`, gets a
 central difference of the smooth objective in z, ±h, on the same batch (common random
-numbers), which costs 2B rollouts per key and step, counted in the budget.  With `warm_start` = n the search starts from the best of
-random search's first n points (nB rollouts of its budget) instead of the config's values.
+numbers), which costs 2B rollouts per key and step, counted in the budget.  With
+`warm_start` = n the search starts from the best of random search's first n points (nB
+rollouts of its budget) instead of the config's values.
 The search's batches run on one device (`batch_rollout`); the validation studies use all.
 Notation of "bfgs": u = σ(z) (P,) in [1e-4, 1 − 1e-4]^P; stage batches b = B, 2B, 4B.
 
