@@ -29,9 +29,9 @@ from tqdm import tqdm
 # jax._src.dispatch's event names (strings, so that importing this module does not import jax)
 _LOWERED = "/jax/core/compile/jaxpr_to_mlir_module_duration"  # fires when a lowering ends: XLA compiles next
 _COMPILED = "/jax/core/compile/backend_compile_duration"  # fires when the compile (or cache load) ends
-_BARS = weakref.WeakSet()  # the open bars
+_BARS: weakref.WeakSet[Progress] = weakref.WeakSet()  # the open bars
 _LOCK = threading.Lock()
-_LISTENING = []
+_LISTENING: list = []
 
 
 def _on_duration(event, seconds, **_):

@@ -70,10 +70,10 @@ def checkout_of(package_dir) -> Path | None:
     repository (or outside any) has none.
     """
     package_dir = Path(package_dir).resolve()
-    top = _git(package_dir, "rev-parse", "--show-toplevel")
-    if not top:
+    found = _git(package_dir, "rev-parse", "--show-toplevel")
+    if not found:
         return None
-    top = Path(top).resolve()
+    top = Path(found).resolve()
     try:
         pyproject = (top / "pyproject.toml").read_text()
     except OSError:
@@ -121,7 +121,7 @@ def root_attributes(config_json: str, seed: int) -> dict:
         "device_kind": jax.devices()[0].device_kind,
         "device_count": int(jax.device_count()),
         "process_count": int(jax.process_count()),
-        "prng_impl": str(jax.config.jax_default_prng_impl),
+        "prng_impl": str(jax.config.jax_default_prng_impl),  # type: ignore[attr-defined]  # a flag, set at run time
         "command_line": shlex.join(argv),
         "created_utc": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }

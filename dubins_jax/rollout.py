@@ -214,7 +214,7 @@ def initial_carry(controller: Controller, params: SimParams, x0, feats: Features
     """The carry before step 0: ((x, y, θ), controller carry, `MetricsCarry`, `ActuatorCarry`)."""
     dtype = x0.dtype
     dist = params.disturbance
-    act = ()
+    act: tuple = ()
     if feats.delay or feats.lag or feats.gusts:
         zs = _sample_draws(feats, key, z_sample, dtype)
         gust = ()
@@ -489,7 +489,8 @@ def _follow_noise(jitted, pad_small: bool = False):
         bound = resolve(args, kwargs, defaults=False)
         return jitted.lower(*bound.args, **bound.kwargs)
 
-    call.lower, call._cache_size, call.jitted = lower, jitted._cache_size, jitted
+    # the jitted function's own attributes, on its wrapper (functools.wraps types it as a plain callable)
+    call.lower, call._cache_size, call.jitted = lower, jitted._cache_size, jitted  # type: ignore[attr-defined]
     return call
 
 

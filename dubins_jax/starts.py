@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import os
+from typing import NoReturn
 
 import numpy as np
 
@@ -28,7 +29,7 @@ def resolve(path: str, folder: str = "") -> str:
     return path if os.path.isabs(path) or not folder else os.path.join(folder, path)
 
 
-def _fail(path, what):
+def _fail(path, what) -> NoReturn:
     raise ConfigError(f"start.file = {path!r}: {what}")
 
 

@@ -54,7 +54,7 @@ def summarize(metrics: dict) -> dict:
         and finite, and <metric>_<median|p05|p95> for each value metric present.
     """
     n = int(np.asarray(metrics["reached"]).shape[0])
-    out = {"n": n}
+    out: dict[str, float] = {"n": n}
     ok = finite_samples(metrics)
     for name in RATE_METRICS:
         if name in metrics:

@@ -37,7 +37,7 @@ import os
 import shutil
 import tomllib
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import h5py
 import numpy as np
@@ -63,6 +63,7 @@ class Grid(NamedTuple):
 
 def _split_top_level(text: str):
     """Split on commas that are not inside brackets or quotes."""
+    cur: list[str]
     parts, depth, quote, cur = [], 0, None, []
     for ch in text:
         if quote:
@@ -108,7 +109,7 @@ def _check_key(key: str, source: str):
 
 def _example(key: str) -> str:
     """Two values of `key`'s type, for an error message: its default, then another."""
-    v = Config()
+    v: Any = Config()
     for part in key.split("."):
         v = v.get(part) if isinstance(v, dict) else getattr(v, part, None)
     if v is None:  # a user controller's gain: no default known here
@@ -195,7 +196,7 @@ def make_grid(file_grid: dict, args) -> Grid:
 
 def cell_config(base: Config, cell: dict) -> Config:
     """The validated config of one cell."""
-    nested = {}
+    nested: dict[str, Any] = {}
     for key, value in cell.items():
         if "." in key:
             section, sub = key.split(".", 1)
@@ -231,12 +232,12 @@ MAX_JOBS = 100_000
 
 def parse_cells(text: str):
     """`I/N` of `sweep --cells` → (I, N), with N ≥ 1 and 0 ≤ I < N; ValueError (one line) else."""
-    job, sep, jobs = text.partition("/")
-    if not sep or not job.strip().isdigit() or not jobs.strip().isdigit():
+    job_text, sep, jobs_text = text.partition("/")
+    if not sep or not job_text.strip().isdigit() or not jobs_text.strip().isdigit():
         raise ValueError(
             f"--cells = {text!r}: expected I/N, this job's number I of N jobs, e.g. 0/3 (cell k goes to job k mod N)"
         )
-    job, jobs = int(job), int(jobs)
+    job, jobs = int(job_text), int(jobs_text)
     if not 1 <= jobs <= MAX_JOBS:
         raise ValueError(f"--cells = {text!r}: the job count N must be in [1, {MAX_JOBS}]")
     if job >= jobs:

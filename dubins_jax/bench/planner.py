@@ -33,7 +33,7 @@ def random_starts(n: int, seed: int = 0, half_width: float = 12.0, orbit: Orbit 
     """n starts uniform in [−w, w]² × [−π, π) with ‖p − c‖ > R + 1, shape (n, 3)."""
     rng = np.random.default_rng(seed)
     c = np.asarray(orbit.center)
-    out = []
+    out: list[np.ndarray] = []
     while sum(len(o) for o in out) < n:
         p = rng.uniform(-half_width, half_width, (4 * n, 2)) + c
         th = rng.uniform(-np.pi, np.pi, 4 * n)
@@ -176,15 +176,15 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
         return {"results": results, "starts": n_starts, "turn_radius": turn_radius, "orbit_radius": orbit_radius}
     m = n_starts if nlp_starts is None else min(nlp_starts, n_starts)
     solve = nlp_plan(casadi, vehicle, orbit)
-    seconds, times, controls, solved = 0.0, [], [], []
+    seconds, times, control_rows, solved = 0.0, [], [], []
     for i in range(m):
         t0 = time.perf_counter()
         t_final, u, good = solve(x0s[i])
         seconds += time.perf_counter() - t0
         times.append(max(t_final, 0.0))
-        controls.append(u)
+        control_rows.append(u)
         solved.append(good)
-    controls = np.asarray(controls)
+    controls = np.asarray(control_rows)
     durations = np.repeat(np.asarray(times)[:, None] / controls.shape[1], controls.shape[1], axis=1)
     j = _measure(x0s[:m], controls, durations, vehicle, orbit)
     j[~np.asarray(solved)] = np.nan

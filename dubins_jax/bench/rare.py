@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import jax
 import numpy as np
@@ -95,7 +96,7 @@ def bench_rare(
 ) -> dict:
     """Run every case (see the module notes); returns a JSON-able report."""
     say = progress or (lambda msg: None)
-    report = {"budget": budget, "mc_samples": mc_samples, "cases": {}}
+    report: dict[str, Any] = {"budget": budget, "mc_samples": mc_samples, "cases": {}}
     for name in cases or CASES:
         case = CASES[name]
         _cfg, problem = _problem(case)

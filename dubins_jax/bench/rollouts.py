@@ -230,6 +230,7 @@ def bench_rollouts(
             x0s = jnp.asarray(x0s32, dtype)
             for c in CONTROLLERS:
                 say(f"{c} {dtype}")
+                ctrl: str | Controller
                 ctrl, p = c, params
                 if c == "user_clf":  # its gains travel in params, as rollout_batch would put them
                     ctrl, p = USER_CLF, params._replace(gains={**params.gains, "user_clf": params.gains["clf"]})
@@ -282,7 +283,7 @@ def ratios(results: dict) -> dict:
         out["user_clf_over_clf" + suffix] = div(_sps(results, "user_clf" + suffix), clf)
         out["open_loop_time_per_step_over_clf" + suffix] = div(clf, _sps(results, "open_loop" + suffix))
     out["compile_s_max"] = max(results[c + s]["compile_s"] for c in CONTROLLERS for s in ("", ":float64"))
-    worst = (0.0, None)
+    worst: tuple[float, str | None] = (0.0, None)
     for c in CONTROLLERS:
         a, b = results[c]["summary"], results[c + ":float64"]["summary"]
         for k in a:

@@ -30,6 +30,7 @@ held-out draws) are in each case's report.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
@@ -230,7 +231,7 @@ def bench_tuning(
 ) -> dict:
     """Run the benchmark's cases (see the module docstring); returns a JSON-able report."""
     say = progress or (lambda msg: None)
-    out = {"seed": seed, "cases": {}}
+    out: dict[str, Any] = {"seed": seed, "cases": {}}
     for name in cases:
         say(f"{name}: gradient search and random search, {CASES[name]['budget']} rollouts each")
         out["cases"][name] = _case(name, CASES[name], seed, validation, grid, say)

@@ -25,7 +25,7 @@ class RunContext:
         self._stack.__enter__()
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> bool | None:
         return self._stack.__exit__(*exc)
 
     def succeeded(self) -> None:

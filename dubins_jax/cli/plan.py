@@ -62,7 +62,7 @@ def read_starts(text: str):
                         "columns x, y, theta (or extra ones); every row needs all three"
                     )
                 try:
-                    values.append([float(v) for v in row])
+                    values.append([float(v) for v in row])  # type: ignore[arg-type]  # None is refused above
                 except ValueError:
                     raise Refused(f"--starts = {text!r}: line {n} = {row}: expected three numbers") from None
             arr = np.array(values)

@@ -159,14 +159,15 @@ def falsify_record(problem, fal, mc=None, cfg=None) -> tuple:
     start = lay.n_start + lay.n_sample
     step_noise = z[0, start:].reshape(lay.n_steps, lay.n_step) if lay.n_step else np.zeros((lay.n_steps, 0))
     x0 = np.asarray(starts_from_z(lay, problem.params, problem.x0, jnp.asarray(z), problem.noise_kind))[0]
-    states, nominal = ev.rollout.states[0], ev.rollout.states[1]
+    # `evaluate` keeps the trajectories, so states and controls are set
+    states, nominal = ev.rollout.states[0], ev.rollout.states[1]  # type: ignore[index]
     if cfg is not None:  # orbit-centred → world coordinates, as every results file holds them
         x0, states, nominal = studies.world(cfg, x0), studies.world(cfg, states), studies.world(cfg, nominal)
     arrays = {
         "z": z[0],
         "x0": x0,
         "states": states,
-        "controls": ev.rollout.controls[0],
+        "controls": ev.rollout.controls[0],  # type: ignore[index]
         "step_noise": step_noise,
         "nominal_states": nominal,
         "restarts_z": fal.restarts_z.astype(np.float32),

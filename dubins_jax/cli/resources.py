@@ -13,6 +13,7 @@ def size_text(n: float) -> str:
         if n < 1024 or unit == "PiB":
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
         n /= 1024
+    raise AssertionError("unreachable: the last unit returns")
 
 
 def check_resources(folder: Path, disk: int, memory: int, what: str) -> None:

@@ -126,7 +126,8 @@ class Controller(NamedTuple):
 
 def time_lag(obs: Observation):
     """x̃ of `obs.state` against the time-synchronous reference point (the default `lag`)."""
-    return error_coordinates(obs.state, obs.ref.states[time_index(obs.ref, obs.i)])[0]
+    # only controllers with a reference use it, so obs.ref is set
+    return error_coordinates(obs.state, obs.ref.states[time_index(obs.ref, obs.i)])[0]  # type: ignore[union-attr, arg-type]
 
 
 def no_lag(obs: Observation):

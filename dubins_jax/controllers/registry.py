@@ -23,7 +23,8 @@ from .vector_field import VECTOR_FIELD
 
 _REGISTERED = (CLF, OPEN_LOOP, MCLF, MCLF_PAPER, TVLQR, VECTOR_FIELD, PURE_PURSUIT, KANAYAMA_V)
 
-BUILTINS = MappingProxyType({c.name: c for c in _REGISTERED})
+# every built-in is named, so the keys are str (mypy sees `Controller.name`'s str | None)
+BUILTINS: MappingProxyType[str, Controller] = MappingProxyType({c.name: c for c in _REGISTERED})  # type: ignore[misc]
 """Name → built-in `Controller` (read-only)."""
 
 _IMPORTED: dict = {}  # (spec, folder) → the Controller imported for it, renamed after its attribute

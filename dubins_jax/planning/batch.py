@@ -42,7 +42,10 @@ def plan_gap(time, exact_time):
 
 @partial(jax.jit, static_argnames=("n_steps",))
 def _exact_plans(x0s, time, word, lengths, controls, vehicle, orbit, dt, n_steps: int):
-    return jax.vmap(lambda *a: exact_plan_on_grid(*a, vehicle, orbit, dt, n_steps))(x0s, time, word, lengths, controls)
+    # `*a` is the five batched arguments, which mypy cannot count
+    return jax.vmap(lambda *a: exact_plan_on_grid(*a, vehicle, orbit, dt, n_steps))(  # type: ignore[call-arg]
+        x0s, time, word, lengths, controls
+    )
 
 
 def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()):

@@ -167,7 +167,9 @@ def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
         s1 += w.sum()
         s2 += (w * w).sum()
         take = max(0, min(m, KEEP_SAMPLES - n_kept))
-        kz.append(z[:take]), kg.append(g[:take]), kw.append(np.exp(_mixture_log_ratio(z[:take], means, log_w)))
+        kz.append(z[:take])
+        kg.append(g[:take])
+        kw.append(np.exp(_mixture_log_ratio(z[:take], means, log_w)))
         n_kept += take
     p = s1 / n
     var = max(s2 / n - p * p, 0.0) / n

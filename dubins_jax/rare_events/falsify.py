@@ -177,7 +177,7 @@ def design_points(res: Falsification, separation: float = 1.0, beta_window: floa
     further out weigh less than e^{−β·window} relative to the first, at most)."""
     ok = np.isfinite(res.restarts_beta)
     pts = res.restarts_z[ok][np.argsort(res.restarts_beta[ok])]
-    kept = []
+    kept: list[np.ndarray] = []
     for p in pts:
         if np.linalg.norm(p) > np.linalg.norm(pts[0]) + beta_window:
             break

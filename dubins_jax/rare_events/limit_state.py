@@ -18,7 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..latent import latent_layout, rollout_z
+from ..latent import LatentLayout, latent_layout, rollout_z
+from ..rollout import Rollout
 from ..study import centred, nominal_plan, sim_params
 from .margins import DEFAULT_TAU, Spec, batch_margin, spec_failed
 
@@ -93,7 +94,7 @@ class FailureProblem(NamedTuple):
     window: int
     noisy: object
     noise_kind: str
-    layout: object
+    layout: LatentLayout
     tau: float = DEFAULT_TAU
 
     @property
@@ -169,7 +170,7 @@ class Evaluation(NamedTuple):
 
     margin: object
     metrics_failed: jnp.ndarray
-    rollout: object
+    rollout: Rollout
 
 
 @partial(jax.jit, static_argnums=0)

@@ -199,15 +199,15 @@ def estimate(settings: Settings, metrics: dict, horizon: float, resamples: int =
         lo, hi = wilson_interval(k, n)
         return Estimate(k / n, lo, hi, n, "wilson", True)
     rng = np.random.default_rng(seed)
-    stats = []
+    batches = []
     for lo_i in range(0, resamples, 250):  # 250 resamples of n at a time: bounded memory
         idx = rng.integers(0, n, (min(250, resamples - lo_i), n))
         xs = x[idx]
         if settings.objective == "cost":
-            stats.append(xs.mean(axis=1))
+            batches.append(xs.mean(axis=1))
         else:
-            stats.append(np.array([cvar(row, settings.alpha) for row in xs]))
-    stats = np.concatenate(stats)
+            batches.append(np.array([cvar(row, settings.alpha) for row in xs]))
+    stats = np.concatenate(batches)
     value = float(x.mean() if settings.objective == "cost" else cvar(x, settings.alpha))
     with np.errstate(invalid="ignore"):
         lo, hi = np.quantile(stats, [0.025, 0.975])
@@ -235,7 +235,7 @@ def paired_difference(
         return sign * (a.mean() - b.mean())
 
     rng = np.random.default_rng(seed)
-    stats = []
+    stats: list[float] = []
     for lo_i in range(0, resamples, 250):
         idx = rng.integers(0, n, (min(250, resamples - lo_i), n))
         stats.extend(stat(xa[row], xb[row]) for row in idx)

@@ -72,10 +72,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..config import from_dict, group_name
+from ..config import Config, from_dict, group_name
 from ..controllers import resolve
-from ..disturbances import sample_keys, study_keys
-from ..rollout import noise_flag, rollout, with_gains
+from ..disturbances import Features, StudyKeys, sample_keys, study_keys
+from ..reference import Reference
+from ..rollout import SimParams, noise_flag, rollout, with_gains
 from ..statistics import summarize
 from ..study import controller_of, nominal_starts, run_samples, sim_params, study_starts
 from .objectives import Estimate, Settings, estimate, exact_loss, smooth_loss
@@ -107,15 +108,15 @@ class Problem(NamedTuple):
 
     controller: str
     law: object
-    cfg: object
-    params: object
-    ref: object
+    cfg: Config
+    params: SimParams
+    ref: Reference
     n_steps: int
     window: int
-    noisy: bool
+    noisy: Features
     noise_kind: str
     x_nom: jnp.ndarray
-    keys: object
+    keys: StudyKeys
     space: Space
     settings: Settings
 

@@ -29,7 +29,7 @@ gain of 0 is refused: it gives the box no scale).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -267,7 +267,7 @@ def _user_default(cfg, name, field):
 def config_override(space: Space, values) -> dict:
     """{section: {field: value}} of `values` (P,), for `config.from_dict(..., base=cfg)`
     ({"gains": {NAME: {FIELD: value}}} for a user controller's gain)."""
-    out = {}
+    out: dict[str, Any] = {}
     for k, v in zip(space.keys, values):
         user = _user_key(k)
         if user:
