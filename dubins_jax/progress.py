@@ -16,6 +16,7 @@ is counted in whatever unit the caller updates with: samples for a study, sample
 This is the terminal edge of the package (it reads clocks and writes to stderr); nothing in the
 computing modules uses it.
 """
+
 from __future__ import annotations
 
 import threading
@@ -28,9 +29,9 @@ from tqdm import tqdm
 # jax._src.dispatch's event names (strings, so that importing this module does not import jax)
 _LOWERED = "/jax/core/compile/jaxpr_to_mlir_module_duration"  # fires when a lowering ends: XLA compiles next
 _COMPILED = "/jax/core/compile/backend_compile_duration"  # fires when the compile (or cache load) ends
-_BARS = weakref.WeakSet()  # the open bars
+_BARS: weakref.WeakSet[Progress] = weakref.WeakSet()  # the open bars
 _LOCK = threading.Lock()
-_LISTENING = []
+_LISTENING: list = []
 
 
 def _on_duration(event, seconds, **_):
@@ -39,7 +40,7 @@ def _on_duration(event, seconds, **_):
     for bar in list(_BARS):
         try:
             bar._compile_event(event, seconds)
-        except Exception:  # noqa: BLE001  (a progress bar must never fail a compilation)
+        except Exception:  # a progress bar must never fail a compilation
             pass
 
 
@@ -115,7 +116,7 @@ class Progress(tqdm):
         """Time the work from now: what ran since the last update (planning) is not in the rate."""
         self._since, self._compile_s = time.perf_counter(), 0.0
 
-    def per(self, units: int) -> "_Scaled":
+    def per(self, units: int) -> _Scaled:
         """A view whose `update(n)` counts n × `units` (a sweep cell's samples as sample-steps)."""
         return _Scaled(self, units)
 

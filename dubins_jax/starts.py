@@ -10,10 +10,12 @@ centring them on the orbit, so that large coordinates keep their precision).
 Every problem (a missing file, another extension, a wrong shape, a missing column, a
 value that is not a finite number) is a `ConfigError` naming the file and what is wrong.
 """
+
 from __future__ import annotations
 
 import csv
 import os
+from typing import NoReturn
 
 import numpy as np
 
@@ -27,7 +29,7 @@ def resolve(path: str, folder: str = "") -> str:
     return path if os.path.isabs(path) or not folder else os.path.join(folder, path)
 
 
-def _fail(path, what):
+def _fail(path, what) -> NoReturn:
     raise ConfigError(f"start.file = {path!r}: {what}")
 
 

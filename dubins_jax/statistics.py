@@ -5,6 +5,7 @@ the finite samples (`finite_samples`) where it is finite (t_reach over reached s
 t_capture over captured ones), NaN when there are none: a run whose samples all diverged
 has no cost or error quantiles, and its finite_rate is 0.
 """
+
 from __future__ import annotations
 
 import math
@@ -53,7 +54,7 @@ def summarize(metrics: dict) -> dict:
         and finite, and <metric>_<median|p05|p95> for each value metric present.
     """
     n = int(np.asarray(metrics["reached"]).shape[0])
-    out = {"n": n}
+    out: dict[str, float] = {"n": n}
     ok = finite_samples(metrics)
     for name in RATE_METRICS:
         if name in metrics:

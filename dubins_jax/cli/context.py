@@ -6,6 +6,7 @@ line `main` prints after "interrupted;").  `main` makes one for each run and pas
 the command; nothing outside the `cli` package sees it.
 
 Stdlib only: `main` imports it before the library (see `signals`)."""
+
 from __future__ import annotations
 
 import contextlib
@@ -20,11 +21,11 @@ class RunContext:
         self._locked: set[str] = set()
         self._stack = contextlib.ExitStack()
 
-    def __enter__(self) -> "RunContext":
+    def __enter__(self) -> RunContext:
         self._stack.__enter__()
         return self
 
-    def __exit__(self, *exc) -> bool:
+    def __exit__(self, *exc) -> bool | None:
         return self._stack.__exit__(*exc)
 
     def succeeded(self) -> None:

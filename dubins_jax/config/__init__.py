@@ -11,22 +11,73 @@ line turns that into one line and exit 2).
     controllers  the built-ins' gains from the sections, a user's controllers, `[gains.NAME]`
     reference    the configuration reference page, written from the schema
 """
+
 from ..errors import ConfigError
 from .controllers import builtin_gains, check_builtin_gains, user_controllers
-from .parse import (from_dict, known_keys, load_toml, merge, overrides_dict, parse_override, read_toml,
-                    with_overrides)
+from .parse import from_dict, known_keys, load_toml, merge, overrides_dict, parse_override, read_toml, with_overrides
 from .reference import reference_markdown
 from .rules import refuse_start_file, validate
-from .schema import (BUILTIN_GAIN_KEYS, CLF_CONTROLLERS, GAINS, LIMITS, MAX_STEPS, SEED_MAX, ClfConfig, Config,
-                     DisturbanceConfig, KanayamaConfig, Key, OrbitConfig, PlannerConfig, PurePursuitConfig,
-                     StartConfig, TrackerConfig, TvlqrConfig, VectorFieldConfig, VehicleConfig, WindConfig,
-                     group_name, keys)
+from .schema import (
+    BUILTIN_GAIN_KEYS,
+    CLF_CONTROLLERS,
+    GAINS,
+    LIMITS,
+    MAX_STEPS,
+    SEED_MAX,
+    ClfConfig,
+    Config,
+    DisturbanceConfig,
+    KanayamaConfig,
+    Key,
+    OrbitConfig,
+    PlannerConfig,
+    PurePursuitConfig,
+    StartConfig,
+    TrackerConfig,
+    TvlqrConfig,
+    VectorFieldConfig,
+    VehicleConfig,
+    WindConfig,
+    group_name,
+    keys,
+)
 
 __all__ = [
-    "BUILTIN_GAIN_KEYS", "CLF_CONTROLLERS", "GAINS", "LIMITS", "MAX_STEPS", "SEED_MAX", "ClfConfig", "Config",
-    "ConfigError", "DisturbanceConfig", "KanayamaConfig", "Key", "OrbitConfig", "PlannerConfig", "PurePursuitConfig",
-    "StartConfig", "TrackerConfig", "TvlqrConfig", "VectorFieldConfig", "VehicleConfig", "WindConfig",
-    "builtin_gains", "check_builtin_gains", "from_dict", "group_name", "keys", "known_keys", "load_toml", "merge",
-    "overrides_dict", "parse_override", "read_toml", "reference_markdown", "refuse_start_file", "user_controllers",
-    "validate", "with_overrides",
+    "BUILTIN_GAIN_KEYS",
+    "CLF_CONTROLLERS",
+    "GAINS",
+    "LIMITS",
+    "MAX_STEPS",
+    "SEED_MAX",
+    "ClfConfig",
+    "Config",
+    "ConfigError",
+    "DisturbanceConfig",
+    "KanayamaConfig",
+    "Key",
+    "OrbitConfig",
+    "PlannerConfig",
+    "PurePursuitConfig",
+    "StartConfig",
+    "TrackerConfig",
+    "TvlqrConfig",
+    "VectorFieldConfig",
+    "VehicleConfig",
+    "WindConfig",
+    "builtin_gains",
+    "check_builtin_gains",
+    "from_dict",
+    "group_name",
+    "keys",
+    "known_keys",
+    "load_toml",
+    "merge",
+    "overrides_dict",
+    "parse_override",
+    "read_toml",
+    "reference_markdown",
+    "refuse_start_file",
+    "user_controllers",
+    "validate",
+    "with_overrides",
 ]

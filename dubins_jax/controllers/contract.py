@@ -31,9 +31,11 @@ built-ins need and any user may use (as optax's richer transformations keep the 
 within the nominal limit, so the harness need not clip it again) and `lag` (the along-track
 error the `lag` metric records).
 """
+
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, Optional
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -72,7 +74,7 @@ class Observation(NamedTuple):
     ref_state: Any
     ref_u: Any
     dt: Any
-    ref: Optional[Reference] = None
+    ref: Reference | None = None
     window: int = 20
     batch_axis: Any = None
     data: Any = None
@@ -110,11 +112,11 @@ class Controller(NamedTuple):
     gains: Any = ()
     init: Callable = no_carry
     uses_reference: bool = False
-    name: Optional[str] = None
-    prepare: Optional[Callable] = None
+    name: str | None = None
+    prepare: Callable | None = None
     commands_speed: bool = False
     clipped: bool = False
-    lag: Optional[Callable] = None
+    lag: Callable | None = None
 
     @property
     def key(self) -> str:
@@ -124,7 +126,8 @@ class Controller(NamedTuple):
 
 def time_lag(obs: Observation):
     """x̃ of `obs.state` against the time-synchronous reference point (the default `lag`)."""
-    return error_coordinates(obs.state, obs.ref.states[time_index(obs.ref, obs.i)])[0]
+    # only controllers with a reference use it, so obs.ref is set
+    return error_coordinates(obs.state, obs.ref.states[time_index(obs.ref, obs.i)])[0]  # type: ignore[union-attr, arg-type]
 
 
 def no_lag(obs: Observation):
@@ -135,9 +138,8 @@ def no_lag(obs: Observation):
 def check_gains(controller: Controller) -> None:
     """Raise TypeError unless the gains are a pytree of numbers (what TOML can set)."""
     for leaf in jax.tree_util.tree_leaves(controller.gains):
-        if isinstance(leaf, bool) or not isinstance(leaf, (int, float)) and not hasattr(leaf, "dtype"):
-            raise TypeError(f"controller {controller.key!r}: gains must be a pytree of numbers, "
-                            f"got a leaf {leaf!r}")
+        if isinstance(leaf, bool) or (not isinstance(leaf, (int, float)) and not hasattr(leaf, "dtype")):
+            raise TypeError(f"controller {controller.key!r}: gains must be a pytree of numbers, got a leaf {leaf!r}")
 
 
 def check_controller(controller: Controller) -> None:
