@@ -16,6 +16,7 @@ process reading an entry that another is still writing would read it cut short (
 second compilation); a size limit turns on JAX's own file lock around every read and write of
 the cache (it needs the `filelock` package, a test extra), which makes the sharing safe.
 """
+
 import os
 import shutil
 import subprocess
@@ -34,18 +35,21 @@ else:
     CACHE_DIR = os.environ[_RUN_CACHE]
 try:
     import filelock  # noqa: F401  (JAX's cache locks with it once a size limit is set)
+
     _LOCKED = {"JAX_COMPILATION_CACHE_MAX_SIZE": str(256 * 2**30)}  # a bound never reached: the lock is the point
 except ImportError:
     _LOCKED = {}
-os.environ.update({
-    "JAX_ENABLE_COMPILATION_CACHE": "true",
-    "JAX_COMPILATION_CACHE_DIR": CACHE_DIR,
-    # cache every program, however quick to compile or small: the many small ones add up
-    "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-    "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
-    "DUBINS_JAX_CACHE_DIR": CACHE_DIR,
-    **_LOCKED,
-})
+os.environ.update(
+    {
+        "JAX_ENABLE_COMPILATION_CACHE": "true",
+        "JAX_COMPILATION_CACHE_DIR": CACHE_DIR,
+        # cache every program, however quick to compile or small: the many small ones add up
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
+        "DUBINS_JAX_CACHE_DIR": CACHE_DIR,
+        **_LOCKED,
+    }
+)
 # One CPU device everywhere (the API's default) unless the caller chose a count: without
 # it the CLI would ask for one device per core in its subprocesses, and those programs,
 # compiled for another device count under other XLA_FLAGS, would share nothing with this
@@ -78,6 +82,7 @@ def _measured_jaxlib():
     """Whether this jaxlib is one the older emitters' and the split count's flags were
     measured on (0.10.x)."""
     from importlib.metadata import PackageNotFoundError, version
+
     try:
         return version("jaxlib").split(".")[:2] == ["0", "10"]
     except PackageNotFoundError:
@@ -109,6 +114,7 @@ import pytest  # noqa: E402
 # file: the same settings, for this process.
 if "jax" in sys.modules:
     import jax
+
     jax.config.update("jax_enable_compilation_cache", True)
     jax.config.update("jax_compilation_cache_dir", CACHE_DIR)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
@@ -123,9 +129,21 @@ if "jax" in sys.modules:
 # nothing else.
 # test_study.py comes second: its study with every disturbance on compiles the programs that
 # test_device_invariance.py's last test then finds in the run's cache.
-_LONG_FIRST = ("test_device_invariance.py", "test_study.py", "test_disturbances.py", "test_rollout.py",
-               "test_cli_machinery.py", "test_cli_bench.py", "test_cli_sweep_cells.py", "test_cli_reproduce.py",
-               "test_controllers.py", "test_docs.py", "test_doctests.py", "test_compile_cache.py", "test_cli_plan.py")
+_LONG_FIRST = (
+    "test_device_invariance.py",
+    "test_study.py",
+    "test_disturbances.py",
+    "test_rollout.py",
+    "test_cli_machinery.py",
+    "test_cli_bench.py",
+    "test_cli_sweep_cells.py",
+    "test_cli_reproduce.py",
+    "test_controllers.py",
+    "test_docs.py",
+    "test_doctests.py",
+    "test_compile_cache.py",
+    "test_cli_plan.py",
+)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -133,9 +151,11 @@ def pytest_collection_modifyitems(config, items):
     worker (`--dist loadfile`), so that a module-scoped fixture (a study, a `reproduce` run)
     is made once, not once per worker, in the order of collection (`--no-loadscope-reorder`,
     not the largest count of tests first)."""
+
     def rank(item):
         name = item.nodeid.split("::")[0].split("/")[-1]
         return _LONG_FIRST.index(name) if name in _LONG_FIRST else len(_LONG_FIRST)
+
     items.sort(key=rank)  # stable: the order within a rank is the collection's
 
 
@@ -148,12 +168,25 @@ def pytest_pyfunc_call(pyfuncitem):
         return None
     flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if f != _OLD_EMITTERS)
     env = {**os.environ, "XLA_FLAGS": flags, _FUSION_EMITTERS_ENV: "1"}
-    cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider", "-o", "addopts=",
-           pyfuncitem.nodeid]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pytest",
+        "-q",
+        "-p",
+        "no:xdist",
+        "-p",
+        "no:cacheprovider",
+        "-o",
+        "addopts=",
+        pyfuncitem.nodeid,
+    ]
     r = subprocess.run(cmd, cwd=str(pyfuncitem.config.rootpath), env=env, capture_output=True, text=True)
     if r.returncode != 0:
-        pytest.fail(f"{pyfuncitem.nodeid} failed with XLA's default CPU emitters:\n{r.stdout[-8000:]}\n{r.stderr[-2000:]}",
-                    pytrace=False)
+        pytest.fail(
+            f"{pyfuncitem.nodeid} failed with XLA's default CPU emitters:\n{r.stdout[-8000:]}\n{r.stderr[-2000:]}",
+            pytrace=False,
+        )
     return True
 
 
@@ -170,6 +203,7 @@ EXACT_TIME = 8.6895  # exact minimum time to join C from PAPER_X0 (r = R = 2, v 
 def x64():
     """Run a test in float64."""
     import jax
+
     with jax.enable_x64(True):
         yield
 
@@ -177,6 +211,7 @@ def x64():
 @pytest.fixture
 def paper_model():
     from dubins_jax import Orbit, Vehicle
+
     return Vehicle(1.0, 2.0), Orbit((0.0, 0.0), 2.0)
 
 
@@ -185,6 +220,7 @@ def paper_plan():
     """The shooting plan from the paper's start (computed once per session)."""
     from dubins_jax.config import Config
     from dubins_jax.study import nominal_plan
+
     return nominal_plan(Config())
 
 
@@ -192,6 +228,7 @@ def rk4(f, s, u, dt, substeps):
     """Classical RK4 with `substeps` equal steps over dt (a `fori_loop`, so that a caller
     can jit it once rather than dispatch 4·substeps evaluations of f one op at a time)."""
     import jax
+
     h = dt / substeps
 
     def one(_, s):
@@ -200,16 +237,19 @@ def rk4(f, s, u, dt, substeps):
         k3 = f(s + 0.5 * h * k2, u)
         k4 = f(s + h * k3, u)
         return s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
     return jax.lax.fori_loop(0, substeps, one, s)
 
 
 # Fixtures shared by several test files.  Their imports are inside them: this file imports
 # neither jax nor the package (see above), and tests/helpers.py imports both.
 
+
 @pytest.fixture
 def quick_cfg(tmp_path):
     """`helpers.QUICK` as small.toml in the test's folder: the config of the refusal tests."""
     from helpers import QUICK
+
     p = tmp_path / "small.toml"
     p.write_text(QUICK)
     return p
@@ -219,6 +259,7 @@ def quick_cfg(tmp_path):
 def cfg_file(tmp_path):
     """`helpers.SMALL` as small.toml in the test's folder: the study the command-line tests run."""
     from helpers import SMALL
+
     p = tmp_path / "small.toml"
     p.write_text(SMALL)
     return p
@@ -227,13 +268,16 @@ def cfg_file(tmp_path):
 @pytest.fixture
 def stand_in(monkeypatch):
     """Replace the planner and the exact solver: returns a setter for the plan's outcome."""
+    from helpers import _Exact, fake_plan
+
     import dubins_jax.planning
     import dubins_jax.study
-    from helpers import _Exact, fake_plan
+
     state = {"time": 8.6895, "converged": True, "exact": 8.6895}
 
     def nominal_plan(cfg, dtype=None, n_steps=None):
         return fake_plan(cfg, state["time"], state["converged"])
+
     monkeypatch.setattr(dubins_jax.study, "nominal_plan", nominal_plan)
     monkeypatch.setattr(dubins_jax.planning, "exact_join", lambda x0, v, o: _Exact(state["exact"]))
     return state
@@ -244,6 +288,7 @@ def plan_cfg():
     """The default config, its rollout parameters and its plan's reference (once per session)."""
     from dubins_jax.config import Config
     from dubins_jax.study import nominal_plan, sim_params
+
     cfg = Config()
     return cfg, sim_params(cfg), nominal_plan(cfg).reference()
 
@@ -255,9 +300,11 @@ def project(tmp_path):
     import textwrap
 
     from helpers import MODULE
+
     (tmp_path / "my_uc_module.py").write_text(MODULE)
     cfg = tmp_path / "study.toml"
-    cfg.write_text(textwrap.dedent("""
+    cfg.write_text(
+        textwrap.dedent("""
         samples = 64
         horizon = 15.0
         controllers = ["clf", "my_uc_module:heading_p"]
@@ -265,7 +312,8 @@ def project(tmp_path):
         method = "exact"   # no controller here tracks the plan: the cheapest one to compile
         [gains.heading_p]
         k = 0.3
-    """))
+    """)
+    )
     return tmp_path, cfg
 
 
@@ -286,12 +334,14 @@ def synthetic_sweep_file(tmp_path_factory):
 
     from dubins_jax.config import Config
     from dubins_jax.sweep import Grid, summary_table
+
     grid = Grid(keys=("vehicle.turn_radius", "tracker.lookahead"), values=((1.0, 2.0), (0, 5, 10)))
     scale = {"clf": 0.5, "mclf": 1.3, "mclf_paper": 5.0}
     summaries = []
     for i, _ in enumerate(grid.cells()):
-        summaries.append({c: {"captured_rate": 0.5 + 0.05 * i, "control_cost_median": s * (i + 1) / 6}
-                          for c, s in scale.items()})
+        summaries.append(
+            {c: {"captured_rate": 0.5 + 0.05 * i, "control_cost_median": s * (i + 1) / 6} for c, s in scale.items()}
+        )
     path = tmp_path_factory.mktemp("sweep") / "s.h5"
     with h5py.File(path, "w") as fh:
         fh.attrs["config"] = Config().to_json()

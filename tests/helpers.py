@@ -1,6 +1,7 @@
 """Helpers shared by several test files: command-line runs and refusals, stand-in plans,
 minimal results files, the study configurations the command-line tests share, and the
 rollouts with every field disturbance on."""
+
 import dataclasses
 import json
 
@@ -50,11 +51,21 @@ controllers = ["clf", "open_loop", "mclf"]
 def fake_plan(cfg, time=8.6895, converged=True):
     n = reference_steps(cfg)
     f = np.float32
-    return Plan(x0=np.asarray(cfg.start.nominal, f), controls=np.zeros(n, f), states=np.zeros((n + 1, 3), f),
-                time_to_orbit=f(time), join_index=np.int32(0), converged=np.bool_(converged),
-                final_loss=f(time), direction=np.zeros(3, f), loss_history=np.zeros(2, f),
-                grad_norm_history=np.zeros(2, f), knots_controls=np.zeros(3, f),
-                knots_durations=np.zeros(3, f), word=np.int32(2))
+    return Plan(
+        x0=np.asarray(cfg.start.nominal, f),
+        controls=np.zeros(n, f),
+        states=np.zeros((n + 1, 3), f),
+        time_to_orbit=f(time),
+        join_index=np.int32(0),
+        converged=np.bool_(converged),
+        final_loss=f(time),
+        direction=np.zeros(3, f),
+        loss_history=np.zeros(2, f),
+        grad_norm_history=np.zeros(2, f),
+        knots_controls=np.zeros(3, f),
+        knots_durations=np.zeros(3, f),
+        word=np.int32(2),
+    )
 
 
 class _Exact:
@@ -132,6 +143,7 @@ controllers = ["mclf"]
 
 def assert_equal_files(a_path, b_path):
     with h5py.File(a_path) as a, h5py.File(b_path) as b:
+
         def same(ga, gb):
             assert sorted(ga) == sorted(gb), ga.name
             names = set(ga.attrs) | set(gb.attrs)
@@ -149,6 +161,7 @@ def assert_equal_files(a_path, b_path):
                     assert x.tolist() == y.tolist(), ga[k].name
                 else:
                     assert x.tobytes() == y.tobytes(), ga[k].name  # bitwise, NaN payloads included
+
         same(a, b)
 
 
@@ -161,14 +174,25 @@ def orbit_reference(n, orbit=Orbit(), dt=0.05, v=1.0):
 DT = 0.05
 
 
-PAPER_FIELDS = Disturbance(start_sigma=(1.0, 1.0, 0.2), control_sigma=0.05, process_sigma=(0.02, 0.02, 0.01),
-                  drift=(0.05, -0.02))
+PAPER_FIELDS = Disturbance(
+    start_sigma=(1.0, 1.0, 0.2), control_sigma=0.05, process_sigma=(0.02, 0.02, 0.01), drift=(0.05, -0.02)
+)
 
 
 # Every field disturbance on at once (and the four of the paper's model).
-ALL_ON = PAPER_FIELDS._replace(measurement_sigma=(0.1, 0.1, 0.02), speed_bias=0.05, speed_sigma=0.05,
-                      turn_radius_bias=0.1, turn_radius_sigma=0.05, actuator_delay=3.0, actuator_tau=0.2,
-                      wind_mean=(0.05, 0.02), wind_sigma=(0.05, 0.05), gust_sigma=(0.1, 0.05), gust_tau=1.0)
+ALL_ON = PAPER_FIELDS._replace(
+    measurement_sigma=(0.1, 0.1, 0.02),
+    speed_bias=0.05,
+    speed_sigma=0.05,
+    turn_radius_bias=0.1,
+    turn_radius_sigma=0.05,
+    actuator_delay=3.0,
+    actuator_tau=0.2,
+    wind_mean=(0.05, 0.02),
+    wind_sigma=(0.05, 0.05),
+    gust_sigma=(0.1, 0.05),
+    gust_tau=1.0,
+)
 
 
 X0 = (6.0, 1.0, np.pi - 0.2)
@@ -179,18 +203,30 @@ def _assert_metrics_equal(a, b):
         np.testing.assert_array_equal(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), err_msg=name)
 
 
-ALL_ON_CFG = dict(samples=16, horizon=4.0, controllers=["clf", "mclf"],
-                  disturbance={"control_sigma": 0.05, "process_sigma": [0.02, 0.02, 0.01], "drift": [0.05, -0.02],
-                               "measurement_sigma": [0.1, 0.1, 0.02], "speed_bias": 0.05, "speed_sigma": 0.05,
-                               "turn_radius_bias": 0.1, "turn_radius_sigma": 0.05, "actuator_delay": 3,
-                               "actuator_tau": 0.2,
-                               "wind": {"mean": [0.05, 0.02], "sigma": [0.05, 0.05], "gust_sigma": [0.1, 0.05],
-                                        "gust_tau": 1.0}})
+ALL_ON_CFG = dict(
+    samples=16,
+    horizon=4.0,
+    controllers=["clf", "mclf"],
+    disturbance={
+        "control_sigma": 0.05,
+        "process_sigma": [0.02, 0.02, 0.01],
+        "drift": [0.05, -0.02],
+        "measurement_sigma": [0.1, 0.1, 0.02],
+        "speed_bias": 0.05,
+        "speed_sigma": 0.05,
+        "turn_radius_bias": 0.1,
+        "turn_radius_sigma": 0.05,
+        "actuator_delay": 3,
+        "actuator_tau": 0.2,
+        "wind": {"mean": [0.05, 0.02], "sigma": [0.05, 0.05], "gust_sigma": [0.1, 0.05], "gust_tau": 1.0},
+    },
+)
 
 
 def all_on_reference(cfg):
     """The orbit as the reference of a study of `ALL_ON_CFG`."""
     from dubins_jax.study import reference_steps
+
     return orbit_reference(reference_steps(cfg))
 
 
@@ -202,11 +238,13 @@ def run_all_on():
 
 
 def _relaxed(authority, horizon=60.0):
-    cfg = dataclasses.replace(Config(horizon=horizon), vehicle=VehicleConfig(turn_radius=1.0, speed_authority=authority))
+    cfg = dataclasses.replace(
+        Config(horizon=horizon), vehicle=VehicleConfig(turn_radius=1.0, speed_authority=authority)
+    )
     return cfg, sim_params(cfg), nominal_plan(cfg).reference()
 
 
-MODULE = '''
+MODULE = """
 from typing import NamedTuple
 import jax.numpy as jnp
 import dubins_jax as dj
@@ -223,12 +261,13 @@ def act(gains, obs, carry):
 
 heading_p = dj.Controller(act=act, gains=Gains(), init=lambda: (), uses_reference=False)
 not_a_controller = 3
-'''
+"""
 
 
 def _run(argv):
     """main(argv)'s exit status, whether argparse exits or main returns."""
     from dubins_jax.cli import main
+
     try:
         return main(argv)
     except SystemExit as exc:

@@ -1,5 +1,6 @@
 """`dubins-jax bench` and `bench planner`: every measurement runs and is reported (no timing
 assertions), and a bad starts list is refused."""
+
 import json
 
 import pytest
@@ -9,8 +10,7 @@ from dubins_jax.cli import main
 
 def test_bench_planner_smoke(capsys):
     # Small sizes, no timing assertions: the benchmark runs and reports every method.
-    assert main(["bench", "planner", "--starts", "8", "--nlp-starts", "2", "--command-starts", "none",
-                 "--json"]) == 0
+    assert main(["bench", "planner", "--starts", "8", "--nlp-starts", "2", "--command-starts", "none", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     res = report["results"]
     assert res["exact"]["gap_max"] == 0.0
@@ -37,6 +37,7 @@ def test_bench_rollouts_smoke(capsys):
     assert set(report["machine"]) >= {"cpu", "cores", "jax", "devices"}
     # the text form (what `bench` prints without --json) of the same report
     from dubins_jax.bench import format_rollouts
+
     out = format_rollouts(report)
     assert "clf_over_numpy" in out and "mclf_time_per_step_over_clf" in out and "user_clf_over_clf" in out
 

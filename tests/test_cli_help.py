@@ -1,4 +1,5 @@
 """What the command line says about itself: --version, a bare call, the help of each flag."""
+
 import re
 import subprocess
 import sys
@@ -32,8 +33,9 @@ def test_version_prints_the_package_version(capsys):
 
 
 def test_version_from_the_installed_entry_point():
-    proc = subprocess.run([sys.executable, "-m", "dubins_jax", "--version"], capture_output=True, text=True,
-                          timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "dubins_jax", "--version"], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == f"dubins-jax {dubins_jax.__version__}"
 

@@ -6,6 +6,7 @@ Most cases call `main` in-process and are refused before any computation; where 
 to reach the plan or the writer, the plan and the exact solver are replaced by stand-ins
 (the `stand_in` fixture).  Subprocesses only where the process itself is under test (Ctrl-C
 while importing, two processes)."""
+
 import json
 import os
 import pathlib
@@ -18,6 +19,7 @@ import time
 import h5py
 import numpy as np
 import pytest
+from helpers import QUICK, SMALL, STAND_IN, TINY, _run, assert_equal_files, listing, refused, run, study_file
 
 import dubins_jax.planning
 import dubins_jax.results
@@ -25,8 +27,6 @@ import dubins_jax.study
 from dubins_jax.cli import main
 from dubins_jax.config import Config, from_dict
 from dubins_jax.results import lock_path, output_lock, partial_path, remove_stale_partials
-
-from helpers import QUICK, SMALL, STAND_IN, TINY, _run, assert_equal_files, listing, refused, run, study_file
 
 
 def test_study_and_sweep_refuse_an_existing_file_and_their_config(tmp_path, quick_cfg, capsys):
@@ -39,16 +39,19 @@ def test_study_and_sweep_refuse_an_existing_file_and_their_config(tmp_path, quic
     assert listing(tmp_path) == ["notes.h5", "small.toml"]
 
 
-@pytest.mark.parametrize("outcome", [{"converged": False}, {"time": float("nan"), "converged": False},
-                                     {"time": 9.5}, {"time": 7.0}],
-                         ids=["unconverged", "nan", "gap_above", "faster_than_exact"])
+@pytest.mark.parametrize(
+    "outcome",
+    [{"converged": False}, {"time": float("nan"), "converged": False}, {"time": 9.5}, {"time": 7.0}],
+    ids=["unconverged", "nan", "gap_above", "faster_than_exact"],
+)
 def test_a_failed_plan_stops_the_study_with_one_line(tmp_path, quick_cfg, capsys, stand_in, outcome):
     stand_in.update(outcome)
     out = tmp_path / "o.h5"
     line = refused(["study", quick_cfg, "--out", out, "--no-progress"], capsys, "planner.allow_unconverged")
     assert "gap" in line and "converged" in line
-    refused(["sweep", quick_cfg, "--out", out, "--grid", "seed=0,1", "--no-progress"], capsys,
-            "planner.allow_unconverged")
+    refused(
+        ["sweep", quick_cfg, "--out", out, "--grid", "seed=0,1", "--no-progress"], capsys, "planner.allow_unconverged"
+    )
     assert listing(tmp_path) == ["small.toml"]  # no work folder either
 
 
@@ -61,16 +64,21 @@ def test_seeds_beyond_32_bits_are_refused_not_aliased(tmp_path, quick_cfg, capsy
     assert listing(tmp_path) == ["small.toml"]
 
 
-@pytest.mark.parametrize("limits,words", [((10_000, None), "is free"), ((10**15, 10_000), "ulimit -f"),
-                                          (None, "of memory")], ids=["disk", "ulimit", "memory"])
+@pytest.mark.parametrize(
+    "limits,words",
+    [((10_000, None), "is free"), ((10**15, 10_000), "ulimit -f"), (None, "of memory")],
+    ids=["disk", "ulimit", "memory"],
+)
 def test_results_that_would_not_fit_are_refused_up_front(tmp_path, quick_cfg, capsys, monkeypatch, limits, words):
     if limits is None:
         monkeypatch.setattr(dubins_jax.results, "available_memory", lambda: 1000)
     else:
         monkeypatch.setattr(dubins_jax.results, "free_space", lambda folder: limits)
-    for argv in (["study", quick_cfg, "--out", tmp_path / "o.h5"],
-                 ["sweep", quick_cfg, "--out", tmp_path / "o.h5", "--grid", "seed=0,1"],
-                 ["reproduce", "--out", tmp_path / "p", "--samples", "64"]):
+    for argv in (
+        ["study", quick_cfg, "--out", tmp_path / "o.h5"],
+        ["sweep", quick_cfg, "--out", tmp_path / "o.h5", "--grid", "seed=0,1"],
+        ["reproduce", "--out", tmp_path / "p", "--samples", "64"],
+    ):
         line = refused([*argv, "--no-progress"], capsys, words)
         assert "need" in line
     assert listing(tmp_path) == ["small.toml"]
@@ -97,10 +105,12 @@ def test_an_unwritable_out_is_one_line_for_every_command(tmp_path, quick_cfg, ca
     blocker.write_text("a file, not a folder")
     base = blocker if where == "file_as_folder" else pathlib.Path("/proc")
     src = study_file(tmp_path / "s.h5")
-    for argv in (["study", quick_cfg, "--out", base / "o.h5"],
-                 ["sweep", quick_cfg, "--out", base / "o.h5", "--grid", "seed=0,1"],
-                 ["reproduce", "--out", base / "paper"],
-                 ["plot", src, "--out", base / "figs"]):
+    for argv in (
+        ["study", quick_cfg, "--out", base / "o.h5"],
+        ["sweep", quick_cfg, "--out", base / "o.h5", "--grid", "seed=0,1"],
+        ["reproduce", "--out", base / "paper"],
+        ["plot", src, "--out", base / "figs"],
+    ):
         refused([*argv, "--no-progress"] if argv[0] != "plot" else argv, capsys, "--out")
     assert listing(tmp_path) == ["blocker", "s.h5", "small.toml"]
 
@@ -132,15 +142,18 @@ def test_bad_arguments(tmp_path, cfg_file, capsys, args, field):
     assert not (tmp_path / "o.h5").exists()
 
 
-@pytest.mark.parametrize("flags, needle", [
-    (["falsify", "--spec", "t_reach<3"], "--spec = 't_reach<3'"),
-    (["failure", "--spec", "not_reached", "--method", "bogus"], "--method"),
-    (["failure", "--spec", "not_reached", "--budget", "5"], "--budget = 5"),
-    (["falsify", "--spec", "not_reached", "--restarts", "0"], "--restarts = 0"),
-    (["falsify", "--spec", "not_reached", "--controller", "nope"], "--controller = 'nope'"),
-    (["falsify", "--spec", "t_reach>3.5"], "below the horizon"),
-    (["failure", "--spec", "not_reached", "--method", "is", "--budget", "1000"], "--budget = 1000"),
-])
+@pytest.mark.parametrize(
+    "flags, needle",
+    [
+        (["falsify", "--spec", "t_reach<3"], "--spec = 't_reach<3'"),
+        (["failure", "--spec", "not_reached", "--method", "bogus"], "--method"),
+        (["failure", "--spec", "not_reached", "--budget", "5"], "--budget = 5"),
+        (["falsify", "--spec", "not_reached", "--restarts", "0"], "--restarts = 0"),
+        (["falsify", "--spec", "not_reached", "--controller", "nope"], "--controller = 'nope'"),
+        (["falsify", "--spec", "t_reach>3.5"], "below the horizon"),
+        (["failure", "--spec", "not_reached", "--method", "is", "--budget", "1000"], "--budget = 1000"),
+    ],
+)
 def test_bad_flags_are_one_line_and_exit_2(tiny_config, tmp_path, capsys, flags, needle):
     out = tmp_path / "r.h5"
     code = _run([flags[0], str(tiny_config), *flags[1:], "--out", str(out)])
@@ -184,11 +197,13 @@ def test_study_and_sweep_create_a_missing_output_folder(tmp_path, capsys):
 
 def test_a_failed_run_removes_the_folders_it_created(tmp_path, capsys, monkeypatch):
     import dubins_jax.cli.study as study_command
+
     cfg = tmp_path / "small.toml"
     cfg.write_text(SMALL)
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
+
     monkeypatch.setattr(study_command, "run_study_into", interrupted)
     (tmp_path / "kept").mkdir()
     out = tmp_path / "kept" / "new" / "deeper" / "s.h5"
@@ -236,6 +251,7 @@ def test_ctrl_c_is_one_line_saying_what_was_kept(tmp_path, quick_cfg, capsys, mo
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
         yield  # a generator, like iter_chunks
+
     monkeypatch.setattr(dubins_jax.study, "iter_chunks", interrupted)
     out = tmp_path / "o.h5"
     code, err, _ = run(["study", quick_cfg, "--out", out, "--no-progress", "--set", 'controllers=["clf"]'], capsys)
@@ -252,16 +268,22 @@ DUBINS_JAX = os.path.join(os.path.dirname(sys.executable), "dubins-jax")
 # process whose SIGINT is the default, which is what these tests are about, so the command is
 # exec'd from a tiny Python that first sets it to the default (kept across exec; a preexec_fn
 # would make subprocess fork this multithreaded, JAX-importing process).
-_EXEC_WITH_DEFAULT_SIGINT = ("import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
-                             "os.execv(sys.argv[1], sys.argv[1:])")
+_EXEC_WITH_DEFAULT_SIGINT = (
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])"
+)
 
 
 def _interrupt(cmd, when, cwd):
-    p = subprocess.Popen([sys.executable, "-c", _EXEC_WITH_DEFAULT_SIGINT, *cmd], cwd=cwd,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-c", _EXEC_WITH_DEFAULT_SIGINT, *cmd],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     when(p)
     p.send_signal(signal.SIGINT)
-    out, err = p.communicate(timeout=120)
+    _, err = p.communicate(timeout=120)
     return p.returncode, err
 
 
@@ -272,8 +294,9 @@ def test_ctrl_c_while_importing_is_one_line_and_exit_130(tmp_path, prog, delay):
     ImportError, nor one swallowed by a garbage-collector callback with the command running on,
     nor a SIGSEGV."""
     cmd = [sys.executable, "-m", "dubins_jax"] if prog == "module" else [DUBINS_JAX]
-    code, err = _interrupt(cmd + ["plan", "--starts", "missing.npy", "--out", "p.h5"],
-                           lambda p: time.sleep(delay), tmp_path)
+    code, err = _interrupt(
+        cmd + ["plan", "--starts", "missing.npy", "--out", "p.h5"], lambda p: time.sleep(delay), tmp_path
+    )
     if code == 2 and "missing.npy" in err:
         pytest.skip(f"the command finished its imports within {delay} s")
     if code != 130 and not any(m in err for m in ("/dubins_jax/", "/jax/", "jaxlib")):
@@ -297,8 +320,10 @@ def test_ctrl_c_once_main_runs_cleans_up(tmp_path):
         while not lock.exists() and p.poll() is None and time.time() - t0 < 100:
             time.sleep(0.01)
         time.sleep(0.05)
-    code, err = _interrupt([sys.executable, "-m", "dubins_jax", "plan", "--starts", "s.npy", "--out", "p.h5"],
-                           when_locked, tmp_path)
+
+    code, err = _interrupt(
+        [sys.executable, "-m", "dubins_jax", "plan", "--starts", "s.npy", "--out", "p.h5"], when_locked, tmp_path
+    )
     assert code == 130, (code, err)
     assert err.strip().startswith("dubins-jax: interrupted;") and len(err.strip().splitlines()) == 1, err
     assert sorted(os.listdir(tmp_path)) == ["s.npy"]
@@ -307,28 +332,40 @@ def test_ctrl_c_once_main_runs_cleans_up(tmp_path):
 def test_importing_the_package_installs_no_signal_handler():
     """Only the command line handles Ctrl-C its own way: a program that imports dubins_jax
     (its names, the cli package included) keeps Python's default SIGINT handler."""
-    script = ("import signal, sys\n"
-              "import dubins_jax\n"
-              "assert 'jax' not in sys.modules, 'import dubins_jax imported jax'\n"
-              "import dubins_jax.cli\n"
-              "dubins_jax.Vehicle, dubins_jax.__version__\n"
-              "handler = signal.getsignal(signal.SIGINT)\n"
-              "assert handler is signal.default_int_handler, handler\n"
-              "print('default')\n")
-    r = subprocess.run([sys.executable, "-c", _EXEC_WITH_DEFAULT_SIGINT, sys.executable, "-c", script],
-                       capture_output=True, text=True, timeout=120)
+    script = (
+        "import signal, sys\n"
+        "import dubins_jax\n"
+        "assert 'jax' not in sys.modules, 'import dubins_jax imported jax'\n"
+        "import dubins_jax.cli\n"
+        "dubins_jax.Vehicle, dubins_jax.__version__\n"
+        "handler = signal.getsignal(signal.SIGINT)\n"
+        "assert handler is signal.default_int_handler, handler\n"
+        "print('default')\n"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", _EXEC_WITH_DEFAULT_SIGINT, sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0 and r.stdout.strip() == "default", r.stdout + r.stderr
 
 
-@pytest.mark.parametrize("flags, env, words", [
-    (["--coordinator", "localhost:1234"], {}, "--num-processes, --process-id: missing"),
-    (["--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"], {}, "expected HOST:PORT"),
-    (["--coordinator", "h:99999", "--num-processes", "2", "--process-id", "0"], {}, "port in [1, 65535]"),
-    (["--coordinator", "h:1234", "--num-processes", "2", "--process-id", "2"], {}, "--process-id = '2'"),
-    (["--coordinator", "h:1234", "--process-id", "0"], {"DUBINS_JAX_NUM_PROCESSES": "0"},
-     "$DUBINS_JAX_NUM_PROCESSES = '0'"),
-    ([], {"DUBINS_JAX_PROCESS_ID": "1"}, "--coordinator, --num-processes: missing"),
-])
+@pytest.mark.parametrize(
+    "flags, env, words",
+    [
+        (["--coordinator", "localhost:1234"], {}, "--num-processes, --process-id: missing"),
+        (["--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"], {}, "expected HOST:PORT"),
+        (["--coordinator", "h:99999", "--num-processes", "2", "--process-id", "0"], {}, "port in [1, 65535]"),
+        (["--coordinator", "h:1234", "--num-processes", "2", "--process-id", "2"], {}, "--process-id = '2'"),
+        (
+            ["--coordinator", "h:1234", "--process-id", "0"],
+            {"DUBINS_JAX_NUM_PROCESSES": "0"},
+            "$DUBINS_JAX_NUM_PROCESSES = '0'",
+        ),
+        ([], {"DUBINS_JAX_PROCESS_ID": "1"}, "--coordinator, --num-processes: missing"),
+    ],
+)
 @pytest.mark.parametrize("command", [["study"], ["sweep", "--grid", "seed=0,1"]])
 def test_bad_process_settings_get_one_line_and_exit_2(tmp_path, capsys, monkeypatch, command, flags, env, words):
     for var, value in env.items():
@@ -358,13 +395,36 @@ def test_two_processes_write_the_file_of_one(tmp_path, command):
     assert one.returncode == 0, one.stderr
     port = _free_port()
     # process 0 from the flags, process 1 from the environment
-    procs = [subprocess.Popen([*argv, "--out", str(tmp_path / "two.h5"), "--coordinator", f"localhost:{port}",
-                               "--num-processes", "2", "--process-id", "0"],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True),
-             subprocess.Popen([*argv, "--out", str(tmp_path / "two.h5")], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True,
-                              env={**os.environ, "DUBINS_JAX_COORDINATOR": f"localhost:{port}",
-                                   "DUBINS_JAX_NUM_PROCESSES": "2", "DUBINS_JAX_PROCESS_ID": "1"})]
+    procs = [
+        subprocess.Popen(
+            [
+                *argv,
+                "--out",
+                str(tmp_path / "two.h5"),
+                "--coordinator",
+                f"localhost:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                "0",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        ),
+        subprocess.Popen(
+            [*argv, "--out", str(tmp_path / "two.h5")],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={
+                **os.environ,
+                "DUBINS_JAX_COORDINATOR": f"localhost:{port}",
+                "DUBINS_JAX_NUM_PROCESSES": "2",
+                "DUBINS_JAX_PROCESS_ID": "1",
+            },
+        ),
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     for p, (_, stderr) in zip(procs, outs):
         assert p.returncode == 0, stderr
@@ -380,19 +440,27 @@ def hostile_cases(w):
     """170 bad inputs and misuses, relative to the current folder `w` (the files they need are
     made here): a list of argv."""
     pathlib.Path("c.toml").write_text('samples = 64\nhorizon = 15.0\ncontrollers = ["clf", "open_loop", "mclf"]\n')
-    pathlib.Path("latin.toml").write_bytes(b'samples = 64\n# caf\xe9\n')
-    pathlib.Path("bom.toml").write_bytes(b'\xef\xbb\xbfsamples = 64\n')
+    pathlib.Path("latin.toml").write_bytes(b"samples = 64\n# caf\xe9\n")
+    pathlib.Path("bom.toml").write_bytes(b"\xef\xbb\xbfsamples = 64\n")
     pathlib.Path("dir.toml").mkdir()
     pathlib.Path("empty.h5").write_bytes(b"")
     pathlib.Path("blk").write_text("file")
-    np.save("str.npy", np.array([["a", "b", "c"]])); np.save("one.npy", np.zeros(3)); np.save("zero.npy", np.zeros((0, 3)))
-    np.save("inf.npy", np.array([[np.inf, 0, 0]])); np.save("obj.npy", np.array([[1, None, 2]], dtype=object), allow_pickle=True)
-    np.save("c64.npy", np.ones((2, 3), np.complex64)); np.save("good.npy", np.array([[10.0, 1.0, 2.9]]))
-    pathlib.Path("miss.csv").write_text("x,y,theta\n1,2,3\n4,5\n"); pathlib.Path("extra.csv").write_text("x,y,theta\n1,2,3,4\n")
-    pathlib.Path("hdr.csv").write_text("a,b,c\n1,2,3\n"); pathlib.Path("emp.csv").write_text(""); pathlib.Path("nan.csv").write_text("x,y,theta\n1,nan,3\n")
+    np.save("str.npy", np.array([["a", "b", "c"]]))
+    np.save("one.npy", np.zeros(3))
+    np.save("zero.npy", np.zeros((0, 3)))
+    np.save("inf.npy", np.array([[np.inf, 0, 0]]))
+    np.save("obj.npy", np.array([[1, None, 2]], dtype=object), allow_pickle=True)
+    np.save("c64.npy", np.ones((2, 3), np.complex64))
+    np.save("good.npy", np.array([[10.0, 1.0, 2.9]]))
+    pathlib.Path("miss.csv").write_text("x,y,theta\n1,2,3\n4,5\n")
+    pathlib.Path("extra.csv").write_text("x,y,theta\n1,2,3,4\n")
+    pathlib.Path("hdr.csv").write_text("a,b,c\n1,2,3\n")
+    pathlib.Path("emp.csv").write_text("")
+    pathlib.Path("nan.csv").write_text("x,y,theta\n1,nan,3\n")
     pathlib.Path("l1.csv").write_bytes(b"x,y,theta\n1,2,3\xe9\n")
     with h5py.File("plan.h5", "w") as fh:
-        fh.attrs["config"] = json.dumps({"method": "shooting"}); fh.create_dataset("plan/x0", data=np.zeros((1, 3)))
+        fh.attrs["config"] = json.dumps({"method": "shooting"})
+        fh.create_dataset("plan/x0", data=np.zeros((1, 3)))
     with h5py.File("noconf.h5", "w") as fh:
         fh.create_dataset("x", data=[1])
     with h5py.File("badjson.h5", "w") as fh:
@@ -404,59 +472,186 @@ def hostile_cases(w):
     with h5py.File("nogrp.h5", "w") as fh:
         fh.attrs["config"] = json.dumps({**Config().to_dict(), "controllers": ["clf", "mclf"]})
         fh.create_dataset("clf/final_error", data=np.ones(3))
-    pathlib.Path("figs").mkdir(); pathlib.Path("figs/x.png").write_text("mine")
-    pathlib.Path("pfold").mkdir(); pathlib.Path("pfold/paper.h5").write_text("other")
+    pathlib.Path("figs").mkdir()
+    pathlib.Path("figs/x.png").write_text("mine")
+    pathlib.Path("pfold").mkdir()
+    pathlib.Path("pfold/paper.h5").write_text("other")
 
     S = ["study", "c.toml", "--out", "o.h5", "--no-progress"]
     W_ = ["sweep", "c.toml", "--out", "o.h5", "--no-progress", "--grid", "seed=0,1"]
     R = ["reproduce", "--out", "rp", "--no-progress"]
     P = ["plan", "--starts", "good.npy", "--out", "pl.h5"]
-    sets = ["samples=0", "samples=-1", "samples=64.5", "samples=1e12", "samples=3e9", "samples=true", "samples=\"64\"",
-            "seed=-1", "seed=4294967296", "seed=1.5", "seed=1e30", "horizon=0", "horizon=-1", "horizon=inf", "horizon=nan",
-            "horizon=1e9", "horizon=1e308", "dt=0", "dt=1e-300", "dt=inf", "delta=0", "delta=inf",
-            "controllers=[]", "controllers=\"clf\"", 'controllers=["clf","clf"]', 'controllers=["magic"]', "controllers=[1]",
-            "vehicle.speed=0", "vehicle.speed=nan", "vehicle.speed=inf", "vehicle.turn_radius=-1", "vehicle.turn_radius=1e400",
-            "vehicle.v_min=0", "vehicle.v_max=inf", "vehicle.speed_authority=1", "orbit.radius=0", "orbit.center=[1e400,0]",
-            "orbit.center=[0]", "orbit.center=\"x\"", "start.nominal=[nan,0,0]", "start.nominal=[0,0]", "start.nominal=[inf,0,0]",
-            "disturbance.kind=cauchy", "disturbance.scale=-1", "disturbance.scale=inf", "disturbance.start_sigma=[-1,0,0]",
-            "disturbance.control_sigma=inf", "disturbance.process_sigma=[0,0,nan]", "disturbance.drift=[inf,0]",
-            "clf.a=0.5", "clf.a=inf", "clf.eps=0", "clf.eps=inf", "tracker.lookahead=-1", "tracker.lookahead=1e9",
-            "tracker.lookahead=2.5", "tracker.window=0", "tracker.window=1e9", "tracker.closeness=inf", "tracker.k_y=0",
-            "tracker.k_theta=inf", "tracker.heading_sign=up", "tvlqr.r=0", "tvlqr.q=[1,1]", "vector_field.k_orbit=inf",
-            "pure_pursuit.distance=0", "kanayama.k_x=nan", "planner.method=magic", "planner.n_intervals=0",
-            "planner.n_intervals=1e9", "planner.iterations=-1", "planner.iterations=1e9", "planner.learning_rate=inf",
-            "planner.learning_rate=-1", "planner.penalty_start=inf", "planner.penalty_end=inf", "planner.effort_weight=inf",
-            "planner.effort_weight=nan", "planner.gap_tolerance=0", "planner.gap_tolerance=inf", "planner.allow_unconverged=1",
-            "vehicle.wingspan=1", "wingspan=1", "a.b.c=1", "=1", "noequals", "vehicle=3", "grid.seed=1"]
+    sets = [
+        "samples=0",
+        "samples=-1",
+        "samples=64.5",
+        "samples=1e12",
+        "samples=3e9",
+        "samples=true",
+        'samples="64"',
+        "seed=-1",
+        "seed=4294967296",
+        "seed=1.5",
+        "seed=1e30",
+        "horizon=0",
+        "horizon=-1",
+        "horizon=inf",
+        "horizon=nan",
+        "horizon=1e9",
+        "horizon=1e308",
+        "dt=0",
+        "dt=1e-300",
+        "dt=inf",
+        "delta=0",
+        "delta=inf",
+        "controllers=[]",
+        'controllers="clf"',
+        'controllers=["clf","clf"]',
+        'controllers=["magic"]',
+        "controllers=[1]",
+        "vehicle.speed=0",
+        "vehicle.speed=nan",
+        "vehicle.speed=inf",
+        "vehicle.turn_radius=-1",
+        "vehicle.turn_radius=1e400",
+        "vehicle.v_min=0",
+        "vehicle.v_max=inf",
+        "vehicle.speed_authority=1",
+        "orbit.radius=0",
+        "orbit.center=[1e400,0]",
+        "orbit.center=[0]",
+        'orbit.center="x"',
+        "start.nominal=[nan,0,0]",
+        "start.nominal=[0,0]",
+        "start.nominal=[inf,0,0]",
+        "disturbance.kind=cauchy",
+        "disturbance.scale=-1",
+        "disturbance.scale=inf",
+        "disturbance.start_sigma=[-1,0,0]",
+        "disturbance.control_sigma=inf",
+        "disturbance.process_sigma=[0,0,nan]",
+        "disturbance.drift=[inf,0]",
+        "clf.a=0.5",
+        "clf.a=inf",
+        "clf.eps=0",
+        "clf.eps=inf",
+        "tracker.lookahead=-1",
+        "tracker.lookahead=1e9",
+        "tracker.lookahead=2.5",
+        "tracker.window=0",
+        "tracker.window=1e9",
+        "tracker.closeness=inf",
+        "tracker.k_y=0",
+        "tracker.k_theta=inf",
+        "tracker.heading_sign=up",
+        "tvlqr.r=0",
+        "tvlqr.q=[1,1]",
+        "vector_field.k_orbit=inf",
+        "pure_pursuit.distance=0",
+        "kanayama.k_x=nan",
+        "planner.method=magic",
+        "planner.n_intervals=0",
+        "planner.n_intervals=1e9",
+        "planner.iterations=-1",
+        "planner.iterations=1e9",
+        "planner.learning_rate=inf",
+        "planner.learning_rate=-1",
+        "planner.penalty_start=inf",
+        "planner.penalty_end=inf",
+        "planner.effort_weight=inf",
+        "planner.effort_weight=nan",
+        "planner.gap_tolerance=0",
+        "planner.gap_tolerance=inf",
+        "planner.allow_unconverged=1",
+        "vehicle.wingspan=1",
+        "wingspan=1",
+        "a.b.c=1",
+        "=1",
+        "noequals",
+        "vehicle=3",
+        "grid.seed=1",
+    ]
     cases = [S + ["--set", x] for x in sets]
     cases += [R + ["--set", x] for x in ("samples=0", 'controllers=["clf","clf"]', "seed=4294967296", "horizon=1e9")]
-    cases += [W_ + ["--set", x] for x in ('controllers=["clf","clf"]', "planner.learning_rate=inf", "tracker.window=1e9")]
     cases += [
-        ["study", "latin.toml", "--out", "o.h5"], ["study", "dir.toml", "--out", "o.h5"], ["study", "nope.toml", "--out", "o.h5"],
+        W_ + ["--set", x] for x in ('controllers=["clf","clf"]', "planner.learning_rate=inf", "tracker.window=1e9")
+    ]
+    cases += [
+        ["study", "latin.toml", "--out", "o.h5"],
+        ["study", "dir.toml", "--out", "o.h5"],
+        ["study", "nope.toml", "--out", "o.h5"],
         ["sweep", "latin.toml", "--out", "o.h5", "--grid", "seed=0,1"],
-        S + ["--out", "blk/o.h5"], S + ["--out", "/proc/o.h5"], S + ["--out", "c.toml/o.h5"], S + ["--out", "."],
-        S + ["--out", "c.toml", "--force"], S + ["--out", "s.h5"], S + ["--chunk", "0"], S + ["--chunk", "1e3"],
-        S + ["--keep-trajectories", "65"], S + ["--keep-trajectories", "-1"],
-        W_ + ["--out", "blk/o.h5"], W_ + ["--out", "/proc/o.h5"], W_ + ["--out", "c.toml", "--force"], W_ + ["--out", "s.h5"],
-        ["sweep", "c.toml", "--out", "o.h5", "--grid", "seed=0,4294967296"], ["sweep", "c.toml", "--out", "o.h5", "--grid", "seed="],
-        ["sweep", "c.toml", "--out", "o.h5", "--grid", "wing=1,2"], ["sweep", "c.toml", "--out", "o.h5", "--grid", "vehicle.turn_radius=1,-2"],
-        ["sweep", "c.toml", "--out", "o.h5"], ["sweep", "c.toml", "--out", "o.h5", "--grid", "samples=64,1e12"],
-        R + ["--out", "blk"], R + ["--out", "blk/sub"], R + ["--out", "/proc/paper"], R + ["--out", "pfold"],
-        R + ["--samples", "0"], R + ["--seed", "-1"], R + ["--seed", "4294967296"],
-        ["plot", "nope.h5"], ["plot", "empty.h5"], ["plot", "plan.h5", "--out", "f1"], ["plot", "noconf.h5", "--out", "f1"],
-        ["plot", "badjson.h5", "--out", "f1"], ["plot", "trunc.h5", "--out", "f1"], ["plot", "nogrp.h5", "--out", "f1"],
-        ["plot", "c.toml", "--out", "f1"], ["plot", "dir.toml", "--out", "f1"], ["plot", "s.h5", "--out", "figs"],
-        ["plot", "s.h5", "--out", "blk"], ["plot", "s.h5", "--out", "blk/f"], ["plot", "s.h5", "--out", "/proc/f"],
-        P[:2] + ["str.npy"] + P[3:], P[:2] + ["one.npy"] + P[3:], P[:2] + ["zero.npy"] + P[3:], P[:2] + ["inf.npy"] + P[3:],
-        P[:2] + ["obj.npy"] + P[3:], P[:2] + ["c64.npy"] + P[3:], P[:2] + ["miss.csv"] + P[3:], P[:2] + ["extra.csv"] + P[3:],
-        P[:2] + ["hdr.csv"] + P[3:], P[:2] + ["emp.csv"] + P[3:], P[:2] + ["nan.csv"] + P[3:], P[:2] + ["l1.csv"] + P[3:],
-        P[:2] + ["dir.toml"] + P[3:], P[:2] + ["nope.npy"] + P[3:], P[:2] + ["c.toml"] + P[3:],
-        ["plan", "--starts", "good.npy", "--out", "good.npy"], ["plan", "--starts", "good.npy", "--out", "good.npy", "--force"],
-        ["plan", "--starts", "good.npy", "--out", "s.h5"], ["plan", "--starts", "good.npy", "--out", "blk/p.h5"],
-        ["plan", "--starts", "good.npy", "--out", "/proc/p.h5"], ["plan", "--starts", "good.npy", "--out", "figs"],
-        P + ["--dt", "0"], P + ["--dt", "nan"], P + ["--speed", "inf"], P + ["--turn-radius", "-1"], P + ["--center", "1"],
-        P + ["--center", "inf,0"], P + ["--method", "magic"],
-        ["bench", "planner", "--turn-radius", "0"], ["bench", "--samples", "0"], ["bench", "planner", "--seed", "4294967296"],
+        S + ["--out", "blk/o.h5"],
+        S + ["--out", "/proc/o.h5"],
+        S + ["--out", "c.toml/o.h5"],
+        S + ["--out", "."],
+        S + ["--out", "c.toml", "--force"],
+        S + ["--out", "s.h5"],
+        S + ["--chunk", "0"],
+        S + ["--chunk", "1e3"],
+        S + ["--keep-trajectories", "65"],
+        S + ["--keep-trajectories", "-1"],
+        W_ + ["--out", "blk/o.h5"],
+        W_ + ["--out", "/proc/o.h5"],
+        W_ + ["--out", "c.toml", "--force"],
+        W_ + ["--out", "s.h5"],
+        ["sweep", "c.toml", "--out", "o.h5", "--grid", "seed=0,4294967296"],
+        ["sweep", "c.toml", "--out", "o.h5", "--grid", "seed="],
+        ["sweep", "c.toml", "--out", "o.h5", "--grid", "wing=1,2"],
+        ["sweep", "c.toml", "--out", "o.h5", "--grid", "vehicle.turn_radius=1,-2"],
+        ["sweep", "c.toml", "--out", "o.h5"],
+        ["sweep", "c.toml", "--out", "o.h5", "--grid", "samples=64,1e12"],
+        R + ["--out", "blk"],
+        R + ["--out", "blk/sub"],
+        R + ["--out", "/proc/paper"],
+        R + ["--out", "pfold"],
+        R + ["--samples", "0"],
+        R + ["--seed", "-1"],
+        R + ["--seed", "4294967296"],
+        ["plot", "nope.h5"],
+        ["plot", "empty.h5"],
+        ["plot", "plan.h5", "--out", "f1"],
+        ["plot", "noconf.h5", "--out", "f1"],
+        ["plot", "badjson.h5", "--out", "f1"],
+        ["plot", "trunc.h5", "--out", "f1"],
+        ["plot", "nogrp.h5", "--out", "f1"],
+        ["plot", "c.toml", "--out", "f1"],
+        ["plot", "dir.toml", "--out", "f1"],
+        ["plot", "s.h5", "--out", "figs"],
+        ["plot", "s.h5", "--out", "blk"],
+        ["plot", "s.h5", "--out", "blk/f"],
+        ["plot", "s.h5", "--out", "/proc/f"],
+        P[:2] + ["str.npy"] + P[3:],
+        P[:2] + ["one.npy"] + P[3:],
+        P[:2] + ["zero.npy"] + P[3:],
+        P[:2] + ["inf.npy"] + P[3:],
+        P[:2] + ["obj.npy"] + P[3:],
+        P[:2] + ["c64.npy"] + P[3:],
+        P[:2] + ["miss.csv"] + P[3:],
+        P[:2] + ["extra.csv"] + P[3:],
+        P[:2] + ["hdr.csv"] + P[3:],
+        P[:2] + ["emp.csv"] + P[3:],
+        P[:2] + ["nan.csv"] + P[3:],
+        P[:2] + ["l1.csv"] + P[3:],
+        P[:2] + ["dir.toml"] + P[3:],
+        P[:2] + ["nope.npy"] + P[3:],
+        P[:2] + ["c.toml"] + P[3:],
+        ["plan", "--starts", "good.npy", "--out", "good.npy"],
+        ["plan", "--starts", "good.npy", "--out", "good.npy", "--force"],
+        ["plan", "--starts", "good.npy", "--out", "s.h5"],
+        ["plan", "--starts", "good.npy", "--out", "blk/p.h5"],
+        ["plan", "--starts", "good.npy", "--out", "/proc/p.h5"],
+        ["plan", "--starts", "good.npy", "--out", "figs"],
+        P + ["--dt", "0"],
+        P + ["--dt", "nan"],
+        P + ["--speed", "inf"],
+        P + ["--turn-radius", "-1"],
+        P + ["--center", "1"],
+        P + ["--center", "inf,0"],
+        P + ["--method", "magic"],
+        ["bench", "planner", "--turn-radius", "0"],
+        ["bench", "--samples", "0"],
+        ["bench", "planner", "--seed", "4294967296"],
     ]
     return cases
 
@@ -469,6 +664,7 @@ def test_hostile_cases_all_get_one_line_and_leave_the_folder_as_it_was(tmp_path,
 
     def snapshot():
         return sorted((str(p), p.stat().st_size if p.is_file() else -1) for p in tmp_path.rglob("*"))
+
     failed = []
     for argv in cases:
         before = snapshot()

@@ -1,13 +1,13 @@
 """`dubins-jax plan`: the results layout, CSV starts, and bad starts files and arguments refused
 in one line, never writing over its input or an existing file."""
+
 import h5py
 import numpy as np
 import pytest
-
-from dubins_jax.cli import main
-
 from conftest import EXACT_TIME
 from helpers import refused
+
+from dubins_jax.cli import main
 
 
 @pytest.fixture
@@ -62,15 +62,18 @@ def test_bad_starts_files(tmp_path, capsys, name):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("args,field", [
-    (["--starts", "{tmp}/garbage.npy"], "--starts"),
-    (["--starts", "{tmp}/s.txt"], "--starts"),
-    (["--starts", "{tmp}/nocols.csv"], "--starts"),
-    (["--starts", "{starts}", "--turn-radius", "0"], "--turn-radius"),
-    (["--starts", "{starts}", "--orbit-radius", "-1"], "--orbit-radius"),
-    (["--starts", "{starts}", "--center", "1"], "--center"),
-    (["--starts", "{starts}", "--dt", "nan"], "--dt"),
-])
+@pytest.mark.parametrize(
+    "args,field",
+    [
+        (["--starts", "{tmp}/garbage.npy"], "--starts"),
+        (["--starts", "{tmp}/s.txt"], "--starts"),
+        (["--starts", "{tmp}/nocols.csv"], "--starts"),
+        (["--starts", "{starts}", "--turn-radius", "0"], "--turn-radius"),
+        (["--starts", "{starts}", "--orbit-radius", "-1"], "--orbit-radius"),
+        (["--starts", "{starts}", "--center", "1"], "--center"),
+        (["--starts", "{starts}", "--dt", "nan"], "--dt"),
+    ],
+)
 def test_bad_plan_arguments(tmp_path, starts, capsys, args, field):
     (tmp_path / "garbage.npy").write_text("not numpy")
     (tmp_path / "s.txt").write_text("1 2 3")

@@ -1,5 +1,6 @@
 """`dubins-jax plot`: formats and raster size, bad options, and refusals that leave the output
 folder as it was."""
+
 import json
 import os
 
@@ -7,10 +8,9 @@ import h5py
 import matplotlib
 import numpy as np
 import pytest
+from helpers import listing, refused, study_file
 
 from dubins_jax.cli import main
-
-from helpers import listing, refused, study_file
 
 
 def test_plot_refuses_a_folder_that_holds_files_unless_forced(tmp_path, capsys):
@@ -44,7 +44,7 @@ def test_plot_writes_the_asked_format(synthetic_sweep_file, tmp_path, fmt, magic
     assert main(["plot", str(synthetic_sweep_file[0]), "--out", str(out), "--format", fmt, "--dpi", "40"]) == 0
     files = sorted(out.iterdir())
     assert [p.name for p in files] == [f"sweep_captured_rate.{fmt}", f"sweep_control_cost_median.{fmt}"]
-    assert files[0].read_bytes()[:len(magic)] == magic
+    assert files[0].read_bytes()[: len(magic)] == magic
 
 
 def test_dpi_sets_the_raster_size(synthetic_sweep_file, tmp_path):

@@ -1,5 +1,6 @@
 """`dubins-jax reproduce`: bad input is one line and exit 2 with nothing written; the paper's
 run end to end (table, results layout, figures)."""
+
 import contextlib
 import io
 import json
@@ -7,10 +8,9 @@ import json
 import h5py
 import numpy as np
 import pytest
+from helpers import refused
 
 from dubins_jax.cli import main
-
-from helpers import refused
 
 BAD = [
     (["--samples", "0"], "--samples"),
@@ -31,8 +31,8 @@ BAD = [
     (["--set", "start.nominal=[1.0, 2.0]"], "start.nominal"),
     (["--set", "vehicle.wingspan=3"], "vehicle.wingspan"),
     (["--set", "tracker.heading_sign=sideways"], "tracker.heading_sign"),
-    (["--set", "controllers=[\"clf\", \"magic\"]"], "controllers"),
-    (["--set", "dt=\"fast\""], "dt"),
+    (["--set", 'controllers=["clf", "magic"]'], "controllers"),
+    (["--set", 'dt="fast"'], "dt"),
     (["--set", "noequals"], "noequals"),
 ]
 
@@ -115,10 +115,20 @@ def test_reproduce_results_layout(reproduced):
 def test_reproduce_writes_every_figure_and_no_partial_files(reproduced):
     out, _ = reproduced
     names = sorted(p.name for p in out.iterdir())
-    for stem in ("fig02_clf_trajectory", "fig03_clf_control", "fig04_optimal_trajectory",
-                 "fig05_optimal_control", "fig06_disturbed_suboptimal", "fig07_mclf_disturbed",
-                 "fig08_open_loop_disturbed", "fig09_control_cost", "fig10_time_cost",
-                 "fig11_time_cost_ecdf", "fig12_control_cost_ecdf", "success_rates"):
+    for stem in (
+        "fig02_clf_trajectory",
+        "fig03_clf_control",
+        "fig04_optimal_trajectory",
+        "fig05_optimal_control",
+        "fig06_disturbed_suboptimal",
+        "fig07_mclf_disturbed",
+        "fig08_open_loop_disturbed",
+        "fig09_control_cost",
+        "fig10_time_cost",
+        "fig11_time_cost_ecdf",
+        "fig12_control_cost_ecdf",
+        "success_rates",
+    ):
         assert f"{stem}.png" in names
     assert not [n for n in names if n.startswith(".")]
 

@@ -10,6 +10,7 @@ The planner and the exact solver are replaced by stand-ins (the same in this pro
 in the jobs' subprocesses, `STAND_IN`): what is under test is where the cells go, not the
 plan, and compiling the planner in every process would take most of the file's time.
 """
+
 import contextlib
 import os
 import subprocess
@@ -17,14 +18,13 @@ import sys
 
 import h5py
 import pytest
+from helpers import STAND_IN, TINY, assert_equal_files, run
 
 import dubins_jax.planning
 import dubins_jax.study
 from dubins_jax.cli import main
 from dubins_jax.results import OutputBusy, output_lock
 from dubins_jax.sweep import CHECKSUM_ATTR, WorkDir, cell_digest
-
-from helpers import STAND_IN, TINY, assert_equal_files, run
 
 GRID = ["--grid", "seed=0,1,2", "--no-progress"]
 
@@ -64,8 +64,7 @@ def flip_a_data_byte(path, dataset):
         raw.write(bytes([byte[0] ^ 0xFF]))
 
 
-def test_damaged_cells_are_recomputed_with_one_line_each_and_the_file_equals_a_clean_run(
-        tmp_path, cfg, clean, capsys):
+def test_damaged_cells_are_recomputed_with_one_line_each_and_the_file_equals_a_clean_run(tmp_path, cfg, clean, capsys):
     out = tmp_path / "resumed.h5"
     # every cell into the work folder, not assembled: a sweep killed just before assembly
     code, err, _ = run(["sweep", cfg, "--out", out, "--cells", "0/1", *GRID], capsys)
@@ -98,6 +97,7 @@ def test_a_cell_damaged_after_it_was_checked_is_never_assembled(tmp_path, cfg, c
             yield fh
         if i == 1:
             flip_a_data_byte(self.cell_path(i), "mclf/x0")
+
     monkeypatch.setattr(WorkDir, "write_cell", contextlib.contextmanager(write_then_damage))
     code, err, _ = run(["sweep", cfg, "--out", out, *GRID], capsys)
     assert code == 1 and len(err) == 1, err
@@ -115,9 +115,15 @@ def test_two_cells_jobs_at_once_then_a_plain_sweep_equal_one_plain_run(tmp_path,
     out = tmp_path / "jobs.h5"
     script = tmp_path / "stand_in_planner.py"
     script.write_text(STAND_IN)
-    jobs = [subprocess.Popen([sys.executable, str(script), "sweep", str(cfg), "--out", str(out),
-                              "--cells", f"{i}/2", *GRID], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True) for i in range(2)]
+    jobs = [
+        subprocess.Popen(
+            [sys.executable, str(script), "sweep", str(cfg), "--out", str(out), "--cells", f"{i}/2", *GRID],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
     results = [(p.wait(timeout=600), *p.communicate()) for p in jobs]
     for i, (code, stdout, stderr), cells in zip(range(2), results, ("1, 3", "2")):
         assert code == 0, stderr
@@ -144,9 +150,18 @@ def test_cells_jobs_share_the_output_lock_and_a_plain_sweep_refuses_while_they_r
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # the last holder removed the lock file
 
 
-@pytest.mark.parametrize("value, words", [
-    ("3/3", "[0, N - 1] = [0, 2]"), ("1", "expected I/N"), ("a/3", "expected I/N"), ("0/0", "job count N"),
-    ("1/2/3", "expected I/N"), ("0/1000001", "job count N"), ("", "expected I/N")])
+@pytest.mark.parametrize(
+    "value, words",
+    [
+        ("3/3", "[0, N - 1] = [0, 2]"),
+        ("1", "expected I/N"),
+        ("a/3", "expected I/N"),
+        ("0/0", "job count N"),
+        ("1/2/3", "expected I/N"),
+        ("0/1000001", "job count N"),
+        ("", "expected I/N"),
+    ],
+)
 def test_bad_cells_values_get_one_line_and_exit_2(tmp_path, cfg, capsys, value, words):
     code, err, _ = run(["sweep", cfg, "--out", tmp_path / "o.h5", "--cells", value, *GRID], capsys)
     assert code == 2 and len(err) == 1 and "--cells" in err[0] and words in err[0], err

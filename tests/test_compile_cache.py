@@ -1,4 +1,5 @@
 """The persistent compilation cache never changes a result."""
+
 import h5py
 import numpy as np
 
@@ -8,6 +9,7 @@ def test_persistent_cache_never_changes_a_result(tmp_path):
     import os
     import subprocess
     import sys
+
     starts = tmp_path / "s.npy"
     np.save(starts, np.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5]]))
     env = {**os.environ, "DUBINS_JAX_CACHE_DIR": str(tmp_path / "cache")}
@@ -15,8 +17,23 @@ def test_persistent_cache_never_changes_a_result(tmp_path):
     outs = []
     for i in range(2):
         out = tmp_path / f"p{i}.h5"
-        subprocess.run([sys.executable, "-m", "dubins_jax", "plan", "--starts", str(starts), "--method", "exact",
-                        "--out", str(out)], env=env, check=True, capture_output=True)
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "dubins_jax",
+                "plan",
+                "--starts",
+                str(starts),
+                "--method",
+                "exact",
+                "--out",
+                str(out),
+            ],
+            env=env,
+            check=True,
+            capture_output=True,
+        )
         outs.append(out)
         if i == 0:
             assert any((tmp_path / "cache").iterdir())  # the first run filled the cache

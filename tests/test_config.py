@@ -1,6 +1,7 @@
 """The configuration package by unit: the schema describes every key, its defaults are the
 dataclasses', every documented bound is the one enforced, the reference names every key, and
 parsing and validation round-trip a configuration."""
+
 import ast
 import dataclasses
 import json
@@ -237,13 +238,15 @@ def test_parsing_converts_types_and_refuses_unknown_keys():
     cfg = from_dict({"samples": 64.0, "orbit": {"center": [1, 2]}, "disturbance": {"wind.mean": [0.5, 0]}})
     assert cfg.samples == 64 and type(cfg.samples) is int
     assert cfg.orbit.center == (1.0, 2.0) and cfg.disturbance.wind.mean == (0.5, 0.0)
-    for data, words in [({"samples": 64.5}, "samples = 64.5: must be an integer"),
-                        ({"dt": True}, "dt = True: must be a number"),
-                        ({"dt": math.nan}, "dt = nan: must not be NaN"),
-                        ({"orbit": {"center": [1]}}, "orbit.center = [1]: must be a list of 2 numbers"),
-                        ({"vehicle": {"wings": 2}}, "vehicle.wings = 2: unknown key; vehicle has"),
-                        ({"wings": 2}, "wings = 2: unknown key"),
-                        ({"controllers": "clf"}, "controllers = 'clf': must be a list of strings")]:
+    for data, words in [
+        ({"samples": 64.5}, "samples = 64.5: must be an integer"),
+        ({"dt": True}, "dt = True: must be a number"),
+        ({"dt": math.nan}, "dt = nan: must not be NaN"),
+        ({"orbit": {"center": [1]}}, "orbit.center = [1]: must be a list of 2 numbers"),
+        ({"vehicle": {"wings": 2}}, "vehicle.wings = 2: unknown key; vehicle has"),
+        ({"wings": 2}, "wings = 2: unknown key"),
+        ({"controllers": "clf"}, "controllers = 'clf': must be a list of strings"),
+    ]:
         with pytest.raises(ConfigError) as err:
             from_dict(data, check=False)
         assert str(err.value).startswith(words), str(err.value)
@@ -257,13 +260,19 @@ def test_parsing_does_not_check_ranges():
 
 
 def _unusual() -> Config:
-    return from_dict({"seed": 7, "samples": 12, "controllers": ["clf", "tvlqr", "pure_pursuit"],
-                      "vehicle": {"speed_authority": True, "v_min": 0.25},
-                      "start": {"nominal": [3.0, -1.0, 0.5]},
-                      "disturbance": {"kind": "uniform", "actuator_delay": 2, "wind": {"gust_sigma": [0.1, 0.2]}},
-                      "tracker": {"heading_sign": "paper", "lookahead": 0},
-                      "gains": {"tvlqr": {"q": [2, 2, 2]}, "pure_pursuit": {"distance": 1.0}},
-                      "planner": {"method": "exact", "allow_unconverged": True}})
+    return from_dict(
+        {
+            "seed": 7,
+            "samples": 12,
+            "controllers": ["clf", "tvlqr", "pure_pursuit"],
+            "vehicle": {"speed_authority": True, "v_min": 0.25},
+            "start": {"nominal": [3.0, -1.0, 0.5]},
+            "disturbance": {"kind": "uniform", "actuator_delay": 2, "wind": {"gust_sigma": [0.1, 0.2]}},
+            "tracker": {"heading_sign": "paper", "lookahead": 0},
+            "gains": {"tvlqr": {"q": [2, 2, 2]}, "pure_pursuit": {"distance": 1.0}},
+            "planner": {"method": "exact", "allow_unconverged": True},
+        }
+    )
 
 
 @pytest.mark.parametrize("make", [Config, _unusual], ids=["default", "unusual"])
@@ -281,6 +290,7 @@ def test_the_stored_dict_has_every_key_and_only_those():
                 yield from flat(v, f"{prefix}{k}.")
             else:
                 yield prefix + k
+
     assert set(flat(Config().to_dict())) == set(KEYS) | {"gains"}
 
 
@@ -299,22 +309,52 @@ def test_the_reference_names_every_key_its_default_and_every_builtin_gain():
 def test_the_package_init_only_re_exports():
     tree = ast.parse(Path(config.__file__).read_text())
     for node in tree.body:
-        ok = (isinstance(node, (ast.Import, ast.ImportFrom))
-              or (isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant))  # the docstring
-              or (isinstance(node, ast.Assign) and [t.id for t in node.targets] == ["__all__"]))
+        ok = (
+            isinstance(node, (ast.Import, ast.ImportFrom))
+            or (isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant))  # the docstring
+            or (isinstance(node, ast.Assign) and [t.id for t in node.targets] == ["__all__"])
+        )
         assert ok, ast.dump(node)[:200]
     assert all(hasattr(config, n) for n in config.__all__)
 
 
 def test_the_package_exports_its_public_names():
-    for name in ["Config", "VehicleConfig", "OrbitConfig", "StartConfig", "WindConfig", "DisturbanceConfig",
-                 "ClfConfig", "TrackerConfig", "TvlqrConfig", "VectorFieldConfig", "PurePursuitConfig",
-                 "KanayamaConfig", "PlannerConfig", "ConfigError", "SEED_MAX", "LIMITS", "MAX_STEPS",
-                 "CLF_CONTROLLERS", "merge", "from_dict", "known_keys", "parse_override", "overrides_dict",
-                 "with_overrides", "validate", "refuse_start_file", "group_name", "builtin_gains",
-                 "user_controllers", "read_toml", "load_toml"]:
+    for name in [
+        "Config",
+        "VehicleConfig",
+        "OrbitConfig",
+        "StartConfig",
+        "WindConfig",
+        "DisturbanceConfig",
+        "ClfConfig",
+        "TrackerConfig",
+        "TvlqrConfig",
+        "VectorFieldConfig",
+        "PurePursuitConfig",
+        "KanayamaConfig",
+        "PlannerConfig",
+        "ConfigError",
+        "SEED_MAX",
+        "LIMITS",
+        "MAX_STEPS",
+        "CLF_CONTROLLERS",
+        "merge",
+        "from_dict",
+        "known_keys",
+        "parse_override",
+        "overrides_dict",
+        "with_overrides",
+        "validate",
+        "refuse_start_file",
+        "group_name",
+        "builtin_gains",
+        "user_controllers",
+        "read_toml",
+        "load_toml",
+    ]:
         assert hasattr(config, name), name
     from dubins_jax.errors import ConfigError as Original
+
     assert ConfigError is Original
     assert [f.name for f in dataclasses.fields(Config)][-2:] == ["gains", "folder"]
 
@@ -349,18 +389,21 @@ def test_a_bad_field_disturbance_value_is_refused_naming_its_key(key, value):
     assert str(err.value).startswith(key), str(err.value)
 
 
-@pytest.mark.parametrize("bad, field", [
-    ({"vehicle": {"speed_authority": 1}}, "vehicle.speed_authority"),
-    # cross-field rules hold where they apply: v_min/v_max with speed authority,
-    # the pure-pursuit distance when pure pursuit runs
-    ({"vehicle": {"v_min": 1.5, "speed_authority": True}}, "vehicle.v_min"),
-    ({"vehicle": {"v_max": 0.5, "speed_authority": True}}, "vehicle.v_max"),
-    ({"tvlqr": {"r": 0.0}}, "tvlqr.r"),
-    ({"tvlqr": {"q": [1.0, -1.0, 1.0]}}, "tvlqr.q"),
-    ({"vector_field": {"k_orbit": 0.0}}, "vector_field.k_orbit"),
-    ({"pure_pursuit": {"distance": 50.0}, "controllers": ["pure_pursuit"]}, "pure_pursuit.distance"),
-    ({"kanayama": {"k_x": -1.0}}, "kanayama.k_x"),
-])
+@pytest.mark.parametrize(
+    "bad, field",
+    [
+        ({"vehicle": {"speed_authority": 1}}, "vehicle.speed_authority"),
+        # cross-field rules hold where they apply: v_min/v_max with speed authority,
+        # the pure-pursuit distance when pure pursuit runs
+        ({"vehicle": {"v_min": 1.5, "speed_authority": True}}, "vehicle.v_min"),
+        ({"vehicle": {"v_max": 0.5, "speed_authority": True}}, "vehicle.v_max"),
+        ({"tvlqr": {"r": 0.0}}, "tvlqr.r"),
+        ({"tvlqr": {"q": [1.0, -1.0, 1.0]}}, "tvlqr.q"),
+        ({"vector_field": {"k_orbit": 0.0}}, "vector_field.k_orbit"),
+        ({"pure_pursuit": {"distance": 50.0}, "controllers": ["pure_pursuit"]}, "pure_pursuit.distance"),
+        ({"kanayama": {"k_x": -1.0}}, "kanayama.k_x"),
+    ],
+)
 def test_bad_comparison_settings_name_the_field(bad, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         from_dict(bad)
@@ -384,8 +427,19 @@ def test_overrides_are_applied_first_and_validated_once_where_rules_apply(tmp_pa
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-SECTIONS = ("vehicle", "orbit", "start", "disturbance", "clf", "tracker", "tvlqr", "vector_field",
-            "pure_pursuit", "kanayama", "planner")
+SECTIONS = (
+    "vehicle",
+    "orbit",
+    "start",
+    "disturbance",
+    "clf",
+    "tracker",
+    "tvlqr",
+    "vector_field",
+    "pure_pursuit",
+    "kanayama",
+    "planner",
+)
 
 
 def test_readme_example_config_is_complete_and_gives_the_defaults(tmp_path):
@@ -413,8 +467,14 @@ def test_readme_example_config_is_complete_and_gives_the_defaults(tmp_path):
     # every key written is a configuration key, and every section is there (a key added since
     # belongs in this example too: its default is checked above once it is written out)
     assert written <= known_keys(), written - known_keys()
-    assert {k.split(".")[0] for k in written} >= set(SECTIONS) | {"seed", "samples", "horizon", "dt",
-                                                                  "delta", "controllers"}
+    assert {k.split(".")[0] for k in written} >= set(SECTIONS) | {
+        "seed",
+        "samples",
+        "horizon",
+        "dt",
+        "delta",
+        "controllers",
+    }
     # a study file without the grid, and refused with it
     with pytest.raises(ConfigError, match="sweep"):
         load_toml(p)

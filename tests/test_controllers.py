@@ -4,20 +4,20 @@ Known answers: a user's copy of a built-in law (the same arithmetic through the 
 `Controller`) gives bitwise the built-in's metrics, with and without disturbances, so the
 public contract and the built-ins are one harness.
 """
+
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import PAPER_X0
+from helpers import _relaxed
 
 import dubins_jax as dj
 from dubins_jax import rollout_batch
 from dubins_jax.controllers import CONTROLLERS, loiter_clf
 from dubins_jax.disturbances import Disturbance, disturbed_starts, sample_keys, study_keys
-
-from conftest import PAPER_X0
-from helpers import _relaxed
 
 H = 300
 
@@ -32,7 +32,11 @@ class Gains(NamedTuple):
 def _heading_act(gains, obs, carry):
     x, y, th = obs.state
     c = obs.orbit.center
-    desired = jnp.arctan2(y - c[1], x - c[0]) + jnp.pi / 2 + jnp.arctan(gains.k * (jnp.hypot(x - c[0], y - c[1]) - obs.orbit.radius))
+    desired = (
+        jnp.arctan2(y - c[1], x - c[0])
+        + jnp.pi / 2
+        + jnp.arctan(gains.k * (jnp.hypot(x - c[0], y - c[1]) - obs.orbit.radius))
+    )
     return -gains.k * dj.wrap_angle(th - desired), carry
 
 
@@ -66,11 +70,22 @@ def same(a, b):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
 
 
-@pytest.mark.parametrize("dist", [
-    Disturbance(start_sigma=(1.0, 1.0, 0.2)),
-    Disturbance(start_sigma=(1.0, 1.0, 0.2), control_sigma=0.1, measurement_sigma=(0.05, 0.05, 0.02),
-                speed_sigma=0.05, actuator_delay=2, actuator_tau=0.2, gust_sigma=(0.05, 0.05)),
-], ids=["start-only", "every-disturbance"])
+@pytest.mark.parametrize(
+    "dist",
+    [
+        Disturbance(start_sigma=(1.0, 1.0, 0.2)),
+        Disturbance(
+            start_sigma=(1.0, 1.0, 0.2),
+            control_sigma=0.1,
+            measurement_sigma=(0.05, 0.05, 0.02),
+            speed_sigma=0.05,
+            actuator_delay=2,
+            actuator_tau=0.2,
+            gust_sigma=(0.05, 0.05),
+        ),
+    ],
+    ids=["start-only", "every-disturbance"],
+)
 def test_a_user_copy_of_the_clf_is_bitwise_the_builtin(dist):
     params, x0s, keys = batch(dist)
     ref = dj.dummy_reference()
@@ -85,8 +100,10 @@ def test_a_user_open_loop_reads_the_plan_like_the_builtin():
     # the default planner: the solve that the rest of the test run compiles
     plan = dj.plan_jit(jnp.asarray(X0, jnp.float32), params.vehicle, params.orbit, params.dt, H + 50)
     ref = plan.reference()
-    same(dj.rollout_batch("open_loop", params, x0s, keys, ref, H).metrics,
-         dj.rollout_batch(replay, params, x0s, keys, ref, H).metrics)
+    same(
+        dj.rollout_batch("open_loop", params, x0s, keys, ref, H).metrics,
+        dj.rollout_batch(replay, params, x0s, keys, ref, H).metrics,
+    )
     with pytest.raises(ValueError, match="ref has"):  # a reference-using controller needs a plan
         dj.rollout_batch(replay, params, x0s, keys, dj.dummy_reference(), H)
 
@@ -112,8 +129,9 @@ def test_a_carry_is_threaded_through_the_steps():
     counter = dj.Controller(act=act, init=lambda: jnp.int32(0), name="counter")
     params = dj.as_params(dj.SimParams())
     x0 = jnp.asarray([[20.0, 0.0, 0.0]], jnp.float32)
-    out = dj.rollout_batch(counter, params, x0, sample_keys(study_keys(0).noise, [0]), dj.dummy_reference(), 40,
-                           keep_trajectory=True)
+    out = dj.rollout_batch(
+        counter, params, x0, sample_keys(study_keys(0).noise, [0]), dj.dummy_reference(), 40, keep_trajectory=True
+    )
     # the harness clips 10 rad/s to the true limit v/r = 0.5
     np.testing.assert_allclose(np.asarray(out.controls[0]), [0.5] * 20 + [0.0] * 20)
     np.testing.assert_allclose(float(out.states[0, -1, 2]), 20 * 0.05 * 0.5, rtol=1e-6)
@@ -128,8 +146,14 @@ def test_the_observation_has_the_contracts_fields():
         return 0.0, carry
 
     params = dj.as_params(dj.SimParams())
-    dj.rollout_batch(dj.Controller(act=act, name="spy"), params, jnp.zeros((1, 3)) + 5.0,
-                     sample_keys(study_keys(0).noise, [0]), dj.dummy_reference(), 3)
+    dj.rollout_batch(
+        dj.Controller(act=act, name="spy"),
+        params,
+        jnp.zeros((1, 3)) + 5.0,
+        sample_keys(study_keys(0).noise, [0]),
+        dj.dummy_reference(),
+        3,
+    )
     obs = seen["obs"]
     assert obs.state.shape == (3,) and obs.ref_state.shape == (3,) and obs.ref is None
     assert isinstance(obs.vehicle, dj.Vehicle) and isinstance(obs.orbit, dj.Orbit)
@@ -138,6 +162,7 @@ def test_the_observation_has_the_contracts_fields():
 def _readme_block(tag):
     import re
     from pathlib import Path
+
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     return re.search(rf"<!-- {tag} -->\s*```\w+\n(.*?)```", text, re.S).group(1)
 
@@ -159,22 +184,38 @@ def test_the_readme_path_runs_a_users_controller_with_the_configs_gains(tmp_path
     s = dj.load_study(tmp_path / "heading.toml")
     module = importlib.import_module("readme_controllers")
     assert module.heading_p.name is None and float(s.params.gains["heading_p"].k) == np.float32(0.4)
-    run = lambda ctrl, params: dj.rollout_batch(ctrl, params, s.starts, s.keys, s.reference, s.n_steps,
-                                                window=s.window, noisy=s.noisy, noise_kind=s.noise_kind).metrics
+    run = lambda ctrl, params: (
+        dj.rollout_batch(
+            ctrl,
+            params,
+            s.starts,
+            s.keys,
+            s.reference,
+            s.n_steps,
+            window=s.window,
+            noisy=s.noisy,
+            noise_kind=s.noise_kind,
+        ).metrics
+    )
     mine = run(module.heading_p, s.params)
     study = run_samples(s.config, s.reference, study_keys(s.config.seed))["heading_p"]
     for name in ("final_error", "control_cost", "captured", "t_reach"):
         np.testing.assert_array_equal(np.asarray(getattr(mine, name)), study.metrics[name], err_msg=name)
-    np.testing.assert_array_equal(np.asarray(run(s.controllers["heading_p"], s.params).final_error),
-                                  study.metrics["final_error"])
+    np.testing.assert_array_equal(
+        np.asarray(run(s.controllers["heading_p"], s.params).final_error), study.metrics["final_error"]
+    )
     # its defaults (k = 1.5) fly differently: the check above is not vacuous
     defaults = run(module.heading_p._replace(name="fresh"), s.params)
     assert not np.array_equal(np.asarray(defaults.final_error), study.metrics["final_error"])
     # a gradient with respect to the TOML's gain is not zero
     import jax
-    grad = jax.grad(lambda k: run(module.heading_p, s.params._replace(
-        gains={**s.params.gains, "heading_p": s.params.gains["heading_p"]._replace(k=k)})).control_cost.sum())(
-        s.params.gains["heading_p"].k)
+
+    grad = jax.grad(
+        lambda k: run(
+            module.heading_p,
+            s.params._replace(gains={**s.params.gains, "heading_p": s.params.gains["heading_p"]._replace(k=k)}),
+        ).control_cost.sum()
+    )(s.params.gains["heading_p"].k)
     assert np.isfinite(float(grad)) and float(grad) != 0.0
     sys.modules.pop("readme_controllers", None)
 
@@ -186,18 +227,39 @@ def test_an_unnamed_controller_that_no_config_imported_is_refused_next_to_a_conf
     params = dj.as_params(dj.SimParams())._replace(gains={**dj.SimParams().gains, "carrot": Gains()})
     x0s = jnp.asarray([X0], jnp.float32)
     with pytest.raises(ValueError, match="has no name.*'carrot'.*name="):
-        dj.rollout_batch(dj.Controller(act=act, gains=Gains()), params, x0s, sample_keys(study_keys(0).noise, [0]),
-                         dj.dummy_reference(), 20)
+        dj.rollout_batch(
+            dj.Controller(act=act, gains=Gains()),
+            params,
+            x0s,
+            sample_keys(study_keys(0).noise, [0]),
+            dj.dummy_reference(),
+            20,
+        )
     # named, it runs with its own gains next to the other's
-    out = dj.rollout_batch(dj.Controller(act=act, gains=Gains(), name="mine"), params, x0s,
-                           sample_keys(study_keys(0).noise, [0]), dj.dummy_reference(), 20)
+    out = dj.rollout_batch(
+        dj.Controller(act=act, gains=Gains(), name="mine"),
+        params,
+        x0s,
+        sample_keys(study_keys(0).noise, [0]),
+        dj.dummy_reference(),
+        20,
+    )
     assert out.metrics.final_error.shape == (1,)
 
 
 def test_builtins_are_controllers_of_the_public_contract():
     from dubins_jax.controllers import BUILTINS, resolve
-    assert sorted(BUILTINS) == ["clf", "kanayama_v", "mclf", "mclf_paper", "open_loop", "pure_pursuit", "tvlqr",
-                                "vector_field"]
+
+    assert sorted(BUILTINS) == [
+        "clf",
+        "kanayama_v",
+        "mclf",
+        "mclf_paper",
+        "open_loop",
+        "pure_pursuit",
+        "tvlqr",
+        "vector_field",
+    ]
     for name, ctrl in BUILTINS.items():
         assert isinstance(ctrl, dj.Controller) and ctrl.name == name and resolve(name) is ctrl
     with pytest.raises(TypeError):

@@ -1,8 +1,10 @@
 """Loiter CLF: Lyapunov decrease, escape time, capture from the paper's start, gradients."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import PAPER_X0
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,8 +27,6 @@ from dubins_jax import (
 from dubins_jax.dynamics import vector_field
 from dubins_jax.reference import simulate_controls
 
-from conftest import PAPER_X0
-
 VEH, ORB = Vehicle(1.0, 2.0), Orbit((0.5, -1.0), 2.0)
 
 
@@ -40,8 +40,7 @@ def _vdot_three_ways(s, gains):
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.floats(-15, 15), st.floats(-15, 15), st.floats(-np.pi, np.pi),
-       st.floats(-0.5, 0.49), st.floats(0.05, 3.0))
+@given(st.floats(-15, 15), st.floats(-15, 15), st.floats(-np.pi, np.pi), st.floats(-0.5, 0.49), st.floats(0.05, 3.0))
 def test_vdot_closed_form_and_nonpositive_under_clf(x, y, th, a, eps):
     with jax.enable_x64(True):
         s = jnp.array([x, y, th])
@@ -58,8 +57,15 @@ _lyapunov_along = jax.jit(jax.vmap(lambda s: lyapunov(s, ORB)))  # one program, 
 def test_v_does_not_grow_along_closed_loop(x64):
     params = as_params(SimParams(vehicle=VEH, orbit=ORB, dt=0.05), jnp.float64)
     for x0 in ([10.0, 1.0, np.pi - 0.2], [-6.0, 4.0, 0.3], [1.0, -1.5, 2.0]):
-        out = rollout_jit("clf", params, jnp.array(x0), jax.random.PRNGKey(0), dummy_reference(2, jnp.float64),
-                          800, keep_trajectory=True)
+        out = rollout_jit(
+            "clf",
+            params,
+            jnp.array(x0),
+            jax.random.PRNGKey(0),
+            dummy_reference(2, jnp.float64),
+            800,
+            keep_trajectory=True,
+        )
         v = np.asarray(_lyapunov_along(out.states))
         # V̇ ≤ 0 in continuous time; the held-over-a-step rate allows O(dt²) growth per step.
         assert float(np.max(np.diff(v))) <= 2e-3
@@ -99,8 +105,7 @@ def test_escape_time_of_section_3c(x64, ybar0):
 
 def test_clf_captures_the_paper_start_with_default_gains():
     params = as_params(SimParams())
-    out = rollout_jit("clf", params, jnp.array(PAPER_X0, jnp.float32), jax.random.PRNGKey(0),
-                      dummy_reference(), 1200)
+    out = rollout_jit("clf", params, jnp.array(PAPER_X0, jnp.float32), jax.random.PRNGKey(0), dummy_reference(), 1200)
     assert bool(out.metrics.captured)
     assert float(out.metrics.t_capture) < 30.0
     assert float(out.metrics.final_error) < 0.05
@@ -110,7 +115,8 @@ def test_gradients_finite_at_blend_edges(x64):
     gains = ClfGains(a=-0.2, eps=0.7)
     for xbar in (0.0, -0.7, -0.35, 0.3, -2.0):
         g = jax.grad(lambda x, a, e: kbar(x, ClfGains(a, e), 0.5), argnums=(0, 1, 2))(
-            jnp.asarray(xbar), jnp.asarray(gains.a), jnp.asarray(gains.eps))
+            jnp.asarray(xbar), jnp.asarray(gains.a), jnp.asarray(gains.eps)
+        )
         assert all(np.isfinite(float(v)) for v in g), (xbar, g)
     # Inside the blend the gradient matches central finite differences.
     f = lambda x: kbar(x, gains, 0.5)
@@ -136,9 +142,15 @@ def test_kbar_near_both_ends_of_the_blend_is_the_formula(x64):
     a, u_top = -0.2, 0.5
     for eps in (0.02, 1.0, 50.0):
         c = 1e-3 * min(eps, 1.0)
-        xs = np.concatenate([-np.logspace(-320, np.log10(2 * c), 60), -eps + np.logspace(-12, np.log10(2 * c), 40),
-                             np.linspace(-1.5 * eps, 0.0, 301), [0.0, 5e-324, 1e-3, -5e-324]])
-        k = np.asarray(jax.jit(jax.vmap(lambda x: kbar(x, ClfGains(a, eps), u_top)))(jnp.asarray(xs)))
+        xs = np.concatenate(
+            [
+                -np.logspace(-320, np.log10(2 * c), 60),
+                -eps + np.logspace(-12, np.log10(2 * c), 40),
+                np.linspace(-1.5 * eps, 0.0, 301),
+                [0.0, 5e-324, 1e-3, -5e-324],
+            ]
+        )
+        k = np.asarray(jax.jit(jax.vmap(lambda x, a=a, eps=eps: kbar(x, ClfGains(a, eps), u_top)))(jnp.asarray(xs)))
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
             blend = (u_top - a) / (1.0 + np.exp(1.0 / (xs + eps) + 1.0 / xs)) + a
         want = np.where(xs >= 0.0, u_top, np.where(xs > -eps, blend, a))

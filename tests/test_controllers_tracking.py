@@ -1,7 +1,10 @@
 """Tracking law and the lookahead rule of Algorithm 1."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from conftest import PAPER_X0
+from helpers import _relaxed
 
 from dubins_jax import (
     Reference,
@@ -17,9 +20,6 @@ from dubins_jax import lookahead_target as _lookahead_target
 from dubins_jax.controllers import CORRECTED, PAPER
 from dubins_jax.disturbances import sample_keys
 
-from conftest import PAPER_X0
-from helpers import _relaxed
-
 # jitted (the window a static size): one program per reference length, not one per primitive
 lookahead_target = jax.jit(_lookahead_target, static_argnames=("window", "batch_axis"))
 
@@ -33,8 +33,9 @@ def straight_reference(n, dt=0.05, v=1.0):
 def _straight_run(sign, lookahead, x0=(0.0, 0.4, 0.3), n=1200):
     ref = straight_reference(n + 50)
     name = "mclf" if sign == CORRECTED else "mclf_paper"
-    params = as_params(SimParams(vehicle=Vehicle(1.0, 0.5),
-                                 gains={name: TrackerGains(heading_sign=sign, lookahead=lookahead)}))
+    params = as_params(
+        SimParams(vehicle=Vehicle(1.0, 0.5), gains={name: TrackerGains(heading_sign=sign, lookahead=lookahead)})
+    )
     x0 = jnp.array(x0)
     return rollout_jit(name, params, x0, jax.random.PRNGKey(0), ref, n, keep_trajectory=True)
 
@@ -85,7 +86,7 @@ def test_nearest_search_is_windowed():
     ref = straight_reference(400)
     la = lookahead_init()  # j = 0
     # The true nearest point is index 300; the search only sees [0, 2W] around j = 0.
-    tgt, la = lookahead_target(ref, la, jnp.array([15.0, 0.0, 0.0]), 0, 5, 0.25, window=20)
+    _, la = lookahead_target(ref, la, jnp.array([15.0, 0.0, 0.0]), 0, 5, 0.25, window=20)
     assert int(la.j) == 40 and not bool(la.close)
 
 
@@ -98,11 +99,13 @@ def test_kanayama_v_with_speed_authority_drives_the_along_track_lag_to_zero():
         cfg, params, ref = _relaxed(authority)
         out = rollout_batch("kanayama_v", params, x0s, keys, ref, cfg.n_steps, keep_trajectory=True)
         states = np.asarray(out.states)
+
         # along-track error against the schedule at the start of the last quarter and at the end
-        def along(i):
+        def along(i, states=states, ref=ref):
             d = states[:, i, :2] - np.asarray(ref.states[i, :2])
             th = states[:, i, 2]
             return np.abs(np.cos(th) * d[:, 0] + np.sin(th) * d[:, 1])
+
         lags[authority] = (along(cfg.n_steps // 2), along(cfg.n_steps), np.asarray(out.metrics.lag))
     early, late, lag = lags[True]
     assert np.all(late < 1e-3) and np.all(lag < 1e-2)

@@ -1,12 +1,12 @@
 """TVLQR: its Riccati gains against the discrete algebraic Riccati equation, and tracking the plan."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from conftest import PAPER_X0
 
 from dubins_jax import rollout_jit
 from dubins_jax.controllers import riccati_gains
-
-from conftest import PAPER_X0
 
 
 def _dare(a, b, q, r):
@@ -36,8 +36,15 @@ def test_tvlqr_gains_on_an_lti_system_converge_to_the_dare_solution(x64):
 
 def test_tvlqr_tracks_the_plan_undisturbed(plan_cfg):
     cfg, params, ref = plan_cfg
-    m = rollout_jit("tvlqr", params, jnp.asarray(PAPER_X0, jnp.float32), jax.random.PRNGKey(0), ref,
-                    cfg.n_steps, keep_trajectory=True)
+    m = rollout_jit(
+        "tvlqr",
+        params,
+        jnp.asarray(PAPER_X0, jnp.float32),
+        jax.random.PRNGKey(0),
+        ref,
+        cfg.n_steps,
+        keep_trajectory=True,
+    )
     assert float(m.metrics.final_error) < 0.05
     # it stays on the plan all the way, not just at the end
     dev = np.hypot(*(np.asarray(m.states[:, :2]) - np.asarray(ref.states[: cfg.n_steps + 1, :2])).T)

@@ -1,21 +1,28 @@
 """The vector-field law: its desired course and convergence to the orbit."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import PAPER_X0
 
 from dubins_jax import Vehicle, dummy_reference, rollout_jit
 from dubins_jax.controllers import VectorFieldGains, vector_field_law
 from dubins_jax.controllers.vector_field import desired_course
 from dubins_jax.frames import Orbit
 
-from conftest import PAPER_X0
-
 
 def test_vector_field_converges_to_the_orbit_from_the_papers_start(plan_cfg):
-    cfg, params, ref = plan_cfg
-    m = rollout_jit("vector_field", params, jnp.asarray(PAPER_X0, jnp.float32), jax.random.PRNGKey(0),
-                    dummy_reference(), cfg.n_steps, keep_trajectory=True)
+    cfg, params, _ = plan_cfg
+    m = rollout_jit(
+        "vector_field",
+        params,
+        jnp.asarray(PAPER_X0, jnp.float32),
+        jax.random.PRNGKey(0),
+        dummy_reference(),
+        cfg.n_steps,
+        keep_trajectory=True,
+    )
     assert bool(m.metrics.captured) and float(m.metrics.final_error) < 1e-3
     d = np.abs(np.hypot(*np.asarray(m.states[:, :2]).T) - 2.0)
     assert d[-200:].max() < 1e-3  # settled, not passing through

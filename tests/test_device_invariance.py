@@ -2,6 +2,7 @@
 invariant, so is every field disturbance, and a sweep killed (kill -9) on four devices
 resumes on one into the file of an uninterrupted run; `plot` draws the one-device study from
 its file alone (the same study run, not a second one)."""
+
 import json
 import os
 import signal
@@ -14,11 +15,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from helpers import SMALL
 
 from dubins_jax.cli import main
 from dubins_jax.provenance import RUN_ATTRS
-
-from helpers import SMALL
 
 
 def assert_same_groups(a, b, skip_root_attrs=RUN_ATTRS):
@@ -52,10 +52,13 @@ def assert_same_groups(a, b, skip_root_attrs=RUN_ATTRS):
 SWEEP_GRID = ["--grid", "tracker.lookahead=0,5"]
 
 
-SWEEP = SMALL + """
+SWEEP = (
+    SMALL
+    + """
 [grid]
 "vehicle.turn_radius" = [1.0, 2.0]
 """
+)
 
 
 # One process on four devices does every device-count check of the suite, since each process
@@ -90,13 +93,28 @@ class FourDevices:
         self.cells = folder / ".killed.h5.cells"
         here = os.path.dirname(os.path.abspath(__file__))
         kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]  # conftest's flags
-        env = dict(os.environ, XLA_FLAGS=" ".join(["--xla_force_host_platform_device_count=4", *kept]),
-                   PYTHONPATH=os.pathsep.join([here, os.environ.get("PYTHONPATH", "")]))
+        env = dict(
+            os.environ,
+            XLA_FLAGS=" ".join(["--xla_force_host_platform_device_count=4", *kept]),
+            PYTHONPATH=os.pathsep.join([here, os.environ.get("PYTHONPATH", "")]),
+        )
         self._stderr = open(folder / "stderr.txt", "w")
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", _FOUR_DEVICES_SCRIPT, str(folder / "small.toml"), str(self.four), str(self.all_on),
-             str(folder / "sweep.toml"), str(self.killed), *SWEEP_GRID],
-            env=env, stdout=subprocess.DEVNULL, stderr=self._stderr)
+            [
+                sys.executable,
+                "-c",
+                _FOUR_DEVICES_SCRIPT,
+                str(folder / "small.toml"),
+                str(self.four),
+                str(self.all_on),
+                str(folder / "sweep.toml"),
+                str(self.killed),
+                *SWEEP_GRID,
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=self._stderr,
+        )
         self.finished = None
 
     def stderr(self) -> str:
@@ -137,8 +155,9 @@ def one_device_study(tmp_path_factory, four_devices):
     cfg.write_text(SMALL)
     # here, on this process's one device (conftest), where the other tests' studies of SMALL in
     # chunks of 300 then find its programs already compiled
-    assert main(["study", str(cfg), "--out", str(one), "--chunk", "300", "--keep-trajectories", "3",
-                 "--no-progress"]) == 0
+    assert (
+        main(["study", str(cfg), "--out", str(one), "--chunk", "300", "--keep-trajectories", "3", "--no-progress"]) == 0
+    )
     return one
 
 
@@ -172,8 +191,14 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path, ca
         assert a["cells/2"].attrs["vehicle.turn_radius"] == 2.0 and a["cells/2"].attrs["tracker.lookahead"] == 0
         table = a["summary"][()]
         assert len(table) == 4 * 3
-        assert set(table.dtype.names) >= {"cell", "controller", "vehicle.turn_radius", "tracker.lookahead",
-                                          "captured_rate", "control_cost_median"}
+        assert set(table.dtype.names) >= {
+            "cell",
+            "controller",
+            "vehicle.turn_radius",
+            "tracker.lookahead",
+            "captured_rate",
+            "control_cost_median",
+        }
     # Running the finished sweep again does nothing and keeps the file.
     before = out.read_bytes()
     capsys.readouterr()
@@ -185,8 +210,13 @@ def test_sweep_resumes_after_kill_9_and_equals_an_uninterrupted_run(tmp_path, ca
 def test_plot_draws_from_the_file_alone(tmp_path, one_device_study):
     assert main(["plot", str(one_device_study), "--out", str(tmp_path / "fig")]) == 0
     names = {p.name for p in (tmp_path / "fig").iterdir()}
-    assert {"distribution_t_reach.png", "distribution_control_cost.png", "distribution_final_error.png",
-            "success_rates.png", "trajectories.png"} <= names
+    assert {
+        "distribution_t_reach.png",
+        "distribution_control_cost.png",
+        "distribution_final_error.png",
+        "success_rates.png",
+        "trajectories.png",
+    } <= names
 
 
 def test_device_invariance_with_every_disturbance_on(four_devices):
@@ -194,6 +224,7 @@ def test_device_invariance_with_every_disturbance_on(four_devices):
     # Last in this file, so that the other worker (which starts tests/test_study.py early,
     # conftest.py) has most likely compiled its programs for the test run's cache by now.
     from helpers import run_all_on
+
     one = run_all_on()
     four = np.load(four_devices.result().all_on)
     np.testing.assert_array_equal(four["x0"], one["clf"].x0)

@@ -1,4 +1,5 @@
 """`use_all_cores`: the command line's device layout (one CPU device per core) from Python."""
+
 import os
 import subprocess
 import sys
@@ -16,8 +17,7 @@ except RuntimeError as err:
 
 def run(n, xla_flags=""):
     env = {**os.environ, "XLA_FLAGS": xla_flags}
-    r = subprocess.run([sys.executable, "-c", SCRIPT.format(n=n)], capture_output=True, text=True,
-                       env=env, timeout=300)
+    r = subprocess.run([sys.executable, "-c", SCRIPT.format(n=n)], capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     return r.stdout.splitlines()
 

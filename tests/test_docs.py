@@ -3,6 +3,7 @@
 Everything but the last test runs without mkdocs; the last builds the site in strict mode when
 mkdocs is installed (`pip install '.[docs]'`).
 """
+
 import re
 import subprocess
 import sys
@@ -42,8 +43,9 @@ def test_the_readme_is_short():
     assert n <= 250, f"README.md has {n} lines; move detail into docs/"
 
 
-@pytest.mark.parametrize("path", [README, ROOT / "CHANGELOG.md", ROOT / "CONTRIBUTING.md", *_pages()],
-                         ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize(
+    "path", [README, ROOT / "CHANGELOG.md", ROOT / "CONTRIBUTING.md", *_pages()], ids=lambda p: str(p.relative_to(ROOT))
+)
 def test_no_tracker_numbers(path):
     assert path.exists(), path
     found = [m.group(0) for m in TRACKER_NUMBER.finditer(path.read_text())]
@@ -92,8 +94,13 @@ def test_mkdocs_build_strict(tmp_path):
     pytest.importorskip("mkdocs")
     pytest.importorskip("material")
     pytest.importorskip("mkdocstrings")
-    result = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")],
-                            cwd=ROOT, capture_output=True, text=True, timeout=600)
+    result = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     assert (tmp_path / "site" / "reference" / "cli" / "index.html").read_text().count("dubins-jax sweep") > 0
     assert "vehicle.turn_radius" in (tmp_path / "site" / "reference" / "configuration" / "index.html").read_text()
@@ -106,8 +113,11 @@ def test_every_module_is_in_the_where_things_are_table():
     for path in sorted((ROOT / "dubins_jax").rglob("*.py")):
         rel = path.relative_to(ROOT).as_posix()
         folder = path.parent.relative_to(ROOT).as_posix() + "/"
-        listed = (f"`{rel}`" in table or f"`{folder}`" in table
-                  or any(f"`{folder}" in row and f"`{path.name}`" in row for row in rows))
+        listed = (
+            f"`{rel}`" in table
+            or f"`{folder}`" in table
+            or any(f"`{folder}" in row and f"`{path.name}`" in row for row in rows)
+        )
         if not listed:
             missing.append(rel)
     assert not missing, f"modules missing from docs/reference/api/index.md: {missing}"

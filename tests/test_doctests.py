@@ -1,4 +1,5 @@
 """Every docstring example of the library runs as a doctest (with the public names in scope)."""
+
 import doctest
 import importlib
 import pkgutil
@@ -10,15 +11,20 @@ import pytest
 
 import dubins_jax
 
-MODULES = sorted(m.name for m in pkgutil.walk_packages(dubins_jax.__path__, "dubins_jax.") if m.name != "dubins_jax.__main__")
+MODULES = sorted(
+    m.name for m in pkgutil.walk_packages(dubins_jax.__path__, "dubins_jax.") if m.name != "dubins_jax.__main__"
+)
 PUBLIC = {name: getattr(dubins_jax, name) for name in dubins_jax.__all__}
 
 
 def _examples(name):
     module = importlib.import_module(name)
     globs = {**PUBLIC, "jax": jax, "jnp": jnp, "np": np, **vars(module)}
-    return [t for t in doctest.DocTestFinder(exclude_empty=True).find(module, name, globs=globs)
-            if t.examples and t.name.startswith(name)]
+    return [
+        t
+        for t in doctest.DocTestFinder(exclude_empty=True).find(module, name, globs=globs)
+        if t.examples and t.name.startswith(name)
+    ]
 
 
 WITH_EXAMPLES = [name for name in MODULES if _examples(name)]

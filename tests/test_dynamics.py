@@ -1,15 +1,15 @@
 """Known answers for the exact arc step."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from conftest import rk4
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dubins_jax import Vehicle, clip_rate, step, wrap_angle
 from dubins_jax.dynamics import sincos, vector_field
 from dubins_jax.reference import simulate_controls
-
-from conftest import rk4
 
 
 def test_zero_control_is_a_straight_line_of_length_vt(x64):
@@ -80,7 +80,8 @@ def test_sincos_matches_numpy_to_a_few_ulp():
         assert np.abs(np.asarray(s) - np.sin(x)).max() < 1e-12
         assert np.abs(np.asarray(c) - np.cos(x)).max() < 1e-12
         # exact at the quadrant points, and differentiable with the right derivative
-        np.testing.assert_allclose(jax.jit(sincos)(jnp.array([0.0, np.pi / 2, np.pi, -np.pi / 2]))[0],
-                                   [0, 1, 0, -1], atol=1e-15)
+        np.testing.assert_allclose(
+            jax.jit(sincos)(jnp.array([0.0, np.pi / 2, np.pi, -np.pi / 2]))[0], [0, 1, 0, -1], atol=1e-15
+        )
         ds = jax.jit(jax.vmap(jax.grad(lambda a: sincos(a)[0])))(jnp.array([0.3, 2.0, -7.0]))
         np.testing.assert_allclose(ds, np.cos([0.3, 2.0, -7.0]), rtol=1e-12)

@@ -4,6 +4,7 @@ known pattern of captured alternates), not just that a file appears.
 
 No simulation here: the file is written with the package's own writer from made-up arrays.
 """
+
 import json
 
 import matplotlib
@@ -12,14 +13,13 @@ import pytest
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
 
-from dubins_jax import figures  # noqa: E402
-from dubins_jax.config import Config  # noqa: E402
-from dubins_jax.results import atomic_h5, write_arrays, write_provenance  # noqa: E402
-from dubins_jax.statistics import summarize  # noqa: E402
-from dubins_jax.sweep import Grid, summary_table  # noqa: E402
-
+from dubins_jax import figures
+from dubins_jax.config import Config
+from dubins_jax.results import atomic_h5, write_arrays, write_provenance
+from dubins_jax.statistics import summarize
+from dubins_jax.sweep import Grid, summary_table
 
 N = 200
 
@@ -39,8 +39,12 @@ N_ZERO = 70  # clf samples of cost exactly 0
 N_UNREACHED = 12  # open_loop samples that never reach the band; their cost is the whole horizon's
 
 
-ALT_CAPTURED = {"clf": [1] * 10, "open_loop": [0] * 8 + [1, 0], "mclf": [1] * 10,
-                "mclf_paper": [0, 1, 1, 1, 1, 1, 1, 0, 1, 1]}
+ALT_CAPTURED = {
+    "clf": [1] * 10,
+    "open_loop": [0] * 8 + [1, 0],
+    "mclf": [1] * 10,
+    "mclf_paper": [0, 1, 1, 1, 1, 1, 1, 0, 1, 1],
+}
 
 
 def _path_to_orbit(x0, n):
@@ -68,10 +72,16 @@ def _metrics(rng, name):
         t_reach[:N_UNREACHED] = np.nan
         cost[:N_UNREACHED] = 208.0
         captured[:N_UNREACHED] = False
-    return {"t_reach": t_reach, "control_cost": cost, "reached": reached,
-            "t_capture": np.where(captured, t_reach + 1, np.nan), "captured": captured,
-            "final_error": np.where(captured, rng.lognormal(-4, 1, N), rng.uniform(0.6, 3, N)),
-            "lag": rng.uniform(0, 1, N), "finite": np.ones(N, bool)}
+    return {
+        "t_reach": t_reach,
+        "control_cost": cost,
+        "reached": reached,
+        "t_capture": np.where(captured, t_reach + 1, np.nan),
+        "captured": captured,
+        "final_error": np.where(captured, rng.lognormal(-4, 1, N), rng.uniform(0.6, 3, N)),
+        "lag": rng.uniform(0, 1, N),
+        "finite": np.ones(N, bool),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -83,13 +93,28 @@ def paper_file(tmp_path_factory):
     states, join = _path_to_orbit(x0, H + 60)
     with atomic_h5(path) as fh:
         write_provenance(fh, cfg.to_json(), 0)
-        write_arrays(fh.create_group("plan"), {
-            "x0": x0, "states": states, "controls": np.where(np.arange(H + 60) < join, 0.0, 0.5),
-            "knots_controls": np.array([0.5, 0.0, -0.5]), "knots_durations": np.array([0.6, 6.0, 2.1]),
-            "loss_history": np.zeros(5), "grad_norm_history": np.zeros(5)},
-            {"dt": DT, "time_to_orbit": join * DT, "join_index": join, "converged": True,
-             "final_loss": 1.0, "direction": np.array([1.0, 0.0, -1.0]), "word": "LSR",
-             "method": "shooting"})
+        write_arrays(
+            fh.create_group("plan"),
+            {
+                "x0": x0,
+                "states": states,
+                "controls": np.where(np.arange(H + 60) < join, 0.0, 0.5),
+                "knots_controls": np.array([0.5, 0.0, -0.5]),
+                "knots_durations": np.array([0.6, 6.0, 2.1]),
+                "loss_history": np.zeros(5),
+                "grad_norm_history": np.zeros(5),
+            },
+            {
+                "dt": DT,
+                "time_to_orbit": join * DT,
+                "join_index": join,
+                "converged": True,
+                "final_loss": 1.0,
+                "direction": np.array([1.0, 0.0, -1.0]),
+                "word": "LSR",
+                "method": "shooting",
+            },
+        )
         for c in NAMES:
             m = _metrics(rng, c)
             x0s = x0 + rng.normal(size=(N, 3)) * [1, 1, 0.2]
@@ -98,15 +123,23 @@ def paper_file(tmp_path_factory):
             write_arrays(fh.create_group(f"nominal/{c}"), nom)
             cap = np.array(ALT_CAPTURED[c], bool)
             alt_states = np.stack([states[: H + 1] + [0.1 * i, 0.0, 0.0] for i in range(10)])
-            write_arrays(fh.create_group(f"alternates/{c}"), {
-                "x0": alt_states[:, 0], "states": alt_states, "controls": np.zeros((10, H)),
-                "captured": cap, "final_error": np.where(cap, 0.01, 1.5)})
+            write_arrays(
+                fh.create_group(f"alternates/{c}"),
+                {
+                    "x0": alt_states[:, 0],
+                    "states": alt_states,
+                    "controls": np.zeros((10, H)),
+                    "captured": cap,
+                    "final_error": np.where(cap, 0.01, 1.5),
+                },
+            )
     return path
 
 
 @pytest.fixture(scope="module")
 def paper_figs(paper_file):
     from dubins_jax.results import read_results
+
     res = read_results(paper_file)
     figs = figures.build_paper_figures(res)
     yield res, figs
@@ -124,15 +157,32 @@ def _legend(ax):
 
 def test_every_paper_figure_is_built(paper_figs):
     _, figs = paper_figs
-    assert list(figs) == ["fig02_clf_trajectory", "fig03_clf_control", "fig04_optimal_trajectory",
-                          "fig05_optimal_control", "fig06_disturbed_suboptimal", "fig07_mclf_disturbed",
-                          "fig08_open_loop_disturbed", "fig09_control_cost", "fig10_time_cost",
-                          "fig11_time_cost_ecdf", "fig12_control_cost_ecdf", "success_rates"]
+    assert list(figs) == [
+        "fig02_clf_trajectory",
+        "fig03_clf_control",
+        "fig04_optimal_trajectory",
+        "fig05_optimal_control",
+        "fig06_disturbed_suboptimal",
+        "fig07_mclf_disturbed",
+        "fig08_open_loop_disturbed",
+        "fig09_control_cost",
+        "fig10_time_cost",
+        "fig11_time_cost_ecdf",
+        "fig12_control_cost_ecdf",
+        "success_rates",
+    ]
 
 
-@pytest.mark.parametrize("stem", ["fig02_clf_trajectory", "fig04_optimal_trajectory",
-                                  "fig06_disturbed_suboptimal", "fig07_mclf_disturbed",
-                                  "fig08_open_loop_disturbed"])
+@pytest.mark.parametrize(
+    "stem",
+    [
+        "fig02_clf_trajectory",
+        "fig04_optimal_trajectory",
+        "fig06_disturbed_suboptimal",
+        "fig07_mclf_disturbed",
+        "fig08_open_loop_disturbed",
+    ],
+)
 def test_position_figures_have_units_and_show_all_their_paths(paper_figs, stem):
     _, figs = paper_figs
     ax = figs[stem].axes[0]
@@ -189,8 +239,7 @@ def test_fig06_names_its_start_and_each_outcome(paper_figs):
         assert any(t.startswith(f"{c}: {outcome}") for t in labels), (c, labels)
 
 
-@pytest.mark.parametrize("stem,name", [("fig07_mclf_disturbed", "mclf"),
-                                       ("fig08_open_loop_disturbed", "open_loop")])
+@pytest.mark.parametrize("stem,name", [("fig07_mclf_disturbed", "mclf"), ("fig08_open_loop_disturbed", "open_loop")])
 def test_fig07_fig08_count_and_mark_the_captured_runs(paper_figs, stem, name):
     _, figs = paper_figs
     ax = figs[stem].axes[0]
@@ -199,8 +248,7 @@ def test_fig07_fig08_count_and_mark_the_captured_runs(paper_figs, stem, name):
     labels = _legend(ax)
     assert f"captured ({k})" in labels
     assert (f"not captured ({10 - k})" in labels) == (k < 10)
-    runs = [line for line in ax.get_lines() if line.get_color() == figures.COLORS[name]
-            and len(line.get_xdata()) > 2]
+    runs = [line for line in ax.get_lines() if line.get_color() == figures.COLORS[name] and len(line.get_xdata()) > 2]
     styles = sorted(line.get_linestyle() for line in runs)
     assert styles.count("-") == k and styles.count(":") == 10 - k
 
@@ -280,14 +328,22 @@ def test_success_rates_label_the_bars_and_keep_the_legend_off_them(paper_figs):
 
 def test_study_figures_trajectories_are_small_multiples(paper_file, tmp_path):
     from dubins_jax.results import read_results
+
     res = read_results(paper_file)
     for i, c in enumerate(NAMES[:3]):  # stored trajectories for three of the four controllers
         res[c]["trajectories"] = {"attrs": {}, "states": res["alternates"][c]["states"][: 4 + i]}
     figs = figures.build_study_figures(res)
     try:
-        assert {"distribution_t_reach", "distribution_control_cost", "distribution_final_error",
-                "ecdf_t_reach", "ecdf_control_cost", "ecdf_final_error", "success_rates",
-                "trajectories"} == set(figs)
+        assert {
+            "distribution_t_reach",
+            "distribution_control_cost",
+            "distribution_final_error",
+            "ecdf_t_reach",
+            "ecdf_control_cost",
+            "ecdf_final_error",
+            "success_rates",
+            "trajectories",
+        } == set(figs)
         panels = [ax for ax in figs["trajectories"].axes if ax.get_visible()]
         assert [ax.get_title() for ax in panels] == NAMES[:3]
         for i, (ax, c) in enumerate(zip(panels, NAMES[:3])):
@@ -336,10 +392,20 @@ def test_config_order_of_controllers_is_kept(paper_figs):
 
 def test_sweep_lines_against_a_radius_for_an_on_off_key(tmp_path):
     import h5py
+
     grid = Grid(keys=("vehicle.turn_radius", "vehicle.speed_authority"), values=((0.5, 1.0, 2.0), (False, True)))
-    summaries = [{c: {"captured_rate": 0.9 - 0.1 * i, "final_error_median": 1e-4 * (i + 1),
-                      "lag_median": 0.05 * (i + 1), "control_cost_median": 1.0}
-                  for c in ("mclf", "kanayama_v")} for i, _ in enumerate(grid.cells())]
+    summaries = [
+        {
+            c: {
+                "captured_rate": 0.9 - 0.1 * i,
+                "final_error_median": 1e-4 * (i + 1),
+                "lag_median": 0.05 * (i + 1),
+                "control_cost_median": 1.0,
+            }
+            for c in ("mclf", "kanayama_v")
+        }
+        for i, _ in enumerate(grid.cells())
+    ]
     path = tmp_path / "lines.h5"
     with h5py.File(path, "w") as fh:
         fh.attrs["config"] = Config().to_json()
@@ -365,6 +431,7 @@ def test_sweep_lines_against_a_radius_for_an_on_off_key(tmp_path):
 
 def test_one_key_sweep_lines_sit_at_the_key_values(tmp_path):
     import h5py
+
     grid = Grid(keys=("disturbance.scale",), values=((0.0, 0.25, 0.5, 1.0, 3.0),))
     summaries = [{"clf": {"captured_rate": 1.0 - 0.1 * i, "control_cost_median": 0.5}} for i in range(5)]
     path = tmp_path / "one.h5"

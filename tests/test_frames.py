@@ -1,4 +1,5 @@
 """Frames: the error coordinates of a pose against a reference pose."""
+
 import jax.numpy as jnp
 import numpy as np
 import pytest

@@ -1,15 +1,15 @@
 """The latent (z-space) rollout: the same metrics as the keyed rollout with every disturbance
 on, and differentiable in z."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import ALL_ON, ALL_ON_CFG, X0, _assert_metrics_equal, all_on_reference
 
 from dubins_jax import SimParams, as_params, disturbed_starts, rollout_batch, sample_keys, study_keys
 from dubins_jax.config import from_dict
 from dubins_jax.latent import latent_layout, rollout_z, z_from_keys
-
-from helpers import ALL_ON, ALL_ON_CFG, X0, _assert_metrics_equal, all_on_reference
 
 
 @pytest.mark.fusion_emitters  # one ulp apart in control_cost with the older emitters
@@ -27,7 +27,14 @@ def test_z_space_equals_the_keys_with_every_disturbance_on_and_is_differentiable
     layout = latent_layout(params, h)
     f = layout.features
     assert (f.step_noise, f.measurement, f.gusts, f.mismatch, f.wind, f.delay, f.lag) == (
-        True, True, True, True, True, 3, True)
+        True,
+        True,
+        True,
+        True,
+        True,
+        3,
+        True,
+    )
     assert layout.dim == 3 + 6 + h * 9
     z = z_from_keys(layout, keys.start, keys.noise, idx)
     by_z = rollout_z("clf", params, x0, z, ref, h).metrics

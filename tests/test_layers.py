@@ -1,6 +1,7 @@
 """The import graph of `dubins_jax`: the layers of pyproject.toml's import-linter contracts
 hold (each module imports only the layers below it; the library never imports the command
 line), and no module imports itself back through any chain of imports."""
+
 import os
 import subprocess
 import sys
@@ -9,17 +10,18 @@ import grimp
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-_LINT = ("import sys\n"
-         "from importlinter.cli import lint_imports\n"
-         "sys.exit(lint_imports(config_filename='pyproject.toml', no_cache=True, no_logo=True))\n")
+_LINT = (
+    "import sys\n"
+    "from importlinter.cli import lint_imports\n"
+    "sys.exit(lint_imports(config_filename='pyproject.toml', no_cache=True, no_logo=True))\n"
+)
 
 
 def test_the_import_linter_contracts_hold():
     """pyproject.toml's [tool.importlinter]: the layers from cli down to dynamics (an upward
     import breaks them), and the package's __init__ never importing cli."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([ROOT, os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)}
-    r = subprocess.run([sys.executable, "-c", _LINT], cwd=ROOT, env=env, capture_output=True, text=True,
-                       timeout=300)
+    r = subprocess.run([sys.executable, "-c", _LINT], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-6000:] + r.stderr[-2000:]
     assert "0 broken" in r.stdout, r.stdout[-6000:]
 

@@ -1,9 +1,12 @@
 """Metrics known answers: reach, capture and cost of open-loop flights whose answer is known,
 the capture time as the last entry into the band, and the lag measured from the true state."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import PAPER_X0
+from helpers import orbit_reference
 
 from dubins_jax import (
     Disturbance,
@@ -15,9 +18,6 @@ from dubins_jax import (
     rollout_jit,
     sample_keys,
 )
-
-from conftest import PAPER_X0
-from helpers import orbit_reference
 
 
 def test_on_the_orbit_the_open_loop_stays_captured():
@@ -62,8 +62,7 @@ def test_reach_then_leave_is_reached_but_not_captured():
 def test_capture_time_is_the_last_entry():
     params = as_params(SimParams())
     x0 = jnp.array(PAPER_X0, jnp.float32)
-    m = rollout_jit("clf", params, x0, jax.random.PRNGKey(0), dummy_reference(), 1200,
-                    keep_trajectory=True)
+    m = rollout_jit("clf", params, x0, jax.random.PRNGKey(0), dummy_reference(), 1200, keep_trajectory=True)
     d = np.abs(np.hypot(m.states[:, 0], m.states[:, 1]) - 2.0)
     inside = d <= 0.5
     last_out = np.max(np.nonzero(~inside)[0])
@@ -77,6 +76,7 @@ STEPS = 400  # the horizon of the paper plan's rollouts, as in test_rollout.py
 def test_the_lag_metric_is_measured_from_the_true_state_under_measurement_noise(paper_plan):
     """The controller sees the measured state; the metrics, the lag included, see the true one."""
     from dubins_jax.frames import error_coordinates
+
     ref = paper_plan.reference()
     params = as_params(SimParams(disturbance=Disturbance(measurement_sigma=(0.3, 0.3, 0.05))))
     x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (3, 1))
@@ -89,6 +89,7 @@ def test_the_lag_metric_is_measured_from_the_true_state_under_measurement_noise(
         steps = np.arange(STEPS)
         last = steps + 1 > STEPS - STEPS // 4
         lag = jax.vmap(jax.vmap(lambda s, r: error_coordinates(s, r)[0]), in_axes=(0, None))(
-            out.states[:, :-1], ref.states[:STEPS])
+            out.states[:, :-1], ref.states[:STEPS]
+        )
         expected = np.mean(np.abs(np.asarray(lag))[:, last], axis=1)
         np.testing.assert_allclose(np.asarray(out.metrics.lag), expected, rtol=2e-5, err_msg=controller)

@@ -9,9 +9,15 @@ def test_the_nominal_start_flies_with_the_alternates_only_when_nothing_but_the_s
 
     from dubins_jax.config import Config, DisturbanceConfig, WindConfig
     from dubins_jax.paper import _starts_only
+
     d = Config().disturbance
     assert _starts_only(d) and _starts_only(dataclasses.replace(d, kind="uniform", scale=3.0))
-    for change in ({"control_sigma": 0.1}, {"drift": (0.1, 0.0)}, {"actuator_delay": 2},
-                   {"wind": WindConfig(mean=(0.1, 0.0))}, {"speed_bias": 0.05}):
+    for change in (
+        {"control_sigma": 0.1},
+        {"drift": (0.1, 0.0)},
+        {"actuator_delay": 2},
+        {"wind": WindConfig(mean=(0.1, 0.0))},
+        {"speed_bias": 0.05},
+    ):
         assert not _starts_only(dataclasses.replace(d, **change)), change
     assert isinstance(d, DisturbanceConfig)

@@ -1,13 +1,13 @@
 """Planning across methods: resampling knots onto a grid, batch sizes sharing one compilation, and
 no gradient through a plan."""
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import EXACT_TIME
 
 from dubins_jax import Orbit, Vehicle
 from dubins_jax.planning import resample
-
-from conftest import EXACT_TIME
 
 
 def test_resample_preserves_the_heading_integral():
@@ -21,6 +21,7 @@ def test_batch_sizes_share_one_compilation():
     # 20 and 200 starts pad to one bucket, and their grids round to one power of two.
     from dubins_jax import Orbit, PlannerOptions, Vehicle
     from dubins_jax.planning import batch, plan_grid_steps, plan_starts
+
     rng = np.random.default_rng(0)
     opts = PlannerOptions(method="exact")
     sizes = []
@@ -40,11 +41,18 @@ def test_grad_through_a_plan_raises_instead_of_nan(method):
     import jax
 
     from dubins_jax import PlannerOptions, plan, plan_jit
+
     x0 = jnp.array([10.0, 1.0, np.pi - 0.2])
     with pytest.raises(TypeError, match="not differentiable"):
-        jax.grad(lambda r: plan_jit(x0, Vehicle(1.0, r), Orbit(), 0.05, 256,
-                                    options=PlannerOptions(method=method)).time_to_orbit)(2.0)
+        jax.grad(
+            lambda r: (
+                plan_jit(x0, Vehicle(1.0, r), Orbit(), 0.05, 256, options=PlannerOptions(method=method)).time_to_orbit
+            )
+        )(2.0)
     # differentiating something else through a fixed plan is fine
-    g = jax.jit(jax.grad(lambda k: k * plan(x0, Vehicle(), Orbit(), 0.05, 64,
-                                            options=PlannerOptions(method="exact")).time_to_orbit))(1.0)
+    g = jax.jit(
+        jax.grad(
+            lambda k: k * plan(x0, Vehicle(), Orbit(), 0.05, 64, options=PlannerOptions(method="exact")).time_to_orbit
+        )
+    )(1.0)
     assert float(g) == pytest.approx(EXACT_TIME, abs=1e-3)

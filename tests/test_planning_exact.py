@@ -8,18 +8,18 @@ centre; r = R = 2, r = 1 < R = 2, a shifted centre with v = 1.7) that reference 
 lower than this solver by more than 2.3e-10, and higher (it missed narrow pieces, or took a
 start on C to be a full loop) in 146 of them.
 """
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import EXACT_TIME, PAPER_X0
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dubins_jax import Orbit, PlannerOptions, Vehicle, plan_jit, step
 from dubins_jax.planning import WORDS, exact_join, exact_join_batch
 from dubins_jax.planning.exact import WORD_SIGNS, _Model, breakpoint_phases, orbit_pose_np, word_lengths
-
-from conftest import EXACT_TIME, PAPER_X0
 
 WALKER = [  # (start, r, R, minimum length over the joining phase by the reference above)
     ((10.0, 1.0, 2.9415926535897931), 2.0, 2.0, 8.6895193162893989),
@@ -44,8 +44,9 @@ def brute_force(x0, vehicle, orbit, n=20001):
     model = _Model(np.asarray(orbit.center, float), float(orbit.radius), float(vehicle.turn_radius))
     x0 = np.asarray(x0, float)
     offsets = np.concatenate([-np.geomspace(1e-13, 0.1, 60), [0.0], np.geomspace(1e-13, 0.1, 60)])
-    ph = np.concatenate([np.linspace(-np.pi, np.pi, n),
-                         (breakpoint_phases(x0[None], model)[0][:, None] + offsets).ravel()])
+    ph = np.concatenate(
+        [np.linspace(-np.pi, np.pi, n), (breakpoint_phases(x0[None], model)[0][:, None] + offsets).ravel()]
+    )
 
     def lengths(p):
         return word_lengths(x0[None], orbit_pose_np(p, orbit.center, orbit.radius), model.rho).sum(-1).min(-1)
@@ -94,8 +95,15 @@ def test_paper_start_exact_time():
 
 
 # Each property test runs a few examples by default and many under `-m slow` (the same body).
-_POSES = given(st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi),
-               st.floats(-10, 10), st.floats(-10, 10), st.floats(-np.pi, np.pi), st.floats(0.5, 3.0))
+_POSES = given(
+    st.floats(-10, 10),
+    st.floats(-10, 10),
+    st.floats(-np.pi, np.pi),
+    st.floats(-10, 10),
+    st.floats(-10, 10),
+    st.floats(-np.pi, np.pi),
+    st.floats(0.5, 3.0),
+)
 
 
 def _every_feasible_word_lands_on_its_goal_pose(x0, y0, t0, x1, y1, t1, rho):
@@ -110,19 +118,30 @@ def _every_feasible_word_lands_on_its_goal_pose(x0, y0, t0, x1, y1, t1, rho):
 
 
 test_every_feasible_word_lands_on_its_goal_pose = settings(max_examples=25, deadline=None)(
-    _POSES(_every_feasible_word_lands_on_its_goal_pose))
+    _POSES(_every_feasible_word_lands_on_its_goal_pose)
+)
 
 
 test_every_feasible_word_lands_on_its_goal_pose_thorough = pytest.mark.slow(
-    settings(max_examples=240, deadline=None)(_POSES(_every_feasible_word_lands_on_its_goal_pose)))
+    settings(max_examples=240, deadline=None)(_POSES(_every_feasible_word_lands_on_its_goal_pose))
+)
 
 
-_MODELS = [(Vehicle(1.0, 2.0), Orbit((0.0, 0.0), 2.0)), (Vehicle(1.0, 1.0), Orbit((0.0, 0.0), 2.0)),
-           (Vehicle(1.7, 2.0), Orbit((3.5, -1.25), 2.0)), (Vehicle(1.0, 0.5), Orbit((0.5, -1.0), 3.0))]
+_MODELS = [
+    (Vehicle(1.0, 2.0), Orbit((0.0, 0.0), 2.0)),
+    (Vehicle(1.0, 1.0), Orbit((0.0, 0.0), 2.0)),
+    (Vehicle(1.7, 2.0), Orbit((3.5, -1.25), 2.0)),
+    (Vehicle(1.0, 0.5), Orbit((0.5, -1.0), 3.0)),
+]
 
 
-_STARTS = given(st.sampled_from(range(len(_MODELS))), st.floats(0.0, 6.0), st.floats(-np.pi, np.pi),
-                st.floats(-np.pi, np.pi), st.sampled_from([0.0, 1.0]))
+_STARTS = given(
+    st.sampled_from(range(len(_MODELS))),
+    st.floats(0.0, 6.0),
+    st.floats(-np.pi, np.pi),
+    st.floats(-np.pi, np.pi),
+    st.sampled_from([0.0, 1.0]),
+)
 
 
 def _never_above_a_dense_brute_force(m, radius, bearing, heading, snap):
@@ -137,11 +156,13 @@ def _never_above_a_dense_brute_force(m, radius, bearing, heading, snap):
 
 
 test_never_above_a_dense_brute_force = settings(max_examples=15, deadline=None)(
-    _STARTS(_never_above_a_dense_brute_force))
+    _STARTS(_never_above_a_dense_brute_force)
+)
 
 
 test_never_above_a_dense_brute_force_thorough = pytest.mark.slow(
-    settings(max_examples=160, deadline=None)(_STARTS(_never_above_a_dense_brute_force)))
+    settings(max_examples=160, deadline=None)(_STARTS(_never_above_a_dense_brute_force))
+)
 
 
 @pytest.mark.parametrize("offset", [1e-6, -1e-6])

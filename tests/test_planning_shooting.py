@@ -1,11 +1,11 @@
 """Shooting planner against the exact minimum time of the paper's start."""
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import EXACT_TIME
 
 from dubins_jax import Orbit, Vehicle, orbit_distance, tangent_heading_error
-
-from conftest import EXACT_TIME
 
 
 def test_plan_joins_within_two_percent_of_the_exact_time(paper_plan):
@@ -30,6 +30,7 @@ def test_one_compiled_solve_serves_every_grid(paper_plan):
     from dubins_jax.config import Config
     from dubins_jax.planning import solve_jit
     from dubins_jax.study import planner_options, sim_params
+
     cfg = Config()
     params = sim_params(cfg, jnp.float32)
     x0 = jnp.asarray(paper_plan.x0)
@@ -40,7 +41,9 @@ def test_one_compiled_solve_serves_every_grid(paper_plan):
         assert float(p.time_to_orbit) == float(paper_plan.time_to_orbit)
     assert solve_jit._cache_size() == before  # no new solve compiled
     opts = PlannerOptions(method="exact")
-    whole = jax.jit(plan, static_argnames=("n_steps", "options"))(x0, params.vehicle, params.orbit, 0.05, 256, options=opts)
+    whole = jax.jit(plan, static_argnames=("n_steps", "options"))(
+        x0, params.vehicle, params.orbit, 0.05, 256, options=opts
+    )
     split = plan_jit(x0, params.vehicle, params.orbit, 0.05, 256, options=opts)
     for k in whole._fields:
         np.testing.assert_array_equal(np.asarray(getattr(split, k)), np.asarray(getattr(whole, k)), err_msg=k)
@@ -49,9 +52,22 @@ def test_one_compiled_solve_serves_every_grid(paper_plan):
 GRID = 512  # one grid length for the batched tests, so they share one compilation
 
 
-FIXED_STARTS = np.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5], [-9.0, 4.0, 2.0], [0.0, 11.0, -1.0],
-                         [-4.0, -10.0, 3.0], [11.0, -11.0, -2.5], [-11.5, 0.5, 0.0], [3.5, 3.5, 0.8],
-                         [-3.0, 4.0, -2.0], [7.0, 8.0, 1.5], [-8.0, -8.0, -0.7], [12.0, 6.0, 2.2]])
+FIXED_STARTS = np.array(
+    [
+        [10.0, 1.0, np.pi - 0.2],
+        [6.0, -7.0, 0.5],
+        [-9.0, 4.0, 2.0],
+        [0.0, 11.0, -1.0],
+        [-4.0, -10.0, 3.0],
+        [11.0, -11.0, -2.5],
+        [-11.5, 0.5, 0.0],
+        [3.5, 3.5, 0.8],
+        [-3.0, 4.0, -2.0],
+        [7.0, 8.0, 1.5],
+        [-8.0, -8.0, -0.7],
+        [12.0, 6.0, 2.2],
+    ]
+)
 
 
 @pytest.mark.parametrize("r", [2.0, 1.0])
@@ -63,6 +79,7 @@ def test_shooting_gap_on_fixed_starts(r):
     from dubins_jax import PlannerOptions
     from dubins_jax.planning import plan_starts
     from dubins_jax.planning.evaluate import join_time
+
     veh, orb = Vehicle(1.0, r), Orbit()
     x0s = jnp.asarray(FIXED_STARTS, jnp.float32)
     measure = jax.jit(jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb)))
@@ -91,8 +108,13 @@ def test_plan_is_feasible_and_ends_on_the_orbit(paper_plan):
     np.testing.assert_allclose(p.controls[j:], 0.5, atol=1e-6)
     # the rollout grid replays the plan: the grid's heading at the join matches the optimiser's
     T = float(p.time_to_orbit)
-    assert abs(float(jnp.sum(p.knots_controls * p.knots_durations))
-               - float(jnp.sum(p.controls[:j]) * 0.05 - 0.5 * (j * 0.05 - T))) < 1e-3
+    assert (
+        abs(
+            float(jnp.sum(p.knots_controls * p.knots_durations))
+            - float(jnp.sum(p.controls[:j]) * 0.05 - 0.5 * (j * 0.05 - T))
+        )
+        < 1e-3
+    )
 
 
 def test_plan_batch_respects_the_orbit_symmetry(paper_plan):
@@ -100,6 +122,7 @@ def test_plan_batch_respects_the_orbit_symmetry(paper_plan):
     # (x, y, θ) and its image (−x, −y, θ + π) have the same minimum time and opposite
     # join points: the planner must find the mirrored side by itself.
     from dubins_jax.planning import plan_starts
+
     veh, orb = Vehicle(), Orbit()
     x0s = jnp.array([[8.0, 2.0, np.pi], [-8.0, -2.0, 0.0], [10.0, 1.0, np.pi - 0.2]])
     plans = plan_starts(x0s, veh, orb, 0.05, GRID)
@@ -115,6 +138,7 @@ def test_plan_batch_respects_the_orbit_symmetry(paper_plan):
 def test_more_turn_authority_is_never_slower():
     # Any path flyable with turn radius r is flyable with r' < r: T(r) is non-decreasing in r.
     from dubins_jax.planning import plan_starts
+
     x0s = jnp.array([[10.0, 1.0, np.pi - 0.2], [6.0, -7.0, 0.5]])
     times = []
     for r in (0.5, 1.0, 2.0):
@@ -134,6 +158,7 @@ def test_shooting_gap_on_1000_random_starts(r):
     from dubins_jax import PlannerOptions, plan_batch
     from dubins_jax.bench import random_starts
     from dubins_jax.planning.evaluate import join_time
+
     veh, orb = Vehicle(1.0, r), Orbit()
     x0s = jnp.asarray(random_starts(1000, seed=0), jnp.float32)
     measure = jax.jit(jax.vmap(lambda a, b, c: join_time(a, b, c, veh, orb)))

@@ -1,5 +1,6 @@
 """The progress bar: it says when it is compiling, leaves compilation out of its rate, and counts
 a sweep's sample-steps."""
+
 import io
 
 import pytest
@@ -66,6 +67,7 @@ def test_sweep_bar_counts_sample_steps_and_ignores_planning_time(monkeypatch):
 def test_bar_sees_a_real_jax_compilation():
     import jax
     import jax.numpy as jnp
+
     seen = []
     bar = progress.Progress(total=1, desc="x", disable=True)
     orig = bar._show
@@ -73,6 +75,7 @@ def test_bar_sees_a_real_jax_compilation():
     def spy(refresh=True):
         seen.append(bar.description)
         orig(refresh)
+
     bar._show = spy
     try:
         jax.jit(lambda v: jnp.cos(v) * 3.0 + 17.0)(jnp.zeros(7, jnp.float32)).block_until_ready()

@@ -1,6 +1,7 @@
 """Results files describe themselves: provenance of the run, units, names and dimensions
 that h5py and netCDF readers (h5netcdf, xarray) see; the README's sweep snippet gives one
 controller's numbers."""
+
 import datetime
 import importlib.metadata
 import platform
@@ -47,8 +48,12 @@ def test_root_attributes_name_versions_backend_command_and_time(tmp_path, monkey
 
 
 def _git(folder, *args):
-    return subprocess.run(["git", "-C", str(folder), "-c", "user.name=t", "-c", "user.email=t@t",
-                           *args], capture_output=True, text=True, check=True).stdout.strip()
+    return subprocess.run(
+        ["git", "-C", str(folder), "-c", "user.name=t", "-c", "user.email=t@t", *args],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
 
 
 def _repo(root: Path, project: str) -> Path:
@@ -88,16 +93,36 @@ def study_file(tmp_path_factory):
     """A study file from the package's own streaming writer, with made-up numbers."""
     rng = np.random.default_rng(1)
     names = ["clf", "mclf"]
-    metrics = {c: {"t_reach": rng.uniform(5, 9, S).astype("f4"), "control_cost": rng.uniform(0, 2, S),
-                   "reached": np.ones(S, bool), "t_capture": rng.uniform(5, 9, S),
-                   "captured": np.ones(S, bool), "final_error": rng.uniform(0, 0.1, S),
-                   "lag": rng.uniform(0, 1, S), "finite": np.ones(S, bool)} for c in names}
-    chunk = Chunk(start=0, n=S, x0=rng.normal(size=(S, 3)), metrics=metrics,
-                  states={c: rng.normal(size=(K, H + 1, 3)) for c in names},
-                  controls={c: rng.normal(size=(K, H)) for c in names})
-    plan = {"x0": np.zeros(3), "controls": np.zeros(20), "states": np.zeros((21, 3)),
-            "knots_controls": np.zeros(3), "knots_durations": np.ones(3),
-            "loss_history": np.zeros(7), "grad_norm_history": np.zeros(7)}
+    metrics = {
+        c: {
+            "t_reach": rng.uniform(5, 9, S).astype("f4"),
+            "control_cost": rng.uniform(0, 2, S),
+            "reached": np.ones(S, bool),
+            "t_capture": rng.uniform(5, 9, S),
+            "captured": np.ones(S, bool),
+            "final_error": rng.uniform(0, 0.1, S),
+            "lag": rng.uniform(0, 1, S),
+            "finite": np.ones(S, bool),
+        }
+        for c in names
+    }
+    chunk = Chunk(
+        start=0,
+        n=S,
+        x0=rng.normal(size=(S, 3)),
+        metrics=metrics,
+        states={c: rng.normal(size=(K, H + 1, 3)) for c in names},
+        controls={c: rng.normal(size=(K, H)) for c in names},
+    )
+    plan = {
+        "x0": np.zeros(3),
+        "controls": np.zeros(20),
+        "states": np.zeros((21, 3)),
+        "knots_controls": np.zeros(3),
+        "knots_durations": np.ones(3),
+        "loss_history": np.zeros(7),
+        "grad_norm_history": np.zeros(7),
+    }
     path = tmp_path_factory.mktemp("prov") / "study.h5"
     with atomic_h5(path) as fh:
         write_study(fh, Config().to_json(), 0, plan, {"dt": 0.05}, [chunk], names, S, H, K)
@@ -111,8 +136,14 @@ def _dims(ds):
 def test_study_datasets_carry_units_names_and_dimension_scales(study_file):
     with h5py.File(study_file) as fh:
         g = fh["mclf"]
-        for name, units in (("t_reach", "s"), ("control_cost", "rad2 s-1"), ("final_error", "m"),
-                            ("lag", "m"), ("captured", "1"), ("x0", "m, m, rad")):
+        for name, units in (
+            ("t_reach", "s"),
+            ("control_cost", "rad2 s-1"),
+            ("final_error", "m"),
+            ("lag", "m"),
+            ("captured", "1"),
+            ("x0", "m, m, rad"),
+        ):
             assert g[name].attrs["units"] == units, name
             assert g[name].attrs["long_name"], name
         assert _dims(g["t_reach"]) == (("sample",), ("sample",))
@@ -189,8 +220,10 @@ def test_xarray_reads_the_sweep_grid_and_cells(sweep_file):
     with xr.open_dataset(sweep_file, group="grid", engine="h5netcdf") as ds:
         assert ds["captured_rate"].dims == ("controller", "vehicle.turn_radius", "tracker.lookahead")
         assert ds["control_cost_median"].attrs["units"] == "rad2 s-1"
-        assert float(ds["captured_rate"].sel(controller="mclf").isel({"vehicle.turn_radius": 0,
-                                                                       "tracker.lookahead": 0})) >= 0
+        assert (
+            float(ds["captured_rate"].sel(controller="mclf").isel({"vehicle.turn_radius": 0, "tracker.lookahead": 0}))
+            >= 0
+        )
     with xr.open_dataset(sweep_file, group="cells/0/mclf", engine="h5netcdf") as ds:
         assert ds["x0"].dims == ("sample", "state") and ds.sizes["sample"] == 12
 
@@ -227,5 +260,7 @@ def test_readme_xarray_snippet_gives_the_same_table(sweep_file):
         exec(compile(code, "README.md", "exec"), namespace)
     grid_rates, rates = namespace["grid_rates"], namespace["rates"]
     assert grid_rates.dims == ("vehicle.turn_radius", "tracker.lookahead")
-    np.testing.assert_array_equal(grid_rates.values, rates.loc[grid_rates["vehicle.turn_radius"].values,
-                                                               grid_rates["tracker.lookahead"].values].values)
+    np.testing.assert_array_equal(
+        grid_rates.values,
+        rates.loc[grid_rates["vehicle.turn_radius"].values, grid_rates["tracker.lookahead"].values].values,
+    )

@@ -1,6 +1,7 @@
 """Rare failures: margins whose sign is the metric's, each estimator against a
 known answer (a limit state linear in z, p = Φ(−β) exactly) and against plain Monte Carlo on
 a rollout, falsify's design point, and the two commands' errors and JSON."""
+
 import math
 
 import jax
@@ -101,11 +102,13 @@ def test_margin_signs_agree_with_the_metrics():
     """g ≤ 0 exactly when the boolean metric computed inside the scan says failed, for every
     spec, on 2,048 samples with both outcomes common (inflated offsets, per-step noise)."""
     from dubins_jax.latent import rollout_z
+
     cfg = from_dict({"horizon": 10.0, "controllers": ["vector_field"], "disturbance": {"control_sigma": 0.1}})
     prob = problem_from_config(cfg, "vector_field", parse_spec("not_reached"))
     z = 2.0 * jax.random.normal(jax.random.PRNGKey(0), (2048, prob.dim))
-    out = rollout_z("vector_field", prob.params, prob.x0, z, prob.ref, prob.n_steps, noisy=prob.noisy,
-                    keep_trajectory=True)
+    out = rollout_z(
+        "vector_field", prob.params, prob.x0, z, prob.ref, prob.n_steps, noisy=prob.noisy, keep_trajectory=True
+    )
     p = prob.params
     texts = ("not_reached", "not_captured", "t_reach>8.0", "t_reach>8.525", "final_error>0.2")
     specs = [parse_spec(t) for t in texts]

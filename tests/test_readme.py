@@ -1,5 +1,6 @@
 """The README's snippets run as written: the Python API snippet, and the user-controller example
 in a study and a sweep."""
+
 import re
 from pathlib import Path
 
@@ -25,6 +26,7 @@ def test_readme_api_snippet_runs():
 def test_the_readme_example_runs_in_a_study_and_a_sweep(tmp_path, capsys):
     import re
     from pathlib import Path
+
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     module = re.search(r"<!-- user-controller-module -->\s*```python\n(.*?)```", text, re.S).group(1)
     toml = re.search(r"<!-- user-controller-toml -->\s*```toml\n(.*?)```", text, re.S).group(1)

@@ -1,4 +1,5 @@
 """Results files are never left looking complete after a crash."""
+
 import h5py
 import numpy as np
 import pytest

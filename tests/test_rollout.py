@@ -1,10 +1,12 @@
 """Rollouts and metrics: known answers, vmap = loop, seeds, chunk invariance."""
+
 import dataclasses
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import PAPER_X0
 
 import dubins_jax as dj
 import dubins_jax.planning
@@ -24,8 +26,6 @@ from dubins_jax import (
 )
 from dubins_jax.config import Config
 from dubins_jax.study import run_samples
-
-from conftest import PAPER_X0
 
 # The disturbance, horizon and batch size of test_vmap_equals_python_loop's programs, which the
 # tests below reuse (a new shape or a new static switch is a new compilation, most of this
@@ -47,9 +47,13 @@ def test_vmap_equals_python_loop(controller, paper_plan):
     for i in range(5):
         one = rollout_jit(controller, params, x0s[i], nkeys[i], ref, 400, noisy=True)
         for name in one.metrics._fields:
-            np.testing.assert_allclose(np.asarray(getattr(batch.metrics, name))[i],
-                                       np.asarray(getattr(one.metrics, name)), rtol=1e-5, atol=1e-6,
-                                       err_msg=f"{controller}.{name}[{i}]")
+            np.testing.assert_allclose(
+                np.asarray(getattr(batch.metrics, name))[i],
+                np.asarray(getattr(one.metrics, name)),
+                rtol=1e-5,
+                atol=1e-6,
+                err_msg=f"{controller}.{name}[{i}]",
+            )
 
 
 def test_noise_depends_on_keys_only(paper_plan):
@@ -69,8 +73,11 @@ def _small_cfg(**kw):
 
 
 def test_same_seed_same_results_and_chunk_invariance(paper_plan):
-    cfg = _small_cfg(disturbance=dataclasses.replace(Config().disturbance, control_sigma=NOISE.control_sigma,
-                                                     process_sigma=NOISE.process_sigma))
+    cfg = _small_cfg(
+        disturbance=dataclasses.replace(
+            Config().disturbance, control_sigma=NOISE.control_sigma, process_sigma=NOISE.process_sigma
+        )
+    )
     ref = paper_plan.reference()
     a = run_samples(cfg, ref, study_keys(7), chunk=13)
     b = run_samples(cfg, ref, study_keys(7), chunk=5)  # 5 + 5 + 3, the last chunk padded
@@ -91,22 +98,41 @@ def test_a_call_with_other_numbers_of_the_same_shapes_does_not_recompile(paper_p
     p1 = as_params(SimParams(disturbance=NOISE))
     rollout_batch("mclf", p1, x0s, keys, ref, STEPS, noisy=True)
     size = rollout_batch._cache_size()
-    p2 = as_params(SimParams(vehicle=Vehicle(1.0, 1.0), gains={**p1.gains, "mclf": p1.gains["mclf"]._replace(lookahead=2)},
-                             disturbance=Disturbance(control_sigma=0.1, process_sigma=(0.02, 0.0, 0.01))))
+    p2 = as_params(
+        SimParams(
+            vehicle=Vehicle(1.0, 1.0),
+            gains={**p1.gains, "mclf": p1.gains["mclf"]._replace(lookahead=2)},
+            disturbance=Disturbance(control_sigma=0.1, process_sigma=(0.02, 0.0, 0.01)),
+        )
+    )
     rollout_batch("mclf", p2, x0s, keys, ref, STEPS, noisy=True)
     assert rollout_batch._cache_size() == size
     # defaults spelled out, positionally or by name, are the same call
     from dubins_jax.rollout import DEFAULT_TILE, DEFAULT_UNROLL, DEFAULT_WINDOW
+
     rollout_batch("mclf", p2, x0s, keys, ref, STEPS, window=DEFAULT_WINDOW, noisy=True, keep_trajectory=False)
-    rollout_batch("mclf", p2, x0s, keys, ref, n_steps=STEPS, window=DEFAULT_WINDOW, noisy=True,
-                  noise_kind="gaussian", unroll=DEFAULT_UNROLL, tile=DEFAULT_TILE, z=None)
+    rollout_batch(
+        "mclf",
+        p2,
+        x0s,
+        keys,
+        ref,
+        n_steps=STEPS,
+        window=DEFAULT_WINDOW,
+        noisy=True,
+        noise_kind="gaussian",
+        unroll=DEFAULT_UNROLL,
+        tile=DEFAULT_TILE,
+        z=None,
+    )
     assert rollout_batch._cache_size() == size
 
 
 def test_small_batches_share_one_program_and_the_padding_changes_nothing(paper_plan):
     from dubins_jax.rollout import SMALL_BATCH, noise_flag, padded_rows
+
     assert padded_rows(3, STEPS) == padded_rows(5, STEPS) == SMALL_BATCH
-    assert padded_rows(SMALL_BATCH + 1, STEPS) == SMALL_BATCH + 1 and padded_rows(5, 10 ** 6) == 5
+    assert padded_rows(SMALL_BATCH + 1, STEPS) == SMALL_BATCH + 1 and padded_rows(5, 10**6) == 5
     assert padded_rows(5, STEPS, keep_trajectory=True) == 5
     ref = paper_plan.reference()
     params = as_params(SimParams(disturbance=NOISE))
@@ -130,12 +156,14 @@ def test_metrics_only_mode_returns_no_trajectory(paper_plan):
     x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (2, 1))
     keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
     # test_vmap_equals_python_loop's program (no compilation of its own)
-    out = rollout_batch("clf", as_params(SimParams(disturbance=NOISE)), x0s, keys, paper_plan.reference(), STEPS,
-                        noisy=True)
+    out = rollout_batch(
+        "clf", as_params(SimParams(disturbance=NOISE)), x0s, keys, paper_plan.reference(), STEPS, noisy=True
+    )
     assert out.states is None and out.controls is None
     # params built inside the trace are traced: noisy cannot follow them, so it is given
-    jaxpr = jax.make_jaxpr(lambda x: rollout_batch("clf", as_params(SimParams()), x, keys,
-                                                   paper_plan.reference(), 50, noisy=False).metrics)(x0s)
+    jaxpr = jax.make_jaxpr(
+        lambda x: rollout_batch("clf", as_params(SimParams()), x, keys, paper_plan.reference(), 50, noisy=False).metrics
+    )(x0s)
     shapes = [v.aval.shape for eqn in jaxpr.eqns for v in eqn.outvars]
     assert not any(len(s) >= 2 and 50 in s for s in shapes)
 
@@ -149,12 +177,12 @@ def test_tiles_devices_and_search_skipping_change_nothing(controller, paper_plan
     x0s = jnp.asarray(PAPER_X0, jnp.float32) + jnp.array([3.0, 3.0, 1.0]) * jax.random.normal(keys.start, (5, 3))
     nkeys = sample_keys(keys.noise, np.arange(5))
     params, ref = as_params(SimParams(disturbance=NOISE)), paper_plan.reference()
-    outs = [rollout_batch(controller, params, x0s, nkeys, ref, STEPS, noisy=True, tile=t).metrics
-            for t in (2, 3, 4096)]
+    outs = [rollout_batch(controller, params, x0s, nkeys, ref, STEPS, noisy=True, tile=t).metrics for t in (2, 3, 4096)]
     for other in outs[1:]:
         for name in other._fields:
-            np.testing.assert_array_equal(np.asarray(getattr(outs[0], name)), np.asarray(getattr(other, name)),
-                                          err_msg=name)
+            np.testing.assert_array_equal(
+                np.asarray(getattr(outs[0], name)), np.asarray(getattr(other, name)), err_msg=name
+            )
     for i in (0, 2, 4):
         one = rollout_jit(controller, params, x0s[i], nkeys[i], ref, STEPS, noisy=True).metrics
         np.testing.assert_allclose(float(one.final_error), float(outs[0].final_error[i]), rtol=1e-5, atol=1e-6)
@@ -169,8 +197,13 @@ def test_metrics_only_rollout_allocates_no_samples_by_steps_array(paper_plan):
     ref = Reference(jnp.pad(ref.states, ((0, pad), (0, 0)), mode="edge"), jnp.pad(ref.controls, (0, pad), mode="edge"))
     params = as_params(SimParams())
     for controller in ("clf", "mclf"):
-        temp = [rollout_batch.lower(controller, params, x0s, keys, ref, steps).compile()
-                .memory_analysis().temp_size_in_bytes for steps in (n, 2 * n)]
+        temp = [
+            rollout_batch.lower(controller, params, x0s, keys, ref, steps)
+            .compile()
+            .memory_analysis()
+            .temp_size_in_bytes
+            for steps in (n, 2 * n)
+        ]
         # scratch grows with the horizon only by the (N,) time index, not by S·N, and is far
         # below one (S, N) float32 array
         assert temp[1] - temp[0] <= 16 * n and temp[0] < s * n * 4 / 8, (controller, temp)
@@ -212,8 +245,9 @@ def test_per_step_noise_in_the_parameters_is_used_when_noisy_is_left_out(batch):
 def test_under_an_outer_jit_noisy_must_be_given(batch):
     x0, keys = batch
     params = dj.as_params(dj.SimParams(disturbance=Disturbance(control_sigma=0.3)))
-    run = lambda p, noisy=None: dj.rollout_batch("clf", p, x0, keys, dj.dummy_reference(), H,
-                                                 noisy=noisy).metrics.final_error
+    run = lambda p, noisy=None: (
+        dj.rollout_batch("clf", p, x0, keys, dj.dummy_reference(), H, noisy=noisy).metrics.final_error
+    )
     with pytest.raises(ValueError, match="cannot follow traced disturbance parameters"):
         jax.jit(run)(params)
     inside = jax.jit(lambda p: run(p, True))(params)
@@ -226,7 +260,9 @@ def test_under_an_outer_jit_noisy_must_be_given(batch):
 def test_gradients_through_the_gains_need_allow_int_for_the_lookahead():
     """As the README says: the trackers' lookahead is the one integer gain of SimParams."""
     params = dj.as_params(dj.SimParams())
-    ints = [jax.tree_util.keystr(p) for p, leaf in jax.tree_util.tree_leaves_with_path(params) if leaf.dtype.kind == "i"]
+    ints = [
+        jax.tree_util.keystr(p) for p, leaf in jax.tree_util.tree_leaves_with_path(params) if leaf.dtype.kind == "i"
+    ]
     assert ints == [".gains['mclf'].lookahead", ".gains['mclf_paper'].lookahead"]
     x0 = jnp.array([10.5, 1.5, jnp.pi - 0.1])
     # any function of the whole pytree, e.g. a few exact steps at a rate set by the gains
@@ -238,7 +274,8 @@ def test_gradients_through_the_gains_need_allow_int_for_the_lookahead():
     assert np.isfinite(float(g.vehicle.speed)) and float(g.vehicle.speed) != 0.0
     # or differentiate a float leaf (or sub-pytree) only, the lookahead left out
     speed = jax.jit(jax.grad(lambda v: loss(params._replace(vehicle=params.vehicle._replace(speed=v)))))(
-        params.vehicle.speed)
+        params.vehicle.speed
+    )
     np.testing.assert_allclose(float(speed), float(g.vehicle.speed), rtol=1e-6)
 
 
@@ -247,15 +284,31 @@ def _batch(s=4, width=3, dtype=jnp.float32):
     return x0s, sample_keys(jax.random.PRNGKey(0), np.arange(s))
 
 
-@pytest.mark.parametrize("case", ["no_samples", "starts_S_by_2", "short_reference", "negative_steps",
-                                  "float_steps", "keys_mismatch", "unknown_controller"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "no_samples",
+        "starts_S_by_2",
+        "short_reference",
+        "negative_steps",
+        "float_steps",
+        "keys_mismatch",
+        "unknown_controller",
+    ],
+)
 def test_rollout_batch_checks_its_arguments(case):
     params = as_params(SimParams())
     x0s, keys = _batch()
     args = dict(controller="mclf", x0s=x0s, keys=keys, ref=dummy_reference(200), n_steps=100)
-    match = {"no_samples": "0 samples", "starts_S_by_2": r"\(S, 3\)", "short_reference": "n_steps \\+ 2",
-             "negative_steps": "n_steps = -1", "float_steps": "n_steps", "keys_mismatch": "keys",
-             "unknown_controller": "controller"}[case]
+    match = {
+        "no_samples": "0 samples",
+        "starts_S_by_2": r"\(S, 3\)",
+        "short_reference": "n_steps \\+ 2",
+        "negative_steps": "n_steps = -1",
+        "float_steps": "n_steps",
+        "keys_mismatch": "keys",
+        "unknown_controller": "controller",
+    }[case]
     if case == "no_samples":
         args.update(x0s=x0s[:0], keys=keys[:0])
     elif case == "starts_S_by_2":

@@ -1,4 +1,5 @@
 """`[start] file`: a study runs exactly the user's starts, in order; bad files are one line."""
+
 import textwrap
 
 import h5py
@@ -9,13 +10,13 @@ from dubins_jax.cli import main
 from dubins_jax.config import ConfigError, load_toml
 from dubins_jax.starts import read_starts
 
-STARTS = np.array([[10.0, 1.0, np.pi - 0.2], [-6.0, 3.0, 0.5], [0.0, -8.0, 1.0], [4.0, 4.0, -2.0],
-                   [1e-3, 2.0, 0.0]])
+STARTS = np.array([[10.0, 1.0, np.pi - 0.2], [-6.0, 3.0, 0.5], [0.0, -8.0, 1.0], [4.0, 4.0, -2.0], [1e-3, 2.0, 0.0]])
 
 
 def write_config(folder, start_line, extra=""):
     cfg = folder / "study.toml"
-    cfg.write_text(textwrap.dedent(f"""
+    cfg.write_text(
+        textwrap.dedent(f"""
         horizon = 5.0
         controllers = ["clf"]
         {extra}
@@ -25,7 +26,8 @@ def write_config(folder, start_line, extra=""):
         {start_line}
         [disturbance]
         start_sigma = [0.0, 0.0, 0.0]
-    """))
+    """)
+    )
     return cfg
 
 
@@ -70,15 +72,18 @@ def test_more_samples_than_rows_is_refused(tmp_path, capsys):
     assert load_toml(cfg, overrides=["samples=3"]).samples == 3  # fewer: the first rows
 
 
-@pytest.mark.parametrize("name, content, expected", [
-    ("missing.npy", None, "no such file"),
-    ("s.txt", "1,2,3", "must be a .npy file"),
-    ("s.npy", np.zeros((4, 2)), "shape (4, 2)"),
-    ("s.npy", np.array([[1.0, np.nan, 0.0]]), "not finite"),
-    ("s.csv", "x,y\n1,2\n", "missing theta"),
-    ("s.csv", "x,y,theta\n1,2,abc\n", "line 2"),
-    ("s.csv", "x,y,theta\n", "no starts"),
-])
+@pytest.mark.parametrize(
+    "name, content, expected",
+    [
+        ("missing.npy", None, "no such file"),
+        ("s.txt", "1,2,3", "must be a .npy file"),
+        ("s.npy", np.zeros((4, 2)), "shape (4, 2)"),
+        ("s.npy", np.array([[1.0, np.nan, 0.0]]), "not finite"),
+        ("s.csv", "x,y\n1,2\n", "missing theta"),
+        ("s.csv", "x,y,theta\n1,2,abc\n", "line 2"),
+        ("s.csv", "x,y,theta\n", "no starts"),
+    ],
+)
 def test_a_bad_starts_file_is_one_line_naming_it(tmp_path, capsys, name, content, expected):
     if isinstance(content, np.ndarray):
         np.save(tmp_path / name, content)

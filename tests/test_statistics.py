@@ -1,4 +1,5 @@
 """Statistics: Wilson intervals, quantiles that skip NaN, and the finite rate."""
+
 import math
 
 import jax
@@ -23,8 +24,9 @@ def test_wilson_known_values():
 
 def test_summary_quantiles_skip_nan():
     t = np.array([1.0, 2.0, np.nan, 3.0, 4.0])
-    s = summarize({"reached": np.isfinite(t), "captured": np.zeros(5, bool), "t_reach": t,
-                   "control_cost": np.arange(5.0)})
+    s = summarize(
+        {"reached": np.isfinite(t), "captured": np.zeros(5, bool), "t_reach": t, "control_cost": np.arange(5.0)}
+    )
     assert s["n"] == 5 and s["reached_rate"] == 0.8 and s["captured_rate"] == 0.0
     assert s["t_reach_median"] == 2.5 and s["control_cost_median"] == 2.0
     assert s["control_cost_p95"] == pytest.approx(3.8)
@@ -35,13 +37,19 @@ def test_summary_quantiles_skip_nan():
 def test_finite_rate_counts_non_finite_final_errors_and_no_medians_are_printed():
     params = as_params(SimParams())
     x0s = jnp.asarray([[1e30, 1e30, 0.0], [10.0, 1.0, 2.9]], jnp.float32)
-    out = rollout_batch("clf", params, x0s, sample_keys(jax.random.PRNGKey(0), np.arange(2)),
-                        dummy_reference(), 20)
+    out = rollout_batch("clf", params, x0s, sample_keys(jax.random.PRNGKey(0), np.arange(2)), dummy_reference(), 20)
     assert not bool(out.metrics.finite[0]) and bool(out.metrics.finite[1])
     n = 5
-    metrics = {"reached": np.zeros(n, bool), "captured": np.zeros(n, bool), "finite": np.ones(n, bool),
-               "final_error": np.full(n, np.inf, np.float32), "control_cost": np.ones(n, np.float32),
-               "t_reach": np.full(n, np.nan), "t_capture": np.full(n, np.nan), "lag": np.full(n, np.nan)}
+    metrics = {
+        "reached": np.zeros(n, bool),
+        "captured": np.zeros(n, bool),
+        "finite": np.ones(n, bool),
+        "final_error": np.full(n, np.inf, np.float32),
+        "control_cost": np.ones(n, np.float32),
+        "t_reach": np.full(n, np.nan),
+        "t_capture": np.full(n, np.nan),
+        "lag": np.full(n, np.nan),
+    }
     s = summarize(metrics)
     assert s["finite_rate"] == 0.0 and np.isnan(s["control_cost_median"]) and np.isnan(s["final_error_p95"])
     row = format_table({"clf": s}).splitlines()[-1]

@@ -1,5 +1,6 @@
 """The study layer: run_samples and iter_chunks (chunk invariance with every disturbance on, the
 field disturbances at zero bitwise the paper model), sim_params, load_study, and the plan check."""
+
 import dataclasses
 import json
 import warnings
@@ -8,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import ALL_ON_CFG, _Exact, all_on_reference, fake_plan, run_all_on
 
 import dubins_jax
 import dubins_jax as dj
@@ -18,21 +20,32 @@ from dubins_jax import Config, Disturbance, disturbed_starts, dummy_reference, r
 from dubins_jax.config import from_dict, with_overrides
 from dubins_jax.study import check_plan, iter_chunks, relative_gap, run_samples, sim_params
 
-from helpers import ALL_ON_CFG, _Exact, all_on_reference, fake_plan, run_all_on
-
 
 def test_field_disturbances_at_zero_are_bitwise_the_paper_model():
     # run_samples/iter_chunks build the Disturbance through sim_params: explicit zeros (and a gust_tau
     # that no gust uses) must give the same program and the same numbers as the paper model's four fields.
     d = Config().disturbance
-    base = Config(samples=7, horizon=3.0, controllers=("clf",),
-                  disturbance=dataclasses.replace(d, control_sigma=0.05, process_sigma=(0.02, 0.02, 0.01),
-                                                  drift=(0.05, -0.02)))
-    zeros = from_dict({"disturbance": {"measurement_sigma": [0, 0, 0], "speed_bias": 0, "speed_sigma": 0,
-                                       "turn_radius_bias": 0, "turn_radius_sigma": 0, "actuator_delay": 0,
-                                       "actuator_tau": 0, "wind": {"mean": [0, 0], "sigma": [0, 0],
-                                                                   "gust_sigma": [0, 0], "gust_tau": 5.0}}},
-                      base=base)
+    base = Config(
+        samples=7,
+        horizon=3.0,
+        controllers=("clf",),
+        disturbance=dataclasses.replace(d, control_sigma=0.05, process_sigma=(0.02, 0.02, 0.01), drift=(0.05, -0.02)),
+    )
+    zeros = from_dict(
+        {
+            "disturbance": {
+                "measurement_sigma": [0, 0, 0],
+                "speed_bias": 0,
+                "speed_sigma": 0,
+                "turn_radius_bias": 0,
+                "turn_radius_sigma": 0,
+                "actuator_delay": 0,
+                "actuator_tau": 0,
+                "wind": {"mean": [0, 0], "sigma": [0, 0], "gust_sigma": [0, 0], "gust_tau": 5.0},
+            }
+        },
+        base=base,
+    )
     keys = study_keys(11)
     a = run_samples(zeros, dummy_reference(), keys, chunk=7)["clf"]
     # the same samples by hand, with a Disturbance of the paper model's four fields only
@@ -40,8 +53,16 @@ def test_field_disturbances_at_zero_are_bitwise_the_paper_model():
     old = Disturbance(*(p.disturbance[:4]))
     params = p._replace(disturbance=old)
     x0s = disturbed_starts(keys.start, np.arange(7), jnp.asarray(Config().start.nominal, jnp.float32), old)
-    m = rollout_batch("clf", params, x0s, sample_keys(keys.noise, np.arange(7)), dummy_reference(),
-                      base.n_steps, window=base.tracker.window, noisy=True).metrics
+    m = rollout_batch(
+        "clf",
+        params,
+        x0s,
+        sample_keys(keys.noise, np.arange(7)),
+        dummy_reference(),
+        base.n_steps,
+        window=base.tracker.window,
+        noisy=True,
+    ).metrics
     np.testing.assert_array_equal(a.x0, np.asarray(x0s, np.float64))
     for name in m._fields:
         np.testing.assert_array_equal(a.metrics[name], np.asarray(getattr(m, name)), err_msg=name)
@@ -71,12 +92,23 @@ def test_chunk_invariance_with_every_disturbance_on(all_on_study):
 
 
 def test_the_field_disturbance_keys_reach_the_rollout_parameters():
-    cfg = with_overrides(Config(), ["disturbance.wind.mean=[0.1,0]", "disturbance.scale=2",
-                                    "disturbance.wind.sigma=[0.1,0.2]", "disturbance.wind.gust_sigma=[0.3,0.4]",
-                                    "disturbance.wind.gust_tau=2.5", "disturbance.measurement_sigma=[0.1,0.2,0.3]",
-                                    "disturbance.speed_bias=0.1", "disturbance.speed_sigma=0.05",
-                                    "disturbance.turn_radius_bias=-0.1", "disturbance.turn_radius_sigma=0.02",
-                                    "disturbance.actuator_delay=4", "disturbance.actuator_tau=0.5"])
+    cfg = with_overrides(
+        Config(),
+        [
+            "disturbance.wind.mean=[0.1,0]",
+            "disturbance.scale=2",
+            "disturbance.wind.sigma=[0.1,0.2]",
+            "disturbance.wind.gust_sigma=[0.3,0.4]",
+            "disturbance.wind.gust_tau=2.5",
+            "disturbance.measurement_sigma=[0.1,0.2,0.3]",
+            "disturbance.speed_bias=0.1",
+            "disturbance.speed_sigma=0.05",
+            "disturbance.turn_radius_bias=-0.1",
+            "disturbance.turn_radius_sigma=0.02",
+            "disturbance.actuator_delay=4",
+            "disturbance.actuator_tau=0.5",
+        ],
+    )
     assert cfg.disturbance.wind.mean == (0.1, 0.0)
     d = jax.tree_util.tree_map(lambda v: np.asarray(v).tolist(), sim_params(cfg, jnp.float64).disturbance)
     # scale multiplies the σ's only: not the biases, the delay, τ or the mean wind
@@ -84,8 +116,9 @@ def test_the_field_disturbance_keys_reach_the_rollout_parameters():
     np.testing.assert_allclose(d.wind_sigma, [0.2, 0.4])
     np.testing.assert_allclose(d.gust_sigma, [0.6, 0.8])
     np.testing.assert_allclose(d.measurement_sigma, [0.2, 0.4, 0.6])
-    np.testing.assert_allclose([d.speed_bias, d.speed_sigma, d.turn_radius_bias, d.turn_radius_sigma],
-                               [0.1, 0.1, -0.1, 0.04])
+    np.testing.assert_allclose(
+        [d.speed_bias, d.speed_sigma, d.turn_radius_bias, d.turn_radius_sigma], [0.1, 0.1, -0.1, 0.04]
+    )
     np.testing.assert_allclose([d.actuator_delay, d.actuator_tau, d.gust_tau], [4, 0.5, 2.5])
     # and a results file's config carries them
     assert json.loads(cfg.to_json())["disturbance"]["wind"]["mean"] == [0.1, 0.0]
@@ -107,8 +140,17 @@ def test_load_study_gives_the_inputs_of_rollout_batch_and_the_studys_draws(tmp_p
     s = dj.load_study(path)
     assert s.starts.shape == (12, 3) and s.keys.shape == (12, 2) and not s.noisy
     assert s.n_steps == 80 and s.config.samples == 12
-    out = dj.rollout_batch("mclf", s.params, s.starts, s.keys, s.reference, s.n_steps, window=s.window,
-                           noisy=s.noisy, noise_kind=s.noise_kind)
+    out = dj.rollout_batch(
+        "mclf",
+        s.params,
+        s.starts,
+        s.keys,
+        s.reference,
+        s.n_steps,
+        window=s.window,
+        noisy=s.noisy,
+        noise_kind=s.noise_kind,
+    )
     same = run_samples(s.config, s.reference, study_keys(s.config.seed))["mclf"]
     np.testing.assert_array_equal(np.asarray(s.starts), same.x0)
     for name in ("final_error", "control_cost", "captured"):

@@ -1,5 +1,6 @@
 """Sweep grids: the nested, dotted and quoted TOML forms are one grid, and every cell of the
 field-disturbance study's sweeps is a valid configuration."""
+
 from pathlib import Path
 
 import dubins_jax
@@ -16,18 +17,18 @@ def grid_of(tmp_path, text):
 
 def test_nested_dotted_and_quoted_grid_keys_are_one_grid(tmp_path):
     forms = [
-        '[grid.vehicle]\nturn_radius = [1.0, 2.0]\n[grid.tracker]\nlookahead = [0, 5]\n',
-        '[grid]\nvehicle.turn_radius = [1.0, 2.0]\ntracker.lookahead = [0, 5]\n',
+        "[grid.vehicle]\nturn_radius = [1.0, 2.0]\n[grid.tracker]\nlookahead = [0, 5]\n",
+        "[grid]\nvehicle.turn_radius = [1.0, 2.0]\ntracker.lookahead = [0, 5]\n",
         '[grid]\n"vehicle.turn_radius" = [1.0, 2.0]\n"tracker.lookahead" = [0, 5]\n',
         '[grid]\n"vehicle.turn_radius" = [1.0, 2.0]\n[grid.tracker]\nlookahead = [0, 5]\n',
-        'grid = { vehicle = { turn_radius = [1.0, 2.0] }, tracker = { lookahead = [0, 5] } }\n',
+        "grid = { vehicle = { turn_radius = [1.0, 2.0] }, tracker = { lookahead = [0, 5] } }\n",
     ]
     grids = [grid_of(tmp_path, f) for f in forms]
     assert all(g == grids[0] for g in grids), grids
     assert grids[0].keys == ("vehicle.turn_radius", "tracker.lookahead")
     assert grids[0].cells()[1] == {"vehicle.turn_radius": 1.0, "tracker.lookahead": 5}
     # top-level keys and sections mix, in the file's order
-    g = grid_of(tmp_path, '[grid]\nseed = [0, 1]\n[grid.clf]\neps = [0.5, 1.0]\n')
+    g = grid_of(tmp_path, "[grid]\nseed = [0, 1]\n[grid.clf]\neps = [0.5, 1.0]\n")
     assert g.keys == ("seed", "clf.eps") and len(g.cells()) == 4
 
 
@@ -37,11 +38,15 @@ def test_every_cell_of_the_field_disturbance_studys_sweeps_validates():
 
     from dubins_jax.config import load_toml
     from dubins_jax.sweep import cell_configs, make_grid
+
     studies = Path(__file__).resolve().parents[1] / "studies"
     base, file_grid = load_toml(studies / "f_field_disturbances.toml", allow_grid=True)
     g0 = "disturbance.measurement_sigma=[0,0,0]"
-    runs = [shlex.split(line.replace('"$G0"', g0))[2:] for line in
-            (studies / "f_field_disturbances.sh").read_text().splitlines() if line.startswith("run ")]
+    runs = [
+        shlex.split(line.replace('"$G0"', g0))[2:]
+        for line in (studies / "f_field_disturbances.sh").read_text().splitlines()
+        if line.startswith("run ")
+    ]
     assert len(runs) == 7
     n_cells = 0
     for args in runs:

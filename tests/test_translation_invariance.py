@@ -7,6 +7,7 @@ The offsets and the starts below are exactly representable, and so is start − 
 centred problem the rollouts see is the same float32 problem at every offset: the metrics are
 then bitwise equal (stronger than 1e-5 relative up to offsets of 1e7).
 """
+
 import h5py
 import numpy as np
 import pytest
@@ -44,8 +45,20 @@ def _study(tmp_path, name, offset, *extra):
     out = tmp_path / f"{name}.h5"
     ox, oy = offset
     nominal = [NOMINAL[0] + ox, NOMINAL[1] + oy, NOMINAL[2]]
-    code = main(["study", str(cfg), "--out", str(out), "--no-progress", "--set", f"orbit.center=[{ox!r}, {oy!r}]",
-                 "--set", f"start.nominal={nominal!r}", *extra])
+    code = main(
+        [
+            "study",
+            str(cfg),
+            "--out",
+            str(out),
+            "--no-progress",
+            "--set",
+            f"orbit.center=[{ox!r}, {oy!r}]",
+            "--set",
+            f"start.nominal={nominal!r}",
+            *extra,
+        ]
+    )
     assert code == 0, f"study at offset {offset} exited {code}"
     return out
 
@@ -65,8 +78,9 @@ def test_every_metric_of_a_study_is_invariant_to_translation(tmp_path, base, off
                 np.testing.assert_array_equal(b[c][m][()], a[c][m][()], err_msg=f"{c}.{m} at {offset}")
             # the stored starts are the translated starts, in float64
             assert b[c]["x0"].dtype == np.float64
-            np.testing.assert_allclose(b[c]["x0"][()] - shift, a[c]["x0"][()], rtol=0, atol=1e-8,
-                                       err_msg=f"{c}.x0 at {offset}")
+            np.testing.assert_allclose(
+                b[c]["x0"][()] - shift, a[c]["x0"][()], rtol=0, atol=1e-8, err_msg=f"{c}.x0 at {offset}"
+            )
         np.testing.assert_array_equal(b["plan"]["x0"][()], np.array(NOMINAL) + shift)
         np.testing.assert_allclose(b["plan"]["states"][()] - shift, a["plan"]["states"][()], rtol=0, atol=1e-8)
         # the shooting plan: uncentred, it gave 8.897 s instead of 8.6895 s at (1e6, 1e6)
@@ -78,9 +92,20 @@ def test_every_metric_of_a_study_is_invariant_to_translation(tmp_path, base, off
 def test_kept_trajectories_with_per_step_noise_and_drift_are_translated(tmp_path):
     """mclf with control and process noise and a drift, its kept trajectories in float64."""
     # 12 s: long enough to be captured, not so long that the drift carries the vehicle out again
-    noisy = ["--set", "horizon=12.0", "--set", "controllers=[\"mclf\"]", "--set", "disturbance.control_sigma=0.02",
-             "--set", "disturbance.process_sigma=[0.01, 0.01, 0.0]", "--set", "disturbance.drift=[0.05, -0.02]",
-             "--keep-trajectories", "3"]
+    noisy = [
+        "--set",
+        "horizon=12.0",
+        "--set",
+        'controllers=["mclf"]',
+        "--set",
+        "disturbance.control_sigma=0.02",
+        "--set",
+        "disturbance.process_sigma=[0.01, 0.01, 0.0]",
+        "--set",
+        "disturbance.drift=[0.05, -0.02]",
+        "--keep-trajectories",
+        "3",
+    ]
     files = [_study(tmp_path, f"s{i}", o, *noisy) for i, o in enumerate([(0.0, 0.0), (1e6, 1e6)])]
     shift = np.array([1e6, 1e6, 0.0])
     with h5py.File(files[0], "r") as a, h5py.File(files[1], "r") as b:
@@ -95,9 +120,11 @@ def test_kept_trajectories_with_per_step_noise_and_drift_are_translated(tmp_path
         final = sb[:, -1, :2] - shift[:2]
     # the figure, drawn from the file alone, puts C where the stored trajectories end
     import matplotlib
+
     matplotlib.use("Agg")
     from dubins_jax.figures import build_study_figures
     from dubins_jax.results import read_results
+
     ax = build_study_figures(read_results(files[1]))["trajectories"].axes[0]
     circle = next(line for line in ax.get_lines() if line.get_label() == "C")
     np.testing.assert_allclose([circle.get_xdata().mean(), circle.get_ydata().mean()], shift[:2], atol=1e-6)
@@ -115,8 +142,19 @@ def test_the_plan_command_is_invariant_to_translation(tmp_path, method):
         path = tmp_path / f"starts-{offset[0]:g}.npy"
         np.save(path, starts + shift)
         out = tmp_path / f"plan-{offset[0]:g}.h5"
-        code = main(["plan", "--starts", str(path), "--method", method, "--center", f"{offset[0]!r},{offset[1]!r}",
-                     "--out", str(out)])
+        code = main(
+            [
+                "plan",
+                "--starts",
+                str(path),
+                "--method",
+                method,
+                "--center",
+                f"{offset[0]!r},{offset[1]!r}",
+                "--out",
+                str(out),
+            ]
+        )
         assert code == 0
         with h5py.File(out, "r") as fh:
             results[offset] = {k: v[()] for k, v in fh["plan"].items()}
@@ -132,8 +170,17 @@ def test_the_plan_command_is_invariant_to_translation(tmp_path, method):
         b = results[offset]
         shift = np.array([offset[0], offset[1], 0.0])
         assert b["states"].shape == a["states"].shape
-        for k in ("time_to_orbit", "exact_time", "gap", "converged", "word", "controls", "join_index",
-                  "knots_controls", "knots_durations"):
+        for k in (
+            "time_to_orbit",
+            "exact_time",
+            "gap",
+            "converged",
+            "word",
+            "controls",
+            "join_index",
+            "knots_controls",
+            "knots_durations",
+        ):
             np.testing.assert_array_equal(b[k], a[k], err_msg=f"{k} at {offset}")
         np.testing.assert_allclose(b["states"] - shift, a["states"], rtol=0, atol=1e-8)
     np.testing.assert_allclose(a["time_to_orbit"][0], 8.6895, atol=2e-3)

@@ -1,6 +1,8 @@
 """`dubins-jax tune`: the box never proposes an invalid value, smooth objectives tend to
-their exact partners (reach time and cost as τ → 0, CVaR), gradients match central differences in float64 (at the CLF's blend
-boundaries and through the tracker's switch), and the command's edge."""
+their exact partners (reach time and cost as τ → 0, CVaR), gradients match central differences
+in float64 (at the CLF's blend boundaries and through the tracker's switch), and the command's
+edge."""
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -18,8 +20,12 @@ from dubins_jax.tune.search import batch_rollout, draw_batch, with_values
 SHORT = {"horizon": 12.0}  # 240 steps: long enough for the CLF's blend, short to compile
 
 
-OBJECTIVES = (Settings("capture"), Settings("cost"), Settings("cvar", alpha=0.25),
-              Settings("cvar", alpha=0.25, cvar_of="t_reach"))
+OBJECTIVES = (
+    Settings("capture"),
+    Settings("cost"),
+    Settings("cvar", alpha=0.25),
+    Settings("cvar", alpha=0.25, cvar_of="t_reach"),
+)
 
 
 def test_box_never_proposes_an_invalid_value():
@@ -34,9 +40,16 @@ def test_box_never_proposes_an_invalid_value():
     assert space.lo[0] == -0.5 and 0.49 < space.hi[0] < 0.5
 
 
-@pytest.mark.parametrize("text, fragment", [
-    ("tracker.lookahead", "integer"), ("tracker.k_y", "clf does not read tracker.k_y"),
-    ("clf.a,clf.a", "more than once"), ("clf.nope", "not a tunable key"), ("", "expected KEY")])
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("tracker.lookahead", "integer"),
+        ("tracker.k_y", "clf does not read tracker.k_y"),
+        ("clf.a,clf.a", "more than once"),
+        ("clf.nope", "not a tunable key"),
+        ("", "expected KEY"),
+    ],
+)
 def test_bad_params_are_one_line(text, fragment):
     with pytest.raises(ConfigError) as err:
         parse_keys(text, "clf")
@@ -59,8 +72,11 @@ def _clf_problem(dtype, settings=Settings()):
 def _boundary_starts(eps):
     """Starts (x̄ = −ε, 0, inside the blend, far out) at several ȳ: k̄'s pieces meet at s_0."""
     orbit = Orbit((0.0, 0.0), 2.0)
-    rows = [from_shifted_frame(xb, yb, th, orbit) for xb in (-eps, 0.0, -0.5 * eps, -3.0)
-            for yb, th in ((4.0, 0.3), (-3.0, 2.0), (6.0, -1.0))]
+    rows = [
+        from_shifted_frame(xb, yb, th, orbit)
+        for xb in (-eps, 0.0, -0.5 * eps, -3.0)
+        for yb, th in ((4.0, 0.3), (-3.0, 2.0), (6.0, -1.0))
+    ]
     return jnp.stack(rows)
 
 
@@ -72,19 +88,23 @@ def _objectives(problem, values, x0s, keys, objectives=OBJECTIVES, with_metrics=
         return f
     # the soft reach time and cost at a tiny temperature, beside the metrics they tend to
     p = params
-    soft = (soft_reach_time(out.states, p.orbit, p.delta, p.dt, 1e-4),
-            soft_cost_to_reach(out.states, out.controls, p.orbit, p.delta, p.dt, 1e-4))
+    soft = (
+        soft_reach_time(out.states, p.orbit, p.delta, p.dt, 1e-4),
+        soft_cost_to_reach(out.states, out.controls, p.orbit, p.delta, p.dt, 1e-4),
+    )
     return f, soft, out.metrics
 
 
 def _check_against_central_differences(problem, points, x0s, keys, h=1e-5, objectives=OBJECTIVES):
     """∂/∂z of the smooth `objectives`, by reverse mode and by central differences, at each z0
     of `points` (one compilation of each for all of them)."""
-    f_all = jax.jit(lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys, objectives,
-                                                     with_metrics=True))
+    f_all = jax.jit(
+        lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys, objectives, with_metrics=True)
+    )
     f = lambda z, x0s, keys: f_all(z, x0s, keys)[0]
-    jac_fn = jax.jit(jax.jacrev(lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys,
-                                                                 objectives)))
+    jac_fn = jax.jit(
+        jax.jacrev(lambda z, x0s, keys: _objectives(problem, problem.space.to_values(z), x0s, keys, objectives))
+    )
     jacs = []
     for z0, (x, k) in zip(points, zip(x0s, keys)):
         z0 = np.asarray(z0)  # the perturbed points made on the host: no eager program for each
@@ -133,8 +153,9 @@ def test_tracker_gradients_match_central_differences_through_its_switch(x64):
     # the nominal start is on the reference and switches to "close" at once; the disturbed
     # ones switch later, on the way
     x0s = x0s.at[0].set(problem.x_nom)
-    _check_against_central_differences(problem, [jnp.asarray(space.to_z(space.default), jnp.float64)],
-                                       [x0s], [keys], objectives=(Settings("cost"),))
+    _check_against_central_differences(
+        problem, [jnp.asarray(space.to_z(space.default), jnp.float64)], [x0s], [keys], objectives=(Settings("cost"),)
+    )
 
 
 def test_closeness_has_no_pathwise_derivative_and_gets_a_central_difference():
@@ -142,12 +163,14 @@ def test_closeness_has_no_pathwise_derivative_and_gets_a_central_difference():
     space = make_space(cfg, ("tracker.k_y", "tracker.closeness"))
     assert space.pathwise == (True, False)
     from dubins_jax.tune.search import rollouts_per_step
+
     assert rollouts_per_step(space, 100) == 300
 
 
 @pytest.mark.slow  # its three stages compile a gradient and a line search for each batch size: ~20 s
 def test_bfgs_counts_every_rollout_stays_in_the_box_and_descends_its_fixed_batch():
     from dubins_jax.tune.search import gradient_search, largest_batch, rollouts_per_step
+
     problem, _ = _clf_problem(jnp.float32, Settings("cost"))
     space, batch, budget = problem.space, 16, 60 * 16
     h = gradient_search(problem, budget, batch, method="bfgs")
@@ -165,9 +188,11 @@ def test_bfgs_counts_every_rollout_stays_in_the_box_and_descends_its_fixed_batch
     assert len(first) >= 3 and np.all(np.diff(first) <= 0) and first[-1] < first[0] - 1e-3
     # the tuned gains (the last point accepted) are better than the start on the first batch
     from dubins_jax.tune.search import batch_objectives
+
     x0s, keys = draw_batch(problem, 0, batch)
-    start, tuned = (float(batch_objectives(problem, jnp.asarray(v, jnp.float32), x0s, keys)[0])
-                    for v in (h.values[0], h.values[-1]))
+    start, tuned = (
+        float(batch_objectives(problem, jnp.asarray(v, jnp.float32), x0s, keys)[0]) for v in (h.values[0], h.values[-1])
+    )
     assert tuned < start
 
 
@@ -175,10 +200,12 @@ def test_a_user_controllers_gains_are_keys_gains_name_field(tmp_path):
     from dubins_jax.config import load_toml
     from dubins_jax.study import sim_params
     from dubins_jax.tune.space import config_override
+
     (tmp_path / "tune_uc_module.py").write_text(
         "from typing import NamedTuple\nimport dubins_jax as dj\n"
         "class G(NamedTuple):\n    k: float = -1.5\n    off: float = 0.0\n"
-        "law = dj.Controller(act=lambda g, obs, c: (g.k * obs.state[2], c), gains=G())\n")
+        "law = dj.Controller(act=lambda g, obs, c: (g.k * obs.state[2], c), gains=G())\n"
+    )
     (tmp_path / "c.toml").write_text('controllers = ["tune_uc_module:law"]\n')
     cfg = load_toml(tmp_path / "c.toml")
     keys = parse_keys("gains.law.k", "tune_uc_module:law", cfg)
@@ -198,11 +225,17 @@ def test_a_user_controllers_gains_are_keys_gains_name_field(tmp_path):
 
 def test_paired_difference_cancels_what_the_draws_share():
     from dubins_jax.tune.objectives import paired_difference
+
     rng = np.random.default_rng(1)
     n = 500
-    base = {"captured": rng.random(n) < 0.9, "finite": np.ones(n, bool), "reached": np.ones(n, bool),
-            "t_reach": rng.exponential(10.0, n), "control_cost": rng.exponential(1.0, n),
-            "final_error": rng.exponential(0.1, n)}
+    base = {
+        "captured": rng.random(n) < 0.9,
+        "finite": np.ones(n, bool),
+        "reached": np.ones(n, bool),
+        "t_reach": rng.exponential(10.0, n),
+        "control_cost": rng.exponential(1.0, n),
+        "final_error": rng.exponential(0.1, n),
+    }
     shifted = {**base, "t_reach": base["t_reach"] + 0.5}
     d = paired_difference(Settings("cost"), shifted, base, 60.0)
     assert d.value == pytest.approx(0.5) and d.lo == pytest.approx(0.5) and d.hi == pytest.approx(0.5)

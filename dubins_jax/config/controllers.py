@@ -68,7 +68,9 @@ def _section_gains(cfg: Config) -> dict:
     out = {}
     for name, ctrl in CONTROLLERS.items():  # a built-in with no section entry: its own defaults
         fields = BUILTIN_GAIN_KEYS.get(name, {})
-        out[name] = ctrl.gains._replace(**{f: _section_value(cfg, k) for f, k in fields.items()}) if fields else ctrl.gains
+        out[name] = (
+            ctrl.gains._replace(**{f: _section_value(cfg, k) for f, k in fields.items()}) if fields else ctrl.gains
+        )
     return out
 
 
