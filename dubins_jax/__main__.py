@@ -1,8 +1,8 @@
-"""`python -m dubins_jax`: the command line, as `dubins-jax` (`cli.main.main`, which handles a
-Ctrl-C from before its first import of JAX)."""
+"""`python -m dubins_jax`: the command line, as `dubins-jax` (`cli.entry.run`, which handles a
+Ctrl-C from before its first import of the library)."""
 
 import sys
 
-from .cli.main import main
+from .cli.entry import run
 
-sys.exit(main())
+sys.exit(run())

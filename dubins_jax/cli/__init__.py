@@ -1,6 +1,18 @@
 """The command line, `dubins-jax` (see `main`): one module per command, and the machinery
-they share."""
+they share.
 
-from .main import build_parser, main
+`main` and `build_parser` are re-exported lazily (PEP 562), so that `entry` can install its
+Ctrl-C handling before anything heavier than the standard library is imported.
+"""
+
+import importlib
 
 __all__ = ["build_parser", "main"]
+
+
+def __getattr__(name):
+    if name in __all__:
+        value = getattr(importlib.import_module(".main", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
