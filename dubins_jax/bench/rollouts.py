@@ -23,8 +23,9 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from ..config import Config
-from ..controllers import ClfGains, Controller, loiter_clf
+from ..controllers import ClfGains, Controller, kbar, top_rate
 from ..disturbances import disturbed_starts, sample_keys, study_keys
+from ..frames import body_frame
 from ..metrics import metrics_init
 from ..reference import Reference
 from ..rollout import closed_loop_step, rollout_batch
@@ -35,11 +36,13 @@ CONTROLLERS = ("clf", "user_clf", "mclf", "open_loop")
 
 
 def _user_clf_act(gains, obs, carry):
-    return loiter_clf(gains, obs.state, obs.orbit, obs.vehicle), carry
+    xbar = body_frame(obs.state, obs.orbit)[0]
+    return kbar(xbar, gains, top_rate(obs.vehicle, obs.orbit)), carry
 
 
-# The loiter CLF written as a user would write it, through the public contract (no `clipped`
-# flag: the harness clips its rate): it must run as fast as the built-in `clf`, the same law.
+# The loiter CLF written as a user would write it, through the public contract: the law k̄(x̄),
+# whose rate the harness clips (no `clipped` flag), where the built-in `clf` clips its own.  The
+# same arithmetic, so it must run as fast as the built-in (and give the same summary).
 USER_CLF = Controller(act=_user_clf_act, gains=ClfGains(), name="user_clf")
 DTYPES = ("float32", "float64")
 REFERENCE_POINTS = 1200
@@ -113,6 +116,29 @@ def _cast(tree, dtype):
     return jax.tree_util.tree_map(
         lambda a: jnp.asarray(a, dtype) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, tree
     )
+
+
+def interleaved_ratio(first, second, ref, x0s, keys, n_steps, repeats):
+    """Time per run of `second` over that of `first` (each a (controller, params) pair),
+    measured alternately, run for run, so that the machine's drifts (another process, a
+    frequency change) fall on both alike: {"first_s", "second_s" (medians), "ratio" (first's
+    median over second's: a speed ratio), "runs"}."""
+    window = Config().tracker.window
+    runs = []
+    for controller, params in (first, second):
+        compiled = rollout_batch.lower(controller, params, x0s, keys, ref, n_steps, window=window).compile()
+        run = lambda compiled=compiled, params=params: jax.block_until_ready(compiled(params, x0s, keys, ref))
+        run()  # warm-up
+        runs.append(run)
+    n = max(int(repeats), 7)
+    times: list[list[float]] = [[], []]
+    for _ in range(n):
+        for k, run in enumerate(runs):
+            t0 = time.perf_counter()
+            run()
+            times[k].append(time.perf_counter() - t0)
+    a, b = float(np.median(times[0])), float(np.median(times[1]))
+    return {"first_s": a, "second_s": b, "ratio": a / b, "runs": n}
 
 
 def bench_jax(controller, params, ref, x0s, keys, n_steps, repeats):
@@ -238,6 +264,12 @@ def bench_rollouts(
                     "dtype": dtype,
                     **bench_jax(ctrl, p, ref, x0s, jnp.asarray(keys), n_steps, repeats),
                 }
+            say(f"user_clf against clf, alternately {dtype}")
+            user = (USER_CLF, params._replace(gains={**params.gains, "user_clf": params.gains["clf"]}))
+            results["user_clf_pair" + suffix] = {
+                "dtype": dtype,
+                **interleaved_ratio(("clf", params), user, ref, x0s, jnp.asarray(keys), n_steps, repeats),
+            }
             if fused:
                 say(f"xla_fused_clf {dtype}")
                 results["xla_fused_clf" + suffix] = {"dtype": dtype, **bench_fused(params, ref, x0s, n_steps, repeats)}
@@ -280,7 +312,8 @@ def ratios(results: dict) -> dict:
         out["clf_over_numba" + suffix] = div(clf, _sps(results, "numba_clf" + suffix))
         out["clf_over_fused" + suffix] = div(clf, _sps(results, "xla_fused_clf" + suffix))
         out["mclf_time_per_step_over_clf" + suffix] = div(clf, _sps(results, "mclf" + suffix))
-        out["user_clf_over_clf" + suffix] = div(_sps(results, "user_clf" + suffix), clf)
+        pair = results.get("user_clf_pair" + suffix)  # measured alternately: the less noisy ratio
+        out["user_clf_over_clf" + suffix] = pair["ratio"] if pair else div(_sps(results, "user_clf" + suffix), clf)
         out["open_loop_time_per_step_over_clf" + suffix] = div(clf, _sps(results, "open_loop" + suffix))
     out["compile_s_max"] = max(results[c + s]["compile_s"] for c in CONTROLLERS for s in ("", ":float64"))
     worst: tuple[float, str | None] = (0.0, None)
@@ -332,7 +365,7 @@ def format_rollouts(report: dict) -> str:
     lines.append(
         "  "
         + ratio("user_clf_over_clf", t["user_clf_over_clf"], "{:.2f}x", ">=")
-        + " [the CLF as a user's Controller against the built-in]"
+        + " [the CLF as a user's Controller against the built-in, timed alternately]"
     )
     lines.append("  " + ratio("compile_s_max", t["compile_s"], "{:.2f} s", "<="))
     lines.append(
