@@ -24,6 +24,7 @@ import contextlib
 import fcntl
 import glob
 import os
+import resource
 import shutil
 import socket
 import threading
@@ -32,6 +33,9 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+
+from .provenance import describe_group, package_commit, root_attributes
+from .statistics import summarize
 
 
 class WriteFailed(Exception):
@@ -190,7 +194,7 @@ def atomic_h5(path):
         try:
             fh = h5py.File(tmp, "w")
         except OSError as err:
-            raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}") from None
+            raise WriteFailed(f"cannot write {str(path)!r}: {io_reason(err)}") from None
         try:
             yield fh
         except BaseException:
@@ -205,15 +209,15 @@ def atomic_h5(path):
                 raise KeyboardInterrupt
             os.replace(tmp, path)
         except (OSError, RuntimeError) as err:
-            raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was removed") from None
+            raise WriteFailed(f"cannot write {str(path)!r}: {io_reason(err)}; the partial file was removed") from None
     except OSError as err:  # raised by the caller's writes
-        raise WriteFailed(f"cannot write {str(path)!r}: {_reason(err)}; the partial file was removed") from None
+        raise WriteFailed(f"cannot write {str(path)!r}: {io_reason(err)}; the partial file was removed") from None
     finally:
         with contextlib.suppress(OSError):
             tmp.unlink()
 
 
-def _reason(err) -> str:
+def io_reason(err) -> str:
     """The one-line cause of an OSError (HDF5's messages span lines and end in the errno text)."""
     if getattr(err, "errno", None) is not None and getattr(err, "strerror", None):
         if "error message = '" in err.strerror:
@@ -237,13 +241,11 @@ def replace_into(files: dict, forbidden=()) -> None:
         try:
             os.replace(tmp, target)
         except OSError as err:
-            raise WriteFailed(f"cannot write {str(target)!r}: {_reason(err)}") from None
+            raise WriteFailed(f"cannot write {str(target)!r}: {io_reason(err)}") from None
 
 
 def free_space(folder):
     """(free bytes on the file system of `folder`, the file-size limit in bytes or None)."""
-    import resource
-
     free = shutil.disk_usage(folder).free
     soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
     return free, (None if soft == resource.RLIM_INFINITY else soft)
@@ -273,14 +275,12 @@ def study_bytes(
 
 def git_commit() -> str:
     """The commit of the package's own checkout, or "" when it is not one."""
-    from .provenance import package_commit
 
     return package_commit()[0]
 
 
 def write_provenance(fh: h5py.File, config_json: str, seed: int) -> None:
     """Root attributes every results file carries (`provenance.root_attributes`)."""
-    from .provenance import root_attributes
 
     for name, value in root_attributes(config_json, seed).items():
         fh.attrs[name] = value
@@ -288,7 +288,6 @@ def write_provenance(fh: h5py.File, config_json: str, seed: int) -> None:
 
 def write_arrays(group: h5py.Group, arrays: dict, attrs: dict | None = None) -> None:
     """Store name → array as datasets of `group` and `attrs` as its attributes."""
-    from .provenance import describe_group
 
     for name, value in arrays.items():
         group.create_dataset(name, data=np.asarray(value))
@@ -355,8 +354,6 @@ def write_study(
     Returns:
         controller → summary dict.
     """
-    from .provenance import describe_group
-    from .statistics import summarize
 
     write_provenance(fh, config_json, seed)
     write_arrays(fh.create_group("plan"), plan_arrays, plan_attrs)

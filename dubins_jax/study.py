@@ -19,9 +19,10 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from .config import Config, builtin_gains, group_name, user_controllers
+from . import planning
+from .config import Config, builtin_gains, group_name, load_toml, user_controllers
 from .devices import gather, round_chunk, shard_samples
-from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_keys
+from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_keys, study_keys
 from .dynamics import Vehicle
 from .frames import Orbit
 from .metrics import METRIC_NAMES
@@ -166,8 +167,6 @@ relative_gap = plan_gap
 
 def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
     """Measure the nominal plan against the exact solution (see `PlanCheck`)."""
-    from .planning import exact_join
-
     x0 = centred(cfg, cfg.start.nominal)  # the same problem as the plan's
     vehicle = Vehicle(cfg.vehicle.speed, cfg.vehicle.turn_radius)
     orbit = Orbit((0.0, 0.0), cfg.orbit.radius)
@@ -175,7 +174,7 @@ def check_plan(cfg: Config, plan: Plan) -> PlanCheck:
         # float64 is what the exact solver should see; a float32-only JAX build says it
         # truncates, which is no news worth a line on every study's stderr
         warnings.filterwarnings("ignore", message="Explicitly requested dtype float64", category=UserWarning)
-        exact = float(exact_join(x0, vehicle, orbit).time)
+        exact = float(planning.exact_join(x0, vehicle, orbit).time)
     time = float(plan.time_to_orbit)
     return PlanCheck(
         time=time,
@@ -341,7 +340,7 @@ class StudyInputs(NamedTuple):
     #                    the imported `Controller`, named, with the config's gains
 
 
-def load_study(path, overrides=(), samples: int | None = None) -> StudyInputs:
+def load_study(path, *, overrides=(), samples: int | None = None) -> StudyInputs:
     """Read a study's TOML config into the inputs of `rollout_batch`: the same parameters,
     starts, noise keys and plan as `dubins-jax study` uses.
 
@@ -365,9 +364,6 @@ def load_study(path, overrides=(), samples: int | None = None) -> StudyInputs:
         >>> out.metrics.captured.shape
         (16,)
     """
-    from .config import load_toml
-    from .disturbances import study_keys
-
     cfg = load_toml(path, overrides=list(overrides))
     params = sim_params(cfg)
     keys = study_keys(cfg.seed)

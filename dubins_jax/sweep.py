@@ -43,6 +43,7 @@ import h5py
 import numpy as np
 
 from .config import Config, ConfigError, from_dict, known_keys
+from .results import atomic_h5, io_reason, partial_path
 
 MAIN_AXES = ("vehicle.turn_radius", "tracker.lookahead")
 
@@ -307,7 +308,6 @@ class WorkDir(NamedTuple):
         the recorded identity (the caller refuses another's).  Concurrent jobs start the same
         folder: the record is created once, by a hard link from a name of this process's own,
         so of two different sweeps started at once exactly one is recorded."""
-        from .results import partial_path
 
         self.path.mkdir(exist_ok=True)
         target = self.path / "sweep.json"
@@ -346,7 +346,6 @@ class WorkDir(NamedTuple):
     @contextlib.contextmanager
     def write_cell(self, i: int):
         """Write cell i through `results.atomic_h5`, its digest stored before it is closed."""
-        from .results import atomic_h5
 
         with atomic_h5(self.cell_path(i)) as fh:
             yield fh
@@ -354,7 +353,6 @@ class WorkDir(NamedTuple):
 
     def check(self, i: int):
         """None if cell i's file is present and matches its stored digest, else why not."""
-        from .results import _reason
 
         path = self.cell_path(i)
         if not path.exists():
@@ -366,7 +364,7 @@ class WorkDir(NamedTuple):
                     return "has no checksum (written by an older dubins-jax, or damaged)"
                 actual = cell_digest(fh)
         except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
-            return f"cannot be read ({_reason(err)})"
+            return f"cannot be read ({io_reason(err)})"
         if actual != stored:
             return "does not match its checksum (its contents changed after it was written)"
         return None

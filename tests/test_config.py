@@ -129,7 +129,12 @@ def test_the_integer_limits_are_the_schema_bounds():
 
 
 def test_the_builtin_gain_table_covers_every_builtin_and_gain():
-    assert set(BUILTIN_GAIN_KEYS) == set(CONTROLLERS)
+    # the eight built-ins of 0.1, set by the older sections too (a newer one needs no entry)
+    assert (
+        set(BUILTIN_GAIN_KEYS)
+        == {"clf", "open_loop", "mclf", "mclf_paper", "tvlqr", "vector_field", "pure_pursuit", "kanayama_v"}
+        <= set(CONTROLLERS)
+    )
     for name, fields in BUILTIN_GAIN_KEYS.items():
         gains = CONTROLLERS[name].gains
         names = set(getattr(gains, "_fields", ()))

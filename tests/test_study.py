@@ -155,7 +155,7 @@ def test_load_study_gives_the_inputs_of_rollout_batch_and_the_studys_draws(tmp_p
     np.testing.assert_array_equal(np.asarray(s.starts), same.x0)
     for name in ("final_error", "control_cost", "captured"):
         np.testing.assert_array_equal(np.asarray(getattr(out.metrics, name)), same.metrics[name])
-    noisy = dj.load_study(path, ["samples=8", "disturbance.control_sigma=0.05"])
+    noisy = dj.load_study(path, overrides=["samples=8", "disturbance.control_sigma=0.05"])
     assert noisy.starts.shape == (8, 3) and noisy.noisy
     grid = tmp_path / "g.toml"
     grid.write_text(STUDY + '[grid]\n"vehicle.turn_radius" = [1.0, 2.0]\n')

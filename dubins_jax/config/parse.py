@@ -150,7 +150,7 @@ def merge(data: dict, more: dict) -> dict:
     return out
 
 
-def from_dict(data: dict, base: Config | None = None, check: bool = True) -> Config:
+def from_dict(data: dict, *, base: Config | None = None, check: bool = True) -> Config:
     """Build a `Config` from a nested dict (unknown keys and wrong types are errors) and,
     unless `check` is false, validate the whole of it (`validate`)."""
     base = base or Config()
@@ -234,7 +234,7 @@ def overrides_dict(overrides: list[str]) -> dict:
     return data
 
 
-def with_overrides(cfg: Config, overrides: list[str], check: bool = True) -> Config:
+def with_overrides(cfg: Config, overrides: list[str], *, check: bool = True) -> Config:
     """Apply every `--set` override first, then validate the result once."""
     return from_dict(overrides_dict(overrides), base=cfg, check=check)
 
@@ -258,7 +258,7 @@ def read_toml(path) -> dict:
         ) from None
 
 
-def load_toml(path, allow_grid: bool = False, overrides=(), check: bool = True):
+def load_toml(path, *, allow_grid: bool = False, overrides=(), check: bool = True):
     """Read a TOML config file (every key optional) into a validated `Config`.
 
     `overrides` (`--set` texts) are applied on top of the file before the one validation;
