@@ -342,6 +342,12 @@ def format_rollouts(report: dict) -> str:
         if "skipped" in e:
             lines.append(f"{base:<16}{e['dtype']:<10}  skipped: {e['skipped']}")
             continue
+        if "ratio" in e:  # the alternating pair: its ratio is printed with the targets below
+            lines.append(
+                f"{base:<16}{e['dtype']:<10}  clf {e['first_s']:.3f} s, user_clf {e['second_s']:.3f} s per run "
+                f"(medians of {e['runs']} alternating runs)"
+            )
+            continue
         s = e.get("summary")
         cap = f"{s['captured']:.2%}" if s else ""
         err = f"{s['final_error_median']:.4f}" if s else ""
