@@ -121,3 +121,15 @@ def test_every_module_is_in_the_where_things_are_table():
         if not listed:
             missing.append(rel)
     assert not missing, f"modules missing from docs/reference/api/index.md: {missing}"
+
+
+def test_the_tests_the_docs_name_exist():
+    """A page that says which test holds a promise names a test file and function that exist."""
+    tests = ROOT / "tests"
+    source = "\n".join(p.read_text() for p in tests.glob("*.py"))
+    for page in [ROOT / "CONTRIBUTING.md", *_pages()]:
+        text = page.read_text()
+        for path in re.findall(r"tests/(test_\w+\.py)", text):
+            assert (tests / path).exists(), (page.name, path)
+        for name in re.findall(r"`(test_\w+?)_?(?:…)?`", text):
+            assert f"def {name}" in source, (page.name, name)
