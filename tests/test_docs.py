@@ -133,3 +133,20 @@ def test_the_tests_the_docs_name_exist():
             assert (tests / path).exists(), (page.name, path)
         for name in re.findall(r"`(test_\w+?)_?(?:…)?`", text):
             assert f"def {name}" in source, (page.name, name)
+
+
+def test_no_tracker_numbers_in_the_code_tests_or_studies():
+    files = [
+        *(ROOT / "dubins_jax").rglob("*.py"),
+        *(ROOT / "tests").glob("*.py"),
+        *(ROOT / "studies").glob("*.*"),
+        ROOT / "pyproject.toml",
+        ROOT / "mkdocs.yml",
+        ROOT / ".ci" / "run",
+    ]
+    for path in files:
+        if path.suffix in (".png", ".h5") or not path.is_file():
+            continue
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            if "TRACKER_NUMBER" not in line:
+                assert not TRACKER_NUMBER.search(line), f"{path.relative_to(ROOT)}:{i}: {line.strip()}"
