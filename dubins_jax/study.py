@@ -241,6 +241,7 @@ def iter_chunks(
     cfg: Config,
     ref: Reference,
     keys,
+    *,
     controllers=None,
     n_samples: int | None = None,
     chunk: int | None = None,
@@ -299,6 +300,7 @@ def run_samples(
     cfg: Config,
     ref: Reference,
     keys,
+    *,
     controllers=None,
     n_samples: int | None = None,
     chunk: int | None = None,
@@ -311,7 +313,7 @@ def run_samples(
     """
     controllers = tuple(controllers or cfg.controllers)
     chunks = []
-    for ch in iter_chunks(cfg, ref, keys, controllers, n_samples, chunk, dtype=dtype):
+    for ch in iter_chunks(cfg, ref, keys, controllers=controllers, n_samples=n_samples, chunk=chunk, dtype=dtype):
         chunks.append(ch)
         if progress:
             progress(ch.n)

@@ -508,7 +508,9 @@ def validate(
     out = {}
     for name, values in candidates.items():
         c = from_dict(config_override(space, values), base=cfg)  # validated: a value out of range stops here
-        res = run_samples(c, ref, study_keys(validation_seed), (controller,), n_samples, chunk)
+        res = run_samples(
+            c, ref, study_keys(validation_seed), controllers=(controller,), n_samples=n_samples, chunk=chunk
+        )
         res = res[group_name(controller)]
         out[name] = Validation(
             tuple(float(v) for v in values),
