@@ -37,7 +37,7 @@ from .disturbances import Disturbance, Features, features, sample_draws, split_d
 from .dynamics import Vehicle, clip_rate, step
 from .frames import Orbit
 from .metrics import Metrics, metrics_finalize, metrics_init, metrics_update
-from .reference import DEFAULT_WINDOW, Reference
+from .reference import DEFAULT_WINDOW, Reference, time_index
 
 DEFAULT_GAINS = {name: c.gains for name, c in BUILTINS.items()}  # SimParams().gains
 
@@ -346,7 +346,7 @@ def observe(
     without a reference: nothing it could read by mistake)."""
     dtype = state.dtype
     if controller.uses_reference:
-        k = jnp.clip(i, 0, ref.states.shape[0] - 1)
+        k = time_index(ref, i)
         ref_state, ref_u, seen_ref = ref.states[k], ref.controls[k], ref
     else:
         ref_state, ref_u, seen_ref = jnp.zeros((3,), dtype), jnp.zeros((), dtype), None

@@ -272,3 +272,20 @@ def _run(argv):
         return main(argv)
     except SystemExit as exc:
         return exc.code
+
+
+# The figures of `dubins-jax reproduce`, in the order it draws them (the paper's numbering).
+PAPER_FIGURES = (
+    "fig02_clf_trajectory",
+    "fig03_clf_control",
+    "fig04_optimal_trajectory",
+    "fig05_optimal_control",
+    "fig06_disturbed_suboptimal",
+    "fig07_mclf_disturbed",
+    "fig08_open_loop_disturbed",
+    "fig09_control_cost",
+    "fig10_time_cost",
+    "fig11_time_cost_ecdf",
+    "fig12_control_cost_ecdf",
+    "success_rates",
+)

@@ -8,7 +8,7 @@ import json
 import h5py
 import numpy as np
 import pytest
-from helpers import refused
+from helpers import PAPER_FIGURES, refused
 
 from dubins_jax.cli import main
 
@@ -115,20 +115,7 @@ def test_reproduce_results_layout(reproduced):
 def test_reproduce_writes_every_figure_and_no_partial_files(reproduced):
     out, _ = reproduced
     names = sorted(p.name for p in out.iterdir())
-    for stem in (
-        "fig02_clf_trajectory",
-        "fig03_clf_control",
-        "fig04_optimal_trajectory",
-        "fig05_optimal_control",
-        "fig06_disturbed_suboptimal",
-        "fig07_mclf_disturbed",
-        "fig08_open_loop_disturbed",
-        "fig09_control_cost",
-        "fig10_time_cost",
-        "fig11_time_cost_ecdf",
-        "fig12_control_cost_ecdf",
-        "success_rates",
-    ):
+    for stem in PAPER_FIGURES:
         assert f"{stem}.png" in names
     assert not [n for n in names if n.startswith(".")]
 

@@ -14,6 +14,7 @@ import pytest
 matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
+from helpers import PAPER_FIGURES
 
 from dubins_jax import figures
 from dubins_jax.config import Config
@@ -157,20 +158,7 @@ def _legend(ax):
 
 def test_every_paper_figure_is_built(paper_figs):
     _, figs = paper_figs
-    assert list(figs) == [
-        "fig02_clf_trajectory",
-        "fig03_clf_control",
-        "fig04_optimal_trajectory",
-        "fig05_optimal_control",
-        "fig06_disturbed_suboptimal",
-        "fig07_mclf_disturbed",
-        "fig08_open_loop_disturbed",
-        "fig09_control_cost",
-        "fig10_time_cost",
-        "fig11_time_cost_ecdf",
-        "fig12_control_cost_ecdf",
-        "success_rates",
-    ]
+    assert list(figs) == list(PAPER_FIGURES)
 
 
 @pytest.mark.parametrize(

@@ -118,18 +118,11 @@ def _cast(tree, dtype):
     )
 
 
-def interleaved_ratio(first, second, ref, x0s, keys, n_steps, repeats):
-    """Time per run of `second` over that of `first` (each a (controller, params) pair),
-    measured alternately, run for run, so that the machine's drifts (another process, a
+def interleaved_ratio(runs, repeats):
+    """The speed of the second of two compiled runs (`bench_jax`'s, already warm) over the
+    first's, timed alternately, run for run, so that the machine's drifts (another process, a
     frequency change) fall on both alike: {"first_s", "second_s" (medians), "ratio" (first's
     median over second's: a speed ratio), "runs"}."""
-    window = Config().tracker.window
-    runs = []
-    for controller, params in (first, second):
-        compiled = rollout_batch.lower(controller, params, x0s, keys, ref, n_steps, window=window).compile()
-        run = lambda compiled=compiled, params=params: jax.block_until_ready(compiled(params, x0s, keys, ref))
-        run()  # warm-up
-        runs.append(run)
     n = max(int(repeats), 7)
     times: list[list[float]] = [[], []]
     for _ in range(n):
@@ -142,7 +135,8 @@ def interleaved_ratio(first, second, ref, x0s, keys, n_steps, repeats):
 
 
 def bench_jax(controller, params, ref, x0s, keys, n_steps, repeats):
-    """One controller in the dtype of `x0s`: steps/s, compile time, temp memory, summary."""
+    """One controller in the dtype of `x0s`: (steps/s, compile time, temp memory, summary;
+    the compiled run, warm, for `interleaved_ratio`)."""
     window = Config().tracker.window
     t0 = time.perf_counter()
     compiled = rollout_batch.lower(controller, params, x0s, keys, ref, n_steps, window=window).compile()
@@ -152,13 +146,14 @@ def bench_jax(controller, params, ref, x0s, keys, n_steps, repeats):
     metrics = {k: np.asarray(v) for k, v in out.metrics._asdict().items()}
     mem = compiled.memory_analysis()
     temp = int(getattr(mem, "temp_size_in_bytes", -1)) if mem is not None else -1
-    return {
+    report = {
         "steps_per_s": x0s.shape[0] * n_steps / seconds,
         "compile_s": compile_s,
         "seconds": seconds,
         "temp_bytes": temp,
         "summary": _summary(metrics),
     }
+    return report, run
 
 
 def bench_fused(params, ref, x0s, n_steps, repeats):
@@ -254,21 +249,19 @@ def bench_rollouts(
         with jax.enable_x64(dtype == "float64"):
             params, ref = _cast(params32, dtype), _cast(Reference(*ref32), dtype)
             x0s = jnp.asarray(x0s32, dtype)
+            runs = {}
             for c in CONTROLLERS:
                 say(f"{c} {dtype}")
                 ctrl: str | Controller
                 ctrl, p = c, params
                 if c == "user_clf":  # its gains travel in params, as rollout_batch would put them
                     ctrl, p = USER_CLF, params._replace(gains={**params.gains, "user_clf": params.gains["clf"]})
-                results[c + suffix] = {
-                    "dtype": dtype,
-                    **bench_jax(ctrl, p, ref, x0s, jnp.asarray(keys), n_steps, repeats),
-                }
+                report, runs[c] = bench_jax(ctrl, p, ref, x0s, jnp.asarray(keys), n_steps, repeats)
+                results[c + suffix] = {"dtype": dtype, **report}
             say(f"user_clf against clf, alternately {dtype}")
-            user = (USER_CLF, params._replace(gains={**params.gains, "user_clf": params.gains["clf"]}))
             results["user_clf_pair" + suffix] = {
                 "dtype": dtype,
-                **interleaved_ratio(("clf", params), user, ref, x0s, jnp.asarray(keys), n_steps, repeats),
+                **interleaved_ratio((runs["clf"], runs["user_clf"]), repeats),
             }
             if fused:
                 say(f"xla_fused_clf {dtype}")
