@@ -66,6 +66,10 @@ class Estimate(NamedTuple):
         g: (k,) their margins.
         weights: (k,) their likelihood ratios φ/q (ones for mc and subset).
         info: method-specific details (levels, thresholds, acceptance, ess, design points).
+        trusted: whether the interval can be believed: False when a diagnostic says that it
+            cannot (too few effective weighted failures, runs that disagree beyond their
+            intervals, no convergence); `diagnostics` says why.
+        diagnostics: one sentence per finding, reasons for `trusted` False first.
     """
 
     p: float
@@ -77,6 +81,8 @@ class Estimate(NamedTuple):
     g: np.ndarray
     weights: np.ndarray
     info: dict
+    trusted: bool = True
+    diagnostics: tuple = ()
 
     def line(self) -> str:
         """`p_fail = p  [lo, hi]  cov c  (n rollouts, method)`."""
@@ -89,6 +95,8 @@ class Estimate(NamedTuple):
                 f"  NOT CONVERGED: no failure after {len(self.info['thresholds'])} levels "
                 "(its levels say p < p0^levels, which bounds nothing; more --budget, or is with --screen)"
             )
+        if not self.trusted:
+            text += "  UNTRUSTED: " + "; ".join(self.diagnostics)
         return text
 
 
