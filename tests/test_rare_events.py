@@ -19,12 +19,12 @@ from dubins_jax.rare_events import (
 )
 from dubins_jax.rare_events.estimators import (
     cross_entropy,
-    estimate,
     importance_sampling,
     monte_carlo,
     subset_simulation,
 )
 from dubins_jax.rare_events.falsify import FalsifyOptions, falsify, normal_sf
+from dubins_jax.rare_events.methods import estimate
 
 
 def test_parse_spec():

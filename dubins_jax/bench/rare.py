@@ -21,10 +21,11 @@ import jax
 import numpy as np
 
 from ..config import from_dict
-from ..rare_events.estimators import cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
+from ..rare_events.estimators import cross_entropy, importance_sampling, monte_carlo, subset_simulation
 from ..rare_events.falsify import FalsifyOptions, falsify, normal_sf
 from ..rare_events.limit_state import linear_limit_state, problem_from_config, rollout_limit_state
 from ..rare_events.margins import parse_spec
+from ..rare_events.methods import estimate
 
 CASES = {
     "vf_start": {"controller": "vector_field", "spec": "t_reach>13", "overrides": {"horizon": 20.0}},

@@ -1,5 +1,9 @@
 """`dubins-jax failure CONFIG.toml --spec SPEC`: a failure probability far below 1/samples,
-by mc, is, ce or subset (the flags and the file: `rare`)."""
+by auto (the default), mc, is, ce or subset (the flags and the file: `rare`).
+
+Every method's answer says whether its interval can be trusted (`trust`): the text ends in
+`UNTRUSTED: <why>`, the JSON has "trusted" and "diagnostics", and with --strict an
+untrusted answer exits 3."""
 
 from __future__ import annotations
 
@@ -10,8 +14,10 @@ import time
 import numpy as np
 
 from ..config import ConfigError
-from ..rare_events.estimators import METHODS, estimate, importance_sampling
+from ..rare_events.auto import MIN_BUDGET
+from ..rare_events.estimators import importance_sampling
 from ..rare_events.falsify import FalsifyOptions, falsify
+from ..rare_events.methods import METHODS, estimate
 from .context import RunContext
 from .errors import fail
 from .flags import int_arg
@@ -23,10 +29,22 @@ def add_parser(sub, common) -> None:
     add_shared_args(p, common)
     p.add_argument(
         "--method",
-        default="subset",
+        default="auto",
         choices=METHODS,
-        help="mc: plain Monte Carlo; is: importance sampling around falsify's design points; "
-        "ce: cross-entropy; subset: subset simulation (default)",
+        help="auto: screening, falsify, subset runs and defensive importance sampling, cross-checked "
+        "(default); mc: plain Monte Carlo; is: importance sampling around falsify's design points; "
+        "ce: cross-entropy; subset: independent subset-simulation runs",
+    )
+    p.add_argument(
+        "--runs",
+        type=int_arg("--runs", 1, 64),
+        default=None,
+        help="independent subset-simulation runs (subset: default 4; auto: default 3)",
+    )
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit 3 when the answer's interval cannot be trusted (the diagnostics say why)",
     )
     p.add_argument(
         "--budget",
@@ -48,6 +66,10 @@ def run(args, ctx: RunContext) -> int:
                 f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents "
                 f"(--restarts {opts.restarts} × --steps {opts.steps} × 3) for --method is"
             )
+    if args.method == "auto" and args.budget < MIN_BUDGET:
+        raise ConfigError(f"--budget = {args.budget}: must be at least {MIN_BUDGET} for --method auto")
+    if args.runs is not None and args.method not in ("auto", "subset"):
+        raise ConfigError(f"--runs = {args.runs}: only --method auto and subset take it")
     out, say, t0, problem, ls, keys = start(args, ctx, cfg, controller, spec, seed)
     say(
         f"failure: {controller}, {spec.text}, z of dimension {problem.dim}, method {args.method}, "
@@ -60,17 +82,14 @@ def run(args, ctx: RunContext) -> int:
             est = importance_sampling(ls, keys["sample"], args.budget, falsification=fal)
             groups["falsify"] = falsify_record(problem, fal, cfg=cfg)
         else:
-            est = estimate(args.method, ls, keys["sample"], args.budget)
+            kw = {} if args.runs is None else {"runs": args.runs}
+            est = estimate(args.method, ls, keys["sample"], args.budget, **kw)
     except RuntimeError as err:  # the method could not run (no failure found, budget spent)
         return fail(str(err), 1)
-    arrays = {"samples": est.samples.astype(np.float32), "g": est.g, "weights": est.weights}
-    attrs = {"p": est.p, "ci": np.asarray(est.ci), "cov": est.cov, "rollouts": est.rollouts, "method": est.method}
-    for k, v in est.info.items():
-        if isinstance(v, np.ndarray):
-            arrays[k] = v
-        else:
-            attrs[k] = v
-    groups["failure"] = (arrays, attrs)
+    stages = est.info.get("stages", {})
+    groups["failure"] = _record(est)
+    for name, stage in stages.items():
+        groups["failure/stages/" + name.replace(" ", "_")] = _record(stage)
     if out is not None:
         write(
             ctx,
@@ -88,16 +107,18 @@ def run(args, ctx: RunContext) -> int:
                 "seed": seed,
                 "method": args.method,
                 "budget": args.budget,
+                "runs": args.runs,
                 "restarts": args.restarts,
                 "steps": args.steps,
                 "screen": args.screen,
             },
         )
+    code = 3 if args.strict and not est.trusted else 0
     if args.json:
         extra = {
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in attrs.items()
-            if isinstance(v, (bool, int, float)) and k not in ("p", "cov", "rollouts")
+            for k, v in groups["failure"][1].items()
+            if isinstance(v, (bool, int, float)) and k not in ("p", "cov", "rollouts", "trusted")
         }
         print(
             json.dumps(
@@ -107,13 +128,54 @@ def run(args, ctx: RunContext) -> int:
                     "cov": est.cov if math.isfinite(est.cov) else None,
                     "rollouts": int(round(est.rollouts)),
                     "method": est.method,
+                    "trusted": est.trusted,
+                    "diagnostics": list(est.diagnostics),
                     "controller": controller,
                     "spec": spec.text,
+                    **({"stages": {k: _summary(v) for k, v in stages.items()}} if stages else {}),
                     **extra,
                 }
             )
         )
-        return 0
+        return code
     print(est.line())
+    for name, stage in stages.items():
+        print(f"  {name:>8}: " + stage.line())
     print(f"{time.perf_counter() - t0:.1f} s" + (f"; wrote {out}" if out is not None else ""))
-    return 0
+    return code
+
+
+def _finite(v):
+    return v if not isinstance(v, float) or math.isfinite(v) else None
+
+
+def _summary(est) -> dict:
+    """One stage's numbers for the JSON."""
+    return {
+        "p": est.p,
+        "ci": [est.ci[0], est.ci[1]],
+        "cov": _finite(est.cov),
+        "rollouts": int(round(est.rollouts)),
+        "trusted": est.trusted,
+        "diagnostics": list(est.diagnostics),
+    }
+
+
+def _record(est) -> tuple:
+    """(/failure arrays, attrs) of an `Estimate`: its samples, and its numbers and details."""
+    arrays = {"samples": est.samples.astype(np.float32), "g": est.g, "weights": est.weights}
+    attrs = {
+        "p": est.p,
+        "ci": np.asarray(est.ci),
+        "cov": est.cov,
+        "rollouts": est.rollouts,
+        "method": est.method,
+        "trusted": est.trusted,
+        "diagnostics": json.dumps(list(est.diagnostics)),
+    }
+    for k, v in est.info.items():
+        if isinstance(v, np.ndarray):
+            arrays[k] = v
+        elif isinstance(v, (bool, int, float, str, np.floating, np.integer)):
+            attrs[k] = v
+    return arrays, attrs

@@ -1,5 +1,6 @@
 """Rare failures: the most likely failure (`falsify`) and failure probabilities far
-below 1/samples (`estimators`: mc, is, ce, subset), on the rollout as a function of its
+below 1/samples (`methods`: auto, mc, is, ce, subset; `auto` the staged default, `trust`
+the checks that say when an interval cannot be believed), on the rollout as a function of its
 standard-normal disturbance vector z (`limit_state`, over `dubins_jax.latent`), for a failure
 spec (`margins`).  The command line is `dubins_jax.cli.falsify` and `dubins_jax.cli.failure`;
 the figures are `figures` (through `dubins-jax plot`).
@@ -19,7 +20,8 @@ Example:
     (1,)
 """
 
-from .estimators import METHODS, Estimate, cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
+from .auto import auto
+from .estimators import Estimate, cross_entropy, importance_sampling, monte_carlo, subset_simulation
 from .falsify import Falsification, FalsifyOptions, design_points, falsify, normal_sf
 from .limit_state import (
     FailureProblem,
@@ -30,6 +32,7 @@ from .limit_state import (
     rollout_limit_state,
 )
 from .margins import SPECS, Margin, Spec, batch_margin, parse_spec, spec_failed, trajectory_margin
+from .methods import METHODS, estimate
 
 __all__ = [
     "SPECS",
@@ -51,6 +54,7 @@ __all__ = [
     "falsify",
     "normal_sf",
     "METHODS",
+    "auto",
     "Estimate",
     "cross_entropy",
     "estimate",

@@ -46,10 +46,12 @@ from ..statistics import wilson_interval
 from .falsify import Falsification, FalsifyOptions, design_points, falsify
 from .host_rng import rng
 from .limit_state import LimitState
+from .trust import chi2_quantile, log_sd, lognormal_interval, spread_statistic, t975, weighted_checks
 
-METHODS = ("mc", "is", "ce", "subset")
 Z95 = 1.959963984540054
 KEEP_SAMPLES = 10_000  # rows of final-level samples an `Estimate` keeps
+DEFENSIVE = 0.1  # importance sampling's share of plain N(0, I) samples
+RUNS = 4  # independent subset-simulation runs of `estimate("subset", ...)`
 
 
 class Estimate(NamedTuple):
@@ -152,37 +154,52 @@ def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384) -> Estimate:
 # ---------------------------------------------------------------- is
 
 
-def _mixture_log_ratio(z, means, log_w):
-    """log φ(z)/q(z) for q = Σ_j w_j N(μ_j, I): −log Σ_j w_j exp(μ_j·z − ‖μ_j‖²/2)."""
-    a = z @ means.T - 0.5 * np.sum(means * means, axis=1)[None, :] + log_w[None, :]
+def _mixture_log_ratio(z, means, log_w, scales=None):
+    """log φ(z)/q(z) for q = Σ_j w_j N(μ_j, s_j² I) (s_j = 1 unless `scales` is given):
+    −log Σ_j w_j exp(−D log s_j − ‖z − μ_j‖²/(2 s_j²) + ‖z‖²/2)."""
+    if scales is None:
+        a = z @ means.T - 0.5 * np.sum(means * means, axis=1)[None, :] + log_w[None, :]
+    else:
+        s2 = np.asarray(scales, np.float64) ** 2
+        zz = np.sum(z * z, axis=1)[:, None]
+        mm = np.sum(means * means, axis=1)[None, :]
+        sq = zz - 2.0 * (z @ means.T) + mm  # ‖z − μ_j‖²
+        a = -z.shape[1] * 0.5 * np.log(s2)[None, :] - sq / (2.0 * s2[None, :]) + 0.5 * zz + log_w[None, :]
     top = a.max(axis=1, keepdims=True)
     return -(top[:, 0] + np.log(np.exp(a - top).sum(axis=1)))
 
 
-def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
-    """Sample n rows from the mixture and return (p̂, sd, ess, z_kept, g_kept, w_kept)."""
+def _is_estimate(ls, key, n: int, means, log_w, chunk: int, scales=None, on_failures=None):
+    """Sample n rows from the mixture Σ_j w_j N(μ_j, s_j² I) and return (p̂, sd, ess, z_kept,
+    g_kept, w_kept, v), v the failures' integrand values w·1_F (for
+    `trust.weighted_checks`); `on_failures(z_f, v_f)` sees each chunk's failures."""
     s1 = s2 = 0.0
-    kz, kg, kw = [], [], []
+    kz, kg, kw, fv = [], [], [], []
     n_kept = 0
     cum = np.cumsum(np.exp(log_w))
+    sc = np.ones(len(means)) if scales is None else np.asarray(scales, np.float64)
     for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
         kc, ku = fold(key, 2 * c), fold(key, 2 * c + 1)
         comp = np.searchsorted(cum, rng(ku).random(m) * cum[-1])
         comp = np.minimum(comp, len(means) - 1)
-        z = means[comp] + _normal(kc, m, ls.dim)
+        z = means[comp] + sc[comp, None] * _normal(kc, m, ls.dim)
         g = ls.g(z)
-        w = np.exp(_mixture_log_ratio(z, means, log_w)) * (g <= 0)
+        lr = _mixture_log_ratio(z, means, log_w, scales)
+        w = np.exp(lr) * (g <= 0)
+        fv.append(w[w > 0])
+        if on_failures is not None and (w > 0).any():
+            on_failures(z[w > 0], w[w > 0])
         s1 += w.sum()
         s2 += (w * w).sum()
         take = max(0, min(m, KEEP_SAMPLES - n_kept))
         kz.append(z[:take])
         kg.append(g[:take])
-        kw.append(np.exp(_mixture_log_ratio(z[:take], means, log_w)))
+        kw.append(np.exp(lr[:take]))
         n_kept += take
     p = s1 / n
     var = max(s2 / n - p * p, 0.0) / n
     ess = s1 * s1 / s2 if s2 > 0 else 0.0
-    return p, math.sqrt(var), ess, np.concatenate(kz), np.concatenate(kg), np.concatenate(kw)
+    return p, math.sqrt(var), ess, np.concatenate(kz), np.concatenate(kg), np.concatenate(kw), np.concatenate(fv)
 
 
 def _normal_ci(p, sd):
@@ -196,8 +213,14 @@ def importance_sampling(
     falsification: Falsification | None = None,
     falsify_options: FalsifyOptions = FalsifyOptions(),
     chunk: int = 16384,
+    defensive: float = DEFENSIVE,
 ) -> Estimate:
-    """Importance sampling around the design point(s) of `falsify`.
+    """Importance sampling around the design point(s) of `falsify`, with a nominal component.
+
+    The proposal is q = α₀·φ + (1 − α₀)·Σ_j w_j N(z*_j, I): the share α₀ = `defensive` of
+    plain N(0, I) samples bounds every ratio, φ/q ≤ 1/α₀ (Hesterberg's defensive mixture),
+    so that a failure region falsify missed enters the estimate at its plain-sampling rate
+    instead of not at all, and shows in the diagnostics as a heavy weight.
 
     Args:
         ls: the `LimitState`.
@@ -205,10 +228,12 @@ def importance_sampling(
         budget: rollouts in all, falsify's included (falsify runs first unless given).
         falsification: a finished `falsify` result to reuse (its rollouts are still counted).
         falsify_options: restarts and steps of the falsify run.
+        defensive: α₀ in [0, 1) (0: the design points alone, ratios unbounded).
 
     Returns:
-        `Estimate`; info: ess (effective number of weighted failures), design_points (K, D),
-        betas (K,), mixture weights (K,), the falsify rollouts.
+        `Estimate`; info: ess (effective number of weighted failures), khat, max_share,
+        design_points (K, D), betas (K,), mixture weights (K,), defensive, the falsify
+        rollouts. Trusted when the weighted failures pass `trust.weighted_checks`.
     """
     kf, ks = fold(key, 0), fold(key, 1)
     fal = falsification if falsification is not None else falsify(ls, kf, falsify_options)
@@ -229,8 +254,18 @@ def importance_sampling(
             f"importance sampling: the budget ({budget}) is spent by falsify "
             f"({int(spent)} rollout-equivalents); raise --budget"
         )
-    p, sd, ess, z, g, w = _is_estimate(ls, ks, n, means, log_w, chunk)
+    comp_means, comp_log_w = means, log_w
+    if defensive > 0:
+        comp_means = np.concatenate([np.zeros((1, ls.dim)), means])
+        comp_log_w = np.concatenate([[math.log(defensive)], log_w + math.log1p(-defensive)])
+    p, sd, _ess, z, g, w, v = _is_estimate(ls, ks, n, comp_means, comp_log_w, chunk)
     cov = sd / p if p > 0 else math.inf
+    checks, reasons = weighted_checks(v, bounded=defensive > 0)
+    notes = (
+        []
+        if defensive > 0
+        else ["no nominal component: a failure region falsify missed is not in p and would not show"]
+    )
     return Estimate(
         p,
         _normal_ci(p, sd),
@@ -241,14 +276,17 @@ def importance_sampling(
         g,
         w,
         {
-            "ess": ess,
+            **checks,
             "design_points": means,
             "betas": betas,
             "mixture_weights": np.exp(log_w),
+            "defensive": defensive,
             "falsify_rollouts": spent,
             "beta": fal.beta,
             "form_p": fal.form_p,
         },
+        trusted=not reasons,
+        diagnostics=tuple(reasons + notes),
     )
 
 
@@ -309,8 +347,11 @@ def cross_entropy(
     n = int(budget - spent)
     if n < 1:
         raise RuntimeError(f"cross entropy: the budget ({budget}) is spent by the adaptation; raise --budget")
-    p, sd, ess, z, g, w = _is_estimate(ls, fold(key, 1), n, mu[None], np.zeros(1), chunk)
+    p, sd, _ess, z, g, w, v = _is_estimate(ls, fold(key, 1), n, mu[None], np.zeros(1), chunk)
     cov = sd / p if p > 0 else math.inf
+    checks, reasons = weighted_checks(v)
+    if not converged:
+        reasons.insert(0, f"the mean did not reach the failure region in {len(thresholds)} levels")
     return Estimate(
         p,
         _normal_ci(p, sd),
@@ -323,10 +364,12 @@ def cross_entropy(
         {
             "levels": np.asarray(thresholds),
             "means": np.asarray(means),
-            "ess": ess,
+            **checks,
             "adapted": converged,
             "adaptation_rollouts": spent,
         },
+        trusted=not reasons,
+        diagnostics=tuple(reasons),
     )
 
 
@@ -358,8 +401,120 @@ def subset_simulation(
     budget: int | None = None,
     sigma0: float = 0.6,
     adapt: bool = True,
+    runs: int = 1,
 ) -> Estimate:
-    """Subset simulation with vectorised pCN moves (see the module notes).
+    """Subset simulation: `runs` independent runs of `subset_run`, pooled.
+
+    One run's CoV (Au & Beck's) takes its chains to explore every failure region; when the
+    failure set has regions the chains do not move between, a run reports a small CoV
+    around whichever regions it happened to enter, and nothing in the run shows it. Several
+    independent runs show it: their spread is compared with their own CoVs
+    (`trust.spread_statistic`, χ² at 99%). The pooled p̂ is the runs' mean; its CoV is the
+    larger of the pooled Au–Beck one and the runs' spread (sd/√R over the mean), and the
+    interval the wider of the log-normal one with the Au–Beck CoV and the Student-t one
+    from the runs' log-estimates. A single run is never `trusted` (nothing checks it).
+
+    Args:
+        ls, key, n_per_level, p0, max_levels, sigma0, adapt: as in `subset_run`.
+        budget: rollouts in all (each run gets budget/runs).
+        runs: R independent runs (keys fold_in(key, 1000 + r); run 0 with one run is
+            `subset_run(key)` itself).
+
+    Returns:
+        `Estimate`; info: the first run's level details (as `subset_run`), and runs,
+        run_p (R,), run_cov (R,), spread (X), spread_limit (its 99% point).
+    """
+    runs = int(runs)
+    if runs < 1:
+        raise ValueError(f"runs = {runs}: must be at least 1")
+    each = None if budget is None else int(budget) // runs
+    keys = [key] if runs == 1 else [fold(key, 1000 + r) for r in range(runs)]
+    ests = [subset_run(ls, k, n_per_level, p0, max_levels, each, sigma0, adapt) for k in keys]
+    if runs == 1:
+        e = ests[0]
+        reasons = [] if e.info["converged"] else ["no level reached a failure"]
+        notes = ["a single run: its CoV assumes the chains reach every failure region, which nothing checks (runs ≥ 2)"]
+        return e._replace(trusted=False, diagnostics=tuple(reasons + notes), info={**e.info, "runs": 1})
+    return _pool_runs(ests)
+
+
+def _pool_runs(ests) -> Estimate:
+    """The pooled `Estimate` of independent subset runs (see `subset_simulation`)."""
+    r = len(ests)
+    ps = np.array([e.p for e in ests])
+    covs = np.array([e.cov for e in ests])
+    ok = np.array([bool(e.info["converged"]) for e in ests])
+    first = ests[0]
+    info = {
+        **first.info,
+        "runs": r,
+        "run_p": ps,
+        "run_cov": covs,
+        "converged": bool(ok.all()),
+    }
+    rollouts = float(sum(e.rollouts for e in ests))
+    if not ok.any():
+        info.update(spread=math.nan, spread_limit=chi2_quantile(r - 1))
+        return first._replace(
+            p=0.0,
+            ci=(0.0, 1.0),
+            cov=math.inf,
+            rollouts=rollouts,
+            info=info,
+            trusted=False,
+            diagnostics=(f"no failure reached in any of {r} runs",),
+        )
+    good = ps[ok]
+    p = float(good.mean())
+    cov_ab = float(math.sqrt(np.sum((good * covs[ok]) ** 2)) / (good.size * p))
+    reasons = []
+    if not ok.all():
+        reasons.append(
+            f"{int((~ok).sum())} of {r} runs reached no failure: a region the others found is not reached every time"
+        )
+    if good.size >= 2:
+        logs = np.log(good)
+        var = np.array([log_sd(c) ** 2 for c in covs[ok]])
+        x = spread_statistic(logs, var)
+        limit = chi2_quantile(good.size - 1)
+        cov_rep = float(good.std(ddof=1) / (math.sqrt(good.size) * p))
+        half_t = t975(good.size - 1) * float(logs.std(ddof=1)) / math.sqrt(good.size)
+        if math.isfinite(x) and x > limit:
+            reasons.append(
+                f"the {good.size} runs disagree beyond their CoVs (p from {good.min():.2e} to {good.max():.2e}; "
+                f"spread {x:.1f} > {limit:.1f}): their chains did not find the same failure regions"
+            )
+    else:
+        x, limit, cov_rep, half_t = math.nan, math.nan, math.inf, math.inf
+    cov = max(cov_ab, cov_rep)
+    lo, hi = lognormal_interval(p, cov_ab)
+    if math.isfinite(half_t):
+        lo, hi = min(lo, p * math.exp(-half_t)), max(hi, min(1.0, p * math.exp(half_t)))
+    else:
+        lo, hi = 0.0, 1.0
+    info.update(spread=x, spread_limit=limit, cov_au_beck=cov_ab, cov_runs=cov_rep)
+    return first._replace(
+        p=p,
+        ci=(lo, hi),
+        cov=cov,
+        rollouts=rollouts,
+        info=info,
+        trusted=not reasons,
+        diagnostics=tuple(reasons),
+    )
+
+
+def subset_run(
+    ls: LimitState,
+    key,
+    n_per_level: int = 2000,
+    p0: float = 0.1,
+    max_levels: int = 20,
+    budget: int | None = None,
+    sigma0: float = 0.6,
+    adapt: bool = True,
+) -> Estimate:
+    """One run of subset simulation with vectorised pCN moves (see the module notes).
 
     Args:
         ls: the `LimitState`.
@@ -482,32 +637,11 @@ def subset_simulation(
     )
 
 
-def estimate(method: str, ls: LimitState, key, budget: int, **kw) -> Estimate:
-    """Dispatch on `method` ("mc", "is", "ce", "subset") with a total rollout `budget`.
-
-    subset uses N = budget/(1 + 0.9·L) per level with L = 8 levels planned (enough for
-    p ≈ 1e-8 at p₀ = 0.1), rounded down to a multiple of 10, unless n_per_level is given.
-    """
-    if method == "mc":
-        return monte_carlo(ls, key, budget, **kw)
-    if method == "is":
-        return importance_sampling(ls, key, budget, **kw)
-    if method == "ce":
-        kw.setdefault("n_per_level", max(100, budget // 20))
-        return cross_entropy(ls, key, budget, **kw)
-    if method == "subset":
-        if "n_per_level" not in kw:
-            kw["n_per_level"] = max(100, int(budget / (1 + 0.9 * 8)) // 10 * 10)
-        return subset_simulation(ls, key, budget=budget, **kw)
-    raise ValueError(f"--method = {method!r}: must be one of {', '.join(METHODS)}")
-
-
 __all__ = [
-    "METHODS",
     "Estimate",
     "monte_carlo",
     "importance_sampling",
     "cross_entropy",
     "subset_simulation",
-    "estimate",
+    "subset_run",
 ]

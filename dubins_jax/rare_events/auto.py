@@ -1,0 +1,495 @@
+"""`auto`: a failure probability that is right on a failure set nobody has looked at, or says
+that it cannot be trusted.
+
+Notation: z ~ N(0, I_D), g(z) ≤ 0 failure (`limit_state`), B the rollout budget; φ the
+standard-normal density, φ_σ that of N(0, σ² I); estimates carry a CoV and a 95% interval.
+Each stage spends a share of B and hands what it found to the next:
+
+    screen   B_s = 15% of B: half N(0, I), half σ_w·N(0, I) with σ_w = 1 + 1.5·√(3/D)
+             (2.5 in D = 3, close to 1 in D = thousands, where widening only wastes
+             samples). Estimated with the deterministic-mixture ratios w = φ/q,
+             q = ½φ + ½φ_σ, so w ≤ 2: an unbiased estimate in its own right, and two
+             bounds that hold whatever the geometry: p ≥ the Wilson lower bound of the
+             plain half, p ≤ 2 × the Wilson upper bound of q(F).
+    falsify  gradient-refined design points, started from the screen's samples (no
+             extra screening), the options of `AUTO_FALSIFY`.
+    subset   40% of B as `RUNS` independent subset-simulation runs (`subset_simulation`:
+             its runs' spread checked against their CoVs).
+    is       the rest: defensive importance sampling from
+                 q = α₀ φ + α_w φ_σ + (1 − α₀ − α_w) Σ_j a_j N(m_j, I)
+             with α₀ = α_w = 0.1 (α_w = 0 for D > 50), one component at each distinct
+             failure point that the screen, falsify and the subset runs found (greedy by
+             ‖z‖, at least 1 apart, ‖m_j‖ within 2 of the smallest, at most 16). The ratios
+             are bounded by 1/α₀, so a region every component missed enters at its
+             plain-sampling rate and shows as a heavy weight instead of vanishing. A pilot
+             third of the stage sets a_j from each component's share of the weighted
+             failures (half of it uniform) and adds components at pilot failures far from
+             every m_j; the final two thirds give the estimate.
+
+Each stage's estimate is checked by its own evidence (`trust`): the weighted failures'
+effective number, the Pareto k̂ of their ratios, one sample's share; the subset runs'
+spread. The answer combines the trusted stage estimates (in log p, by inverse variance)
+when every pair of them agrees within their CoVs and the screen's two bounds hold; a
+disagreement, or no trusted estimate at all, makes the answer `trusted` False with the
+reasons in `diagnostics`. A stage that is not trusted is still reported (info["stages"]).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .estimators import (
+    KEEP_SAMPLES,
+    Estimate,
+    _chunks,
+    _mixture_log_ratio,
+    _normal,
+    _normal_ci,
+    fold,
+    subset_simulation,
+)
+from .falsify import Falsification, FalsifyOptions, falsify, normal_sf
+from .host_rng import rng
+from .limit_state import LimitState
+from .trust import Z95, agree, chi2_quantile, log_sd, poisson_bounds, weighted_checks
+
+SCREEN_SHARE = 0.15
+SUBSET_SHARE = 0.40
+RUNS = 3
+NOMINAL_SHARE = 0.1
+WIDE_SHARE = 0.1
+MAX_COMPONENTS = 16
+SEPARATION = 1.0
+BETA_WINDOW = 2.0
+MIN_BUDGET = 5000
+AUTO_FALSIFY = FalsifyOptions(restarts=8, steps=60)
+
+
+def wide_scale(dim: int) -> float:
+    """σ_w = 1 + 1.5·√(3/D): the screen's widened share."""
+    return 1.0 + 1.5 * math.sqrt(3.0 / max(int(dim), 3))
+
+
+def _screen(ls: LimitState, key, n: int, chunk: int):
+    """The screen: (Estimate, z (n, D), g (n,), bounds (lo, hi)) (see the module notes)."""
+    d = ls.dim
+    n_plain = n // 2
+    n_wide = n - n_plain
+    sw = wide_scale(d)
+    zs, gs = [], []
+    for part, (m, scale) in enumerate(((n_plain, 1.0), (n_wide, sw))):
+        for c, (_lo, mm) in enumerate(_chunks(m, chunk)):
+            z = scale * _normal(fold(key, 2 * c + part), mm, d)
+            zs.append(z)
+            gs.append(ls.g(z))
+    z, g = np.concatenate(zs), np.concatenate(gs)
+    a, b = n_plain / n, n_wide / n
+    means = np.zeros((2, d))
+    lr = _mixture_log_ratio(z, means, np.log([a, b]), scales=np.array([1.0, sw]))
+    f = g <= 0
+    v = np.exp(lr[f])
+    p = float(v.sum() / n)
+    var = max(float((v * v).sum()) / n - p * p, 0.0) / n
+    cov = math.sqrt(var) / p if p > 0 else math.inf
+    checks, reasons = weighted_checks(v, bounded=True)
+    k_plain = int(f[:n_plain].sum())
+    lo_bound = poisson_bounds(k_plain, n_plain)[0]
+    hi_bound = min(1.0, poisson_bounds(int(f.sum()), n)[1] / a)
+    info = {**checks, "failures": int(f.sum()), "plain_failures": k_plain, "wide_scale": sw}
+    info.update(lower_bound=lo_bound, upper_bound=hi_bound)
+    if not f.any():
+        reasons = [f"no failure among {n} screening samples"]
+    take = min(int(f.sum()), KEEP_SAMPLES)
+    est = Estimate(
+        p,
+        _normal_ci(p, math.sqrt(var)) if p > 0 else (0.0, hi_bound),
+        cov,
+        float(n),
+        "screen",
+        z[f][:take],
+        g[f][:take],
+        v[:take],
+        info,
+        trusted=not reasons,
+        diagnostics=tuple(reasons),
+    )
+    return est, z, g, (lo_bound, hi_bound)
+
+
+def _regions(points, beta_cap: float = math.inf) -> np.ndarray:
+    """Distinct failure points: greedy by ‖z‖, each ≥ `SEPARATION` from the kept ones, within
+    `BETA_WINDOW` of the smallest ‖z‖ and of `beta_cap`, at most `MAX_COMPONENTS`; (K, D)."""
+    pts = np.concatenate([p for p in points if len(p)]) if any(len(p) for p in points) else None
+    if pts is None:
+        return np.zeros((0, 0))
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    norms = np.linalg.norm(pts, axis=1)
+    order = np.argsort(norms, kind="stable")
+    kept: list[np.ndarray] = []
+    for i in order:
+        if norms[i] > min(norms[order[0]], beta_cap) + BETA_WINDOW or len(kept) >= MAX_COMPONENTS:
+            break
+        if all(np.linalg.norm(pts[i] - q) > SEPARATION for q in kept):
+            kept.append(pts[i])
+    return np.asarray(kept)
+
+
+def _beta_index(p: float) -> float:
+    """−Φ⁻¹(p) by bisection on `normal_sf` (inf for p = 0)."""
+    if not p > 0:
+        return math.inf
+    lo, hi = -10.0, 40.0
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if normal_sf(mid) > p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _falsify(ls: LimitState, key, z, g, options: FalsifyOptions) -> Falsification | None:
+    """falsify started from the screen's samples (None when the limit state has no gradient)."""
+    if ls.value_and_grad is None:
+        return None
+    try:
+        return falsify(ls, key, options, candidates=(z, g))
+    except TypeError:  # TEMPORARY until falsify takes candidates
+        return falsify(ls, key, options._replace(screen=2000))
+
+
+def _falsify_points(fal: Falsification | None) -> np.ndarray:
+    if fal is None or not fal.found:
+        return np.zeros((0, 0))
+    regions = getattr(fal, "regions", None)
+    if regions is not None and len(regions.z):
+        return np.asarray(regions.z)
+    ok = np.isfinite(fal.restarts_beta)
+    return fal.restarts_z[ok]
+
+
+class _Family(NamedTuple):
+    """Components N(m_j, L Lᵀ) sharing one factor L: means (K, D), L (D, D), L⁻¹, log|L|, and
+    their log mixture weights (K,)."""
+
+    means: np.ndarray
+    chol: np.ndarray
+    inv: np.ndarray
+    log_det: float
+    log_w: np.ndarray
+    mode: bool  # a component at a failure point (else the nominal or the wide one)
+
+
+def _family(means, chol, weights, mode: bool) -> _Family:
+    chol = np.asarray(chol, np.float64)
+    return _Family(
+        np.asarray(means, np.float64).reshape(-1, chol.shape[0]),
+        chol,
+        np.linalg.inv(chol),
+        float(np.sum(np.log(np.diag(chol)))),
+        np.log(np.asarray(weights, np.float64)),
+        mode,
+    )
+
+
+def _log_terms(z, fam: _Family):
+    """(S, K): log w_j + log N(z; m_j, LLᵀ) − log φ(z), and the whitened squared distances."""
+    y = z @ fam.inv.T  # (S, D): L⁻¹ z
+    ym = fam.means @ fam.inv.T  # (K, D)
+    sq = np.sum(y * y, 1)[:, None] - 2.0 * y @ ym.T + np.sum(ym * ym, 1)[None, :]
+    sq = np.maximum(sq, 0.0)
+    return fam.log_w[None, :] - 0.5 * sq - fam.log_det + 0.5 * np.sum(z * z, 1)[:, None], sq
+
+
+def _log_ratio(z, families) -> tuple[np.ndarray, np.ndarray]:
+    """(log φ(z)/q(z) (S,), the smallest whitened squared distance to a mode component (S,))."""
+    terms, near = [], np.full(len(z), np.inf)
+    for fam in families:
+        t, sq = _log_terms(z, fam)
+        terms.append(t)
+        if fam.mode and sq.shape[1]:
+            near = np.minimum(near, sq.min(axis=1))
+    a = np.concatenate(terms, axis=1)
+    top = a.max(axis=1, keepdims=True)
+    return -(top[:, 0] + np.log(np.exp(a - top).sum(axis=1))), near
+
+
+def _draw(key, m: int, families, dim: int) -> np.ndarray:
+    """m rows from the mixture of `families`."""
+    w = np.exp(np.concatenate([f.log_w for f in families]))
+    comp = np.minimum(np.searchsorted(np.cumsum(w), rng(fold(key, 0)).random(m) * w.sum()), len(w) - 1)
+    xi = _normal(fold(key, 1), m, dim)
+    z = np.empty((m, dim))
+    lo = 0
+    for fam in families:
+        k = len(fam.means)
+        sel = (comp >= lo) & (comp < lo + k)
+        z[sel] = fam.means[comp[sel] - lo] + xi[sel] @ fam.chol.T
+        lo += k
+    return z
+
+
+def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str):
+    """Importance sampling from `families`: (Estimate, failures z (≤ 20,000 rows), their v)."""
+    d = ls.dim
+    far_sq = chi2_quantile(d, 3.090232306167813)  # a mode component's own ‖L⁻¹(z − m)‖², 99.9%
+    s1 = s2 = far = 0.0
+    vs, fz, kz, kg, kw = [], [], [], [], []
+    kept = 0
+    has_modes = any(f.mode and len(f.means) for f in families)
+    for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
+        z = _draw(fold(key, c), m, families, d)
+        g = ls.g(z)
+        lr, near = _log_ratio(z, families)
+        f = g <= 0
+        v = np.exp(lr[f])
+        s1 += float(v.sum())
+        s2 += float((v * v).sum())
+        if has_modes:
+            far += float(v[near[f] > far_sq].sum())
+        vs.append(v)
+        fz.append(z[f][: max(0, 20_000 - sum(len(x) for x in fz))])
+        take = max(0, min(m, KEEP_SAMPLES - kept))
+        kz.append(z[:take])
+        kg.append(g[:take])
+        kw.append(np.exp(lr[:take]))
+        kept += take
+    p = s1 / n
+    sd = math.sqrt(max(s2 / n - p * p, 0.0) / n)
+    v = np.concatenate(vs)
+    checks, reasons = weighted_checks(v, bounded=True)  # φ/q ≤ 1/α₀: the far share says what k̂ would
+    if p == 0:
+        reasons = [f"no failure among {n} samples"]
+    far_share = far / s1 if s1 > 0 else 0.0
+    if far_share > 0.2:
+        reasons.insert(0, f"{far_share:.0%} of p comes from failures far from every component (a region not covered)")
+    est = Estimate(
+        p,
+        _normal_ci(p, sd),
+        sd / p if p > 0 else math.inf,
+        float(n),
+        name,
+        np.concatenate(kz),
+        np.concatenate(kg),
+        np.concatenate(kw),
+        {**checks, "far_share": far_share},
+        trusted=not reasons,
+        diagnostics=tuple(reasons),
+    )
+    return est, np.concatenate(fz), v[: len(np.concatenate(fz))]
+
+
+KERNEL_DIM = 20  # up to this D the mode components are kernels fitted to the failures
+KERNELS = 200
+
+
+def _defensive(dim: int) -> list:
+    """The nominal and (D ≤ 50) wide families, with their shares."""
+    eye = np.eye(dim)
+    fams = [_family(np.zeros((1, dim)), eye, [NOMINAL_SHARE], False)]
+    if dim <= 50:
+        fams.append(_family(np.zeros((1, dim)), wide_scale(dim) * eye, [WIDE_SHARE], False))
+    return fams
+
+
+def _kernels(points, weights, dim: int, share: float, key) -> _Family:
+    """A kernel family at up to `KERNELS` of `points` drawn ∝ `weights`: covariance h²·Σ_F,
+    Σ_F the points' weighted covariance (eigenvalues floored at 0.05²), h Silverman's
+    factor for K points in D dimensions."""
+    w = np.asarray(weights, np.float64)
+    w = w / w.sum()
+    k = min(KERNELS, len(points))
+    idx = rng(key).choice(len(points), size=k, replace=len(points) < KERNELS, p=w) if len(points) > k else np.arange(k)
+    mean = w @ points
+    cov = ((points - mean) * w[:, None]).T @ (points - mean)
+    vals, vecs = np.linalg.eigh(cov + 1e-12 * np.eye(dim))
+    vals = np.maximum(vals, 0.05**2)
+    h = (4.0 / (dim + 2)) ** (1.0 / (dim + 4)) * max(k, 1) ** (-1.0 / (dim + 4))
+    chol = np.linalg.cholesky((vecs * (h * h * vals)) @ vecs.T)
+    return _family(points[idx], chol, np.full(k, share / k), True)
+
+
+def _modes_family(modes, dim: int, share: float) -> _Family:
+    """Unit-covariance components at the design points, weighted half uniformly and half by
+    their first-order probabilities."""
+    betas = np.linalg.norm(modes, axis=1)
+    form = np.exp(-0.5 * (betas**2 - betas.min() ** 2))
+    w = 0.5 / len(modes) + 0.5 * form / form.sum()
+    return _family(modes, np.eye(dim), share * w / w.sum(), True)
+
+
+def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int):
+    """The defensive-mixture stage: (Estimate, its pilot Estimate) (see the module notes)."""
+    d = ls.dim
+    fams = _defensive(d)
+    share = 1.0 - sum(float(np.exp(f.log_w).sum()) for f in fams)
+    kernel = d <= KERNEL_DIM and len(points) >= 1
+    if kernel:
+        fams.append(_kernels(points, point_w, d, share, fold(key, 2)))
+    elif len(modes):
+        fams.append(_modes_family(modes, d, share))
+    else:  # nothing found: the nominal and wide shares alone
+        total = sum(float(np.exp(f.log_w).sum()) for f in fams)
+        fams = [f._replace(log_w=f.log_w - math.log(total)) for f in fams]
+    n_pilot = max(1, n // 3)
+    pilot, fz, fv = _mixture_is(ls, fold(key, 0), n_pilot, fams, chunk, "is pilot")
+    if kernel and len(fz) >= 20:  # refit to the pilot's weighted failures (draws of φ restricted to F)
+        fams = [
+            *fams[:-1],
+            _kernels(
+                np.concatenate([fz, points]),
+                np.concatenate([fv / fv.sum(), 0.1 * point_w / point_w.sum()]),
+                d,
+                share,
+                fold(key, 3),
+            ),
+        ]
+    est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams, chunk, "is")
+    diag = list(est.diagnostics)
+    if est.p > 0 and pilot.p > 0 and not agree(est.p, est.cov, pilot.p, pilot.cov):
+        diag.insert(0, f"the pilot ({pilot.p:.2e}) and the final draw ({est.p:.2e}) disagree")
+    comps = np.concatenate([f.means for f in fams if f.mode]) if any(f.mode for f in fams) else np.zeros((0, d))
+    info = {**est.info, "components": comps, "pilot_p": pilot.p, "pilot_cov": pilot.cov, "kernels": kernel}
+    est = est._replace(rollouts=float(n), info=info, trusted=not diag, diagnostics=tuple(diag))
+    return est, pilot
+
+
+def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]]:
+    """(p, ci, cov, trusted, diagnostics) from the stages' estimates (see the module notes)."""
+    trusted = {k: e for k, e in stages.items() if e.trusted and e.p > 0 and math.isfinite(e.cov)}
+    diag: list[str] = []
+    for name, e in stages.items():
+        if not e.trusted:
+            diag.append(f"{name} not trusted: " + "; ".join(e.diagnostics))
+    if not trusted:
+        found = [e for e in stages.values() if e.p > 0 and math.isfinite(e.cov)]
+        if not found:
+            hi = bounds[1]
+            return 0.0, (0.0, hi), math.inf, False, [f"no failure found: only p < {hi:.2e} holds", *diag]
+        best = min(found, key=lambda e: e.cov)
+        return best.p, best.ci, best.cov, False, ["no stage's estimate can be trusted", *diag]
+    names = list(trusted)
+    ok = True
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            ea, eb = trusted[a], trusted[b]
+            if not agree(ea.p, ea.cov, eb.p, eb.cov):
+                ok = False
+                diag.insert(0, f"{a} ({ea.p:.2e}) and {b} ({eb.p:.2e}) disagree beyond their intervals")
+    inv = {k: 1.0 / log_sd(e.cov) ** 2 for k, e in trusted.items()}
+    total = sum(inv.values())
+    logp = sum(math.log(trusted[k].p) * w for k, w in inv.items()) / total
+    s = 1.0 / math.sqrt(total)
+    p = math.exp(logp)
+    ci = (p * math.exp(-Z95 * s), min(1.0, p * math.exp(Z95 * s)))
+    cov = math.sqrt(math.expm1(s * s))
+    if not ok:  # an interval that spans every trusted stage's
+        ci = (min(e.ci[0] for e in trusted.values()), max(e.ci[1] for e in trusted.values()))
+    lo_b, hi_b = bounds
+    if ci[1] < lo_b:
+        ok = False
+        diag.insert(0, f"the interval lies below the plain screen's lower bound {lo_b:.2e}: a region is missed")
+    if ci[0] > hi_b:
+        ok = False
+        diag.insert(0, f"the interval lies above the screen's upper bound {hi_b:.2e}")
+    # a stage not trusted whose own interval excludes the answer is worth a line
+    for name, e in stages.items():
+        if name not in trusted and e.p > 0 and e.ci[0] > ci[1]:
+            diag.append(f"{name}'s interval [{e.ci[0]:.2e}, {e.ci[1]:.2e}] lies above the answer")
+    return p, ci, cov, ok, diag
+
+
+def auto(
+    ls: LimitState,
+    key,
+    budget: int,
+    *,
+    runs: int = RUNS,
+    falsify_options: FalsifyOptions = AUTO_FALSIFY,
+    chunk: int = 16384,
+) -> Estimate:
+    """The staged estimate of the module notes within `budget` rollouts.
+
+    Args:
+        ls: the `LimitState`.
+        key: a JAX PRNG key (every stage draws from its own fold of it).
+        budget: rollouts in all (≥ `MIN_BUDGET`).
+        runs: independent subset-simulation runs.
+        falsify_options: the falsify stage's restarts and steps.
+
+    Returns:
+        `Estimate` (method "auto"); info: stages (name → that stage's Estimate: screen,
+        subset, is, is pilot), components (K, D), the falsify result's beta, the screen's
+        bounds, and the shares spent.
+
+    Example:
+        >>> from dubins_jax.rare_events import linear_limit_state
+        >>> est = auto(linear_limit_state(4.0, 3), jax.random.PRNGKey(0), 20_000)
+        >>> est.trusted, est.ci[0] < 3.17e-5 < est.ci[1]
+        (True, True)
+    """
+    budget = int(budget)
+    if budget < MIN_BUDGET:
+        raise ValueError(f"--budget = {budget}: auto needs at least {MIN_BUDGET} rollouts")
+    n_screen = int(SCREEN_SHARE * budget)
+    screen, z, g, bounds = _screen(ls, fold(key, 0), n_screen, chunk)
+    fal = _falsify(ls, fold(key, 1), z, g, falsify_options)
+    spent = n_screen + (fal.rollouts if fal is not None else 0.0)
+    n_subset = int(SUBSET_SHARE * budget)
+    sub = subset_simulation(
+        ls,
+        fold(key, 2),
+        n_per_level=max(100, int(n_subset / runs / (1 + 0.9 * 8)) // 10 * 10),
+        budget=n_subset,
+        runs=runs,
+    )
+    spent += sub.rollouts
+    sub_fail = sub.samples[sub.g <= 0] if len(sub.g) else np.zeros((0, ls.dim))
+    # the kernels' points: every failure seen, the screen's weighted by their ratios (they are
+    # draws of q, not of φ), the subset's (draws of φ restricted to F, roughly) and falsify's alike
+    fpts = _falsify_points(fal).reshape(-1, ls.dim)
+    points = np.concatenate([screen.samples.reshape(-1, ls.dim), sub_fail, fpts])
+    sw = screen.weights / screen.weights.sum() if len(screen.weights) else np.zeros(0)
+    point_w = np.concatenate([sw, np.full(len(sub_fail), 1.0 / max(len(sub_fail), 1)), np.full(len(fpts), 0.2)])
+    # a mean far beyond the first-order index of what is known, β = −Φ⁻¹(p), is a poor one:
+    # its ratios' variance grows as e^{‖m‖²} (raw failures in high D lie at ‖z‖ ≈ √D)
+    known = max([e.p for e in (screen, sub) if e.p > 0] or [0.0])
+    modes = _regions([screen.samples, _falsify_points(fal), sub_fail], beta_cap=_beta_index(known))
+    modes = modes.reshape(-1, ls.dim)
+    n_is = int(budget - spent)
+    if n_is < 100:
+        raise RuntimeError(f"auto: the budget ({budget}) is spent before importance sampling; raise --budget")
+    is_est, pilot = _importance(ls, fold(key, 3), n_is, points, point_w, modes, chunk)
+    spent += is_est.rollouts
+    stages = {"screen": screen, "subset": sub, "is": is_est}
+    p, ci, cov, trusted, diag = _combine(stages, bounds)
+    info = {
+        "stages": {**stages, "is pilot": pilot},
+        "components": modes,
+        "beta": fal.beta if fal is not None else math.inf,
+        "lower_bound": bounds[0],
+        "upper_bound": bounds[1],
+        "screen_rollouts": float(n_screen),
+        "falsify_rollouts": float(fal.rollouts) if fal is not None else 0.0,
+        "subset_rollouts": sub.rollouts,
+        "is_rollouts": is_est.rollouts,
+    }
+    return Estimate(
+        p,
+        ci,
+        cov,
+        float(spent),
+        "auto",
+        is_est.samples,
+        is_est.g,
+        is_est.weights,
+        info,
+        trusted=trusted,
+        diagnostics=tuple(diag),
+    )
+
+
+__all__ = ["auto", "wide_scale", "MIN_BUDGET", "AUTO_FALSIFY"]
