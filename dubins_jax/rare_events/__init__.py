@@ -1,8 +1,9 @@
 """Rare failures: the most likely failure (`falsify`) and failure probabilities far
 below 1/samples (`estimators`: mc, is, ce, subset), on the rollout as a function of its
 standard-normal disturbance vector z (`limit_state`, over `dubins_jax.latent`), for a failure
-spec (`margins`).  The command line is `dubins_jax.cli.falsify` and `dubins_jax.cli.failure`;
-the figures are `figures` (through `dubins-jax plot`).
+spec (`margins`); limit states with known answers, and the harness that measures each
+estimator's honesty on them (`bank`).  The command line is `dubins_jax.cli.falsify` and
+`dubins_jax.cli.failure`; the figures are `figures` (through `dubins-jax plot`).
 
 Example:
     A known answer first: the linear limit state g(z) = 4 − z₁ fails with p = Φ(−4) = 3.17e-5.
@@ -19,6 +20,7 @@ Example:
     (1,)
 """
 
+from .bank import BANK, BankCase, bank_cases, format_bank, run_bank
 from .estimators import METHODS, Estimate, cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
 from .falsify import Falsification, FalsifyOptions, design_points, falsify, normal_sf
 from .limit_state import (
@@ -32,6 +34,11 @@ from .limit_state import (
 from .margins import SPECS, Margin, Spec, batch_margin, parse_spec, spec_failed, trajectory_margin
 
 __all__ = [
+    "BANK",
+    "BankCase",
+    "bank_cases",
+    "format_bank",
+    "run_bank",
     "SPECS",
     "Margin",
     "Spec",

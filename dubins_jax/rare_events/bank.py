@@ -202,11 +202,45 @@ def two_region_limit_state(beta1: float, width: float, beta2: float, dim: int, s
 
 # ---------------------------------------------------------------- the bank
 
-LINEAR = {"beta": 4.0, "dim": 10}
-PARABOLIC = {"beta": 4.5, "kappa": -0.5, "dim": 10}
-TWO_REGION = {"beta1": 3.4, "width": 0.01, "beta2": 4.0, "dim": 10}
-BAND_3D = {"beta": 3.25, "kappa": 1.0, "width": 0.01, "dim": 3}
-BAND_500D = {"beta": 3.25, "kappa": 0.15, "width": 0.01, "dim": 500}
+
+class Linear(NamedTuple):
+    """β and D of `linear_limit_state` along (1, …, 1)/√D."""
+
+    beta: float
+    dim: int
+
+
+class Parabolic(NamedTuple):
+    """β, κ and D of `parabolic_limit_state`."""
+
+    beta: float
+    kappa: float
+    dim: int
+
+
+class TwoRegion(NamedTuple):
+    """β₁, the slab's width w, β₂ and D of `two_region_limit_state`."""
+
+    beta1: float
+    width: float
+    beta2: float
+    dim: int
+
+
+class Band(NamedTuple):
+    """β, κ, the width w and D of `band_limit_state`."""
+
+    beta: float
+    kappa: float
+    width: float
+    dim: int
+
+
+LINEAR = Linear(beta=4.0, dim=10)
+PARABOLIC = Parabolic(beta=4.5, kappa=-0.5, dim=10)
+TWO_REGION = TwoRegion(beta1=3.4, width=0.01, beta2=4.0, dim=10)
+BAND_3D = Band(beta=3.25, kappa=1.0, width=0.01, dim=3)
+BAND_500D = Band(beta=3.25, kappa=0.15, width=0.01, dim=500)
 
 
 def _exact(name, description, dim, p, make) -> BankCase:
@@ -218,39 +252,39 @@ def _analytic_cases() -> tuple[BankCase, ...]:
     return (
         _exact(
             "linear",
-            f"g = β − a·z, β = {lin['beta']:g}, a = 1/√D, D = {lin['dim']}: p = Φ̄(β)",
-            lin["dim"],
-            normal_sf(lin["beta"]),
-            lambda: linear_limit_state(lin["beta"], lin["dim"], np.ones(lin["dim"])),
+            f"g = β − a·z, β = {lin.beta:g}, a = (1, …, 1)/√D, D = {lin.dim}: p = Φ̄(β)",
+            lin.dim,
+            normal_sf(lin.beta),
+            lambda: linear_limit_state(lin.beta, lin.dim, np.ones(lin.dim)),
         ),
         _exact(
             "parabolic",
-            f"g = s(S) − z₁, β = {par['beta']:g}, κ = {par['kappa']:g}, D = {par['dim']}: p = E[Φ̄(s(S))]",
-            par["dim"],
-            parabolic_p(**par),
-            lambda: parabolic_limit_state(**par),
+            f"g = s(S) − z₁, β = {par.beta:g}, κ = {par.kappa:g}, D = {par.dim}: p = E[Φ̄(s(S))]",
+            par.dim,
+            parabolic_p(*par),
+            lambda: parabolic_limit_state(*par),
         ),
         _exact(
             "two_region",
-            f"min of a slab {two['beta1']:g} ≤ z₁ ≤ {two['beta1'] + two['width']:g} and z₂ ≥ {two['beta2']:g}, "
-            f"D = {two['dim']}: p = p₁ + p₂ − p₁p₂",
-            two["dim"],
-            two_region_p(two["beta1"], two["width"], two["beta2"]),
-            lambda: two_region_limit_state(**two),
+            f"min of a slab {two.beta1:g} ≤ z₁ ≤ {two.beta1 + two.width:g} and z₂ ≥ {two.beta2:g}, "
+            f"D = {two.dim}: p = p₁ + p₂ − p₁p₂",
+            two.dim,
+            two_region_p(two.beta1, two.width, two.beta2),
+            lambda: two_region_limit_state(*two),
         ),
         _exact(
             "band_3d",
-            f"s(S) ≤ z₁ ≤ s(S) + w, β = {b3['beta']:g}, κ = {b3['kappa']:g}, w = {b3['width']:g}, D = 3",
-            b3["dim"],
-            band_p(**b3),
-            lambda: band_limit_state(**b3),
+            f"s(S) ≤ z₁ ≤ s(S) + w, β = {b3.beta:g}, κ = {b3.kappa:g}, w = {b3.width:g}, D = 3",
+            b3.dim,
+            band_p(*b3),
+            lambda: band_limit_state(*b3),
         ),
         _exact(
             "band_500d",
-            f"s(S) ≤ z₁ ≤ s(S) + w, β = {b500['beta']:g}, κ = {b500['kappa']:g}, w = {b500['width']:g}, D = 500",
-            b500["dim"],
-            band_p(**b500),
-            lambda: band_limit_state(**b500),
+            f"s(S) ≤ z₁ ≤ s(S) + w, β = {b500.beta:g}, κ = {b500.kappa:g}, w = {b500.width:g}, D = 500",
+            b500.dim,
+            band_p(*b500),
+            lambda: band_limit_state(*b500),
         ),
     )
 
@@ -331,7 +365,7 @@ def _one_run(case: BankCase, ls: LimitState, method: str, seed: int, budget: int
 
 def _summary(runs: list[dict]) -> dict:
     trusted = [r for r in runs if r["trusted"]]
-    finite = lambda xs: [x for x in xs if math.isfinite(x)]  # noqa: E731
+    finite = lambda xs: [x for x in xs if math.isfinite(x)]
     rollouts, seconds = finite([r["rollouts"] for r in runs]), [r["seconds"] for r in runs]
     return {
         "runs": len(runs),
@@ -449,6 +483,10 @@ def format_bank(report: dict) -> str:
 __all__ = [
     "DEFAULT_BUDGET",
     "BankCase",
+    "Linear",
+    "Parabolic",
+    "TwoRegion",
+    "Band",
     "BANK",
     "bank_cases",
     "chi2_expectation",
