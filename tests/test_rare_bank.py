@@ -177,8 +177,10 @@ def test_run_bank_records_and_summarises():
             s = rep["summary"][case][method]
             assert s["runs"] == 2 and 0 <= s["trusted_share"] <= 1
             assert math.isnan(s["coverage_trusted"]) or 0 <= s["coverage_trusted"] <= 1
+    assert rep["by_method"]["mc"]["runs"] == 4
     table = format_bank(rep)
-    assert table.count("\n") == 1 + 4 and "| linear |" in table and "| subset |" in table
+    assert table.count("\n") == 1 + 4 + 2
+    assert "| all cases |" in table and "| linear |" in table and "| subset |" in table
 
 
 def test_an_estimator_that_raises_is_an_untrusted_run():
@@ -210,9 +212,8 @@ def test_trusted_intervals_hold_the_truth(honesty, method):
     they can be trusted hold the truth in ≥ 90% of those runs (pooled over the cases), and no
     trusted estimate is off by more than 3×."""
     runs = [r for r in honesty["runs"] if r["method"] == method and r["trusted"]]
-    if runs:
-        covered = sum(r["covers"] for r in runs) / len(runs)
-        assert covered >= 0.9, format_bank(honesty)
+    pooled = honesty["by_method"][method]["coverage_trusted"]
+    assert not runs or pooled >= 0.9, format_bank(honesty)
     worst = [(r["case"], r["seed"], r["p"]) for r in runs if r["log_error"] > OFF_BY]
     assert not worst, worst
 

@@ -385,6 +385,7 @@ def run_bank(
     methods: Iterable[str],
     cases: Iterable[str | BankCase] | None = None,
     seeds: Iterable[int] = range(20),
+    *,
     budget: int | None = None,
     progress: Callable[[dict], None] | None = None,
 ) -> dict:
@@ -409,7 +410,7 @@ def run_bank(
         coverage_trusted (share of the trusted runs whose interval holds the truth; NaN if
         none is trusted), coverage_all, worst_log_error_trusted (max |log10(p̂/p)| over the
         trusted runs), median_log_error (over all runs), errors, mean_rollouts,
-        mean_seconds}}}.
+        mean_seconds}}}; "by_method" {method: the same, pooled over the cases}.
     """
     known = bank_cases(include_rollouts=True)
     chosen = [known[c] if isinstance(c, str) else c for c in (BANK.values() if cases is None else cases)]
@@ -430,6 +431,7 @@ def run_bank(
             runs.extend(these)
             summary[case.name][method] = _summary(these)
     return {
+        "by_method": {m: _summary([r for r in runs if r["method"] == m]) for m in methods},
         "cases": {
             c.name: {
                 "p": c.p,
@@ -451,13 +453,26 @@ def _num(x: float, fmt: str) -> str:
     return "–" if isinstance(x, float) and math.isnan(x) else ("inf" if x == math.inf else format(x, fmt))
 
 
+def _row(name: str, p: float, method: str, s: dict) -> str:
+    cov = _num(s["coverage_trusted"], ".0%")
+    if s["trusted"] >= 5 and s["coverage_trusted"] < 0.9:
+        cov = f"**{cov}**"
+    return (
+        f"| {name} | {_num(p, '.3e')} | {method} | {s['trusted']}/{s['runs']} | {cov} | "
+        f"{_num(s['coverage_all'], '.0%')} | {_num(s['worst_log_error_trusted'], '.2f')} | "
+        f"{_num(s['median_log_error'], '.2f')} | {_num(s['mean_rollouts'], '.0f')} | "
+        f"{_num(s['mean_seconds'], '.2f')} |"
+    )
+
+
 def format_bank(report: dict) -> str:
     """The summary of `run_bank` as a Markdown table, one row per case and method.
 
     Columns: the truth p, the method, trusted runs / runs, the coverage of the truth by the
     trusted runs' 95% intervals (and by all runs'), the worst |log10(p̂/p)| among the trusted
-    runs, the median |log10(p̂/p)| over all runs, mean rollouts and seconds per run; a
-    coverage below 90% with several trusted runs is in bold (confidently wrong).
+    runs, the median |log10(p̂/p)| over all runs, mean rollouts and seconds per run, then one
+    row per method pooled over the cases; a coverage below 90% with at least 5 trusted runs is
+    in bold (confidently wrong).
     """
     head = (
         "| case | p | method | trusted | coverage (trusted) | coverage (all) | worst log10 err (trusted) "
@@ -466,17 +481,10 @@ def format_bank(report: dict) -> str:
     )
     lines = [head]
     for name, by_method in report["summary"].items():
-        p = report["cases"][name]["p"]
         for method, s in by_method.items():
-            cov = _num(s["coverage_trusted"], ".0%")
-            if s["trusted"] >= 5 and s["coverage_trusted"] < 0.9:
-                cov = f"**{cov}**"
-            lines.append(
-                f"| {name} | {p:.3e} | {method} | {s['trusted']}/{s['runs']} | {cov} | "
-                f"{_num(s['coverage_all'], '.0%')} | {_num(s['worst_log_error_trusted'], '.2f')} | "
-                f"{_num(s['median_log_error'], '.2f')} | {_num(s['mean_rollouts'], '.0f')} | "
-                f"{_num(s['mean_seconds'], '.2f')} |"
-            )
+            lines.append(_row(name, report["cases"][name]["p"], method, s))
+    for method, s in report.get("by_method", {}).items():
+        lines.append(_row("all cases", math.nan, method, s))
     return "\n".join(lines)
 
 
