@@ -53,3 +53,41 @@ def test_failure_json_and_file(tiny_config, tmp_path, capsys):
         == 2
     )
     assert "--force" in capsys.readouterr().err
+
+
+def test_failure_says_whether_to_trust_it(tiny_config, tmp_path, capsys):
+    """The default method is auto; every answer carries trusted and diagnostics (JSON, file,
+    text); a single subset run is never trusted, and --strict then exits 3."""
+    out = tmp_path / "a.h5"
+    args = ["failure", str(tiny_config), "--spec", "t_reach>2.0", "--budget", "6000", "--json", "--out", str(out)]
+    assert _run(args) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["method"] == "auto" and isinstance(res["trusted"], bool) and isinstance(res["diagnostics"], list)
+    assert set(res["stages"]) == {"screen", "subset", "is", "is pilot"}
+    assert res["ci"][0] <= res["p"] <= res["ci"][1]
+    with h5py.File(out, "r") as fh:
+        assert fh["failure"].attrs["trusted"] == res["trusted"]
+        assert json.loads(fh["failure"].attrs["diagnostics"]) == res["diagnostics"]
+        assert set(fh["failure/stages"]) == {"screen", "subset", "is", "is_pilot"}
+    one = ["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "subset", "--runs", "1", "--budget", "3000"]
+    assert _run(one) == 0
+    assert "UNTRUSTED" in capsys.readouterr().out
+    assert _run([*one, "--strict"]) == 3
+    assert _run([*one, "--strict", "--json"]) == 3
+    assert json.loads(capsys.readouterr().out)["trusted"] is False
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        (["--budget", "1000"], "--budget = 1000: must be at least 5000 for --method auto"),
+        (["--method", "mc", "--runs", "3"], "--runs = 3: only --method auto and subset take it"),
+        (["--runs", "0"], "--runs"),
+    ],
+)
+def test_failure_refuses_budgets_and_runs_it_cannot_use(tiny_config, tmp_path, capsys, extra, needle):
+    out = tmp_path / "no.h5"
+    assert _run(["failure", str(tiny_config), "--spec", "t_reach>2.0", "--out", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()

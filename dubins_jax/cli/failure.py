@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from ..config import ConfigError
-from ..rare_events.auto import MIN_BUDGET
+from ..rare_events.auto_estimate import MIN_BUDGET
 from ..rare_events.estimators import importance_sampling
 from ..rare_events.falsify import FalsifyOptions, falsify
 from ..rare_events.methods import METHODS, estimate

@@ -21,7 +21,7 @@ Example:
     (1,)
 """
 
-from .auto import auto
+from .auto_estimate import auto
 from .bank import BANK, BankCase, bank_cases, format_bank, run_bank
 from .estimators import Estimate, cross_entropy, importance_sampling, monte_carlo, subset_simulation
 from .falsify import Falsification, FalsifyOptions, design_points, falsify, normal_sf

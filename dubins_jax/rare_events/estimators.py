@@ -261,6 +261,13 @@ def importance_sampling(
     p, sd, _ess, z, g, w, v = _is_estimate(ls, ks, n, comp_means, comp_log_w, chunk)
     cov = sd / p if p > 0 else math.inf
     checks, reasons = weighted_checks(v, bounded=defensive > 0)
+    if defensive > 0 and p > 0:  # where the nominal share dominates q, α₀·w > 1/2
+        nominal = float(v[v * defensive > 0.5].sum()) / (p * n)
+        checks["uncovered_share"] = nominal
+        if nominal > 0.2:
+            reasons.insert(
+                0, f"{nominal:.0%} of p comes from failures only the nominal share samples (a region falsify missed)"
+            )
     notes = (
         []
         if defensive > 0

@@ -11,7 +11,7 @@
 
 from __future__ import annotations
 
-from .auto import auto
+from .auto_estimate import auto
 from .estimators import RUNS, Estimate, cross_entropy, importance_sampling, monte_carlo, subset_simulation
 from .limit_state import LimitState
 

@@ -48,13 +48,14 @@ from .estimators import (
     _mixture_log_ratio,
     _normal,
     _normal_ci,
+    _tempered,
     fold,
     subset_simulation,
 )
 from .falsify import Falsification, FalsifyOptions, falsify, normal_sf
 from .host_rng import rng
 from .limit_state import LimitState
-from .trust import Z95, agree, chi2_quantile, log_sd, poisson_bounds, weighted_checks
+from .trust import Z95, agree, log_sd, poisson_bounds, weighted_checks
 
 SCREEN_SHARE = 0.15
 SUBSET_SHARE = 0.40
@@ -205,16 +206,18 @@ def _log_terms(z, fam: _Family):
 
 
 def _log_ratio(z, families) -> tuple[np.ndarray, np.ndarray]:
-    """(log φ(z)/q(z) (S,), the smallest whitened squared distance to a mode component (S,))."""
-    terms, near = [], np.full(len(z), np.inf)
+    """(log φ(z)/q(z) (S,), the share of q(z) that the nominal and wide families give (S,))."""
+    terms, mode = [], []
     for fam in families:
-        t, sq = _log_terms(z, fam)
+        t, _sq = _log_terms(z, fam)
         terms.append(t)
-        if fam.mode and sq.shape[1]:
-            near = np.minimum(near, sq.min(axis=1))
+        mode.append(np.full(t.shape[1], fam.mode))
     a = np.concatenate(terms, axis=1)
+    is_mode = np.concatenate(mode)
     top = a.max(axis=1, keepdims=True)
-    return -(top[:, 0] + np.log(np.exp(a - top).sum(axis=1))), near
+    e = np.exp(a - top)
+    total = e.sum(axis=1)
+    return -(top[:, 0] + np.log(total)), e[:, ~is_mode].sum(axis=1) / total
 
 
 def _draw(key, m: int, families, dim: int) -> np.ndarray:
@@ -232,24 +235,35 @@ def _draw(key, m: int, families, dim: int) -> np.ndarray:
     return z
 
 
-def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str):
-    """Importance sampling from `families`: (Estimate, failures z (≤ 20,000 rows), their v)."""
+def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, regions=None):
+    """Importance sampling from `families`: (Estimate, failures z (≤ 20,000 rows), their v).
+
+    With `regions` (K, D), each failure also counts for its nearest region: a region that
+    gives ≥ 5% of p̂ from fewer than `REGION_ESS` effective failures makes the estimate
+    untrusted (the mixture reaches that region too rarely for its share to be known)."""
     d = ls.dim
-    far_sq = chi2_quantile(d, 3.090232306167813)  # a mode component's own ‖L⁻¹(z − m)‖², 99.9%
     s1 = s2 = far = 0.0
+    regions = np.zeros((0, d)) if regions is None else np.asarray(regions).reshape(-1, d)
+    r1, r2 = np.zeros(len(regions)), np.zeros(len(regions))
     vs, fz, kz, kg, kw = [], [], [], [], []
     kept = 0
     has_modes = any(f.mode and len(f.means) for f in families)
     for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
         z = _draw(fold(key, c), m, families, d)
         g = ls.g(z)
-        lr, near = _log_ratio(z, families)
+        lr, defensive = _log_ratio(z, families)
         f = g <= 0
         v = np.exp(lr[f])
         s1 += float(v.sum())
         s2 += float((v * v).sum())
         if has_modes:
-            far += float(v[near[f] > far_sq].sum())
+            far += float(v[defensive[f] > 0.5].sum())
+        if len(regions) and len(v):
+            zf = z[f]
+            sq = np.sum(zf * zf, 1)[:, None] - 2 * zf @ regions.T + np.sum(regions**2, 1)[None, :]
+            near = np.argmin(sq, axis=1)
+            r1 += np.bincount(near, weights=v, minlength=len(regions))
+            r2 += np.bincount(near, weights=v * v, minlength=len(regions))
         vs.append(v)
         fz.append(z[f][: max(0, 20_000 - sum(len(x) for x in fz))])
         take = max(0, min(m, KEEP_SAMPLES - kept))
@@ -260,12 +274,22 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str):
     p = s1 / n
     sd = math.sqrt(max(s2 / n - p * p, 0.0) / n)
     v = np.concatenate(vs)
-    checks, reasons = weighted_checks(v, bounded=True)  # φ/q ≤ 1/α₀: the far share says what k̂ would
+    checks, reasons = weighted_checks(v)  # φ/q ≤ 1/α₀, but the typical ratio is near p: k̂ still says much
     if p == 0:
         reasons = [f"no failure among {n} samples"]
     far_share = far / s1 if s1 > 0 else 0.0
-    if far_share > 0.2:
-        reasons.insert(0, f"{far_share:.0%} of p comes from failures far from every component (a region not covered)")
+    for j in np.argsort(-r1):
+        share, ess = r1[j] / s1 if s1 > 0 else 0.0, r1[j] ** 2 / r2[j] if r2[j] > 0 else 0.0
+        if share >= 0.05 and ess < REGION_ESS:
+            reasons.append(
+                f"the region at |z| = {np.linalg.norm(regions[j]):.2f} gives {share:.0%} of p "
+                f"from {ess:.1f} effective failures"
+            )
+            break
+    if far_share > UNCOVERED:
+        reasons.insert(
+            0, f"{far_share:.0%} of p comes from failures only the nominal and wide shares sample (not covered)"
+        )
     est = Estimate(
         p,
         _normal_ci(p, sd),
@@ -282,8 +306,11 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str):
     return est, np.concatenate(fz), v[: len(np.concatenate(fz))]
 
 
-KERNEL_DIM = 20  # up to this D the mode components are kernels fitted to the failures
-KERNELS = 200
+REGION_ESS = 50.0  # effective failures a region giving ≥ 5% of p needs
+UNCOVERED = 0.1  # the share of p from failures where only the nominal and wide shares sample
+FIT_DIM = 20  # up to this D each mode's covariance is fitted to the failures
+FIT_ITERATIONS = 25
+COV_FLOOR = 0.25  # added to every fitted covariance (a sd of 0.5 at least: q's tails outlast φ's)
 
 
 def _defensive(dim: int) -> list:
@@ -295,21 +322,54 @@ def _defensive(dim: int) -> list:
     return fams
 
 
-def _kernels(points, weights, dim: int, share: float, key) -> _Family:
-    """A kernel family at up to `KERNELS` of `points` drawn ∝ `weights`: covariance h²·Σ_F,
-    Σ_F the points' weighted covariance (eigenvalues floored at 0.05²), h Silverman's
-    factor for K points in D dimensions."""
+def _em(x, w, mu, iterations: int = FIT_ITERATIONS):
+    """Weighted EM for a Gaussian mixture from the means `mu`: (π, μ, Σ, log-likelihood per
+    unit weight); covariances + `COV_FLOOR`·I; components that lose their points dropped."""
+    d = x.shape[1]
+    k = len(mu)
+    cov = np.repeat(np.eye(d)[None], k, axis=0)
+    pi = np.full(k, 1.0 / k)
+    ll = -math.inf
+    for _ in range(iterations):
+        logr = np.empty((len(x), k))
+        for j in range(k):
+            chol = np.linalg.cholesky(cov[j])
+            y = np.linalg.solve(chol, (x - mu[j]).T).T
+            logr[:, j] = math.log(pi[j]) - 0.5 * np.sum(y * y, 1) - np.sum(np.log(np.diag(chol)))
+        top = logr.max(axis=1, keepdims=True)
+        r = np.exp(logr - top)
+        tot = r.sum(axis=1, keepdims=True)
+        ll = float(w @ (top[:, 0] + np.log(tot[:, 0]))) - 0.5 * d * math.log(2 * math.pi)
+        r /= tot
+        rw = r * w[:, None]
+        nk = rw.sum(axis=0)
+        keep = nk > 1e-4
+        mu, cov, rw, nk = mu[keep], cov[keep], rw[:, keep], nk[keep]
+        k = len(mu)
+        pi = nk / nk.sum()
+        mu = (rw.T @ x) / nk[:, None]
+        for j in range(k):
+            dx = x - mu[j]
+            cov[j] = (rw[:, j, None] * dx).T @ dx / nk[j] + COV_FLOOR * np.eye(d)
+    return pi, mu, cov, ll
+
+
+def _fit(points, weights, means) -> list:
+    """A Gaussian mixture fitted to weighted failure points by EM from the given means:
+    [(weight, mean, covariance)]. Points are draws of φ restricted to F (weights their
+    ratios), so the fit is the mixture closest to the optimal proposal."""
+    x = np.asarray(points, np.float64)
     w = np.asarray(weights, np.float64)
-    w = w / w.sum()
-    k = min(KERNELS, len(points))
-    idx = rng(key).choice(len(points), size=k, replace=len(points) < KERNELS, p=w) if len(points) > k else np.arange(k)
-    mean = w @ points
-    cov = ((points - mean) * w[:, None]).T @ (points - mean)
-    vals, vecs = np.linalg.eigh(cov + 1e-12 * np.eye(dim))
-    vals = np.maximum(vals, 0.05**2)
-    h = (4.0 / (dim + 2)) ** (1.0 / (dim + 4)) * max(k, 1) ** (-1.0 / (dim + 4))
-    chol = np.linalg.cholesky((vecs * (h * h * vals)) @ vecs.T)
-    return _family(points[idx], chol, np.full(k, share / k), True)
+    pi, mu, cov, _ll = _em(x, w / w.sum(), np.asarray(means, np.float64).reshape(-1, x.shape[1]).copy())
+    return [(float(pi[j]), mu[j], cov[j]) for j in range(len(mu))]
+
+
+def _fitted_families(points, weights, means, share: float) -> list:
+    """One family per fitted component, its share half the fit's and half uniform (a region
+    with few points still gets its draws)."""
+    fit = _fit(points, weights, means)
+    k = len(fit)
+    return [_family(m[None], np.linalg.cholesky(c), [share * (0.5 * pj + 0.5 / k)], True) for pj, m, c in fit]
 
 
 def _modes_family(modes, dim: int, share: float) -> _Family:
@@ -326,80 +386,112 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int)
     d = ls.dim
     fams = _defensive(d)
     share = 1.0 - sum(float(np.exp(f.log_w).sum()) for f in fams)
-    kernel = d <= KERNEL_DIM and len(points) >= 1
-    if kernel:
-        fams.append(_kernels(points, point_w, d, share, fold(key, 2)))
+    fitted = d <= FIT_DIM and len(modes) >= 1 and len(points) >= 2
+    if fitted:
+        mode_fams = _fitted_families(points, point_w, modes, share)
     elif len(modes):
-        fams.append(_modes_family(modes, d, share))
+        mode_fams = [_modes_family(modes, d, share)]
     else:  # nothing found: the nominal and wide shares alone
         total = sum(float(np.exp(f.log_w).sum()) for f in fams)
         fams = [f._replace(log_w=f.log_w - math.log(total)) for f in fams]
+        mode_fams = []
     n_pilot = max(1, n // 3)
-    pilot, fz, fv = _mixture_is(ls, fold(key, 0), n_pilot, fams, chunk, "is pilot")
-    if kernel and len(fz) >= 20:  # refit to the pilot's weighted failures (draws of φ restricted to F)
-        fams = [
-            *fams[:-1],
-            _kernels(
-                np.concatenate([fz, points]),
-                np.concatenate([fv / fv.sum(), 0.1 * point_w / point_w.sum()]),
-                d,
-                share,
-                fold(key, 3),
-            ),
-        ]
-    est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams, chunk, "is")
+    pilot, fz, fv = _mixture_is(ls, fold(key, 0), n_pilot, fams + mode_fams, chunk, "is pilot", modes)
+    if fitted and len(fz) >= 20:  # refit to the pilot's weighted failures, with the points before
+        pts = np.concatenate([fz, points])
+        wts = np.concatenate([fv / fv.sum(), 0.5 * point_w / point_w.sum()])
+        start = np.concatenate([np.concatenate([f.means for f in mode_fams]), _regions([fz]).reshape(-1, d)])
+        mode_fams = _fitted_families(pts, wts, start[:MAX_COMPONENTS], share)
+    est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams + mode_fams, chunk, "is", modes)
     diag = list(est.diagnostics)
     if est.p > 0 and pilot.p > 0 and not agree(est.p, est.cov, pilot.p, pilot.cov):
         diag.insert(0, f"the pilot ({pilot.p:.2e}) and the final draw ({est.p:.2e}) disagree")
-    comps = np.concatenate([f.means for f in fams if f.mode]) if any(f.mode for f in fams) else np.zeros((0, d))
-    info = {**est.info, "components": comps, "pilot_p": pilot.p, "pilot_cov": pilot.cov, "kernels": kernel}
+    comps = np.concatenate([f.means for f in mode_fams]) if mode_fams else np.zeros((0, d))
+    info = {**est.info, "components": comps, "pilot_p": pilot.p, "pilot_cov": pilot.cov, "fitted": fitted}
     est = est._replace(rollouts=float(n), info=info, trusted=not diag, diagnostics=tuple(diag))
     return est, pilot
 
 
+def _pool(ests: dict) -> tuple[float, float]:
+    """(p, sd of log p) of independent estimates pooled in log p by inverse variance."""
+    inv = {k: 1.0 / log_sd(e.cov) ** 2 for k, e in ests.items()}
+    total = sum(inv.values())
+    return math.exp(sum(math.log(ests[k].p) * w for k, w in inv.items()) / total), 1.0 / math.sqrt(total)
+
+
+def _disagreements(ests: dict) -> list[str]:
+    names = list(ests)
+    out = []
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            ea, eb = ests[a], ests[b]
+            if not agree(ea.p, ea.cov, eb.p, eb.cov):
+                out.append(f"{a} ({ea.p:.2e}) and {b} ({eb.p:.2e}) disagree beyond their intervals")
+    return out
+
+
 def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]]:
-    """(p, ci, cov, trusted, diagnostics) from the stages' estimates (see the module notes)."""
-    trusted = {k: e for k, e in stages.items() if e.trusted and e.p > 0 and math.isfinite(e.cov)}
-    diag: list[str] = []
-    for name, e in stages.items():
-        if not e.trusted:
-            diag.append(f"{name} not trusted: " + "; ".join(e.diagnostics))
-    if not trusted:
+    """(p, ci, cov, trusted, diagnostics) from the stages' estimates.
+
+    The bounded-ratio stages (screen, is) cannot miss a region silently and cannot
+    overstate p beyond their intervals; the subset runs can miss a region their chains never
+    entered. So: the trusted bounded stages must agree with each other, and they are the
+    answer, pooled with the subset runs when those agree; subset runs below them missed a
+    region (a note), subset runs above them mean the mixture missed one (not trusted).
+    Without a trusted bounded stage the trusted subset runs are the answer. Either way the
+    screen's two bounds must hold.
+    """
+    usable = {k: e for k, e in stages.items() if e.trusted and e.p > 0 and math.isfinite(e.cov)}
+    diag = [f"{k} not trusted: " + "; ".join(e.diagnostics) for k, e in stages.items() if not e.trusted]
+    if not usable:
         found = [e for e in stages.values() if e.p > 0 and math.isfinite(e.cov)]
         if not found:
             hi = bounds[1]
             return 0.0, (0.0, hi), math.inf, False, [f"no failure found: only p < {hi:.2e} holds", *diag]
         best = min(found, key=lambda e: e.cov)
         return best.p, best.ci, best.cov, False, ["no stage's estimate can be trusted", *diag]
-    names = list(trusted)
-    ok = True
-    for i, a in enumerate(names):
-        for b in names[i + 1 :]:
-            ea, eb = trusted[a], trusted[b]
-            if not agree(ea.p, ea.cov, eb.p, eb.cov):
-                ok = False
-                diag.insert(0, f"{a} ({ea.p:.2e}) and {b} ({eb.p:.2e}) disagree beyond their intervals")
-    inv = {k: 1.0 / log_sd(e.cov) ** 2 for k, e in trusted.items()}
-    total = sum(inv.values())
-    logp = sum(math.log(trusted[k].p) * w for k, w in inv.items()) / total
-    s = 1.0 / math.sqrt(total)
-    p = math.exp(logp)
+    bounded = {k: e for k, e in usable.items() if k in ("screen", "is")}
+    rest = {k: e for k, e in usable.items() if k not in bounded}
+    problems = _disagreements(bounded or rest)
+    pooled = dict(bounded or rest)
+    if bounded:
+        p0, s0 = _pool(bounded)
+        cov0 = math.sqrt(math.expm1(s0 * s0))
+        for k, e in rest.items():
+            if agree(e.p, e.cov, p0, cov0):
+                pooled[k] = e
+            elif e.p < p0:
+                diag.append(f"{k} ({e.p:.2e}) lies below {p0:.2e}: its runs missed a region the mixture covers")
+            else:
+                problems.append(f"{k} ({e.p:.2e}) lies above {p0:.2e}: a region the mixture does not cover")
+    p, s = _pool(pooled)
     ci = (p * math.exp(-Z95 * s), min(1.0, p * math.exp(Z95 * s)))
     cov = math.sqrt(math.expm1(s * s))
-    if not ok:  # an interval that spans every trusted stage's
-        ci = (min(e.ci[0] for e in trusted.values()), max(e.ci[1] for e in trusted.values()))
+    if problems:  # an interval that spans every trusted stage's
+        ci = (min(e.ci[0] for e in usable.values()), max(e.ci[1] for e in usable.values()))
+    # the bounded-ratio stages err low when they err (a missed region, a heavy weight not yet
+    # drawn): one that is not trusted yet lies above the answer says the answer misses mass
+    for k in ("screen", "is"):
+        e = stages.get(k)
+        if e is not None and k not in pooled and e.p > p and math.isfinite(e.cov) and not agree(e.p, e.cov, p, cov):
+            problems.append(f"{k} ({e.p:.2e}, not trusted) lies above the answer: a region the answer misses")
+    sub = stages.get("subset")
+    if sub is not None and "run_p" in sub.info:
+        for r, (pr, cr) in enumerate(zip(sub.info["run_p"], sub.info["run_cov"])):
+            if pr > p and not agree(pr, cr, p, cov):
+                problems.append(f"subset run {r} ({pr:.2e}) lies above the answer: a region the answer misses")
+                break
+    far = stages["is"].info.get("far_share", 0.0) if "is" in stages else 0.0
+    if far > UNCOVERED and "is" not in pooled:
+        problems.append(
+            f"{far:.0%} of importance sampling's p comes from failures outside every region found: one is missed"
+        )
     lo_b, hi_b = bounds
     if ci[1] < lo_b:
-        ok = False
-        diag.insert(0, f"the interval lies below the plain screen's lower bound {lo_b:.2e}: a region is missed")
+        problems.append(f"the interval lies below the plain screen's lower bound {lo_b:.2e}: a region is missed")
     if ci[0] > hi_b:
-        ok = False
-        diag.insert(0, f"the interval lies above the screen's upper bound {hi_b:.2e}")
-    # a stage not trusted whose own interval excludes the answer is worth a line
-    for name, e in stages.items():
-        if name not in trusted and e.p > 0 and e.ci[0] > ci[1]:
-            diag.append(f"{name}'s interval [{e.ci[0]:.2e}, {e.ci[1]:.2e}] lies above the answer")
-    return p, ci, cov, ok, diag
+        problems.append(f"the interval lies above the screen's upper bound {hi_b:.2e}")
+    return p, ci, cov, not problems, problems + diag
 
 
 def auto(
@@ -452,7 +544,14 @@ def auto(
     # draws of q, not of φ), the subset's (draws of φ restricted to F, roughly) and falsify's alike
     fpts = _falsify_points(fal).reshape(-1, ls.dim)
     points = np.concatenate([screen.samples.reshape(-1, ls.dim), sub_fail, fpts])
-    sw = screen.weights / screen.weights.sum() if len(screen.weights) else np.zeros(0)
+    # tempered: the wide share's failures have ratios far below the plain share's, yet they
+    # are what shows a region plain draws rarely reach
+    sw = (
+        _tempered(screen.weights / screen.weights.max(), 0.5 * len(screen.weights))
+        if len(screen.weights)
+        else np.zeros(0)
+    )
+    sw = sw / sw.sum() if len(sw) else sw
     point_w = np.concatenate([sw, np.full(len(sub_fail), 1.0 / max(len(sub_fail), 1)), np.full(len(fpts), 0.2)])
     # a mean far beyond the first-order index of what is known, β = −Φ⁻¹(p), is a poor one:
     # its ratios' variance grows as e^{‖m‖²} (raw failures in high D lie at ‖z‖ ≈ √D)

@@ -1,0 +1,137 @@
+"""When an interval can be trusted: the checks of `rare_events.trust` against known answers,
+subset simulation's independent runs, and `auto` on limit states with known p."""
+
+import math
+
+import jax
+import numpy as np
+import pytest
+
+from dubins_jax.rare_events import BANK, linear_limit_state, normal_sf
+from dubins_jax.rare_events.auto_estimate import auto, wide_scale
+from dubins_jax.rare_events.estimators import subset_simulation
+from dubins_jax.rare_events.methods import estimate
+from dubins_jax.rare_events.trust import (
+    agree,
+    chi2_quantile,
+    lognormal_interval,
+    pareto_khat,
+    poisson_bounds,
+    spread_statistic,
+    weighted_checks,
+)
+
+
+@pytest.mark.parametrize("alpha", [1.5, 2.0, 4.0])
+def test_pareto_khat_recovers_the_tail_index(alpha):
+    """Pareto(α) has tail shape k = 1/α."""
+    x = np.random.default_rng(1).pareto(alpha, 50_000) + 1.0
+    assert pareto_khat(x) == pytest.approx(1.0 / alpha, abs=0.08)
+
+
+def test_pareto_khat_of_a_light_tail_is_small_and_needs_data():
+    assert pareto_khat(np.random.default_rng(2).random(20_000)) < 0.1  # bounded: k < 0
+    assert math.isnan(pareto_khat(np.ones(10)))
+
+
+def test_chi2_quantile_against_tabled_values():
+    # 99% points: 1 → 6.635, 3 → 11.345, 10 → 23.209, 100 → 135.807
+    for dof, q in ((3, 11.345), (10, 23.209), (100, 135.807)):
+        assert chi2_quantile(dof) == pytest.approx(q, rel=0.01)
+    assert chi2_quantile(1) == pytest.approx(6.635, rel=0.01)
+
+
+def test_poisson_bounds_are_exact_at_their_level():
+    """P(X ≥ k | n·lo) = α and P(X ≤ k | n·hi) = α, by the Poisson sums themselves."""
+    alpha = 1e-3
+    for k in (0, 1, 5, 40):
+        lo, hi = poisson_bounds(k, 1000, alpha)
+        lam_hi = hi * 1000
+        p_le = sum(math.exp(i * math.log(lam_hi) - lam_hi - math.lgamma(i + 1)) for i in range(k + 1))
+        assert p_le == pytest.approx(alpha, rel=1e-6)
+        if k:
+            lam_lo = lo * 1000
+            p_lt = sum(math.exp(i * math.log(lam_lo) - lam_lo - math.lgamma(i + 1)) for i in range(k))
+            assert 1 - p_lt == pytest.approx(alpha, rel=1e-6)
+    assert poisson_bounds(0, 1000)[0] == 0.0
+
+
+def test_weighted_checks_flag_few_or_dominated_weights():
+    ok, reasons = weighted_checks(np.ones(100))
+    assert ok["ess"] == pytest.approx(100) and not reasons
+    few, reasons = weighted_checks(np.ones(5))
+    assert any("effective" in r for r in reasons)
+    _, reasons = weighted_checks(np.r_[np.ones(99), 1e4])
+    assert any("carries" in r for r in reasons)
+
+
+def test_agreement_and_spread():
+    assert agree(1e-5, 0.1, 1.1e-5, 0.1)
+    assert not agree(1e-5, 0.05, 3e-5, 0.05)
+    lo, hi = lognormal_interval(1e-5, 0.2)
+    assert lo < 1e-5 < hi and hi / 1e-5 == pytest.approx(1e-5 / lo)
+    # runs that agree with their CoVs: X near its degrees of freedom; runs decades apart: far above
+    assert spread_statistic(np.log([1e-5, 1.1e-5, 0.95e-5]), [0.01] * 3) < chi2_quantile(2)
+    assert spread_statistic(np.log([1e-5, 1e-7, 3e-6]), [0.01] * 3) > chi2_quantile(2)
+
+
+def test_a_single_subset_run_is_never_trusted():
+    est = subset_simulation(linear_limit_state(4.0, 3), jax.random.PRNGKey(0), n_per_level=1000)
+    assert not est.trusted and "single run" in est.diagnostics[-1]
+    assert "UNTRUSTED" in est.line()
+
+
+def test_subset_runs_that_disagree_are_not_trusted():
+    """On the two-region series system the chains of each run settle in whichever region
+    they enter: the runs' spread exceeds their CoVs, or some reach no failure."""
+    case = BANK["two_region"]
+    flagged = 0
+    for seed in range(4):
+        est = estimate("subset", case.make(), jax.random.PRNGKey(seed), 100_000)
+        assert est.info["runs"] == 4 and len(est.info["run_p"]) == 4
+        inside = est.ci[0] <= case.p <= est.ci[1]
+        flagged += not est.trusted
+        assert inside or not est.trusted, est.line()
+    assert flagged >= 1
+
+
+def test_subset_runs_on_a_linear_limit_state_are_trusted_and_right():
+    p = normal_sf(4.0)
+    est = estimate("subset", linear_limit_state(4.0, 5), jax.random.PRNGKey(3), 60_000)
+    assert est.trusted, est.diagnostics
+    assert est.ci[0] <= p <= est.ci[1]
+    assert est.cov >= est.info["cov_au_beck"]  # the wider of the two
+
+
+def test_wide_scale_shrinks_with_dimension():
+    assert wide_scale(3) == pytest.approx(2.5)
+    assert 1.0 < wide_scale(2400) < 1.06
+
+
+@pytest.mark.parametrize("dim", [3, 50])
+def test_auto_on_a_linear_limit_state(dim):
+    p = normal_sf(4.25)
+    ls = linear_limit_state(4.25, dim, np.arange(1, dim + 1))
+    est = auto(ls, jax.random.PRNGKey(dim), 50_000)
+    assert est.trusted, est.diagnostics
+    assert est.ci[0] <= p <= est.ci[1], est.line()
+    assert est.cov <= 0.3
+    assert est.rollouts <= 50_000 + 1
+    assert set(est.info["stages"]) == {"screen", "subset", "is", "is pilot"}
+    # the screen's two bounds hold p
+    assert est.info["lower_bound"] <= p <= est.info["upper_bound"]
+
+
+def test_auto_says_no_failure_with_an_upper_bound():
+    """β = 9 (p = 1e-19): nothing fails in 10⁴ rollouts; the answer is p = 0 with the screen's
+    bound as its interval, and it is not trusted as a point estimate."""
+    ls = linear_limit_state(9.0, 3)
+    ls = ls._replace(value_and_grad=None)  # no falsify: nothing to refine
+    est = auto(ls, jax.random.PRNGKey(0), 10_000)
+    assert est.p == 0.0 and not est.trusted
+    assert 0 < est.ci[1] < 0.01 and "only p <" in est.diagnostics[0]
+
+
+def test_auto_refuses_a_budget_below_its_minimum():
+    with pytest.raises(ValueError, match="--budget"):
+        auto(linear_limit_state(4.0, 3), jax.random.PRNGKey(0), 1000)
