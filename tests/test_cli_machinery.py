@@ -149,6 +149,7 @@ def test_bad_arguments(tmp_path, cfg_file, capsys, args, field):
         (["failure", "--spec", "not_reached", "--method", "bogus"], "--method"),
         (["failure", "--spec", "not_reached", "--budget", "5"], "--budget = 5"),
         (["falsify", "--spec", "not_reached", "--restarts", "0"], "--restarts = 0"),
+        (["falsify", "--spec", "not_reached", "--refine", "-1"], "--refine = -1"),
         (["falsify", "--spec", "not_reached", "--controller", "nope"], "--controller = 'nope'"),
         (["falsify", "--spec", "t_reach>3.5"], "below the horizon"),
         (["failure", "--spec", "not_reached", "--method", "is", "--budget", "1000"], "--budget = 1000"),

@@ -24,7 +24,8 @@ from dubins_jax.rare_events.estimators import (
     monte_carlo,
     subset_simulation,
 )
-from dubins_jax.rare_events.falsify import FalsifyOptions, falsify, normal_sf
+from dubins_jax.rare_events.falsify import FalsifyOptions, design_points, falsify, normal_sf
+from dubins_jax.rare_events.limit_state import LimitState
 
 
 def test_parse_spec():
@@ -47,6 +48,114 @@ def test_falsify_finds_the_design_point_of_a_linear_limit_state(dim):
     assert res.beta == pytest.approx(BETA, rel=5e-3)
     assert res.z @ a / np.linalg.norm(res.z) > 0.99  # along the normal: the design point
     assert res.form_p == pytest.approx(normal_sf(BETA), rel=0.05)
+
+
+class _Counted:
+    """A limit state that counts the rows it evaluates (g and value-and-grad)."""
+
+    def __init__(self, g, vg, dim):
+        self.rows = 0
+        self._g, self._vg = g, vg
+        self.ls = LimitState(dim=dim, g=self.g, value_and_grad=self.vg, grad_cost=1.0, name="counted")
+
+    def g(self, z):
+        self.rows += len(z)
+        return self._g(np.asarray(z, np.float64))
+
+    def vg(self, z):
+        self.rows += len(z)
+        return self._vg(np.asarray(z, np.float64))
+
+
+def _slab_or_half_space():
+    """A series system: a slab 3.4 ≤ z₁ ≤ 3.41 (β 3.4, the likelier, a hundredth wide) or the
+    half-space z₂ ≥ 4 (β 4, easy to reach)."""
+
+    def g(z):
+        return np.minimum(np.abs(z[:, 0] - 3.405) - 0.005, 4.0 - z[:, 1])
+
+    def vg(z):
+        g1, g2 = np.abs(z[:, 0] - 3.405) - 0.005, 4.0 - z[:, 1]
+        grad = np.zeros_like(z)
+        slab = g1 < g2
+        grad[slab, 0] = np.sign(z[slab, 0] - 3.405)
+        grad[~slab, 1] = -1.0
+        return np.minimum(g1, g2), grad
+
+    return _Counted(g, vg, 3)
+
+
+def _band(c=3.0, width=0.01):
+    """g = |a·z − c| − w/2 in D = 3: failures in a band of width w, nearest point β = c − w/2."""
+    a = np.ones(3) / math.sqrt(3.0)
+
+    def g(z):
+        return np.abs(z @ a - c) - width / 2
+
+    def vg(z):
+        s = z @ a - c
+        return np.abs(s) - width / 2, np.sign(s)[:, None] * a[None, :]
+
+    return _Counted(g, vg, 3)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_falsify_reports_both_regions_of_a_series_system(seed):
+    lim = _slab_or_half_space()
+    res = falsify(lim.ls, jax.random.PRNGKey(seed))
+    assert res.beta == pytest.approx(3.4, abs=0.01) and abs(res.z[0] - 3.405) <= 0.005
+    reg = res.regions
+    assert np.all(np.diff(reg.beta) >= 0) and np.all(reg.g <= 0)
+    assert np.any(np.abs(reg.beta - 4.0) < 0.05)  # the half-space's design point (0, 4, 0) too
+    slab = np.abs(reg.z[:, 0] - 3.405) <= 0.005
+    half = reg.z[:, 1] >= 4.0
+    assert slab[0] and half.any()
+    pts = design_points(res)
+    assert len(pts) >= 2 and np.linalg.norm(pts[0]) == pytest.approx(res.beta)
+    # every evaluation counted, nominal and screen included
+    assert res.rollouts == lim.rows == res.evaluated
+    assert res.rollouts <= FalsifyOptions().max_rollouts(grad_cost=1.0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_refinement_reaches_the_near_edge_of_a_thin_band(seed):
+    """Without gradients (restarts=0): the refinement from the screen's failures walks the band
+    to its nearest point, c − w/2 = 2.995."""
+    lim = _band()
+    res = falsify(lim.ls, jax.random.PRNGKey(seed), FalsifyOptions(restarts=0))
+    assert res.found and res.g <= 0
+    assert res.beta == pytest.approx(2.995, rel=0.03)
+    assert res.regions.refined[0]
+
+
+def test_candidates_are_the_screen_at_no_cost():
+    lim = _band(width=0.05)
+    z = 2.5 * np.random.default_rng(0).standard_normal((2000, 3))
+    g = lim.ls.g(z)
+    lim.rows = 0
+    opts = FalsifyOptions(restarts=0)
+    res = falsify(lim.ls, jax.random.PRNGKey(0), opts, candidates=(z, g))
+    assert res.rollouts == lim.rows  # the candidates' 2,000 rows are not counted again
+    assert res.evaluated == res.rollouts + 2000
+    own = _band(width=0.05)
+    assert falsify(own.ls, jax.random.PRNGKey(0), opts).rollouts == own.rows  # its own screen counted
+    assert res.beta == pytest.approx(2.975, rel=0.03)
+    # with no failure among the candidates or anywhere: none found, with the count evaluated
+    far = linear_limit_state(30.0, 3)
+    res = falsify(far, jax.random.PRNGKey(0), FalsifyOptions(restarts=0), candidates=(z, far.g(z)))
+    assert not res.found and res.failures == 0 and res.evaluated == 2001 and np.isnan(res.z).all()
+
+
+def test_falsify_when_the_nominal_fails():
+    lim = _Counted(lambda z: z[:, 0] - 1.0, lambda z: (z[:, 0] - 1.0, np.tile([1.0, 0.0], (len(z), 1))), 2)
+    res = falsify(lim.ls, jax.random.PRNGKey(0))
+    assert res.nominal_fails and res.found and res.beta == 0.0 and lim.rows == 1 == res.rollouts
+    assert "nominal" in res.warning and design_points(res).shape == (1, 2)
+    # the nominal holds but most of the screen fails (p = P(|z₁| ≥ 0.1) = 0.92): warned about
+    lim = _Counted(lambda z: 0.1 - np.abs(z[:, 0]), lambda z: (0.1 - np.abs(z[:, 0]), np.zeros_like(z)), 3)
+    res = falsify(lim.ls, jax.random.PRNGKey(0), FalsifyOptions(restarts=2, steps=5))
+    assert not res.nominal_fails and res.beta == pytest.approx(0.1, abs=0.01)
+    assert res.screen_p == pytest.approx(0.92, abs=0.05) and "0.5" in res.warning
 
 
 @pytest.mark.parametrize("method", ["is", "ce", "subset"])
@@ -86,8 +195,8 @@ def test_subset_simulation_cov_counts_chain_correlation():
 def test_importance_sampling_counts_falsify_rollouts():
     ls = linear_limit_state(BETA, 3)
     fal = falsify(ls, jax.random.PRNGKey(0), FalsifyOptions(restarts=4, steps=120))
-    est = importance_sampling(ls, jax.random.PRNGKey(1), 5000, falsification=fal)
-    assert est.rollouts == 5000 and est.info["falsify_rollouts"] == fal.rollouts
+    est = importance_sampling(ls, jax.random.PRNGKey(1), 20_000, falsification=fal)
+    assert est.rollouts == 20_000 and est.info["falsify_rollouts"] == fal.rollouts
     with pytest.raises(RuntimeError, match="budget"):
         importance_sampling(ls, jax.random.PRNGKey(1), int(fal.rollouts), falsification=fal)
 

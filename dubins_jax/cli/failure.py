@@ -11,11 +11,12 @@ import numpy as np
 
 from ..config import ConfigError
 from ..rare_events.estimators import METHODS, estimate, importance_sampling
-from ..rare_events.falsify import FalsifyOptions, falsify
+from ..rare_events.falsify import falsify
+from ..rare_events.limit_state import GRAD_COST
 from .context import RunContext
 from .errors import fail
 from .flags import int_arg
-from .rare import add_shared_args, checked, falsify_record, start, write
+from .rare import add_shared_args, checked, falsify_options, falsify_record, start, write
 
 
 def add_parser(sub, common) -> None:
@@ -40,13 +41,14 @@ def add_parser(sub, common) -> None:
 def run(args, ctx: RunContext) -> int:
     """The `failure` command (see `rare` for its flags and file); returns the exit status."""
     cfg, controller, spec, seed = checked(args)
-    opts = FalsifyOptions(restarts=args.restarts, steps=args.steps, screen=args.screen)
+    opts = falsify_options(args)
     if args.method == "is":
-        need = opts.restarts * (opts.steps * 3.0 + 1) + opts.screen + 1 + 1
+        need = opts.max_rollouts(GRAD_COST)
         if args.budget <= need:
             raise ConfigError(
-                f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents "
-                f"(--restarts {opts.restarts} × --steps {opts.steps} × 3) for --method is"
+                f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents at most "
+                f"(--screen {opts.screen}, --restarts {opts.restarts} × --steps {opts.steps} × 3, --refine "
+                f"{opts.refine_chains}) for --method is"
             )
     out, say, t0, problem, ls, keys = start(args, ctx, cfg, controller, spec, seed)
     say(
@@ -91,6 +93,7 @@ def run(args, ctx: RunContext) -> int:
                 "restarts": args.restarts,
                 "steps": args.steps,
                 "screen": args.screen,
+                "refine": args.refine,
             },
         )
     if args.json:

@@ -2,24 +2,29 @@
 problem they search, and their results file.
 
     dubins-jax falsify CONFIG.toml --spec SPEC [--controller NAME] [--restarts N] [--steps K]
-                       [--screen M] [--seed S] [--out FILE.h5] [--force] [--json]
+                       [--screen M] [--refine K] [--seed S] [--out FILE.h5] [--force] [--json]
     dubins-jax failure CONFIG.toml --spec SPEC [--controller NAME] [--method mc|is|ce|subset]
                        [--budget N] [--seed S] [--restarts N] [--steps K] [--screen M]
-                       [--out FILE.h5] [--force] [--json]
+                       [--refine K] [--out FILE.h5] [--force] [--json]
 
 Every flag is checked before any work (one line naming the flag, the value and what is
 allowed; exit 2; nothing written).  Without --out nothing is written; with it the results
 file goes through a temporary file renamed into place (`results.atomic_h5`) and an existing
 file is replaced only with --force.
 
-Results file layout (D = len(z), H steps, R restarts, k kept samples, L levels, N per level):
+Results file layout (D = len(z), H steps, R restarts, Q failure regions, k kept samples, L
+levels, N per level):
     /           attrs: config (JSON), seed, provenance, kind ("falsify" or "failure"),
                 controller, spec, identity
     /falsify    z (D,), x0 (3,), states (H+1, 3), controls (H,), step_noise (H, n_step) (the
                 standard-normal per-step part of z), nominal_states (H+1, 3) (z = 0),
-                restarts_z (R, D), restarts_beta (R,), history_g (K, R), history_norm (K, R);
-                attrs beta, form_p, g, verified, found, rollouts, mc_rollouts, mc_failures,
-                mc_min_norm                      (falsify; and failure --method is)
+                restarts_z (R, D), restarts_beta (R,), history_g (K, R), history_norm (K, R),
+                regions_z (Q, D), regions_beta (Q,), regions_g (Q,), regions_counts (Q,),
+                regions_refined (Q,), regions_x0 (Q, 3) (each region's start, world
+                coordinates), regions_verified (Q,) (its plain rollout fails);
+                attrs beta, form_p, g, verified, found, rollouts, evaluated, failures,
+                nominal_fails, screen_p, warning, mc_rollouts, mc_failures, mc_min_norm
+                                                 (falsify; and failure --method is)
     /failure    samples (k, D), g (k,), weights (k,) (the final-level samples, at most 10,000);
                 subset: thresholds (L,), p_levels (L+1,), gammas, acceptance, sigmas,
                 level_g (L+1, N), level_z3 (L+1, N, 3); is: design_points, betas,
@@ -41,6 +46,7 @@ from .. import study as studies
 from ..config import SEED_MAX, ConfigError, from_dict, load_toml, refuse_start_file
 from ..controllers import CONTROLLERS
 from ..latent import rollout_z, starts_from_z
+from ..rare_events.falsify import FalsifyOptions
 from ..rare_events.limit_state import evaluate, problem_from_config, rollout_limit_state
 from ..rare_events.margins import parse_spec, spec_failed
 from ..results import atomic_h5, write_arrays, write_provenance
@@ -61,26 +67,36 @@ def add_shared_args(p, common) -> None:
     )
     p.add_argument("--controller", metavar="NAME", help="the controller (default: the config's first)")
     p.add_argument("--seed", type=int_arg("--seed", 0, SEED_MAX), help="root seed (default: the config's seed)")
+    defaults = FalsifyOptions()
     p.add_argument(
         "--restarts",
         type=int_arg("--restarts", 1, 4096),
-        default=8,
-        help="falsify's restarts, optimised as one batch (default 8)",
+        default=defaults.restarts,
+        help=f"falsify's gradient restarts, optimised as one batch (default {defaults.restarts})",
     )
     p.add_argument(
         "--steps",
         type=int_arg("--steps", 1, 100_000),
-        default=240,
-        help="falsify's gradient steps per restart (default 240)",
+        default=defaults.steps,
+        help=f"falsify's gradient steps per restart (default {defaults.steps})",
     )
     p.add_argument(
         "--screen",
         type=int_arg("--screen", 0, 10**7),
-        default=0,
+        default=defaults.screen,
         metavar="M",
-        help="start falsify's restarts at the best of M samples of 2.5·N(0, I) instead of "
-        "N(0, I) draws (counted in the rollouts; finds failure modes behind a "
-        "discontinuity, e.g. a loop taken or not; default 0)",
+        help=f"falsify first evaluates M samples of {defaults.screen_scale:g}·N(0, I) and starts half its "
+        "restarts from them (counted in the rollouts; finds failure modes behind a discontinuity, "
+        f"e.g. a loop taken or not; default {defaults.screen})",
+    )
+    p.add_argument(
+        "--refine",
+        type=int_arg("--refine", 0, 4096),
+        default=defaults.refine_chains,
+        metavar="K",
+        help="falsify's derivative-free refinement chains, shared round the failure regions found "
+        f"(each up to {defaults.refine_steps} steps × {defaults.refine_moves} rollouts; default "
+        f"{defaults.refine_chains}; 0: none)",
     )
     p.add_argument("--out", metavar="FILE.h5", help="results file (default: none written)")
     p.add_argument("--force", action="store_true", help="replace an existing --out file")
@@ -134,35 +150,50 @@ def _keys(seed):
     return {name: np.array([seed, i + 1], np.uint32) for i, name in enumerate(("falsify", "sample", "mc"))}
 
 
-def falsify_record(problem, fal, mc=None, cfg=None) -> tuple:
-    """(/falsify arrays, attrs) of a `Falsification`, with the failure re-run: the plain
-    rollout (metrics only, the boolean metric of the spec) says whether z* really fails."""
-    d = problem.dim
-    z = np.where(np.isfinite(fal.z), fal.z, 0.0).astype(np.float32)[None]
-    both = np.concatenate([z, np.zeros((1, d), np.float32)])
-    ev = evaluate(problem, both)
+def falsify_options(args) -> FalsifyOptions:
+    """The `FalsifyOptions` of the shared flags."""
+    return FalsifyOptions(restarts=args.restarts, steps=args.steps, screen=args.screen, refine_chains=args.refine)
+
+
+def _plain_failed(problem, z):
+    """((S,) whether each z (S, D) fails by the plain rollout's boolean metric, that metrics-only
+    `Rollout`)."""
     plain = rollout_z(
         problem.controller,
         problem.params,
         problem.x0,
-        jnp.asarray(z),
+        jnp.asarray(z, jnp.float32),
         problem.ref,
         problem.n_steps,
         window=problem.window,
         noisy=problem.noisy,
         noise_kind=problem.noise_kind,
     )
-    verified = bool(
-        fal.found and np.asarray(spec_failed(problem.spec, plain.metrics, problem.n_steps, problem.params.dt))[0]
-    )
+    return np.asarray(spec_failed(problem.spec, plain.metrics, problem.n_steps, problem.params.dt)), plain
+
+
+def falsify_record(problem, fal, mc=None, cfg=None) -> tuple:
+    """(/falsify arrays, attrs) of a `Falsification`, with every region's failure re-run: the
+    plain rollout (metrics only, the boolean metric of the spec) says whether it really
+    fails."""
+    d = problem.dim
+    z = np.where(np.isfinite(fal.z), fal.z, 0.0).astype(np.float32)[None]
+    both = np.concatenate([z, np.zeros((1, d), np.float32)])
+    ev = evaluate(problem, both)
+    reg = fal.regions
+    rz = np.concatenate([z, reg.z.astype(np.float32)])
+    failed, plain = _plain_failed(problem, rz)
+    verified = bool(fal.found and failed[0])
     lay = problem.layout
     start = lay.n_start + lay.n_sample
     step_noise = z[0, start:].reshape(lay.n_steps, lay.n_step) if lay.n_step else np.zeros((lay.n_steps, 0))
-    x0 = np.asarray(starts_from_z(lay, problem.params, problem.x0, jnp.asarray(z), problem.noise_kind))[0]
+    x0s = np.asarray(starts_from_z(lay, problem.params, problem.x0, jnp.asarray(rz), problem.noise_kind))
+    x0, regions_x0 = x0s[0], x0s[1:]
     # `evaluate` keeps the trajectories, so states and controls are set
     states, nominal = ev.rollout.states[0], ev.rollout.states[1]  # type: ignore[index]
     if cfg is not None:  # orbit-centred → world coordinates, as every results file holds them
         x0, states, nominal = studies.world(cfg, x0), studies.world(cfg, states), studies.world(cfg, nominal)
+        regions_x0 = studies.world(cfg, regions_x0)
     arrays = {
         "z": z[0],
         "x0": x0,
@@ -174,6 +205,13 @@ def falsify_record(problem, fal, mc=None, cfg=None) -> tuple:
         "restarts_beta": fal.restarts_beta,
         "history_g": fal.history_g,
         "history_norm": fal.history_norm,
+        "regions_z": reg.z.astype(np.float32),
+        "regions_beta": reg.beta,
+        "regions_g": reg.g,
+        "regions_counts": reg.counts,
+        "regions_refined": reg.refined,
+        "regions_x0": np.asarray(regions_x0, np.float64).reshape(-1, 3),
+        "regions_verified": failed[1:],
     }
     attrs = {
         "beta": fal.beta,
@@ -182,6 +220,11 @@ def falsify_record(problem, fal, mc=None, cfg=None) -> tuple:
         "verified": verified,
         "found": fal.found,
         "rollouts": fal.rollouts,
+        "evaluated": fal.evaluated,
+        "failures": fal.failures,
+        "nominal_fails": fal.nominal_fails,
+        "screen_p": fal.screen_p,
+        "warning": fal.warning,
         "t_reach": float(plain.metrics.t_reach[0]),
         "final_error": float(plain.metrics.final_error[0]),
     }
