@@ -20,7 +20,7 @@ Example:
 """
 
 from .estimators import METHODS, Estimate, cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
-from .falsify import Falsification, FalsifyOptions, design_points, falsify, normal_sf
+from .falsify import Falsification, FalsifyOptions, Regions, design_points, falsify, normal_sf
 from .limit_state import (
     FailureProblem,
     LimitState,
@@ -47,6 +47,7 @@ __all__ = [
     "rollout_limit_state",
     "Falsification",
     "FalsifyOptions",
+    "Regions",
     "design_points",
     "falsify",
     "normal_sf",
