@@ -128,6 +128,13 @@ def test_refinement_reaches_the_near_edge_of_a_thin_band(seed):
     assert res.regions.refined[0]
 
 
+def test_levels_alone_reach_a_rare_failure():
+    """No screen, no gradient: the conditional levels reach p = 1e-6 from N(0, I) samples and
+    the refinement takes their failures to the design point."""
+    res = falsify(linear_limit_state(BETA, 3), jax.random.PRNGKey(0), FalsifyOptions(screen=0, restarts=0))
+    assert res.found and res.beta == pytest.approx(BETA, rel=0.01) and res.z[0] > 0.99 * res.beta
+
+
 def test_candidates_are_the_screen_at_no_cost():
     lim = _band(width=0.05)
     z = 2.5 * np.random.default_rng(0).standard_normal((2000, 3))
@@ -143,7 +150,8 @@ def test_candidates_are_the_screen_at_no_cost():
     # with no failure among the candidates or anywhere: none found, with the count evaluated
     far = linear_limit_state(30.0, 3)
     res = falsify(far, jax.random.PRNGKey(0), FalsifyOptions(restarts=0), candidates=(z, far.g(z)))
-    assert not res.found and res.failures == 0 and res.evaluated == 2001 and np.isnan(res.z).all()
+    assert not res.found and res.failures == 0 and res.evaluated == res.rollouts + 2000 > 2001
+    assert np.isnan(res.z).all() and not len(res.regions.beta)
 
 
 def test_falsify_when_the_nominal_fails():

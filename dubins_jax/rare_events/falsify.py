@@ -21,6 +21,10 @@ The search, every evaluation counted in `rollouts` and every failure kept:
    switches, a loop taken or not), so a failure mode whose basin no start lies in is never
    found by it; the inflated screen puts starts inside the basins of modes that plain
    sampling would almost never visit.
+   Then conditional levels (as in subset simulation): N(0, I) samples, and while fewer than
+   a tenth fail, pCN chains from the tenth of smallest g, conditioned on g below that tenth's
+   threshold. Their failures fall where φ puts the failure probability, so they reach a
+   region that holds much of p but that no screen sample lands in.
 3. Gradient restarts from the screen's distinct failures and its samples of smallest g: an
    augmented Lagrangian for c(z) = g(z) + ε ≤ 0 (Nocedal & Wright, §17.4),
 
@@ -60,6 +64,7 @@ _LINK_MAX = 6000  # failures linked into regions (an S × S boolean matrix)
 # the refinement's step shape: narrower by (1 − C_NEG) along a move out of the failure set, wider
 # by (1 + C_POS) along one inside it (chosen on thin bands and slabs: larger rates stall chains)
 C_NEG, C_POS = 0.1, 0.2
+_P0 = 0.1  # the conditional levels' fraction kept
 _ADAPT_MAX_DIM = 200  # above this the refinement's step shape stays isotropic (A is D × D per chain)
 
 
@@ -69,8 +74,9 @@ def normal_sf(beta: float) -> float:
 
 
 class FalsifyOptions(NamedTuple):
-    """Settings of `falsify` (defaults: a screen of 2,000, 8 restarts × 200 gradient steps, 8
-    refinement chains × 8 moves × up to 150 steps: at most 16,409 rollout-equivalents)."""
+    """Settings of `falsify` (defaults: a screen of 2,000, up to 6 levels of 1,000, 8 restarts ×
+    200 gradient steps, 8 refinement chains × 8 moves × up to 150 steps: at most 22,809
+    rollout-equivalents)."""
 
     restarts: int = 8
     steps: int = 200
@@ -83,6 +89,8 @@ class FalsifyOptions(NamedTuple):
     init_scale: float = 1.0  # restarts start at init_scale · N(0, I) when there is no screen
     screen: int = 2000  # samples of screen_scale · N(0, I) that the restarts start from
     screen_scale: float = 2.5
+    levels: int = 6  # conditional levels at most (0: none) ...
+    level_size: int = 1000  # ... of this many samples each
     refine_chains: int = 8  # regions refined without gradients (0: none)
     refine_moves: int = 8  # P, moves proposed per chain and step (half local, half hops)
     refine_steps: int = 150
@@ -94,9 +102,11 @@ class FalsifyOptions(NamedTuple):
 
     def max_rollouts(self, grad_cost: float = 3.0) -> float:
         """An upper bound on the rollout-equivalents of `falsify` with these options."""
+        kept = int(round(self.level_size * _P0))
         return (
             1
             + self.screen
+            + (self.level_size + self.levels * (self.level_size - kept) if self.levels else 0)
             + self.restarts * (self.steps * grad_cost + 1)
             + self.refine_chains * self.refine_moves * self.refine_steps
         )
@@ -209,7 +219,7 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions(), *, 
     if r and ls.value_and_grad is None:
         raise ValueError(f"limit state {ls.name!r} has no gradient: falsify needs one (or restarts=0)")
     gen = rng(key)
-    k_screen, k_start, k_refine = (np.random.default_rng(s) for s in gen.integers(0, 2**63, 3))
+    k_screen, k_start, k_refine, k_levels = (np.random.default_rng(s) for s in gen.integers(0, 2**63, 4))
     pool = _Pool(d)
     g0 = float(ls.g(np.zeros((1, d)))[0])
     pool.add(np.zeros((1, d)), np.array([g0]))
@@ -231,6 +241,8 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions(), *, 
     else:
         zs, gs = np.zeros((0, d)), np.zeros(0)
     pool.add(zs, gs)
+    if o.levels and o.level_size:
+        rollouts += _levels(ls, o, k_levels, pool, d)
     # 3. gradient restarts
     hist_g, hist_n = np.zeros((o.steps, r)), np.zeros((o.steps, r))
     best_z, best_n = np.full((r, d), np.nan), np.full(r, np.inf)
@@ -336,6 +348,41 @@ def _starts(zs, gs, r: int, o: FalsifyOptions, gen, d: int):
     rest = near[_distinct(near[: 64 * r], o.separation)][: (r + 1) // 2 - len(take)]
     z = np.concatenate([take, rest])
     return np.concatenate([z, o.init_scale * gen.standard_normal((r - len(z), d))])
+
+
+def _levels(ls, o: FalsifyOptions, gen, pool, d: int) -> float:
+    """Conditional levels (as in subset simulation, Au & Beck 2001): N = level_size samples of
+    N(0, I), then, while fewer than a tenth of the level fail, the tenth of smallest g seed
+    pCN chains (z' = ρz + √(1 − ρ²)ξ, kept where g ≤ γ, the level's tenth quantile) that refill
+    the level conditioned on g ≤ γ. The failures they reach are spread over the failure set as
+    φ weighs it, so that a region that holds much of p but that no screen sample lands in
+    is reached through the levels above it. Returns the evaluations spent."""
+    n = int(o.level_size)
+    keep = max(1, int(round(n * _P0)))
+    z = gen.standard_normal((n, d))
+    g = ls.g(z)
+    pool.add(z, g)
+    spent, sigma = float(n), 0.6
+    for _ in range(int(o.levels)):
+        if np.sum(g <= 0) >= keep:
+            break
+        order = np.argsort(g, kind="stable")[:keep]
+        gamma = max(0.0, float(g[order[-1]]))
+        cz, cg = z[order], g[order]
+        out_z, out_g = [cz], [cg]
+        for _step in range(n // keep - 1):
+            rho = math.sqrt(max(0.0, 1.0 - sigma**2))
+            y = rho * cz + sigma * gen.standard_normal(cz.shape)
+            gy = ls.g(y)
+            spent += len(gy)
+            pool.add(y, gy)
+            ok = gy <= gamma
+            cz, cg = np.where(ok[:, None], y, cz), np.where(ok, gy, cg)
+            out_z.append(cz)
+            out_g.append(cg)
+            sigma = float(np.clip(sigma * math.exp(ok.mean() - 0.44), 0.05, 1.0))
+        z, g = np.concatenate(out_z), np.concatenate(out_g)
+    return spent
 
 
 def _gradient(ls, z, o: FalsifyOptions, pool, hist_g, hist_n, best_z, best_n) -> float:
