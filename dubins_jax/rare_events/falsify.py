@@ -40,7 +40,8 @@ The search, every evaluation counted in `rollouts` and every failure kept:
    and widens along those inside it, so that a chain converges onto the nearest point of a
    thin band (where a gradient step overshoots the band). The other half hop towards the
    origin at lengths from 0.03 to 0.9: a failure set made of many thin sheets close together
-   is left by every local move but crossed by a hop.
+   is left by every local move but crossed by a hop. The steps come in two rounds; the second
+   starts afresh (new step sizes) from the regions the first reached.
 
 The result is the smallest-‖z‖ failure among everything evaluated, and the distinct regions
 (`Regions`): the connected components of the failures (closer than `separation`) that a
@@ -254,13 +255,22 @@ def falsify(ls: LimitState, key, options: FalsifyOptions = FalsifyOptions(), *, 
     seeds = _regions(fz, fg, o)
     # the chains go round the regions, best first: a region with several chains gets several
     # tries at the sheets between its samples and the origin
+    # tries at the sheets between its samples and the origin; a second round starts afresh
+    # (new step sizes) from the regions the first one reached
     k = int(o.refine_chains) if len(seeds.beta) else 0
-    pick = np.arange(k) % max(1, len(seeds.beta))
+    half = o.refine_steps // 2
     refine_norm = np.full((o.refine_steps, k), np.nan)
-    ends = seeds.z[pick]
-    if k and o.refine_steps and o.refine_moves:
-        ends, _, spent = _refine(ls, seeds.z[pick], seeds.g[pick], o, k_refine, pool, refine_norm)
+    ends = np.zeros((0, d))
+    for lo, hi in ((0, half), (half, o.refine_steps)):
+        pick = np.arange(k) % max(1, len(seeds.beta))
+        if not (k and hi > lo and o.refine_moves):
+            break
+        step_o = o._replace(refine_steps=hi - lo)
+        out, _, spent = _refine(ls, seeds.z[pick], seeds.g[pick], step_o, k_refine, pool, refine_norm[lo:hi])
         rollouts += spent
+        ends = np.concatenate([ends, out])
+        fz, fg = pool.arrays()
+        seeds = _regions(fz, fg, o, ends=ends, anchors=ends)
     fz, fg = pool.arrays()
     anchors = np.concatenate([ends, best_z[np.isfinite(best_n)]])
     regions = _regions(fz, fg, o, ends=ends, anchors=anchors)
