@@ -69,7 +69,18 @@ def test_failure_says_whether_to_trust_it(tiny_config, tmp_path, capsys):
         assert fh["failure"].attrs["trusted"] == res["trusted"]
         assert json.loads(fh["failure"].attrs["diagnostics"]) == res["diagnostics"]
         assert set(fh["failure/stages"]) == {"screen", "subset", "is", "is_pilot"}
-    one = ["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "subset", "--runs", "1", "--budget", "3000"]
+    one = [
+        "failure",
+        str(tiny_config),
+        "--spec",
+        "t_reach>2.0",
+        "--method",
+        "subset",
+        "--runs",
+        "1",
+        "--budget",
+        "3000",
+    ]
     assert _run(one) == 0
     assert "UNTRUSTED" in capsys.readouterr().out
     assert _run([*one, "--strict"]) == 3

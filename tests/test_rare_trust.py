@@ -59,7 +59,7 @@ def test_poisson_bounds_are_exact_at_their_level():
 def test_weighted_checks_flag_few_or_dominated_weights():
     ok, reasons = weighted_checks(np.ones(100))
     assert ok["ess"] == pytest.approx(100) and not reasons
-    few, reasons = weighted_checks(np.ones(5))
+    _few, reasons = weighted_checks(np.ones(5))
     assert any("effective" in r for r in reasons)
     _, reasons = weighted_checks(np.r_[np.ones(99), 1e4])
     assert any("carries" in r for r in reasons)

@@ -16,12 +16,13 @@ import numpy as np
 from ..config import ConfigError
 from ..rare_events.auto_estimate import MIN_BUDGET
 from ..rare_events.estimators import importance_sampling
-from ..rare_events.falsify import FalsifyOptions, falsify
+from ..rare_events.falsify import falsify
+from ..rare_events.limit_state import GRAD_COST
 from ..rare_events.methods import METHODS, estimate
 from .context import RunContext
 from .errors import fail
 from .flags import int_arg
-from .rare import add_shared_args, checked, falsify_record, start, write
+from .rare import add_shared_args, checked, falsify_options, falsify_record, start, write
 
 
 def add_parser(sub, common) -> None:
@@ -58,13 +59,14 @@ def add_parser(sub, common) -> None:
 def run(args, ctx: RunContext) -> int:
     """The `failure` command (see `rare` for its flags and file); returns the exit status."""
     cfg, controller, spec, seed = checked(args)
-    opts = FalsifyOptions(restarts=args.restarts, steps=args.steps, screen=args.screen)
+    opts = falsify_options(args)
     if args.method == "is":
-        need = opts.restarts * (opts.steps * 3.0 + 1) + opts.screen + 1 + 1
+        need = opts.max_rollouts(GRAD_COST)
         if args.budget <= need:
             raise ConfigError(
-                f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents "
-                f"(--restarts {opts.restarts} × --steps {opts.steps} × 3) for --method is"
+                f"--budget = {args.budget}: must exceed falsify's {int(need)} rollout-equivalents at most "
+                f"(--screen {opts.screen}, --restarts {opts.restarts} × --steps {opts.steps} × 3, --refine "
+                f"{opts.refine_chains}) for --method is"
             )
     if args.method == "auto" and args.budget < MIN_BUDGET:
         raise ConfigError(f"--budget = {args.budget}: must be at least {MIN_BUDGET} for --method auto")
@@ -111,6 +113,7 @@ def run(args, ctx: RunContext) -> int:
                 "restarts": args.restarts,
                 "steps": args.steps,
                 "screen": args.screen,
+                "refine": args.refine,
             },
         )
     code = 3 if args.strict and not est.trusted else 0

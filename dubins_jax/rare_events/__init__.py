@@ -24,7 +24,7 @@ Example:
 from .auto_estimate import auto
 from .bank import BANK, BankCase, bank_cases, format_bank, run_bank
 from .estimators import Estimate, cross_entropy, importance_sampling, monte_carlo, subset_simulation
-from .falsify import Falsification, FalsifyOptions, design_points, falsify, normal_sf
+from .falsify import Falsification, FalsifyOptions, Regions, design_points, falsify, normal_sf
 from .limit_state import (
     FailureProblem,
     LimitState,
@@ -57,6 +57,7 @@ __all__ = [
     "rollout_limit_state",
     "Falsification",
     "FalsifyOptions",
+    "Regions",
     "design_points",
     "falsify",
     "normal_sf",

@@ -66,7 +66,8 @@ MAX_COMPONENTS = 16
 SEPARATION = 1.0
 BETA_WINDOW = 2.0
 MIN_BUDGET = 5000
-AUTO_FALSIFY = FalsifyOptions(restarts=8, steps=60)
+# the screen is falsify's (candidates), the subset runs follow: no levels, short refinement
+AUTO_FALSIFY = FalsifyOptions(restarts=8, steps=60, levels=0, refine_steps=40)
 
 
 def wide_scale(dim: int) -> float:
@@ -156,10 +157,7 @@ def _falsify(ls: LimitState, key, z, g, options: FalsifyOptions) -> Falsificatio
     """falsify started from the screen's samples (None when the limit state has no gradient)."""
     if ls.value_and_grad is None:
         return None
-    try:
-        return falsify(ls, key, options, candidates=(z, g))
-    except TypeError:  # TEMPORARY until falsify takes candidates
-        return falsify(ls, key, options._replace(screen=2000))
+    return falsify(ls, key, options, candidates=(z, g))
 
 
 def _falsify_points(fal: Falsification | None) -> np.ndarray:
