@@ -9,22 +9,37 @@ and subset simulation with 1e5 rollouts each, and the plain Monte-Carlo sample s
 same CoV would need, (1 − p)/(p·CoV²), as a ratio.  Also: the measured cost of one gradient
 row against one rollout, and the 95% intervals' coverage on the linear limit state
 (p = Φ(−β) exactly) over repeated runs.
+
+`bench rare --peers` (`compare_peers`) instead runs ours (`estimators.METHODS`) and the
+established tools (`peers.PEERS`, OpenTURNS) side by side on cases of known p, over several
+seeds, each on the same rollout budget: rollouts, |log10(p̂/p)| (median and worst over the
+seeds), how often the 95% interval holds p, how often ours flag their interval as untrusted,
+and wall time.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from collections.abc import Callable, Mapping
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
 
 from ..config import from_dict
-from ..rare_events.estimators import cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
+from ..rare_events.estimators import (
+    METHODS,
+    cross_entropy,
+    estimate,
+    importance_sampling,
+    monte_carlo,
+    subset_simulation,
+)
 from ..rare_events.falsify import FalsifyOptions, falsify, normal_sf
 from ..rare_events.limit_state import linear_limit_state, problem_from_config, rollout_limit_state
 from ..rare_events.margins import parse_spec
+from .peers import DEFAULT_BUDGET, DETERMINISTIC, PEERS, run_peer
 
 CASES = {
     "vf_start": {"controller": "vector_field", "spec": "t_reach>13", "overrides": {"horizon": 20.0}},
@@ -190,4 +205,189 @@ def format_rare(report: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["CASES", "bench_rare", "format_rare", "coverage", "grad_cost"]
+# ---------------------------------------------------------------- ours against the peers
+
+
+class _Case(NamedTuple):
+    """The fields of a case of known p that `compare_peers` reads (those of the case bank's
+    `BankCase`): `make()` returns the `LimitState`, `p` its failure probability."""
+
+    name: str
+    description: str
+    dim: int
+    p: float
+    p_ci: tuple | None
+    make: Callable
+    budget: int
+
+
+# The cases of `bench rare --peers`: the case bank's, where it exists; merged with it, this is
+# the one line `from ..rare_events.bank import BANK as PEER_CASES` among the imports above.
+PEER_CASES: Mapping = {
+    "linear": _Case(
+        "linear",
+        "g = β − a·z, a = (1, 1, 1)/√3, β = 4.75: p = Φ(−β)",
+        3,
+        normal_sf(4.75),
+        None,
+        lambda: linear_limit_state(4.75, 3, np.ones(3)),
+        DEFAULT_BUDGET,
+    )
+}
+
+
+def _run_ours(method, ls, seed, budget):
+    t = time.perf_counter()
+    try:
+        est = estimate(method, ls, jax.random.PRNGKey(seed), budget)
+    except Exception as err:  # failure is data, for ours as for the peers
+        text = str(err).strip().splitlines()
+        return {
+            "p": math.nan,
+            "ci": None,
+            "rollouts": math.nan,
+            "seconds": time.perf_counter() - t,
+            "failed": True,
+            "message": f"{type(err).__name__}: {text[-1] if text else ''}",
+            "trusted": None,
+        }
+    return {
+        "p": float(est.p),
+        "ci": [float(est.ci[0]), float(est.ci[1])],
+        "rollouts": float(est.rollouts),
+        "seconds": time.perf_counter() - t,
+        "failed": est.info.get("converged") is False,
+        "message": "not converged" if est.info.get("converged") is False else "",
+        "trusted": bool(est.trusted),
+    }
+
+
+def _run_peer(method, ls, seed, budget):
+    r = run_peer(method, ls, seed, budget)
+    return {
+        "p": r.p,
+        "ci": None if r.ci is None else [float(r.ci[0]), float(r.ci[1])],
+        "rollouts": r.rollouts,
+        "seconds": r.seconds,
+        "failed": r.failed,
+        "message": r.message,
+        "trusted": None,
+    }
+
+
+def _log_error(p_hat, p) -> float:
+    """|log10(p̂/p)|, inf for p̂ = 0 or a failed run."""
+    if not (p_hat > 0 and math.isfinite(p_hat)):
+        return math.inf
+    return abs(math.log10(p_hat / p))
+
+
+def _median(values) -> float:
+    v = [x for x in values if math.isfinite(x)]
+    return float(np.median(v)) if v else math.nan
+
+
+def _summary(runs, p, intervals: bool) -> dict:
+    """Over the seeds' runs; a failed run counts as an infinite error and an interval that misses."""
+    errors = [math.inf if r["failed"] else _log_error(r["p"], p) for r in runs]
+    covered = sum(1 for r in runs if r["ci"] is not None and not r["failed"] and r["ci"][0] <= p <= r["ci"][1])
+    trusted = [r["trusted"] for r in runs if r["trusted"] is not None]
+    messages = sorted({r["message"] for r in runs if r["message"]})
+    return {
+        "runs": len(runs),
+        "failed": sum(r["failed"] for r in runs),
+        "rollouts": _median([r["rollouts"] for r in runs]),
+        "log_error_median": float(np.median(errors)),
+        "log_error_worst": float(max(errors)),
+        "covered": covered if intervals else None,
+        "untrusted": sum(not t for t in trusted) if trusted else None,
+        "seconds": _median([r["seconds"] for r in runs]),
+        "messages": messages,
+        "seeds": runs,
+    }
+
+
+def compare_peers(
+    cases: Mapping | None = None,
+    seeds: int = 5,
+    budget: int | None = None,
+    *,
+    ours=None,
+    peers=None,
+    first_seed: int = 0,
+    progress=None,
+) -> dict:
+    """Ours and the peers on every case, `seeds` runs each; returns a JSON-able report.
+
+    Args:
+        cases: name → case with the fields of `_Case` (default `PEER_CASES`).
+        seeds: runs per case and method (seeds first_seed, first_seed + 1, ...); FORM and
+            SORM draw nothing, so they run once (`peers.DETERMINISTIC`).
+        budget: rollouts per run (default: each case's own).
+        ours: our methods (default `estimators.METHODS`); peers: names of `peers.PEERS`
+            (default all).
+        progress: called with one line per (case, method) before it runs.
+
+    Returns:
+        {"seeds", "cases": {name: {description, dim, p, p_ci, budget, rows: {method: summary}}}},
+        a summary holding runs, failed, rollouts (median), log_error_median and _worst
+        (|log10(p̂/p)|, inf for a failed run), covered (runs whose 95% interval holds p; None
+        without intervals), untrusted (ours), seconds (median), messages and the runs.
+    """
+    say = progress or (lambda msg: None)
+    cases = PEER_CASES if cases is None else cases
+    ours = tuple(METHODS if ours is None else ours)
+    peers = tuple(PEERS if peers is None else peers)
+    seed_list = [first_seed + i for i in range(int(seeds))]
+    report: dict[str, Any] = {"seeds": seed_list, "cases": {}}
+    for name, case in cases.items():
+        ls = case.make()
+        n = int(budget if budget is not None else case.budget)
+        rows = {}
+        for method in ours + peers:
+            runner = _run_ours if method in ours else _run_peer
+            these = seed_list[:1] if method in DETERMINISTIC else seed_list
+            say(f"{name}: {method} ({len(these)} × {n} rollouts)")
+            runs = [{"seed": s, **runner(method, ls, s, n)} for s in these]
+            rows[method] = _summary(runs, case.p, intervals=method not in DETERMINISTIC)
+        report["cases"][name] = {
+            "description": case.description,
+            "dim": int(case.dim),
+            "p": float(case.p),
+            "p_ci": None if case.p_ci is None else [float(v) for v in case.p_ci],
+            "budget": n,
+            "rows": rows,
+        }
+    return report
+
+
+def _num(x, fmt) -> str:
+    return "∞" if x == math.inf else format(x, fmt)
+
+
+def format_peers(report: dict) -> str:
+    """`compare_peers`'s report as Markdown: a table per case (err = |log10(p̂/p)|)."""
+    lines = ["err = |log10(p̂/p)| over the seeds (∞: p̂ = 0 or failed); a failed run holds no p.", ""]
+    for name, c in report["cases"].items():
+        lines.append(f"### {name}: {c['description']} (D = {c['dim']}, p = {c['p']:.3e}, budget {c['budget']})")
+        lines.append("")
+        lines.append(
+            "| method | runs | failed | rollouts | median err | worst err | 95% interval holds p | untrusted | s |"
+        )
+        lines.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+        for m, r in c["rows"].items():
+            cov = "–" if r["covered"] is None else f"{r['covered']}/{r['runs']}"
+            unt = "–" if r["untrusted"] is None else f"{r['untrusted']}/{r['runs']}"
+            lines.append(
+                f"| {m} | {r['runs']} | {r['failed']} | {r['rollouts']:.0f} | {_num(r['log_error_median'], '.3f')} | "
+                f"{_num(r['log_error_worst'], '.3f')} | {cov} | {unt} | {r['seconds']:.1f} |"
+            )
+        notes = [f"{m}: {'; '.join(r['messages'])}" for m, r in c["rows"].items() if r["messages"]]
+        if notes:
+            lines.append("")
+            lines.extend(f"- {n}" for n in notes)
+        lines.append("")
+    return "\n".join(lines)
+
+
+__all__ = ["CASES", "bench_rare", "format_rare", "coverage", "grad_cost", "PEER_CASES", "compare_peers", "format_peers"]

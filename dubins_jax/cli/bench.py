@@ -6,9 +6,11 @@ import json
 import sys
 
 from ..bench import bench_planner, bench_rollouts, format_planner, format_rollouts
-from ..bench.rare import bench_rare, format_rare
+from ..bench.peers import openturns_missing
+from ..bench.rare import bench_rare, compare_peers, format_peers, format_rare
 from ..bench.tuning import bench_tuning, format_tuning
 from .context import RunContext
+from .errors import Refused
 from .flags import int_arg, int_list, positive
 
 
@@ -55,11 +57,38 @@ def add_parser(sub, common) -> None:
         help="planner: also time the whole plan command, cold and warm cache, on these "
         "numbers of starts (default 1,1024; 'none' skips it)",
     )
+    p.add_argument(
+        "--peers",
+        action="store_true",
+        help="rare: instead, ours (mc, is, ce, subset, ...) against OpenTURNS's subset sampling, FORM, SORM "
+        "and FORM-centred importance sampling on cases of known p, each on the same rollout budget "
+        "(needs the peers extra: pip install 'dubins_jax[peers]')",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int_arg("--seeds", 1, 1000),
+        default=5,
+        help="rare --peers: runs per case and method, seeds --seed, --seed + 1, ... (default 5)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(run=run)
 
 
+def _run_peers(args) -> int:
+    say = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr, flush=True))
+    report = compare_peers(seeds=args.seeds, first_seed=args.seed, progress=say)
+    print(json.dumps(report, indent=1, default=float) if args.json else format_peers(report))
+    return 0
+
+
 def run(args, ctx: RunContext) -> int:
+    if args.peers:
+        if args.what != "rare":
+            raise Refused(f"--peers: only with bench rare, not bench {args.what}")
+        missing = openturns_missing()
+        if missing:
+            raise Refused(missing)
+        return _run_peers(args)
     if args.what == "rare":
         say = None if args.json else (lambda msg: print(f"  {msg} ...", file=sys.stderr, flush=True))
         report = bench_rare(seed=args.seed, progress=say)
