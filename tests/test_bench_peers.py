@@ -185,3 +185,18 @@ def test_bench_rare_peers_runs_from_the_command_line(ot, capsys):
     report = json.loads(capsys.readouterr().out)
     for case in report["cases"].values():
         assert set(case["rows"]) >= {"mc", "is", "ce", "subset", *PEERS}
+
+
+def test_sqp_is_skipped_above_its_dimension_as_a_result(ot):
+    from dubins_jax.bench.peers import SQP_MAX_DIM
+
+    r = run_peer("ot_form_sqp", linear_limit_state(3.0, SQP_MAX_DIM + 1), seed=0)
+    assert r.failed and r.message.startswith("skipped: SQP above") and r.rollouts == 0
+
+
+def test_a_run_past_the_time_limit_is_a_failed_result(ot, monkeypatch):
+    import dubins_jax.bench.peers as peers
+
+    monkeypatch.setattr(peers, "MAX_SECONDS", 0.0)
+    r = run_peer("ot_subset", linear_limit_state(3.0, 3), seed=0, budget=2000)
+    assert r.failed and "time limit" in r.message

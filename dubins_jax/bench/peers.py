@@ -19,7 +19,7 @@ The peer methods (`PEERS`), each on a rollout budget (default 1e5, as ours) and 
                     its 95% interval from the asymptotic normal law OpenTURNS reports (its CoV).
     ot_form_abdo    FORM with AbdoRackwitz (the default: OpenTURNS's HL-RF-type solver, the
     ot_form_sqp     documented choice for FORM), SQP or Cobyla (no gradient), started at z = 0:
-    ot_form_cobyla  p̂ = Φ(−β), no interval.
+    ot_form_cobyla  p̂ = Φ(−β), no interval (SQP skipped above D = `SQP_MAX_DIM`: see there).
     ot_sorm         SORM at FORM's design point (AbdoRackwitz), Breitung's formula; no interval.
     ot_form_is      importance sampling from N(z*, I) around FORM's (AbdoRackwitz) design point
                     with the rest of the budget (ProbabilitySimulationAlgorithm with an
@@ -50,6 +50,10 @@ MISSING = (
 )
 DEFAULT_BUDGET = 100_000
 SUBSET_LEVELS = 8  # levels a subset run's budget plans for (p₀⁸ = 1e-8)
+# OpenTURNS's SQP grows like D⁴–D⁵ here (1.3 s at D = 100, 32 s at D = 200 on the thin band, two
+# Hessians each; OpenTURNS 1.28, measured), so above this D it is recorded as skipped, not run.
+SQP_MAX_DIM = 100
+MAX_SECONDS = 120.0  # each OpenTURNS algorithm's own time limit (it checks between iterations)
 HESSIAN_STEP = 1e-3  # central-difference step of the gradient (times max(1, ‖z‖)): rollouts are float32
 
 
@@ -205,6 +209,7 @@ def _solver(ot, w: Wrapped, solver: str, start=None):
     algo = getattr(ot, _SOLVERS[solver])()
     left = w.calls.budget - w.calls.rollouts if w.calls.budget is not None else DEFAULT_BUDGET
     algo.setMaximumCallsNumber(max(1, int(left)))
+    algo.setMaximumTimeDuration(MAX_SECONDS)
     d = w.function.getInputDimension()
     algo.setStartingPoint(ot.Point([0.0] * d if start is None else [float(v) for v in start]))
     return algo
@@ -223,6 +228,11 @@ def _form_result(ot, w: Wrapped, solver: str):
 
 def _form(solver: str):
     def run(ot, w: Wrapped, seed: int) -> tuple[float, tuple | None, dict]:
+        d = w.function.getInputDimension()
+        if solver == "sqp" and d > SQP_MAX_DIM:
+            raise Skipped(
+                f"skipped: SQP above D = {SQP_MAX_DIM} (D = {d}) would take tens of minutes (it grows like D⁴–D⁵)"
+            )
         r = _form_result(ot, w, solver)
         return float(r.getEventProbability()), None, _design(r)
 
@@ -248,6 +258,7 @@ def _subset(ot, w: Wrapped, seed: int):
     algo.setBlockSize(block)
     algo.setMaximumOuterSampling(n // block)
     algo.setMinimumProbability(p0**SUBSET_LEVELS)
+    algo.setMaximumTimeDuration(MAX_SECONDS)
     algo.run()
     r = algo.getResult()
     thresholds = [float(t) for t in algo.getThresholdPerStep()]
@@ -273,6 +284,7 @@ def _form_is(ot, w: Wrapped, seed: int):
     algo.setBlockSize(block)
     algo.setMaximumOuterSampling(rest // block)
     algo.setMaximumCoefficientOfVariation(-1.0)  # spend the whole budget, as ours do
+    algo.setMaximumTimeDuration(MAX_SECONDS)
     algo.run()
     r = algo.getResult()
     info = {**_design(form), "form_p": float(form.getEventProbability()), "cov": float(r.getCoefficientOfVariation())}
@@ -281,6 +293,10 @@ def _form_is(ot, w: Wrapped, seed: int):
 
 class NotConverged(RuntimeError):
     """A peer method stopped without reaching the failure domain."""
+
+
+class Skipped(RuntimeError):
+    """A peer method not run on this case (its message says why)."""
 
 
 # name → run(ot, wrapped, seed) → (p̂, interval or None, info)
@@ -296,15 +312,18 @@ DETERMINISTIC = frozenset({"ot_form_abdo", "ot_form_sqp", "ot_form_cobyla", "ot_
 
 
 def _one_line(err) -> str:
+    """The exception's last line; with its type's name unless it is one of this module's."""
     text = [line for line in str(err).strip().splitlines() if line.strip()]
-    return f"{type(err).__name__}: {text[-1] if text else ''}".strip()
+    last = text[-1] if text else ""
+    return last if isinstance(err, BudgetSpent | NotConverged | Skipped) and last else f"{type(err).__name__}: {last}"
 
 
 def run_peer(method: str, ls: LimitState, seed: int, budget: int = DEFAULT_BUDGET) -> PeerResult:
     """Run one of `PEERS` on `ls` within `budget` rollouts, timed and counted.
 
-    An exception (OpenTURNS's, the budget's `BudgetSpent`, `NotConverged`) becomes a failed
-    `PeerResult` with its message and the rollouts spent until then: failure is data.
+    An exception (OpenTURNS's, the budget's `BudgetSpent`, `NotConverged`, `Skipped`) becomes a
+    failed `PeerResult` with its message and the rollouts spent until then: failure is data; so
+    is a run that reached `MAX_SECONDS`, OpenTURNS's own time limit.
 
     Args:
         method: a name of `PEERS`.
@@ -328,7 +347,12 @@ def run_peer(method: str, ls: LimitState, seed: int, budget: int = DEFAULT_BUDGE
         p, ci, info = PEERS[method](ot, w, seed)
     except Exception as err:  # failure is data: the message is the result
         return PeerResult(method, math.nan, None, w.calls.rollouts, time.perf_counter() - t, True, _one_line(err))
-    return PeerResult(method, p, ci, w.calls.rollouts, time.perf_counter() - t, info=info)
+    seconds = time.perf_counter() - t
+    if seconds >= MAX_SECONDS:
+        return PeerResult(
+            method, p, ci, w.calls.rollouts, seconds, True, f"stopped at the time limit, {MAX_SECONDS:.0f} s", info
+        )
+    return PeerResult(method, p, ci, w.calls.rollouts, seconds, info=info)
 
 
 __all__ = [
@@ -342,6 +366,7 @@ __all__ = [
     "openturns_function",
     "PeerResult",
     "NotConverged",
+    "Skipped",
     "PEERS",
     "DETERMINISTIC",
     "run_peer",
