@@ -187,11 +187,12 @@ def test_bench_rare_peers_runs_from_the_command_line(ot, capsys):
         assert set(case["rows"]) >= {"mc", "is", "ce", "subset", *PEERS}
 
 
-def test_sqp_is_skipped_above_its_dimension_as_a_result(ot):
-    from dubins_jax.bench.peers import SQP_MAX_DIM
+@pytest.mark.parametrize(("method", "name"), [("ot_form_sqp", "SQP"), ("ot_sorm", "SORM")])
+def test_the_hessian_methods_are_skipped_above_their_dimension_as_a_result(ot, method, name):
+    from dubins_jax.bench.peers import HESSIAN_MAX_DIM
 
-    r = run_peer("ot_form_sqp", linear_limit_state(3.0, SQP_MAX_DIM + 1), seed=0)
-    assert r.failed and r.message.startswith("skipped: SQP above") and r.rollouts == 0
+    r = run_peer(method, linear_limit_state(3.0, HESSIAN_MAX_DIM + 1), seed=0)
+    assert r.failed and r.message.startswith(f"skipped: {name} above") and r.rollouts == 0
 
 
 def test_a_run_past_the_time_limit_is_a_failed_result(ot, monkeypatch):

@@ -19,8 +19,9 @@ The peer methods (`PEERS`), each on a rollout budget (default 1e5, as ours) and 
                     its 95% interval from the asymptotic normal law OpenTURNS reports (its CoV).
     ot_form_abdo    FORM with AbdoRackwitz (the default: OpenTURNS's HL-RF-type solver, the
     ot_form_sqp     documented choice for FORM), SQP or Cobyla (no gradient), started at z = 0:
-    ot_form_cobyla  p̂ = Φ(−β), no interval (SQP skipped above D = `SQP_MAX_DIM`: see there).
-    ot_sorm         SORM at FORM's design point (AbdoRackwitz), Breitung's formula; no interval.
+    ot_form_cobyla  p̂ = Φ(−β), no interval (SQP skipped above D = `HESSIAN_MAX_DIM`: see there).
+    ot_sorm         SORM at FORM's design point (AbdoRackwitz), Breitung's formula; no interval
+                    (skipped above D = `HESSIAN_MAX_DIM`).
     ot_form_is      importance sampling from N(z*, I) around FORM's (AbdoRackwitz) design point
                     with the rest of the budget (ProbabilitySimulationAlgorithm with an
                     ImportanceSamplingExperiment); the interval from OpenTURNS's variance.
@@ -50,9 +51,10 @@ MISSING = (
 )
 DEFAULT_BUDGET = 100_000
 SUBSET_LEVELS = 8  # levels a subset run's budget plans for (p₀⁸ = 1e-8)
-# OpenTURNS's SQP grows like D⁴–D⁵ here (1.3 s at D = 100, 32 s at D = 200 on the thin band, two
-# Hessians each; OpenTURNS 1.28, measured), so above this D it is recorded as skipped, not run.
-SQP_MAX_DIM = 100
+# OpenTURNS's Hessian-based methods, SQP and SORM, grow like D⁴ on these limit states, inside
+# OpenTURNS (SQP: 1.3 s at D = 100, 32 s at D = 200; SORM: 0.09 s at D = 50, 1.1 s at D = 100 for
+# one Hessian; OpenTURNS 1.28, measured), so above this D they are recorded as skipped, not run.
+HESSIAN_MAX_DIM = 100
 MAX_SECONDS = 120.0  # each OpenTURNS algorithm's own time limit (it checks between iterations)
 HESSIAN_STEP = 1e-3  # central-difference step of the gradient (times max(1, ‖z‖)): rollouts are float32
 
@@ -228,18 +230,22 @@ def _form_result(ot, w: Wrapped, solver: str):
 
 def _form(solver: str):
     def run(ot, w: Wrapped, seed: int) -> tuple[float, tuple | None, dict]:
-        d = w.function.getInputDimension()
-        if solver == "sqp" and d > SQP_MAX_DIM:
-            raise Skipped(
-                f"skipped: SQP above D = {SQP_MAX_DIM} (D = {d}) would take tens of minutes (it grows like D⁴–D⁵)"
-            )
+        if solver == "sqp":
+            _hessian_dim(w, "SQP")
         r = _form_result(ot, w, solver)
         return float(r.getEventProbability()), None, _design(r)
 
     return run
 
 
+def _hessian_dim(w: Wrapped, name: str) -> None:
+    d = w.function.getInputDimension()
+    if d > HESSIAN_MAX_DIM:
+        raise Skipped(f"skipped: {name} above D = {HESSIAN_MAX_DIM} (D = {d}); OpenTURNS's Hessian path grows like D⁴")
+
+
 def _sorm(ot, w: Wrapped, seed: int):
+    _hessian_dim(w, "SORM")
     form = _form_result(ot, w, "abdo")
     start = np.asarray(form.getStandardSpaceDesignPoint(), np.float64)
     algo = ot.SORM(_solver(ot, w, "abdo", start), w.event)
