@@ -195,6 +195,12 @@ def test_the_hessian_methods_are_skipped_above_their_dimension_as_a_result(ot, m
     assert r.failed and r.message.startswith(f"skipped: {name} above") and r.rollouts == 0
 
 
+def test_an_optimiser_stopped_by_the_budget_is_a_failed_result(ot):
+    # Cobyla needs about 100 rollouts here; at 60 OpenTURNS finds no feasible point and raises.
+    r = run_peer("ot_form_cobyla", linear_limit_state(3.0, 3), seed=0, budget=60)
+    assert r.failed and "feasible" in r.message and r.rollouts <= 60 and math.isnan(r.p)
+
+
 def test_a_run_past_the_time_limit_is_a_failed_result(ot, monkeypatch):
     import dubins_jax.bench.peers as peers
 

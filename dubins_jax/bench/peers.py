@@ -182,7 +182,8 @@ class PeerResult(NamedTuple):
         ci: (lo, hi) its 95% interval, or None where the method gives none (FORM, SORM).
         rollouts: rollouts spent (evaluations plus gradient rows at their cost), counted.
         seconds: wall time.
-        failed: whether it raised or was stopped (by the budget, or without converging).
+        failed: whether it raised or was stopped (by the budget, the time limit, or its FORM
+            optimiser short of convergence: then p̂ is what it had).
         message: why it failed ("" when it did not).
         info: method-specific details (β, the design point's first coordinates, levels, ...).
     """
@@ -218,8 +219,14 @@ def _solver(ot, w: Wrapped, solver: str, start=None):
 
 
 def _design(result) -> dict:
+    """β, the design point's first coordinates, and (as "unsolved") the optimiser's own message
+    when it stopped short of convergence (at its call or time limit): its p̂ is kept, flagged."""
     u = np.asarray(result.getStandardSpaceDesignPoint(), np.float64)
-    return {"beta": float(result.getHasoferReliabilityIndex()), "design_point": u[:3].tolist()}
+    opt = result.getOptimizationResult()
+    out = {"beta": float(result.getHasoferReliabilityIndex()), "design_point": u[:3].tolist()}
+    if opt.getStatus() != opt.SUCCESS:
+        out["unsolved"] = str(opt.getStatusMessage()).strip() or "the optimiser did not converge"
+    return out
 
 
 def _form_result(ot, w: Wrapped, solver: str):
@@ -358,6 +365,8 @@ def run_peer(method: str, ls: LimitState, seed: int, budget: int = DEFAULT_BUDGE
         return PeerResult(
             method, p, ci, w.calls.rollouts, seconds, True, f"stopped at the time limit, {MAX_SECONDS:.0f} s", info
         )
+    if "unsolved" in info:
+        return PeerResult(method, p, ci, w.calls.rollouts, seconds, True, f"FORM: {info['unsolved']}", info)
     return PeerResult(method, p, ci, w.calls.rollouts, seconds, info=info)
 
 
