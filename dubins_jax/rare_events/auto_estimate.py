@@ -243,8 +243,12 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     s1 = s2 = far = 0.0
     regions = np.zeros((0, d)) if regions is None else np.asarray(regions).reshape(-1, d)
     r1, r2 = np.zeros(len(regions)), np.zeros(len(regions))
-    vs, fz, kz, kg, kw = [], [], [], [], []
-    kept = 0
+    vs: list[np.ndarray] = []
+    fz: list[np.ndarray] = []
+    kz: list[np.ndarray] = []
+    kg: list[np.ndarray] = []
+    kw: list[np.ndarray] = []
+    kept = n_fz = 0
     has_modes = any(f.mode and len(f.means) for f in families)
     for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
         z = _draw(fold(key, c), m, families, d)
@@ -263,7 +267,8 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
             r1 += np.bincount(near, weights=v, minlength=len(regions))
             r2 += np.bincount(near, weights=v * v, minlength=len(regions))
         vs.append(v)
-        fz.append(z[f][: max(0, 20_000 - sum(len(x) for x in fz))])
+        fz.append(z[f][: max(0, 20_000 - n_fz)])
+        n_fz += len(fz[-1])
         take = max(0, min(m, KEEP_SAMPLES - kept))
         kz.append(z[:take])
         kg.append(g[:take])
