@@ -122,9 +122,9 @@ def test_a_spent_budget_is_a_failed_result_not_a_crash(ot):
 
 
 def test_compare_peers_reports_every_method_over_the_seeds(ot):
-    from dubins_jax.bench.rare import _Case
+    from dubins_jax.rare_events.bank import BankCase
 
-    case = _Case("lin", "linear, β = 3", 3, normal_sf(3.0), None, lambda: linear_limit_state(3.0, 3), 20_000)
+    case = BankCase("lin", "linear, β = 3", 3, normal_sf(3.0), None, lambda: linear_limit_state(3.0, 3), 20_000)
     report = compare_peers(
         {"lin": case}, seeds=2, budget=10_000, ours=("mc", "subset"), peers=("ot_form_abdo", "ot_subset")
     )

@@ -84,6 +84,7 @@ def test_failure_says_whether_to_trust_it(tiny_config, tmp_path, capsys):
     assert _run(one) == 0
     assert "UNTRUSTED" in capsys.readouterr().out
     assert _run([*one, "--strict"]) == 3
+    capsys.readouterr()
     assert _run([*one, "--strict", "--json"]) == 3
     assert json.loads(capsys.readouterr().out)["trusted"] is False
 

@@ -417,7 +417,7 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int)
 
 def _pool(ests: dict) -> tuple[float, float]:
     """(p, sd of log p) of independent estimates pooled in log p by inverse variance."""
-    inv = {k: 1.0 / log_sd(e.cov) ** 2 for k, e in ests.items()}
+    inv = {k: 1.0 / max(log_sd(e.cov), 1e-9) ** 2 for k, e in ests.items()}
     total = sum(inv.values())
     return math.exp(sum(math.log(ests[k].p) * w for k, w in inv.items()) / total), 1.0 / math.sqrt(total)
 
