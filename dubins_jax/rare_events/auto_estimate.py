@@ -309,6 +309,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     return est, np.concatenate(fz), v[: len(np.concatenate(fz))]
 
 
+CONFIRM_ESS = 5.0  # the screen's effective failures that can confirm the subset runs
 REGION_ESS = 50.0  # effective failures a region giving ≥ 5% of p needs
 UNCOVERED = 0.1  # the share of p from failures where only the nominal and wide shares sample
 FIT_DIM = 20  # up to this D each mode's covariance is fitted to the failures
@@ -457,6 +458,24 @@ def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]
     rest = {k: e for k, e in usable.items() if k not in bounded}
     problems = _disagreements(bounded or rest)
     pooled = dict(bounded or rest)
+    if not bounded:
+        # the subset runs alone: their spread shows a region some runs miss, not a bias they
+        # share (chains that cross a thin failure set too slowly); the screen, which assumes
+        # nothing, must confirm them with a few weighted failures of its own
+        scr = stages.get("screen")
+        p_r, s_r = _pool(rest)
+        cov_r = math.sqrt(math.expm1(s_r * s_r))
+        confirmed = (
+            scr is not None
+            and scr.info.get("ess", 0.0) >= CONFIRM_ESS
+            and math.isfinite(scr.cov)
+            and agree(scr.p, scr.cov, p_r, cov_r)
+        )
+        if not confirmed:
+            problems.append(
+                "only the subset runs support the answer: the screen has too few failures to confirm it "
+                "(raise --budget, or check with --method mc at a budget near 30/p)"
+            )
     if bounded:
         p0, s0 = _pool(bounded)
         cov0 = math.sqrt(math.expm1(s0 * s0))
