@@ -22,6 +22,7 @@ Example:
 from .estimators import METHODS, Estimate, cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
 from .falsify import Falsification, FalsifyOptions, design_points, falsify, normal_sf
 from .limit_state import (
+    ChunkFailures,
     FailureProblem,
     LimitState,
     evaluate,
@@ -29,16 +30,18 @@ from .limit_state import (
     problem_from_config,
     rollout_limit_state,
 )
-from .margins import SPECS, Margin, Spec, batch_margin, parse_spec, spec_failed, trajectory_margin
+from .margins import SPECS, Margin, Spec, batch_margin, metrics_margin, parse_spec, spec_failed, trajectory_margin
 
 __all__ = [
     "SPECS",
     "Margin",
     "Spec",
     "batch_margin",
+    "metrics_margin",
     "parse_spec",
     "spec_failed",
     "trajectory_margin",
+    "ChunkFailures",
     "FailureProblem",
     "LimitState",
     "evaluate",

@@ -119,16 +119,54 @@ def _chunks(total: int, chunk: int):
 # ---------------------------------------------------------------- mc
 
 
-def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384) -> Estimate:
+def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384, *, progress=None) -> Estimate:
     """Plain Monte Carlo with n rollouts: p̂ = k/n, a Wilson 95% interval.
 
+    With `ls.failures` (a rollout's limit state) each chunk is drawn, rolled out without its
+    trajectories and reduced on the device; only its count, its smallest failing ‖z‖ and its
+    first failing rows come back, and the kept failures' g is `ls.g` of just those rows.
+    Otherwise (an analytic limit state) z is drawn on the host and `ls.g` sees every row. The
+    two paths draw different z from the same key.
+
     Sample i is the row drawn from fold_in(key, chunk index), so a run of n is the first n of
-    a longer one only for equal `chunk`. `info` holds `min_failure_norm`, the smallest ‖z‖
-    among the failures (the most likely failure plain sampling found; inf if none).
+    a longer one only for equal `chunk`. `info` holds `failures` and `min_failure_norm`, the
+    smallest ‖z‖ among the failures (the most likely failure plain sampling found; inf if
+    none).
+
+    Args:
+        ls: the `LimitState`.
+        key: a JAX PRNG key.
+        n: rollouts.
+        chunk: rows per batch (the memory bound: chunk × D draws at a time).
+        progress: called as progress(done, n, failures) after each chunk, or None.
+
+    Returns:
+        `Estimate`; samples (≤ KEEP_SAMPLES, D) failures in draw order (on the device path the
+        first `keep_rows(chunk)` of each chunk), g their margins, weights ones.
+
+    Example:
+        >>> from dubins_jax.rare_events import linear_limit_state
+        >>> est = monte_carlo(linear_limit_state(2.0, 3), jax.random.PRNGKey(0), 100_000)
+        >>> bool(est.ci[0] < 0.02275 < est.ci[1])
+        True
     """
+    n = int(n)
+    say = progress or (lambda done, total, k: None)
+    run = _mc_device if ls.failures is not None else _mc_host
+    k, min_norm, z, g = run(ls, key, n, int(chunk), say)
+    p = k / n
+    lo, hi = wilson_interval(k, n)
+    cov = math.sqrt((1 - p) / (n * p)) if k else math.inf
+    return Estimate(
+        p, (lo, hi), cov, float(n), "mc", z, g, np.ones(len(g)), {"failures": k, "min_failure_norm": min_norm}
+    )
+
+
+def _mc_host(ls: LimitState, key, n: int, chunk: int, say):
+    """(k, min ‖z‖, kept z, kept g) with z drawn on the host and g of every row."""
     k, kept_z, kept_g = 0, [], []
     min_norm, n_kept = math.inf, 0
-    for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
+    for c, (lo, m) in enumerate(_chunks(n, chunk)):
         z = _normal(fold(key, c), m, ls.dim)
         g = ls.g(z)
         f = g <= 0
@@ -139,14 +177,33 @@ def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384) -> Estimate:
             kept_z.append(z[f][:take])
             kept_g.append(g[f][:take])
             n_kept += take
-    p = k / n
-    lo, hi = wilson_interval(k, n)
-    cov = math.sqrt((1 - p) / (n * p)) if k else math.inf
+        say(lo + m, n, k)
     z = np.concatenate(kept_z) if kept_z else np.zeros((0, ls.dim))
     g = np.concatenate(kept_g) if kept_g else np.zeros(0)
-    return Estimate(
-        p, (lo, hi), cov, float(n), "mc", z, g, np.ones(len(g)), {"failures": k, "min_failure_norm": min_norm}
-    )
+    return k, min_norm, z, g
+
+
+def _mc_device(ls: LimitState, key, n: int, chunk: int, say):
+    """(k, min ‖z‖, kept z, kept g) from `ls.failures`, chunk by chunk: every chunk has the
+    full `chunk` rows (one compilation), of which the last one counts only the first m."""
+    failures = ls.failures
+    assert failures is not None
+    k, kept = 0, []
+    min_norm, n_kept = math.inf, 0
+    for c, (lo, m) in enumerate(_chunks(n, chunk)):
+        res = failures(key, c, chunk, m)
+        kc = int(res.n_failed)
+        k += kc
+        if kc:
+            min_norm = min(min_norm, float(res.min_norm))
+            take = max(0, min(kc, len(res.row_index), KEEP_SAMPLES - n_kept))
+            if take:
+                kept.append(np.asarray(res.rows[:take], np.float64))
+                n_kept += take
+        say(lo + m, n, k)
+    z = np.concatenate(kept) if kept else np.zeros((0, ls.dim))
+    g = ls.g(z) if len(z) else np.zeros(0)
+    return k, min_norm, z, g
 
 
 # ---------------------------------------------------------------- is

@@ -21,7 +21,7 @@ import numpy as np
 from ..latent import LatentLayout, latent_layout, rollout_z
 from ..rollout import Rollout
 from ..study import centred, nominal_plan, sim_params
-from .margins import DEFAULT_TAU, Spec, batch_margin, spec_failed
+from .margins import DEFAULT_TAU, Spec, batch_margin, metrics_margin, spec_failed
 
 GRAD_COST = 3.0  # rollout-equivalents of one sample's value and gradient (reverse mode; measured in bench rare)
 
@@ -35,6 +35,10 @@ class LimitState(NamedTuple):
         value_and_grad: z (S, D) → (g (S,), ∂g/∂z (S, D)), or None (then falsify cannot run).
         grad_cost: rollout-equivalents of one row of `value_and_grad`.
         name: a label for reports.
+        failures: plain Monte Carlo's streamed kernel, or None (then `monte_carlo` draws z
+            on the host and calls g): `failures(key, index, chunk, n)` → `ChunkFailures` of
+            the rows z = jax.random.normal(fold_in(key, index), (chunk, D)) float32, drawn
+            on the device, of which the first n count.
     """
 
     dim: int
@@ -42,6 +46,38 @@ class LimitState(NamedTuple):
     value_and_grad: Callable | None = None
     grad_cost: float = GRAD_COST
     name: str = ""
+    failures: Callable | None = None
+
+
+class ChunkFailures(NamedTuple):
+    """One chunk of plain Monte Carlo, reduced on the device (C = chunk, K = `keep_rows(C)`).
+
+    Attributes:
+        failed: (C,) bool, the spec's verdict of each row (False past the n rows that count).
+        n_failed: () int32, the failures.
+        min_norm: () float32, the smallest ‖z‖ among them (inf if none).
+        rows: (K, D) float32, the first K failing rows in row order (zeros past `n_failed`).
+        row_index: (K,) int32, their row numbers in the chunk (C past `n_failed`).
+    """
+
+    failed: jnp.ndarray
+    n_failed: jnp.ndarray
+    min_norm: jnp.ndarray
+    rows: jnp.ndarray
+    row_index: jnp.ndarray
+
+
+def keep_rows(chunk: int) -> int:
+    """K, the failing rows a `ChunkFailures` of `chunk` rows carries: all of them up to a
+    failure rate of 1/16 (at least 64), so that the (K, D) block stays small beside z."""
+    return min(chunk, max(64, chunk // 16))
+
+
+def mc_normal(key, index, chunk: int, dim: int):
+    """The z (chunk, D) float32 of chunk `index` of plain Monte Carlo's device path:
+    jax.random.normal(fold_in(key, index), (chunk, D)) (not jitted: `failures` draws the same
+    inside its own program)."""
+    return jax.random.normal(jax.random.fold_in(key, index), (chunk, dim), jnp.float32)
 
 
 def linear_limit_state(beta: float, dim: int, direction=None) -> LimitState:
@@ -131,7 +167,7 @@ def problem_from_config(cfg, controller: str, spec: Spec, tau: float = DEFAULT_T
     )
 
 
-def _rollout(problem: FailureProblem, params, x0, ref, z):
+def _rollout(problem: FailureProblem, params, x0, ref, z, keep_trajectory: bool = True):
     return rollout_z(
         problem.controller,
         params,
@@ -142,7 +178,7 @@ def _rollout(problem: FailureProblem, params, x0, ref, z):
         window=problem.window,
         noisy=problem.noisy,
         noise_kind=problem.noise_kind,
-        keep_trajectory=True,
+        keep_trajectory=keep_trajectory,
     )
 
 
@@ -188,6 +224,34 @@ def _value_and_grad(static, params, x0, ref, z):
     return g, vjp(jnp.ones_like(g))[0]  # rows are independent: one VJP gives every row's gradient
 
 
+@partial(jax.jit, static_argnums=0)
+def _metrics_value(static, params, x0, ref, z):
+    """g of a final_error spec from a metrics-only rollout (`margins.metrics_margin`)."""
+    problem = FailureProblem(static[0], static[1], params, x0, ref, *static[2:])
+    out = _rollout(problem, params, x0, ref, z, keep_trajectory=False)
+    return metrics_margin(problem.spec, out.metrics, problem.n_steps, params.dt)
+
+
+@partial(jax.jit, static_argnums=(0, 1))
+def _failures(static, chunk: int, params, x0, ref, key, index, n) -> ChunkFailures:
+    """Draw chunk `index` on the device, roll it out without trajectories, reduce it."""
+    problem = FailureProblem(static[0], static[1], params, x0, ref, *static[2:])
+    z = mc_normal(key, index, chunk, problem.dim)
+    out = _rollout(problem, params, x0, ref, z, keep_trajectory=False)
+    rows = jnp.arange(chunk, dtype=jnp.int32)
+    failed = spec_failed(problem.spec, out.metrics, problem.n_steps, params.dt) & (rows < n)
+    norm = jnp.sqrt(jnp.sum(z * z, axis=1))
+    (where,) = jnp.nonzero(failed, size=keep_rows(chunk), fill_value=chunk)
+    kept = jnp.where((where < chunk)[:, None], z[jnp.minimum(where, chunk - 1)], 0.0)
+    return ChunkFailures(
+        failed=failed,
+        n_failed=jnp.sum(failed, dtype=jnp.int32),
+        min_norm=jnp.min(jnp.where(failed, norm, jnp.inf)),
+        rows=kept,
+        row_index=where.astype(jnp.int32),
+    )
+
+
 def _bucket(n: int, chunk: int) -> int:
     """Padded batch size: `chunk`, or the smallest power of two ≥ n (≥ 256, or ≥ 16 for a
     chunk below 256) below it, so that a few compilations serve every batch size."""
@@ -221,26 +285,53 @@ def evaluate(problem: FailureProblem, z, chunk: int = 1024) -> Evaluation:
 
 def rollout_limit_state(problem: FailureProblem, chunk: int = 1024, grad_chunk: int = 64) -> LimitState:
     """The `LimitState` of a `FailureProblem`: g from batched rollouts (chunks of `chunk`,
-    padded to a few fixed sizes so that each compiles once), and its gradient."""
-    st = _static(problem)
+    padded to a few fixed sizes so that each compiles once), its gradient, and plain Monte
+    Carlo's streamed kernel (`LimitState.failures`: z drawn, rolled out without trajectories
+    and reduced on the device).
 
-    def g(z):  # the same compiled program as `evaluate`, its margins kept
-        return _chunked(
-            lambda zz: _evaluate(st, problem.params, problem.x0, problem.ref, zz).margin.value, z, chunk
-        ).astype(np.float64)
+    For a final_error spec g comes from metrics-only rollouts (`margins.metrics_margin`, the
+    same values as the trajectory's margin); the other specs, and the gradient, keep the
+    trajectories.
+    """
+    st = _static(problem)
+    args = (problem.params, problem.x0, problem.ref)
+
+    if problem.spec.kind == "final_error":
+
+        def value(zz):
+            return _metrics_value(st, *args, zz)
+
+    else:
+
+        def value(zz):  # the same compiled program as `evaluate`, its margins kept
+            return _evaluate(st, *args, zz).margin.value
+
+    def g(z):
+        return _chunked(value, z, chunk).astype(np.float64)
+
+    def failures(key, index, mc_chunk, n):
+        return _failures(st, int(mc_chunk), *args, key, jnp.asarray(index, jnp.uint32), jnp.asarray(n, jnp.int32))
 
     def vg(z):
         v, gr = _chunked(lambda zz: _value_and_grad(st, problem.params, problem.x0, problem.ref, zz), z, grad_chunk)
         return v.astype(np.float64), gr.astype(np.float64)
 
     return LimitState(
-        dim=problem.dim, g=g, value_and_grad=vg, grad_cost=GRAD_COST, name=f"{problem.controller} {problem.spec.text}"
+        dim=problem.dim,
+        g=g,
+        value_and_grad=vg,
+        grad_cost=GRAD_COST,
+        name=f"{problem.controller} {problem.spec.text}",
+        failures=failures,
     )
 
 
 __all__ = [
     "GRAD_COST",
     "LimitState",
+    "ChunkFailures",
+    "keep_rows",
+    "mc_normal",
     "linear_limit_state",
     "FailureProblem",
     "problem_from_config",

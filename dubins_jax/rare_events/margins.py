@@ -179,11 +179,45 @@ def trajectory_margin(spec: Spec, states, orbit, delta, dt, n_steps: int, tau: f
         raise ValueError(f"spec kind {spec.kind!r} is not one of {SPECS}")
     failed = failed | ~finite
     soft = jnp.where(jnp.isfinite(soft), soft, jnp.asarray(-1e3, dtype))
-    tiny = jnp.asarray(jnp.finfo(dtype).tiny, dtype)
-    hard = jnp.where(failed, jnp.minimum(soft, -tiny), jnp.maximum(soft, tiny))
+    hard = _exact_sign(soft, failed)
     # hard's value exactly (x − x is exactly 0), the soft margin's gradient
     value = jax.lax.stop_gradient(hard) + (soft - jax.lax.stop_gradient(soft))
     return Margin(value=value, failed=failed, soft=soft)
+
+
+def _exact_sign(soft, failed):
+    """The soft margin clamped to ±tiny where its sign disagrees with the exact verdict."""
+    tiny = jnp.asarray(jnp.finfo(soft.dtype).tiny, soft.dtype)
+    return jnp.where(failed, jnp.minimum(soft, -tiny), jnp.maximum(soft, tiny))
+
+
+def metrics_margin(spec: Spec, metrics, n_steps: int, dt):
+    """The value of `trajectory_margin` from a rollout's `Metrics` alone, for `final_error>E`.
+
+    g = E − final_error (−1e3 where the rollout is not finite), clamped to the sign of
+    `spec_failed`: the same numbers `trajectory_margin` computes from the kept s_H, since
+    `final_error` is that |r_H|, so a metrics-only rollout gives g without its (S, H+1, 3)
+    trajectories.  The time specs need the whole trajectory for their soft value.
+
+    Args:
+        spec: a `final_error` `Spec`.
+        metrics: `Metrics` (any shape).
+        n_steps, dt: as in `spec_failed`.
+
+    Returns:
+        g of the metrics' shape (no useful gradient: the value only).
+
+    Raises:
+        ValueError: for a spec other than final_error.
+    """
+    if spec.kind != "final_error":
+        raise ValueError(f"metrics_margin: spec {spec.text!r} needs the trajectory (only final_error>E does not)")
+    fe = metrics.final_error
+    dtype = fe.dtype
+    failed = spec_failed(spec, metrics, n_steps, dt)
+    soft = jnp.asarray(spec.threshold, dtype) - jnp.where(jnp.isfinite(fe), fe, jnp.asarray(1e3, dtype))
+    soft = jnp.where(jnp.isfinite(soft), soft, jnp.asarray(-1e3, dtype))
+    return _exact_sign(soft, failed)
 
 
 def batch_margin(spec: Spec, states, orbit, delta, dt, n_steps: int, tau: float = DEFAULT_TAU) -> Margin:
@@ -191,4 +225,14 @@ def batch_margin(spec: Spec, states, orbit, delta, dt, n_steps: int, tau: float 
     return jax.vmap(lambda s: trajectory_margin(spec, s, orbit, delta, dt, n_steps, tau))(states)
 
 
-__all__ = ["SPECS", "DEFAULT_TAU", "Spec", "parse_spec", "spec_failed", "Margin", "trajectory_margin", "batch_margin"]
+__all__ = [
+    "SPECS",
+    "DEFAULT_TAU",
+    "Spec",
+    "parse_spec",
+    "spec_failed",
+    "Margin",
+    "trajectory_margin",
+    "batch_margin",
+    "metrics_margin",
+]
