@@ -1,8 +1,9 @@
 """Rare failures: the most likely failure (`falsify`) and failure probabilities far
 below 1/samples (`estimators`: mc, is, ce, subset), on the rollout as a function of its
 standard-normal disturbance vector z (`limit_state`, over `dubins_jax.latent`), for a failure
-spec (`margins`).  The command line is `dubins_jax.cli.falsify` and `dubins_jax.cli.failure`;
-the figures are `figures` (through `dubins-jax plot`).
+spec (`margins`); `truths` holds two rollout cases with brute-force answers.  The command
+line is `dubins_jax.cli.falsify` and `dubins_jax.cli.failure`; the figures are `figures`
+(through `dubins-jax plot`).
 
 Example:
     A known answer first: the linear limit state g(z) = 4 − z₁ fails with p = Φ(−4) = 3.17e-5.
