@@ -8,13 +8,15 @@ samples for comparison), importance sampling around falsify's design points, cro
 and subset simulation with 1e5 rollouts each, and the plain Monte-Carlo sample size that the
 same CoV would need, (1 − p)/(p·CoV²), as a ratio.  Also: the measured cost of one gradient
 row against one rollout, and the 95% intervals' coverage on the linear limit state
-(p = Φ(−β) exactly) over repeated runs.
+(p = Φ(−β) exactly) over repeated runs.  Last, plain Monte Carlo's rollouts per second on its
+device path against its host path, for these cases and those of `rare_events.truths`.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -23,8 +25,9 @@ import numpy as np
 from ..config import from_dict
 from ..rare_events.estimators import cross_entropy, estimate, importance_sampling, monte_carlo, subset_simulation
 from ..rare_events.falsify import FalsifyOptions, falsify, normal_sf
-from ..rare_events.limit_state import linear_limit_state, problem_from_config, rollout_limit_state
+from ..rare_events.limit_state import evaluate, linear_limit_state, problem_from_config, rollout_limit_state
 from ..rare_events.margins import parse_spec
+from ..rare_events.truths import CASES as TRUTH_CASES
 
 CASES = {
     "vf_start": {"controller": "vector_field", "spec": "t_reach>13", "overrides": {"horizon": 20.0}},
@@ -91,6 +94,100 @@ def coverage(repeats: int = 20, beta: float = 4.75, dims=(3, 500), budget: int =
     return {"exact_p": p, "repeats": repeats, "results": out}
 
 
+def _rates(paths: dict, key, n: dict, chunk: int, repeats: int) -> dict:
+    """Rollouts per second of `monte_carlo` on each of `paths` (name → `LimitState`), after one
+    warm-up chunk each, timed in turns `repeats` times (the median), so that a change of load
+    during the run falls on every path alike."""
+    for name, ls in paths.items():
+        monte_carlo(ls, key, min(n[name], chunk), chunk)
+    seconds: dict = {name: [] for name in paths}
+    for _ in range(repeats):
+        for name, ls in paths.items():
+            t = time.perf_counter()
+            monte_carlo(ls, key, n[name], chunk)
+            seconds[name].append(time.perf_counter() - t)
+    return {
+        name: {"n": n[name], "seconds": float(np.median(s)), "rollouts_per_s": n[name] / float(np.median(s))}
+        for name, s in seconds.items()
+    }
+
+
+def _trajectory_g(problem) -> Callable:
+    """g of every row from the trajectory-keeping rollout (what the limit state's g of a time
+    spec runs)."""
+
+    def g(z) -> np.ndarray:
+        ev: Any = evaluate(problem, z)
+        return np.asarray(ev.margin.value, np.float64)
+
+    return g
+
+
+def mc_rates(
+    names=None,
+    n_device: int = 131_072,
+    n_host: int = 32_768,
+    chunk: int = 16384,
+    seed: int = 0,
+    repeats: int = 3,
+    progress=None,
+) -> dict:
+    """Plain Monte Carlo's rollouts per second on its two paths, side by side in one run.
+
+    device: `LimitState.failures` (z drawn, rolled out without trajectories and reduced on the
+    device); host: NumPy draws and `LimitState.g` on every row (for a final_error spec g is
+    itself metrics-only, so the trajectory-keeping g is timed too, as `host_trajectories`).
+
+    Args:
+        names: case names of `CASES` and `truths.CASES` (default: all of both).
+        n_device, n_host: rollouts timed on each path (after a warm-up chunk).
+        chunk: rows per chunk, both paths.
+        repeats: timed turns (the median is reported).
+    """
+    say = progress or (lambda msg: None)
+    out = {}
+    for name in names or (*CASES, *TRUTH_CASES):
+        if name in TRUTH_CASES:
+            t = TRUTH_CASES[name]
+            problem = problem_from_config(from_dict(t.config), t.controller, parse_spec(t.spec))
+        else:
+            problem = _problem(CASES[name])[1]
+        ls = rollout_limit_state(problem)
+        key = jax.random.PRNGKey(seed)
+        say(f"{name}: plain Monte Carlo rollouts/s, device and host paths")
+        paths = {"device": ls, "host": ls._replace(failures=None)}
+        if problem.spec.kind == "final_error":
+            paths["host_trajectories"] = ls._replace(failures=None, g=_trajectory_g(problem))
+        n = {p: n_device if p == "device" else n_host for p in paths}
+        row: dict[str, Any] = {
+            "dim": problem.dim,
+            "n_steps": problem.n_steps,
+            "spec": problem.spec.text,
+            **_rates(paths, key, n, chunk, repeats),
+        }
+        row["speedup"] = row["device"]["rollouts_per_s"] / row.get("host_trajectories", row["host"])["rollouts_per_s"]
+        out[name] = row
+    return out
+
+
+def format_mc_rates(rates: dict) -> str:
+    """`mc_rates` as a Markdown table."""
+    lines = [
+        "Plain Monte Carlo, rollouts/s (device: z drawn and reduced on the device, no trajectories; "
+        "host: NumPy draws, g of every row):",
+        "",
+        "| case | spec | D | H | device | host | host, trajectories kept | device ÷ trajectories kept |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for name, r in rates.items():
+        traj = r.get("host_trajectories", r["host"])["rollouts_per_s"]
+        lines.append(
+            f"| {name} | {r['spec']} | {r['dim']} | {r['n_steps']} | {r['device']['rollouts_per_s']:,.0f} | "
+            f"{r['host']['rollouts_per_s']:,.0f} | {traj:,.0f} | {r['speedup']:.1f}× |"
+        )
+    return "\n".join(lines)
+
+
 def bench_rare(
     budget: int = 100_000, mc_samples: int = 1_000_000, seed: int = 0, cases=None, repeats: int = 20, progress=None
 ) -> dict:
@@ -137,6 +234,7 @@ def bench_rare(
         }
     say("coverage on the linear limit state")
     report["coverage"] = coverage(repeats)
+    report["mc_rates"] = mc_rates(seed=seed, progress=say)
     return report
 
 
@@ -187,7 +285,9 @@ def format_rare(report: dict) -> str:
             f"| {k} | {v['covered']:.0%} | {v['observed_cov']:.3f} | {v['reported_cov']:.3f} | "
             f"{v['mean_rel_error']:+.3f} |"
         )
+    if "mc_rates" in report:
+        lines += ["", format_mc_rates(report["mc_rates"])]
     return "\n".join(lines)
 
 
-__all__ = ["CASES", "bench_rare", "format_rare", "coverage", "grad_cost"]
+__all__ = ["CASES", "bench_rare", "format_rare", "coverage", "grad_cost", "mc_rates", "format_mc_rates"]
