@@ -1,9 +1,10 @@
 """Rare failures: the most likely failure (`falsify`) and failure probabilities far
-below 1/samples (`methods`: auto, mc, is, ce, subset; `auto` the staged default, `trust`
-the checks that say when an interval cannot be believed), on the rollout as a function of
-its standard-normal disturbance vector z (`limit_state`, over `dubins_jax.latent`), for a failure
-spec (`margins`); limit states with known answers, and the harness that measures each
-estimator's honesty on them (`bank`).  The command line is `dubins_jax.cli.falsify` and
+below 1/samples (`methods`: auto, mc, is, ce, subset; `auto_estimate` the staged default,
+`trust` the checks that say when an interval cannot be believed), on the rollout as a
+function of its standard-normal disturbance vector z (`limit_state`, over
+`dubins_jax.latent`), for a failure spec (`margins`); limit states with known answers and the
+harness that measures each estimator's honesty on them (`bank`; `truths` the two rollout
+cases with brute-force answers).  The command line is `dubins_jax.cli.falsify` and
 `dubins_jax.cli.failure`; the figures are `figures` (through `dubins-jax plot`).
 
 Example:
@@ -26,6 +27,7 @@ from .bank import BANK, BankCase, bank_cases, format_bank, run_bank
 from .estimators import Estimate, cross_entropy, importance_sampling, monte_carlo, subset_simulation
 from .falsify import Falsification, FalsifyOptions, Regions, design_points, falsify, normal_sf
 from .limit_state import (
+    ChunkFailures,
     FailureProblem,
     LimitState,
     evaluate,
@@ -33,7 +35,7 @@ from .limit_state import (
     problem_from_config,
     rollout_limit_state,
 )
-from .margins import SPECS, Margin, Spec, batch_margin, parse_spec, spec_failed, trajectory_margin
+from .margins import SPECS, Margin, Spec, batch_margin, metrics_margin, parse_spec, spec_failed, trajectory_margin
 from .methods import METHODS, estimate
 
 __all__ = [
@@ -46,9 +48,11 @@ __all__ = [
     "Margin",
     "Spec",
     "batch_margin",
+    "metrics_margin",
     "parse_spec",
     "spec_failed",
     "trajectory_margin",
+    "ChunkFailures",
     "FailureProblem",
     "LimitState",
     "evaluate",
