@@ -63,12 +63,13 @@ def test_failure_says_whether_to_trust_it(tiny_config, tmp_path, capsys):
     assert _run(args) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["method"] == "auto" and isinstance(res["trusted"], bool) and isinstance(res["diagnostics"], list)
-    assert set(res["stages"]) == {"screen", "subset", "is", "is pilot"}
+    # the nominal of this config fails (p near 1): the screen sends auto to plain sampling
+    assert set(res["stages"]) == {"screen", "mc"} and res["trusted"]
     assert res["ci"][0] <= res["p"] <= res["ci"][1]
     with h5py.File(out, "r") as fh:
         assert fh["failure"].attrs["trusted"] == res["trusted"]
         assert json.loads(fh["failure"].attrs["diagnostics"]) == res["diagnostics"]
-        assert set(fh["failure/stages"]) == {"screen", "subset", "is", "is_pilot"}
+        assert set(fh["failure/stages"]) == {"screen", "mc"}
     one = [
         "failure",
         str(tiny_config),

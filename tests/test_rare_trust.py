@@ -135,3 +135,12 @@ def test_auto_says_no_failure_with_an_upper_bound():
 def test_auto_refuses_a_budget_below_its_minimum():
     with pytest.raises(ValueError, match="--budget"):
         auto(linear_limit_state(4.0, 3), jax.random.PRNGKey(0), 1000)
+
+
+def test_auto_uses_plain_sampling_when_the_screen_says_it_resolves_p():
+    """p = Φ(−2.5) = 6.2e-3: the screen's plain half sees enough failures that plain sampling
+    with the rest of the budget resolves p; its Wilson interval is the answer."""
+    p = normal_sf(2.5)
+    est = auto(linear_limit_state(2.5, 5), jax.random.PRNGKey(0), 20_000)
+    assert set(est.info["stages"]) == {"screen", "mc"} and est.trusted
+    assert est.ci[0] <= p <= est.ci[1] and est.rollouts == 20_000

@@ -41,6 +41,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..statistics import wilson_interval
 from .estimators import (
     KEEP_SAMPLES,
     Estimate,
@@ -50,6 +51,7 @@ from .estimators import (
     _normal_ci,
     _tempered,
     fold,
+    monte_carlo,
     subset_simulation,
 )
 from .falsify import Falsification, FalsifyOptions, falsify, normal_sf
@@ -66,6 +68,7 @@ MAX_COMPONENTS = 16
 SEPARATION = 1.0
 BETA_WINDOW = 2.0
 MIN_BUDGET = 5000
+PLAIN_FAILURES = 100  # failures plain sampling must expect in the budget for auto to use it
 # the screen is falsify's (candidates), the subset runs follow: no levels, short refinement
 AUTO_FALSIFY = FalsifyOptions(restarts=8, steps=60, levels=0, refine_steps=40)
 
@@ -310,7 +313,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
 
 
 CONFIRM_ESS = 5.0  # the screen's effective failures that can confirm the subset runs
-REGION_ESS = 50.0  # effective failures a region giving ≥ 5% of p needs
+REGION_ESS = 30.0  # effective failures a region giving ≥ 5% of p needs
 UNCOVERED = 0.1  # the share of p from failures where only the nominal and wide shares sample
 FIT_DIM = 20  # up to this D each mode's covariance is fitted to the failures
 FIT_ITERATIONS = 25
@@ -516,6 +519,35 @@ def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]
     return p, ci, cov, not problems, problems + diag
 
 
+def _plain(ls: LimitState, key, budget: int, screen: Estimate, k_plain: int, n_plain: int, chunk: int):
+    """Plain Monte Carlo with the rest of the budget, pooled with the screen's plain half:
+    when the screen says that plain sampling sees `PLAIN_FAILURES` failures within the budget,
+    nothing beats it (no assumption, a Wilson interval exact for any p)."""
+    mc = monte_carlo(ls, key, budget - 2 * n_plain, chunk)
+    k = k_plain + int(mc.info["failures"])
+    n = n_plain + int(mc.rollouts)
+    p = k / n
+    est = mc._replace(
+        p=p,
+        ci=wilson_interval(k, n),
+        cov=math.sqrt((1 - p) / (n * p)),
+        rollouts=float(2 * n_plain + mc.rollouts),
+        method="auto",
+        trusted=True,
+        diagnostics=(f"plain sampling: the screen's {k_plain} failures in {n_plain} say it resolves p in this budget",),
+    )
+    mc_stage = mc._replace(method="mc")
+    return est._replace(
+        info={
+            **mc.info,
+            "failures": k,
+            "stages": {"screen": screen, "mc": mc_stage},
+            "lower_bound": screen.info["lower_bound"],
+            "upper_bound": screen.info["upper_bound"],
+        }
+    )
+
+
 def auto(
     ls: LimitState,
     key,
@@ -550,6 +582,9 @@ def auto(
         raise ValueError(f"--budget = {budget}: auto needs at least {MIN_BUDGET} rollouts")
     n_screen = int(SCREEN_SHARE * budget)
     screen, z, g, bounds = _screen(ls, fold(key, 0), n_screen, chunk)
+    k_plain, n_plain = screen.info["plain_failures"], n_screen // 2
+    if k_plain >= 10 and k_plain / n_plain * budget >= PLAIN_FAILURES:
+        return _plain(ls, fold(key, 4), budget, screen, k_plain, n_plain, chunk)
     fal = _falsify(ls, fold(key, 1), z, g, falsify_options)
     spent = n_screen + (fal.rollouts if fal is not None else 0.0)
     n_subset = int(SUBSET_SHARE * budget)

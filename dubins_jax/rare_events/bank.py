@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable, Mapping
+from functools import partial
 from types import MappingProxyType
 from typing import NamedTuple
 
@@ -50,6 +51,8 @@ import numpy as np
 from .falsify import normal_sf
 from .limit_state import LimitState, linear_limit_state
 from .methods import estimate
+from .truths import CASES as TRUTH_CASES
+from .truths import limit_state
 
 DEFAULT_BUDGET = 100_000
 COVERAGE_LEVEL = 0.95  # the intervals' nominal level
@@ -292,10 +295,20 @@ def _analytic_cases() -> tuple[BankCase, ...]:
 def _rollout_cases() -> tuple[BankCase, ...]:
     """The closed-loop cases with brute-force truths.
 
-    ROLLOUT CASES: register them here, as `BankCase`s whose `p_ci` is the brute-force 95%
-    interval and whose `make` builds the `rollout_limit_state` (compiled only when called).
+    Each is a `truths` case: its `p_ci` the brute-force 95% Wilson interval of 10⁷ plain
+    samples, its `make` the `rollout_limit_state` (compiled only when called).
     """
-    return ()
+    return tuple(
+        BankCase(
+            name=c.name,
+            description=f"{c.controller} {c.spec} (D = {c.dim}): {c.truth.k} failures in {c.truth.n:.0e} plain samples",
+            dim=c.dim,
+            p=c.truth.p,
+            p_ci=tuple(c.truth.ci),
+            make=partial(limit_state, c),
+        )
+        for c in TRUTH_CASES.values()
+    )
 
 
 BANK: Mapping[str, BankCase] = MappingProxyType({c.name: c for c in _analytic_cases()})
