@@ -22,7 +22,7 @@ Public API (everything else is private or reachable through its module):
 
 # `import dubins_jax` imports nothing and changes nothing (no signal handler, no JAX): every
 # name below is imported from its module on first use (PEP 562).  Python imports this file
-# before any submodule, `dubins_jax.cli.main` included, so it must stay this light for the
+# before any submodule, `dubins_jax.cli.app` included, so it must stay this light for the
 # command line to handle a Ctrl-C from its first import of JAX (see `cli.signals`); and a
 # program using one module pays for that one only.
 import importlib

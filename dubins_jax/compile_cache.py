@@ -62,7 +62,7 @@ def enable(path: Path | None) -> Path | None:
         return None
     if not os.access(path, os.W_OK):
         return None
-    import jax  # lazy: cli.main imports this module before JAX, to handle Ctrl-C first (cli.signals)
+    import jax  # lazy: cli.app imports this module before JAX, to handle Ctrl-C first (cli.signals)
 
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

@@ -13,6 +13,6 @@ from .signals import quiet_while_importing
 def run() -> int:
     """Run the command line (sys.argv); returns its exit status."""
     quiet_while_importing()
-    from .main import main  # deliberately after the handler: it covers these imports
+    from .app import main  # deliberately after the handler: it covers these imports
 
     return main()

@@ -3,9 +3,10 @@ problem they search, and their results file.
 
     dubins-jax falsify CONFIG.toml --spec SPEC [--controller NAME] [--restarts N] [--steps K]
                        [--screen M] [--refine K] [--seed S] [--out FILE.h5] [--force] [--json]
-    dubins-jax failure CONFIG.toml --spec SPEC [--controller NAME] [--method mc|is|ce|subset]
-                       [--budget N] [--seed S] [--restarts N] [--steps K] [--screen M]
-                       [--refine K] [--out FILE.h5] [--force] [--json]
+    dubins-jax failure CONFIG.toml --spec SPEC [--controller NAME]
+                       [--method auto|mc|is|ce|subset] [--budget N] [--runs R] [--strict]
+                       [--seed S] [--restarts N] [--steps K] [--screen M] [--refine K]
+                       [--out FILE.h5] [--force] [--json]
 
 Every flag is checked before any work (one line naming the flag, the value and what is
 allowed; exit 2; nothing written).  Without --out nothing is written; with it the results
@@ -28,8 +29,11 @@ levels, N per level):
     /failure    samples (k, D), g (k,), weights (k,) (the final-level samples, at most 10,000);
                 subset: thresholds (L,), p_levels (L+1,), gammas, acceptance, sigmas,
                 level_g (L+1, N), level_z3 (L+1, N, 3); is: design_points, betas,
-                mixture_weights; ce: levels, means; attrs p, ci, cov, rollouts, method and the
-                method's scalars (cov_upper, converged, ess, ...)    (failure)
+                mixture_weights; ce: levels, means; subset: run_p, run_cov (R,); attrs p, ci,
+                cov, rollouts, method, trusted, diagnostics (a JSON list of sentences) and the
+                method's scalars (cov_upper, converged, ess, khat, spread, ...)    (failure)
+    /failure/stages/NAME   auto's stages (screen, subset, is, is_pilot; or screen, mc), each
+                laid out as /failure                                    (failure, auto)
 """
 
 from __future__ import annotations

@@ -11,27 +11,34 @@ Each stage spends a share of B and hands what it found to the next:
              q = ½φ + ½φ_σ, so w ≤ 2: an unbiased estimate in its own right, and two
              bounds that hold whatever the geometry: p ≥ the Wilson lower bound of the
              plain half, p ≤ 2 × the Wilson upper bound of q(F).
+             When the plain half sees enough failures that plain sampling would see
+             `PLAIN_FAILURES` in the whole budget, the rest is plain Monte Carlo, pooled with
+             the plain half: a Wilson interval, no assumption (`_plain`). Otherwise:
     falsify  gradient-refined design points, started from the screen's samples (no
              extra screening), the options of `AUTO_FALSIFY`.
     subset   40% of B as `RUNS` independent subset-simulation runs (`subset_simulation`:
              its runs' spread checked against their CoVs).
     is       the rest: defensive importance sampling from
                  q = α₀ φ + α_w φ_σ + (1 − α₀ − α_w) Σ_j a_j N(m_j, I)
-             with α₀ = α_w = 0.1 (α_w = 0 for D > 50), one component at each distinct
-             failure point that the screen, falsify and the subset runs found (greedy by
-             ‖z‖, at least 1 apart, ‖m_j‖ within 2 of the smallest, at most 16). The ratios
-             are bounded by 1/α₀, so a region every component missed enters at its
+             with α₀ = α_w = 0.1 (α_w = 0 for D > 50) and the m_j the distinct failure
+             points that the screen, falsify and the subset runs found (greedy by ‖z‖, at
+             least 1 apart, ‖m_j‖ within 2 of the smallest and of −Φ⁻¹ of what is known, at
+             most 16). Up to D = 20 the components are fitted by weighted EM to the failures
+             (draws of φ restricted to F; covariances + 0.25·I, shares half fitted and half
+             uniform); above, they are N(m_j, I) at the design points. The ratios are
+             bounded by 1/α₀, so a region every component missed enters at its
              plain-sampling rate and shows as a heavy weight instead of vanishing. A pilot
-             third of the stage sets a_j from each component's share of the weighted
-             failures (half of it uniform) and adds components at pilot failures far from
-             every m_j; the final two thirds give the estimate.
+             third of the stage refits the mixture to its own weighted failures; the final
+             two thirds give the estimate.
 
 Each stage's estimate is checked by its own evidence (`trust`): the weighted failures'
-effective number, the Pareto k̂ of their ratios, one sample's share; the subset runs'
-spread. The answer combines the trusted stage estimates (in log p, by inverse variance)
-when every pair of them agrees within their CoVs and the screen's two bounds hold; a
-disagreement, or no trusted estimate at all, makes the answer `trusted` False with the
-reasons in `diagnostics`. A stage that is not trusted is still reported (info["stages"]).
+effective number, the Pareto k̂ of their ratios, one sample's share, the share of p̂ from
+where only the nominal and wide shares sample, each region's effective failures, the pilot
+against the final draw; the subset runs' spread. `_combine` then pools the trusted stages (in
+log p, by inverse variance) under the rules in its docstring; a disagreement, an answer
+resting on the subset runs alone without the screen's confirmation, or no trusted estimate at
+all makes the answer `trusted` False with the reasons in `diagnostics`. A stage that is not
+trusted is still reported (info["stages"]).
 """
 
 from __future__ import annotations
@@ -440,13 +447,16 @@ def _disagreements(ests: dict) -> list[str]:
 def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]]:
     """(p, ci, cov, trusted, diagnostics) from the stages' estimates.
 
-    The bounded-ratio stages (screen, is) cannot miss a region silently and cannot
-    overstate p beyond their intervals; the subset runs can miss a region their chains never
-    entered. So: the trusted bounded stages must agree with each other, and they are the
-    answer, pooled with the subset runs when those agree; subset runs below them missed a
-    region (a note), subset runs above them mean the mixture missed one (not trusted).
-    Without a trusted bounded stage the trusted subset runs are the answer. Either way the
-    screen's two bounds must hold.
+    The bounded-ratio stages (screen, is) err low when they err (a region missed, a heavy
+    weight not yet drawn); the subset runs can miss a region their chains never entered, or
+    share a bias that their spread cannot show. So: the trusted bounded stages must agree
+    with each other, and they are the answer, pooled with the subset runs when those agree;
+    subset runs below them missed a region (a note); subset runs above them, one subset run
+    above the answer, or an untrusted bounded stage above it mean the answer misses a region
+    (not trusted). Without a trusted bounded stage the trusted subset runs are the answer, if
+    the screen confirms them with `CONFIRM_ESS` effective failures of its own. Either way the
+    screen's two bounds must hold, and a mixture that saw more than `UNCOVERED` of its p̂
+    where only the nominal and wide shares sample makes the answer not trusted.
     """
     usable = {k: e for k, e in stages.items() if e.trusted and e.p > 0 and math.isfinite(e.cov)}
     diag = [f"{k} not trusted: " + "; ".join(e.diagnostics) for k, e in stages.items() if not e.trusted]
