@@ -583,9 +583,9 @@ def auto(
 
     Example:
         >>> from dubins_jax.rare_events import linear_limit_state
-        >>> est = auto(linear_limit_state(4.0, 3), jax.random.PRNGKey(0), 20_000)
-        >>> est.trusted, est.ci[0] < 3.17e-5 < est.ci[1]
-        (True, True)
+        >>> est = auto(linear_limit_state(4.0, 3), jax.random.PRNGKey(0), 20_000)   # p = 3.167e-5
+        >>> est.trusted, abs(est.p / 3.167e-5 - 1) < 0.1, sorted(est.info["stages"])
+        (True, True, ['is', 'is pilot', 'screen', 'subset'])
     """
     budget = int(budget)
     if budget < MIN_BUDGET:
