@@ -51,6 +51,7 @@ from .trust import chi2_quantile, log_sd, lognormal_interval, spread_statistic, 
 Z95 = 1.959963984540054
 KEEP_SAMPLES = 10_000  # rows of final-level samples an `Estimate` keeps
 DEFENSIVE = 0.1  # importance sampling's share of plain N(0, I) samples
+MC_MIN_FAILURES = 10  # plain Monte Carlo's failures below which p̂ is not trusted
 RUNS = 4  # independent subset-simulation runs of `estimate("subset", ...)`
 
 
@@ -159,8 +160,30 @@ def monte_carlo(ls: LimitState, key, n: int, chunk: int = 16384, *, progress=Non
     p = k / n
     lo, hi = wilson_interval(k, n)
     cov = math.sqrt((1 - p) / (n * p)) if k else math.inf
+    # the Wilson interval holds for any k, but p̂ itself is only known to a factor of ~3 below
+    # about ten failures: not trusted then (the interval is still the honest statement)
+    reasons = (
+        ()
+        if k >= MC_MIN_FAILURES
+        else (
+            f"only {k} failures in {n} samples: the interval holds, p̂ itself is known only to a factor of "
+            f"{hi / max(lo, p, 1e-300):.0f}"
+            if k
+            else f"no failure in {n} samples: only p < {hi:.2e} holds",
+        )
+    )
     return Estimate(
-        p, (lo, hi), cov, float(n), "mc", z, g, np.ones(len(g)), {"failures": k, "min_failure_norm": min_norm}
+        p,
+        (lo, hi),
+        cov,
+        float(n),
+        "mc",
+        z,
+        g,
+        np.ones(len(g)),
+        {"failures": k, "min_failure_norm": min_norm},
+        trusted=not reasons,
+        diagnostics=reasons,
     )
 
 
