@@ -70,6 +70,8 @@ def test_failure_says_whether_to_trust_it(tiny_config, tmp_path, capsys):
         assert fh["failure"].attrs["trusted"] == res["trusted"]
         assert json.loads(fh["failure"].attrs["diagnostics"]) == res["diagnostics"]
         assert set(fh["failure/stages"]) == {"screen", "mc"}
+    assert _run(["plot", str(out)]) == 0  # the stages' estimates, from the file alone
+    assert (tmp_path / "a_figures" / "estimates.png").stat().st_size > 0
     one = [
         "failure",
         str(tiny_config),

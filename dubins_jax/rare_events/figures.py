@@ -5,6 +5,10 @@ most_likely_failure   the failure trajectory of z* against the nominal one (z = 
 subset_levels         the samples of each subset-simulation level in the plane of the first
                       two start offsets (z_x, z_y), and the level thresholds b_j against
                       the probability p₀^j that each level stands for
+estimates             (auto) each stage's p̂ with its 95% interval on a log axis, filled where
+                      the stage's checks trust it, hollow and grey where not (its first
+                      reason beside it), each subset run's p̂, the screen's two bounds, and
+                      the answer: trusted or not, and why
 """
 
 from __future__ import annotations
@@ -122,7 +126,60 @@ def build_rare_figures(path) -> dict:
                 + ".",
             )
             figs["subset_levels"] = fig
+        if "failure" in fh and "stages" in fh["failure"]:
+            figs["estimates"] = _estimates(fh["failure"], controller, spec)
     return figs
+
+
+def _estimates(g, controller: str, spec: str):
+    """The `estimates` figure of an auto file (see the module notes)."""
+    a = dict(g.attrs)
+    stages = [(name, dict(st.attrs), st) for name, st in g["stages"].items()]
+    rows = [("answer (auto)", a, None)] + stages
+    fig, ax = plt.subplots(figsize=(13.0, 0.55 * len(rows) + 1.6))
+    for i, (_name, at, st) in enumerate(rows):
+        y = len(rows) - 1 - i
+        p, (lo, hi), ok = float(at["p"]), at["ci"], bool(at["trusted"])
+        color = ("tab:red" if i == 0 else "tab:blue") if ok else "0.55"
+        if p > 0:
+            ax.errorbar(
+                [p],
+                [y],
+                xerr=[[p - max(lo, p * 1e-6)], [hi - p]],
+                fmt="o",
+                color=color,
+                mfc=color if ok else "white",
+                capsize=3,
+                ms=7 if i == 0 else 5,
+            )
+        else:
+            ax.plot([max(hi, 1e-300)], [y], "<", color=color, mfc="white", ms=7)
+        if st is not None and "run_p" in st:
+            runs = st["run_p"][()]
+            ax.plot(runs[runs > 0], np.full((runs > 0).sum(), y - 0.22), "|", color=color, ms=8)
+        why = json.loads(at.get("diagnostics", "[]"))
+        label = ("trusted" if ok else "not trusted") + (f": {why[0]}" if why and not (ok and i) else "")
+        ax.annotate(
+            textwrap.shorten(label, 95), (1.0, y), xycoords=("axes fraction", "data"), xytext=(6, 0),
+            textcoords="offset points", va="center", fontsize=7, color=color,
+        )  # fmt: skip
+    if "lower_bound" in a and "upper_bound" in a:
+        lo_b, hi_b = float(a["lower_bound"]), float(a["upper_bound"])
+        ax.axvspan(max(lo_b, 1e-300), hi_b, color="tab:green", alpha=0.08, label="the screen's bounds (any geometry)")
+        ax.legend(fontsize=7, loc="lower left")
+    ax.set_xscale("log")
+    ax.set_yticks(range(len(rows)), [r[0] for r in rows][::-1])
+    ax.set_xlabel("failure probability p (95% interval; ticks under subset: its runs)")
+    ax.grid(alpha=0.3, which="both", axis="x")
+    verdict = "TRUSTED" if a["trusted"] else "NOT TRUSTED"
+    ax.set_title(f"{controller}, {spec}: p = {a['p']:.2e} [{a['ci'][0]:.2e}, {a['ci'][1]:.2e}], {verdict}", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.62, 1))  # the right third for the reasons
+    _note(
+        fig,
+        f"{a['rollouts']:.0f} rollouts in all. Filled: the stage's own checks trust its interval; hollow and "
+        "grey: they do not (the reason beside it). The answer pools the trusted stages when they agree.",
+    )
+    return fig
 
 
 def rare_figures(path, out_dir, fmt: str = "png", dpi: int = 110) -> list:
