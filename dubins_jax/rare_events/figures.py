@@ -168,6 +168,9 @@ def _estimates(g, controller: str, spec: str):
         ax.axvspan(max(lo_b, 1e-300), hi_b, color="tab:green", alpha=0.08, label="the screen's bounds (any geometry)")
         ax.legend(fontsize=7, loc="lower left")
     ax.set_xscale("log")
+    ps = [float(r[1]["p"]) for r in rows if float(r[1]["p"]) > 0]
+    if ps:  # a decade or so around the estimates, not down to a bound of 0
+        ax.set_xlim(min(ps) / 30, min(1.0, max(float(r[1]["ci"][1]) for r in rows) * 3))
     ax.set_yticks(range(len(rows)), [r[0] for r in rows][::-1])
     ax.set_xlabel("failure probability p (95% interval; ticks under subset: its runs)")
     ax.grid(alpha=0.3, which="both", axis="x")
