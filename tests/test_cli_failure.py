@@ -88,6 +88,13 @@ def test_failure_says_whether_to_trust_it(tiny_config, tmp_path, capsys):
     assert "UNTRUSTED" in capsys.readouterr().out
     assert _run([*one, "--strict"]) == 3
     capsys.readouterr()
+    four = ["failure", str(tiny_config), "--spec", "t_reach>2.0", "--method", "subset", "--budget", "4000"]
+    assert _run(four) == 0
+    text = capsys.readouterr().out
+    assert "subset runs: p = " in text and "CoV Au–Beck" in text and "spread statistic" in text
+    assert _run([*four, "--json"]) == 0
+    assert len(json.loads(capsys.readouterr().out)["run_p"]) == 4
+    capsys.readouterr()
     assert _run([*one, "--strict", "--json"]) == 3
     assert json.loads(capsys.readouterr().out)["trusted"] is False
 

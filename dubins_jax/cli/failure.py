@@ -136,6 +136,7 @@ def run(args, ctx: RunContext) -> int:
                     "controller": controller,
                     "spec": spec.text,
                     **({"stages": {k: _summary(v) for k, v in stages.items()}} if stages else {}),
+                    **({"run_p": [float(v) for v in est.info["run_p"]]} if "run_p" in est.info else {}),
                     **extra,
                 }
             )
@@ -144,8 +145,22 @@ def run(args, ctx: RunContext) -> int:
     print(est.line())
     for name, stage in stages.items():
         print(f"  {name:>8}: " + stage.line())
+    for name, e in (("subset", est), *stages.items()):
+        if e.method == "subset" and "run_p" in e.info and len(e.info["run_p"]) > 1:
+            print(f"  {name} runs: " + _runs_line(e.info))
     print(f"{time.perf_counter() - t0:.1f} s" + (f"; wrote {out}" if out is not None else ""))
     return code
+
+
+def _runs_line(info: dict) -> str:
+    """The subset runs' estimates and their spread beside the Au–Beck CoV."""
+    runs = ", ".join(f"{v:.2e}" for v in info["run_p"])
+    spread = info.get("spread", math.nan)
+    return (
+        f"p = {runs}; CoV Au–Beck {info.get('cov_au_beck', math.nan):.3f}, from the runs' spread "
+        f"{info.get('cov_runs', math.nan):.3f}; spread statistic {spread:.1f} (99% point "
+        f"{info.get('spread_limit', math.nan):.1f})"
+    )
 
 
 def _finite(v):
