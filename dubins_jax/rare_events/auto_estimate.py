@@ -607,7 +607,7 @@ def auto(
     )
     spent += sub.rollouts
     sub_fail = sub.samples[sub.g <= 0] if len(sub.g) else np.zeros((0, ls.dim))
-    # the kernels' points: every failure seen, the screen's weighted by their ratios (they are
+    # the mixture's points: every failure seen, the screen's weighted by their ratios (they are
     # draws of q, not of φ), the subset's (draws of φ restricted to F, roughly) and falsify's alike
     fpts = _falsify_points(fal).reshape(-1, ls.dim)
     points = np.concatenate([screen.samples.reshape(-1, ls.dim), sub_fail, fpts])

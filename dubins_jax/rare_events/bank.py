@@ -148,32 +148,39 @@ def parabolic_limit_state(beta: float, kappa: float, dim: int) -> LimitState:
     """g = s(S) − z₁ (failure above the paraboloid); ∂g/∂z = (−1, 2c·y) with c = κ/(2√m)."""
     s, c = _surface(beta, kappa, dim - 1)
 
-    def vg(z):
+    def g(z):
         z = np.asarray(z, np.float64)
         y = z[:, 1:]
-        g = s(np.sum(y * y, axis=1)) - z[:, 0]
-        return g, np.concatenate([-np.ones((z.shape[0], 1)), 2 * c * y], axis=1)
+        return s(np.sum(y * y, axis=1)) - z[:, 0]
 
-    return LimitState(
-        dim=dim, g=lambda z: vg(z)[0], value_and_grad=vg, grad_cost=1.0, name=f"parabolic beta={beta:g} kappa={kappa:g}"
-    )
+    def vg(z):
+        z = np.asarray(z, np.float64)
+        return g(z), np.concatenate([-np.ones((z.shape[0], 1)), 2 * c * z[:, 1:]], axis=1)
+
+    return LimitState(dim=dim, g=g, value_and_grad=vg, grad_cost=1.0, name=f"parabolic beta={beta:g} kappa={kappa:g}")
 
 
 def band_limit_state(beta: float, kappa: float, width: float, dim: int) -> LimitState:
     """g = |u − w/2| − w/2 with u = z₁ − s(S): g ≤ 0 exactly inside the band 0 ≤ u ≤ w."""
     s, c = _surface(beta, kappa, dim - 1)
 
+    def offset(z):  # u − w/2
+        y = z[:, 1:]
+        return z[:, 0] - s(np.sum(y * y, axis=1)) - 0.5 * width
+
+    def g(z):
+        return np.abs(offset(np.asarray(z, np.float64))) - 0.5 * width
+
     def vg(z):
         z = np.asarray(z, np.float64)
-        y = z[:, 1:]
-        u = z[:, 0] - s(np.sum(y * y, axis=1)) - 0.5 * width
+        u = offset(z)
         sign = np.where(u >= 0, 1.0, -1.0)[:, None]
-        du = np.concatenate([np.ones((z.shape[0], 1)), -2 * c * y], axis=1)
+        du = np.concatenate([np.ones((z.shape[0], 1)), -2 * c * z[:, 1:]], axis=1)
         return np.abs(u) - 0.5 * width, sign * du
 
     return LimitState(
         dim=dim,
-        g=lambda z: vg(z)[0],
+        g=g,
         value_and_grad=vg,
         grad_cost=1.0,
         name=f"band beta={beta:g} kappa={kappa:g} w={width:g} D={dim}",
@@ -182,6 +189,10 @@ def band_limit_state(beta: float, kappa: float, width: float, dim: int) -> Limit
 
 def two_region_limit_state(beta1: float, width: float, beta2: float, dim: int, scale: float = 4.0) -> LimitState:
     """g = min(|z₁ − β₁ − w/2| − w/2, λ(β₂ − z₂)) (D ≥ 2), the gradient that of the smaller."""
+
+    def g(z):
+        z = np.asarray(z, np.float64)
+        return np.minimum(np.abs(z[:, 0] - beta1 - 0.5 * width) - 0.5 * width, scale * (beta2 - z[:, 1]))
 
     def vg(z):
         z = np.asarray(z, np.float64)
@@ -196,7 +207,7 @@ def two_region_limit_state(beta1: float, width: float, beta2: float, dim: int, s
 
     return LimitState(
         dim=dim,
-        g=lambda z: vg(z)[0],
+        g=g,
         value_and_grad=vg,
         grad_cost=1.0,
         name=f"two regions beta1={beta1:g} w={width:g} beta2={beta2:g}",

@@ -249,26 +249,22 @@ def _mixture_log_ratio(z, means, log_w, scales=None):
     return -(top[:, 0] + np.log(np.exp(a - top).sum(axis=1)))
 
 
-def _is_estimate(ls, key, n: int, means, log_w, chunk: int, scales=None, on_failures=None):
-    """Sample n rows from the mixture Σ_j w_j N(μ_j, s_j² I) and return (p̂, sd, ess, z_kept,
-    g_kept, w_kept, v), v the failures' integrand values w·1_F (for
-    `trust.weighted_checks`); `on_failures(z_f, v_f)` sees each chunk's failures."""
+def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
+    """Sample n rows from the mixture Σ_j w_j N(μ_j, I) and return (p̂, sd, ess, z_kept,
+    g_kept, w_kept, v), v the failures' integrand values w·1_F (for `trust.weighted_checks`)."""
     s1 = s2 = 0.0
     kz, kg, kw, fv = [], [], [], []
     n_kept = 0
     cum = np.cumsum(np.exp(log_w))
-    sc = np.ones(len(means)) if scales is None else np.asarray(scales, np.float64)
     for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
         kc, ku = fold(key, 2 * c), fold(key, 2 * c + 1)
         comp = np.searchsorted(cum, rng(ku).random(m) * cum[-1])
         comp = np.minimum(comp, len(means) - 1)
-        z = means[comp] + sc[comp, None] * _normal(kc, m, ls.dim)
+        z = means[comp] + _normal(kc, m, ls.dim)
         g = ls.g(z)
-        lr = _mixture_log_ratio(z, means, log_w, scales)
+        lr = _mixture_log_ratio(z, means, log_w)
         w = np.exp(lr) * (g <= 0)
         fv.append(w[w > 0])
-        if on_failures is not None and (w > 0).any():
-            on_failures(z[w > 0], w[w > 0])
         s1 += w.sum()
         s2 += (w * w).sum()
         take = max(0, min(m, KEEP_SAMPLES - n_kept))
