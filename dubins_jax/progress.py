@@ -13,12 +13,21 @@ subtracted from it, so the rate (and the time left) is work per second of comput
 is counted in whatever unit the caller updates with: samples for a study, sample-steps
 (samples × steps) for a sweep, whose cells may have different horizons.
 
+A bar redraws itself with carriage returns, which only a terminal of known width can show: in a
+log file they pile up into one long line of fragments, and in a terminal that reports 0 columns
+(a pseudo-terminal nobody sized, as some CI runners and `script` give) tqdm draws an empty bar.
+There (`can_draw(stream)` is False) `Progress(lines=True)` draws nothing and writes one plain
+line when each stage ends (a change of description, or the close): the stage, the work it did
+and its seconds, with the compile seconds among them.
+
 This is the terminal edge of the package (it reads clocks and writes to stderr); nothing in the
 computing modules uses it.
 """
 
 from __future__ import annotations
 
+import os
+import sys
 import threading
 import time
 import weakref
@@ -51,6 +60,17 @@ def _listen():
             _LISTENING.append(_on_duration)
 
 
+def can_draw(stream) -> bool:
+    """Whether a redrawn bar shows on `stream`: a terminal that reports a width of at least one
+    column (a pseudo-terminal nobody sized reports 0; a file or a pipe is no terminal)."""
+    try:
+        if not stream.isatty():
+            return False
+        return os.get_terminal_size(stream.fileno()).columns > 0
+    except (AttributeError, ValueError, OSError):  # closed, no file descriptor, or not a terminal
+        return False
+
+
 class Progress(tqdm):
     """A tqdm bar whose description says "(compiling)" while XLA compiles and whose rate is work
     per second of computation (compile time left out).
@@ -61,6 +81,8 @@ class Progress(tqdm):
             compiling).
         initial: work already done before this run (a resumed sweep's finished cells): shown,
             never counted in the rate.
+        lines: no bar; one line per stage on `file` (stderr by default) when the stage ends,
+            "STAGE: N UNITs in S s (C s compiling)".  For a stream where `can_draw` is False.
         Other keyword arguments go to tqdm.
 
     Example:
@@ -69,8 +91,16 @@ class Progress(tqdm):
         >>> bar.close()
     """
 
-    def __init__(self, *args, desc="", **kwargs):
+    def __init__(self, *args, desc="", lines=False, **kwargs):
         self._label = desc
+        self._lines = None  # the stream of the one-line-per-stage output, when there is one
+        if lines and not kwargs.get("disable", False):
+            self._lines = kwargs.pop("file", None) or sys.stderr
+            kwargs["disable"] = True  # tqdm draws nothing; `_end_stage` writes the lines
+        self._unit = kwargs.get("unit", "it")
+        self._stage_n = 0
+        self._stage_compile_s = 0.0
+        self._stage_since = time.perf_counter()
         self._compiling = False
         self._work = 0.0  # work counted in the rate
         self._busy = 0.0  # seconds of computation behind it (wall time less compile time)
@@ -83,6 +113,7 @@ class Progress(tqdm):
     # -- what JAX says
     def _compile_event(self, event, seconds):
         self._compile_s += seconds
+        self._stage_compile_s += seconds
         compiling = event == _LOWERED
         if compiling != self._compiling:
             self._compiling = compiling
@@ -99,8 +130,22 @@ class Progress(tqdm):
 
     # -- what the caller says
     def set_description(self, desc=None, refresh=True):
+        if (desc or "") != self._label:
+            self._end_stage()
         self._label = desc or ""
         self._show(refresh)
+
+    def _end_stage(self):
+        """In line mode, the line of the stage that ends now; then a new stage starts."""
+        now = time.perf_counter()
+        if self._lines is not None:
+            compiling = f" ({self._stage_compile_s:.1f} s compiling)" if self._stage_compile_s >= 0.05 else ""
+            work = f"{self._stage_n:,} {self._unit}s in " if self._stage_n else ""
+            try:
+                print(f"{self._label}: {work}{now - self._stage_since:.1f} s{compiling}", file=self._lines, flush=True)
+            except (OSError, ValueError):  # a closed or broken stream must not fail the run
+                self._lines = None
+        self._stage_n, self._stage_compile_s, self._stage_since = 0, 0.0, now
 
     def update(self, n=1):
         """`n` more units of work done since the last update (or since the bar was made)."""
@@ -110,6 +155,7 @@ class Progress(tqdm):
             self._work += n
             self._busy += busy
         self._since, self._compile_s = now, 0.0
+        self._stage_n += n
         return super().update(n)
 
     def clock_from_now(self):
@@ -124,6 +170,7 @@ class Progress(tqdm):
         """`n` units of work that took no computation here (done by another job): shown, not
         counted in the rate."""
         self._since, self._compile_s = time.perf_counter(), 0.0
+        self._stage_n += n
         return super().update(n)
 
     @property
@@ -140,6 +187,9 @@ class Progress(tqdm):
 
     def close(self):
         _BARS.discard(self)
+        if self._lines is not None:
+            self._end_stage()
+            self._lines = None  # closed: a second close (tqdm's __del__) writes nothing
         super().close()
 
 
@@ -154,4 +204,4 @@ class _Scaled:
         self.bar.clock_from_now()
 
 
-__all__ = ["Progress"]
+__all__ = ["Progress", "can_draw"]

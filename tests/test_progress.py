@@ -2,6 +2,7 @@
 a sweep's sample-steps."""
 
 import io
+import os
 
 import pytest
 
@@ -82,3 +83,92 @@ def test_bar_sees_a_real_jax_compilation():
     finally:
         bar.close()
     assert "x (compiling)" in seen and seen[-1] == "x", seen
+
+
+def _reproduce_stages(bar, clock):
+    """What `reproduce` tells its bar: three stages, then the samples in chunks."""
+    for desc in ("nominal runs", "alternate starts", "disturbed starts"):
+        clock.t += 2.0
+        bar.set_description(desc)
+        bar.update(0)
+    for _ in range(4):
+        clock.t += 1.5
+        bar.update(1024)
+    bar.close()
+
+
+def test_a_log_file_gets_one_line_per_stage_with_its_time_and_no_carriage_returns(monkeypatch):
+    from dubins_jax.cli.bars import bar
+
+    clock = FakeClock()
+    monkeypatch.setattr(progress.time, "perf_counter", clock)
+    log = io.StringIO()  # stderr redirected to a file: no terminal
+    monkeypatch.setattr("sys.stderr", log)
+    b = bar(4096, False, "planning")
+    progress._on_duration(progress._LOWERED, 0.5)
+    clock.t += 3.0
+    progress._on_duration(progress._COMPILED, 3.0)  # 3.5 s of the planning stage compiled
+    _reproduce_stages(b, clock)
+    b.close()  # a second close (tqdm's __del__ does one) writes nothing more
+    out = log.getvalue()
+    assert "\r" not in out
+    assert out.splitlines() == [
+        "planning: 5.0 s (3.5 s compiling)",
+        "nominal runs: 2.0 s",
+        "alternate starts: 2.0 s",
+        "disturbed starts: 4,096 samples in 6.0 s",
+    ]
+
+
+def test_no_progress_writes_nothing_to_a_log_file(monkeypatch):
+    from dubins_jax.cli.bars import bar
+
+    log = io.StringIO()
+    monkeypatch.setattr("sys.stderr", log)
+    b = bar(4096, True, "planning")
+    _reproduce_stages(b, FakeClock())
+    assert log.getvalue() == ""
+
+
+def test_a_terminal_of_zero_columns_gets_lines_and_a_sized_one_the_bar():
+    """A fresh pseudo-terminal reports 0 × 0 (what `script` and some CI runners give): tqdm
+    would draw nothing there.  Sized to 80 columns, the same terminal gets the bar."""
+    import struct
+
+    fcntl = pytest.importorskip("fcntl")
+    termios = pytest.importorskip("termios")
+
+    master, slave = os.openpty()
+    try:
+        with open(slave, "w", closefd=False) as tty:
+            fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 0, 0, 0))
+            assert tty.isatty() and os.get_terminal_size(slave).columns == 0
+            assert not progress.can_draw(tty)
+            bar = progress.Progress(total=8, desc="study", unit="sample", file=tty, lines=not progress.can_draw(tty))
+            bar.update(8)
+            bar.close()
+            tty.flush()
+            out = os.read(master, 4096).decode()
+            assert "\r" not in out.replace("\r\n", "\n")  # the terminal's own CR LF only
+            (line,) = out.splitlines()
+            assert line.startswith("study: 8 samples in ") and line.endswith(" s")
+            fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+            assert progress.can_draw(tty)
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
+def test_zero_columns_reported_by_the_terminal_query_means_lines(monkeypatch):
+    class Tty(io.StringIO):
+        def isatty(self):
+            return True
+
+        def fileno(self):
+            return 2
+
+    monkeypatch.setattr(progress.os, "get_terminal_size", lambda fd: os.terminal_size((0, 24)))
+    assert not progress.can_draw(Tty())
+    monkeypatch.setattr(progress.os, "get_terminal_size", lambda fd: os.terminal_size((120, 40)))
+    assert progress.can_draw(Tty())
+    assert not progress.can_draw(io.StringIO())  # not a terminal at all
