@@ -667,19 +667,29 @@ def plot_file(path, out_dir, fmt: str = "png", dpi: int = DEFAULT_DPI) -> list:
 
 def build_tune_figure(path):
     """The objective of a `tune` results file against rollouts spent, for the gradient
-    search and random search, and the three validated values with their 95% intervals.
+    search and random search; the three validated values with their 95% intervals; and the
+    paired differences tuned − default and tuned − random search with theirs.
 
-    Every value is drawn as the loss that was minimised (a captured rate as its miss rate
-    1 − captured), so lower is better on both panels.
+    Every search and validation value is drawn as the loss that was minimised (a captured rate
+    as its miss rate 1 − captured), so lower is better on those panels.  For capture the smooth
+    objective the gradient descends, mean softplus(e_H/τ)/ln 2, bounds the miss rate from above
+    but is no rate (it exceeds 1 far from the band): it gets its own axis, on the right.  The
+    paired differences are in the units `tune` prints them in (a difference of captured rates
+    for capture): independent intervals of two values on the same draws can overlap where
+    their paired difference is clearly not 0.  A file without them (`paired_differences`
+    absent or empty) is drawn without that panel.
     """
     with h5py.File(path, "r") as fh:
         label, objective = str(fh.attrs["label"]), str(fh.attrs["objective"])
         g = {k: fh["gradient"][k][()] for k in ("rollouts", "smooth", "exact")}
         r = {k: fh["random_search"][k][()] for k in ("rollouts", "exact", "best_so_far")}
         val = json.loads(fh.attrs["validated"])
+        diffs = json.loads(fh.attrs.get("paired_differences", "{}") or "{}")
     miss = objective == "capture"
     name = "miss rate 1 − captured" if miss else label
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10.5, 4.2), gridspec_kw={"width_ratios": [2.2, 1]})
+    widths = [2.2, 1, 1] if diffs else [2.2, 1]
+    fig, axs = plt.subplots(1, len(widths), figsize=(3.7 * sum(widths), 4.2), gridspec_kw={"width_ratios": widths})
+    ax, bx = axs[0], axs[1]
     ax.plot(
         g["rollouts"],
         g["exact"],
@@ -687,7 +697,7 @@ def build_tune_figure(path):
         color="tab:blue",
         alpha=0.35,
         ms=4,
-        label="gradient: exact objective of each step's batch",
+        label=f"gradient: {'miss rate' if miss else 'exact objective'} of each step's batch",
     )
     k = max(1, len(g["exact"]) // 10)
     if len(g["exact"]) >= k:
@@ -698,7 +708,11 @@ def build_tune_figure(path):
             color="tab:blue",
             label=f"gradient: running mean of {k} steps" if k > 1 else "gradient: exact objective, joined",
         )
-    ax.plot(g["rollouts"], g["smooth"], "--", color="tab:blue", lw=1, label="gradient: smooth objective")
+    # The smooth objective: for capture on its own axis (a bound, not a rate); else beside the
+    # exact one, in the same units.
+    sx = ax.twinx() if miss else ax
+    smooth_label = "gradient: smooth objective" + (" (right axis)" if miss else "")
+    sx.plot(g["rollouts"], g["smooth"], "--", color="tab:blue", lw=1, label=smooth_label, gid="smooth")
     ax.plot(
         r["rollouts"],
         r["exact"],
@@ -710,11 +724,14 @@ def build_tune_figure(path):
     )
     ax.step(r["rollouts"], r["best_so_far"], where="post", color="tab:orange", label="random search: best so far")
     ax.set_xlabel("rollouts spent")
-    ax.set_ylabel(name)
-    if miss:  # rates from 1 down to a few misses in a batch: linear below 10⁻³, log above
-        ax.set_yscale("symlog", linthresh=1e-3)
-        ax.set_ylim(bottom=0)
-    ax.legend(fontsize=7)
+    ax.set_ylabel(name if miss else f"{label}\n(exact; smooth dashed)")
+    if miss:  # a rate: a linear axis from 0 (a log axis cannot show a batch with no miss)
+        seen = np.concatenate([np.asarray(g["exact"], float), np.asarray(r["exact"], float), [1e-3]])
+        ax.set_ylim(0, min(1.02, 1.08 * np.nanmax(seen)))
+        sx.set_ylabel("smooth objective (a bound ≥ miss rate, not a rate)", color="tab:blue")
+        sx.set_ylim(bottom=0)
+    handles = [h for a in ([ax, sx] if miss else [ax]) for h in a.get_legend_handles_labels()[0]]
+    ax.legend(handles=handles, fontsize=7)
     ax.set_title("search (training draws)")
     names = ("default", "tuned", "random_search")
     for i, m in enumerate(names):
@@ -728,9 +745,38 @@ def build_tune_figure(path):
     bx.set_ylabel(name)
     n = val["default"]["n"]
     bx.set_title(f"validation ({n} held-out samples)")
-    _caption(fig, bx, f"95% {'Wilson' if miss else 'bootstrap'} intervals, all three on the same held-out draws.")
+    caption = f"95% {'Wilson' if miss else 'bootstrap'} intervals, all three on the same held-out draws"
+    if diffs:
+        _paired_panel(axs[2], diffs, miss, label)
+        caption += "; right: paired bootstrap 95% intervals of the differences on those draws."
+    else:
+        caption += "; this file stores no paired differences."
+    _caption(fig, bx, caption)
     fig.tight_layout()
     return fig
+
+
+def _paired_panel(ax, diffs: dict, miss: bool, label: str):
+    """tuned − each other method on the same draws, the value and the interval written beside."""
+    for i, (k, d) in enumerate(diffs.items()):
+        v, lo, hi = float(d["value"]), float(d["lo"]), float(d["hi"])
+        clear = lo > 0 or hi < 0
+        color = "tab:blue" if clear else "0.45"
+        ax.errorbar([i], [v], yerr=[[v - lo], [hi - v]], fmt="o", capsize=5, color=color, gid=k)
+        ax.annotate(
+            f"{v:+.4f}\n[{lo:+.4f}, {hi:+.4f}]\n{'excludes 0' if clear else 'includes 0'}",
+            (i, v),
+            xytext=(8, 0),
+            textcoords="offset points",
+            va="center",
+            fontsize=7,
+            color=color,
+        )
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xticks(range(len(diffs)), [k.replace("tuned - ", "tuned −\n").replace("_", " ") for k in diffs])
+    ax.set_xlim(-0.5, len(diffs) - 0.1)
+    ax.set_ylabel("Δ captured rate (> 0: tuned captures more)" if miss else f"Δ {label}")
+    ax.set_title("paired difference (same draws)")
 
 
 def tune_figure(path, out_file, dpi: int = DEFAULT_DPI) -> Path:

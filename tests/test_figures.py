@@ -435,3 +435,99 @@ def test_one_key_sweep_lines_sit_at_the_key_values(tmp_path):
     finally:
         for f in figs.values():
             plt.close(f)
+
+
+# ---------------------------------------------------------------- tune
+
+
+def _tune_file(path, objective="capture", label="captured rate", diffs=True):
+    """A `tune` file whose smooth objective (about 5–6) is no rate and whose validated captured
+    rates overlap while their paired difference does not include 0."""
+    import h5py
+
+    steps = np.arange(1, 41)
+    rng = np.random.default_rng(1)
+    with h5py.File(path, "w") as fh:
+        fh.attrs.update(kind="tune", label=label, objective=objective)
+        fh.attrs["validated"] = json.dumps(
+            {
+                m: {
+                    "value": v,
+                    "lo": v - 0.012,
+                    "hi": v + 0.011,
+                    "n": 2048,
+                    "method": "wilson",
+                    "higher_is_better": True,
+                }
+                for m, v in (("default", 0.930), ("tuned", 0.9385), ("random_search", 0.934))
+            }
+        )
+        if diffs is not None:
+            fh.attrs["paired_differences"] = json.dumps(
+                {
+                    "tuned - default": {"value": 0.0085, "lo": 0.0015, "hi": 0.0155},
+                    "tuned - random_search": {"value": 0.0045, "lo": -0.0020, "hi": 0.0110},
+                }
+                if diffs
+                else {}
+            )
+        fh["gradient/rollouts"] = 128 * steps
+        fh["gradient/smooth"] = 6.0 - steps / 40
+        fh["gradient/exact"] = np.clip(0.12 - 0.002 * steps + rng.normal(0, 0.01, steps.size), 0, 1)
+        fh["gradient/exact"][3] = 0.0  # a batch with no miss
+        fh["random_search/rollouts"] = 128 * steps
+        fh["random_search/exact"] = rng.uniform(0.05, 0.4, steps.size)
+        fh["random_search/best_so_far"] = np.minimum.accumulate(fh["random_search/exact"][()])
+    return path
+
+
+def test_tune_figure_labels_the_smooth_objective_apart_from_the_miss_rate(tmp_path):
+    fig = figures.build_tune_figure(_tune_file(tmp_path / "t.h5"))
+    try:
+        search, smooth = [a for a in fig.axes if a.get_title() in ("search (training draws)", "")]
+        assert search.get_ylabel() == "miss rate 1 − captured" and search.get_yscale() == "linear"
+        assert search.get_ylim()[0] == 0.0 and search.get_ylim()[1] <= 1.02  # a rate's range, no log axis
+        (line,) = [ln for ln in smooth.get_lines() if ln.get_gid() == "smooth"]
+        assert line.get_ydata().max() > 5  # drawn on its own axis, whose label says what it is
+        assert "smooth objective" in smooth.get_ylabel() and "rate" not in smooth.get_ylabel().split("(")[0]
+        assert not any(ln.get_gid() == "smooth" for ln in search.get_lines())
+        assert "gradient: smooth objective (right axis)" in _legend(search)
+    finally:
+        plt.close(fig)
+
+
+def test_tune_figure_draws_the_paired_difference_with_its_interval(tmp_path):
+    fig = figures.build_tune_figure(_tune_file(tmp_path / "t.h5"))
+    try:
+        (paired,) = [a for a in fig.axes if a.get_title() == "paired difference (same draws)"]
+        texts = [t.get_text() for t in paired.texts]
+        assert "+0.0085\n[+0.0015, +0.0155]\nexcludes 0" in texts
+        assert "+0.0045\n[-0.0020, +0.0110]\nincludes 0" in texts
+        assert "tuned captures more" in paired.get_ylabel()
+        lo, hi = paired.get_ylim()
+        assert lo < 0 < 0.0155 < hi  # the zero line and the whole interval in view
+    finally:
+        plt.close(fig)
+
+
+@pytest.mark.parametrize("diffs", [None, False], ids=["attribute absent", "empty"])
+def test_tune_figure_of_a_file_without_paired_differences_still_draws(tmp_path, diffs):
+    fig = figures.build_tune_figure(_tune_file(tmp_path / "t.h5", diffs=diffs))
+    try:
+        assert [a.get_title() for a in fig.axes if a.get_title()] == [
+            "search (training draws)",
+            "validation (2048 held-out samples)",
+        ]
+        assert any("stores no paired differences" in t for t in _texts(fig))
+    finally:
+        plt.close(fig)
+
+
+def test_tune_figure_of_a_cost_objective_keeps_one_axis(tmp_path):
+    fig = figures.build_tune_figure(_tune_file(tmp_path / "t.h5", objective="cost", label="mean cost (s)"))
+    try:
+        (search,) = [a for a in fig.axes if a.get_title() == "search (training draws)"]
+        assert len(fig.axes) == 3 and "mean cost (s)" in search.get_ylabel()
+        assert any(ln.get_gid() == "smooth" for ln in search.get_lines())
+    finally:
+        plt.close(fig)
