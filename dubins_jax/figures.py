@@ -39,6 +39,7 @@ import matplotlib.pyplot as plt
 import matplotlib.ticker
 import numpy as np
 
+from .config import BUILTIN_GAIN_KEYS
 from .plotting import DEFAULT_DPI, FORMATS, POSITION, draw_start, orbit_axes, save_all, save_figure  # noqa: F401 (FORMATS, POSITION: still reachable here)
 from .rare_events.figures import rare_figures
 from .results import read_results
@@ -489,10 +490,40 @@ def _grid_values(rows, axes, metric):
     return ys, xs, z
 
 
+# Below this reached rate a cell's median control cost is mostly of samples that never reached
+# the band (their cost runs over the whole horizon): it is no cost to reach, and is marked.
+FEW_REACHED = 0.5
+FEW_REACHED_NOTE = (
+    f"hatched: fewer than {FEW_REACHED:.0%} of the samples reached the δ-band, so the median "
+    "is mostly of whole-horizon costs, not costs to reach"
+)
+
+
+def _not_a_gain_of(controller: str, key: str) -> bool:
+    """Whether the swept `key` is a gain of other controllers only: `gains.NAME...` of another
+    NAME, or a section key (`clf.a`, `tracker.k_y`, ...) that only other built-ins read."""
+    parts = key.split(".")
+    if parts[0] == "gains" and len(parts) >= 2:
+        return parts[1] != controller
+    readers = [c for c, fields in BUILTIN_GAIN_KEYS.items() if key in fields.values()]
+    return bool(readers) and controller not in readers
+
+
+def _panel_title(controller: str, keys) -> str:
+    """The controller, and the swept keys its results do not depend on (drawn along them all
+    the same)."""
+    free = [k for k in keys if _not_a_gain_of(controller, k)]
+    return controller + (f"\n(does not depend on {', '.join(free)})" if free else "")
+
+
 def _heatmaps(table, controllers, axes, metric, label, cmap):
     """One panel per controller, one colour scale and one colour bar for all of them, the value
-    written in each cell."""
-    grids = [_grid_values(table[_decode(table["controller"]) == c], axes, metric) for c in controllers]
+    written in each cell; for the median control cost, the cells where few samples reached
+    hatched (`FEW_REACHED`)."""
+    rows_of = [table[_decode(table["controller"]) == c] for c in controllers]
+    grids = [_grid_values(rows, axes, metric) for rows in rows_of]
+    hatch = metric == "control_cost_median" and "reached_rate" in (table.dtype.names or ())
+    reached = [_grid_values(rows, axes, "reached_rate")[2] for rows in rows_of] if hatch else [None] * len(grids)
     if metric.endswith("_rate"):
         vmin, vmax = 0.0, 1.0
     else:
@@ -507,7 +538,8 @@ def _heatmaps(table, controllers, axes, metric, label, cmap):
     for ax in axs.ravel()[len(controllers) :]:
         ax.set_visible(False)
     norm = matplotlib.colors.Normalize(vmin, vmax)
-    for ax, c, (ys, xs, z) in zip(panels, controllers, grids):
+    marked = False
+    for ax, c, (ys, xs, z), rz in zip(panels, controllers, grids, reached):
         im = ax.imshow(z, origin="lower", aspect="auto", cmap=cmap, norm=norm)
         for yi in range(len(ys)):
             for xi in range(len(xs)):
@@ -522,17 +554,34 @@ def _heatmaps(table, controllers, axes, metric, label, cmap):
                     fontsize=8,
                     color="w" if np.isfinite(v) and norm(v) < 0.55 else "k",
                 )
+                if rz is not None and np.isfinite(rz[yi, xi]) and rz[yi, xi] < FEW_REACHED:
+                    ax.add_patch(
+                        matplotlib.patches.Rectangle(
+                            (xi - 0.5, yi - 0.5),
+                            1,
+                            1,
+                            fill=False,
+                            hatch="///",
+                            edgecolor="0.6",
+                            lw=0,
+                            gid="few_reached",
+                        )
+                    )
+                    marked = True
         ax.set_xticks(np.arange(len(xs)), [_fmt(v) for v in xs])
         ax.set_yticks(np.arange(len(ys)), [_fmt(v) for v in ys])
         ax.set_xlabel(axes[0])
         ax.set_ylabel(axes[1])
-        ax.set_title(c)
+        ax.set_title(_panel_title(c, axes), fontsize=10 if "\n" in _panel_title(c, axes) else None)
     fig.colorbar(
         im,
         ax=axs.ravel().tolist(),
         shrink=0.85 if rows == 1 else 0.6,
         label=f"{label} (one scale for all panels)" if len(controllers) > 1 else label,
     )
+    if marked:
+        few = matplotlib.patches.Patch(facecolor="w", edgecolor="0.6", hatch="///", label=FEW_REACHED_NOTE)
+        fig.legend(handles=[few], loc="outside lower left", fontsize=8, frameon=False)
     return fig
 
 
@@ -579,7 +628,7 @@ def _switch_lines(table, xkey, switch, controllers):
 
 SWEEP_METRICS = (
     ("captured_rate", "captured rate", "viridis"),
-    ("control_cost_median", "median control cost (rad²/s)", "magma"),
+    ("control_cost_median", "median control cost to reach, ∫u² dt (rad²/s)", "magma"),
 )
 
 
@@ -613,11 +662,28 @@ def build_sweep_figures(path) -> dict:
             if len(axes) == 1:  # one panel, a line per controller
                 fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
                 numeric = table.dtype[axes[0]].kind == "f"  # then at its values, not evenly spaced
+                few = metric == "control_cost_median" and "reached_rate" in (table.dtype.names or ())
+                marked = False
                 for c in controllers:
                     rows = table[mask & (_decode(table["controller"]) == c)]
                     xv = _decode(rows[axes[0]])
                     at = xv.astype(float) if numeric else np.arange(len(xv))
-                    ax.plot(at, rows[metric], "o-", color=_color(c), label=c)
+                    free = _not_a_gain_of(c, axes[0])
+                    ax.plot(
+                        at,
+                        rows[metric],
+                        "o-",
+                        color=_color(c),
+                        label=f"{c} (does not depend on {axes[0]})" if free else c,
+                    )
+                    if few:
+                        low = rows["reached_rate"] < FEW_REACHED
+                        marked |= bool(low.any())
+                        ax.plot(at[low], rows[metric][low], "o", ms=11, mfc="none", mec="k", gid="few_reached")
+                if marked:
+                    ring = matplotlib.lines.Line2D([], [], ls="", marker="o", ms=11, mfc="none", mec="k")
+                    note = FEW_REACHED_NOTE.replace("hatched", "ringed")
+                    fig.legend(handles=[ring], labels=[note], loc="outside lower left", fontsize=8, frameon=False)
                 ax.set_xticks(at, [_fmt(v) for v in xv])
                 ax.set_xlabel(axes[0])
                 ax.set_ylabel(label)

@@ -360,7 +360,8 @@ def test_sweep_heat_maps_share_one_colour_scale_and_write_each_value(synthetic_s
         assert len(colorbars) == 1
         panels = [ax for ax in fig.axes if ax.get_images()]
         for ax, (c, s) in zip(panels, scale.items()):
-            assert ax.get_title() == c
+            # clf has no lookahead: its panel says so; the trackers read tracker.lookahead
+            assert ax.get_title() == (c + "\n(does not depend on tracker.lookahead)" if c == "clf" else c)
             values = sorted(float(t.get_text()) for t in ax.texts)
             np.testing.assert_allclose(values, [s * (i + 1) / 6 for i in range(6)], rtol=5e-3)
         rates = figs["sweep_captured_rate"]
@@ -531,3 +532,88 @@ def test_tune_figure_of_a_cost_objective_keeps_one_axis(tmp_path):
         assert any(ln.get_gid() == "smooth" for ln in search.get_lines())
     finally:
         plt.close(fig)
+
+
+# ---------------------------------------------------------------- sweep: cost to reach
+
+
+def _cost_sweep_file(path, grid):
+    """A sweep where `open_loop` rarely reaches the band at the first value of the first key
+    (7%) and so shows the smallest median cost there, and `heading_p` is a user controller
+    whose gain `gains.heading_p.k` is swept."""
+    import h5py
+
+    summaries = []
+    for cell in grid.cells():
+        first = cell[grid.keys[0]] == grid.values[0][0]
+        summaries.append(
+            {
+                c: {
+                    "captured_rate": 0.07 if (c == "open_loop" and first) else 0.9,
+                    "reached_rate": 0.07 if (c == "open_loop" and first) else 0.95,
+                    "control_cost_median": 0.1 if (c == "open_loop" and first) else 2.0,
+                }
+                for c in ("open_loop", "heading_p")
+            }
+        )
+    with h5py.File(path, "w") as fh:
+        fh.attrs["config"] = Config().to_json()
+        fh.attrs["grid"] = grid.to_json()
+        fh.create_dataset("summary", data=summary_table(grid, summaries))
+    return path
+
+
+def test_sweep_cost_map_says_cost_to_reach_and_hatches_the_cells_that_rarely_reach(tmp_path):
+    grid = Grid(keys=("vehicle.turn_radius", "gains.heading_p.k"), values=((0.5, 1.0), (0.5, 1.0, 2.0)))
+    figs = figures.build_sweep_figures(_cost_sweep_file(tmp_path / "s.h5", grid))
+    try:
+        fig = figs["sweep_control_cost_median"]
+        assert "median control cost to reach" in fig._suptitle.get_text()
+        open_loop, heading_p = [ax for ax in fig.axes if ax.get_images()]
+        hatched = [p for p in open_loop.patches if p.get_gid() == "few_reached"]
+        assert len(hatched) == 3  # radius 0.5, every k: reached 7%
+        assert {p.get_x() for p in hatched} == {-0.5} and all(p.get_hatch() for p in hatched)
+        assert not [p for p in heading_p.patches if p.get_gid() == "few_reached"]
+        (legend,) = fig.legends
+        assert "fewer than 50% of the samples reached" in legend.get_texts()[0].get_text()
+        assert open_loop.get_title() == "open_loop\n(does not depend on gains.heading_p.k)"
+        assert heading_p.get_title() == "heading_p"
+        rates = figs["sweep_captured_rate"]
+        assert not [p for ax in rates.axes for p in ax.patches if p.get_gid() == "few_reached"]
+        assert not rates.legends
+    finally:
+        for f in figs.values():
+            plt.close(f)
+
+
+def test_one_key_sweep_rings_the_points_that_rarely_reach_and_names_what_does_not_depend_on_it(tmp_path):
+    grid = Grid(keys=("gains.heading_p.k",), values=((0.5, 1.0, 2.0),))
+    figs = figures.build_sweep_figures(_cost_sweep_file(tmp_path / "s.h5", grid))
+    try:
+        ax = figs["sweep_control_cost_median"].axes[0]
+        (ring,) = [ln for ln in ax.get_lines() if ln.get_gid() == "few_reached" and len(ln.get_xdata())]
+        np.testing.assert_array_equal(ring.get_xdata(), [0.5])
+        labels = _legend(ax)
+        assert labels == ["open_loop (does not depend on gains.heading_p.k)", "heading_p"]
+        (note,) = figs["sweep_control_cost_median"].legends
+        assert note.get_texts()[0].get_text().startswith("ringed: fewer than 50% of the samples reached")
+    finally:
+        for f in figs.values():
+            plt.close(f)
+
+
+@pytest.mark.parametrize(
+    "controller,key,free",
+    [
+        ("clf", "gains.heading_p.k", True),
+        ("heading_p", "gains.heading_p.k", False),
+        ("clf", "clf.a", False),
+        ("mclf", "clf.a", True),
+        ("kanayama_v", "tracker.k_y", False),
+        ("clf", "tracker.lookahead", True),
+        ("clf", "vehicle.turn_radius", False),
+        ("heading_p", "tracker.window", False),
+    ],
+)
+def test_which_controllers_a_swept_key_is_a_gain_of(controller, key, free):
+    assert figures._not_a_gain_of(controller, key) is free
