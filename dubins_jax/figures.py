@@ -145,6 +145,57 @@ def _counted(res, c, metric):
     return v[keep], int(v.size - keep.sum())
 
 
+def _disturbances_on(cfg: dict) -> list:
+    """The disturbances a config turns on, in words: ["start offsets", "constant wind", ...]
+    (`cfg` a config's JSON dict; `disturbance.scale` multiplies every σ, not the drift, biases,
+    delay or lag)."""
+    d = cfg.get("disturbance", {})
+    w = d.get("wind", {})
+    k = float(d.get("scale", 1.0))
+
+    def on(v, scaled=True):
+        return bool(np.any(np.asarray(v, float) != 0)) and (k != 0 or not scaled)
+
+    found = [
+        ("start offsets", on(d.get("start_sigma", 0))),
+        ("control noise", on(d.get("control_sigma", 0))),
+        ("process noise", on(d.get("process_sigma", 0))),
+        ("sensor noise", on(d.get("measurement_sigma", 0))),
+        ("drift", on(d.get("drift", 0), scaled=False)),
+        ("constant wind", on(w.get("mean", 0), scaled=False) or on(w.get("sigma", 0))),
+        ("wind gusts", on(w.get("gust_sigma", 0))),
+        ("speed error", on(d.get("speed_bias", 0), scaled=False) or on(d.get("speed_sigma", 0))),
+        ("turn-radius error", on(d.get("turn_radius_bias", 0), scaled=False) or on(d.get("turn_radius_sigma", 0))),
+        (f"actuator delay {int(d.get('actuator_delay', 0))} steps", int(d.get("actuator_delay", 0)) > 0),
+        (f"actuator lag τ = {float(d.get('actuator_tau', 0)):g} s", float(d.get("actuator_tau", 0)) > 0),
+    ]
+    return [name for name, yes in found if yes]
+
+
+def _samples_text(res, n) -> str:
+    """What the n samples are: "4096 disturbed starts" when only the start is disturbed (the
+    paper's case), else the samples and every disturbance that is on."""
+    try:
+        on = _disturbances_on(json.loads(res["attrs"]["config"]))
+    except (KeyError, TypeError, ValueError):
+        return f"{n} samples"
+    if on == ["start offsets"]:
+        return f"{n} disturbed starts"
+    return f"{n} samples, " + (f"disturbed by {', '.join(on)}" if on else "undisturbed")
+
+
+def _delta(res):
+    """The capture threshold δ (m) of the file's config, None if it has none."""
+    try:
+        return float(json.loads(res["attrs"]["config"])["delta"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _delta_line(delta) -> dict:
+    return dict(color="k", ls="--", lw=0.9, gid="delta", label=f"δ = {delta:g} m: captured at or below")
+
+
 def _violins(res, names, metric, prefix=""):
     n = res[names[0]]["attrs"]["n"]
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -172,8 +223,12 @@ def _violins(res, names, metric, prefix=""):
         ax.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"$10^{{{v:g}}}$"))
         ax.yaxis.set_major_locator(matplotlib.ticker.MultipleLocator(1))
         ax.set_ylabel("final distance to C (m), log scale")
+        delta = _delta(res)
+        if delta:
+            ax.axhline(np.log10(delta), **_delta_line(delta))
+            ax.legend(fontsize=8, loc="upper right")
     counted = "reached samples" if what == "unreached" else "finite samples"
-    ax.set_title(f"{prefix}{LABELS[metric]}, {counted} of {n} disturbed starts", fontsize=10)
+    ax.set_title(f"{prefix}{LABELS[metric]}, {counted} of\n{_samples_text(res, n)}", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
     _caption(fig, ax, CAPTIONS[("violin", metric)])
     return fig
@@ -210,7 +265,9 @@ def _ecdf(res, names, metric, prefix=""):
         linthresh = 1e-2 if metric == "control_cost" else 1e-3
         ax.set_xscale("symlog", linthresh=linthresh)
         ax.set_xlim(left=-0.15 * linthresh)  # the jump at 0 off the left spine
-    ax.set_title(f"{prefix}empirical CDF of {LABELS[metric]}, {n} disturbed starts", fontsize=10)
+    if metric == "final_error" and _delta(res):
+        ax.axvline(_delta(res), **_delta_line(_delta(res)))
+    ax.set_title(f"{prefix}empirical CDF of {LABELS[metric]},\n{_samples_text(res, n)}", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     _caption(fig, ax, CAPTIONS[("ecdf", metric)])
@@ -244,7 +301,7 @@ def _rates(res, names):
     ax.set_ylim(0, 1.18)
     ax.set_yticks(np.linspace(0, 1, 6))
     ax.set_ylabel("rate (Wilson 95% interval)")
-    ax.set_title(f"reached (plain) and captured (hatched), {n} disturbed starts", fontsize=10)
+    ax.set_title(f"reached (plain) and captured (hatched),\n{_samples_text(res, n)}", fontsize=10)
     # Above the axes, where no bar can be.
     ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.08), ncol=2, fontsize=8, frameon=False)
     return fig

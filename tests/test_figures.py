@@ -617,3 +617,64 @@ def test_one_key_sweep_rings_the_points_that_rarely_reach_and_names_what_does_no
 )
 def test_which_controllers_a_swept_key_is_a_gain_of(controller, key, free):
     assert figures._not_a_gain_of(controller, key) is free
+
+
+# ---------------------------------------------------------------- study: what disturbs the samples
+
+
+def _with_config(res, **disturbance):
+    cfg = json.loads(res["attrs"]["config"])
+    cfg["disturbance"] = {**cfg["disturbance"], **disturbance}
+    return {**res, "attrs": {**res["attrs"], "config": json.dumps(cfg)}}
+
+
+def test_distribution_and_ecdf_titles_name_the_disturbances_that_are_on(paper_file):
+    from dubins_jax.results import read_results
+
+    res = _with_config(
+        read_results(paper_file),
+        wind={"mean": [0.3, 0.0], "sigma": [0.0, 0.0], "gust_sigma": [0.2, 0.2], "gust_tau": 1.0},
+        actuator_delay=2,
+        measurement_sigma=[0.05, 0.05, 0.0],
+    )
+    figs = figures.build_study_figures(res)
+    try:
+        for stem in ("distribution_t_reach", "ecdf_control_cost", "ecdf_final_error", "success_rates"):
+            title = figs[stem].axes[0].get_title()
+            assert "disturbed starts" not in title, (stem, title)
+            assert (
+                f"{N} samples, disturbed by start offsets, sensor noise, constant wind, wind gusts, "
+                "actuator delay 2 steps" in title
+            ), (stem, title)
+    finally:
+        for f in figs.values():
+            plt.close(f)
+    quiet = _with_config(read_results(paper_file), start_sigma=[0.0, 0.0, 0.0], wind={"mean": [0.4, 0.0]}, scale=0.0)
+    assert figures._samples_text(quiet, N) == f"{N} samples, disturbed by constant wind"  # scale 0: σ's off
+    assert figures._samples_text(_with_config(quiet, wind={}), N) == f"{N} samples, undisturbed"
+
+
+def test_the_paper_case_keeps_disturbed_starts(paper_figs):
+    _, figs = paper_figs
+    assert figs["fig09_control_cost"].axes[0].get_title().endswith(f"reached samples of\n{N} disturbed starts")
+
+
+def test_final_error_axes_draw_the_capture_threshold(paper_file):
+    from dubins_jax.results import read_results
+
+    res = read_results(paper_file)
+    delta = json.loads(res["attrs"]["config"])["delta"]
+    figs = figures.build_study_figures(res)
+    try:
+        violin = figs["distribution_final_error"].axes[0]
+        (line,) = [ln for ln in violin.get_lines() if ln.get_gid() == "delta"]
+        assert line.get_ydata()[0] == pytest.approx(np.log10(delta))  # the axis is log10 of the error
+        assert f"δ = {delta:g} m: captured at or below" in _legend(violin)
+        ecdf = figs["ecdf_final_error"].axes[0]
+        (line,) = [ln for ln in ecdf.get_lines() if ln.get_gid() == "delta"]
+        assert line.get_xdata()[0] == pytest.approx(delta)
+        assert f"δ = {delta:g} m: captured at or below" in _legend(ecdf)
+        assert not [ln for ln in figs["ecdf_t_reach"].axes[0].get_lines() if ln.get_gid() == "delta"]
+    finally:
+        for f in figs.values():
+            plt.close(f)
