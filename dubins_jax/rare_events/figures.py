@@ -1,10 +1,12 @@
 """Figures of `dubins-jax falsify` and `dubins-jax failure` files, drawn from the file alone.
 
 most_likely_failure   the failure trajectory of z* against the nominal one (z = 0), on C
-                      and its δ-band, and each restart's ‖z‖ along the optimisation
+                      and its δ-band (both edges in the legend), and each restart's ‖z‖
+                      along the optimisation
 subset_levels         the samples of each subset-simulation level in the plane of the first
-                      two start offsets (z_x, z_y), and the level thresholds b_j against
-                      the probability p₀^j that each level stands for
+                      two start offsets (z₁ = z_x, z₂ = z_y), with how many of the D
+                      dimensions of z that plane leaves out, and the level thresholds b_j
+                      against the probability p₀^j that each level stands for
 estimates             (auto) each stage's p̂ with its 95% interval on a log axis, filled where
                       the stage's checks trust it, hollow and grey where not (its first
                       reason beside it), each subset run's p̂, the screen's two bounds, and
@@ -31,6 +33,14 @@ def _note(fig, text):
     fig.text(0.01, -0.01, textwrap.fill(text, int(fig.get_figwidth() * 17)), ha="left", va="top", fontsize=7.5)
 
 
+def _hidden_dimensions(g):
+    """D − 2, the dimensions of z a plane of (z₁, z₂) leaves out (None if the file does not say D:
+    its final-level samples (k, D) are absent)."""
+    if "samples" in g and g["samples"].ndim == 2:
+        return max(0, int(g["samples"].shape[1]) - 2)
+    return None
+
+
 def build_rare_figures(path) -> dict:
     """{stem: Figure} for every figure the file supports (see the module notes)."""
     figs = {}
@@ -47,8 +57,16 @@ def build_rare_figures(path) -> dict:
             orbit_axes(ax, cfg)
             c, radius, delta = cfg["orbit"]["center"], cfg["orbit"]["radius"], cfg["delta"]
             phi = np.linspace(0, 2 * np.pi, 400)
-            for rr in (radius - delta, radius + delta):
-                ax.plot(c[0] + rr * np.cos(phi), c[1] + rr * np.sin(phi), color="0.75", lw=0.6, zorder=1)
+            for i, rr in enumerate((radius - delta, radius + delta)):
+                ax.plot(
+                    c[0] + rr * np.cos(phi),
+                    c[1] + rr * np.sin(phi),
+                    color="0.75",
+                    lw=0.6,
+                    zorder=1,
+                    gid="band_edge",
+                    label=f"capture band edges, R ± δ (δ = {delta:g} m)" if i == 0 else None,
+                )
             ax.plot(nominal[:, 0], nominal[:, 1], color="tab:blue", lw=1.2, label="nominal (z = 0)")
             ax.plot(states[:, 0], states[:, 1], color="tab:red", lw=1.4, label="most likely failure z*")
             draw_start(ax, nominal[0], "tab:blue")
@@ -101,12 +119,20 @@ def build_rare_figures(path) -> dict:
                 )
             fail = lg[-1] <= 0
             ax.plot(lz[-1, fail, 0], lz[-1, fail, 1], "x", ms=3, color="tab:red", label="failures (g ≤ 0)")
-            ax.set_xlabel("z_x (start offset in x, in σ)")
-            ax.set_ylabel("z_y (start offset in y, in σ)")
+            ax.set_xlabel("z₁ = z_x (start offset in x, in σ)")
+            ax.set_ylabel("z₂ = z_y (start offset in y, in σ)")
             ax.set_aspect("equal")
             ax.grid(alpha=0.3)
             ax.legend(fontsize=7, markerscale=4, loc="best")
-            ax.set_title(f"{controller}, {spec}: subset simulation, N = {int(a['n_per_level'])} per level", fontsize=10)
+            hidden = _hidden_dimensions(g)
+            shown = (
+                ""
+                if hidden is None
+                else f"\nz₁, z₂ shown; {hidden} more dimension{'' if hidden == 1 else 's'} not shown"
+            )
+            ax.set_title(
+                f"{controller}, {spec}: subset simulation, N = {int(a['n_per_level'])} per level{shown}", fontsize=10
+            )
             probs = p0 ** np.arange(1, len(thr) + 1)
             bx.semilogx(probs, thr, "o-", color="tab:blue", label="level threshold b_j")
             bx.axhline(0, color="tab:red", lw=0.8)
