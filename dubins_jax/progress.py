@@ -192,6 +192,12 @@ class Progress(tqdm):
             self._lines = None  # closed: a second close (tqdm's __del__) writes nothing
         super().close()
 
+    def __del__(self):
+        # A bar never closed belongs to a run that failed or was interrupted: no line saying how
+        # long its last stage took, after the line that says why it stopped.
+        self._lines = None
+        super().__del__()
+
 
 class _Scaled:
     def __init__(self, bar, units):

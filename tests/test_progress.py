@@ -172,3 +172,14 @@ def test_zero_columns_reported_by_the_terminal_query_means_lines(monkeypatch):
     monkeypatch.setattr(progress.os, "get_terminal_size", lambda fd: os.terminal_size((120, 40)))
     assert progress.can_draw(Tty())
     assert not progress.can_draw(io.StringIO())  # not a terminal at all
+
+
+def test_a_bar_left_unclosed_by_a_failed_run_writes_no_stage_line_when_collected(monkeypatch):
+    import gc
+
+    log = io.StringIO()
+    bar = progress.Progress(total=10, desc="study", file=log, lines=True)
+    bar.update(5)
+    del bar
+    gc.collect()
+    assert log.getvalue() == ""
