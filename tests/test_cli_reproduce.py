@@ -63,23 +63,32 @@ def test_out_that_is_a_file_is_refused(tmp_path, capsys):
 def reproduced(tmp_path_factory):
     # In this process (its one device, as conftest sets; a subprocess would also get one, and
     # would import and load every program again): the whole main job, as `dubins-jax reproduce`.
+    # stderr a file, as when a log is kept: the progress is one plain line per stage.
     out = tmp_path_factory.mktemp("paper")
-    printed = io.StringIO()
-    with contextlib.redirect_stdout(printed):
-        code = main(["reproduce", "--out", str(out), "--samples", "96", "--seed", "3", "--no-progress"])
-    assert code == 0
-    return out, printed.getvalue()
+    printed, log = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(log):
+        code = main(["reproduce", "--out", str(out), "--samples", "96", "--seed", "3"])
+    assert code == 0, log.getvalue()
+    return out, printed.getvalue(), log.getvalue()
+
+
+def test_reproduce_progress_in_a_log_file_is_one_line_per_stage(reproduced):
+    _, _, log = reproduced
+    assert "\r" not in log
+    stages = [line.split(":")[0] for line in log.splitlines()]
+    assert stages == ["planning", "nominal and alternate starts", "disturbed starts"], log
+    assert log.splitlines()[-1].startswith("disturbed starts: 96 samples in ")
 
 
 def test_reproduce_prints_the_table(reproduced):
-    _, stdout = reproduced
+    _, stdout, _ = reproduced
     for name in ("clf", "open_loop", "mclf", "mclf_paper"):
         assert any(line.startswith(name) for line in stdout.splitlines())
     assert "reached" in stdout and "captured" in stdout
 
 
 def test_reproduce_results_layout(reproduced):
-    out, _ = reproduced
+    out, _, _ = reproduced
     with h5py.File(out / "paper.h5", "r") as fh:
         cfg = json.loads(fh.attrs["config"])
         assert cfg["vehicle"]["turn_radius"] == 2.0 and cfg["orbit"]["radius"] == 2.0
@@ -113,7 +122,7 @@ def test_reproduce_results_layout(reproduced):
 
 
 def test_reproduce_writes_every_figure_and_no_partial_files(reproduced):
-    out, _ = reproduced
+    out, _, _ = reproduced
     names = sorted(p.name for p in out.iterdir())
     for stem in PAPER_FIGURES:
         assert f"{stem}.png" in names

@@ -45,9 +45,11 @@ def run(args, ctx: RunContext) -> int:
 
     t0 = time.perf_counter()
     progress_bar = bar(cfg.samples, args.no_progress, "planning")
+    # The stage that starts when `run_paper` reports the one that ended: the nominal and the
+    # alternate starts run together (one program per controller), then the disturbed starts.
     stages = {
-        "plan": "nominal runs",
-        "nominal": "alternate starts",
+        "plan": "nominal and alternate starts",
+        "nominal": "nominal and alternate starts",
         "alternates": "disturbed starts",
         "samples": "disturbed starts",
     }
