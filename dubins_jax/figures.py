@@ -880,24 +880,29 @@ def build_tune_figure(path):
 
 
 def _paired_panel(ax, diffs: dict, miss: bool, label: str):
-    """tuned − each other method on the same draws, the value and the interval written beside."""
+    """tuned − each other method on the same draws, the value and the interval written above."""
+    ends = [0.0]
     for i, (k, d) in enumerate(diffs.items()):
-        v, lo, hi = float(d["value"]), float(d["lo"]), float(d["hi"])
+        v, lo, hi = (float(d[x]) + 0.0 for x in ("value", "lo", "hi"))  # + 0.0: no "-0.0000"
         clear = lo > 0 or hi < 0
         color = "tab:blue" if clear else "0.45"
         ax.errorbar([i], [v], yerr=[[v - lo], [hi - v]], fmt="o", capsize=5, color=color, gid=k)
         ax.annotate(
             f"{v:+.4f}\n[{lo:+.4f}, {hi:+.4f}]\n{'excludes 0' if clear else 'includes 0'}",
-            (i, v),
-            xytext=(8, 0),
+            (i, hi),
+            xytext=(0, 5),
             textcoords="offset points",
-            va="center",
+            ha="center",
+            va="bottom",
             fontsize=7,
             color=color,
         )
+        ends += [lo, hi]
     ax.axhline(0, color="k", lw=0.8)
+    span = max(ends) - min(ends) or 1e-3
+    ax.set_ylim(min(ends) - 0.08 * span, max(ends) + 0.4 * span)  # room for the text above
     ax.set_xticks(range(len(diffs)), [k.replace("tuned - ", "tuned −\n").replace("_", " ") for k in diffs])
-    ax.set_xlim(-0.5, len(diffs) - 0.1)
+    ax.set_xlim(-0.6, len(diffs) - 0.4)
     ax.set_ylabel("Δ captured rate (> 0: tuned captures more)" if miss else f"Δ {label}")
     ax.set_title("paired difference (same draws)")
 
