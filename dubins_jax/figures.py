@@ -226,7 +226,7 @@ def _violins(res, names, metric, prefix=""):
         delta = _delta(res)
         if delta:
             ax.axhline(np.log10(delta), **_delta_line(delta))
-            ax.legend(fontsize=8, loc="upper right")
+            ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0), frameon=False)  # off the violins
     counted = "reached samples" if what == "unreached" else "finite samples"
     ax.set_title(f"{prefix}{LABELS[metric]}, {counted} of\n{_samples_text(res, n)}", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
@@ -302,8 +302,8 @@ def _rates(res, names):
     ax.set_yticks(np.linspace(0, 1, 6))
     ax.set_ylabel("rate (Wilson 95% interval)")
     ax.set_title(f"reached (plain) and captured (hatched),\n{_samples_text(res, n)}", fontsize=10)
-    # Above the axes, where no bar can be.
-    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.08), ncol=2, fontsize=8, frameon=False)
+    # Above the axes and the two-line title, where no bar can be.
+    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.16), ncol=2, fontsize=8, frameon=False)
     return fig
 
 
