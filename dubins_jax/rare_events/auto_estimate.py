@@ -67,7 +67,7 @@ from .limit_state import LimitState
 from .trust import Z95, agree, log_sd, poisson_bounds, weighted_checks
 
 SCREEN_SHARE = 0.15
-SUBSET_SHARE = 0.40
+SUBSET_SHARE = 0.30
 RUNS = 3
 NOMINAL_SHARE = 0.1
 WIDE_SHARE = 0.1
@@ -77,7 +77,7 @@ BETA_WINDOW = 2.0
 MIN_BUDGET = 5000
 PLAIN_FAILURES = 100  # failures plain sampling must expect in the budget for auto to use it
 # the screen is falsify's (candidates), the subset runs follow: no levels, short refinement
-AUTO_FALSIFY = FalsifyOptions(restarts=8, steps=60, levels=0, refine_steps=40)
+AUTO_FALSIFY = FalsifyOptions()
 
 
 def wide_scale(dim: int) -> float:
@@ -324,7 +324,8 @@ REGION_ESS = 30.0  # effective failures a region giving ≥ 5% of p needs
 UNCOVERED = 0.1  # the share of p from failures where only the nominal and wide shares sample
 FIT_DIM = 20  # up to this D each mode's covariance is fitted to the failures
 FIT_ITERATIONS = 25
-COV_FLOOR = 0.25  # added to every fitted covariance (a sd of 0.5 at least: q's tails outlast φ's)
+PILOTS = 2  # refits of the mixture, each to a pilot draw of n/(2·PILOTS)
+COV_FLOOR = 0.03  # added to every fitted covariance (a sd of 0.5 at least: q's tails outlast φ's)
 
 
 def _defensive(dim: int) -> list:
@@ -409,13 +410,18 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int)
         total = sum(float(np.exp(f.log_w).sum()) for f in fams)
         fams = [f._replace(log_w=f.log_w - math.log(total)) for f in fams]
         mode_fams = []
-    n_pilot = max(1, n // 3)
-    pilot, fz, fv = _mixture_is(ls, fold(key, 0), n_pilot, fams + mode_fams, chunk, "is pilot", modes)
-    if fitted and len(fz) >= 20:  # refit to the pilot's weighted failures, with the points before
-        pts = np.concatenate([fz, points])
-        wts = np.concatenate([fv / fv.sum(), 0.5 * point_w / point_w.sum()])
+    n_pilot = max(1, n // (2 * PILOTS))
+    pts, wts = points, point_w / point_w.sum()
+    for r in range(PILOTS):
+        # each pilot refits the mixture to its own weighted failures, with the points before
+        pilot, fz, fv = _mixture_is(ls, fold(key, 2 + r), n_pilot, fams + mode_fams, chunk, "is pilot", modes)
+        if not (fitted and len(fz) >= 20):
+            break
+        pts = np.concatenate([fz, pts])
+        wts = np.concatenate([fv / fv.sum(), 0.5 * wts])
         start = np.concatenate([np.concatenate([f.means for f in mode_fams]), _regions([fz]).reshape(-1, d)])
         mode_fams = _fitted_families(pts, wts, start[:MAX_COMPONENTS], share)
+    n_pilot *= r + 1
     est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams + mode_fams, chunk, "is", modes)
     diag = list(est.diagnostics)
     if est.p > 0 and pilot.p > 0 and not agree(est.p, est.cov, pilot.p, pilot.cov):
@@ -607,10 +613,14 @@ def auto(
     )
     spent += sub.rollouts
     sub_fail = sub.samples[sub.g <= 0] if len(sub.g) else np.zeros((0, ls.dim))
+    # the runs' final levels (draws of φ restricted to g ≤ their last threshold, a set that
+    # holds F): a mixture fitted to them covers F with a margin, where one fitted to the
+    # failures alone covers only the part of F the chains happened to reach
+    sub_pts = sub.samples[np.isfinite(sub.g)] if len(sub.g) and sub.p > 0 else np.zeros((0, ls.dim))
     # the mixture's points: every failure seen, the screen's weighted by their ratios (they are
     # draws of q, not of φ), the subset's (draws of φ restricted to F, roughly) and falsify's alike
     fpts = _falsify_points(fal).reshape(-1, ls.dim)
-    points = np.concatenate([screen.samples.reshape(-1, ls.dim), sub_fail, fpts])
+    points = np.concatenate([screen.samples.reshape(-1, ls.dim), sub_pts, fpts])
     # tempered: the wide share's failures have ratios far below the plain share's, yet they
     # are what shows a region plain draws rarely reach
     sw = (
@@ -619,7 +629,7 @@ def auto(
         else np.zeros(0)
     )
     sw = sw / sw.sum() if len(sw) else sw
-    point_w = np.concatenate([sw, np.full(len(sub_fail), 1.0 / max(len(sub_fail), 1)), np.full(len(fpts), 0.2)])
+    point_w = np.concatenate([sw, np.full(len(sub_pts), 1.0 / max(len(sub_pts), 1)), np.full(len(fpts), 0.2)])
     # a mean far beyond the first-order index of what is known, β = −Φ⁻¹(p), is a poor one:
     # its ratios' variance grows as e^{‖m‖²} (raw failures in high D lie at ‖z‖ ≈ √D)
     known = max([e.p for e in (screen, sub) if e.p > 0] or [0.0])

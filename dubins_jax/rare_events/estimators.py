@@ -536,6 +536,14 @@ def _pool_runs(ests) -> Estimate:
         "converged": bool(ok.all()),
     }
     rollouts = float(sum(e.rollouts for e in ests))
+    # every run's final-level samples (draws of φ restricted to its last level), so that a
+    # mixture fitted to them sees the regions any one run reached
+    each = max(1, KEEP_SAMPLES // r)
+    first = first._replace(
+        samples=np.concatenate([e.samples[:each] for e in ests]),
+        g=np.concatenate([e.g[:each] for e in ests]),
+        weights=np.concatenate([e.weights[:each] for e in ests]),
+    )
     if not ok.any():
         info.update(spread=math.nan, spread_limit=chi2_quantile(r - 1))
         return first._replace(
