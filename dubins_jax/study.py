@@ -237,6 +237,27 @@ class Chunk(NamedTuple):
     controls: dict  # controller → (k, H)
 
 
+def chunk_ranges(cfg: Config, *, n_samples: int | None = None, chunk: int | None = None, first: int = 0) -> list:
+    """The chunks of `iter_chunks` with the same arguments, as (start, n) pairs: samples
+    [start, start + n) each, every chunk but the last `chunk` samples long (`chunk` rounded
+    up to a multiple of the device count).
+
+    Example:
+        >>> from dubins_jax.config import Config
+        >>> chunk_ranges(Config(samples=10), chunk=4)
+        [(0, 4), (4, 4), (8, 2)]
+    """
+    n = int(n_samples or cfg.samples)
+    size = _chunk_size(n, chunk)
+    return [(lo, min(size, first + n - lo)) for lo in range(first, first + n, size)]
+
+
+def _chunk_size(n: int, chunk: int | None) -> int:
+    """Samples per batch of a study of n samples: `chunk` (at most n) rounded up to a
+    multiple of the device count; every chunk, the last one padded, has this length."""
+    return round_chunk(int(min(chunk or DEFAULT_CHUNK, n)))
+
+
 def iter_chunks(
     cfg: Config,
     ref: Reference,
@@ -248,6 +269,7 @@ def iter_chunks(
     first: int = 0,
     keep_trajectories: int = 0,
     dtype=jnp.float32,
+    skip=(),
 ) -> Iterator[Chunk]:
     """Yield the results of `n_samples` disturbed starts, one chunk at a time.
 
@@ -262,15 +284,19 @@ def iter_chunks(
         first: index of the first sample (to resume or to split a study).
         keep_trajectories: the first K samples (of the whole study) also return their
             trajectories.
+        skip: the starts of chunks (see `chunk_ranges`) not to compute (a resumed study
+            has them already); the others are the same as without it.
     """
     controllers = tuple(controllers or cfg.controllers)
-    n = int(n_samples or cfg.samples)
-    chunk = round_chunk(int(min(chunk or DEFAULT_CHUNK, n)))
+    ranges = chunk_ranges(cfg, n_samples=n_samples, chunk=chunk, first=first)
+    size = _chunk_size(int(n_samples or cfg.samples), chunk)  # the last chunk padded: one program
+    skip = frozenset(skip)
     params = sim_params(cfg, dtype)
     x_nom = nominal_starts(cfg, dtype)
-    for lo in range(first, first + n, chunk):
-        idx = np.arange(lo, lo + chunk)
-        valid = min(chunk, first + n - lo)
+    for lo, valid in ranges:
+        if lo in skip:
+            continue
+        idx = np.arange(lo, lo + size)
         x0s = study_starts(cfg, keys.start, idx, x_nom, params)
         nkeys = sample_keys(keys.noise, idx)
         x0_sh, keys_sh = shard_samples(x0s), shard_samples(nkeys)
@@ -393,6 +419,7 @@ __all__ = [
     "Chunk",
     "PlanCheck",
     "check_plan",
+    "chunk_ranges",
     "iter_chunks",
     "nominal_plan",
     "planner_options",

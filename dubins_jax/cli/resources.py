@@ -16,17 +16,19 @@ def size_text(n: float) -> str:
     raise AssertionError("unreachable: the last unit returns")
 
 
-def check_resources(folder: Path, disk: int, memory: int, what: str) -> None:
+def check_resources(folder: Path, disk: int, memory: int, what: str, largest_file: int | None = None) -> None:
     """Refuse, before any work, a run whose results would not fit the free disk space, the
-    file-size limit (ulimit -f) or the available memory."""
+    file-size limit (ulimit -f) or the available memory.  `largest_file`: the largest one file
+    of the `disk` bytes, for the file-size limit (default `disk`, one file)."""
     free, limit = results.free_space(folder)
     if disk > free:
         raise Refused(
             f"{what}: the results need about {size_text(disk)} but only {size_text(free)} is free in {str(folder)!r}"
         )
-    if limit is not None and disk > limit:
+    largest = disk if largest_file is None else largest_file
+    if limit is not None and largest > limit:
         raise Refused(
-            f"{what}: the results need about {size_text(disk)} but the file-size limit "
+            f"{what}: the results need about {size_text(largest)} but the file-size limit "
             f"(ulimit -f) is {size_text(limit)}"
         )
     avail = results.available_memory()

@@ -1,4 +1,6 @@
-"""`dubins-jax study`: one Monte-Carlo study from a TOML config, streamed into one file.
+"""`dubins-jax study`: one Monte-Carlo study from a TOML config, streamed into one file; its
+finished chunks are kept beside the output until the file is written, so that a stopped study
+resumes (`chunks`).
 
 `run_study_into` is shared with `sweep`, which runs one study per cell.  The library's
 `study` and `results` are called through their modules, so that a test's stand-in for one of
@@ -14,6 +16,7 @@ from ..devices import initialize_distributed, is_writer
 from ..disturbances import study_keys
 from ..paper import format_table, plan_record
 from .bars import bar
+from .chunks import ChunkStore, study_identity
 from .context import RunContext
 from .errors import Refused
 from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes
@@ -34,26 +37,47 @@ def add_parser(sub, common) -> None:
         metavar="K",
         help="also store K full trajectories per controller",
     )
-    p.add_argument("--force", action="store_true", help="replace an output made from another config")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an existing output, and discard unfinished chunks of a different study kept beside it "
+        "(a stopped run of this same study resumes, with or without --force)",
+    )
     process_args(p)
     common(p)
     p.set_defaults(run=run)
 
 
-def run_study_into(fh, cfg, progress, keep_trajectories=0, plan=None, plan_steps=None, chunk=None, check=None):
+def run_study_into(
+    fh, cfg, progress, keep_trajectories=0, plan=None, plan_steps=None, chunk=None, check=None, store=None
+):
     """Plan (unless given; checked, see `plans.plan_checked`), then stream the study's chunks
-    into `fh` (None: compute only), counting them on the bar `progress`."""
+    into `fh` (None: compute only), counting them on the bar `progress`.  With `store` (a
+    `chunks.ChunkStore`), the chunks it holds verified are reused and the others kept in it
+    as they are computed."""
     if plan is None:
         plan = studies.nominal_plan(cfg, n_steps=plan_steps)
         check = plan_checked(cfg, plan)
     arrays, attrs = plan_record(plan, cfg.dt, cfg.planner.method, check, cfg=cfg)
-    chunks = studies.iter_chunks(
-        cfg, plan.reference(), study_keys(cfg.seed), chunk=chunk, keep_trajectories=keep_trajectories
-    )
     progress.clock_from_now()  # the planning above is not in the rate
+    if store is not None:
+        chunks = store.chunks(
+            cfg,
+            plan.reference(),
+            study_keys(cfg.seed),
+            chunk=chunk,
+            keep_trajectories=keep_trajectories,
+            progress=progress,
+        )
+        progress = None  # told by the store, a reused chunk as skipped
+    else:
+        chunks = studies.iter_chunks(
+            cfg, plan.reference(), study_keys(cfg.seed), chunk=chunk, keep_trajectories=keep_trajectories
+        )
     if fh is None:
         for ch in chunks:
-            progress.update(ch.n)
+            if progress is not None:
+                progress.update(ch.n)
         return None
     return results.write_study(
         fh,
@@ -66,7 +90,7 @@ def run_study_into(fh, cfg, progress, keep_trajectories=0, plan=None, plan_steps
         cfg.samples,
         cfg.n_steps,
         keep_trajectories,
-        progress=progress.update,
+        progress=progress.update if progress is not None else None,
     )
 
 
@@ -79,21 +103,33 @@ def run(args, ctx: RunContext) -> int:
     disk, memory = study_needs(cfg, args.keep_trajectories, args.chunk)
 
     initialize_distributed(procs)
+    n_chunks = len(studies.chunk_ranges(cfg, chunk=args.chunk))
+    store = ChunkStore(out, study_identity(cfg, args.keep_trajectories, args.chunk), n_chunks, writer=is_writer())
     if is_writer():
         prepare_output(ctx, out, args.force, cfg.to_json())
-        check_resources(out.parent, disk, memory, f"--out = {str(out)!r}")
-        ctx.keep(
-            f"no results file was written; {str(out)!r} is unchanged"
-            if out.exists()
-            else f"nothing was written ({str(out)!r} was not created)"
-        )
+        # the kept chunks and the results file are on the disk together, just before the end
+        check_resources(out.parent, 2 * disk, memory, f"--out = {str(out)!r}", largest_file=disk)
+        store.claim(args.force)
+        ctx.on_failure(store.remove_if_empty)  # a run stopped before its first chunk leaves no folder
+        existed = out.exists()
+
+        def kept():
+            chunks = store.kept()
+            if existed:
+                return f"no results file was written; {str(out)!r} is unchanged" + (f"; {chunks}" if chunks else "")
+            if chunks:
+                return f"{str(out)!r} was not created; {chunks}"
+            return f"nothing was written ({str(out)!r} was not created)"
+
+        ctx.keep_from(kept)
     t0 = time.perf_counter()
     progress = bar(cfg.samples, args.no_progress or not is_writer(), "study")
     if not is_writer():
-        run_study_into(None, cfg, progress, chunk=args.chunk)
+        run_study_into(None, cfg, progress, chunk=args.chunk, store=store)
         return 0
     with results.atomic_h5(out) as fh:
-        summaries = run_study_into(fh, cfg, progress, args.keep_trajectories, chunk=args.chunk)
+        summaries = run_study_into(fh, cfg, progress, args.keep_trajectories, chunk=args.chunk, store=store)
+    store.remove()  # the results file is in place: the chunks are in it
     progress.close()
     print(format_table(summaries))
     print(
