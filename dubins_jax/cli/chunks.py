@@ -56,7 +56,7 @@ _WHAT = {
 }
 
 
-def _file_digest(path: Path) -> str:
+def _file_digest(path: str) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
