@@ -8,6 +8,7 @@ by stand-ins, here and in the subprocesses (`STAND_IN`): what is under test is w
 chunks go, not the plan.
 """
 
+import errno
 import os
 import shutil
 import signal
@@ -20,9 +21,11 @@ import numpy as np
 import pytest
 from helpers import STAND_IN, TINY, assert_equal_files, listing, run
 
+import dubins_jax.cli.chunks
 import dubins_jax.planning
 import dubins_jax.study
 from dubins_jax import study_keys
+from dubins_jax.cli import main
 from dubins_jax.cli.chunks import ChunkStore
 from dubins_jax.config import from_dict
 from dubins_jax.sweep import CHECKSUM_ATTR, cell_digest
@@ -48,7 +51,7 @@ def clean(tmp_path_factory):
     cfg = folder / "tiny.toml"
     cfg.write_text(TINY)
     out = folder / "clean.h5"
-    code = dubins_jax.cli.main(["study", str(cfg), "--out", str(out), *ARGS])
+    code = main(["study", str(cfg), "--out", str(out), *ARGS])
     assert code == 0
     return cfg, out
 
@@ -148,6 +151,39 @@ def test_an_interrupt_before_the_first_chunk_leaves_nothing(tmp_path, cfg, capsy
         code, err, _ = run(["study", cfg, "--out", out, *ARGS], capsys)
     assert code == 130 and err[-1] == f"dubins-jax: interrupted; nothing was written ({str(out)!r} was not created)"
     assert listing(tmp_path) == ["tiny.toml"]
+
+
+def full_disk_from_chunk(monkeypatch, k):
+    """Writing chunk file k (from 0) and every one after fails as on a full disk."""
+    real, calls = dubins_jax.cli.chunks.cell_digest, []
+
+    def digest(fh):
+        calls.append(fh)
+        if len(calls) > k:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fh)
+
+    monkeypatch.setattr(dubins_jax.cli.chunks, "cell_digest", digest)
+
+
+def test_a_write_error_keeps_the_finished_chunks_and_says_so(tmp_path, cfg, clean, capsys, monkeypatch):
+    out = tmp_path / "o.h5"
+    with monkeypatch.context() as mp:
+        full_disk_from_chunk(mp, 0)  # the first chunk: nothing is kept, the folder goes
+        code, err, _ = run(["study", cfg, "--out", out, *ARGS], capsys)
+        assert code == 1 and len(err) == 1 and err[0].endswith("No space left on device; the partial file was removed")
+        assert listing(tmp_path) == ["tiny.toml"]
+    with monkeypatch.context() as mp:
+        full_disk_from_chunk(mp, 2)
+        code, err, _ = run(["study", cfg, "--out", out, *ARGS], capsys)
+    assert code == 1 and len(err) == 1 and "cannot write" in err[0] and "chunk-00002.h5" in err[0], err
+    assert err[0].endswith(
+        f"2 of 4 chunks are finished and kept in {str(chunk_dir(out))!r}; run the same command again to resume"
+    )
+    assert listing(tmp_path) == [".o.h5.chunks", "tiny.toml"]
+    code, err, stdout = run(["study", cfg, "--out", out, *ARGS], capsys)
+    assert code == 0 and err == [] and "2 of 4 chunks (8 of 16 samples) verified and reused" in stdout, err
+    assert_equal_files(clean[1], out)
 
 
 def test_damaged_chunks_are_recomputed_with_one_line_each(tmp_path, cfg, clean, capsys, monkeypatch):

@@ -127,8 +127,13 @@ def run(args, ctx: RunContext) -> int:
     if not is_writer():
         run_study_into(None, cfg, progress, chunk=args.chunk, store=store)
         return 0
-    with results.atomic_h5(out) as fh:
-        summaries = run_study_into(fh, cfg, progress, args.keep_trajectories, chunk=args.chunk, store=store)
+    try:
+        with results.atomic_h5(out) as fh:
+            summaries = run_study_into(fh, cfg, progress, args.keep_trajectories, chunk=args.chunk, store=store)
+    except results.WriteFailed as err:  # a full disk: once there is room, a rerun resumes
+        if store.kept():
+            raise results.WriteFailed(f"{err}; {store.kept()}") from None
+        raise
     store.remove()  # the results file is in place: the chunks are in it
     progress.close()
     print(format_table(summaries))
