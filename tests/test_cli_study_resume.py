@@ -9,6 +9,7 @@ chunks go, not the plan.
 """
 
 import errno
+import json
 import os
 import shutil
 import signal
@@ -359,3 +360,14 @@ def test_ctrl_c_mid_run_keeps_the_finished_chunks_and_says_the_rerun_resumes(tmp
     assert_equal_files(clean[1], out)
     with h5py.File(out) as fh:  # the kept trajectories came back from the chunks too
         assert fh["mclf/trajectories/states"].shape[0] == 6 and np.isfinite(fh["mclf/trajectories/states"][()]).all()
+
+
+def test_chunks_of_another_software_version_are_refused(tmp_path, cfg, capsys, monkeypatch):
+    out = interrupted(tmp_path, cfg, capsys, monkeypatch, 1)
+    record = chunk_dir(out) / "study.json"
+    identity = json.loads(record.read_text())
+    identity["software"]["version"] = "0.0.1"  # as if an older dubins-jax had made them
+    record.write_text(json.dumps(identity, sort_keys=True))
+    code, err, _ = run(["study", cfg, "--out", out, *ARGS], capsys)
+    assert code == 2 and len(err) == 1 and "(made with another dubins-jax, JAX or backend)" in err[0], err
+    assert listing(chunk_dir(out)) == ["chunk-00000.h5", "study.json"]

@@ -145,8 +145,8 @@ class ChunkStore:
         if self.files() and not force:
             raise Refused(
                 f"--out = {str(self.out)!r}: {str(self.path)!r} holds unfinished chunks of a different "
-                f"study ({_differences(old, self.identity)}); run that study again to resume it, or "
-                "pass --force to discard them"
+                f"study ({_differences(old, self.identity)}); resume it with the command (and software) that "
+                "started it, or pass --force to discard them"
             )
         if self.files():
             print(
