@@ -97,8 +97,10 @@ def _differences(old: str | None, new: str) -> str:
         a, b = json.loads(old or ""), json.loads(new)
     except json.JSONDecodeError:
         return "no record of their study"
-    what = [_WHAT[k] for k in _WHAT if a.get(k) != b.get(k)] if isinstance(a, dict) else []
-    return "made with " + " and ".join(what) if what else "no record of their study"
+    if not isinstance(a, dict):
+        return "no record of their study"
+    what = [_WHAT[k] for k in _WHAT if a.get(k) != b.get(k)]
+    return "made with " + " and ".join(what) if what else "a record this dubins-jax does not know"
 
 
 class ChunkStore:
