@@ -47,8 +47,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import study as studies
-from ..config import SEED_MAX, ConfigError, from_dict, load_toml, refuse_start_file
-from ..controllers import CONTROLLERS
+from ..config import SEED_MAX, ConfigError, from_dict, group_name, load_toml, refuse_start_file
+from ..controllers import CONTROLLERS, resolve
 from ..latent import rollout_z, starts_from_z
 from ..rare_events.falsify import FalsifyOptions
 from ..rare_events.limit_state import evaluate, problem_from_config, rollout_limit_state
@@ -69,7 +69,11 @@ def add_shared_args(p, common) -> None:
         metavar="SPEC",
         help="what counts as a failure: not_captured, not_reached, t_reach>T (s) or final_error>E (m)",
     )
-    p.add_argument("--controller", metavar="NAME", help="the controller (default: the config's first)")
+    p.add_argument(
+        "--controller",
+        metavar="NAME",
+        help="the controller: a built-in's name or a user controller 'module:attribute' (default: the config's first)",
+    )
     p.add_argument("--seed", type=int_arg("--seed", 0, SEED_MAX), help="root seed (default: the config's seed)")
     defaults = FalsifyOptions()
     p.add_argument(
@@ -109,17 +113,25 @@ def add_shared_args(p, common) -> None:
 
 
 def checked(args):
-    """(cfg, controller, spec, seed): every input checked before any work."""
+    """(cfg, controller, spec, seed): every input checked before any work.  `controller` is
+    the name the results go by, as a study's group (a user controller's attribute);
+    `cfg.controllers[0]` is the entry it came from (a built-in's name or 'module:attribute')."""
     try:
         spec = parse_spec(args.spec)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     base = load_toml(args.config, overrides=args.overrides, check=False)
-    controller = args.controller or base.controllers[0]
-    if controller not in CONTROLLERS:
-        raise ConfigError(f"--controller = {controller!r}: must be one of {', '.join(sorted(CONTROLLERS))}")
-    # validated, for this controller alone (the [gains.NAME] of the file's other controllers dropped)
-    cfg = from_dict({"controllers": [controller]}, base=dataclasses.replace(base, gains={}))
+    entry = args.controller or base.controllers[0]
+    if ":" not in entry and entry not in CONTROLLERS:
+        raise ConfigError(
+            f"--controller = {entry!r}: must be one of {', '.join(sorted(CONTROLLERS))}, "
+            "or a user controller 'module:attribute'"
+        )
+    # validated, for this controller alone (the [gains.NAME] of the file's other controllers dropped;
+    # a user controller is imported here, so a missing module is refused before any work)
+    own = {k: v for k, v in base.gains.items() if k == group_name(entry)}
+    cfg = from_dict({"controllers": [entry]}, base=dataclasses.replace(base, gains=own))
+    controller = group_name(entry)
     refuse_start_file(
         cfg, "falsify and failure search the Gaussian start around start.nominal (the start is part of z)"
     )
@@ -142,9 +154,12 @@ def _output(args, ctx: RunContext):
     return out
 
 
-def _problem(cfg, controller, spec, quiet):
+def _problem(cfg, spec, quiet):
+    """The `FailureProblem` of the config's one controller: a built-in's name, or the imported
+    `Controller`, named, with the config's gains (as a study runs it)."""
+    controller = resolve(studies.controller_of(cfg, cfg.controllers[0]))
     plan = studies.nominal_plan(cfg)
-    if CONTROLLERS[controller].uses_reference:
+    if controller.uses_reference:
         plan_checked(cfg, plan, quiet=quiet)
     return problem_from_config(cfg, controller, spec, plan=plan)
 
@@ -257,5 +272,5 @@ def start(args, ctx: RunContext, cfg, controller, spec, seed):
     """What both commands set up once the flags are checked: (out, say, t0, problem, limit
     state, keys)."""
     out, say, t0 = _output(args, ctx), _say(args), time.perf_counter()
-    problem = _problem(cfg, controller, spec, args.json)
+    problem = _problem(cfg, spec, args.json)
     return out, say, t0, problem, rollout_limit_state(problem), _keys(seed)

@@ -56,7 +56,12 @@ def add_parser(sub, common) -> None:
     """Register `tune` on the CLI's subparsers (`common` adds --set and --no-progress)."""
     p = sub.add_parser("tune", help="tune a controller's gains by gradient descent through the rollouts")
     p.add_argument("config", metavar="CONFIG.toml", help="the study's config (its disturbance, horizon, gains)")
-    p.add_argument("--controller", required=True, metavar="NAME", help="the controller to tune, e.g. clf or mclf")
+    p.add_argument(
+        "--controller",
+        required=True,
+        metavar="NAME",
+        help="the controller to tune: a built-in's name, e.g. clf or mclf, or a user controller 'module:attribute'",
+    )
     p.add_argument(
         "--params",
         required=True,
@@ -203,7 +208,7 @@ def _checked(args):
             f"{cfg.n_steps} steps but {avail / 2**30:.1f} GiB is available; use a smaller --batch"
         )
     run = dict(
-        controller=args.controller,
+        controller=group_name(args.controller),  # its identity, as a study's group; cfg.controllers[0] its entry
         keys=list(keys),
         objective=settings.objective,
         alpha=settings.alpha,
@@ -244,7 +249,7 @@ def run(args, ctx: RunContext) -> int:
     say = (lambda msg: None) if args.json or args.no_progress else (lambda msg: print(msg, file=sys.stderr, flush=True))
 
     t0 = time.perf_counter()
-    if resolve(controller_of(cfg, run["controller"])).uses_reference:
+    if resolve(controller_of(cfg, cfg.controllers[0])).uses_reference:
         plan = studies.nominal_plan(cfg)
         plan_checked(cfg, plan, quiet=args.json)  # refuses a bad plan
         ref = plan.reference()
@@ -252,7 +257,7 @@ def run(args, ctx: RunContext) -> int:
         ref = dummy_reference()
     for line in space.describe():
         say(f"tune: {line}")
-    problem = make_problem(cfg, run["controller"], space, settings, run["seed"], ref)
+    problem = make_problem(cfg, cfg.controllers[0], space, settings, run["seed"], ref)
     grad = gradient_search(
         problem,
         run["budget"],
@@ -272,7 +277,7 @@ def run(args, ctx: RunContext) -> int:
         "random_search": tuple(rand.values[rand.best]),
     }
     say(f"tune: validating {', '.join(candidates)} on {cfg.samples} held-out samples (seed {run['validation_seed']})")
-    val = validate(cfg, run["controller"], space, settings, candidates, run["validation_seed"], cfg.samples, ref)
+    val = validate(cfg, cfg.controllers[0], space, settings, candidates, run["validation_seed"], cfg.samples, ref)
     table = {m: val[m].estimate._asdict() for m in METHODS}
     horizon = cfg.n_steps * cfg.dt
     diffs = {

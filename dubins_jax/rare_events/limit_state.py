@@ -143,7 +143,8 @@ def problem_from_config(cfg, controller: str, spec: Spec, tau: float = DEFAULT_T
 
     Args:
         cfg: `Config` (its horizon, disturbance, gains).
-        controller: a name of `CONTROLLERS`.
+        controller: a built-in's name, or a `Controller` (its gains are `params.gains[name]`, so a
+            user controller is best passed as `study.controller_of(cfg, entry)` gives it).
         spec: the failure `Spec`.
         plan: the nominal plan, if already computed (else `study.nominal_plan(cfg)`).
     """
