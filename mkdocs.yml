@@ -98,7 +98,7 @@ nav:
           - reference: reference/api/reference.md
           - disturbances: reference/api/disturbances.md
           - latent: reference/api/latent.md
-          - rollout: reference/api/rollout.md
+          - closed_loop: reference/api/closed_loop.md
           - metrics: reference/api/metrics.md
           - planning: reference/api/planning.md
           - config: reference/api/config.md

@@ -59,7 +59,7 @@ _EXPORTS = {
     "reference": ("Reference", "extend_on_orbit", "lookahead_init", "lookahead_target"),
     "disturbances": ("Disturbance", "Features", "disturbed_starts", "sample_keys", "study_keys"),
     "metrics": ("Metrics",),
-    "rollout": ("Rollout", "SimParams", "as_params", "dummy_reference", "rollout", "rollout_batch", "rollout_jit"),
+    "closed_loop": ("Rollout", "SimParams", "as_params", "dummy_reference", "rollout", "rollout_batch", "rollout_jit"),
     "planning": (
         "WORDS",
         "Plan",

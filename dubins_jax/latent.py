@@ -25,9 +25,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .closed_loop import DEFAULT_UNROLL, Rollout, SimParams, noise_flag, rollout_batch
 from .disturbances import Features, from_normal, sample_draws, split_draws, standard_draws, step_draws, to_normal
 from .reference import DEFAULT_WINDOW, Reference
-from .rollout import DEFAULT_UNROLL, Rollout, SimParams, noise_flag, rollout_batch
 
 
 class LatentLayout(NamedTuple):

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import planning
+from .closed_loop import SimParams, as_params, rollout_batch
 from .config import Config, builtin_gains, group_name, load_toml, user_controllers
 from .devices import gather, round_chunk, shard_samples
 from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_keys, study_keys
@@ -28,7 +29,6 @@ from .frames import Orbit
 from .metrics import METRIC_NAMES
 from .planning import Plan, PlannerOptions, plan_gap, plan_jit
 from .reference import Reference
-from .rollout import SimParams, as_params, rollout_batch
 from .starts import read_starts, resolve
 
 DEFAULT_CHUNK = 16384  # samples per batch; results do not depend on it

@@ -15,7 +15,7 @@ import pytest
 from dubins_jax.bench.peers import MISSING, PEERS, BudgetSpent, Calls, openturns_missing, run_peer
 from dubins_jax.bench.rare import compare_peers, format_peers
 from dubins_jax.cli import main
-from dubins_jax.rare_events.falsify import normal_sf
+from dubins_jax.rare_events.falsification import normal_sf
 from dubins_jax.rare_events.limit_state import LimitState, linear_limit_state
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from helpers import _run
 
-from dubins_jax.rare_events.falsify import normal_sf
+from dubins_jax.rare_events.falsification import normal_sf
 
 SMALL_SEARCH = ["--restarts", "2", "--steps", "30", "--screen", "200", "--refine", "2"]
 

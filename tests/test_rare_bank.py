@@ -29,7 +29,7 @@ from dubins_jax.rare_events.bank import (
     two_region_limit_state,
     two_region_p,
 )
-from dubins_jax.rare_events.falsify import falsify, normal_sf
+from dubins_jax.rare_events.falsification import falsify, normal_sf
 from dubins_jax.rare_events.limit_state import linear_limit_state
 from dubins_jax.rare_events.methods import METHODS
 

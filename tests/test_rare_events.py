@@ -23,7 +23,7 @@ from dubins_jax.rare_events.estimators import (
     monte_carlo,
     subset_simulation,
 )
-from dubins_jax.rare_events.falsify import FalsifyOptions, design_points, falsify, normal_sf
+from dubins_jax.rare_events.falsification import FalsifyOptions, design_points, falsify, normal_sf
 from dubins_jax.rare_events.limit_state import LimitState
 from dubins_jax.rare_events.methods import estimate
 

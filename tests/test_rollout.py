@@ -108,7 +108,7 @@ def test_a_call_with_other_numbers_of_the_same_shapes_does_not_recompile(paper_p
     rollout_batch("mclf", p2, x0s, keys, ref, STEPS, noisy=True)
     assert rollout_batch._cache_size() == size
     # defaults spelled out, positionally or by name, are the same call
-    from dubins_jax.rollout import DEFAULT_TILE, DEFAULT_UNROLL, DEFAULT_WINDOW
+    from dubins_jax.closed_loop import DEFAULT_TILE, DEFAULT_UNROLL, DEFAULT_WINDOW
 
     rollout_batch("mclf", p2, x0s, keys, ref, STEPS, window=DEFAULT_WINDOW, noisy=True, keep_trajectory=False)
     rollout_batch(
@@ -129,7 +129,7 @@ def test_a_call_with_other_numbers_of_the_same_shapes_does_not_recompile(paper_p
 
 
 def test_small_batches_share_one_program_and_the_padding_changes_nothing(paper_plan):
-    from dubins_jax.rollout import SMALL_BATCH, noise_flag, padded_rows
+    from dubins_jax.closed_loop import SMALL_BATCH, noise_flag, padded_rows
 
     assert padded_rows(3, STEPS) == padded_rows(5, STEPS) == SMALL_BATCH
     assert padded_rows(SMALL_BATCH + 1, STEPS) == SMALL_BATCH + 1 and padded_rows(5, 10**6) == 5

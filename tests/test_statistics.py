@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from dubins_jax.closed_loop import SimParams, as_params, dummy_reference, rollout_batch
 from dubins_jax.disturbances import sample_keys
 from dubins_jax.paper import format_table
-from dubins_jax.rollout import SimParams, as_params, dummy_reference, rollout_batch
 from dubins_jax.statistics import summarize, wilson_interval
 
 

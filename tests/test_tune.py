@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from dubins_jax import Orbit, from_shifted_frame
+from dubins_jax.closed_loop import dummy_reference
 from dubins_jax.config import ConfigError, from_dict
 from dubins_jax.disturbances import sample_keys
 from dubins_jax.reference import Reference
-from dubins_jax.rollout import dummy_reference
 from dubins_jax.tune import Settings, make_problem, make_space, parse_keys
 from dubins_jax.tune.objectives import cvar, smooth_cvar, smooth_loss, soft_cost_to_reach, soft_reach_time
 from dubins_jax.tune.search import batch_rollout, draw_batch, with_values

@@ -34,7 +34,7 @@ class LoopConstants(NamedTuple):
 
 
 def constants(params) -> LoopConstants:
-    """The `LoopConstants` of a `rollout.SimParams` (CLF gains, vehicle, orbit)."""
+    """The `LoopConstants` of a `closed_loop.SimParams` (CLF gains, vehicle, orbit)."""
     v, r = float(params.vehicle.speed), float(params.vehicle.turn_radius)
     big_r = float(params.orbit.radius)
     cx, cy = (float(c) for c in np.asarray(params.orbit.center))

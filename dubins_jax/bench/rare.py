@@ -32,7 +32,7 @@ import numpy as np
 from ..config import from_dict
 from ..rare_events.bank import BANK as PEER_CASES
 from ..rare_events.estimators import cross_entropy, importance_sampling, monte_carlo, subset_simulation
-from ..rare_events.falsify import FalsifyOptions, falsify, normal_sf
+from ..rare_events.falsification import FalsifyOptions, falsify, normal_sf
 from ..rare_events.limit_state import evaluate, linear_limit_state, problem_from_config, rollout_limit_state
 from ..rare_events.margins import parse_spec
 from ..rare_events.methods import METHODS, estimate

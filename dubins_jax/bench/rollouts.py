@@ -22,13 +22,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from ..closed_loop import closed_loop_step, rollout_batch
 from ..config import Config
 from ..controllers import ClfGains, Controller, kbar, top_rate
 from ..disturbances import disturbed_starts, sample_keys, study_keys
 from ..frames import body_frame
 from ..metrics import metrics_init
 from ..reference import Reference
-from ..rollout import closed_loop_step, rollout_batch
 from ..study import centred, nominal_plan, sim_params
 from .baselines import constants, numba_available, numba_clf, numpy_clf
 

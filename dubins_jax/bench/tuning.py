@@ -35,9 +35,9 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from ..closed_loop import dummy_reference
 from ..config import from_dict
 from ..controllers import CONTROLLERS
-from ..rollout import dummy_reference
 from ..study import nominal_plan
 from ..tune.objectives import Settings, paired_difference
 from ..tune.search import gradient_search, make_problem, random_search, validate

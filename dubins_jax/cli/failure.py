@@ -16,7 +16,7 @@ import numpy as np
 from ..config import ConfigError
 from ..rare_events.auto_estimate import MIN_BUDGET
 from ..rare_events.estimators import importance_sampling
-from ..rare_events.falsify import falsify
+from ..rare_events.falsification import falsify
 from ..rare_events.limit_state import GRAD_COST
 from ..rare_events.methods import METHODS, estimate
 from .context import RunContext

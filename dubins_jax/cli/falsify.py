@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from ..rare_events.estimators import monte_carlo
-from ..rare_events.falsify import falsify
+from ..rare_events.falsification import falsify
 from .context import RunContext
 from .rare import add_shared_args, checked, falsify_options, falsify_record, start, write
 

@@ -50,7 +50,7 @@ from .. import study as studies
 from ..config import SEED_MAX, ConfigError, from_dict, group_name, load_toml, refuse_start_file
 from ..controllers import CONTROLLERS, resolve
 from ..latent import rollout_z, starts_from_z
-from ..rare_events.falsify import FalsifyOptions
+from ..rare_events.falsification import FalsifyOptions
 from ..rare_events.limit_state import evaluate, problem_from_config, rollout_limit_state
 from ..rare_events.margins import parse_spec, spec_failed
 from ..results import atomic_h5, write_arrays, write_provenance

@@ -36,11 +36,11 @@ import numpy as np
 
 from .. import results
 from .. import study as studies
+from ..closed_loop import dummy_reference
 from ..config import SEED_MAX, ConfigError, from_dict, group_name, load_toml, refuse_start_file
 from ..controllers import CONTROLLERS, resolve
 from ..figures import tune_figure
 from ..results import atomic_h5, write_arrays, write_provenance
-from ..rollout import dummy_reference
 from ..study import controller_of
 from ..tune.objectives import CVAR_OF, DEFAULT_ALPHA, OBJECTIVES, Settings, label, paired_difference
 from ..tune.search import gradient_search, largest_batch, make_problem, random_search, rollouts_per_step, validate

@@ -4,8 +4,8 @@ Every built-in returns an already clipped yaw rate, and is registered by name in
 `BUILTINS` (see `registry`); a user's controller is built with the same constructor.
 
     name          law                                            file
-    clf           loiter CLF k̄(x̄)                                loiter_clf.py
-    open_loop     replay of the plan                              open_loop.py
+    clf           loiter CLF k̄(x̄)                                clf.py
+    open_loop     replay of the plan                              plan_replay.py
     mclf          Kanayama tracking + lookahead (corrected sign)  tracking.py
     mclf_paper    the same with the paper's printed sign          tracking.py
     tvlqr         time-varying LQR about the plan                 tvlqr.py
@@ -15,9 +15,9 @@ Every built-in returns an already clipped yaw rate, and is registered by name in
                   plan (needs speed authority to use v)
 """
 
+from .clf import CLF, ClfGains, escape_time, kbar, loiter_clf, lyapunov, lyapunov_rate, top_rate
 from .contract import Controller, Observation, check_controller, check_gains, no_carry, no_lag, time_lag
-from .loiter_clf import CLF, ClfGains, escape_time, kbar, loiter_clf, lyapunov, lyapunov_rate, top_rate
-from .open_loop import OPEN_LOOP, open_loop
+from .plan_replay import OPEN_LOOP, open_loop
 from .pure_pursuit import PURE_PURSUIT, PurePursuitGains, pure_pursuit_law, pursuit_target
 from .registry import BUILTINS, identity, import_controller, resolve
 from .tracking import (

@@ -13,9 +13,9 @@ import sys
 from types import MappingProxyType
 
 from ..errors import ConfigError
+from .clf import CLF
 from .contract import Controller, check_controller
-from .loiter_clf import CLF
-from .open_loop import OPEN_LOOP
+from .plan_replay import OPEN_LOOP
 from .pure_pursuit import PURE_PURSUIT
 from .tracking import KANAYAMA_V, MCLF, MCLF_PAPER
 from .tvlqr import TVLQR

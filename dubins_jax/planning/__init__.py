@@ -22,8 +22,8 @@ from .dispatch import (  # noqa: F401 (exact_plan_on_grid, exact_solution: reach
     solve_jit,
 )
 from .exact import WORDS, ExactSolution, exact_join, exact_join_batch
-from .plan import METHODS, Plan, PlannerOptions, Solution, plan_on_grid, resample, solution_on_grid
 from .shooting import plan_shooting, solve_shooting
+from .solution import METHODS, Plan, PlannerOptions, Solution, plan_on_grid, resample, solution_on_grid
 
 __all__ = [
     "BUCKETS",

@@ -19,7 +19,7 @@ import numpy as np
 from ..devices import gather, round_chunk, shard_samples
 from .dispatch import exact_plan_on_grid, plan_batch
 from .exact import exact_join
-from .plan import PlannerOptions
+from .solution import PlannerOptions
 
 #: batch sizes the planner is compiled for (rounded up to a multiple of the device count).
 #: Kept small: on two XLA CPU host devices a 256-start planner batch was seen to hang with both

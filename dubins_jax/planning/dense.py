@@ -32,7 +32,7 @@ import jax.numpy as jnp
 
 from ..dynamics import Vehicle, plain_sincos, step
 from ..frames import Orbit, orbit_distance, tangent_heading_error
-from .plan import Plan, PlannerOptions, Solution, minimise_with_penalty, on_orbit, solution_on_grid
+from .solution import Plan, PlannerOptions, Solution, minimise_with_penalty, on_orbit, solution_on_grid
 
 DEFAULT_ITERATIONS = 4000
 DEFAULT_LEARNING_RATE = 0.1

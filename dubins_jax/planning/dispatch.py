@@ -14,8 +14,8 @@ from ..dynamics import Vehicle
 from ..frames import Orbit
 from .dense import solve_dense
 from .exact import exact_join
-from .plan import Plan, PlannerOptions, Solution, solution_on_grid
 from .shooting import solve_shooting
+from .solution import Plan, PlannerOptions, Solution, solution_on_grid
 
 
 def _exact_on_host(x0, speed, turn_radius, cx, cy, radius):

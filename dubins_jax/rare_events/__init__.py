@@ -25,7 +25,7 @@ Example:
 from .auto_estimate import auto
 from .bank import BANK, BankCase, bank_cases, format_bank, run_bank
 from .estimators import Estimate, cross_entropy, importance_sampling, monte_carlo, subset_simulation
-from .falsify import Falsification, FalsifyOptions, Regions, design_points, falsify, normal_sf
+from .falsification import Falsification, FalsifyOptions, Regions, design_points, falsify, normal_sf
 from .limit_state import (
     ChunkFailures,
     FailureProblem,

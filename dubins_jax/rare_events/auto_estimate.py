@@ -61,7 +61,7 @@ from .estimators import (
     monte_carlo,
     subset_simulation,
 )
-from .falsify import Falsification, FalsifyOptions, falsify, normal_sf
+from .falsification import Falsification, FalsifyOptions, falsify, normal_sf
 from .host_rng import rng
 from .limit_state import LimitState
 from .trust import Z95, agree, log_sd, poisson_bounds, weighted_checks

@@ -48,7 +48,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from .falsify import normal_sf
+from .falsification import normal_sf
 from .limit_state import LimitState, linear_limit_state
 from .methods import estimate
 from .truths import CASES as TRUTH_CASES

@@ -43,7 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..statistics import wilson_interval
-from .falsify import Falsification, FalsifyOptions, design_points, falsify
+from .falsification import Falsification, FalsifyOptions, design_points, falsify
 from .host_rng import rng
 from .limit_state import LimitState
 from .trust import chi2_quantile, log_sd, lognormal_interval, spread_statistic, t975, weighted_checks

@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..closed_loop import Rollout
 from ..latent import LatentLayout, latent_layout, rollout_z
-from ..rollout import Rollout
 from ..study import centred, nominal_plan, sim_params
 from .margins import DEFAULT_TAU, Spec, batch_margin, metrics_margin, spec_failed
 

@@ -72,11 +72,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ..closed_loop import SimParams, noise_flag, rollout, with_gains
 from ..config import Config, from_dict, group_name
 from ..controllers import resolve
 from ..disturbances import Features, StudyKeys, sample_keys, study_keys
 from ..reference import Reference
-from ..rollout import SimParams, noise_flag, rollout, with_gains
 from ..statistics import summarize
 from ..study import controller_of, nominal_starts, run_samples, sim_params, study_starts
 from .objectives import Estimate, Settings, estimate, exact_loss, smooth_loss
