@@ -49,6 +49,45 @@ def test_a_bare_call_prints_the_version_and_every_command_not_an_error(capsys):
     assert "error" not in out
 
 
+def _commands():
+    from dubins_jax.cli import build_parser
+
+    parser = build_parser()
+    (sub,) = (a for a in parser._actions if a.dest == "command")
+    return parser, list(sub.choices)
+
+
+def test_the_bare_calls_description_names_every_command_the_parser_has(capsys):
+    parser, commands = _commands()
+    assert set(COMMANDS) < set(commands)  # tune, falsify, failure too
+    _, out, _ = _exit_and_output(capsys, [])
+    described = re.sub(r"\s+", " ", out.split("options:")[0])
+    assert f"`dubins-jax {' | '.join(commands)}`" in described, described
+    assert parser.description in re.sub(r"\s+", " ", parser.format_help())
+
+
+# flags every command that has them shares, described once on the reference page, not in a guide
+_MACHINERY = {"-h", "--help", "--no-progress", "--cache-dir", "--no-cache", "--coordinator", "--num-processes"}
+_MACHINERY |= {"--process-id", "--cells"}  # the cluster guide's
+
+
+@pytest.mark.parametrize("command", ["study", "sweep"])
+def test_the_studies_guides_usage_lines_list_every_flag(command):
+    """The `- `study CONFIG.toml ...`` and `- `sweep ...`` lines of the studies guide name every
+    flag the parser has (but the shared machinery's)."""
+    from pathlib import Path
+
+    parser, _ = _commands()
+    (sub,) = (a for a in parser._actions if a.dest == "command")
+    flags = {o for a in sub.choices[command]._actions for o in a.option_strings if o.startswith("--")} - _MACHINERY
+    guide = (Path(__file__).resolve().parents[1] / "docs" / "guides" / "studies.md").read_text()
+    line = re.search(rf"^- `{command} CONFIG\.toml ([^`]*)`", guide, re.M)
+    assert line, f"the studies guide lost its {command} usage line"
+    assert flags <= set(re.findall(r"--[a-z-]+", line.group(1))), sorted(
+        flags - set(re.findall(r"--[a-z-]+", line.group(1)))
+    )
+
+
 @pytest.mark.parametrize("command", ["reproduce", "study", "sweep"])
 def test_help_says_set_may_be_repeated(capsys, command):
     text = _help(capsys, command)

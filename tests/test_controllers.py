@@ -281,3 +281,17 @@ def test_without_speed_authority_every_other_controller_is_unchanged():
         a = rollout_batch(c, p_off, x0s, keys, ref, cfg.n_steps).metrics
         b = rollout_batch(c, p_on, x0s, keys, ref, cfg.n_steps).metrics
         np.testing.assert_array_equal(np.asarray(a.final_error), np.asarray(b.final_error), err_msg=c)
+
+
+def test_the_observations_vehicle_fields_are_documented_where_a_controllers_author_looks():
+    """`obs.vehicle`'s fields (and the orbit's) are named in the Observation docstring and in
+    the own-controller guide, and they are what a Vehicle has."""
+    from pathlib import Path
+
+    guide = (Path(__file__).resolve().parents[1] / "docs" / "guides" / "own-controller.md").read_text()
+    for field in ("speed", "turn_radius", "u_max", "v_min", "v_max"):
+        assert hasattr(dj.Vehicle(), field)
+        assert f"vehicle.{field}" in dj.Observation.__doc__, field
+        assert f"obs.vehicle.{field}" in guide, field
+    for field in ("center", "radius"):
+        assert f"orbit.{field}" in dj.Observation.__doc__ and f"obs.orbit.{field}" in guide, field

@@ -1,4 +1,4 @@
-"""Command line: `dubins-jax reproduce | study | sweep | plan | bench | plot` (also `python -m dubins_jax`).
+"""Command line: `dubins-jax COMMAND`, one of the commands `build_parser` registers (also `python -m dubins_jax`).
 
 Bad input (a flag, a config file or value, a grid, an output path) is reported as one
 line naming the field, the value and what is allowed, with exit status 2, before any
@@ -82,11 +82,13 @@ def build_parser() -> argparse.ArgumentParser:
     # happen only once a Ctrl-C is handled (`signals.quiet_while_importing`).
     from . import bench, failure, falsify, plan, plot, reproduce, study, sweep, tune
 
-    parser = TopParser(prog="dubins-jax", description=__doc__.splitlines()[0])
+    parser = TopParser(prog="dubins-jax")
     parser.add_argument("--version", action="version", version=f"%(prog)s {dubins_jax.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, title="commands", metavar="COMMAND")
     for command in (reproduce, study, sweep, plan, bench, plot, tune, falsify, failure):
         command.add_parser(sub, common)  # each sets its `run` as the default of `args.run`
+    # from the commands just registered, so that the description cannot leave one out
+    parser.description = f"Command line: `dubins-jax {' | '.join(sub.choices)}` (also `python -m dubins_jax`)."
     for p in sub.choices.values():
         cache_args(p)
     return parser

@@ -53,8 +53,12 @@ class Observation(NamedTuple):
             in `Controller.lag`, the true state s_i).
         t: time i·dt (s).
         i: the step index (int32).
-        vehicle: the nominal `Vehicle` the controller is designed for (the true one may differ).
-        orbit: the `Orbit` to join.
+        vehicle: the nominal `Vehicle` the controller is designed for (the true one may differ):
+            `vehicle.speed` v (m/s), `vehicle.turn_radius` r (m), `vehicle.u_max` = v / r, the
+            largest yaw rate (rad/s), and `vehicle.v_min`, `vehicle.v_max`, the speed range of a
+            controller that commands a speed (NaN without speed authority; see
+            `Vehicle.speed_range`).
+        orbit: the `Orbit` to join: `orbit.center` (2,) c and `orbit.radius` R (m).
         ref_state: (3,) the plan's pose at the time index i (zeros when `uses_reference` is false).
         ref_u: the plan's feed-forward rate at i (0 when `uses_reference` is false).
         dt: the step (s).
