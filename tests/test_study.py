@@ -91,6 +91,7 @@ def test_chunk_invariance_with_every_disturbance_on(all_on_study):
     assert np.all(np.isfinite(a["clf"].metrics["final_error"]))
 
 
+@pytest.mark.filterwarnings("error::UserWarning")  # e.g. JAX truncating a float64 it was asked for
 def test_the_field_disturbance_keys_reach_the_rollout_parameters():
     cfg = with_overrides(
         Config(),
@@ -110,7 +111,8 @@ def test_the_field_disturbance_keys_reach_the_rollout_parameters():
         ],
     )
     assert cfg.disturbance.wind.mean == (0.1, 0.0)
-    d = jax.tree_util.tree_map(lambda v: np.asarray(v).tolist(), sim_params(cfg, jnp.float64).disturbance)
+    # in float32, the dtype a study runs in (float64 without x64 would be truncated, with a warning)
+    d = jax.tree_util.tree_map(lambda v: np.asarray(v).tolist(), sim_params(cfg).disturbance)
     # scale multiplies the σ's only: not the biases, the delay, τ or the mean wind
     np.testing.assert_allclose(d.wind_mean, [0.1, 0.0])
     np.testing.assert_allclose(d.wind_sigma, [0.2, 0.4])
