@@ -295,3 +295,33 @@ def test_the_observations_vehicle_fields_are_documented_where_a_controllers_auth
         assert f"obs.vehicle.{field}" in guide, field
     for field in ("center", "radius"):
         assert f"orbit.{field}" in dj.Observation.__doc__ and f"obs.orbit.{field}" in guide, field
+
+
+def test_a_module_controller_named_otherwise_than_its_attribute_is_refused_not_run_with_other_gains(
+    tmp_path, monkeypatch
+):
+    """`Controller(..., name="hp")` imported by a config as 'module:heading_p' is `heading_p` in
+    the study, with the TOML's [gains.heading_p]; the same object passed from Python would go by
+    "hp" and run with its defaults in silence, so it is refused, saying what to pass."""
+    import importlib
+    import sys
+
+    module = _readme_block("user-controller-module").replace(
+        "uses_reference=False)", 'uses_reference=False, name="hp")'
+    )
+    assert 'name="hp"' in module
+    (tmp_path / "named_readme_controllers.py").write_text(module)
+    toml = _readme_block("user-controller-toml").replace("samples = 1000", "samples = 8\nhorizon = 5.0")
+    (tmp_path / "heading.toml").write_text(toml.replace("my_controllers:", "named_readme_controllers:"))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        s = dj.load_study(tmp_path / "heading.toml")
+        mod = importlib.import_module("named_readme_controllers")
+        args = (s.params, s.starts, s.keys, s.reference, s.n_steps)
+        with pytest.raises(ValueError, match=r"imported by a config as 'heading_p'.*controllers\['heading_p'\]"):
+            dj.rollout_batch(mod.heading_p, *args)
+        # what the message says to pass runs, and so does a copy given a name of its own (its defaults)
+        assert dj.rollout_batch(s.controllers["heading_p"], *args).metrics.captured.shape == (8,)
+        assert dj.rollout_batch(mod.heading_p._replace(name="other"), *args).metrics.captured.shape == (8,)
+    finally:
+        sys.modules.pop("named_readme_controllers", None)

@@ -28,6 +28,7 @@ BUILTINS: MappingProxyType[str, Controller] = MappingProxyType({c.name: c for c 
 """Name → built-in `Controller` (read-only)."""
 
 _IMPORTED: dict = {}  # (spec, folder) → the Controller imported for it, renamed after its attribute
+_AS_WRITTEN: dict = {}  # (spec, folder) → the object itself, before the renaming
 
 
 def _refuse(spec, allowed):
@@ -70,6 +71,7 @@ def import_controller(spec: str, folder: str = "") -> Controller:
         check_controller(obj)
     except TypeError as err:
         _refuse(spec, str(err))
+    _AS_WRITTEN[cache_key] = obj
     obj = obj._replace(name=attr)
     _IMPORTED[cache_key] = obj
     return obj
@@ -105,17 +107,34 @@ def resolve(controller, folder: str = "") -> Controller:
 def identity(controller: Controller, gains: dict) -> str:
     """The name the gains of `controller` go by in `gains` (a `SimParams.gains`).
 
-    A named controller goes by its name.  An unnamed one goes by the name a config imported
-    it under ('module:attr' → attr), when `gains` holds gains for that name: so the same
-    object passed from Python runs with the config's gains, never silently with its defaults.
-    Otherwise by the name of its `act`, when `gains` holds nothing for another user controller;
-    else it is refused: which gains were meant cannot be told.
+    A named controller goes by its name, unless it is the very object a config imported
+    under another name that `gains` holds gains for (a module's `Controller(..., name="hp")`
+    imported as 'module:heading_p' is `heading_p` in the config): that is refused, since its
+    own name would run it with other gains than the config's in silence.  An unnamed one goes
+    by the name a config imported it under ('module:attr' → attr), when `gains` holds gains
+    for that name: so the same object passed from Python runs with the config's gains, never
+    silently with its defaults.  Otherwise by the name of its `act`, when `gains` holds nothing
+    for another user controller; else it is refused: which gains were meant cannot be told.
 
     Raises:
         ValueError: an unnamed controller while `gains` holds a user controller's gains it
-            cannot be matched to.
+            cannot be matched to; a named one that a config imported under another name.
     """
     if controller.name:
+        if controller.name not in gains:
+            renamed = sorted(
+                {
+                    _IMPORTED[k].name
+                    for k, obj in _AS_WRITTEN.items()
+                    if obj is controller and _IMPORTED[k].name in gains
+                }
+            )
+            if renamed:
+                raise ValueError(
+                    f"controller {controller.name!r} was imported by a config as {renamed[0]!r}, and params.gains "
+                    f"holds the config's gains under {renamed[0]!r}, not {controller.name!r}: pass "
+                    f"load_study(...).controllers[{renamed[0]!r}], or name it {renamed[0]!r} in its module"
+                )
         return controller.name
     imported = sorted(
         {
