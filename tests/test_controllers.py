@@ -167,59 +167,6 @@ def _readme_block(tag):
     return re.search(rf"<!-- {tag} -->\s*```\w+\n(.*?)```", text, re.S).group(1)
 
 
-def test_the_readme_path_runs_a_users_controller_with_the_configs_gains(tmp_path, monkeypatch):
-    """load_study, then rollout_batch(my_module.ctrl, ...) from Python, as the README shows:
-    the controller object has no name, yet it runs with the TOML's [gains.NAME], exactly as
-    the study does, not with its defaults."""
-    import importlib
-    import sys
-
-    from dubins_jax.study import run_samples
-
-    (tmp_path / "readme_controllers.py").write_text(_readme_block("user-controller-module"))
-    toml = _readme_block("user-controller-toml").replace("samples = 1000", "samples = 48\nhorizon = 20.0")
-    toml = toml.replace("my_controllers:", "readme_controllers:").replace("k = 2.0", "k = 0.4")
-    (tmp_path / "heading.toml").write_text(toml)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    s = dj.load_study(tmp_path / "heading.toml")
-    module = importlib.import_module("readme_controllers")
-    assert module.heading_p.name is None and float(s.params.gains["heading_p"].k) == np.float32(0.4)
-    run = lambda ctrl, params: (
-        dj.rollout_batch(
-            ctrl,
-            params,
-            s.starts,
-            s.keys,
-            s.reference,
-            s.n_steps,
-            window=s.window,
-            noisy=s.noisy,
-            noise_kind=s.noise_kind,
-        ).metrics
-    )
-    mine = run(module.heading_p, s.params)
-    study = run_samples(s.config, s.reference, study_keys(s.config.seed))["heading_p"]
-    for name in ("final_error", "control_cost", "captured", "t_reach"):
-        np.testing.assert_array_equal(np.asarray(getattr(mine, name)), study.metrics[name], err_msg=name)
-    np.testing.assert_array_equal(
-        np.asarray(run(s.controllers["heading_p"], s.params).final_error), study.metrics["final_error"]
-    )
-    # its defaults (k = 1.5) fly differently: the check above is not vacuous
-    defaults = run(module.heading_p._replace(name="fresh"), s.params)
-    assert not np.array_equal(np.asarray(defaults.final_error), study.metrics["final_error"])
-    # a gradient with respect to the TOML's gain is not zero
-    import jax
-
-    grad = jax.grad(
-        lambda k: run(
-            module.heading_p,
-            s.params._replace(gains={**s.params.gains, "heading_p": s.params.gains["heading_p"]._replace(k=k)}),
-        ).control_cost.sum()
-    )(s.params.gains["heading_p"].k)
-    assert np.isfinite(float(grad)) and float(grad) != 0.0
-    sys.modules.pop("readme_controllers", None)
-
-
 def test_an_unnamed_controller_that_no_config_imported_is_refused_next_to_a_configs_gains():
     def act(gains, obs, carry):
         return jnp.zeros(()), carry

@@ -79,10 +79,13 @@ def test_the_readme_controller_from_python_gives_the_studys_metrics_and_a_gradie
                 np.testing.assert_array_equal(
                     np.asarray(getattr(out.metrics, name)), fh["heading_p"][name][()], err_msg=name
                 )
-        # the defaults (k = 1.5) fly differently, so the equality above says which gains ran
-        fresh = namespace["my_controllers"].heading_p._replace(name="fresh")
         args = (s.starts, s.keys, s.reference, s.n_steps)
         opts = dict(window=s.window, noisy=s.noisy, noise_kind=s.noise_kind)
+        # the study's own controller, named, is the same run
+        named = dj.rollout_batch(s.controllers["heading_p"], s.params, *args, **opts).metrics
+        np.testing.assert_array_equal(np.asarray(named.final_error), np.asarray(out.metrics.final_error))
+        # the defaults (k = 1.5) fly differently, so the equality above says which gains ran
+        fresh = namespace["my_controllers"].heading_p._replace(name="fresh")
         defaults = dj.rollout_batch(fresh, s.params, *args, **opts).metrics
         assert not np.array_equal(np.asarray(defaults.final_error), np.asarray(out.metrics.final_error))
 
