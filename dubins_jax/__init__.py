@@ -10,7 +10,7 @@ Public API (everything else is private or reachable through its module):
     Reference, lookahead_target, extend_on_orbit              (reference)
     Disturbance, Features, study_keys, sample_keys, disturbed_starts  (disturbances)
     latent_layout, rollout_z, z_from_keys                     (latent: the disturbance as z ~ N(0, I))
-    SimParams, rollout, rollout_jit, rollout_batch, as_params (rollout)
+    SimParams, rollout, rollout_jit, rollout_batch, as_params (closed_loop)
     Metrics                                                   (metrics)
     Plan, PlannerOptions, plan, plan_jit, plan_batch          (planning: shooting, dense, exact)
     exact_join, exact_join_batch, WORDS                       (planning.exact, float64)

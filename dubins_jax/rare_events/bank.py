@@ -2,7 +2,7 @@
 honest each estimator is on it.
 
 Notation: z (S, D) standard normal, g (S,) float64 margins, failure ⇔ g ≤ 0 (`limit_state`);
-p = P(g(z) ≤ 0) the truth; Φ̄(x) = Φ(−x) = ½ erfc(x/√2) (`falsify.normal_sf`); for the
+p = P(g(z) ≤ 0) the truth; Φ̄(x) = Φ(−x) = ½ erfc(x/√2) (`falsification.normal_sf`); for the
 curved cases y = (z₂, …, z_D), S = ‖y‖² ~ χ²_m with m = D − 1, and the surface
 
     s(S) = β + (κ/2)·(S − m)/√m,

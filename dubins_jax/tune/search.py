@@ -100,7 +100,7 @@ class Problem(NamedTuple):
         controller: its `controllers` entry (a built-in's name or 'module:attr'); law: its
             `Controller`; cfg: the `Config`; params: the config's `SimParams`; ref: its
             `Reference`.
-        n_steps: H; window; noisy (`rollout.noise_flag` of the config); noise_kind: as
+        n_steps: H; window; noisy (`closed_loop.noise_flag` of the config); noise_kind: as
             `rollout_batch` takes them.
         x_nom: (3,) nominal start; keys: the training study's `StudyKeys`.
         space: the `Space`; settings: the objective's `Settings`.
