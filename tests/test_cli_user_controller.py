@@ -116,3 +116,17 @@ def test_a_controller_that_cannot_be_found_is_one_line_exit_2_nothing_written(
     assert _run(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and says in err[0] and not out.exists()
+
+
+def test_falsify_takes_a_user_controller_whose_default_gains_are_arrays(tmp_path, capsys, monkeypatch):
+    """Gains of JAX arrays (a study runs them) are not hashed as a static setting."""
+    name = "cli_user_ctl_arrays"
+    (tmp_path / f"{name}.py").write_text(SOURCE.replace("gains=Gains()", "gains=Gains(jnp.asarray(1.5))"))
+    cfg = tmp_path / "a.toml"
+    cfg.write_text(f'horizon = 3.0\ncontrollers = ["{name}:heading_p"]\n')
+    monkeypatch.delitem(sys.modules, name, raising=False)
+    try:
+        assert _run(["falsify", str(cfg), "--spec", "not_reached", *FALSIFY, "--json"]) == 0
+        assert json.loads(capsys.readouterr().out)["controller"] == "heading_p"
+    finally:
+        sys.modules.pop(name, None)

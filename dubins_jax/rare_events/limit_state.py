@@ -18,7 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..closed_loop import Rollout
+from ..closed_loop import Rollout, with_gains
+from ..controllers import Controller
 from ..latent import LatentLayout, latent_layout, rollout_z
 from ..study import centred, nominal_plan, sim_params
 from .margins import DEFAULT_TAU, Spec, batch_margin, metrics_margin, spec_failed
@@ -110,7 +111,8 @@ class FailureProblem(NamedTuple):
     """A config's closed loop and a failure spec, as the arguments of the z-rollout.
 
     Attributes:
-        controller, n_steps (H), window, noise_kind: static settings of the rollout;
+        controller, n_steps (H), window, noise_kind: static settings of the rollout (a
+            `Controller` is kept without its gains, which travel in `params.gains[name]`);
         noisy: the rollout's static noise `Features` (what z holds beyond the starts).
         spec: the failure `Spec`.
         params: `SimParams` (float32).
@@ -121,7 +123,7 @@ class FailureProblem(NamedTuple):
         tau: the soft margin's width (m).
     """
 
-    controller: str
+    controller: str | Controller
     spec: Spec
     params: object
     x0: jnp.ndarray
@@ -149,6 +151,9 @@ def problem_from_config(cfg, controller: str, spec: Spec, tau: float = DEFAULT_T
         plan: the nominal plan, if already computed (else `study.nominal_plan(cfg)`).
     """
     params = sim_params(cfg)
+    if isinstance(controller, Controller):  # hashed as a static setting: its gains go in params
+        controller, params = with_gains(controller, params)
+        controller = controller._replace(gains=())
     layout = latent_layout(params, cfg.n_steps)
     noisy = layout.features
     if plan is None:
