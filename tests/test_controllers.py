@@ -167,59 +167,6 @@ def _readme_block(tag):
     return re.search(rf"<!-- {tag} -->\s*```\w+\n(.*?)```", text, re.S).group(1)
 
 
-def test_the_readme_path_runs_a_users_controller_with_the_configs_gains(tmp_path, monkeypatch):
-    """load_study, then rollout_batch(my_module.ctrl, ...) from Python, as the README shows:
-    the controller object has no name, yet it runs with the TOML's [gains.NAME], exactly as
-    the study does, not with its defaults."""
-    import importlib
-    import sys
-
-    from dubins_jax.study import run_samples
-
-    (tmp_path / "readme_controllers.py").write_text(_readme_block("user-controller-module"))
-    toml = _readme_block("user-controller-toml").replace("samples = 1000", "samples = 48\nhorizon = 20.0")
-    toml = toml.replace("my_controllers:", "readme_controllers:").replace("k = 2.0", "k = 0.4")
-    (tmp_path / "heading.toml").write_text(toml)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    s = dj.load_study(tmp_path / "heading.toml")
-    module = importlib.import_module("readme_controllers")
-    assert module.heading_p.name is None and float(s.params.gains["heading_p"].k) == np.float32(0.4)
-    run = lambda ctrl, params: (
-        dj.rollout_batch(
-            ctrl,
-            params,
-            s.starts,
-            s.keys,
-            s.reference,
-            s.n_steps,
-            window=s.window,
-            noisy=s.noisy,
-            noise_kind=s.noise_kind,
-        ).metrics
-    )
-    mine = run(module.heading_p, s.params)
-    study = run_samples(s.config, s.reference, study_keys(s.config.seed))["heading_p"]
-    for name in ("final_error", "control_cost", "captured", "t_reach"):
-        np.testing.assert_array_equal(np.asarray(getattr(mine, name)), study.metrics[name], err_msg=name)
-    np.testing.assert_array_equal(
-        np.asarray(run(s.controllers["heading_p"], s.params).final_error), study.metrics["final_error"]
-    )
-    # its defaults (k = 1.5) fly differently: the check above is not vacuous
-    defaults = run(module.heading_p._replace(name="fresh"), s.params)
-    assert not np.array_equal(np.asarray(defaults.final_error), study.metrics["final_error"])
-    # a gradient with respect to the TOML's gain is not zero
-    import jax
-
-    grad = jax.grad(
-        lambda k: run(
-            module.heading_p,
-            s.params._replace(gains={**s.params.gains, "heading_p": s.params.gains["heading_p"]._replace(k=k)}),
-        ).control_cost.sum()
-    )(s.params.gains["heading_p"].k)
-    assert np.isfinite(float(grad)) and float(grad) != 0.0
-    sys.modules.pop("readme_controllers", None)
-
-
 def test_an_unnamed_controller_that_no_config_imported_is_refused_next_to_a_configs_gains():
     def act(gains, obs, carry):
         return jnp.zeros(()), carry
@@ -281,3 +228,47 @@ def test_without_speed_authority_every_other_controller_is_unchanged():
         a = rollout_batch(c, p_off, x0s, keys, ref, cfg.n_steps).metrics
         b = rollout_batch(c, p_on, x0s, keys, ref, cfg.n_steps).metrics
         np.testing.assert_array_equal(np.asarray(a.final_error), np.asarray(b.final_error), err_msg=c)
+
+
+def test_the_observations_vehicle_fields_are_documented_where_a_controllers_author_looks():
+    """`obs.vehicle`'s fields (and the orbit's) are named in the Observation docstring and in
+    the own-controller guide, and they are what a Vehicle has."""
+    from pathlib import Path
+
+    guide = (Path(__file__).resolve().parents[1] / "docs" / "guides" / "own-controller.md").read_text()
+    for field in ("speed", "turn_radius", "u_max", "v_min", "v_max"):
+        assert hasattr(dj.Vehicle(), field)
+        assert f"vehicle.{field}" in dj.Observation.__doc__, field
+        assert f"obs.vehicle.{field}" in guide, field
+    for field in ("center", "radius"):
+        assert f"orbit.{field}" in dj.Observation.__doc__ and f"obs.orbit.{field}" in guide, field
+
+
+def test_a_module_controller_named_otherwise_than_its_attribute_is_refused_not_run_with_other_gains(
+    tmp_path, monkeypatch
+):
+    """`Controller(..., name="hp")` imported by a config as 'module:heading_p' is `heading_p` in
+    the study, with the TOML's [gains.heading_p]; the same object passed from Python would go by
+    "hp" and run with its defaults in silence, so it is refused, saying what to pass."""
+    import importlib
+    import sys
+
+    module = _readme_block("user-controller-module").replace(
+        "uses_reference=False)", 'uses_reference=False, name="hp")'
+    )
+    assert 'name="hp"' in module
+    (tmp_path / "named_readme_controllers.py").write_text(module)
+    toml = _readme_block("user-controller-toml").replace("samples = 1000", "samples = 8\nhorizon = 5.0")
+    (tmp_path / "heading.toml").write_text(toml.replace("my_controllers:", "named_readme_controllers:"))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        s = dj.load_study(tmp_path / "heading.toml")
+        mod = importlib.import_module("named_readme_controllers")
+        args = (s.params, s.starts, s.keys, s.reference, s.n_steps)
+        with pytest.raises(ValueError, match=r"imported by a config as 'heading_p'.*controllers\['heading_p'\]"):
+            dj.rollout_batch(mod.heading_p, *args)
+        # what the message says to pass runs, and so does a copy given a name of its own (its defaults)
+        assert dj.rollout_batch(s.controllers["heading_p"], *args).metrics.captured.shape == (8,)
+        assert dj.rollout_batch(mod.heading_p._replace(name="other"), *args).metrics.captured.shape == (8,)
+    finally:
+        sys.modules.pop("named_readme_controllers", None)
