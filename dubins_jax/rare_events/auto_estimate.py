@@ -180,6 +180,15 @@ def _falsify_points(fal: Falsification | None) -> np.ndarray:
     return fal.restarts_z[ok]
 
 
+def _design(fal: Falsification | None) -> np.ndarray:
+    """falsify's regions' design points within `BETA_WINDOW` of the first, at most `MAX_DESIGN`."""
+    if fal is None or not fal.found or getattr(fal, "regions", None) is None or not len(fal.regions.z):
+        return np.zeros((0, 0))
+    reg = fal.regions
+    keep = np.asarray(reg.beta) <= float(reg.beta[0]) + BETA_WINDOW
+    return np.asarray(reg.z)[keep][:MAX_DESIGN]
+
+
 class _Family(NamedTuple):
     """Components N(m_j, L Lᵀ) sharing one factor L: means (K, D), L (D, D), L⁻¹, log|L|, and
     their log mixture weights (K,)."""
@@ -247,7 +256,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     """Importance sampling from `families`: (Estimate, failures z (≤ 20,000 rows), their v).
 
     With `regions` (K, D), each failure also counts for its nearest region: a region that
-    gives ≥ 5% of p̂ from fewer than `REGION_ESS` effective failures makes the estimate
+    gives ≥ `REGION_SHARE` of p̂ from fewer than `REGION_ESS` effective failures makes the estimate
     untrusted (the mixture reaches that region too rarely for its share to be known)."""
     d = ls.dim
     s1 = s2 = far = 0.0
@@ -258,6 +267,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     kz: list[np.ndarray] = []
     kg: list[np.ndarray] = []
     kw: list[np.ndarray] = []
+    labels: list[np.ndarray] = []
     kept = n_fz = 0
     has_modes = any(f.mode and len(f.means) for f in families)
     for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
@@ -274,6 +284,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
             zf = z[f]
             sq = np.sum(zf * zf, 1)[:, None] - 2 * zf @ regions.T + np.sum(regions**2, 1)[None, :]
             near = np.argmin(sq, axis=1)
+            labels.append(near)
             r1 += np.bincount(near, weights=v, minlength=len(regions))
             r2 += np.bincount(near, weights=v * v, minlength=len(regions))
         vs.append(v)
@@ -287,13 +298,15 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     p = s1 / n
     sd = math.sqrt(max(s2 / n - p * p, 0.0) / n)
     v = np.concatenate(vs)
-    checks, reasons = weighted_checks(v)  # φ/q ≤ 1/α₀, but the typical ratio is near p: k̂ still says much
+    # φ/q ≤ 1/α₀, but the typical ratio is near p: k̂ still says much, region by region
+    groups = np.concatenate(labels) if len(regions) and labels else None
+    checks, reasons = weighted_checks(v, groups=groups if groups is not None and len(groups) == len(v) else None)
     if p == 0:
         reasons = [f"no failure among {n} samples"]
     far_share = far / s1 if s1 > 0 else 0.0
     for j in np.argsort(-r1):
         share, ess = r1[j] / s1 if s1 > 0 else 0.0, r1[j] ** 2 / r2[j] if r2[j] > 0 else 0.0
-        if share >= 0.05 and ess < REGION_ESS:
+        if share >= REGION_SHARE and ess < REGION_ESS:
             reasons.append(
                 f"the region at |z| = {np.linalg.norm(regions[j]):.2f} gives {share:.0%} of p "
                 f"from {ess:.1f} effective failures"
@@ -320,10 +333,15 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
 
 
 CONFIRM_ESS = 5.0  # the screen's effective failures that can confirm the subset runs
-REGION_ESS = 30.0  # effective failures a region giving ≥ 5% of p needs
+REGION_ESS = 30.0  # effective failures a region giving ≥ `REGION_SHARE` of p needs
+REGION_SHARE = 0.1  # (below it, even a region whose weights are off by half moves p by 5%)
 UNCOVERED = 0.1  # the share of p from failures where only the nominal and wide shares sample
 FIT_DIM = 20  # up to this D each mode's covariance is fitted to the failures
 FIT_ITERATIONS = 25
+AGREE_FLOOR = 0.05  # the CoV below which the pilot and the final draw are compared as if at it
+DESIGN_SHARE = 0.2  # the share of N(z_j*, I) at falsify's design points (a region's classic proposal)
+MAX_DESIGN = 8
+WIDEN = 0.25  # added to the widened copy of each fitted covariance
 PILOTS = 2  # refits of the mixture, each to a pilot draw of n/(2·PILOTS)
 COV_FLOOR = 0.03  # added to every fitted covariance (a sd of 0.5 at least: q's tails outlast φ's)
 
@@ -384,7 +402,14 @@ def _fitted_families(points, weights, means, share: float) -> list:
     with few points still gets its draws)."""
     fit = _fit(points, weights, means)
     k = len(fit)
-    return [_family(m[None], np.linalg.cholesky(c), [share * (0.5 * pj + 0.5 / k)], True) for pj, m, c in fit]
+    out = []
+    for pj, m, c in fit:
+        # each component twice: as fitted (sharp, where F is thin) and widened (its tails
+        # outlast φ's where the fit's covariance, from few points, came out too narrow)
+        w = share * (0.5 * pj + 0.5 / k)
+        out.append(_family(m[None], np.linalg.cholesky(c), [0.5 * w], True))
+        out.append(_family(m[None], np.linalg.cholesky(c + WIDEN * np.eye(len(m))), [0.5 * w], True))
+    return out
 
 
 def _modes_family(modes, dim: int, share: float) -> _Family:
@@ -396,10 +421,55 @@ def _modes_family(modes, dim: int, share: float) -> _Family:
     return _family(modes, np.eye(dim), share * w / w.sum(), True)
 
 
-def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int):
+def _nearest(x, centres) -> np.ndarray:
+    """The index of each row of x's nearest centre."""
+    return np.argmin(np.sum(x * x, 1)[:, None] - 2 * x @ centres.T + np.sum(centres**2, 1)[None, :], axis=1)
+
+
+def _design_families(points, weights, design, share: float, failures=None) -> list:
+    """One Gaussian per design point, fitted (D ≤ `FIT_DIM`) to the weighted points nearest
+    it (covariance + `COV_FLOOR`·I; N(z*, I) where fewer than D + 2 points are nearest or D
+    is larger): a region's whole extent in one component, where the fitted mixture splits it
+    into pieces whose tails leave gaps (a thin slab, wide in the other D − 1 directions).
+    Shares uniform, or with `failures` (z, their ratios) half in proportion to each region's
+    part of p̂: a region's weights then come out near the others'."""
+    d = design.shape[1]
+    x = np.asarray(points, np.float64).reshape(-1, d)
+    w = np.asarray(weights, np.float64)
+    k = len(design)
+    shares = np.full(k, 1.0 / k)
+    if failures is not None and len(failures[0]):
+        c = np.bincount(_nearest(failures[0], design), weights=failures[1], minlength=k)
+        if c.sum() > 0:
+            shares = 0.5 * c / c.sum() + 0.5 / k
+    near = _nearest(x, design) if len(x) else np.zeros(0, int)
+    out = []
+    for j, m in enumerate(design):
+        sel = near == j
+        mean, cov = m, np.eye(d)
+        if d <= FIT_DIM and sel.sum() >= d + 2 and w[sel].sum() > 0:
+            ww = w[sel] / w[sel].sum()
+            mean = ww @ x[sel]
+            dx = x[sel] - mean
+            cov = (ww[:, None] * dx).T @ dx + COV_FLOOR * np.eye(d)
+        out.append(_family(mean[None], np.linalg.cholesky(cov), [share * shares[j]], True))
+    return out
+
+
+def _means(families) -> np.ndarray:
+    """The distinct means of `families`, in order (the sharp and widened copies share one)."""
+    m = np.concatenate([f.means for f in families])
+    _u, first = np.unique(m, axis=0, return_index=True)
+    return m[np.sort(first)]
+
+
+def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int, design=None):
     """The defensive-mixture stage: (Estimate, its pilot Estimate) (see the module notes)."""
     d = ls.dim
+    design = np.zeros((0, d)) if design is None else np.asarray(design, np.float64).reshape(-1, d)
     fams = _defensive(d)
+    if len(design):
+        fams = fams + _design_families(points, point_w, design, DESIGN_SHARE)
     share = 1.0 - sum(float(np.exp(f.log_w).sum()) for f in fams)
     fitted = d <= FIT_DIM and len(modes) >= 1 and len(points) >= 2
     if fitted:
@@ -419,14 +489,17 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int)
             break
         pts = np.concatenate([fz, pts])
         wts = np.concatenate([fv / fv.sum(), 0.5 * wts])
-        start = np.concatenate([np.concatenate([f.means for f in mode_fams]), _regions([fz]).reshape(-1, d)])
+        if len(design):
+            fams = _defensive(d) + _design_families(pts, wts, design, DESIGN_SHARE, (fz, fv))
+        start = np.concatenate([_means(mode_fams), _regions([fz]).reshape(-1, d)])
         mode_fams = _fitted_families(pts, wts, start[:MAX_COMPONENTS], share)
     n_pilot *= r + 1
     est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams + mode_fams, chunk, "is", modes)
     diag = list(est.diagnostics)
-    if est.p > 0 and pilot.p > 0 and not agree(est.p, est.cov, pilot.p, pilot.cov):
+    # a few percent between two sharp draws is no sign of a missed region or a heavy tail
+    if est.p > 0 and pilot.p > 0 and not agree(est.p, max(est.cov, AGREE_FLOOR), pilot.p, max(pilot.cov, AGREE_FLOOR)):
         diag.insert(0, f"the pilot ({pilot.p:.2e}) and the final draw ({est.p:.2e}) disagree")
-    comps = np.concatenate([f.means for f in mode_fams]) if mode_fams else np.zeros((0, d))
+    comps = _means(mode_fams) if mode_fams else np.zeros((0, d))
     info = {**est.info, "components": comps, "pilot_p": pilot.p, "pilot_cov": pilot.cov, "fitted": fitted}
     est = est._replace(rollouts=float(n), info=info, trusted=not diag, diagnostics=tuple(diag))
     return est, pilot
@@ -518,8 +591,12 @@ def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]
             problems.append(f"{k} ({e.p:.2e}, not trusted) lies above the answer: a region the answer misses")
     sub = stages.get("subset")
     if sub is not None and "run_p" in sub.info:
+        # one run's CoV: its Au–Beck one, or the runs' own spread where that is larger (the
+        # chains' correlation makes the Au–Beck CoV of a short run optimistic)
+        spread = float(sub.info.get("cov_runs", 0.0)) * math.sqrt(len(sub.info["run_p"]))
+        spread = spread if math.isfinite(spread) else 0.0
         for r, (pr, cr) in enumerate(zip(sub.info["run_p"], sub.info["run_cov"])):
-            if pr > p and not agree(pr, cr, p, cov):
+            if pr > p and not agree(pr, max(cr, spread), p, cov):
                 problems.append(f"subset run {r} ({pr:.2e}) lies above the answer: a region the answer misses")
                 break
     far = stages["is"].info.get("far_share", 0.0) if "is" in stages else 0.0
@@ -638,7 +715,7 @@ def auto(
     n_is = int(budget - spent)
     if n_is < 100:
         raise RuntimeError(f"auto: the budget ({budget}) is spent before importance sampling; raise --budget")
-    is_est, pilot = _importance(ls, fold(key, 3), n_is, points, point_w, modes, chunk)
+    is_est, pilot = _importance(ls, fold(key, 3), n_is, points, point_w, modes, chunk, _design(fal))
     spent += is_est.rollouts
     stages = {"screen": screen, "subset": sub, "is": is_est}
     p, ci, cov, trusted, diag = _combine(stages, bounds)

@@ -89,20 +89,38 @@ def pareto_khat(values) -> float:
     return (k_n * k_post + 10 * 0.5) / (k_n + 10)
 
 
-def weighted_checks(values, min_ess: float = MIN_ESS, bounded: bool = False) -> tuple[dict, list[str]]:
+def weighted_checks(values, min_ess: float = MIN_ESS, bounded: bool = False, groups=None) -> tuple[dict, list[str]]:
     """The weighted failures' checks: ({ess, khat, max_share}, reasons not to trust).
 
     Args:
         values: (k,) the integrand values v = w·1_F of the failures (any order).
         min_ess: the effective number below which the interval is not trusted.
         bounded: the ratios have a small known bound (no tail to fit: k̂ is not used).
+        groups: optional (k,) integer labels, the failure region of each value. k̂ is then
+            the largest over the groups that give ≥ 5% of the sum from ≥ 20 values: the
+            values of two regions sampled at different rates form two populations whose
+            joint upper tail looks heavy though each is light (a region whose own tail is
+            heavy still shows, and one with too few values fails the effective-number
+            checks instead).
     """
     v = np.asarray(values, np.float64)
+    labels = None if groups is None else np.asarray(groups)[v > 0]
     v = v[v > 0]
     s1, s2 = float(v.sum()), float((v * v).sum())
     ess = s1 * s1 / s2 if s2 > 0 else 0.0
     share = float(v.max() / s1) if s1 > 0 else math.nan
-    khat = math.nan if bounded else pareto_khat(v)
+    if bounded:
+        khat = math.nan
+    elif labels is None:
+        khat = pareto_khat(v)
+    else:
+        ks = [
+            pareto_khat(v[labels == j])
+            for j in np.unique(labels)
+            if (labels == j).sum() >= 20 and v[labels == j].sum() >= 0.05 * s1
+        ]
+        ks = [k for k in ks if math.isfinite(k)]
+        khat = max(ks) if ks else pareto_khat(v)
     reasons = []
     if ess < min_ess:
         reasons.append(f"only {ess:.1f} effective weighted failures (need {min_ess:g})")
