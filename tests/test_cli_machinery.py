@@ -19,7 +19,7 @@ import time
 import h5py
 import numpy as np
 import pytest
-from helpers import QUICK, SMALL, STAND_IN, TINY, _run, assert_equal_files, listing, refused, run, study_file
+from helpers import MODULE, QUICK, SMALL, STAND_IN, TINY, _run, assert_equal_files, listing, refused, run, study_file
 
 import dubins_jax.planning
 import dubins_jax.results
@@ -175,6 +175,34 @@ def test_a_starts_file_is_refused_not_ignored(tmp_path, capsys, command):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "start.file = 's.npy'" in err, err
     assert not out.exists()
+
+
+def test_no_command_writes_over_an_input_of_its_run_even_with_force(tmp_path, capsys, monkeypatch):
+    # the start file and the user controller's module are inputs as the config is, reached by
+    # their own names, a symlink, `./x` and a hard link; the refusal is the same with --force
+    (tmp_path / "guarded_uc.py").write_text(MODULE)
+    np.save(tmp_path / "starts.npy", np.tile([[10.0, 1.0, 2.9]], (4, 1)))
+    body = 'horizon = 3.0\ncontrollers = ["clf", "guarded_uc:heading_p"]\n'
+    study = tmp_path / "study.toml"
+    study.write_text(body + '[start]\nfile = "starts.npy"\n')
+    (tmp_path / "tune.toml").write_text(body)
+    (tmp_path / "link.npy").symlink_to(tmp_path / "starts.npy")
+    os.link(tmp_path / "guarded_uc.py", tmp_path / "hard.py")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    monkeypatch.chdir(tmp_path)
+    for out, what in [
+        ("starts.npy", "input start.file"),
+        ("./link.npy", "input start.file"),
+        (tmp_path / "guarded_uc.py", "'guarded_uc', the module of"),
+        ("hard.py", "'guarded_uc', the module of"),
+    ]:
+        for cmd in (["study", study], ["sweep", study, "--grid", "seed=0,1"]):
+            for force in ([], ["--force"]):
+                refused([*cmd, "--out", out, *force, "--no-progress"], capsys, what)
+    for out in ("guarded_uc.py", "hard.py"):
+        tune = ["tune", "tune.toml", "--controller", "guarded_uc:heading_p", "--params", "gains.heading_p.k"]
+        refused([*tune, "--out", out, "--force"], capsys, "'guarded_uc', the module of")
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
 def test_study_and_sweep_create_a_missing_output_folder(tmp_path, capsys):

@@ -6,23 +6,62 @@ arrive whole or not at all."""
 from __future__ import annotations
 
 import contextlib
+import importlib
 import os
 import shutil
+import sys
 from pathlib import Path
 
 import h5py
 
 from ..results import WriteFailed, partial_path, replace_into
+from ..starts import resolve
 from .context import RunContext
 from .errors import Refused
 from .locks import lock
 
 
 def same_file(a: Path, b: Path) -> bool:
+    """Whether `a` and `b` are one file: the same resolved path (symlinks, `./x`, `..`), or
+    the same inode (a hard link)."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
     try:
         return a.exists() and b.exists() and os.path.samefile(a, b)
     except OSError:
         return False
+
+
+def _module_files(name: str) -> list[str]:
+    """The source files of an imported module `name` and of the packages above it."""
+    files = []
+    parts = name.split(".")
+    for k in range(1, len(parts) + 1):
+        module = sys.modules.get(".".join(parts[:k]))
+        if module is None:
+            try:  # already imported by the config's validation; looked up, not run, here
+                module = importlib.import_module(".".join(parts[:k]))
+            except Exception:  # noqa: BLE001  # a module that cannot be found reads no file
+                continue
+        path = getattr(module, "__file__", None)
+        if path:
+            files.append(path)
+    return files
+
+
+def config_inputs(config_path, configs) -> list[tuple[str, str]]:
+    """The files a run of `configs` (read from `config_path`) reads, as (what, path) pairs:
+    the CONFIG, each `start.file`, and the module of each 'module:attribute' controller.
+    An output is never one of them, even with --force (`not_an_input`)."""
+    inputs = [("CONFIG", str(config_path))]
+    for cfg in configs:
+        if cfg.start.file:
+            inputs.append(("start.file", resolve(cfg.start.file, cfg.folder)))
+        for spec in cfg.controllers:
+            if ":" in spec:
+                module = spec.partition(":")[0]
+                inputs += [(f"{module!r}, the module of controllers entry {spec!r}", f) for f in _module_files(module)]
+    return inputs
 
 
 def writable_folder(folder: Path, flag: str, value) -> None:
@@ -68,10 +107,13 @@ def output_path(args, inputs=()) -> Path:
 
 
 def not_an_input(out: Path, inputs) -> None:
-    """Refuse an output that is one of the run's inputs, given as (flag, path) pairs."""
+    """Refuse an output that is one of the run's inputs, given as (flag, path) pairs, with or
+    without --force."""
     for flag, path in inputs:
-        if same_file(out, Path(path)) or Path(os.path.abspath(out)) == Path(os.path.abspath(path)):
-            raise Refused(f"--out = {str(out)!r}: is this run's input {flag}; refusing to write over it")
+        if same_file(out, Path(path)):
+            raise Refused(
+                f"--out = {str(out)!r}: is this run's input {flag}; refusing to write over it, even with --force"
+            )
 
 
 def folder_output(out: Path, force: bool, flag: str = "--out") -> None:

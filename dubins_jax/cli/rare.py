@@ -56,7 +56,7 @@ from ..rare_events.margins import parse_spec, spec_failed
 from ..results import atomic_h5, write_arrays, write_provenance
 from .context import RunContext
 from .flags import int_arg
-from .outputs import output_path, prepare_output, refuse_existing, remove_on_failure
+from .outputs import config_inputs, output_path, prepare_output, refuse_existing, remove_on_failure
 from .plans import plan_checked
 
 
@@ -132,11 +132,11 @@ def checked(args):
     return cfg, controller, spec, seed
 
 
-def _output(args, ctx: RunContext):
+def _output(args, ctx: RunContext, cfg):
     """The checked --out path, locked, or None."""
     if not args.out:
         return None
-    out = output_path(args, [("CONFIG", args.config)])
+    out = output_path(args, config_inputs(args.config, [cfg]))
     refuse_existing(out, args.force)
     prepare_output(ctx, out, args.force)
     return out
@@ -256,6 +256,6 @@ def _say(args):
 def start(args, ctx: RunContext, cfg, controller, spec, seed):
     """What both commands set up once the flags are checked: (out, say, t0, problem, limit
     state, keys)."""
-    out, say, t0 = _output(args, ctx), _say(args), time.perf_counter()
+    out, say, t0 = _output(args, ctx, cfg), _say(args), time.perf_counter()
     problem = _problem(cfg, controller, spec, args.json)
     return out, say, t0, problem, rollout_limit_state(problem), _keys(seed)

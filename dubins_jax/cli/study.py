@@ -17,7 +17,7 @@ from .bars import bar
 from .context import RunContext
 from .errors import Refused
 from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes
-from .outputs import output_path, prepare_output
+from .outputs import config_inputs, output_path, prepare_output
 from .plans import plan_checked
 from .resources import check_resources, study_needs
 
@@ -74,7 +74,7 @@ def run(args, ctx: RunContext) -> int:
     cfg, _ = load_config(args)
     if args.keep_trajectories > cfg.samples:
         raise Refused(f"--keep-trajectories = {args.keep_trajectories}: must be ≤ samples = {cfg.samples}")
-    out = output_path(args, [("CONFIG", args.config)])
+    out = output_path(args, config_inputs(args.config, [cfg]))
     procs = processes(args)
     disk, memory = study_needs(cfg, args.keep_trajectories, args.chunk)
 

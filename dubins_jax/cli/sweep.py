@@ -22,7 +22,7 @@ from .context import RunContext
 from .errors import Refused
 from .flags import CHUNK_HELP, cells_arg, int_arg, load_config, process_args, processes
 from .locks import lock
-from .outputs import check_existing, make_folder, output_path, writable_folder
+from .outputs import check_existing, config_inputs, make_folder, output_path, writable_folder
 from .plans import plan_checked
 from .resources import check_resources, study_needs
 
@@ -62,7 +62,7 @@ def run(args, ctx: RunContext) -> int:
     configs = cell_configs(base, grid)
     n_cells = len(configs)
     job = args.cells  # (I, N) of `--cells I/N`, or None for a plain sweep
-    out = output_path(args, [("CONFIG", args.config)])
+    out = output_path(args, config_inputs(args.config, configs))
     work = WorkDir.for_output(out)
     if job and args.force:
         raise Refused(

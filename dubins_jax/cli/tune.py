@@ -46,7 +46,7 @@ from ..tune.objectives import CVAR_OF, DEFAULT_ALPHA, OBJECTIVES, Settings, labe
 from ..tune.search import gradient_search, largest_batch, make_problem, random_search, rollouts_per_step, validate
 from ..tune.space import make_space, parse_keys
 from .context import RunContext
-from .outputs import output_path, prepare_output, refuse_existing, remove_on_failure
+from .outputs import config_inputs, not_an_input, output_path, prepare_output, refuse_existing, remove_on_failure
 from .plans import plan_checked
 
 METHODS = ("default", "tuned", "random_search")
@@ -222,14 +222,16 @@ def _checked(args):
     return cfg, space, settings, run
 
 
-def _paths(args, run):
+def _paths(args, run, cfg):
     """(results file, figure file), checked: writable folder, not an input, no overwrite
     without --force."""
     if args.out is None:
         args.out = str(Path("runs") / f"{Path(args.config).stem}_tune_{run['controller']}.h5")
         Path(args.out).parent.mkdir(exist_ok=True)
-    out = output_path(args, [("CONFIG", args.config)])
+    inputs = config_inputs(args.config, [cfg])
+    out = output_path(args, inputs)
     fig = out.with_name(out.stem + "_objective.png")
+    not_an_input(fig, inputs)
     refuse_existing(out, args.force)
     if fig.exists() and not args.force:
         raise ConfigError(f"--out = {str(out)!r}: its figure {str(fig)!r} exists; pass --force to replace it")
@@ -239,7 +241,7 @@ def _paths(args, run):
 def run(args, ctx: RunContext) -> int:
     """The `tune` command (see the module docstring); returns the exit status."""
     cfg, space, settings, run = _checked(args)
-    out, fig = _paths(args, run)
+    out, fig = _paths(args, run, cfg)
     prepare_output(ctx, out, args.force)
     say = (lambda msg: None) if args.json or args.no_progress else (lambda msg: print(msg, file=sys.stderr, flush=True))
 
