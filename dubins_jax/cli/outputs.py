@@ -41,7 +41,7 @@ def _module_files(name: str) -> list[str]:
         if module is None:
             try:  # already imported by the config's validation; looked up, not run, here
                 module = importlib.import_module(".".join(parts[:k]))
-            except Exception:  # noqa: BLE001  # a module that cannot be found reads no file
+            except Exception:  # a module that cannot be found reads no file
                 continue
         path = getattr(module, "__file__", None)
         if path:
