@@ -351,8 +351,10 @@ class WorkDir(NamedTuple):
             yield fh
             fh.attrs[CHECKSUM_ATTR] = cell_digest(fh)
 
-    def check(self, i: int):
-        """None if cell i's file is present and matches its stored digest, else why not."""
+    def check(self, i: int, config_json: str | None = None):
+        """None if cell i's file is present, matches its stored digest and (given the cell's
+        `Config.to_json()`) was made from that config, else why not.  The digest shows that
+        a file is unchanged, the config that it is this cell's and not a copy of another's."""
 
         path = self.cell_path(i)
         if not path.exists():
@@ -363,10 +365,13 @@ class WorkDir(NamedTuple):
                 if stored is None:
                     return "has no checksum (written by an older dubins-jax, or damaged)"
                 actual = cell_digest(fh)
+                made_from = fh.attrs.get("config")
         except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
             return f"cannot be read ({io_reason(err)})"
         if actual != stored:
             return "does not match its checksum (its contents changed after it was written)"
+        if config_json is not None and made_from != config_json:
+            return "holds the results of another grid point (the config stored in it is not this cell's)"
         return None
 
     def discard(self, i: int):

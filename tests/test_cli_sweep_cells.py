@@ -13,6 +13,7 @@ plan, and compiling the planner in every process would take most of the file's t
 
 import contextlib
 import os
+import shutil
 import subprocess
 import sys
 
@@ -85,6 +86,29 @@ def test_damaged_cells_are_recomputed_with_one_line_each_and_the_file_equals_a_c
     assert "cell 2/3 (cell-00001.h5) does not match its checksum" in err[1], err
     assert all(line.endswith("recomputing it") for line in err)
     assert not work.path.exists()
+    assert_equal_files(clean, out)
+
+
+@pytest.mark.parametrize("path", ["plain", "job"])
+def test_an_intact_cell_of_another_grid_point_is_recomputed_not_assembled(tmp_path, cfg, clean, capsys, path):
+    # a whole, unchanged cell file copied over another's: its checksum holds, its config does not
+    out = tmp_path / "copied.h5"
+    code, err, _ = run(["sweep", cfg, "--out", out, "--cells", "0/1", *GRID], capsys)
+    assert code == 0, err
+    work = WorkDir.for_output(out)
+    shutil.copyfile(work.cell_path(0), work.cell_path(1))
+    assert work.check(1) is None  # the checksum alone cannot tell
+    if path == "job":  # the job whose share it is finds it first
+        code, err, _ = run(["sweep", cfg, "--out", out, "--cells", "1/3", *GRID], capsys)
+        assert code == 0 and not out.exists(), err
+        assert len(err) == 1 and "cell 2/3 (cell-00001.h5) holds the results of another grid point" in err[0], err
+        assert err[0].endswith("recomputing it"), err
+    code, err, _ = run(["sweep", cfg, "--out", out, *GRID], capsys)
+    assert code == 0, err
+    if path == "plain":
+        assert len(err) == 1 and "cell 2/3 (cell-00001.h5) holds the results of another grid point" in err[0], err
+    else:
+        assert err == [], err
     assert_equal_files(clean, out)
 
 

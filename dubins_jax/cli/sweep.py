@@ -105,7 +105,7 @@ def run(args, ctx: RunContext) -> int:
         """Whether cell i is present and verified; a damaged one is removed, with one line."""
         if not work.cell_path(i).exists():
             return False
-        reason = work.check(i)
+        reason = work.check(i, configs[i].to_json())
         if reason is None:
             return True
         work.discard(i)
@@ -189,7 +189,7 @@ def run(args, ctx: RunContext) -> int:
             study_command.run_study_into(None, cfg, steps, plan=plans[keys[i]], chunk=args.chunk, check=checks[keys[i]])
             continue
         with work.cell_lock(i):
-            if job and work.check(i) is None:  # another job (with an overlapping share) made it
+            if job and work.check(i, cfg.to_json()) is None:  # another job (with an overlapping share) made it
                 progress.skip(cfg.samples * cfg.n_steps)
                 continue
             with work.write_cell(i) as fh:
@@ -215,7 +215,7 @@ def run(args, ctx: RunContext) -> int:
 
     # Every cell checked again just before the assembly: an unverified cell is never assembled.
     for i in range(n_cells):
-        reason = work.check(i)
+        reason = work.check(i, configs[i].to_json())
         if reason is not None:
             work.discard(i)
             raise WriteFailed(
