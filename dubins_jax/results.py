@@ -266,11 +266,20 @@ def available_memory():
 def study_bytes(
     n_controllers: int, n_samples: int, n_steps: int, keep_trajectories: int = 0, ref_points: int = 0
 ) -> int:
-    """An upper estimate of a study file's size: the per-sample datasets, the kept
-    trajectories, the plan, and 1 MiB of metadata."""
-    per_sample = 24 + sum(4 if d == "f4" else 1 for d in METRIC_DTYPES.values())  # x0 in float64
-    traj = keep_trajectories * ((n_steps + 1) * 24 + n_steps * 4)
-    return n_controllers * (n_samples * per_sample + traj) + ref_points * 32 + 2**20
+    """An estimate of a study file's size, a little above it (measured 1.0–1.3 times the
+    file on studies of 16 to 5,000 samples): the per-sample datasets with their int64
+    `sample` scale, the kept trajectories with theirs, the plan, and the HDF5 objects' own
+    headers and attributes (under 1 KiB each, a few KiB for the root's provenance)."""
+    per_sample = 24 + sum(4 if d == "f4" else 1 for d in METRIC_DTYPES.values()) + 8  # x0 in float64
+    objects = 2 + len(METRIC_DTYPES)  # x0, sample, the metrics, the state scale, the group
+    traj = 0
+    if keep_trajectories:
+        traj = keep_trajectories * ((n_steps + 1) * 24 + n_steps * 4 + 8) + (2 * n_steps + 1) * 8
+        objects += 7
+    # the plan: float64 states and their step scale, float32 controls and their interval
+    # scale, and a few hundred optimiser iterations of histories
+    plan = ref_points * 48 + 4096 + 16 * 900
+    return n_controllers * (n_samples * per_sample + traj + (objects + 1) * 900) + plan + 12 * 1024
 
 
 def git_commit() -> str:

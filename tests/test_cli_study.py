@@ -165,6 +165,30 @@ def test_a_file_size_limit_gets_one_line_not_a_crash(tmp_path, quick_cfg, capsys
     assert listing(tmp_path) == ["small.toml"]
 
 
+@pytest.mark.parametrize("keep", [0, 4])
+def test_the_size_estimate_is_close_to_the_file_so_a_study_that_fits_the_limit_runs(
+    tmp_path, quick_cfg, capsys, stand_in, keep
+):
+    import resource
+
+    from dubins_jax.cli.resources import study_needs
+
+    out = tmp_path / "o.h5"
+    argv = ["study", quick_cfg, "--out", out, "--keep-trajectories", keep, "--no-progress", "--force"]
+    assert run(argv, capsys)[0] == 0
+    estimate, size = study_needs(load_toml(quick_cfg), keep)[0], out.stat().st_size
+    assert size <= estimate <= 2 * size, (estimate, size)
+    # under a file-size limit half above the file (the programs compiled above: nothing else
+    # is written), the same study is not refused up front
+    old = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (int(size * 1.5), old[1]))
+    try:
+        code, err, _ = run(argv, capsys)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, old)
+    assert code == 0, err
+
+
 COMPARISON = ("tvlqr", "vector_field", "pure_pursuit", "kanayama_v")
 
 
