@@ -38,6 +38,20 @@ def test_plot_on_a_plan_file_or_a_damaged_file_is_one_line_and_leaves_no_folder(
     assert listing(tmp_path) == ["damaged.h5", "noise.h5", "plan.h5", "s.h5"]
 
 
+def test_a_figure_that_cannot_be_written_names_the_output_not_the_input(synthetic_sweep_file, tmp_path, capsys):
+    import resource
+
+    src = synthetic_sweep_file[0]
+    old = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (4096, old[1]))  # a figure is larger: EFBIG, no file name
+    try:
+        line = refused(["plot", src, "--out", tmp_path / "figs"], capsys, "cannot write the figures into", code=1)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, old)
+    assert "figs" in line and "File too large" in line and "damaged" not in line, line
+    assert listing(tmp_path) == []
+
+
 @pytest.mark.parametrize("fmt,magic", [("png", b"\x89PNG"), ("pdf", b"%PDF"), ("svg", b"<?xml")])
 def test_plot_writes_the_asked_format(synthetic_sweep_file, tmp_path, fmt, magic):
     out = tmp_path / "figs"

@@ -3,6 +3,7 @@ failure), drawn from the file alone."""
 
 from __future__ import annotations
 
+import errno
 import json
 from pathlib import Path
 
@@ -72,6 +73,10 @@ def plottable(path: Path, text: str) -> None:
         raise Refused(f"FILE = {text!r}: cannot be read as a results file ({one_line(err)})") from None
 
 
+#: the errors of a write that name no file (matplotlib's savefig writes through an open handle)
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, errno.EACCES, errno.EPERM})
+
+
 def run(args, ctx: RunContext) -> int:
     path = Path(args.file)
     plottable(path, args.file)
@@ -86,8 +91,10 @@ def run(args, ctx: RunContext) -> int:
         try:
             return plot_file(path, tmp, args.format, args.dpi)
         except OSError as err:
-            if str(getattr(err, "filename", "") or "").startswith(str(tmp)):
-                raise  # writing a figure failed: reported as a write error
+            if str(getattr(err, "filename", "") or "").startswith(str(tmp)) or err.errno in WRITE_ERRNOS:
+                # writing a figure failed (a full disk or a file-size limit names no file): a
+                # write error naming the output, not a fault of the input, which was read whole
+                raise
             raise Refused(
                 f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is damaged or incomplete"
             ) from None
