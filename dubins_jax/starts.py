@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import os
+import stat
 from typing import NoReturn
 
 import numpy as np
@@ -27,6 +28,28 @@ COLUMNS = ("x", "y", "theta")
 def resolve(path: str, folder: str = "") -> str:
     """`path` relative to the config file's `folder` (absolute paths as they are)."""
     return path if os.path.isabs(path) or not folder else os.path.join(folder, path)
+
+
+def not_a_regular_file(path: str) -> str | None:
+    """What `path` is when it is not a regular file (a folder, a FIFO, ...), else None.
+    Checked before opening it: opening a FIFO would wait for a writer."""
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return "no such file"
+    except OSError as err:
+        return f"cannot be read ({err.strerror or err})"
+    if stat.S_ISREG(mode):
+        return None
+    kinds = [
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+    ]
+    kind = next((name for test, name in kinds if test(mode)), "not a regular file")
+    return f"is {kind}, not a regular file"
 
 
 def _fail(path, what) -> NoReturn:
@@ -60,8 +83,11 @@ def read_starts(path: str) -> np.ndarray:
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".npy", ".csv"):
         _fail(path, "must be a .npy file of shape (S, 3) or a .csv file with columns x, y, theta")
-    if not os.path.isfile(path):
+    problem = not_a_regular_file(path)
+    if problem == "no such file":
         _fail(path, "no such file (a relative path is read from the config file's folder)")
+    if problem is not None:
+        _fail(path, f"{problem}; expected a .npy or .csv file of starts")
     try:
         if ext == ".npy":
             data = np.load(path, allow_pickle=False)

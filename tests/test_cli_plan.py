@@ -1,6 +1,8 @@
 """`dubins-jax plan`: the results layout, CSV starts, and bad starts files and arguments refused
 in one line, never writing over its input or an existing file."""
 
+import os
+
 import h5py
 import numpy as np
 import pytest
@@ -84,6 +86,15 @@ def test_bad_plan_arguments(tmp_path, starts, capsys, args, field):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and field in err[0], err
     assert not out.exists()
+
+
+def test_starts_that_are_a_folder_or_a_fifo_say_what_they_are(tmp_path, capsys):
+    (tmp_path / "folder.npy").mkdir()
+    os.mkfifo(tmp_path / "pipe.csv")  # never opened: that would wait for a writer
+    for name, what in (("folder.npy", "is a folder"), ("pipe.csv", "is a FIFO (named pipe)")):
+        line = refused(["plan", "--starts", tmp_path / name, "--out", tmp_path / "o.h5"], capsys, what)
+        assert "--starts" in line and "expected a .npy or .csv file" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.npy", "pipe.csv"]
 
 
 def test_plan_never_writes_over_its_starts_input(tmp_path, capsys):

@@ -1,5 +1,6 @@
 """`[start] file`: a study runs exactly the user's starts, in order; bad files are one line."""
 
+import os
 import textwrap
 
 import h5py
@@ -82,10 +83,16 @@ def test_more_samples_than_rows_is_refused(tmp_path, capsys):
         ("s.csv", "x,y\n1,2\n", "missing theta"),
         ("s.csv", "x,y,theta\n1,2,abc\n", "line 2"),
         ("s.csv", "x,y,theta\n", "no starts"),
+        ("folder.npy", "folder", "is a folder, not a regular file; expected a .npy or .csv file"),
+        ("pipe.csv", "fifo", "is a FIFO (named pipe), not a regular file; expected a .npy or .csv file"),
     ],
 )
 def test_a_bad_starts_file_is_one_line_naming_it(tmp_path, capsys, name, content, expected):
-    if isinstance(content, np.ndarray):
+    if isinstance(content, str) and content == "folder":
+        (tmp_path / name).mkdir()
+    elif isinstance(content, str) and content == "fifo":
+        os.mkfifo(tmp_path / name)  # never opened: that would wait for a writer
+    elif isinstance(content, np.ndarray):
         np.save(tmp_path / name, content)
     elif content is not None:
         (tmp_path / name).write_text(content)

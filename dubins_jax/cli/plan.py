@@ -16,6 +16,7 @@ from ..dynamics import Vehicle
 from ..frames import Orbit
 from ..planning import WORDS, PlannerOptions, plan_gap, plan_grid_steps, plan_starts
 from ..results import atomic_h5, write_arrays, write_provenance
+from ..starts import not_a_regular_file
 from .context import RunContext
 from .errors import Refused, one_line
 from .flags import positive
@@ -45,6 +46,9 @@ def add_parser(sub, common) -> None:
 def read_starts(text: str):
     """The --starts file as a float64 (B, 3) array, or one line saying what is wrong with it."""
     path = Path(text)
+    problem = not_a_regular_file(text)
+    if problem is not None and path.suffix in (".npy", ".csv"):
+        raise Refused(f"--starts = {text!r}: {problem}; expected a .npy or .csv file of starts")
     try:
         if path.suffix == ".npy":
             arr = np.load(path, allow_pickle=False)
