@@ -479,6 +479,11 @@ def _follow_noise(jitted, pad_small: bool = False):
         rows = padded_rows(s, bound.arguments["n_steps"], bool(bound.arguments.get("keep_trajectory")))
         if rows == s:
             return jitted(*bound.args, **bound.kwargs)
+        # checked as the caller gave them, so that an error quotes the caller's S, not the padded one
+        a = bound.arguments
+        check_batch_inputs(
+            a["controller"], a["params"], a["x0s"], a["keys"], a["ref"], a["n_steps"], window=a["window"], z=a["z"]
+        )
         for name in ("x0s", "keys", "z"):
             if bound.arguments.get(name) is not None:
                 bound.arguments[name] = _pad_batch(bound.arguments[name], rows - s)

@@ -25,6 +25,7 @@ from dubins_jax import (
     study_keys,
 )
 from dubins_jax.config import Config
+from dubins_jax.rollout import padded_rows
 from dubins_jax.study import run_samples
 
 # The disturbance, horizon and batch size of test_vmap_equals_python_loop's programs, which the
@@ -240,6 +241,16 @@ def test_per_step_noise_in_the_parameters_is_used_when_noisy_is_left_out(batch):
         dj.rollout_batch("clf", noisy_params, x0, keys, ref, H, noisy=False)
     with pytest.raises(ValueError, match="control_sigma"):
         dj.rollout_jit("clf", noisy_params, x0[0], keys[0], ref, H, noisy=False)
+
+
+def test_a_small_batch_with_a_bad_shape_is_reported_as_the_caller_gave_it():
+    # a small batch runs padded to `padded_rows`: the error quotes the caller's 5 rows, not those
+    keys = dj.sample_keys(jax.random.PRNGKey(1), jnp.arange(5))
+    params = dj.as_params(dj.SimParams())
+    for x0s, shape in ((jnp.zeros((5, 2)), "(5, 2)"), (np.zeros((5, 4)), "(5, 4)")):
+        with pytest.raises(ValueError, match=r"x0s has shape \(5, [24]\): expected \(S, 3\)") as err:
+            dj.rollout_batch("clf", params, x0s, keys, dj.dummy_reference(), H)
+        assert shape in str(err.value) and str(padded_rows(5, H, False)) not in str(err.value)
 
 
 def test_under_an_outer_jit_noisy_must_be_given(batch):
