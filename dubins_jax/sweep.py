@@ -234,16 +234,21 @@ MAX_JOBS = 100_000
 def parse_cells(text: str):
     """`I/N` of `sweep --cells` → (I, N), with N ≥ 1 and 0 ≤ I < N; ValueError (one line) else."""
     job_text, sep, jobs_text = text.partition("/")
-    if not sep or not job_text.strip().isdigit() or not jobs_text.strip().isdigit():
+    if not sep or not _is_int(job_text) or not _is_int(jobs_text):
         raise ValueError(
             f"--cells = {text!r}: expected I/N, this job's number I of N jobs, e.g. 0/3 (cell k goes to job k mod N)"
         )
     job, jobs = int(job_text), int(jobs_text)
     if not 1 <= jobs <= MAX_JOBS:
         raise ValueError(f"--cells = {text!r}: the job count N must be in [1, {MAX_JOBS}]")
-    if job >= jobs:
+    if not 0 <= job < jobs:
         raise ValueError(f"--cells = {text!r}: the job number I must be in [0, N - 1] = [0, {jobs - 1}]")
     return job, jobs
+
+
+def _is_int(text: str) -> bool:
+    t = text.strip()
+    return t[1:].isdigit() if t[:1] in "+-" and t[:1] else t.isdigit()
 
 
 def share(n_cells: int, job: int, jobs: int) -> list:

@@ -184,6 +184,8 @@ def test_cells_jobs_share_the_output_lock_and_a_plain_sweep_refuses_while_they_r
         ("1/2/3", "expected I/N"),
         ("0/1000001", "job count N"),
         ("", "expected I/N"),
+        ("-1/2", "the job number I must be in [0, N - 1] = [0, 1]"),  # a value, not a flag
+        ("0/-2", "job count N"),
     ],
 )
 def test_bad_cells_values_get_one_line_and_exit_2(tmp_path, cfg, capsys, value, words):

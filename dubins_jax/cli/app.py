@@ -46,10 +46,26 @@ class TopParser(Parser):
     """The top-level parser: a bare `dubins-jax` prints the version and the commands (exit 0)."""
 
     def parse_args(self, args=None, namespace=None):
-        if not (sys.argv[1:] if args is None else list(args)):
+        args = sys.argv[1:] if args is None else list(args)
+        if not args:
             self._print_message(f"{self.prog} {dubins_jax.__version__}\n\n{self.format_help()}", sys.stdout)
             self.exit(0)
-        return super().parse_args(args, namespace)
+        return super().parse_args(_joined_values(args), namespace)
+
+
+#: flags whose value may start with '-' (`--cells -1/2`), which argparse would take for a flag
+#: ("expected one argument"): given as `--cells=-1/2`, the value reaches the flag's own check
+DASHED_VALUES = ("--cells",)
+
+
+def _joined_values(args: list) -> list:
+    out: list = []
+    for a in args:
+        if out and out[-1] in DASHED_VALUES and a.startswith("-") and a != "--" and a[1:2].isdigit():
+            out[-1] = f"{out[-1]}={a}"
+        else:
+            out.append(a)
+    return out
 
 
 def common(p):
