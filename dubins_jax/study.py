@@ -349,7 +349,7 @@ def load_study(path, *, overrides=(), samples: int | None = None) -> StudyInputs
     Args:
         path: a TOML config (a sweep's `[grid]` is refused: take a cell's config instead).
         overrides: `--set` texts, e.g. ["samples=1000", "vehicle.turn_radius=1.5"].
-        samples: S, the first S samples of the study (default: the config's `samples`).
+        samples: S ≥ 1, the first S samples of the study (default: the config's `samples`).
 
     Returns:
         `StudyInputs`; starts (S, 3), keys (S, 2).  Like the study, everything is in
@@ -365,7 +365,12 @@ def load_study(path, *, overrides=(), samples: int | None = None) -> StudyInputs
         ...                     window=s.window, noisy=s.noisy, noise_kind=s.noise_kind)
         >>> out.metrics.captured.shape
         (16,)
+
+    Raises:
+        ValueError: `samples` is not an integer ≥ 1; `ConfigError` for a bad config.
     """
+    if samples is not None and (isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1):
+        raise ValueError(f"samples = {samples!r}: must be an integer ≥ 1 (or None: the config's samples)")
     cfg = load_toml(path, overrides=list(overrides))
     params = sim_params(cfg)
     keys = study_keys(cfg.seed)

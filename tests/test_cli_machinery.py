@@ -205,6 +205,26 @@ def test_no_command_writes_over_an_input_of_its_run_even_with_force(tmp_path, ca
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
+def test_an_empty_out_is_refused_not_taken_for_the_default(tmp_path, quick_cfg, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    study_file(tmp_path / "s.h5")
+    np.save(tmp_path / "starts.npy", np.array([[10.0, 1.0, 2.9]]))
+    for cmd in (
+        ["study", quick_cfg],
+        ["sweep", quick_cfg, "--grid", "seed=0,1"],
+        ["tune", quick_cfg, "--controller", "clf", "--params", "clf.a"],
+        ["falsify", quick_cfg, "--spec", "not_captured"],
+        ["failure", quick_cfg, "--spec", "not_captured"],
+        ["plot", "s.h5"],
+        ["reproduce", "--force"],
+        ["plan", "--starts", "starts.npy"],
+    ):
+        refused(
+            [*cmd, "--out", "", "--no-progress"][: None if cmd[0] not in ("plot", "plan") else -1], capsys, "--out = ''"
+        )
+    assert listing(tmp_path) == ["s.h5", "small.toml", "starts.npy"]
+
+
 def test_study_and_sweep_create_a_missing_output_folder(tmp_path, capsys):
     cfg = tmp_path / "small.toml"
     # SMALL as it is, and the sweep of test_device_invariance's SWEEP in the nested form: the programs

@@ -230,6 +230,30 @@ def test_the_rules_between_keys_apply_only_where_they_do():
         from_dict({"dt": 1e-5})
 
 
+@pytest.mark.parametrize("what", ["speed", "turn_radius"])
+def test_a_vehicle_sigma_that_would_make_the_true_value_negative_is_refused(what):
+    # the bias is held above −1 by its bounds; σ at most (1 + bias)/3 (gaussian, P(negative)
+    # ≤ 0.135%) or below (1 + bias)/√3 (uniform, never negative), after disturbance.scale
+    name = f"disturbance.{what}_sigma"
+
+    def cfg(**d):
+        return from_dict({"disturbance": d})
+
+    for sigma in (0.0, 0.05, 1 / 3):
+        assert getattr(cfg(**{f"{what}_sigma": sigma}).disturbance, f"{what}_sigma") == sigma
+    for d in (
+        {f"{what}_sigma": 1.0},
+        {f"{what}_sigma": 0.34},
+        {f"{what}_sigma": 0.2, f"{what}_bias": -0.5},
+        {f"{what}_sigma": 0.2, "scale": 2.0},
+    ):
+        with pytest.raises(ConfigError, match=rf"^{re.escape(name)} = .*: must satisfy σ.* ≤ \(1 \+ {what}_bias\)/3"):
+            cfg(**d)
+    cfg(**{f"{what}_sigma": 0.5, "kind": "uniform"})  # √3 · 0.5 < 1: never negative
+    with pytest.raises(ConfigError, match=rf"^{re.escape(name)} = 0\.6: must satisfy σ < \(1 \+ {what}_bias\)/√3"):
+        cfg(**{f"{what}_sigma": 0.6, "kind": "uniform"})
+
+
 def test_validation_sees_the_whole_config_after_every_override():
     # Either order of the two flags gives the same accepted config.
     a = with_overrides(Config(), ["controllers=['pure_pursuit']", "pure_pursuit.distance=2.0"])

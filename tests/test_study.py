@@ -161,6 +161,9 @@ def test_load_study_gives_the_inputs_of_rollout_batch_and_the_studys_draws(tmp_p
     grid.write_text(STUDY + '[grid]\n"vehicle.turn_radius" = [1.0, 2.0]\n')
     with pytest.raises(dj.ConfigError):
         dj.load_study(grid)
+    for bad in (0, -3, 2.5, True):  # never silently all samples, or none
+        with pytest.raises(ValueError, match=rf"samples = {bad!r}: must be an integer ≥ 1"):
+            dj.load_study(path, samples=bad)
 
 
 def test_a_plan_start_already_on_c_has_gap_0(monkeypatch):

@@ -50,7 +50,12 @@ class TopParser(Parser):
         if not args:
             self._print_message(f"{self.prog} {dubins_jax.__version__}\n\n{self.format_help()}", sys.stdout)
             self.exit(0)
-        return super().parse_args(_joined_values(args), namespace)
+        parsed = super().parse_args(_joined_values(args), namespace)
+        out = getattr(parsed, "out", None)
+        if out is not None and not out.strip():
+            # not the default path: an empty value is more likely a shell variable left unset
+            self.error(f"--out = {out!r}: is empty; expected a path (leave --out out for the command's default)")
+        return parsed
 
 
 #: flags whose value may start with '-' (`--cells -1/2`), which argparse would take for a flag

@@ -12,6 +12,9 @@ written here are those between keys, each checked only where it applies:
   field of that controller's gains;
 - vehicle.v_min ≤ speed ≤ vehicle.v_max, only with speed authority (their only use);
 - disturbance.actuator_delay fewer than the horizon's steps;
+- disturbance.speed_sigma and turn_radius_sigma (times disturbance.scale) at most a third of
+  1 + their bias (gaussian: the true value is negative in at most 0.135% of samples), or
+  below 1/√3 of it (uniform: never negative);
 - samples at most the rows of start.file, when there is one;
 - −u_max ≤ clf.a < min(u_max, v/R), only when the clf runs;
 - pure_pursuit.distance ≤ 4 · tracker.window · speed · dt (its aim-point search), only when
@@ -30,6 +33,29 @@ from .schema import CLF_CONTROLLERS, MAX_STEPS, Config, check, group_name, keys,
 def _require(ok, name, v, allowed):
     if not ok:
         raise ConfigError(f"{name} = {v!r}: {allowed}")
+
+
+def _sigma_keeps_sign(name, what, bias, sigma, scale, kind) -> None:
+    """A vehicle σ that would make the true value, nominal × (1 + bias + scale·σ·ξ), negative
+    for more than a few samples is refused (the bias alone is held above −1 by its bounds)."""
+    mean, s = 1 + bias, scale * sigma
+    scaled = f" (× disturbance.scale = {scale:g})" if scale != 1 else ""
+    if kind == "uniform":
+        _require(
+            s * 3**0.5 < mean,
+            name,
+            sigma,
+            f"must satisfy σ{scaled} < (1 + {what}_bias)/√3 = {mean / 3**0.5:.6g}: a uniform draw beyond "
+            f"it makes the true {what.replace('_', ' ')} zero or negative",
+        )
+    else:
+        _require(
+            3 * s <= mean,
+            name,
+            sigma,
+            f"must satisfy σ{scaled} ≤ (1 + {what}_bias)/3 = {mean / 3:.6g}: a larger σ makes the true "
+            f"{what.replace('_', ' ')} negative in more than 0.135% of samples (16% at σ = 1)",
+        )
 
 
 def validate(cfg: Config) -> None:
@@ -96,6 +122,11 @@ def validate(cfg: Config) -> None:
         d.actuator_delay,
         f"must be fewer steps than the horizon ({cfg.n_steps} steps)",
     )
+    for what, bias, sigma in (
+        ("speed", d.speed_bias, d.speed_sigma),
+        ("turn_radius", d.turn_radius_bias, d.turn_radius_sigma),
+    ):
+        _sigma_keeps_sign(f"disturbance.{what}_sigma", what, bias, sigma, d.scale, d.kind)
     if cfg.start.file:
         rows = read_starts(resolve(cfg.start.file, cfg.folder)).shape[0]
         _require(

@@ -114,6 +114,10 @@ CLF_CONTROLLERS = ("clf",)  # the controllers that read clf.a and clf.eps
 _POSITIVE = {"lo": 0.0, "lo_open": True}
 _NONNEGATIVE = {"lo": 0.0}
 _VEHICLE = "the true value per sample is nominal × (1 + bias + σ·ξ), ξ ~ N(0, 1)"
+_SIGN_RULE = (
+    "scale · σ ≤ (1 + {bias})/3, so that the true {what} is negative in at most 0.135% of samples "
+    "(refused beyond, not truncated); with kind = uniform, scale · σ < (1 + {bias})/√3 (never negative)"
+)
 _BIAS = {
     "lo": -1.0,
     "lo_open": True,
@@ -206,9 +210,19 @@ class DisturbanceConfig:
         allowed="must be 3 finite numbers ≥ 0 (σx, σy, σθ)",
     )
     speed_bias: float = key(0.0, f"relative error of the true speed: {_VEHICLE}", **_BIAS)
-    speed_sigma: float = key(0.0, "σ of the true speed's relative error per sample (see speed_bias)", **_NONNEGATIVE)
+    speed_sigma: float = key(
+        0.0,
+        "σ of the true speed's relative error per sample (see speed_bias)",
+        **_NONNEGATIVE,
+        rule=_SIGN_RULE.format(bias="speed_bias", what="speed"),
+    )
     turn_radius_bias: float = key(0.0, f"relative error of the true minimum turn radius: {_VEHICLE}", **_BIAS)
-    turn_radius_sigma: float = key(0.0, "σ of the true turn radius's relative error per sample", **_NONNEGATIVE)
+    turn_radius_sigma: float = key(
+        0.0,
+        "σ of the true turn radius's relative error per sample",
+        **_NONNEGATIVE,
+        rule=_SIGN_RULE.format(bias="turn_radius_bias", what="turn radius"),
+    )
     actuator_delay: int = key(
         0,
         "steps between a command and its effect",
