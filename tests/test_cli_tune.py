@@ -37,7 +37,7 @@ def test_tune_end_to_end_writes_the_file_and_the_figure_and_refuses_to_overwrite
 
     cfg = tmp_path / "c.toml"
     cfg.write_text("samples = 256\nhorizon = 30.0\n")
-    out = tmp_path / "t.h5"
+    out = tmp_path / "new" / "deeper" / "t.h5"  # missing folders are created, as study and sweep do
     argv = [
         "tune",
         str(cfg),
