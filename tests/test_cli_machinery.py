@@ -202,6 +202,10 @@ def test_no_command_writes_over_an_input_of_its_run_even_with_force(tmp_path, ca
     for out in ("guarded_uc.py", "hard.py"):
         tune = ["tune", "tune.toml", "--controller", "guarded_uc:heading_p", "--params", "gains.heading_p.k"]
         refused([*tune, "--out", out, "--force"], capsys, "'guarded_uc', the module of")
+    (tmp_path / "t_objective.png").write_text(body)  # a config where tune would draw its figure
+    tune = ["tune", "t_objective.png", "--controller", "clf", "--params", "clf.a", "--out", "t.h5", "--force"]
+    refused(tune, capsys, "--out's figure = 't_objective.png': is this run's input CONFIG")
+    before["t_objective.png"] = body.encode()
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 

@@ -106,13 +106,13 @@ def output_path(args, inputs=()) -> Path:
     return out
 
 
-def not_an_input(out: Path, inputs) -> None:
+def not_an_input(out: Path, inputs, flag_out: str = "--out") -> None:
     """Refuse an output that is one of the run's inputs, given as (flag, path) pairs, with or
     without --force."""
     for flag, path in inputs:
         if same_file(out, Path(path)):
             raise Refused(
-                f"--out = {str(out)!r}: is this run's input {flag}; refusing to write over it, even with --force"
+                f"{flag_out} = {str(out)!r}: is this run's input {flag}; refusing to write over it, even with --force"
             )
 
 

@@ -231,7 +231,7 @@ def _paths(args, run, cfg):
     inputs = config_inputs(args.config, [cfg])
     out = output_path(args, inputs)
     fig = out.with_name(out.stem + "_objective.png")
-    not_an_input(fig, inputs)
+    not_an_input(fig, inputs, "--out's figure")
     refuse_existing(out, args.force)
     if fig.exists() and not args.force:
         raise ConfigError(f"--out = {str(out)!r}: its figure {str(fig)!r} exists; pass --force to replace it")
