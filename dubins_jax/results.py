@@ -266,10 +266,11 @@ def available_memory():
 def study_bytes(
     n_controllers: int, n_samples: int, n_steps: int, keep_trajectories: int = 0, ref_points: int = 0
 ) -> int:
-    """An estimate of a study file's size, a little above it (measured 1.0–1.3 times the
-    file on studies of 16 to 5,000 samples): the per-sample datasets with their int64
-    `sample` scale, the kept trajectories with theirs, the plan, and the HDF5 objects' own
-    headers and attributes (under 1 KiB each, a few KiB for the root's provenance)."""
+    """An estimate of a study file's size, a little above it (measured 1.0–1.4 times the
+    file on studies of 16 to 40,000 samples and 1 to 8 controllers): the per-sample datasets
+    with their int64 `sample` scale, the kept trajectories with theirs, the plan, and the HDF5
+    objects' own headers and attributes (under 1 KiB each, a few KiB for the root's
+    provenance)."""
     per_sample = 24 + sum(4 if d == "f4" else 1 for d in METRIC_DTYPES.values()) + 8  # x0 in float64
     objects = 2 + len(METRIC_DTYPES)  # x0, sample, the metrics, the state scale, the group
     traj = 0
@@ -278,8 +279,8 @@ def study_bytes(
         objects += 7
     # the plan: float64 states and their step scale, float32 controls and their interval
     # scale, and a few hundred optimiser iterations of histories
-    plan = ref_points * 48 + 4096 + 16 * 900
-    return n_controllers * (n_samples * per_sample + traj + (objects + 1) * 900) + plan + 12 * 1024
+    plan = ref_points * 48 + 4096 + 16 * 1024
+    return n_controllers * (n_samples * per_sample + traj + (objects + 1) * 1024) + plan + 16 * 1024
 
 
 def git_commit() -> str:
