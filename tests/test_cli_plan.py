@@ -10,6 +10,7 @@ from conftest import EXACT_TIME
 from helpers import refused
 
 from dubins_jax.cli import main
+from dubins_jax.cli.plan import plan_file_bytes
 
 
 @pytest.fixture
@@ -34,6 +35,8 @@ def test_plan_writes_the_layout(tmp_path, starts, method, capsys):
         assert np.all(g["converged"][()])
         for attr in ("config", "version", "jax_version", "git_commit", "prng_impl", "device_count"):
             assert attr in fh.attrs
+    # the up-front size check's estimate is close to the file (a study that fits is not refused)
+    assert out.stat().st_size <= plan_file_bytes(b, n) <= 1.5 * out.stat().st_size
 
 
 def test_plan_reads_csv(tmp_path):

@@ -43,6 +43,13 @@ def add_parser(sub, common) -> None:
     p.set_defaults(run=run)
 
 
+def plan_file_bytes(b: int, n_grid: int) -> int:
+    """An estimate of the file's size, a little above it: float64 states and float32 controls
+    on the grid with their int64 step and interval scales, a few numbers per start, and about
+    1 KiB of headers per HDF5 object (20) and 16 KiB of provenance."""
+    return b * ((n_grid + 1) * 24 + n_grid * 4 + 128) + (2 * n_grid + 1) * 8 + 36 * 1024
+
+
 def read_starts(text: str):
     """The --starts file as a float64 (B, 3) array, or one line saying what is wrong with it."""
     path = Path(text)
@@ -127,8 +134,8 @@ def run(args, ctx: RunContext) -> int:
             f"after {exact_t[i]:.6g} s, a grid of {n_grid:,} steps of --dt {args.dt:g}; at most "
             f"{PLAN_MAX_STEPS:,} steps are planned: use a larger --dt, or starts closer to the orbit"
         )
-    # the /plan datasets (float64 states, float32 controls) and the planner's arrays
-    check_resources(out.parent, b * (n_grid + 1) * 40 + 2**20, b * (n_grid + 1) * 96 + 2**26, f"--out = {args.out!r}")
+    # the /plan datasets and the planner's arrays
+    check_resources(out.parent, plan_file_bytes(b, n_grid), b * (n_grid + 1) * 96 + 2**26, f"--out = {args.out!r}")
     p = plan_starts(starts, vehicle, orbit, args.dt, n_grid, options=PlannerOptions(method=args.method))
     seconds = time.perf_counter() - t0
     gap = plan_gap(np.asarray(p.time_to_orbit, np.float64), exact_t)
