@@ -234,16 +234,21 @@ MAX_JOBS = 100_000
 def parse_cells(text: str):
     """`I/N` of `sweep --cells` → (I, N), with N ≥ 1 and 0 ≤ I < N; ValueError (one line) else."""
     job_text, sep, jobs_text = text.partition("/")
-    if not sep or not job_text.strip().isdigit() or not jobs_text.strip().isdigit():
+    if not sep or not _is_int(job_text) or not _is_int(jobs_text):
         raise ValueError(
             f"--cells = {text!r}: expected I/N, this job's number I of N jobs, e.g. 0/3 (cell k goes to job k mod N)"
         )
     job, jobs = int(job_text), int(jobs_text)
     if not 1 <= jobs <= MAX_JOBS:
         raise ValueError(f"--cells = {text!r}: the job count N must be in [1, {MAX_JOBS}]")
-    if job >= jobs:
+    if not 0 <= job < jobs:
         raise ValueError(f"--cells = {text!r}: the job number I must be in [0, N - 1] = [0, {jobs - 1}]")
     return job, jobs
+
+
+def _is_int(text: str) -> bool:
+    t = text.strip()
+    return t[1:].isdigit() if t[:1] in "+-" and t[:1] else t.isdigit()
 
 
 def share(n_cells: int, job: int, jobs: int) -> list:
@@ -351,8 +356,10 @@ class WorkDir(NamedTuple):
             yield fh
             fh.attrs[CHECKSUM_ATTR] = cell_digest(fh)
 
-    def check(self, i: int):
-        """None if cell i's file is present and matches its stored digest, else why not."""
+    def check(self, i: int, config_json: str | None = None):
+        """None if cell i's file is present, matches its stored digest and (given the cell's
+        `Config.to_json()`) was made from that config, else why not.  The digest shows that
+        a file is unchanged, the config that it is this cell's and not a copy of another's."""
 
         path = self.cell_path(i)
         if not path.exists():
@@ -363,10 +370,13 @@ class WorkDir(NamedTuple):
                 if stored is None:
                     return "has no checksum (written by an older dubins-jax, or damaged)"
                 actual = cell_digest(fh)
+                made_from = fh.attrs.get("config")
         except (OSError, RuntimeError, KeyError, ValueError, TypeError) as err:
             return f"cannot be read ({io_reason(err)})"
         if actual != stored:
             return "does not match its checksum (its contents changed after it was written)"
+        if config_json is not None and made_from != config_json:
+            return "holds the results of another grid point (the config stored in it is not this cell's)"
         return None
 
     def discard(self, i: int):

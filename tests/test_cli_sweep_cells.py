@@ -13,6 +13,7 @@ plan, and compiling the planner in every process would take most of the file's t
 
 import contextlib
 import os
+import shutil
 import subprocess
 import sys
 
@@ -88,6 +89,29 @@ def test_damaged_cells_are_recomputed_with_one_line_each_and_the_file_equals_a_c
     assert_equal_files(clean, out)
 
 
+@pytest.mark.parametrize("path", ["plain", "job"])
+def test_an_intact_cell_of_another_grid_point_is_recomputed_not_assembled(tmp_path, cfg, clean, capsys, path):
+    # a whole, unchanged cell file copied over another's: its checksum holds, its config does not
+    out = tmp_path / "copied.h5"
+    code, err, _ = run(["sweep", cfg, "--out", out, "--cells", "0/1", *GRID], capsys)
+    assert code == 0, err
+    work = WorkDir.for_output(out)
+    shutil.copyfile(work.cell_path(0), work.cell_path(1))
+    assert work.check(1) is None  # the checksum alone cannot tell
+    if path == "job":  # the job whose share it is finds it first
+        code, err, _ = run(["sweep", cfg, "--out", out, "--cells", "1/3", *GRID], capsys)
+        assert code == 0 and not out.exists(), err
+        assert len(err) == 1 and "cell 2/3 (cell-00001.h5) holds the results of another grid point" in err[0], err
+        assert err[0].endswith("recomputing it"), err
+    code, err, _ = run(["sweep", cfg, "--out", out, *GRID], capsys)
+    assert code == 0, err
+    if path == "plain":
+        assert len(err) == 1 and "cell 2/3 (cell-00001.h5) holds the results of another grid point" in err[0], err
+    else:
+        assert err == [], err
+    assert_equal_files(clean, out)
+
+
 def test_a_cell_damaged_after_it_was_checked_is_never_assembled(tmp_path, cfg, clean, capsys, monkeypatch):
     out = tmp_path / "o.h5"
     write_cell = WorkDir.write_cell
@@ -160,6 +184,8 @@ def test_cells_jobs_share_the_output_lock_and_a_plain_sweep_refuses_while_they_r
         ("1/2/3", "expected I/N"),
         ("0/1000001", "job count N"),
         ("", "expected I/N"),
+        ("-1/2", "the job number I must be in [0, N - 1] = [0, 1]"),  # a value, not a flag
+        ("0/-2", "job count N"),
     ],
 )
 def test_bad_cells_values_get_one_line_and_exit_2(tmp_path, cfg, capsys, value, words):
