@@ -244,8 +244,8 @@ def test_study_and_sweep_create_a_missing_output_folder(tmp_path, capsys):
     with h5py.File(out) as fh:
         assert list(fh["summary"]["vehicle.turn_radius"][::3]) == [1.0, 2.0]
     err = capsys.readouterr().err
-    # the bar counts sample-steps: 2 cells × 300 samples × 400 steps
-    assert "240k/240k" in err and "sample-step" in err, err[-500:]
+    # off a terminal the progress is a line per cell, counting sample-steps: 300 samples × 400 steps
+    assert err.count("120,000 sample-steps") == 2 and "\r" not in err, err[-500:]
 
 
 def test_a_failed_run_removes_the_folders_it_created(tmp_path, capsys, monkeypatch):

@@ -25,7 +25,7 @@ from dubins_jax import (
     study_keys,
 )
 from dubins_jax.config import Config
-from dubins_jax.rollout import padded_rows
+from dubins_jax.closed_loop import padded_rows
 from dubins_jax.study import run_samples
 
 # The disturbance, horizon and batch size of test_vmap_equals_python_loop's programs, which the
