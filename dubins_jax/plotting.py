@@ -4,6 +4,7 @@ through a temporary name, C with position axes in m, and a start's marker.  `fig
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
 
@@ -21,9 +22,15 @@ POSITION = ("x (m)", "y (m)")
 def save_figure(fig, out_dir: Path, name: str, fmt: str = "png", dpi: int = DEFAULT_DPI) -> Path:
     path = out_dir / f"{name}.{fmt}"
     tmp = out_dir / f".{name}.partial-{os.getpid()}.{fmt}"
-    fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:  # a full disk or a limit: no partial figure is left behind
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -21,12 +21,15 @@ Layout (see the docs' Results file reference):
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import glob
+import io
 import os
 import resource
 import shutil
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -181,30 +184,121 @@ def output_lock(path, shared: bool = False):
 INTERRUPTED = threading.Event()
 
 
+class _GuardedFile(io.RawIOBase):
+    """The file object HDF5 writes through (h5py's `fileobj` driver), which never lets a
+    write fail inside HDF5.
+
+    HDF5 does not survive its own write errors: under a full disk or `ulimit -f` it fails
+    again on every object it evicts, a traceback each from h5py's finalisers, and closing
+    the file then crashes the interpreter (SIGSEGV), leaving the partial file and the lock
+    behind.  Here the first OSError of a write or a truncate is kept in `error` and the
+    rest of the file is dropped, so HDF5 carries on and closes cleanly; `atomic_h5` then
+    reports the error and removes the partial file.
+    """
+
+    def __init__(self, path: Path) -> None:
+        super().__init__()
+        self._raw = open(path, "w+b", buffering=0)  # closed in `close`
+        self.error: OSError | None = None
+
+    def readable(self) -> bool:
+        return True
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
+
+    def seek(self, pos: int, whence: int = 0) -> int:
+        return self._raw.seek(pos, whence)
+
+    def tell(self) -> int:
+        return self._raw.tell()
+
+    def readinto(self, buffer) -> int:
+        return self._raw.readinto(buffer) or 0
+
+    def write(self, data) -> int:
+        view = memoryview(data).cast("B")
+        n, done = len(view), 0
+        if self.error is None:
+            try:
+                while done < n:  # a write cut short by a limit: the next one says why
+                    written = self._raw.write(view[done:])
+                    if not written:
+                        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                    done += written
+                return n
+            except OSError as err:
+                self.error = err
+        self._raw.seek(n - done, os.SEEK_CUR)
+        return n
+
+    def truncate(self, size=None) -> int:
+        if self.error is None:
+            try:
+                return self._raw.truncate(size)
+            except OSError as err:
+                self.error = err
+        return self.tell() if size is None else size
+
+    def flush(self) -> None:
+        pass
+
+    def fsync(self) -> None:
+        os.fsync(self._raw.fileno())
+
+    def close(self) -> None:
+        self._raw.close()
+        super().close()
+
+
+_GUARDS: dict[int, _GuardedFile] = {}
+
+
+def write_error(fh) -> OSError | None:
+    """The write error an open `atomic_h5` file has met so far (None: none, or not such a
+    file): a long writer checks it between chunks to stop early rather than compute on for a
+    file that cannot be written."""
+    guard = _GUARDS.get(id(fh))
+    return guard.error if guard is not None else None
+
+
 @contextlib.contextmanager
 def atomic_h5(path):
     """Open `path` for writing through a temporary file renamed into place on success.
 
     Any OSError while writing (a full disk, `ulimit -f`, an unwritable folder) becomes
-    `WriteFailed`, and the temporary file is removed whatever happens.
+    `WriteFailed`, and the temporary file is removed whatever happens.  HDF5 itself never
+    sees the error (`_GuardedFile`), so it cannot crash on its way out.
     """
     path = Path(path)
     tmp = partial_path(path)
+    guard = fh = None
     try:
         try:
-            fh = h5py.File(tmp, "w")
+            guard = _GuardedFile(tmp)
+            fh = h5py.File(guard, "w")
         except OSError as err:
             raise WriteFailed(f"cannot write {str(path)!r}: {io_reason(err)}") from None
+        _GUARDS[id(fh)] = guard
         try:
             yield fh
         except BaseException:
-            with contextlib.suppress(Exception):  # HDF5 may fail again on the way out
+            with contextlib.suppress(Exception):
                 fh.close()
+            if guard.error is not None and not isinstance(sys.exc_info()[1], KeyboardInterrupt):
+                raise WriteFailed(
+                    f"cannot write {str(path)!r}: {io_reason(guard.error)}; the partial file was removed"
+                ) from None
             raise
         try:
             fh.close()
-            with open(tmp, "rb") as raw:
-                os.fsync(raw.fileno())
+            if guard.error is not None:
+                raise guard.error
+            guard.fsync()
+            guard.close()
             if INTERRUPTED.is_set():  # a Ctrl-C that something swallowed: never commit its file
                 raise KeyboardInterrupt
             os.replace(tmp, path)
@@ -213,6 +307,9 @@ def atomic_h5(path):
     except OSError as err:  # raised by the caller's writes
         raise WriteFailed(f"cannot write {str(path)!r}: {io_reason(err)}; the partial file was removed") from None
     finally:
+        _GUARDS.pop(id(fh), None)
+        if guard is not None:
+            guard.close()
         with contextlib.suppress(OSError):
             tmp.unlink()
 
@@ -372,6 +469,8 @@ def write_study(
         describe_group(g)
         groups[c] = g
     for ch in chunks:
+        if write_error(fh) is not None:  # the disk is full: stop now, not after the last chunk
+            raise write_error(fh)
         sl = slice(ch.start, ch.start + ch.n)
         for c in controllers:
             g = groups[c]

@@ -289,7 +289,10 @@ def run(args, ctx: RunContext) -> int:
     remove_on_failure(ctx, out)
     with atomic_h5(out) as fh:
         write_tune(fh, cfg, space, settings, run, grad, rand, val, diffs)
-    tune_figure(out, fig)
+    try:
+        tune_figure(out, fig)
+    except OSError as err:  # the results file is removed again with it (`remove_on_failure`)
+        raise results.WriteFailed(f"cannot write {str(fig)!r}: {results.io_reason(err)}") from None
     result = {
         "params": dict(zip(space.keys, candidates["tuned"])),
         "default": dict(zip(space.keys, space.default)),
