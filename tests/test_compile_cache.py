@@ -40,3 +40,102 @@ def test_persistent_cache_never_changes_a_result(tmp_path):
     with h5py.File(outs[0]) as a, h5py.File(outs[1]) as b:
         for k in a["plan"]:
             np.testing.assert_array_equal(a["plan"][k][()], b["plan"][k][()], err_msg=k)
+
+
+def _file_size_limit(limit):
+    import contextlib
+    import resource
+
+    @contextlib.contextmanager
+    def limited():
+        old = resource.getrlimit(resource.RLIMIT_FSIZE)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, old[1]))
+        try:
+            yield
+        finally:
+            resource.setrlimit(resource.RLIMIT_FSIZE, old)
+
+    return limited()
+
+
+def test_a_cache_entry_is_written_whole_or_not_at_all(tmp_path):
+    """Under `ulimit -f` JAX's own cache leaves an entry cut short, which every later run
+    warns about and cannot replace; the command line's cache writes nothing, says so once,
+    and the run goes on."""
+    import os
+    import zlib
+
+    from jax._src.lru_cache import LRUCache
+
+    from dubins_jax.compile_cache import atomic_cache_class
+
+    entry = zlib.compress(os.urandom(100_000))  # incompressible: about 100 kB
+    errors = []
+    cache = atomic_cache_class()(str(tmp_path / "ours"), max_size=-1, on_write_error=errors.append)
+    theirs = LRUCache(str(tmp_path / "jax"), max_size=-1)
+    with _file_size_limit(20 * 1024):
+        cache.put("a", entry)
+        cache.put("b", entry)
+        try:
+            theirs.put("a", entry)
+        except OSError:
+            pass
+    assert sorted(p.name for p in (tmp_path / "jax").iterdir()) == ["a-cache"]  # cut short
+    assert (tmp_path / "jax" / "a-cache").stat().st_size == 20 * 1024
+    assert list((tmp_path / "ours").iterdir()) == []  # neither entry, nor a partial file
+    assert len(errors) == 1 and "File too large" in str(errors[0]) and cache.write_errors == 2
+    cache.put("a", entry)  # without the limit
+    assert cache.get("a") == entry
+
+
+def test_an_entry_cut_short_is_a_miss_and_is_written_again(tmp_path):
+    import os
+    import zlib
+
+    from dubins_jax.compile_cache import atomic_cache_class
+
+    entry = zlib.compress(os.urandom(10_000))
+    (tmp_path / "a-cache").write_bytes(entry[:5000])  # what a kill mid-write leaves
+    cache = atomic_cache_class()(str(tmp_path), max_size=-1)
+    assert cache.get("a") is None and not (tmp_path / "a-cache").exists()
+    cache.put("a", entry)
+    assert cache.get("a") == entry
+
+
+def test_enable_gives_jax_the_atomic_cache(tmp_path):
+    """`enable` makes JAX build (and use) the atomic cache, and removes the partial entries of
+    dead processes; JAX's settings are put back afterwards."""
+    import subprocess
+    import sys
+
+    from jax._src import compilation_cache as jcc
+
+    from dubins_jax.compile_cache import atomic_cache_class, enable
+    from dubins_jax.results import partial_path
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    ours = partial_path(tmp_path / "k-cache").name  # .k-cache.partial-HOST-PID, of this process
+    stale = tmp_path / f"{ours.rsplit('-', 1)[0]}-{dead.pid}"
+    stale.write_bytes(b"half")
+    import jax
+
+    saved = {
+        name: getattr(jax.config, name)
+        for name in (
+            "jax_compilation_cache_dir",
+            "jax_persistent_cache_min_compile_time_secs",
+            "jax_persistent_cache_min_entry_size_bytes",
+        )
+    }
+    factory, cache = jcc.get_file_cache, jcc._cache
+    try:
+        assert enable(tmp_path) == tmp_path
+        built, _ = jcc.get_file_cache(str(tmp_path))
+        assert isinstance(getattr(built, "_base_cache", built), atomic_cache_class())
+        assert cache is None or jcc._cache is None or isinstance(jcc._cache, atomic_cache_class())
+    finally:
+        jcc.get_file_cache, jcc._cache = factory, cache
+        for name, value in saved.items():
+            jax.config.update(name, value)
+    assert not stale.exists()

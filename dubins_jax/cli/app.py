@@ -101,6 +101,15 @@ def use_all_cores():
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+def _cache_not_written(err: OSError) -> None:
+    """One line for the first compilation-cache entry that cannot be written (a speed-up only)."""
+    print(
+        f"dubins-jax: warning: the compilation cache cannot be written ({err.strerror or one_line(err)}); "
+        "running on without saving what is compiled",
+        file=sys.stderr,
+    )
+
+
 def main(argv=None) -> int:
     """Run one command; returns its exit status.  `argv=None` is the command line itself
     (`dubins-jax`, `python -m dubins_jax`: sys.argv, Ctrl-C handled from the first import,
@@ -109,7 +118,11 @@ def main(argv=None) -> int:
         signals.quiet_while_importing()
     args = build_parser().parse_args(argv)
     use_all_cores()
-    if enable(cache_dir(args.cache_dir, args.no_cache)) is None and args.cache_dir and not args.no_cache:
+    if (
+        enable(cache_dir(args.cache_dir, args.no_cache), _cache_not_written) is None
+        and args.cache_dir
+        and not args.no_cache
+    ):
         # a speed-up only, so not an error; but say so when the user asked for this folder
         print(
             f"dubins-jax: --cache-dir = {args.cache_dir!r} cannot be created or written; "
