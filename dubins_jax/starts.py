@@ -69,6 +69,8 @@ def read_starts(path: str) -> np.ndarray:
             data = _read_csv(path)
     except ConfigError:
         raise
+    except EOFError:  # NumPy's answer to a file with no bytes, or one cut short
+        _fail(path, "is empty or cut short; expected a .npy file of shape (S, 3)")
     except (OSError, ValueError, UnicodeDecodeError) as err:
         _fail(path, f"cannot be read ({type(err).__name__}: {err})")
     if data.dtype.kind not in "iuf" or data.ndim != 2 or data.shape[1] != 3:

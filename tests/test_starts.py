@@ -79,6 +79,7 @@ def test_more_samples_than_rows_is_refused(tmp_path, capsys):
         ("s.txt", "1,2,3", "must be a .npy file"),
         ("s.npy", np.zeros((4, 2)), "shape (4, 2)"),
         ("s.npy", np.array([[1.0, np.nan, 0.0]]), "not finite"),
+        ("s.npy", "", "is empty or cut short"),  # 0 bytes: NumPy raises EOFError
         ("s.csv", "x,y\n1,2\n", "missing theta"),
         ("s.csv", "x,y,theta\n1,2,abc\n", "line 2"),
         ("s.csv", "x,y,theta\n", "no starts"),
