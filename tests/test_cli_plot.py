@@ -38,6 +38,26 @@ def test_plot_on_a_plan_file_or_a_damaged_file_is_one_line_and_leaves_no_folder(
     assert listing(tmp_path) == ["damaged.h5", "noise.h5", "plan.h5", "s.h5"]
 
 
+def test_plot_of_a_file_with_bytes_flipped_is_one_line(tmp_path, capsys):
+    """64 bytes inverted at 60 places across a real file: wherever they land (HDF5's B-trees and
+    heaps raise RuntimeError, not OSError), plot draws or refuses in one line, exit 2."""
+    good = study_file(tmp_path / "s.h5").read_bytes()
+    damaged, codes = tmp_path / "flipped.h5", set()
+    for offset in range(0, len(good) - 64, len(good) // 60):
+        data = bytearray(good)
+        data[offset : offset + 64] = bytes(b ^ 0xFF for b in data[offset : offset + 64])
+        damaged.write_bytes(data)
+        out = tmp_path / f"f{offset}"
+        code = main(["plot", str(damaged), "--out", str(out)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert code in (0, 2), (offset, code, err)
+        if code == 2:
+            assert len(err) == 1 and err[0].startswith("dubins-jax: error: FILE = "), (offset, err)
+            assert not out.exists()
+        codes.add(code)
+    assert 2 in codes
+
+
 @pytest.mark.parametrize("fmt,magic", [("png", b"\x89PNG"), ("pdf", b"%PDF"), ("svg", b"<?xml")])
 def test_plot_writes_the_asked_format(synthetic_sweep_file, tmp_path, fmt, magic):
     out = tmp_path / "figs"

@@ -68,7 +68,7 @@ def plottable(path: Path, text: str) -> None:
                         "incomplete; the file is damaged"
                     )
                 grp[c]["final_error"][()]  # reads the data: a truncated file fails here
-    except (OSError, KeyError, ValueError, TypeError) as err:
+    except (OSError, KeyError, ValueError, TypeError, RuntimeError) as err:  # RuntimeError: HDF5 on damaged bytes
         raise Refused(f"FILE = {text!r}: cannot be read as a results file ({one_line(err)})") from None
 
 
@@ -91,7 +91,7 @@ def run(args, ctx: RunContext) -> int:
             raise Refused(
                 f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is damaged or incomplete"
             ) from None
-        except (KeyError, ValueError, TypeError, IndexError) as err:
+        except (KeyError, ValueError, TypeError, IndexError, RuntimeError) as err:
             raise Refused(
                 f"FILE = {args.file!r}: cannot be drawn ({one_line(err)}); the file is damaged or incomplete"
             ) from None
