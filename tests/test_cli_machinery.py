@@ -261,6 +261,42 @@ def test_ctrl_c_is_one_line_saying_what_was_kept(tmp_path, quick_cfg, capsys, mo
     assert listing(tmp_path) == ["small.toml"]
 
 
+def test_sigterm_inside_a_garbage_collector_callback_is_143_and_one_line(
+    tmp_path, quick_cfg, capsys, monkeypatch, stand_in
+):
+    """A SIGTERM whose handler runs inside a gc callback (JAX's `_xla_gc_callback` runs at every
+    collection): the exception raised there would be swallowed, with a traceback, and the run
+    would go on to exit 130 as if it were Ctrl-C.  It is delivered again once the callback has
+    returned, so the exit is 143 with one line."""
+    import gc
+
+    def callback(phase, info):
+        if phase == "start" and not fired:
+            fired.append(True)
+            os.kill(os.getpid(), signal.SIGTERM)  # its handler runs here, inside the callback
+            sum(range(1000))
+
+    fired = []
+
+    def chunks(*args, **kwargs):
+        gc.callbacks.append(callback)
+        try:
+            gc.collect()
+        finally:
+            gc.callbacks.remove(callback)
+        assert fired
+        time.sleep(2)  # the signal, delivered again, interrupts this
+        return
+        yield  # a generator, like iter_chunks
+
+    monkeypatch.setattr(dubins_jax.study, "iter_chunks", chunks)
+    out = tmp_path / "o.h5"
+    code, err, _ = run(["study", quick_cfg, "--out", out, "--no-progress", "--set", 'controllers=["clf"]'], capsys)
+    assert code == 143, err
+    assert len(err) == 1 and err[0].startswith("dubins-jax: terminated (SIGTERM);"), err
+    assert listing(tmp_path) == ["small.toml"]
+
+
 DUBINS_JAX = os.path.join(os.path.dirname(sys.executable), "dubins-jax")
 
 

@@ -140,7 +140,7 @@ def main(argv=None) -> int:
         with ctx:
             code = args.run(args, ctx)
             if INTERRUPTED.is_set():  # the interrupt was swallowed on its way: report it as one
-                raise KeyboardInterrupt
+                raise signals.pending()
             ctx.succeeded()
             return code
     except (ConfigError, Refused) as err:
@@ -148,7 +148,8 @@ def main(argv=None) -> int:
     except WriteFailed as err:
         return fail(str(err), 1)
     except KeyboardInterrupt as err:
-        terminated = isinstance(err, signals.Terminated)
+        # a writer that saw the flag raises a plain KeyboardInterrupt (`results.INTERRUPTED`)
+        terminated = isinstance(err, signals.Terminated) or isinstance(signals.pending(), signals.Terminated)
         what = "terminated (SIGTERM)" if terminated else "interrupted"
         print(f"\ndubins-jax: {what}; {ctx.kept}", file=sys.stderr)
         code = 143 if terminated else 130

@@ -15,6 +15,7 @@ Stdlib only: it must be importable before the library is.
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -42,24 +43,59 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C so that every partial file is removed on the way out."""
 
 
+_received: list[int] = []  # the signals of this run, in order (`pending`)
+
+
+def pending() -> KeyboardInterrupt:
+    """The interrupt to raise for a signal that was swallowed on its way (see `raise_interrupts`):
+    `Terminated` once a SIGTERM came, else KeyboardInterrupt."""
+    return Terminated() if signal.SIGTERM in _received else KeyboardInterrupt()
+
+
+def _swallowed_in(frame) -> bool:
+    """Whether an exception raised in `frame` would be swallowed and printed, not propagated: it
+    runs (directly or further down) in a garbage-collector callback, such as JAX's
+    `_xla_gc_callback`, or in a finaliser (`__del__`)."""
+    callbacks = {getattr(cb, "__code__", None) for cb in gc.callbacks}
+    depth = 0
+    while frame is not None and depth < 64:
+        if frame.f_code in callbacks or frame.f_code.co_name in ("_xla_gc_callback", "__del__"):
+            return True
+        frame, depth = frame.f_back, depth + 1
+    return False
+
+
+def _deliver_again(signum: int, handler) -> None:
+    """Send `signum` to this process again a moment from now, once the code that would have
+    swallowed its exception has returned; not once `handler` is no longer the signal's (the run
+    has ended, and the signal would reach whatever handler came back)."""
+
+    def again():
+        if signal.getsignal(signum) is handler:
+            os.kill(os.getpid(), signum)
+
+    timer = threading.Timer(0.05, again)
+    timer.daemon = True
+    timer.start()
+
+
 def raise_interrupts(interrupted: threading.Event):
     """While a command runs: SIGTERM raises `Terminated` and Ctrl-C raises KeyboardInterrupt,
     both setting `interrupted` (`results.INTERRUPTED`, which the writers poll) first, so an
     interrupt swallowed on its way is still seen.  Returns the function that puts the previous
     handlers back."""
 
-    def on_sigterm(signum, frame):
-        interrupted.set()
-        raise Terminated()
-
-    def on_sigint(signum, frame):
-        interrupted.set()  # kept even if the KeyboardInterrupt below lands where it is swallowed
-        if frame is not None and frame.f_code.co_name == "_xla_gc_callback":
-            # JAX's garbage-collection hook ignores exceptions (and prints a traceback for them):
-            # deliver the interrupt again a moment later, once the hook has returned
-            threading.Timer(0.05, os.kill, (os.getpid(), signal.SIGINT)).start()
+    def on_signal(signum, frame):
+        _received.append(signum)
+        interrupted.set()  # kept even if the exception below lands where it is swallowed
+        if _swallowed_in(frame):
+            # a garbage-collector callback or a finaliser ignores exceptions (and prints a
+            # traceback for them): deliver the signal again once it has returned
+            _deliver_again(signum, on_signal)
             return
-        raise KeyboardInterrupt
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    on_sigterm = on_sigint = on_signal
 
     previous = previous_int = None
     if _main_thread():
@@ -67,6 +103,7 @@ def raise_interrupts(interrupted: threading.Event):
     if signal.getsignal(signal.SIGINT) is _interrupted_while_importing:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     interrupted.clear()
+    _received.clear()
     if _main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         previous_int = signal.signal(signal.SIGINT, on_sigint)
 
