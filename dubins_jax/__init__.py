@@ -46,6 +46,7 @@ _EXPORTS = {
         "resolve",
         "ClfGains",
         "Controller",
+        "ControllerError",
         "Observation",
         "TrackerGains",
         "escape_time",

@@ -32,7 +32,7 @@ import numpy as np
 from jax.extend.core import concrete_or_error as _concrete_or_error
 from jax.sharding import Mesh, PartitionSpec
 
-from .controllers import BUILTINS, Controller, Observation, identity, no_lag, resolve, time_lag
+from .controllers import BUILTINS, Controller, Observation, checked_act, identity, no_lag, resolve, time_lag
 from .disturbances import Disturbance, Features, features, sample_draws, split_draws, step_draws
 from .dynamics import Vehicle, clip_rate, step
 from .frames import Orbit
@@ -293,7 +293,7 @@ def closed_loop_step(
         if feats.measurement:
             seen = s + jnp.asarray(dist.measurement_sigma, s.dtype) * extra[:3]
         obs = observe(ctrl, params, seen, ref, i, window, batch_axis, data)
-        u_cmd, c = ctrl.act(gains, obs, c)
+        u_cmd, c = checked_act(ctrl, gains, obs, c)  # the contract, checked as it is traced
         lag = lag_of(gains, obs._replace(state=s), c)  # the metric is of the true state
         u, speed = (
             (jnp.asarray(u_cmd[0], s.dtype), jnp.asarray(u_cmd[1], s.dtype))

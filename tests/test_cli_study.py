@@ -239,3 +239,35 @@ def test_an_unknown_gain_is_refused(project, capsys):
     assert not out.exists()
     with pytest.raises(ConfigError, match="no controller 'other'"):
         from_dict({"gains": {"other": {"k": 1.0}}})
+
+
+BROKEN = """
+import jax.numpy as jnp
+import dubins_jax as dj
+
+def only_u(gains, obs, carry):
+    return -obs.state[2]
+
+def raises(gains, obs, carry):
+    raise ValueError("my law is not written yet")
+
+only_rate = dj.Controller(act=only_u)
+unwritten = dj.Controller(act=raises)
+"""
+
+
+@pytest.mark.parametrize(
+    "name, words",
+    [
+        ("only_rate", "act returned float32[]; expected (u, carry)"),
+        ("unwritten", "act raised ValueError: my law is not written yet"),
+    ],
+)
+def test_a_users_controller_that_breaks_the_contract_is_one_line_exit_2(tmp_path, capsys, name, words):
+    (tmp_path / "broken_uc.py").write_text(BROKEN)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'samples = 16\nhorizon = 5.0\ncontrollers = ["broken_uc:{name}"]\n[planner]\nmethod = "exact"\n')
+    code, err, _ = run(["study", cfg, "--out", tmp_path / "o.h5", "--no-progress"], capsys)
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith(f"dubins-jax: error: controller '{name}': ") and words in err[0], err
+    assert listing(tmp_path) == ["broken_uc.py", "c.toml"]

@@ -159,6 +159,69 @@ def test_the_observation_has_the_contracts_fields():
     assert isinstance(obs.vehicle, dj.Vehicle) and isinstance(obs.orbit, dj.Orbit)
 
 
+def _wrong_shape(gains, obs, carry):
+    return jnp.ones(3) * obs.state[2], carry
+
+
+def _only_u(gains, obs, carry):
+    return -obs.state[2]
+
+
+def _raises(gains, obs, carry):
+    raise ValueError("my law is not written yet")
+
+
+def _new_carry(gains, obs, carry):
+    return -obs.state[2], (carry, 1.0)
+
+
+def _speed_missing(gains, obs, carry):
+    return -obs.state[2], carry
+
+
+@pytest.mark.parametrize(
+    "act, commands_speed, words",
+    [
+        (_wrong_shape, False, "act returned u = float32[3]; expected a scalar yaw rate"),
+        (_only_u, False, "act returned float32[]; expected (u, carry) with u a scalar yaw rate"),
+        (_raises, False, "act raised ValueError: my law is not written yet; expected it to return (u, carry)"),
+        (
+            _new_carry,
+            False,
+            "act returned the carry ((), a Python float); expected one like the carry it was given, ()",
+        ),
+        (_speed_missing, True, "act returned u = float32[]; expected a pair (rate, speed) of scalars"),
+    ],
+    ids=["wrong_shape", "only_u", "raises", "new_carry", "speed_missing"],
+)
+def test_a_controller_that_breaks_the_contract_is_named_in_one_line(act, commands_speed, words):
+    """Checked as `act` is first traced: a TypeError naming the controller, what it returned and
+    what was expected, not JAX's error about the harness's internal carry."""
+    bad = dj.Controller(act=act, name="mine", commands_speed=commands_speed)
+    params = dj.as_params(dj.SimParams())
+    with pytest.raises(TypeError) as err:
+        dj.rollout_batch(
+            bad, params, jnp.zeros((1, 3)) + 5.0, sample_keys(study_keys(0).noise, [0]), dj.dummy_reference(), 3
+        )
+    assert isinstance(err.value, dj.ControllerError)
+    text = str(err.value)
+    assert text.startswith("controller 'mine': ") and words in text and "\n" not in text, text
+
+
+def test_the_contract_check_adds_nothing_to_the_program():
+    """The check reads shapes and dtypes while tracing: the traced step is the same program."""
+    from dubins_jax.controllers import checked_act
+
+    obs = dj.Observation(
+        state=jnp.ones(3), t=0.0, i=jnp.int32(0), vehicle=dj.Vehicle(), orbit=dj.Orbit(), ref_state=jnp.zeros(3),
+        ref_u=0.0, dt=0.05,
+    )  # fmt: skip
+    gains = dj.ClfGains()
+    plain = jax.make_jaxpr(lambda o: CONTROLLERS["clf"].act(gains, o, ()))(obs)
+    checked = jax.make_jaxpr(lambda o: checked_act(CONTROLLERS["clf"], gains, o, ()))(obs)
+    assert str(plain) == str(checked)
+
+
 def _readme_block(tag):
     import re
     from pathlib import Path

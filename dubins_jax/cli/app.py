@@ -130,6 +130,7 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
     # Deliberately lazy, as in `build_parser` (which has imported them already: look-ups only).
+    from ..controllers import ControllerError
     from ..provenance import record_command_line
     from ..results import INTERRUPTED, WriteFailed
 
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
                 raise signals.pending()
             ctx.succeeded()
             return code
-    except (ConfigError, Refused) as err:
+    except (ConfigError, Refused, ControllerError) as err:  # ControllerError: a user's act, first traced
         return fail(str(err))
     except WriteFailed as err:
         return fail(str(err), 1)

@@ -15,7 +15,17 @@ Every built-in returns an already clipped yaw rate, and is registered by name in
                   plan (needs speed authority to use v)
 """
 
-from .contract import Controller, Observation, check_controller, check_gains, no_carry, no_lag, time_lag
+from .contract import (
+    Controller,
+    ControllerError,
+    Observation,
+    check_controller,
+    check_gains,
+    checked_act,
+    no_carry,
+    no_lag,
+    time_lag,
+)
 from .loiter_clf import CLF, ClfGains, escape_time, kbar, loiter_clf, lyapunov, lyapunov_rate, top_rate
 from .open_loop import OPEN_LOOP, open_loop
 from .pure_pursuit import PURE_PURSUIT, PurePursuitGains, pure_pursuit_law, pursuit_target
@@ -40,9 +50,11 @@ __all__ = [
     "BUILTINS",
     "CONTROLLERS",
     "Controller",
+    "ControllerError",
     "Observation",
     "check_controller",
     "check_gains",
+    "checked_act",
     "identity",
     "import_controller",
     "no_carry",

@@ -153,3 +153,80 @@ def check_controller(controller: Controller) -> None:
         if getattr(controller, part) is not None and not callable(getattr(controller, part)):
             raise TypeError(f"controller {controller.key!r}: {part} must be a callable or None")
     check_gains(controller)
+
+
+class ControllerError(TypeError):
+    """A controller broke the contract when it was first traced: its `act` raised, or returned
+    something other than (u, carry) with u a scalar (a (rate, speed) pair when
+    `commands_speed`) and carry shaped like the one it was given.  `str(err)` is one line
+    naming the controller, what it returned and what was expected."""
+
+
+def _describe(x) -> str:
+    """A value as the contract's messages show it: float32[3], (float32[], ()), None, ..."""
+    if isinstance(x, tuple | list):
+        inner = ", ".join(_describe(v) for v in x)
+        return f"({inner},)" if isinstance(x, tuple) and len(x) == 1 else f"({inner})"
+    if hasattr(x, "shape") and hasattr(x, "dtype"):
+        return f"{jnp.dtype(x.dtype).name}[{', '.join(str(d) for d in x.shape)}]"
+    if isinstance(x, bool | int | float | complex):
+        return f"a Python {type(x).__name__}"
+    return "None" if x is None else f"a {type(x).__name__}"
+
+
+def _weak(x) -> bool:
+    """Whether `x` is weakly typed (a Python number, or an array made from one), which the
+    rollout's scan promotes to the dtype `act` returns."""
+    return isinstance(x, int | float) or bool(getattr(getattr(x, "aval", None), "weak_type", False))
+
+
+def _leaves_like(new, old) -> bool:
+    """Whether pytree `new` has the structure of `old` and leaves of its shapes and dtypes (a
+    weakly typed leaf of `old` takes any dtype)."""
+    leaves_new, tree_new = jax.tree_util.tree_flatten(new)
+    leaves_old, tree_old = jax.tree_util.tree_flatten(old)
+    return tree_new == tree_old and all(
+        jnp.shape(x) == jnp.shape(y) and (_weak(y) or jnp.result_type(x) == jnp.result_type(y))
+        for x, y in zip(leaves_new, leaves_old)
+    )
+
+
+def checked_act(controller: Controller, gains, obs: Observation, carry):
+    """`controller.act(gains, obs, carry)`, checked against the contract as it is traced.
+
+    The checks are on shapes and dtypes, at trace time: the compiled rollout is the same
+    program as without them.
+
+    Raises:
+        ControllerError: `act` raised, or returned something other than (u, carry) with u a
+            scalar ((rate, speed) when `commands_speed`) and carry like `carry`.
+    """
+    name = controller.key
+    what = "a pair (rate, speed) of scalars" if controller.commands_speed else "a scalar yaw rate"
+    expected = f"(u, carry) with u {what}"
+    try:
+        out = controller.act(gains, obs, carry)
+    except ControllerError:
+        raise
+    except Exception as err:
+        text = str(err).strip().splitlines()
+        raise ControllerError(
+            f"controller {name!r}: act raised {type(err).__name__}"
+            + (f": {text[0]}" if text else "")
+            + f"; expected it to return {expected}"
+        ) from err
+    if not isinstance(out, tuple | list) or len(out) != 2:
+        raise ControllerError(f"controller {name!r}: act returned {_describe(out)}; expected {expected}")
+    u, new_carry = out
+    if controller.commands_speed:
+        ok = isinstance(u, tuple | list) and len(u) == 2 and all(jnp.shape(v) == () for v in u)
+    else:
+        ok = not isinstance(u, tuple | list) and u is not None and jnp.shape(u) == ()
+    if not ok:
+        raise ControllerError(f"controller {name!r}: act returned u = {_describe(u)}; expected {what}")
+    if not _leaves_like(new_carry, carry):
+        raise ControllerError(
+            f"controller {name!r}: act returned the carry {_describe(new_carry)}; expected one like "
+            f"the carry it was given, {_describe(carry)} (from init())"
+        )
+    return out
