@@ -151,7 +151,8 @@ def run_paper(
 
 
 def format_table(summaries: dict) -> str:
-    """The per-controller table `reproduce` prints."""
+    """The per-controller table `reproduce` and `study` print: every row has the header's
+    column boundaries, whatever the values (`format_cell`) and the controllers' names."""
     cols = [
         ("reached", "reached_rate", "{:.1%}"),
         ("captured", "captured_rate", "{:.1%}"),
@@ -162,11 +163,29 @@ def format_table(summaries: dict) -> str:
         ("err med", "final_error_median", "{:.3f}"),
         ("err p95", "final_error_p95", "{:.3f}"),
     ]
-    head = f"{'controller':<12}" + "".join(f"{c:>13}" for c, _, _ in cols)
+    first = max([12, *(len(name) + 1 for name in summaries)])
+    head = f"{'controller':<{first}}" + "".join(f"{c:>13}" for c, _, _ in cols)
     lines = [head, "-" * len(head)]
     for name, s in summaries.items():
-        lines.append(f"{name:<12}" + "".join(f"{format_value(f, s[k]):>13}" for _, k, f in cols))
+        lines.append(f"{name:<{first}}" + "".join(format_cell(f, s[k], 13) for _, k, f in cols))
     return "\n".join(lines)
+
+
+def format_cell(fmt: str, value, width: int) -> str:
+    """`format_value(fmt, value)` right-aligned in `width` characters with at least one space
+    before it: a value too wide for `fmt` (a cost of 1e20) is written with 3 significant
+    digits, or in scientific notation with fewer, so that the columns never run together.
+
+    Example:
+        >>> format_cell("{:.3f}", 2.5, 8), format_cell("{:.3f}", 1.234e20, 8)
+        ('   2.500', ' 1.2e+20')
+    """
+    text = format_value(fmt, value)
+    for alt in ("{:.3g}", "{:.2e}", "{:.1e}", "{:.0e}"):
+        if len(text) < width:
+            break
+        text = format_value(alt, value)
+    return f"{text:>{width}}"
 
 
 def format_value(fmt: str, value) -> str:

@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import study as studies
 from ..devices import from_writer, initialize_distributed, is_writer
-from ..paper import format_value
+from ..paper import format_cell
 from ..provenance import describe_sweep
 from ..results import WriteFailed, atomic_h5, remove_stale_partials, write_provenance
 from ..sweep import WorkDir, cell_configs, make_grid, read_cell_summaries, share, summary_table, sweep_identity
@@ -251,19 +251,25 @@ def run(args, ctx: RunContext) -> int:
 
 
 def sweep_table(grid, cells, summaries) -> str:
+    """The table a sweep prints: one row per cell and controller, every row with the header's
+    column boundaries (`paper.format_cell`; the grid values' and names' columns as wide as
+    their widest)."""
     keys = list(grid.keys)
+    names = [c for summ in summaries for c in summ]
+    widths = [max([22, len(k) + 1, *(len(f"{cell[k]!s}") + 1 for cell in cells)]) for k in keys]
+    name_width = max([12, *(len(c) + 1 for c in names)])
     head = (
-        "".join(f"{k:>22}" for k in keys) + f"{'controller':>12}{'captured':>10}{'t_reach med':>13}"
-        f"{'cost med':>10}{'err med':>10}{'lag med':>10}"
+        "".join(f"{k:>{w}}" for k, w in zip(keys, widths)) + f"{'controller':>{name_width}}{'captured':>10}"
+        f"{'t_reach med':>13}{'cost med':>10}{'err med':>10}{'lag med':>10}"
     )
     lines = [head, "-" * len(head)]
     for cell, summ in zip(cells, summaries):
         for c, s in summ.items():
             lines.append(
-                "".join(f"{cell[k]!s:>22}" for k in keys) + f"{c:>12}"
-                f"{s['captured_rate']:>10.1%}{format_value('{:.2f}', s['t_reach_median']):>13}"
-                f"{format_value('{:.3f}', s['control_cost_median']):>10}"
-                f"{format_value('{:.3f}', s['final_error_median']):>10}"
-                f"{format_value('{:.3f}', s['lag_median']):>10}"
+                "".join(f"{cell[k]!s:>{w}}" for k, w in zip(keys, widths)) + f"{c:>{name_width}}"
+                f"{format_cell('{:.1%}', s['captured_rate'], 10)}{format_cell('{:.2f}', s['t_reach_median'], 13)}"
+                f"{format_cell('{:.3f}', s['control_cost_median'], 10)}"
+                f"{format_cell('{:.3f}', s['final_error_median'], 10)}"
+                f"{format_cell('{:.3f}', s['lag_median'], 10)}"
             )
     return "\n".join(lines)
