@@ -163,7 +163,7 @@ def format_table(summaries: dict) -> str:
         ("err med", "final_error_median", "{:.3f}"),
         ("err p95", "final_error_p95", "{:.3f}"),
     ]
-    first = max([12, *(len(name) + 1 for name in summaries)])
+    first = max([12, *(len(name) for name in summaries)])  # the next column starts with a space
     head = f"{'controller':<{first}}" + "".join(f"{c:>13}" for c, _, _ in cols)
     lines = [head, "-" * len(head)]
     for name, s in summaries.items():

@@ -91,7 +91,7 @@ def test_huge_statistics_keep_the_columns_of_the_table():
     }
     small = {k: 0.5 for k in huge}
     summaries = {"clf": huge, "a_long_controller_name": small}
-    _columns_hold(format_table(summaries), [23] + [13] * 8)
+    _columns_hold(format_table(summaries), [22] + [13] * 8)
     for row in format_table(summaries).splitlines()[2:]:
         assert "e+20" in row or "0.500" in row
     grid = Grid(keys=("disturbance.start_sigma",), values=(("[1e20,1e20,0.2]",),))
