@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import socket
 import sys
 import time
 from pathlib import Path
@@ -82,6 +83,33 @@ def enable(path: Path | None, on_write_error=None) -> Path | None:
     return path
 
 
+_HOST = socket.gethostname().replace("-", "_") or "host"
+
+
+def _partial_path(path: Path) -> Path:
+    """The hidden name an entry is written under by this process: `.NAME.partial-HOST-PID`
+    (the results files' scheme; the folder may be shared by several hosts)."""
+    return path.with_name(f".{path.name}.partial-{_HOST}-{os.getpid()}")
+
+
+def _remove_stale_partials(folder: Path) -> None:
+    """Remove the partial entries of `folder` left by dead processes of this host (a kill
+    between the write and the rename)."""
+    for p in folder.glob(".*.partial-*"):
+        host, _, pid = p.name.rsplit(".partial-", 1)[1].rpartition("-")
+        if host != _HOST or not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+            continue  # alive
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue  # alive, another user's
+        with contextlib.suppress(OSError):
+            p.unlink()
+
+
 def _install_atomic_cache(path: Path, on_write_error) -> bool:
     """Make JAX build its file cache as an `_AtomicCache` (and swap one it has built already);
     partial entries of dead processes are removed.  False, leaving JAX's own cache, on a JAX
@@ -92,9 +120,7 @@ def _install_atomic_cache(path: Path, on_write_error) -> bool:
     from jax._src import compilation_cache as jcc
     from jax._src.lru_cache import LRUCache
 
-    from . import results  # lazy: the partial-file names and their clean-up
-
-    results.remove_stale_partials(path / "entry", any_name=True)
+    _remove_stale_partials(path)
 
     def get_file_cache(cache_path: str):
         cache = atomic(cache_path, max_size=jcc.config.compilation_cache_max_size.value, on_write_error=on_write_error)
@@ -119,7 +145,6 @@ def atomic_cache_class():
         return None
     if not all(hasattr(jcc, n) for n in ("get_file_cache", "_cache", "decompress_executable", "config")):
         return None
-    from . import results  # lazy, as above
 
     class _AtomicCache(LRUCache):
         """JAX's `LRUCache`, whose entries are written whole or not at all.
@@ -163,7 +188,7 @@ def atomic_cache_class():
                 if final.exists():
                     return
                 self._evict_if_needed(additional_size=len(value))
-                tmp = results.partial_path(final)
+                tmp = _partial_path(final)
                 try:
                     with open(tmp, "wb") as fh:
                         fh.write(value)

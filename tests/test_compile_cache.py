@@ -111,7 +111,7 @@ def test_enable_gives_jax_the_atomic_cache(tmp_path):
     from jax._src import compilation_cache as jcc
 
     from dubins_jax.compile_cache import atomic_cache_class, enable
-    from dubins_jax.results import partial_path
+    from dubins_jax.results import partial_path  # the same names
 
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
