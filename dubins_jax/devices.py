@@ -11,7 +11,12 @@ On a CPU, `XLA_FLAGS=--xla_force_host_platform_device_count=N` gives N host devi
 
 from __future__ import annotations
 
+import contextlib
+import math
 import os
+import socket
+import threading
+import time
 
 import jax
 import numpy as np
@@ -58,7 +63,41 @@ def use_all_cores(n=None) -> int:
     return jax.device_count()
 
 
-def initialize_distributed(processes=None) -> bool:
+class CoordinatorError(RuntimeError):
+    """`jax.distributed` could not start: `kind` is "in_use" (process 0 cannot listen on the
+    coordinator's port), "timeout" (the coordinator and the other processes did not all come
+    within the timeout; JAX's own wait is still blocked in a thread, so the process must
+    leave) or "failed" (JAX raised).  `str(err)` is one line."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+def _port_in_use(coordinator: str) -> str | None:
+    """Why process 0 cannot listen on the coordinator's port (as JAX does, on every address,
+    [::]:PORT), or None.  JAX's RPC server crashes the process (SIGSEGV) or raises a long
+    traceback on a port in use, so this asks first."""
+    port = int(coordinator.rpartition(":")[2])
+    for family, address in ((socket.AF_INET6, ("::", port)), (socket.AF_INET, ("0.0.0.0", port))):
+        try:
+            probe = socket.socket(family, socket.SOCK_STREAM)
+        except OSError:
+            continue  # no IPv6 here: try IPv4
+        with probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the RPC server does
+            if family == socket.AF_INET6:
+                with contextlib.suppress(OSError):
+                    probe.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 0)
+            try:
+                probe.bind(address)
+            except OSError as err:
+                return err.strerror or str(err)
+            return None
+    return None
+
+
+def initialize_distributed(processes=None, *, timeout: float = 300.0, on_wait=None) -> bool:
     """Start `jax.distributed` when asked to; returns whether it initialised.
 
     Args:
@@ -68,18 +107,71 @@ def initialize_distributed(processes=None) -> bool:
             The CPU collectives are set to gloo, so that CPU-only processes can gather.
             Without it, DUBINS_JAX_DISTRIBUTED=1 leaves everything to JAX's own variables
             or a cluster JAX detects by itself (e.g. SLURM).
+        timeout: seconds to wait for the coordinator and the other processes.
+        on_wait: called once, with no argument, when the wait has lasted a second.
+
+    Raises:
+        CoordinatorError: the port is in use (process 0), the wait timed out, or JAX raised.
+
+    JAX waits in C++, where no Python signal handler runs, and aborts the process when its own
+    timeout expires; so it waits here in a thread, with the calling (main) thread polling it:
+    a SIGTERM or Ctrl-C is handled at once, and this timeout comes before JAX's.
     """
     if processes is not None:
         coordinator, n, i = processes
         if n == 1:
             return False
+        if i == 0 and (why := _port_in_use(coordinator)) is not None:
+            raise CoordinatorError("in_use", f"cannot listen on {coordinator} ({why})")
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
-        jax.distributed.initialize(coordinator_address=coordinator, num_processes=n, process_id=i)
+        _wait_for(
+            lambda: jax.distributed.initialize(
+                coordinator_address=coordinator,
+                num_processes=n,
+                process_id=i,
+                initialization_timeout=int(math.ceil(timeout)) + 60,  # ours first
+            ),
+            timeout,
+            on_wait,
+            f"gave up after {timeout:g} s waiting for the coordinator and the other processes ({n} in all)",
+        )
         return True
     if os.environ.get("DUBINS_JAX_DISTRIBUTED", "") not in ("1", "true", "yes"):
         return False
     jax.distributed.initialize()
     return True
+
+
+def _wait_for(start, timeout: float, on_wait, late: str) -> None:
+    """Run `start()` in a thread and wait for it, polling, for at most `timeout` seconds."""
+    failed: list[BaseException] = []
+
+    def run():
+        try:
+            start()
+        except BaseException as err:  # handed to the waiting thread
+            failed.append(err)
+
+    thread = threading.Thread(target=run, name="jax.distributed.initialize", daemon=True)
+    t0 = time.monotonic()
+    thread.start()
+    told = on_wait is None
+    while thread.is_alive():
+        thread.join(0.1)  # short waits: the main thread's signal handlers run between them
+        waited = time.monotonic() - t0
+        if not told and waited >= 1.0 and thread.is_alive():
+            told = True
+            on_wait()
+        if waited >= timeout and thread.is_alive():
+            raise CoordinatorError("timeout", late)
+    if failed:
+        err = failed[0]
+        text = str(err).strip().splitlines()
+        if any("Failed to start RPC server" in line or "Failed to add port" in line for line in text):
+            raise CoordinatorError("in_use", "cannot listen on the coordinator's address (is the port in use?)")
+        raise CoordinatorError(
+            "failed", f"jax.distributed did not start ({type(err).__name__}: {text[0] if text else ''})"
+        )
 
 
 def is_writer() -> bool:

@@ -414,6 +414,77 @@ def test_bad_process_settings_get_one_line_and_exit_2(tmp_path, capsys, monkeypa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
 
 
+@pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "soon"])
+def test_a_bad_coordinator_timeout_is_one_line_and_exit_2(tmp_path, capsys, value):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(TINY)
+    code, err, _ = run(["study", cfg, "--out", tmp_path / "o.h5", "--coordinator-timeout", value], capsys)
+    assert code == 2 and len(err) == 1 and f"--coordinator-timeout = {value!r}" in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
+
+
+def _waiting_process(tmp_path, port, process_id, *flags):
+    """`study` as process `process_id` of 2 on localhost:`port`, its stderr piped."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(TINY)
+    return subprocess.Popen(
+        [sys.executable, "-m", "dubins_jax", "study", str(cfg), "--out", str(tmp_path / "o.h5"), "--no-progress"]
+        + ["--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(process_id), *flags],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+@pytest.mark.slow
+def test_a_process_whose_coordinator_never_comes_says_so_and_gives_up(tmp_path):
+    p = _waiting_process(tmp_path, _free_port(), 1, "--coordinator-timeout", "3")
+    _, err = p.communicate(timeout=300)
+    lines = err.strip().splitlines()
+    assert p.returncode == 1, err
+    assert len(lines) == 2, err
+    assert lines[0].startswith("dubins-jax: process 1 of 2: waiting at localhost:") and "(process 0)" in lines[0]
+    assert "giving up after 3 s" in lines[0]
+    assert lines[1].startswith("dubins-jax: error: --coordinator = 'localhost:") and "gave up after 3 s" in lines[1]
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["c.toml"]
+
+
+@pytest.mark.slow
+def test_sigterm_while_waiting_for_the_coordinator_is_143_and_one_line(tmp_path):
+    import threading
+
+    p = _waiting_process(tmp_path, _free_port(), 1)
+    watchdog = threading.Timer(240, p.kill)  # a process that never says it waits fails, not hangs
+    watchdog.start()
+    try:
+        first = p.stderr.readline()  # the waiting line: the process now waits in jax.distributed
+    finally:
+        watchdog.cancel()
+    assert first.startswith("dubins-jax: process 1 of 2: waiting at localhost:"), first
+    p.send_signal(signal.SIGTERM)
+    _, rest = p.communicate(timeout=120)
+    assert p.returncode == 143, first + rest
+    assert rest.strip() == "dubins-jax: terminated (SIGTERM); nothing was written", rest
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["c.toml"]
+
+
+@pytest.mark.slow
+def test_a_coordinator_port_in_use_is_one_line_naming_the_flag(tmp_path):
+    with socket.socket(socket.AF_INET6) as holder:
+        holder.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 0)
+        holder.bind(("::", 0))
+        holder.listen()
+        port = holder.getsockname()[1]
+        p = _waiting_process(tmp_path, port, 0)
+        _, err = p.communicate(timeout=300)
+    assert p.returncode == 2, err
+    assert err.strip() == (
+        f"dubins-jax: error: --coordinator = 'localhost:{port}': process 0 cannot listen on localhost:{port} "
+        "(Address already in use); choose a free port"
+    ), err
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["c.toml"]
+
+
 def _free_port():
     with socket.socket() as s:
         s.bind(("localhost", 0))

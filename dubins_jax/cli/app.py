@@ -32,7 +32,7 @@ from ..compile_cache import cache_dir, enable
 from ..errors import ConfigError
 from . import signals
 from .context import RunContext
-from .errors import Refused, fail, one_line
+from .errors import Abandoned, Refused, fail, one_line
 
 
 class Parser(argparse.ArgumentParser):
@@ -148,6 +148,13 @@ def main(argv=None) -> int:
         return fail(str(err))
     except WriteFailed as err:
         return fail(str(err), 1)
+    except Abandoned as err:
+        code = fail(str(err), 1)
+        if argv is None:  # a thread still blocks in the library: leave without waiting for it
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+        return code
     except KeyboardInterrupt as err:
         # a writer that saw the flag raises a plain KeyboardInterrupt (`results.INTERRUPTED`)
         terminated = isinstance(err, signals.Terminated) or isinstance(signals.pending(), signals.Terminated)

@@ -12,6 +12,12 @@ class Refused(Exception):
     before any work starts and before any file is written."""
 
 
+class Abandoned(Exception):
+    """A wait given up on while the library still blocks in a thread (a multi-process run whose
+    coordinator never came): `main` prints it as one line, exit status 1, and the command line
+    leaves the process at once."""
+
+
 def fail(message: str, code: int = 2) -> int:
     """Print `message` as the command line's one error line; returns the exit status."""
     print(f"dubins-jax: error: {message}", file=sys.stderr)

@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 
 from ..config import load_toml
+from ..devices import CoordinatorError, initialize_distributed
 from ..study import DEFAULT_CHUNK
 from ..sweep import parse_cells
-from .errors import Refused
+from .errors import Abandoned, Refused
 
 
 def int_arg(name, minimum, maximum=None):
@@ -64,6 +66,63 @@ def process_args(p):
     )
     p.add_argument("--num-processes", metavar="N", help="the number of processes (also $DUBINS_JAX_NUM_PROCESSES)")
     p.add_argument("--process-id", metavar="I", help="this process's id in [0, N) (also $DUBINS_JAX_PROCESS_ID)")
+    p.add_argument(
+        "--coordinator-timeout",
+        type=seconds_arg("--coordinator-timeout"),
+        default=COORDINATOR_TIMEOUT,
+        metavar="SECONDS",
+        help="how long each process waits for the coordinator and the other processes before it "
+        f"gives up, exit status 1 (default {COORDINATOR_TIMEOUT:g})",
+    )
+
+
+COORDINATOR_TIMEOUT = 300.0
+
+
+def seconds_arg(name):
+    """An argparse type: a finite number of seconds > 0, else one line naming the flag."""
+
+    def conv(text):
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (v > 0 and math.isfinite(v)):
+            raise argparse.ArgumentTypeError(f"{name} = {text!r}: must be a finite number of seconds > 0")
+        return v
+
+    return conv
+
+
+def start_processes(args, procs) -> None:
+    """`devices.initialize_distributed` for a command: after a second of waiting, one line
+    saying what this process waits for; a port in use is refused (exit 2), and a coordinator
+    that never comes is given up on after --coordinator-timeout (`Abandoned`, exit 1)."""
+    if procs is None:
+        initialize_distributed(None)
+        return
+    coordinator, n, i = procs
+    timeout = getattr(args, "coordinator_timeout", COORDINATOR_TIMEOUT)
+    others = "the other processes" if i == 0 else "the coordinator (process 0) and the other processes"
+
+    def waiting():
+        print(
+            f"dubins-jax: process {i} of {n}: waiting at {coordinator} for {others} ({n} in all); "
+            f"giving up after {timeout:g} s (--coordinator-timeout)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    try:
+        initialize_distributed(procs, timeout=timeout, on_wait=waiting)
+    except CoordinatorError as err:
+        if err.kind == "in_use":
+            raise Refused(f"--coordinator = {coordinator!r}: process 0 {err}; choose a free port") from None
+        if err.kind == "timeout":
+            raise Abandoned(
+                f"--coordinator = {coordinator!r}: process {i} of {n} {err}; see --coordinator-timeout"
+            ) from None
+        raise Abandoned(f"--coordinator = {coordinator!r}: process {i} of {n}: {err}") from None
 
 
 def processes(args):

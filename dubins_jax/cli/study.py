@@ -10,13 +10,13 @@ import time
 
 from .. import results
 from .. import study as studies
-from ..devices import initialize_distributed, is_writer
+from ..devices import is_writer
 from ..disturbances import study_keys
 from ..paper import format_table, plan_record
 from .bars import bar
 from .context import RunContext
 from .errors import Refused
-from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes
+from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes, start_processes
 from .outputs import output_path, prepare_output
 from .plans import plan_checked
 from .resources import check_resources, study_needs
@@ -78,7 +78,7 @@ def run(args, ctx: RunContext) -> int:
     procs = processes(args)
     disk, memory = study_needs(cfg, args.keep_trajectories, args.chunk)
 
-    initialize_distributed(procs)
+    start_processes(args, procs)
     if is_writer():
         prepare_output(ctx, out, args.force, cfg.to_json())
         check_resources(out.parent, disk, memory, f"--out = {str(out)!r}")

@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 
 from .. import study as studies
-from ..devices import from_writer, initialize_distributed, is_writer
+from ..devices import from_writer, is_writer
 from ..paper import format_cell
 from ..provenance import describe_sweep
 from ..results import WriteFailed, atomic_h5, remove_stale_partials, write_provenance
@@ -20,7 +20,7 @@ from . import study as study_command
 from .bars import bar
 from .context import RunContext
 from .errors import Refused
-from .flags import CHUNK_HELP, cells_arg, int_arg, load_config, process_args, processes
+from .flags import CHUNK_HELP, cells_arg, int_arg, load_config, process_args, processes, start_processes
 from .locks import lock
 from .outputs import check_existing, make_folder, output_path, writable_folder
 from .plans import plan_checked
@@ -72,7 +72,7 @@ def run(args, ctx: RunContext) -> int:
     identity = sweep_identity(base, grid)
     procs = processes(args)
 
-    initialize_distributed(procs)
+    start_processes(args, procs)
     # Process 0 alone looks at the files, locks and removes; the others follow its decisions.
     writer = is_writer()
 
