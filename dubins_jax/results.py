@@ -29,7 +29,6 @@ import os
 import resource
 import shutil
 import socket
-import sys
 import threading
 import time
 from pathlib import Path
@@ -285,10 +284,10 @@ def atomic_h5(path):
         _GUARDS[id(fh)] = guard
         try:
             yield fh
-        except BaseException:
-            with contextlib.suppress(Exception):
+        except BaseException as exc:
+            with contextlib.suppress(Exception):  # after a dropped write HDF5 may read back zeros
                 fh.close()
-            if guard.error is not None and not isinstance(sys.exc_info()[1], KeyboardInterrupt):
+            if guard.error is not None and not isinstance(exc, KeyboardInterrupt):  # the cause, not its echo
                 raise WriteFailed(
                     f"cannot write {str(path)!r}: {io_reason(guard.error)}; the partial file was removed"
                 ) from None
