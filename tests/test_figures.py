@@ -435,3 +435,23 @@ def test_one_key_sweep_lines_sit_at_the_key_values(tmp_path):
     finally:
         for f in figs.values():
             plt.close(f)
+
+
+@pytest.mark.parametrize("fmt", ["png", "pdf", "svg"])
+def test_a_figure_cut_short_by_a_file_size_limit_leaves_nothing(tmp_path, fmt):
+    """`ulimit -f` stops matplotlib mid-write: the error reaches the caller, and neither the
+    figure nor its hidden partial file is left (matplotlib leaves a PDF or SVG cut short)."""
+    import resource
+
+    from dubins_jax.plotting import save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot(np.random.default_rng(0).random(5000))  # noise: well over 4 KiB in any format
+    old = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (4096, old[1]))
+    try:
+        with pytest.raises(OSError):
+            save_figure(fig, tmp_path, "noise", fmt)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, old)
+    assert list(tmp_path.iterdir()) == []
