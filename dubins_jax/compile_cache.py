@@ -31,6 +31,7 @@ import socket
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 ENV_DIR = "DUBINS_JAX_CACHE_DIR"
 ENV_SWITCH = "DUBINS_JAX_CACHE"
@@ -122,13 +123,13 @@ def _install_atomic_cache(path: Path, on_write_error) -> bool:
 
     _remove_stale_partials(path)
 
-    def get_file_cache(cache_path: str):
+    def get_file_cache(cache_path: str) -> tuple[Any, str]:
         cache = atomic(cache_path, max_size=jcc.config.compilation_cache_max_size.value, on_write_error=on_write_error)
         if jcc.config.compilation_cache_check_contents.value:
             return jcc.VerificationCache(cache), cache_path
         return cache, cache_path
 
-    jcc.get_file_cache = get_file_cache
+    jcc.get_file_cache = get_file_cache  # type: ignore[assignment]  # JAX's own factory, replaced
     if type(jcc._cache) is LRUCache:  # built already (a compilation before `enable`)
         jcc._cache = get_file_cache(str(jcc._cache.path))[0]
     return True

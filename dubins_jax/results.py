@@ -468,8 +468,8 @@ def write_study(
         describe_group(g)
         groups[c] = g
     for ch in chunks:
-        if write_error(fh) is not None:  # the disk is full: stop now, not after the last chunk
-            raise write_error(fh)
+        if (err := write_error(fh)) is not None:  # the disk is full: stop now, not after the last chunk
+            raise err
         sl = slice(ch.start, ch.start + ch.n)
         for c in controllers:
             g = groups[c]

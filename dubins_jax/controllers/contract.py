@@ -185,7 +185,7 @@ def _leaves_like(new, old) -> bool:
     weakly typed leaf of `old` takes any dtype)."""
     leaves_new, tree_new = jax.tree_util.tree_flatten(new)
     leaves_old, tree_old = jax.tree_util.tree_flatten(old)
-    return tree_new == tree_old and all(
+    return bool(tree_new == tree_old) and all(  # type: ignore[operator]  # jaxlib's PyTreeDef has no stub
         jnp.shape(x) == jnp.shape(y) and (_weak(y) or jnp.result_type(x) == jnp.result_type(y))
         for x, y in zip(leaves_new, leaves_old)
     )
