@@ -32,7 +32,7 @@ from ..compile_cache import cache_dir, enable
 from ..errors import ConfigError
 from . import signals
 from .context import RunContext
-from .errors import Refused, fail, one_line
+from .errors import Abandoned, Refused, fail, one_line
 
 
 class Parser(argparse.ArgumentParser):
@@ -124,6 +124,15 @@ def use_all_cores():
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+def _cache_not_written(err: OSError) -> None:
+    """One line for the first compilation-cache entry that cannot be written (a speed-up only)."""
+    print(
+        f"dubins-jax: warning: the compilation cache cannot be written ({err.strerror or one_line(err)}); "
+        "running on without saving what is compiled",
+        file=sys.stderr,
+    )
+
+
 def main(argv=None) -> int:
     """Run one command; returns its exit status.  `argv=None` is the command line itself
     (`dubins-jax`, `python -m dubins_jax`: sys.argv, Ctrl-C handled from the first import,
@@ -132,7 +141,11 @@ def main(argv=None) -> int:
         signals.quiet_while_importing()
     args = build_parser().parse_args(argv)
     use_all_cores()
-    if enable(cache_dir(args.cache_dir, args.no_cache)) is None and args.cache_dir and not args.no_cache:
+    if (
+        enable(cache_dir(args.cache_dir, args.no_cache), _cache_not_written) is None
+        and args.cache_dir
+        and not args.no_cache
+    ):
         # a speed-up only, so not an error; but say so when the user asked for this folder
         print(
             f"dubins-jax: --cache-dir = {args.cache_dir!r} cannot be created or written; "
@@ -140,6 +153,7 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
     # Deliberately lazy, as in `build_parser` (which has imported them already: look-ups only).
+    from ..controllers import ControllerError
     from ..provenance import record_command_line
     from ..results import INTERRUPTED, WriteFailed
 
@@ -150,15 +164,23 @@ def main(argv=None) -> int:
         with ctx:
             code = args.run(args, ctx)
             if INTERRUPTED.is_set():  # the interrupt was swallowed on its way: report it as one
-                raise KeyboardInterrupt
+                raise signals.pending()
             ctx.succeeded()
             return code
-    except (ConfigError, Refused) as err:
+    except (ConfigError, Refused, ControllerError) as err:  # ControllerError: a user's act, first traced
         return fail(str(err))
     except WriteFailed as err:
         return fail(str(err), 1)
+    except Abandoned as err:
+        code = fail(str(err), 1)
+        if argv is None:  # a thread still blocks in the library: leave without waiting for it
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+        return code
     except KeyboardInterrupt as err:
-        terminated = isinstance(err, signals.Terminated)
+        # a writer that saw the flag raises a plain KeyboardInterrupt (`results.INTERRUPTED`)
+        terminated = isinstance(err, signals.Terminated) or isinstance(signals.pending(), signals.Terminated)
         what = "terminated (SIGTERM)" if terminated else "interrupted"
         print(f"\ndubins-jax: {what}; {ctx.kept}", file=sys.stderr)
         code = 143 if terminated else 130

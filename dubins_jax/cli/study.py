@@ -12,14 +12,14 @@ import time
 
 from .. import results
 from .. import study as studies
-from ..devices import initialize_distributed, is_writer
+from ..devices import is_writer
 from ..disturbances import study_keys
 from ..paper import format_table, plan_record
 from .bars import bar
 from .chunks import ChunkStore, study_identity
 from .context import RunContext
 from .errors import Refused
-from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes
+from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes, start_processes
 from .outputs import config_inputs, output_path, prepare_output
 from .plans import plan_checked
 from .resources import check_resources, study_needs
@@ -102,7 +102,7 @@ def run(args, ctx: RunContext) -> int:
     procs = processes(args)
     disk, memory = study_needs(cfg, args.keep_trajectories, args.chunk)
 
-    initialize_distributed(procs)
+    start_processes(args, procs)
     n_chunks = len(studies.chunk_ranges(cfg, chunk=args.chunk))
     store = ChunkStore(out, study_identity(cfg, args.keep_trajectories, args.chunk), n_chunks, writer=is_writer())
     if is_writer():
