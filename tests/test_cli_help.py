@@ -68,7 +68,7 @@ def test_the_bare_calls_description_names_every_command_the_parser_has(capsys):
 
 # flags every command that has them shares, described once on the reference page, not in a guide
 _MACHINERY = {"-h", "--help", "--no-progress", "--cache-dir", "--no-cache", "--coordinator", "--num-processes"}
-_MACHINERY |= {"--process-id", "--cells"}  # the cluster guide's
+_MACHINERY |= {"--process-id", "--cells", "--coordinator-timeout"}  # the cluster guide's
 
 
 @pytest.mark.parametrize("command", ["study", "sweep"])

@@ -14,27 +14,38 @@ Each stage spends a share of B and hands what it found to the next:
              When the plain half sees enough failures that plain sampling would see
              `PLAIN_FAILURES` in the whole budget, the rest is plain Monte Carlo, pooled with
              the plain half: a Wilson interval, no assumption (`_plain`). Otherwise:
-    falsify  gradient-refined design points, started from the screen's samples (no
-             extra screening), the options of `AUTO_FALSIFY`.
-    subset   40% of B as `RUNS` independent subset-simulation runs (`subset_simulation`:
-             its runs' spread checked against their CoVs).
+    falsify  `falsify` with its default options (conditional levels, gradient restarts,
+             derivative-free refinement), started from the screen's samples instead of a
+             screen of its own: its regions' design points z*_j.
+    subset   30% of B as `RUNS` independent subset-simulation runs (`subset_simulation`:
+             its runs' spread checked against their CoVs); every run's final level is kept.
     is       the rest: defensive importance sampling from
-                 q = α₀ φ + α_w φ_σ + (1 − α₀ − α_w) Σ_j a_j N(m_j, I)
-             with α₀ = α_w = 0.1 (α_w = 0 for D > 50) and the m_j the distinct failure
-             points that the screen, falsify and the subset runs found (greedy by ‖z‖, at
-             least 1 apart, ‖m_j‖ within 2 of the smallest and of −Φ⁻¹ of what is known, at
-             most 16). Up to D = 20 the components are fitted by weighted EM to the failures
-             (draws of φ restricted to F; covariances + 0.25·I, shares half fitted and half
-             uniform); above, they are N(m_j, I) at the design points. The ratios are
-             bounded by 1/α₀, so a region every component missed enters at its
-             plain-sampling rate and shows as a heavy weight instead of vanishing. A pilot
-             third of the stage refits the mixture to its own weighted failures; the final
-             two thirds give the estimate.
+                 q = α₀ φ + α_w φ_σ + α_d Σ_j d_j N(μ_j, S_j) + (1 − α₀ − α_w − α_d) Σ_k a_k q_k
+             with α₀ = α_w = 0.1 (α_w = 0 for D > 50) and α_d = 0.2:
+             - N(μ_j, S_j), one per design point z*_j: a Gaussian fitted to the points
+               nearest z*_j (D ≤ 20; N(z*_j, I) above), so that a region's whole extent is
+               in one component;
+             - q_k, fitted by weighted EM (D ≤ 20; unit covariance at the points above) to
+               the points: the screen's failures, falsify's, and the subset runs' whole final
+               levels, draws of φ restricted to g ≤ their last threshold, a set that holds F,
+               so that the mixture covers F with a margin and not only where the chains'
+               failures fell. The EM starts from the distinct points (greedy by ‖z‖, at least
+               1 apart, ‖z‖ within 2 of the smallest and of −Φ⁻¹ of what is known, at most
+               16); each component is drawn twice, as fitted (covariance + 0.03·I: sharp
+               where F is thin) and widened (+ 0.25·I: its tails outlast φ's where a fit
+               from few points came out narrow).
+             The ratios are bounded by 1/α₀, so a region every component missed enters at
+             its plain-sampling rate and shows as a heavy weight instead of vanishing. Two
+             pilots, each n/4, refit the mixture to their own weighted failures (the design
+             components' shares then follow each region's part of p̂); the last half gives
+             the estimate.
 
 Each stage's estimate is checked by its own evidence (`trust`): the weighted failures'
-effective number, the Pareto k̂ of their ratios, one sample's share, the share of p̂ from
-where only the nominal and wide shares sample, each region's effective failures, the pilot
-against the final draw; the subset runs' spread. `_combine` then pools the trusted stages (in
+effective number, the Pareto k̂ of their ratios (region by region for the mixture: two
+regions sampled at different rates form two populations whose joint tail looks heavy though
+each is light), one sample's share, the share of p̂ from where only the nominal and wide
+shares sample, the effective failures of each region giving ≥ 10% of p̂, the last pilot against
+the final draw; the subset runs' spread. `_combine` then pools the trusted stages (in
 log p, by inverse variance) under the rules in its docstring; a disagreement, an answer
 resting on the subset runs alone without the screen's confirmation, or no trusted estimate at
 all makes the answer `trusted` False with the reasons in `diagnostics`. A stage that is not
