@@ -12,6 +12,7 @@ from dubins_jax.rare_events.auto_estimate import auto, wide_scale
 from dubins_jax.rare_events.estimators import subset_simulation
 from dubins_jax.rare_events.methods import estimate
 from dubins_jax.rare_events.trust import (
+    MAX_KHAT,
     agree,
     chi2_quantile,
     lognormal_interval,
@@ -144,3 +145,54 @@ def test_auto_uses_plain_sampling_when_the_screen_says_it_resolves_p():
     est = auto(linear_limit_state(2.5, 5), jax.random.PRNGKey(0), 20_000)
     assert set(est.info["stages"]) == {"screen", "mc"} and est.trusted
     assert est.ci[0] <= p <= est.ci[1] and est.rollouts == 20_000
+
+
+def test_khat_by_region_sees_two_light_populations_as_light_and_a_heavy_one_as_heavy():
+    """Two regions sampled at different rates: many small ratios and a few large ones. Pooled,
+    their upper tail looks heavy; region by region each is light. A region whose own ratios
+    are Pareto-tailed (α = 1.25, k = 0.8) is still flagged."""
+    gen = np.random.default_rng(0)
+    small = 1e-4 * np.exp(0.5 * gen.standard_normal(3000))
+    large = 1e-2 * np.exp(0.5 * gen.standard_normal(80))
+    v = np.concatenate([small, large])
+    labels = np.concatenate([np.zeros(3000, int), np.ones(80, int)])
+    pooled, _ = weighted_checks(v)
+    by_region, reasons = weighted_checks(v, groups=labels)
+    assert pooled["khat"] > MAX_KHAT and by_region["khat"] < 0.5 and not reasons
+    heavy = 1e-3 * gen.pareto(1.25, 80)
+    checks, reasons = weighted_checks(np.concatenate([small, heavy]), groups=labels)
+    assert checks["khat"] > MAX_KHAT and any("Pareto" in r for r in reasons)
+
+
+def test_pooled_subset_runs_keep_every_runs_final_level():
+    """The mixture `auto` fits sees the regions any run reached: the pooled estimate's samples
+    are every run's final level (each draws of φ restricted to g ≤ its last threshold)."""
+    est = subset_simulation(linear_limit_state(3.0, 3), jax.random.PRNGKey(1), n_per_level=500, runs=3)
+    assert len(est.samples) == 3 * 500 and len(est.g) == len(est.samples)
+    last = est.info["thresholds"][-1]
+    assert np.all(est.g[:500] <= last)  # run 0's final level lies inside its last threshold
+
+
+def test_a_design_component_spans_a_thin_slabs_whole_extent():
+    """Points of a slab 3.4 ≤ z₁ ≤ 3.41 in D = 10 (φ restricted to it: N(0, 1) across): the one
+    Gaussian fitted at its design point is thin along z₁ and about unit-wide in the other nine
+    directions, where EM from many starting points splits it into narrower pieces."""
+    from dubins_jax.rare_events.auto_estimate import COV_FLOOR, _design_families
+
+    gen = np.random.default_rng(2)
+    x = gen.standard_normal((4000, 10))
+    x[:, 0] = 3.4 + 0.01 * gen.random(4000)
+    (fam,) = _design_families(x, np.ones(4000), np.array([[3.4] + [0.0] * 9]), 0.2)
+    cov = fam.chol @ fam.chol.T
+    assert cov[0, 0] == pytest.approx(COV_FLOOR, rel=0.01)
+    assert np.all(np.abs(np.diag(cov)[1:] - 1 - COV_FLOOR) < 0.1)
+    assert math.exp(fam.log_w[0]) == pytest.approx(0.2)
+
+
+def test_auto_is_trusted_and_right_on_the_two_region_system():
+    """The likelier region (z₂ ≥ β₂) is the harder to reach: falsify's design points give each
+    region a component, and the ratios are judged region by region."""
+    case = BANK["two_region"]
+    est = auto(case.make(), jax.random.PRNGKey(1), 100_000)
+    assert est.trusted, est.diagnostics
+    assert est.ci[0] <= case.p <= est.ci[1] and est.cov <= 0.3

@@ -343,6 +343,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     return est, np.concatenate(fz), v[: len(np.concatenate(fz))]
 
 
+MIN_COV = 0.03  # the smallest CoV auto's answer states
 CONFIRM_ESS = 5.0  # the screen's effective failures that can confirm the subset runs
 REGION_ESS = 30.0  # effective failures a region giving ≥ `REGION_SHARE` of p needs
 REGION_SHARE = 0.1  # (below it, even a region whose weights are off by half moves p by 5%)
@@ -590,6 +591,9 @@ def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]
             else:
                 problems.append(f"{k} ({e.p:.2e}) lies above {p0:.2e}: a region the mixture does not cover")
     p, s = _pool(pooled)
+    # never a CoV below MIN_COV: there the weights' own estimate of their spread decides, and
+    # on the bank's cases it under-stated the seed-to-seed error by 10-25%
+    s = max(s, log_sd(MIN_COV))
     ci = (p * math.exp(-Z95 * s), min(1.0, p * math.exp(Z95 * s)))
     cov = math.sqrt(math.expm1(s * s))
     if problems:  # an interval that spans every trusted stage's
