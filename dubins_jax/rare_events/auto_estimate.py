@@ -86,7 +86,8 @@ MAX_COMPONENTS = 16
 SEPARATION = 1.0
 BETA_WINDOW = 2.0
 MIN_BUDGET = 5000
-PLAIN_FAILURES = 100  # failures plain sampling must expect in the budget for auto to use it
+PLAIN_FAILURES = 50  # failures plain sampling must expect in the budget for auto to use it (CoV ≈ 0.14)
+PLAIN_SEEN = 5  # ... from at least this many failures of the screen's plain half
 # the screen is falsify's (candidates), the subset runs follow: no levels, short refinement
 AUTO_FALSIFY = FalsifyOptions()
 
@@ -691,7 +692,7 @@ def auto(
     n_screen = int(SCREEN_SHARE * budget)
     screen, z, g, bounds = _screen(ls, fold(key, 0), n_screen, chunk)
     k_plain, n_plain = screen.info["plain_failures"], n_screen // 2
-    if k_plain >= 10 and k_plain / n_plain * budget >= PLAIN_FAILURES:
+    if k_plain >= PLAIN_SEEN and k_plain / n_plain * budget >= PLAIN_FAILURES:
         return _plain(ls, fold(key, 4), budget, screen, k_plain, n_plain, chunk)
     fal = _falsify(ls, fold(key, 1), z, g, falsify_options)
     spent = n_screen + (fal.rollouts if fal is not None else 0.0)
