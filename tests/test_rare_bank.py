@@ -208,7 +208,6 @@ def honesty():
 # Measured over 20 seeds × the five analytic cases at 10⁵ rollouts (the guide's table): these
 # fall short of the criterion, and the test says so until they do not.
 SHORT = {
-    "auto": "trusted intervals hold the truth in 89% (39 of 44 trusted runs)",
     "is": "trusted intervals hold the truth in 89% (86 of 97); parabolic 76%",
     "ce": "trusted intervals hold the truth in 86% (18 of 21)",
     "subset": "one trusted two-region run is 3.5× off (its 4 runs agreed on the slab alone)",
@@ -236,7 +235,7 @@ def test_auto_is_trusted_on_the_easy_cases_and_right_whenever_trusted(honesty):
     at this budget (linear, parabolic); on every case, a trusted `auto` interval holds the
     truth in ≥ 90% of its runs (the test above) and is never off by more than 3×. Where it is
     not trusted its diagnostics say why. (Trusted on every case and seed is not reached: on the
-    two-region system and the thin bands it is often not trusted; the guide has the table.)"""
+    thin bands it is mostly not trusted, on the two-region system in 15 of 20; the guide has the table.)"""
     runs = [r for r in honesty["runs"] if r["method"] == "auto"]
     easy = [r for r in runs if r["case"] in ("linear", "parabolic")]
     assert all(r["trusted"] for r in easy), [(r["case"], r["seed"], r["diagnostics"]) for r in easy]
