@@ -289,3 +289,15 @@ PAPER_FIGURES = (
     "fig12_control_cost_ecdf",
     "success_rates",
 )
+
+
+def flip_a_data_byte(path, dataset):
+    """Invert one byte inside `dataset`'s data in the file (contiguous storage), leaving the
+    file's structure intact: a cell or chunk whose contents changed after it was written."""
+    with h5py.File(path, "r") as fh:
+        offset = fh[dataset].id.get_offset()  # contiguous data: its bytes lie here in the file
+    with open(path, "r+b") as raw:
+        raw.seek(offset + 1)
+        byte = raw.read(1)
+        raw.seek(offset + 1)
+        raw.write(bytes([byte[0] ^ 0xFF]))

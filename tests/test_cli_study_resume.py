@@ -20,7 +20,7 @@ import time
 import h5py
 import numpy as np
 import pytest
-from helpers import STAND_IN, TINY, assert_equal_files, listing, run
+from helpers import STAND_IN, TINY, assert_equal_files, flip_a_data_byte, listing, run
 
 import dubins_jax.cli.chunks
 import dubins_jax.planning
@@ -89,16 +89,6 @@ def interrupted(tmp_path, cfg, capsys, monkeypatch, k, out=None, extra=()):
         code, err, _ = run(["study", cfg, "--out", out, *ARGS, *extra], capsys)
     assert code == 130, err
     return out
-
-
-def flip_a_data_byte(path, dataset):
-    with h5py.File(path, "r") as fh:
-        offset = fh[dataset].id.get_offset()  # contiguous data: its bytes lie here in the file
-    with open(path, "r+b") as raw:
-        raw.seek(offset + 1)
-        byte = raw.read(1)
-        raw.seek(offset + 1)
-        raw.write(bytes([byte[0] ^ 0xFF]))
 
 
 def test_an_uninterrupted_study_leaves_no_chunks_and_prints_only_the_table(tmp_path, cfg, clean, capsys):

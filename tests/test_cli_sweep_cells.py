@@ -19,7 +19,7 @@ import sys
 
 import h5py
 import pytest
-from helpers import STAND_IN, TINY, assert_equal_files, run
+from helpers import STAND_IN, TINY, assert_equal_files, flip_a_data_byte, run
 
 import dubins_jax.planning
 import dubins_jax.study
@@ -53,16 +53,6 @@ def clean(cfg):
     out = cfg.with_name("clean.h5")
     assert main(["sweep", str(cfg), "--out", str(out), *GRID]) == 0
     return out
-
-
-def flip_a_data_byte(path, dataset):
-    with h5py.File(path, "r") as fh:
-        offset = fh[dataset].id.get_offset()  # contiguous data: its bytes lie here in the file
-    with open(path, "r+b") as raw:
-        raw.seek(offset + 1)
-        byte = raw.read(1)
-        raw.seek(offset + 1)
-        raw.write(bytes([byte[0] ^ 0xFF]))
 
 
 def test_damaged_cells_are_recomputed_with_one_line_each_and_the_file_equals_a_clean_run(tmp_path, cfg, clean, capsys):
