@@ -335,6 +335,8 @@ def test_kill_9_mid_run_then_the_same_command_gives_the_uninterrupted_file(tmp_p
     assert_equal_files(clean[1], out)
 
 
+# slow: a real SIGINT to a subprocess; the in-process interrupt test checks the same chunks and message
+@pytest.mark.slow
 def test_ctrl_c_mid_run_keeps_the_finished_chunks_and_says_the_rerun_resumes(tmp_path, cfg, clean, capsys):
     code, err = _stopped(tmp_path, cfg, signal.SIGINT)
     out = tmp_path / "o.h5"

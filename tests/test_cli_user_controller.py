@@ -89,6 +89,8 @@ def test_failure_takes_a_user_controller_by_flag(user_config, tmp_path, capsys):
     assert _run(["plot", str(out), "--out", str(tmp_path / "fig"), "--dpi", "30"]) == 0
 
 
+# slow: a whole tune run; failure and falsify check the same recording in the default run
+@pytest.mark.slow
 def test_tune_records_a_user_controller_as_a_study_does(user_config, tmp_path, capsys):
     out = tmp_path / "t.h5"
     argv = ["tune", str(user_config), "--controller", SPEC, "--params", "gains.heading_p.k"]

@@ -189,6 +189,8 @@ def test_a_design_component_spans_a_thin_slabs_whole_extent():
     assert math.exp(fam.log_w[0]) == pytest.approx(0.2)
 
 
+# slow: 10⁵ rollouts; the bank's slow test runs the case on 20 seeds
+@pytest.mark.slow
 def test_auto_is_trusted_and_right_on_the_two_region_system():
     """The likelier region (z₂ ≥ β₂) is the harder to reach: falsify's design points give each
     region a component, and the ratios are judged region by region."""
