@@ -191,8 +191,8 @@ def _estimates(g, controller: str, spec: str):
         )  # fmt: skip
     if "lower_bound" in a and "upper_bound" in a:
         lo_b, hi_b = float(a["lower_bound"]), float(a["upper_bound"])
-        ax.axvspan(max(lo_b, 1e-300), hi_b, color="tab:green", alpha=0.08, label="the screen's bounds (any geometry)")
-        ax.legend(fontsize=7, loc="lower left")
+        # named in the caption: a legend inside the axes hid the subset runs' ticks
+        ax.axvspan(max(lo_b, 1e-300), hi_b, color="tab:green", alpha=0.08)
     ax.set_xscale("log")
     ps = [float(r[1]["p"]) for r in rows if float(r[1]["p"]) > 0]
     if ps:  # a decade or so around the estimates, not down to a bound of 0
@@ -206,7 +206,8 @@ def _estimates(g, controller: str, spec: str):
     _note(
         fig,
         f"{a['rollouts']:.0f} rollouts in all. Filled: the stage's own checks trust its interval; hollow and "
-        "grey: they do not (the reason beside it). The answer pools the trusted stages when they agree.",
+        "grey: they do not (the reason beside it). The answer pools the trusted stages when they agree.\n"
+        "Green: the screen's two bounds on p, which hold for any geometry.",
     )
     return fig
 
