@@ -2,6 +2,7 @@
 minimal results files, the study configurations the command-line tests share, and the
 rollouts with every field disturbance on."""
 
+import contextlib
 import dataclasses
 import json
 
@@ -9,7 +10,10 @@ import h5py
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
+import dubins_jax.planning
+import dubins_jax.study
 from dubins_jax import Disturbance, Orbit, Reference, orbit_pose, study_keys
 from dubins_jax.cli import main
 from dubins_jax.config import Config, VehicleConfig, from_dict
@@ -301,3 +305,15 @@ def flip_a_data_byte(path, dataset):
         byte = raw.read(1)
         raw.seek(offset + 1)
         raw.write(bytes([byte[0] ^ 0xFF]))
+
+
+@contextlib.contextmanager
+def planned_by_stand_ins():
+    """`STAND_IN`'s planner in place of the package's (in this process) while the block runs:
+    the runs under test then need no real plan."""
+    with pytest.MonkeyPatch.context() as mp:
+        namespace = {"__name__": "stand_in_planner"}
+        exec(compile(STAND_IN, "STAND_IN", "exec"), namespace)
+        mp.setattr(dubins_jax.study, "nominal_plan", namespace["nominal_plan"])
+        mp.setattr(dubins_jax.planning, "exact_join", namespace["exact_join"])
+        yield

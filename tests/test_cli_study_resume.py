@@ -20,7 +20,7 @@ import time
 import h5py
 import numpy as np
 import pytest
-from helpers import STAND_IN, TINY, assert_equal_files, flip_a_data_byte, listing, run
+from helpers import STAND_IN, TINY, assert_equal_files, flip_a_data_byte, listing, planned_by_stand_ins, run
 
 import dubins_jax.cli.chunks
 import dubins_jax.planning
@@ -37,11 +37,7 @@ ARGS = ["--chunk", "4", "--keep-trajectories", "6", "--no-progress"]
 
 @pytest.fixture(scope="module", autouse=True)
 def stand_in_planner():
-    with pytest.MonkeyPatch.context() as mp:
-        namespace = {"__name__": "stand_in_planner"}
-        exec(compile(STAND_IN, "STAND_IN", "exec"), namespace)
-        mp.setattr(dubins_jax.study, "nominal_plan", namespace["nominal_plan"])
-        mp.setattr(dubins_jax.planning, "exact_join", namespace["exact_join"])
+    with planned_by_stand_ins():
         yield
 
 

@@ -19,10 +19,8 @@ import sys
 
 import h5py
 import pytest
-from helpers import STAND_IN, TINY, assert_equal_files, flip_a_data_byte, run
+from helpers import STAND_IN, TINY, assert_equal_files, flip_a_data_byte, planned_by_stand_ins, run
 
-import dubins_jax.planning
-import dubins_jax.study
 from dubins_jax.cli import main
 from dubins_jax.results import OutputBusy, output_lock
 from dubins_jax.sweep import CHECKSUM_ATTR, WorkDir, cell_digest
@@ -39,11 +37,7 @@ def cfg(tmp_path_factory):
 
 @pytest.fixture(scope="module", autouse=True)
 def stand_in_planner():
-    with pytest.MonkeyPatch.context() as mp:
-        namespace = {"__name__": "stand_in_planner"}
-        exec(compile(STAND_IN, "STAND_IN", "exec"), namespace)
-        mp.setattr(dubins_jax.study, "nominal_plan", namespace["nominal_plan"])
-        mp.setattr(dubins_jax.planning, "exact_join", namespace["exact_join"])
+    with planned_by_stand_ins():
         yield
 
 

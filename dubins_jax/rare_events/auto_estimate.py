@@ -182,19 +182,23 @@ def _falsify(ls: LimitState, key, z, g, options: FalsifyOptions) -> Falsificatio
     return falsify(ls, key, options, candidates=(z, g))
 
 
+def _nearest(x, centres) -> np.ndarray:
+    """The index of each row of x's nearest centre."""
+    return np.argmin(np.sum(x * x, 1)[:, None] - 2 * x @ centres.T + np.sum(centres**2, 1)[None, :], axis=1)
+
+
 def _falsify_points(fal: Falsification | None) -> np.ndarray:
     if fal is None or not fal.found:
         return np.zeros((0, 0))
-    regions = getattr(fal, "regions", None)
-    if regions is not None and len(regions.z):
-        return np.asarray(regions.z)
+    if len(fal.regions.z):
+        return np.asarray(fal.regions.z)
     ok = np.isfinite(fal.restarts_beta)
     return fal.restarts_z[ok]
 
 
 def _design(fal: Falsification | None) -> np.ndarray:
     """falsify's regions' design points within `BETA_WINDOW` of the first, at most `MAX_DESIGN`."""
-    if fal is None or not fal.found or getattr(fal, "regions", None) is None or not len(fal.regions.z):
+    if fal is None or not fal.found or not len(fal.regions.z):
         return np.zeros((0, 0))
     reg = fal.regions
     keep = np.asarray(reg.beta) <= float(reg.beta[0]) + BETA_WINDOW
@@ -293,9 +297,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
         if has_modes:
             far += float(v[defensive[f] > 0.5].sum())
         if len(regions) and len(v):
-            zf = z[f]
-            sq = np.sum(zf * zf, 1)[:, None] - 2 * zf @ regions.T + np.sum(regions**2, 1)[None, :]
-            near = np.argmin(sq, axis=1)
+            near = _nearest(z[f], regions)
             labels.append(near)
             r1 += np.bincount(near, weights=v, minlength=len(regions))
             r2 += np.bincount(near, weights=v * v, minlength=len(regions))
@@ -432,11 +434,6 @@ def _modes_family(modes, dim: int, share: float) -> _Family:
     form = np.exp(-0.5 * (betas**2 - betas.min() ** 2))
     w = 0.5 / len(modes) + 0.5 * form / form.sum()
     return _family(modes, np.eye(dim), share * w / w.sum(), True)
-
-
-def _nearest(x, centres) -> np.ndarray:
-    """The index of each row of x's nearest centre."""
-    return np.argmin(np.sum(x * x, 1)[:, None] - 2 * x @ centres.T + np.sum(centres**2, 1)[None, :], axis=1)
 
 
 def _design_families(points, weights, design, share: float, failures=None) -> list:
