@@ -208,7 +208,6 @@ def honesty():
 # Measured over 20 seeds × the five analytic cases at 10⁵ rollouts (the guide's table): these
 # fall short of the criterion, and the test says so until they do not.
 SHORT = {
-    "is": "trusted intervals hold the truth in 89% (86 of 97); parabolic 76%",
     "ce": "trusted intervals hold the truth in 86% (18 of 21)",
     "subset": "one trusted two-region run is 3.5× off (its 4 runs agreed on the slab alone)",
 }
@@ -232,12 +231,16 @@ def test_trusted_intervals_hold_the_truth(honesty, method):
 @pytest.mark.slow
 def test_auto_is_trusted_on_the_easy_cases_and_right_whenever_trusted(honesty):
     """`auto` is trusted, and right, on every seed of the cases a defensive mixture resolves
-    at this budget (linear, parabolic); on every case, a trusted `auto` interval holds the
-    truth in ≥ 90% of its runs (the test above) and is never off by more than 3×. Where it is
-    not trusted its diagnostics say why. (Trusted on every case and seed is not reached: on the
-    thin bands it is mostly not trusted, on the two-region system in 15 of 20; the guide has the table.)"""
+    at this budget (linear, parabolic), and on at least 70% of the seeds of every other case;
+    a trusted `auto` interval holds the truth in ≥ 90% of its runs (the test above) and is
+    never off by more than 3×. Where it is not trusted its diagnostics say why. (Trusted on
+    every case and seed is not reached: 14 of 20 on the two-region system, 17 and 16 of 20 on
+    the thin bands; the guide has the table.)"""
     runs = [r for r in honesty["runs"] if r["method"] == "auto"]
     easy = [r for r in runs if r["case"] in ("linear", "parabolic")]
     assert all(r["trusted"] for r in easy), [(r["case"], r["seed"], r["diagnostics"]) for r in easy]
     assert sum(r["covers"] for r in easy) >= 0.9 * len(easy)
+    for case in {r["case"] for r in runs}:
+        mine = [r for r in runs if r["case"] == case]
+        assert sum(r["trusted"] for r in mine) >= 0.7 * len(mine), (case, [r["diagnostics"][:1] for r in mine])
     assert all(r["diagnostics"] for r in runs if not r["trusted"])

@@ -198,3 +198,41 @@ def test_auto_is_trusted_and_right_on_the_two_region_system():
     est = auto(case.make(), jax.random.PRNGKey(1), 100_000)
     assert est.trusted, est.diagnostics
     assert est.ci[0] <= case.p <= est.ci[1] and est.cov <= 0.3
+
+
+def test_a_bound_far_above_the_ratios_leaves_their_tail_to_fit():
+    """A defensive share bounds φ/q by 1/α₀ = 10, but where the failures' ratios are near p
+    (1e-5) that bound says nothing about the spread a sample shows: a Pareto-tailed sample is
+    still flagged. A bound within a few times the ratios' mean leaves no tail to fit."""
+    heavy = 1e-5 * (np.random.default_rng(3).pareto(1.25, 5000) + 1.0)
+    far, reasons = weighted_checks(heavy, bound=10.0)
+    assert far["khat"] > MAX_KHAT and any("Pareto" in r for r in reasons)
+    near, reasons = weighted_checks(np.clip(heavy / heavy.mean(), 0, 2.0), bound=2.0)
+    assert math.isnan(near["khat"]) and not any("Pareto" in r for r in reasons)
+
+
+def test_a_heavy_tail_spread_over_many_regions_shows_in_the_pooled_fit():
+    """Twelve regions, each with a few hundred Pareto(1.25)-tailed ratios: each region's own
+    fit is noisy, the pooled fit (each region over its own mean) sees the common tail."""
+    gen = np.random.default_rng(4)
+    parts = [10.0**j * (gen.pareto(1.25, 300) + 1.0) for j in range(-6, 6)]
+    labels = np.repeat(np.arange(12), 300)
+    checks, reasons = weighted_checks(np.concatenate(parts), groups=labels)
+    assert checks["khat"] > MAX_KHAT and any("Pareto" in r for r in reasons)
+
+
+def test_high_dimensional_centres_move_along_the_failure_directions_only():
+    """Above the dimension where covariances are fitted, each centre moves to its points' mean
+    projected onto the span of the centres: in D = 400 the points' mean carries noise of size
+    √(D/n) ≈ 0.9 in the other directions, which the projection removes exactly."""
+    from dubins_jax.rare_events.auto_estimate import _shifted_means, _span
+
+    d = 400
+    gen = np.random.default_rng(5)
+    points = gen.standard_normal((500, d))
+    points[:, 0] += 3.3  # failure lies along z₁, further out than the nearest failure
+    centres = np.zeros((1, d))
+    centres[0, 0] = 1.6
+    moved = _shifted_means(points, np.ones(len(points)), centres, _span(centres))
+    assert np.linalg.norm(points.mean(0)[1:]) > 0.5
+    assert moved[0, 0] == pytest.approx(points[:, 0].mean()) and np.all(moved[0, 1:] == 0.0)

@@ -118,7 +118,7 @@ def _screen(ls: LimitState, key, n: int, chunk: int):
     p = float(v.sum() / n)
     var = max(float((v * v).sum()) / n - p * p, 0.0) / n
     cov = math.sqrt(var) / p if p > 0 else math.inf
-    checks, reasons = weighted_checks(v, bounded=True)
+    checks, reasons = weighted_checks(v, bound=1.0 / a)  # φ/q ≤ 1/a, and the failures' ratios lie near 1
     k_plain = int(f[:n_plain].sum())
     lo_bound = poisson_bounds(k_plain, n_plain)[0]
     hi_bound = min(1.0, poisson_bounds(int(f.sum()), n)[1] / a)
@@ -320,7 +320,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     far_share = far / s1 if s1 > 0 else 0.0
     for j in np.argsort(-r1):
         share, ess = r1[j] / s1 if s1 > 0 else 0.0, r1[j] ** 2 / r2[j] if r2[j] > 0 else 0.0
-        if share >= REGION_SHARE and ess < REGION_ESS:
+        if share >= REGION_SHARE and ess < REGION_ESS * share:
             reasons.append(
                 f"the region at |z| = {np.linalg.norm(regions[j]):.2f} gives {share:.0%} of p "
                 f"from {ess:.1f} effective failures"
@@ -412,6 +412,12 @@ def _fit(points, weights, means) -> list:
     return [(float(pi[j]), mu[j], cov[j]) for j in range(len(mu))]
 
 
+def _widened(cov) -> np.ndarray:
+    """2Σ + `WIDEN`·I: a copy whose tails outlast φ's where a fit from few points came out
+    narrow, or where the failure set curves away from it."""
+    return 2.0 * cov + WIDEN * np.eye(len(cov))
+
+
 def _fitted_families(points, weights, means, share: float) -> list:
     """One family per fitted component, its share half the fit's and half uniform (a region
     with few points still gets its draws)."""
@@ -423,7 +429,7 @@ def _fitted_families(points, weights, means, share: float) -> list:
         # outlast φ's where the fit's covariance, from few points, came out too narrow)
         w = share * (0.5 * pj + 0.5 / k)
         out.append(_family(m[None], np.linalg.cholesky(c), [0.5 * w], True))
-        out.append(_family(m[None], np.linalg.cholesky(c + WIDEN * np.eye(len(m))), [0.5 * w], True))
+        out.append(_family(m[None], np.linalg.cholesky(_widened(c)), [0.5 * w], True))
     return out
 
 
@@ -436,7 +442,39 @@ def _modes_family(modes, dim: int, share: float) -> _Family:
     return _family(modes, np.eye(dim), share * w / w.sum(), True)
 
 
-def _design_families(points, weights, design, share: float, failures=None) -> list:
+def _span(*centres) -> np.ndarray:
+    """An orthonormal basis (D, r) of the span of the rows of `centres` (falsify's design
+    points and the distinct failure points near them): the directions failure lies in."""
+    c = np.concatenate([np.asarray(x, np.float64).reshape(-1, x.shape[-1]) for x in centres if len(x)])
+    _u, s, vt = np.linalg.svd(c, full_matrices=False)
+    return vt[s > 1e-9 * max(float(s.max()), 1e-300)].T
+
+
+def _projected_mean(x, w, basis) -> np.ndarray:
+    """The w-weighted mean of the rows of x, projected onto the columns of `basis`."""
+    return basis @ (basis.T @ ((w / w.sum()) @ x))
+
+
+def _shifted_means(points, weights, centres, basis) -> np.ndarray:
+    """Above `FIT_DIM`: each centre moved to the weighted mean of the points nearest it,
+    projected onto `basis` (K, D). The points' mean in the D − r directions failure does not
+    depend on is noise of size √(D/n) (2.9 for the subset runs' levels in D = 500), and a
+    mean that far off multiplies the ratios' second moment by e^{‖noise‖²}; in the failure
+    directions it moves the centre from the nearest failure to where failure is likeliest."""
+    x = np.asarray(points, np.float64).reshape(-1, centres.shape[1])
+    w = np.asarray(weights, np.float64)
+    out = np.array(centres, np.float64, copy=True)
+    if not len(x) or not basis.shape[1]:
+        return out
+    near = _nearest(x, centres)
+    for j in range(len(centres)):
+        sel = near == j
+        if sel.sum() >= 2 and w[sel].sum() > 0:
+            out[j] = _projected_mean(x[sel], w[sel], basis)
+    return out
+
+
+def _design_families(points, weights, design, share: float, failures=None, basis=None) -> list:
     """One Gaussian per design point, fitted (D ≤ `FIT_DIM`) to the weighted points nearest
     it (covariance + `COV_FLOOR`·I; N(z*, I) where fewer than D + 2 points are nearest or D
     is larger): a region's whole extent in one component, where the fitted mixture splits it
@@ -462,6 +500,8 @@ def _design_families(points, weights, design, share: float, failures=None) -> li
             mean = ww @ x[sel]
             dx = x[sel] - mean
             cov = (ww[:, None] * dx).T @ dx + COV_FLOOR * np.eye(d)
+        elif d > FIT_DIM and basis is not None and sel.sum() >= 2 and w[sel].sum() > 0:
+            mean = _projected_mean(x[sel], w[sel], basis)  # as `_shifted_means`
         out.append(_family(mean[None], np.linalg.cholesky(cov), [share * shares[j]], True))
     return out
 
@@ -478,12 +518,16 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int,
     d = ls.dim
     design = np.zeros((0, d)) if design is None else np.asarray(design, np.float64).reshape(-1, d)
     fams = _defensive(d)
+    high = d > FIT_DIM and len(modes) >= 1 and len(points) >= 2
+    basis = _span(modes, design) if high else None
     if len(design):
-        fams = fams + _design_families(points, point_w, design, DESIGN_SHARE)
+        fams = fams + _design_families(points, point_w, design, DESIGN_SHARE, basis=basis)
     share = 1.0 - sum(float(np.exp(f.log_w).sum()) for f in fams)
     fitted = d <= FIT_DIM and len(modes) >= 1 and len(points) >= 2
     if fitted:
         mode_fams = _fitted_families(points, point_w, modes, share)
+    elif high:
+        mode_fams = [_modes_family(_shifted_means(points, point_w, modes, basis), d, share)]
     elif len(modes):
         mode_fams = [_modes_family(modes, d, share)]
     else:  # nothing found: the nominal and wide shares alone
@@ -495,12 +539,15 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int,
     for r in range(PILOTS):
         # each pilot refits the mixture to its own weighted failures, with the points before
         pilot, fz, fv = _mixture_is(ls, fold(key, 2 + r), n_pilot, fams + mode_fams, chunk, "is pilot", modes)
-        if not (fitted and len(fz) >= 20):
+        if not ((fitted or high) and len(fz) >= 20):
             break
         pts = np.concatenate([fz, pts])
         wts = np.concatenate([fv / fv.sum(), 0.5 * wts])
         if len(design):
-            fams = _defensive(d) + _design_families(pts, wts, design, DESIGN_SHARE, (fz, fv))
+            fams = _defensive(d) + _design_families(pts, wts, design, DESIGN_SHARE, (fz, fv), basis)
+        if high:
+            mode_fams = [_modes_family(_shifted_means(pts, wts, modes, basis), d, share)]
+            continue
         start = np.concatenate([_means(mode_fams), _regions([fz]).reshape(-1, d)])
         mode_fams = _fitted_families(pts, wts, start[:MAX_COMPONENTS], share)
     n_pilot *= r + 1

@@ -251,9 +251,10 @@ def _mixture_log_ratio(z, means, log_w, scales=None):
 
 def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
     """Sample n rows from the mixture Σ_j w_j N(μ_j, I) and return (p̂, sd, ess, z_kept,
-    g_kept, w_kept, v), v the failures' integrand values w·1_F (for `trust.weighted_checks`)."""
+    g_kept, w_kept, v, labels), v the failures' integrand values w·1_F and labels the mixture
+    component each failure was drawn from (for `trust.weighted_checks`)."""
     s1 = s2 = 0.0
-    kz, kg, kw, fv = [], [], [], []
+    kz, kg, kw, fv, fl = [], [], [], [], []
     n_kept = 0
     cum = np.cumsum(np.exp(log_w))
     for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
@@ -265,6 +266,7 @@ def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
         lr = _mixture_log_ratio(z, means, log_w)
         w = np.exp(lr) * (g <= 0)
         fv.append(w[w > 0])
+        fl.append(comp[w > 0])
         s1 += w.sum()
         s2 += (w * w).sum()
         take = max(0, min(m, KEEP_SAMPLES - n_kept))
@@ -275,7 +277,8 @@ def _is_estimate(ls, key, n: int, means, log_w, chunk: int):
     p = s1 / n
     var = max(s2 / n - p * p, 0.0) / n
     ess = s1 * s1 / s2 if s2 > 0 else 0.0
-    return p, math.sqrt(var), ess, np.concatenate(kz), np.concatenate(kg), np.concatenate(kw), np.concatenate(fv)
+    kept = (np.concatenate(kz), np.concatenate(kg), np.concatenate(kw))
+    return p, math.sqrt(var), ess, *kept, np.concatenate(fv), np.concatenate(fl)
 
 
 def _normal_ci(p, sd):
@@ -334,9 +337,12 @@ def importance_sampling(
     if defensive > 0:
         comp_means = np.concatenate([np.zeros((1, ls.dim)), means])
         comp_log_w = np.concatenate([[math.log(defensive)], log_w + math.log1p(-defensive)])
-    p, sd, _ess, z, g, w, v = _is_estimate(ls, ks, n, comp_means, comp_log_w, chunk)
+    p, sd, _ess, z, g, w, v, labels = _is_estimate(ls, ks, n, comp_means, comp_log_w, chunk)
     cov = sd / p if p > 0 else math.inf
-    checks, reasons = weighted_checks(v, bounded=defensive > 0)
+    # k̂ region by region (the component each failure came from); the nominal share's bound
+    # 1/α₀ lies far above the typical failure's ratio, so it leaves a tail to fit
+    bound = 1.0 / defensive if defensive > 0 else math.inf
+    checks, reasons = weighted_checks(v, bound=bound, groups=labels)
     if defensive > 0 and p > 0:  # where the nominal share dominates q, α₀·w > 1/2
         nominal = float(v[v * defensive > 0.5].sum()) / (p * n)
         checks["uncovered_share"] = nominal
@@ -430,7 +436,7 @@ def cross_entropy(
     n = int(budget - spent)
     if n < 1:
         raise RuntimeError(f"cross entropy: the budget ({budget}) is spent by the adaptation; raise --budget")
-    p, sd, _ess, z, g, w, v = _is_estimate(ls, fold(key, 1), n, mu[None], np.zeros(1), chunk)
+    p, sd, _ess, z, g, w, v, _labels = _is_estimate(ls, fold(key, 1), n, mu[None], np.zeros(1), chunk)
     cov = sd / p if p > 0 else math.inf
     checks, reasons = weighted_checks(v)
     if not converged:

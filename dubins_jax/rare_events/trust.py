@@ -30,6 +30,7 @@ import numpy as np
 
 MIN_ESS = 20.0  # effective weighted failures below which an interval is not trusted
 MAX_KHAT = 0.7  # Pareto k̂ above which the weights' variance is effectively infinite
+BOUND_SPAN = 20.0  # a bound on the ratios this many times their mean leaves no tail to fit
 MAX_SHARE = 0.25  # the largest weight's share of the estimate above which it is not trusted
 Z95 = 1.959963984540054
 Z99 = 2.5758293035489004
@@ -89,18 +90,22 @@ def pareto_khat(values) -> float:
     return (k_n * k_post + 10 * 0.5) / (k_n + 10)
 
 
-def weighted_checks(values, min_ess: float = MIN_ESS, bounded: bool = False, groups=None) -> tuple[dict, list[str]]:
+def weighted_checks(values, min_ess: float = MIN_ESS, bound: float = math.inf, groups=None) -> tuple[dict, list[str]]:
     """The weighted failures' checks: ({ess, khat, max_share}, reasons not to trust).
 
     Args:
         values: (k,) the integrand values v = w·1_F of the failures (any order).
         min_ess: the effective number below which the interval is not trusted.
-        bounded: the ratios have a small known bound (no tail to fit: k̂ is not used).
-        groups: optional (k,) integer labels, the failure region of each value. k̂ is then
-            the largest over the groups that give ≥ 5% of the sum from ≥ 20 values: the
+        bound: a known bound on the ratios. Within `BOUND_SPAN` of the values' mean there is
+            no tail to fit and k̂ is not used; far above it (a nominal share's 1/α₀ = 10 where
+            the typical failure's ratio is p ~ 1e-5) the bound says nothing about the spread
+            a finite sample shows.
+        groups: optional (k,) integer labels, the failure region of each value: the
             values of two regions sampled at different rates form two populations whose
-            joint upper tail looks heavy though each is light (a region whose own tail is
-            heavy still shows, and one with too few values fails the effective-number
+            joint upper tail looks heavy though each is light. k̂ is then the largest of the
+            fits to each group giving ≥ 5% of the sum from ≥ 20 values and of one fit to
+            those groups' values pooled, each over its group's mean (a region whose own tail
+            is heavy still shows, and one with too few values fails the effective-number
             checks instead).
     """
     v = np.asarray(values, np.float64)
@@ -109,18 +114,19 @@ def weighted_checks(values, min_ess: float = MIN_ESS, bounded: bool = False, gro
     s1, s2 = float(v.sum()), float((v * v).sum())
     ess = s1 * s1 / s2 if s2 > 0 else 0.0
     share = float(v.max() / s1) if s1 > 0 else math.nan
-    if bounded:
+    if s1 > 0 and bound <= BOUND_SPAN * s1 / v.size:
         khat = math.nan
     elif labels is None:
         khat = pareto_khat(v)
     else:
-        ks = [
-            pareto_khat(v[labels == j])
-            for j in np.unique(labels)
-            if (labels == j).sum() >= 20 and v[labels == j].sum() >= 0.05 * s1
-        ]
-        ks = [k for k in ks if math.isfinite(k)]
-        khat = max(ks) if ks else pareto_khat(v)
+        # each region's own fit, and one fit to the regions' values pooled, each over its
+        # region's mean: a heavy tail spread thinly over several regions shows in the pooled
+        # fit, a few heavy values in one region in its own
+        parts = [v[labels == j] for j in np.unique(labels)]
+        parts = [vj for vj in parts if vj.size >= 20 and vj.sum() >= 0.05 * s1]
+        fits = [pareto_khat(np.concatenate([vj / vj.mean() for vj in parts]))] if parts else [pareto_khat(v)]
+        ks = [k for k in fits + [pareto_khat(vj) for vj in parts] if math.isfinite(k)]
+        khat = max(ks) if ks else math.nan
     reasons = []
     if ess < min_ess:
         reasons.append(f"only {ess:.1f} effective weighted failures (need {min_ess:g})")
