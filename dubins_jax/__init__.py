@@ -17,6 +17,7 @@ Public API (everything else is private or reachable through its module):
     plan_starts                                               (planning.batch: any number of starts, one compilation)
     Config, load_toml, from_dict                              (config)
     load_study, StudyInputs                                   (study: a TOML config → rollout_batch's inputs)
+    basin, BasinMaps                                          (basins: capture maps over a grid of starts)
     use_all_cores                                             (devices: the command line's one device per core)
 """
 
@@ -75,6 +76,7 @@ _EXPORTS = {
     "latent": ("latent_layout", "rollout_z", "z_from_keys"),
     "config": ("Config", "ConfigError", "from_dict", "load_toml"),
     "study": ("StudyInputs", "load_study"),
+    "basins": ("BasinMaps", "basin"),
     "devices": ("use_all_cores",),
 }
 _MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}

@@ -499,3 +499,108 @@ def write_study(
         for k, v in summaries[c].items():
             g.attrs[k] = v
     return summaries
+
+
+# ---------------------------------------------------------------- basin files (`dubins-jax basin`)
+
+#: (long_name, units, dtype) of each map of a basin file, per controller group, and of t_star at the root
+BASIN_MAPS = {
+    "captured": ("fraction of the repeats captured (in the δ-band from some time to the horizon)", "1", "f4"),
+    "reached": ("fraction of the repeats that reached the δ-band within the horizon", "1", "f4"),
+    "t_reach": ("median time to reach the δ-band over the repeats that reached it", "s", "f4"),
+    "t_capture": ("median capture time over the captured repeats", "s", "f4"),
+    "control_cost": ("median control cost ∫u² dt up to t_reach (the whole horizon if never reached)", "rad2 s-1", "f4"),
+    "time_ratio": ("t_reach / T*, the median time to reach over the exact minimum time to join C", "1", "f4"),
+}
+#: the key, in a basin chunk's `metrics`, of the values no controller owns (T*)
+BASIN_GRID_KEY = "@grid"
+BASIN_T_STAR = ("exact minimum time T* to join C tangentially (float64 exact solver, nominal vehicle)", "s", "f8")
+BASIN_AXES = {
+    "theta": ("start heading θ", "rad"),
+    "y": ("start y relative to the orbit's centre", "m"),
+    "x": ("start x relative to the orbit's centre", "m"),
+}
+
+
+def _basin_axes(group: h5py.Group, axes: dict) -> list:
+    """The dimension scales theta, y, x of `group` (every group has its own, so that each
+    opens on its own as a dataset with named coordinates)."""
+    scales = []
+    for name in ("theta", "y", "x"):
+        ds = group.create_dataset(name, data=np.asarray(axes[name], np.float64))
+        ds.attrs["long_name"], ds.attrs["units"] = BASIN_AXES[name]
+        ds.make_scale(name)
+        scales.append(ds)
+    return scales
+
+
+def _basin_map(group: h5py.Group, name: str, spec, shape, scales) -> h5py.Dataset:
+    long_name, units, dtype = spec
+    ds = group.create_dataset(name, shape=shape, dtype=dtype, fillvalue=np.nan)
+    ds.attrs["long_name"], ds.attrs["units"] = long_name, units
+    for i, scale in enumerate(scales):
+        ds.dims[i].attach_scale(scale)
+    return ds
+
+
+def _grid_pieces(lo: int, n: int, shape):
+    """Points [lo, lo + n) of a (n_θ, n_y, n_x) grid flattened in C order, as (index of the
+    map, slice of the chunk, shape of the piece): whole rows of one θ at once."""
+    _, ny, nx = shape
+    i, end = lo, lo + n
+    while i < end:
+        t, rest = divmod(i, ny * nx)
+        y, x = divmod(rest, nx)
+        if x == 0 and end - i >= nx:
+            rows = min((end - i) // nx, ny - y)
+            yield (t, slice(y, y + rows), slice(0, nx)), slice(i - lo, i - lo + rows * nx), (rows, nx)
+            i += rows * nx
+        else:
+            k = min(nx - x, end - i)
+            yield (t, slice(y, y + 1), slice(x, x + k)), slice(i - lo, i - lo + k), (1, k)
+            i += k
+
+
+def write_basin(
+    fh: h5py.File, config_json: str, seed: int, identity: str, axes: dict, controllers, chunks, summarize, progress=None
+) -> dict:
+    """Stream a basin's chunks (`basins.basin_chunks`) into an open file and add the summaries.
+
+    Layout: root attrs kind = "basin", config, identity (config and grid), provenance; root
+    scales theta, y, x and t_star (θ, y, x); one group per controller with its own scales and
+    the maps `BASIN_MAPS` (θ, y, x), its summary as attributes.  Memory holds one chunk.
+
+    Args:
+        axes: {"theta", "y", "x"} → the grid's axes; summarize(maps, t_star) → summary dict,
+            called on the stored maps at the end (`basins.summarize_maps`).
+
+    Returns:
+        controller → summary dict.
+    """
+    write_provenance(fh, config_json, seed)
+    fh.attrs["kind"] = "basin"
+    fh.attrs["identity"] = identity
+    shape = tuple(len(axes[k]) for k in ("theta", "y", "x"))
+    t_star = _basin_map(fh, "t_star", BASIN_T_STAR, shape, _basin_axes(fh, axes))
+    groups = {}
+    for c in controllers:
+        g = fh.create_group(c)
+        scales = _basin_axes(g, axes)
+        groups[c] = {name: _basin_map(g, name, spec, shape, scales) for name, spec in BASIN_MAPS.items()}
+    for ch in chunks:
+        if (err := write_error(fh)) is not None:
+            raise err
+        for where, part, piece in _grid_pieces(ch.start, ch.n, shape):
+            t_star[where] = np.asarray(ch.metrics[BASIN_GRID_KEY]["t_star"])[part].reshape(piece)
+            for c, maps in groups.items():
+                for name, ds in maps.items():
+                    ds[where] = np.asarray(ch.metrics[c][name])[part].reshape(piece)
+        if progress:
+            progress(ch.n)
+    summaries = {}
+    t_all = t_star[()]
+    for c, maps in groups.items():
+        summaries[c] = summarize({name: ds[()] for name, ds in maps.items()}, t_all)
+        for k, v in summaries[c].items():
+            fh[c].attrs[k] = v
+    return summaries

@@ -101,12 +101,12 @@ def cache_args(p):
 def build_parser() -> argparse.ArgumentParser:
     # Deliberately lazy: the commands import the library and JAX (seconds), which `main` lets
     # happen only once a Ctrl-C is handled (`signals.quiet_while_importing`).
-    from . import bench, failure, falsify, plan, plot, reproduce, study, sweep, tune
+    from . import basin, bench, failure, falsify, plan, plot, reproduce, study, sweep, tune
 
     parser = TopParser(prog="dubins-jax")
     parser.add_argument("--version", action="version", version=f"%(prog)s {dubins_jax.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser, title="commands", metavar="COMMAND")
-    for command in (reproduce, study, sweep, plan, bench, plot, tune, falsify, failure):
+    for command in (reproduce, study, sweep, basin, plan, bench, plot, tune, falsify, failure):
         command.add_parser(sub, common)  # each sets its `run` as the default of `args.run`
     # from the commands just registered, so that the description cannot leave one out
     parser.description = f"Command line: `dubins-jax {' | '.join(sub.choices)}` (also `python -m dubins_jax`)."

@@ -248,11 +248,14 @@ class ChunkStore:
         print(f"dubins-jax: {self._name(i)} {reason}; recomputing it", file=sys.stderr, flush=True)
         return False
 
-    def chunks(self, cfg, ref, keys, *, chunk=None, keep_trajectories=0, progress=None):
+    def chunks(self, cfg, ref, keys, *, chunk=None, keep_trajectories=0, progress=None, ranges=None, compute=None):
         """The study's chunks (`study.iter_chunks`), the verified stored ones read back and the
         others computed and stored as they come; `progress` is told of each (`skip` for a
-        reused one).  On a process other than the writer, nothing is yielded."""
-        ranges = studies.chunk_ranges(cfg, chunk=chunk)
+        reused one).  On a process other than the writer, nothing is yielded.
+
+        Another run made of chunks (`basin`) passes its own `ranges`, (first, n) pairs, and
+        `compute(skip)`, which yields the chunks not in `skip` as `study.Chunk`s."""
+        ranges = ranges if ranges is not None else studies.chunk_ranges(cfg, chunk=chunk)
         plan = plan_digest(ref)
         found = np.zeros(len(ranges), bool)
         if self.writer:
@@ -262,16 +265,14 @@ class ChunkStore:
             reused = sum(n for (_, n), f in zip(ranges, found) if f)
             print(
                 f"resuming from {str(self.path)!r}: {int(found.sum())} of {len(ranges)} chunks "
-                f"({reused} of {cfg.samples} samples) verified and reused",
+                f"({reused} of {sum(n for _, n in ranges)} samples) verified and reused",
                 flush=True,
             )
-        computed = studies.iter_chunks(
-            cfg,
-            ref,
-            keys,
-            chunk=chunk,
-            keep_trajectories=keep_trajectories,
-            skip={lo for (lo, _), f in zip(ranges, found) if f},
+        skip = {lo for (lo, _), f in zip(ranges, found) if f}
+        computed = (
+            compute(skip)
+            if compute is not None
+            else studies.iter_chunks(cfg, ref, keys, chunk=chunk, keep_trajectories=keep_trajectories, skip=skip)
         )
         for i, (lo, n) in enumerate(ranges):
             if found[i]:

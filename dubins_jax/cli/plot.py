@@ -9,7 +9,9 @@ from pathlib import Path
 
 import h5py
 
+from ..basin_figures import basin_figures, is_basin_file
 from ..figures import plot_file
+from .basin import refuse_diff
 from .context import RunContext
 from .errors import Refused, one_line
 from .flags import figure_args
@@ -22,6 +24,7 @@ def add_parser(sub, common) -> None:
     p.add_argument("file", help="a results file written by reproduce, study or sweep")
     p.add_argument("--out", help="output folder (default: next to the file, <name>_figures)")
     p.add_argument("--force", action="store_true", help="write into a folder that already holds files")
+    p.add_argument("--diff", metavar="A,B", help="a basin file: also the map of A's capture probability minus B's")
     figure_args(p)
     p.set_defaults(run=run)
 
@@ -41,6 +44,11 @@ def plottable(path: Path, text: str) -> None:
                 for g in ("falsify/states", "failure/g"):
                     if g.split("/")[0] in fh:
                         fh[g][()]
+                return
+            if is_basin_file(fh):  # `dubins-jax basin`: its figures read these
+                for c in cfg["controllers"]:
+                    fh[c.rpartition(":")[2]]["captured"][()]
+                fh["t_star"][()]
                 return
             if fh.attrs.get("kind") == "tune":  # `dubins-jax tune`: its figure reads these
                 for g in ("gradient/rollouts", "random_search/best_so_far", "validation/tuned/values"):
@@ -80,6 +88,12 @@ WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EROFS, 
 def run(args, ctx: RunContext) -> int:
     path = Path(args.file)
     plottable(path, args.file)
+    with h5py.File(path, "r") as fh:
+        basin = is_basin_file(fh)
+        groups = [c.rpartition(":")[2] for c in json.loads(fh.attrs["config"])["controllers"]]
+    if args.diff and not basin:
+        raise Refused(f"--diff = {args.diff!r}: only for a basin file (`dubins-jax basin`); {args.file!r} is not one")
+    diff = refuse_diff(args.diff, groups) if args.diff else None
     out = Path(args.out) if args.out else path.with_name(path.stem + "_figures")
     folder_output(out, args.force)
     make_folder(ctx, out.parent)
@@ -89,6 +103,8 @@ def run(args, ctx: RunContext) -> int:
 
     def draw(tmp):
         try:
+            if basin:
+                return basin_figures(path, tmp, args.format, args.dpi, diff=diff)
             return plot_file(path, tmp, args.format, args.dpi)
         except OSError as err:
             if str(getattr(err, "filename", "") or "").startswith(str(tmp)) or err.errno in WRITE_ERRNOS:

@@ -13,6 +13,7 @@ line turns that into one line and exit 2).
 """
 
 from ..errors import ConfigError
+from .basin import MAX_STARTS, BasinConfig, basin_config, load_basin
 from .controllers import builtin_gains, check_builtin_gains, user_controllers
 from .parse import from_dict, known_keys, load_toml, merge, overrides_dict, parse_override, read_toml, with_overrides
 from .reference import reference_markdown
@@ -43,6 +44,10 @@ from .schema import (
 )
 
 __all__ = [
+    "MAX_STARTS",
+    "BasinConfig",
+    "basin_config",
+    "load_basin",
     "BUILTIN_GAIN_KEYS",
     "CLF_CONTROLLERS",
     "GAINS",

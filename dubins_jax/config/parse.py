@@ -267,6 +267,7 @@ def load_toml(path, *, allow_grid: bool = False, overrides=(), check: bool = Tru
     used by `dubins-jax sweep`) is split off and returned too: (Config, grid dict).
     """
     data = read_toml(path)
+    data.pop("basin", None)  # the grid of `dubins-jax basin` (`config.basin`); the rest is a study
     grid = data.pop("grid", None)
     if grid is not None and not allow_grid:
         raise ConfigError(f"grid = {grid!r}: this file defines a sweep; run it with `dubins-jax sweep`")

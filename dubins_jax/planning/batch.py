@@ -48,8 +48,11 @@ def _exact_plans(x0s, time, word, lengths, controls, vehicle, orbit, dt, n_steps
     )
 
 
-def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions()):
+def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions = PlannerOptions(), exact=None):
     """`plan_batch` over starts (B, 3), in fixed-size padded chunks sharded over all devices.
+
+    With `options.method == "exact"`, `exact` may be the `ExactSolution` of these starts
+    (`exact_join`, B rows), solved already by the caller: it is used instead of solving again.
 
     The planner runs in float32 in coordinates centred on the orbit: the starts are moved by
     −c in float64 first, and the plans' x0 and states are moved back by +c in float64 (x0 is
@@ -74,7 +77,13 @@ def plan_starts(starts, vehicle, orbit, dt, n_steps: int, *, options: PlannerOpt
         if options.method == "exact":
             # Solved on the host in float64 first: then the compiled program has no host
             # callback, and the persistent cache can keep it.
-            sol = exact_join(padded, vehicle, orbit)
+            if exact is None:
+                sol = exact_join(padded, vehicle, orbit)
+            else:  # the caller's rows of this chunk, padded like the starts
+                sol = jax.tree_util.tree_map(
+                    lambda a: np.concatenate([a[i : i + n], np.repeat(a[i + n - 1 : i + n], size - n, axis=0)]),  # noqa: B023
+                    exact,
+                )
             p = _exact_plans(
                 padded,
                 sol.time.astype(np.float32),
