@@ -85,6 +85,7 @@ nav:
       - Clusters and job arrays: guides/clusters.md
       - Rare failures: guides/rare-failures.md
       - Tuning gains: guides/tuning.md
+      - Basin-of-capture maps: guides/basins.md
   - Reference:
       - Command line: reference/cli.md
       - Configuration: reference/configuration.md
@@ -103,9 +104,11 @@ nav:
           - planning: reference/api/planning.md
           - config: reference/api/config.md
           - study: reference/api/study.md
+          - basins: reference/api/basins.md
           - results: reference/api/results.md
   - Findings:
       - Against the paper: findings/paper.md
       - The studies: findings/studies.md
+      - Basins of capture: findings/basins.md
   - Benchmarks: benchmarks.md
   - Known limitations: limitations.md

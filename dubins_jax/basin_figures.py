@@ -23,23 +23,12 @@ matplotlib.use("Agg")
 import matplotlib.colors
 import matplotlib.lines
 import matplotlib.pyplot as plt
+import matplotlib.ticker
 import numpy as np
 
-from .plotting import DEFAULT_DPI, orbit_axes, save_all
+from .plotting import COLORS, DEFAULT_DPI, orbit_axes, save_all
 
 MAX_SLICES = 6
-COLORS = (
-    "tab:blue",
-    "tab:green",
-    "tab:orange",
-    "tab:purple",
-    "tab:brown",
-    "tab:pink",
-    "tab:olive",
-    "tab:red",
-    "tab:cyan",
-    "tab:gray",
-)
 
 
 class _Basin:
@@ -81,7 +70,13 @@ def _caption(fig, text: str) -> None:
 def _panels(b: _Basin, rows: int):
     cols = len(b.slices)
     fig, axes = plt.subplots(
-        rows, cols, figsize=(2.55 * cols + 1.0, 2.45 * rows + 0.6), squeeze=False, sharex=True, sharey=True
+        rows,
+        cols,
+        figsize=(2.4 * cols + 1.2, 2.3 * rows + 0.7),
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+        layout="constrained",
     )
     return fig, axes
 
@@ -90,6 +85,8 @@ def _decorate(ax, b: _Basin, k: int, row: int, label: str) -> None:
     orbit_axes(ax, b.cfg)
     ax.set_xlim(b.x[0], b.x[-1])
     ax.set_ylim(b.y[0], b.y[-1])
+    for axis in (ax.xaxis, ax.yaxis):  # neighbouring panels' end ticks would run into each other
+        axis.set_major_locator(matplotlib.ticker.MaxNLocator(4, prune="both"))
     if row == 0:
         ax.set_title(f"θ = {b.theta[k]:.2f} rad", fontsize=9)
     if ax.get_subplotspec().is_first_col():
@@ -113,8 +110,8 @@ def _map_figure(b: _Basin, rows, title, colour, caption, **kw):
         for j, k in enumerate(b.slices):
             mesh = _mesh(axes[r, j], b, values[k], **kw)
             _decorate(axes[r, j], b, k, r, label)
-    fig.colorbar(mesh, ax=axes, shrink=0.9 if len(rows) > 1 else 1.0, label=colour, extend=extend)
-    fig.suptitle(title, x=0.45)
+    fig.colorbar(mesh, ax=axes, shrink=0.6 if len(rows) > 2 else 1.0, label=colour, extend=extend, aspect=30)
+    fig.suptitle(title, fontsize=12)
     _caption(fig, f"{b.size_text()} {b.slice_text()} Colour: {caption}")
     return fig
 
@@ -142,17 +139,18 @@ def build_basin_figures(path, diff=None) -> dict:
     )
     ratios = np.concatenate([b.maps[c]["time_ratio"].ravel() for c in b.controllers])
     finite = ratios[np.isfinite(ratios)]
-    hi = float(np.clip(np.percentile(finite, 95), 1.5, 10.0)) if finite.size else 2.0
+    hi = float(np.clip(np.percentile(finite, 99), 1.5, 4.0)) if finite.size else 2.0
     figs["basin_time_ratio"] = _map_figure(
         b,
         [(c, b.maps[c]["time_ratio"]) for c in b.controllers],
         "Time to reach the δ-band over the exact minimum time T*",
         "t_reach / T*",
         f"the median t_reach over the repeats that reached, divided by T* (the exact time to join C "
-        f"tangentially), on one scale from 0.5 to {hi:.2g} for every panel (darker is slower; values beyond "
-        "the scale take its end colour); grey: never reached within the horizon, or T* not computed. "
+        f"tangentially), on one scale from 0.5 to {hi:.2g} for every panel, white at 1 (red: slower than T*, "
+        "blue: faster, which the δ-band allows; values beyond the scale take its end colour); grey: never "
+        "reached within the horizon, or T* not computed. "
         "A ratio below 1 is possible: t_reach counts the entry into the δ-band, T* the tangent join of C.",
-        cmap=_cmap("magma_r"),
+        cmap=_cmap("RdBu_r", bad="0.6"),
         norm=matplotlib.colors.TwoSlopeNorm(vmin=0.5, vcenter=1.0, vmax=hi) if hi > 1.0 else None,
         extend="both",
     )
@@ -182,25 +180,24 @@ def build_basin_figures(path, diff=None) -> dict:
 
 
 def _boundary(b: _Basin):
-    cols = len(b.slices)
-    fig, axes = plt.subplots(1, cols, figsize=(2.9 * cols + 1.0, 3.3), squeeze=False, sharex=True, sharey=True)
-    handles = {}
-    for j, k in enumerate(b.slices):
-        ax = axes[0, j]
-        for i, c in enumerate(b.controllers):
+    """One row per controller: where it captures in most repeats (filled) and the 0.5 contour."""
+    fig, axes = _panels(b, len(b.controllers))
+    for r, c in enumerate(b.controllers):
+        color = COLORS.get(c, "tab:gray")
+        for j, k in enumerate(b.slices):
+            ax = axes[r, j]
             values = b.maps[c]["captured"][k]
-            color = COLORS[i % len(COLORS)]
+            fill = matplotlib.colors.ListedColormap(["white", matplotlib.colors.to_rgba(color, 0.35)])
+            _mesh(ax, b, (values >= 0.5).astype(float), cmap=fill, vmin=0.0, vmax=1.0)
             if len(b.x) > 1 and len(b.y) > 1 and np.nanmin(values) < 0.5 < np.nanmax(values):
-                ax.contour(b.x, b.y, values, levels=[0.5], colors=[color], linewidths=1.4)
-            handles[c] = matplotlib.lines.Line2D([], [], color=color, lw=1.4)
-        _decorate(ax, b, k, 0, "")
-    fig.legend(handles.values(), handles.keys(), loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
-    fig.suptitle("Basin boundary: where the capture probability crosses 0.5", x=0.45)
+                ax.contour(b.x, b.y, values, levels=[0.5], colors=[color], linewidths=1.2)
+            _decorate(ax, b, k, r, c)
+    fig.suptitle("Basin boundary: where the capture probability crosses 0.5", fontsize=12)
     _caption(
         fig,
-        f"{b.size_text()} {b.slice_text()} Each line is one controller's contour at capture probability 0.5 "
-        "(from the capture map): on one side it captures in most repeats, on the other it does not; a "
-        "controller with no line in a panel captures everywhere in it or nowhere (see basin_capture). C dashed.",
+        f"{b.size_text()} {b.slice_text()} Colour: filled where the controller captured in at least half "
+        "the repeats from that start, white elsewhere; the line is the contour at capture probability 0.5 "
+        "(from the capture map; none where a panel is all one side). C dashed.",
     )
     return fig
 

@@ -105,10 +105,9 @@ def point_ranges(n_points: int, chunk: int) -> list:
 
 
 def exact_times(starts, vehicle: Vehicle, radius: float):
-    """The float64 `ExactSolution` of orbit-centred starts (n, 3) against C of radius R."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="Explicitly requested dtype float64", category=UserWarning)
-        return exact_join(np.asarray(starts, np.float64), vehicle, Orbit((0.0, 0.0), float(radius)))
+    """The float64 `ExactSolution` of orbit-centred starts (n, 3) against C of radius R (NumPy
+    only)."""
+    return exact_join(np.asarray(starts, np.float64), vehicle, Orbit((0.0, 0.0), float(radius)))
 
 
 def reduce_repeats(metrics: dict, repeats: int) -> dict:
@@ -168,12 +167,17 @@ class _Setting(NamedTuple):
     t_star: bool
 
 
+def _nominal(s: _Setting) -> tuple[Vehicle, float]:
+    """The nominal vehicle (speed, turn radius) and R, as Python floats: what T* is solved for."""
+    return Vehicle(float(s.params.vehicle.speed), float(s.params.vehicle.turn_radius)), float(s.params.orbit.radius)
+
+
 def _evaluate(s: _Setting, grid: Grid, lo: int, n: int) -> tuple[np.ndarray, dict]:
     """(starts (n, 3) orbit-centred float64, metrics {group: maps (n,)} plus {GRID_KEY: {t_star}})
-    of grid points [lo, lo + n)."""
+    of grid points [lo, lo + n).  The exact solver (NumPy, a few ms a start) is most of the time
+    when T* is on; a run on 2 busy cores was measured slower with it in threads, so it is not."""
     starts = grid.points(lo, n)
-    vehicle = Vehicle(float(s.params.vehicle.speed), float(s.params.vehicle.turn_radius))
-    radius = float(s.params.orbit.radius)
+    vehicle, radius = _nominal(s)
     sol = exact_times(starts, vehicle, radius) if s.t_star else None
     t_star = sol.time if sol is not None else np.full(n, np.nan)
     r = s.repeats

@@ -40,20 +40,9 @@ import matplotlib.ticker
 import numpy as np
 
 from .config import BUILTIN_GAIN_KEYS
-from .plotting import DEFAULT_DPI, FORMATS, POSITION, draw_start, orbit_axes, save_all, save_figure  # noqa: F401 (FORMATS, POSITION: still reachable here)
+from .plotting import COLORS, DEFAULT_DPI, FORMATS, POSITION, draw_start, orbit_axes, save_all, save_figure  # noqa: F401 (FORMATS, POSITION: still reachable here)
 from .rare_events.figures import rare_figures
 from .results import read_results
-
-COLORS = {
-    "clf": "tab:blue",
-    "open_loop": "tab:red",
-    "mclf": "tab:green",
-    "mclf_paper": "tab:orange",
-    "tvlqr": "tab:purple",
-    "vector_field": "tab:brown",
-    "pure_pursuit": "tab:pink",
-    "kanayama_v": "tab:olive",
-}
 
 LABELS = {
     "control_cost": "control cost ∫u² dt (rad²/s)",

@@ -17,6 +17,17 @@ import numpy as np
 FORMATS = ("png", "pdf", "svg")
 DEFAULT_DPI = 110
 POSITION = ("x (m)", "y (m)")
+#: each built-in's colour in every figure
+COLORS = {
+    "clf": "tab:blue",
+    "open_loop": "tab:red",
+    "mclf": "tab:green",
+    "mclf_paper": "tab:orange",
+    "tvlqr": "tab:purple",
+    "vector_field": "tab:brown",
+    "pure_pursuit": "tab:pink",
+    "kanayama_v": "tab:olive",
+}
 
 
 def save_figure(fig, out_dir: Path, name: str, fmt: str = "png", dpi: int = DEFAULT_DPI) -> Path:

@@ -60,12 +60,17 @@ def basin_identity(cfg, grid, points: int) -> str:
 
 
 def _table(summaries: dict) -> str:
+    """The summary of every controller, one row each ("—" where T* was not computed)."""
+
+    def pct(v):
+        return f"{v:>9.1%}" if math.isfinite(v) else f"{'—':>9}"
+
     rows = [f"{'controller':<14} {'captured':>9} {'reached':>9} {'≤1.1·T*':>9} {'median t/T*':>12}"]
     for c, s in summaries.items():
         ratio = s["median_time_ratio"]
         rows.append(
-            f"{c:<14} {s['captured']:>9.1%} {s['reached']:>9.1%} {s['within_10pct']:>9.1%} "
-            f"{ratio if math.isfinite(ratio) else float('nan'):>12.3f}"
+            f"{c:<14} {pct(s['captured'])} {pct(s['reached'])} {pct(s['within_10pct'])} "
+            + (f"{ratio:>12.3f}" if math.isfinite(ratio) else f"{'—':>12}")
         )
     return "\n".join(rows)
 
