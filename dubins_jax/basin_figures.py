@@ -187,7 +187,7 @@ def _boundary(b: _Basin):
         for j, k in enumerate(b.slices):
             ax = axes[r, j]
             values = b.maps[c]["captured"][k]
-            fill = matplotlib.colors.ListedColormap(["white", matplotlib.colors.to_rgba(color, 0.35)])
+            fill = matplotlib.colors.ListedColormap([(1.0, 1.0, 1.0, 1.0), matplotlib.colors.to_rgba(color, 0.35)])
             _mesh(ax, b, (values >= 0.5).astype(float), cmap=fill, vmin=0.0, vmax=1.0)
             if len(b.x) > 1 and len(b.y) > 1 and np.nanmin(values) < 0.5 < np.nanmax(values):
                 ax.contour(b.x, b.y, values, levels=[0.5], colors=[color], linewidths=1.2)
