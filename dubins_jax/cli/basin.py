@@ -22,8 +22,7 @@ from .chunks import ChunkStore, study_identity
 from .context import RunContext
 from .errors import Refused
 from .flags import int_arg
-from .outputs import config_inputs, output_path, prepare_output
-from .resources import check_resources
+from .outputs import config_inputs, output_path
 
 
 def add_parser(sub, common) -> None:
@@ -85,21 +84,7 @@ def run(args, ctx: RunContext) -> int:
     disk = grid.n_points * 4 * n_maps + 2**20 * (1 + len(cfg.controllers))
     memory = grid.n_points * 8 * 2 + points * grid.repeats * 400 + 2**27
     store = ChunkStore(out, identity, len(ranges), writer=is_writer())
-    prepare_output(ctx, out, args.force, identity)
-    check_resources(out.parent, 2 * disk, memory, f"--out = {str(out)!r}", largest_file=disk)
-    store.claim(args.force)
-    ctx.on_failure(store.remove_if_empty)
-    existed = out.exists()
-
-    def kept():
-        chunks = store.kept()
-        if existed:
-            return f"no results file was written; {str(out)!r} is unchanged" + (f"; {chunks}" if chunks else "")
-        if chunks:
-            return f"{str(out)!r} was not created; {chunks}"
-        return f"nothing was written ({str(out)!r} was not created)"
-
-    ctx.keep_from(kept)
+    store.prepare(ctx, args.force, identity, disk, memory)
     t0 = time.perf_counter()
     progress = bar(grid.n_points, args.no_progress, "basin")
     axes = {"theta": grid.axis("theta"), "y": grid.axis("y"), "x": grid.axis("x")}

@@ -42,6 +42,8 @@ from ..results import WriteFailed, atomic_h5, io_reason, partial_path, remove_st
 from ..starts import resolve
 from ..sweep import CHECKSUM_ATTR, cell_digest
 from .errors import Refused
+from .outputs import prepare_output
+from .resources import check_resources
 
 # What of the software and the machine the numbers depend on (`provenance.root_attributes`):
 # chunks of another version or backend would not be the bits this run computes.
@@ -158,6 +160,29 @@ class ChunkStore:
                 flush=True,
             )
         self.remove()
+
+    def prepare(self, ctx, force: bool, identity, disk: int, memory: int) -> None:
+        """Make the output and this folder ready (the writer only): the output checked and
+        locked (`outputs.prepare_output`), room for the kept chunks and the file together,
+        the folder claimed, removed again if the run fails before its first chunk, and what
+        an interrupt leaves said."""
+        out = self.out
+        prepare_output(ctx, out, force, identity)
+        # the kept chunks and the results file are on the disk together, just before the end
+        check_resources(out.parent, 2 * disk, memory, f"--out = {str(out)!r}", largest_file=disk)
+        self.claim(force)
+        ctx.on_failure(self.remove_if_empty)  # a run stopped before its first chunk leaves no folder
+        existed = out.exists()
+
+        def kept():
+            chunks = self.kept()
+            if existed:
+                return f"no results file was written; {str(out)!r} is unchanged" + (f"; {chunks}" if chunks else "")
+            if chunks:
+                return f"{str(out)!r} was not created; {chunks}"
+            return f"nothing was written ({str(out)!r} was not created)"
+
+        ctx.keep_from(kept)
 
     def kept(self) -> str:
         """What an interrupt leaves in the folder ("" if nothing)."""

@@ -20,9 +20,9 @@ from .chunks import ChunkStore, study_identity
 from .context import RunContext
 from .errors import Refused
 from .flags import CHUNK_HELP, int_arg, load_config, process_args, processes, start_processes
-from .outputs import config_inputs, output_path, prepare_output
+from .outputs import config_inputs, output_path
 from .plans import plan_checked
-from .resources import check_resources, study_needs
+from .resources import study_needs
 
 
 def add_parser(sub, common) -> None:
@@ -106,22 +106,7 @@ def run(args, ctx: RunContext) -> int:
     n_chunks = len(studies.chunk_ranges(cfg, chunk=args.chunk))
     store = ChunkStore(out, study_identity(cfg, args.keep_trajectories, args.chunk), n_chunks, writer=is_writer())
     if is_writer():
-        prepare_output(ctx, out, args.force, cfg.to_json())
-        # the kept chunks and the results file are on the disk together, just before the end
-        check_resources(out.parent, 2 * disk, memory, f"--out = {str(out)!r}", largest_file=disk)
-        store.claim(args.force)
-        ctx.on_failure(store.remove_if_empty)  # a run stopped before its first chunk leaves no folder
-        existed = out.exists()
-
-        def kept():
-            chunks = store.kept()
-            if existed:
-                return f"no results file was written; {str(out)!r} is unchanged" + (f"; {chunks}" if chunks else "")
-            if chunks:
-                return f"{str(out)!r} was not created; {chunks}"
-            return f"nothing was written ({str(out)!r} was not created)"
-
-        ctx.keep_from(kept)
+        store.prepare(ctx, args.force, cfg.to_json(), disk, memory)
     t0 = time.perf_counter()
     progress = bar(cfg.samples, args.no_progress or not is_writer(), "study")
     if not is_writer():
