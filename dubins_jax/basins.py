@@ -354,7 +354,7 @@ def basin(
         plan_steps: the plans' grid length (default H + 6·window + 2, covering the trackers'
             lookahead and search).
         chunk: grid points per batch (speed and memory only).
-        t_star: compute T* (float64, about 5 ms a point on one core); without it T* and
+        t_star: compute T* (float64, a few ms a point on one core); without it T* and
             time_ratio are NaN.
         dtype: the rollouts' float dtype (T* is float64 whatever it is).
         progress: called with the number of points of each chunk.

@@ -60,7 +60,7 @@ def numpy_flags(x0, k, v, r, radius, delta, dt, n_steps):
 def small_basin():
     grid = Grid(np.linspace(-9.0, 9.0, 7), np.linspace(-9.0, 9.0, 6), np.array([-2.5, 0.0, 1.2]))
     params = SimParams(vehicle=Vehicle(1.0, 2.0), orbit=Orbit((0.0, 0.0), 2.0), dt=0.1, delta=0.5)
-    return grid, params, basin([HEADING, "clf"], params, grid, n_steps=250)
+    return grid, params, basin([HEADING], params, grid, n_steps=250)
 
 
 def test_captured_flags_match_a_numpy_resimulation(small_basin):
@@ -78,8 +78,7 @@ def test_captured_flags_match_a_numpy_resimulation(small_basin):
         checked += 1
     assert checked >= 20
     caught = out.maps["heading"]["captured"]
-    assert 0 < caught.mean() <= 1  # the subset is not trivially all one way
-    assert out.maps["clf"]["captured"].shape == grid.shape
+    assert 0 < caught.mean() < 1  # the grid is not trivially all one way
 
 
 def test_t_star_matches_the_brute_force(small_basin):

@@ -78,7 +78,7 @@ def test_the_file_opens_in_xarray_with_named_coordinates(basin_file):
 
 def test_plot_draws_every_figure_and_the_difference(basin_file, tmp_path, capsys):
     out = tmp_path / "figs"
-    code, err, _ = run(["plot", basin_file, "--out", out, "--diff", "clf,vector_field"], capsys)
+    code, err, _ = run(["plot", basin_file, "--out", out, "--diff", "clf,vector_field", "--dpi", "20"], capsys)
     assert code == 0, err
     assert listing(out) == [
         "basin_boundary.png",
