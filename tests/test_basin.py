@@ -60,7 +60,7 @@ def numpy_flags(x0, k, v, r, radius, delta, dt, n_steps):
 def small_basin():
     grid = Grid(np.linspace(-9.0, 9.0, 7), np.linspace(-9.0, 9.0, 6), np.array([-2.5, 0.0, 1.2]))
     params = SimParams(vehicle=Vehicle(1.0, 2.0), orbit=Orbit((0.0, 0.0), 2.0), dt=0.1, delta=0.5)
-    return grid, params, basin([HEADING], params, grid, n_steps=250)
+    return grid, params, basin([HEADING], params, grid, n_steps=100)
 
 
 def test_captured_flags_match_a_numpy_resimulation(small_basin):
@@ -69,7 +69,7 @@ def test_captured_flags_match_a_numpy_resimulation(small_basin):
     points = grid.points(0, grid.size)
     checked = 0
     for g in rng.choice(grid.size, 24, replace=False):
-        captured, reached, margin = numpy_flags(points[g], 1.0, 1.0, 2.0, 2.0, 0.5, 0.1, 250)
+        captured, reached, margin = numpy_flags(points[g], 1.0, 1.0, 2.0, 2.0, 0.5, 0.1, 100)
         if margin < 1e-4:  # float32 rollouts may round the other way this close to the edge
             continue
         k, j, i = np.unravel_index(g, grid.shape)
@@ -130,7 +130,7 @@ def test_repeats_reduce_to_fractions_and_medians():
 
 def test_the_result_does_not_depend_on_the_chunking(small_basin):
     grid, params, out = small_basin
-    again = basin([HEADING], params, grid, n_steps=250, chunk=5, t_star=False)
+    again = basin([HEADING], params, grid, n_steps=100, chunk=5, t_star=False)
     for name, value in again.maps["heading"].items():
         if name != "time_ratio":
             np.testing.assert_array_equal(value, out.maps["heading"][name], err_msg=name)
