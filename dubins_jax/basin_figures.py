@@ -161,7 +161,7 @@ def build_basin_figures(path, diff=None) -> dict:
         "T* (s)",
         "T*, the exact minimum time from that start to a tangent pose on C (the float64 exact Dubins "
         "solver, nominal vehicle, no disturbance); grey: not computed (basin.t_star = false).",
-        cmap=_cmap("cividis"),
+        cmap=_cmap("plasma"),
     )
     figs["basin_boundary"] = _boundary(b)
     if diff:
