@@ -11,7 +11,7 @@ import time
 import h5py
 import numpy as np
 import pytest
-from helpers import assert_equal_files, listing, refused, run
+from helpers import MODULE, assert_equal_files, listing, refused, run
 
 import dubins_jax.basins
 
@@ -37,8 +37,13 @@ def basin_cfg(tmp_path):
 
 @pytest.fixture(scope="module")
 def basin_file(tmp_path_factory):
+    """The basin of `BASIN` with a user's controller (`helpers.MODULE`'s heading_p) as well."""
     folder = tmp_path_factory.mktemp("basin")
-    (folder / "b.toml").write_text(BASIN)
+    (folder / "basin_uc_module.py").write_text(MODULE)
+    text = BASIN.replace(
+        'controllers = ["clf", "vector_field"]', 'controllers = ["clf", "vector_field", "basin_uc_module:heading_p"]'
+    )
+    (folder / "b.toml").write_text(text)
     out = folder / "b.h5"
     code = _main(["basin", folder / "b.toml", "--out", out, "--no-progress"])
     assert code == 0
@@ -57,7 +62,7 @@ def _main(argv):
 def test_the_file_opens_in_xarray_with_named_coordinates(basin_file):
     xr = pytest.importorskip("xarray")
     pytest.importorskip("h5netcdf")
-    for group in ("clf", "vector_field"):
+    for group in ("clf", "vector_field", "heading_p"):
         ds = xr.open_dataset(basin_file, group=group, engine="h5netcdf")
         assert set(ds.coords) == {"theta", "y", "x"}
         np.testing.assert_allclose(ds["x"].values, np.linspace(-4, 4, 4))
@@ -121,6 +126,9 @@ def test_out_is_never_overwritten_without_force(basin_cfg, tmp_path, capsys):
 
 
 def test_a_stopped_run_keeps_its_chunks_and_resumes_to_the_same_file(basin_cfg, basin_file, tmp_path, monkeypatch):
+    """Stopped at its third chunk, the run leaves no file and two chunks; run again, it reuses
+    them and its maps are those of the uninterrupted run (whose extra user controller changes
+    no other controller's numbers: every controller sees the same draws)."""
     out = tmp_path / "b.h5"
     real = dubins_jax.basins._evaluate
     calls = {"n": 0}
