@@ -42,6 +42,8 @@ from ..results import WriteFailed, atomic_h5, io_reason, partial_path, remove_st
 from ..starts import resolve
 from ..sweep import CHECKSUM_ATTR, cell_digest
 from .errors import Refused
+from .outputs import prepare_output
+from .resources import check_resources
 
 # What of the software and the machine the numbers depend on (`provenance.root_attributes`):
 # chunks of another version or backend would not be the bits this run computes.
@@ -159,6 +161,29 @@ class ChunkStore:
             )
         self.remove()
 
+    def prepare(self, ctx, force: bool, identity, disk: int, memory: int) -> None:
+        """Make the output and this folder ready (the writer only): the output checked and
+        locked (`outputs.prepare_output`), room for the kept chunks and the file together,
+        the folder claimed, removed again if the run fails before its first chunk, and what
+        an interrupt leaves said."""
+        out = self.out
+        prepare_output(ctx, out, force, identity)
+        # the kept chunks and the results file are on the disk together, just before the end
+        check_resources(out.parent, 2 * disk, memory, f"--out = {str(out)!r}", largest_file=disk)
+        self.claim(force)
+        ctx.on_failure(self.remove_if_empty)  # a run stopped before its first chunk leaves no folder
+        existed = out.exists()
+
+        def kept():
+            chunks = self.kept()
+            if existed:
+                return f"no results file was written; {str(out)!r} is unchanged" + (f"; {chunks}" if chunks else "")
+            if chunks:
+                return f"{str(out)!r} was not created; {chunks}"
+            return f"nothing was written ({str(out)!r} was not created)"
+
+        ctx.keep_from(kept)
+
     def kept(self) -> str:
         """What an interrupt leaves in the folder ("" if nothing)."""
         n = len(self.files())
@@ -248,11 +273,14 @@ class ChunkStore:
         print(f"dubins-jax: {self._name(i)} {reason}; recomputing it", file=sys.stderr, flush=True)
         return False
 
-    def chunks(self, cfg, ref, keys, *, chunk=None, keep_trajectories=0, progress=None):
+    def chunks(self, cfg, ref, keys, *, chunk=None, keep_trajectories=0, progress=None, ranges=None, compute=None):
         """The study's chunks (`study.iter_chunks`), the verified stored ones read back and the
         others computed and stored as they come; `progress` is told of each (`skip` for a
-        reused one).  On a process other than the writer, nothing is yielded."""
-        ranges = studies.chunk_ranges(cfg, chunk=chunk)
+        reused one).  On a process other than the writer, nothing is yielded.
+
+        Another run made of chunks (`basin`) passes its own `ranges`, (first, n) pairs, and
+        `compute(skip)`, which yields the chunks not in `skip` as `study.Chunk`s."""
+        ranges = ranges if ranges is not None else studies.chunk_ranges(cfg, chunk=chunk)
         plan = plan_digest(ref)
         found = np.zeros(len(ranges), bool)
         if self.writer:
@@ -262,16 +290,14 @@ class ChunkStore:
             reused = sum(n for (_, n), f in zip(ranges, found) if f)
             print(
                 f"resuming from {str(self.path)!r}: {int(found.sum())} of {len(ranges)} chunks "
-                f"({reused} of {cfg.samples} samples) verified and reused",
+                f"({reused} of {sum(n for _, n in ranges)} samples) verified and reused",
                 flush=True,
             )
-        computed = studies.iter_chunks(
-            cfg,
-            ref,
-            keys,
-            chunk=chunk,
-            keep_trajectories=keep_trajectories,
-            skip={lo for (lo, _), f in zip(ranges, found) if f},
+        skip = {lo for (lo, _), f in zip(ranges, found) if f}
+        computed = (
+            compute(skip)
+            if compute is not None
+            else studies.iter_chunks(cfg, ref, keys, chunk=chunk, keep_trajectories=keep_trajectories, skip=skip)
         )
         for i, (lo, n) in enumerate(ranges):
             if found[i]:
