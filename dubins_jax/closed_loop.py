@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import functools
 import inspect
-from functools import partial
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 import jax
@@ -33,10 +33,11 @@ from jax.extend.core import concrete_or_error as _concrete_or_error
 from jax.sharding import Mesh, PartitionSpec
 
 from .controllers import BUILTINS, Controller, Observation, checked_act, identity, no_lag, resolve, time_lag
+from .devices import SETTINGS, platform, rollout_settings
 from .disturbances import Disturbance, Features, features, sample_draws, split_draws, step_draws
 from .dynamics import Vehicle, clip_rate, step
 from .frames import Orbit
-from .metrics import Metrics, metrics_finalize, metrics_init, metrics_update
+from .metrics import Metrics, band_update, metrics_finalize, metrics_init, metrics_unseen, metrics_update, step_update
 from .reference import DEFAULT_WINDOW, Reference, time_index
 
 DEFAULT_GAINS = {name: c.gains for name, c in BUILTINS.items()}  # SimParams().gains
@@ -113,7 +114,7 @@ def _static(controller: Controller):
     return controller._replace(gains=())
 
 
-DEFAULT_TILE = 4096  # samples per device per tile of `rollout_batch` (the carry stays in L2)
+DEFAULT_TILE = None  # samples per device per tile of `rollout_batch`: None, the device's (`devices.SETTINGS`)
 DEFAULT_UNROLL = 1
 
 
@@ -180,17 +181,21 @@ def rollout(
         batch_axis=batch_axis,
         data=data,
         z_sample=z_sample,
+        band_first=True,
     )
 
     def scan_body(carry, xs):
         carry, out = body(carry, xs)
         return carry, (out if keep_trajectory else None)
 
-    init = initial_carry(ctrl, params, x0, feats, key=key, z_sample=z_sample)
+    xyt, c, _, a = initial_carry(ctrl, params, x0, feats, key=key, z_sample=z_sample)
+    init = (xyt, c, metrics_unseen(x0), a)  # s_0 is accounted for by step 0 (band_first)
     idx = jnp.arange(n_steps, dtype=jnp.int32)
     xs = idx if z_steps is None else (idx, z_steps)
     (xyt, _, m, _), traj = jax.lax.scan(scan_body, init, xs, unroll=max(1, min(unroll, n_steps)))
-    metrics = metrics_finalize(m, jnp.stack(xyt), params.orbit, params.delta, params.dt, n_steps)
+    s_final = jnp.stack(xyt)
+    m = band_update(m, n_steps, s_final, params.orbit, params.delta)
+    metrics = metrics_finalize(m, s_final, params.orbit, params.delta, params.dt, n_steps)
     if keep_trajectory:
         return Rollout(metrics, jnp.concatenate([x0[None], traj[0]], axis=0), traj[1])
     return Rollout(metrics, None, None)
@@ -242,6 +247,7 @@ def closed_loop_step(
     batch_axis=None,
     data=None,
     z_sample=None,
+    band_first: bool = False,
 ):
     """The rollout's loop body: step i of one closed loop, as a function of the carry.
 
@@ -253,7 +259,11 @@ def closed_loop_step(
         body(carry, i) -> (carry, (s_{i+1}, u_i)), with carry = `initial_carry`'s; with
         explicit draws body(carry, (i, z_i)), z_i (n_step,).  `rollout` scans it; `bench`
         also applies it elementwise, without a scan, to measure the ceiling of the same
-        arithmetic.
+        arithmetic.  With `band_first` (static), step i accounts for s_i's place in the band
+        (`metrics.band_update`) at its start, from the carried state, and not for s_{i+1}'s:
+        the carry's metrics then start from `metrics.metrics_unseen` and the caller accounts
+        for s_H after the last step, as `rollout` does.  The metrics are bitwise the same; the
+        band test reads the state the previous step wrote instead of recomputing the step.
     """
     ctrl, params = with_gains(controller, params)
     gains = params.gains[ctrl.name]
@@ -286,6 +296,8 @@ def closed_loop_step(
         i, z = xs if isinstance(xs, tuple) else (xs, None)
         xyt, c, m, a = carry
         s = jnp.stack(xyt)
+        if band_first:
+            m = band_update(m, i, s, orbit, params.delta)
         if feats.n_step:
             z = step_draws(key, i, feats, noise_kind, s.dtype) if z is None else z
         extra = z[4:] if feats.step_noise else z
@@ -326,7 +338,10 @@ def closed_loop_step(
         # as an (S, 3) array every step (5x slower on a CPU).
         xyt = (s1[0] + (w0 * dt + ds[0]), s1[1] + (w1 * dt + ds[1]), s1[2] + ds[2])
         s1 = jnp.stack(xyt)
-        m = metrics_update(m, i, s1, u, lag, orbit, params.delta, dt, n_steps)
+        if band_first:
+            m = step_update(m, i, u, lag, dt, n_steps)
+        else:
+            m = metrics_update(m, i, s1, u, lag, orbit, params.delta, dt, n_steps)
         return (xyt, c, m, a), (s1, u)
 
     return body
@@ -452,12 +467,32 @@ def _pad_batch(a, pad: int):
     return _pad_rows(a, pad)
 
 
-def _follow_noise(jitted, pad_small: bool = False):
-    """`jitted` (a jitted rollout) with its static `noisy` resolved by `noise_flag` and a
+# XLA's options for the rollouts' programs (`devices.SETTINGS`): the CPU's, fixed when this module is
+# imported (before JAX picks its devices); they are options of XLA's CPU code generator, which the
+# other backends' compilers do not read.  An outer `jax.jit` around a rollout may pass them too.
+COMPILER_OPTIONS = MappingProxyType(dict(SETTINGS["cpu"].compiler_options))
+
+
+def _tracing() -> bool:
+    """Whether JAX is tracing (an outer jit, vmap or grad), where a jit with compiler options
+    is refused: only a top-level jit may carry them."""
+    try:
+        from jax._src.core import trace_state_clean  # JAX has no public name for it
+    except ImportError:  # pragma: no cover - then the options are left out
+        return True
+    return not trace_state_clean()
+
+
+def _follow_noise(fn, static_argnames, pad_small: bool = False):
+    """`fn` (a rollout) jitted, with its static `noisy` resolved by `noise_flag` and a
     user's `Controller` by `_with_gains`, at the Python boundary, before the cache lookup;
-    `lower` and `_cache_size` as on `jitted`.  With `pad_small` (a batch rollout), a small
-    batch runs padded to `padded_rows` and is cut back to its own rows."""
-    sig = inspect.signature(jitted.__wrapped__)
+    `lower` and `_cache_size` as on the jitted function.  With `pad_small` (a batch rollout), a
+    small batch runs padded to `padded_rows` and is cut back to its own rows.  Called at the top
+    level it is compiled with `COMPILER_OPTIONS`; under an outer trace, without them (the outer
+    program's options are then the ones that count)."""
+    top = jax.jit(fn, static_argnames=static_argnames, compiler_options=dict(COMPILER_OPTIONS))
+    nested = jax.jit(fn, static_argnames=static_argnames)
+    sig = inspect.signature(fn)
 
     def resolve(args, kwargs, defaults=True):
         bound = sig.bind(*args, **kwargs)
@@ -470,9 +505,10 @@ def _follow_noise(jitted, pad_small: bool = False):
         bound.arguments["noisy"] = noise_flag(params.disturbance, bound.arguments.get("noisy"))
         return bound
 
-    @functools.wraps(jitted.__wrapped__)
+    @functools.wraps(fn)
     def call(*args, **kwargs):
         bound = resolve(args, kwargs)
+        jitted = nested if _tracing() else top
         s = _batch_size(bound.arguments) if pad_small else None
         if s is None:
             return jitted(*bound.args, **bound.kwargs)
@@ -492,14 +528,14 @@ def _follow_noise(jitted, pad_small: bool = False):
     def lower(*args, **kwargs):
         # as given: the compiled program is then called with the same dynamic arguments
         bound = resolve(args, kwargs, defaults=False)
-        return jitted.lower(*bound.args, **bound.kwargs)
+        return (nested if _tracing() else top).lower(*bound.args, **bound.kwargs)
 
     # the jitted function's own attributes, on its wrapper (functools.wraps types it as a plain callable)
-    call.lower, call._cache_size, call.jitted = lower, jitted._cache_size, jitted  # type: ignore[attr-defined]
+    call.lower, call._cache_size, call.jitted = lower, top._cache_size, top  # type: ignore[attr-defined]
     return call
 
 
-rollout_jit = _follow_noise(jax.jit(rollout, static_argnames=_STATIC))
+rollout_jit = _follow_noise(rollout, _STATIC)
 rollout_jit.__doc__ = "`rollout`, jitted (static: " + ", ".join(_STATIC) + ")."
 
 _MESH_AXIS = "samples"
@@ -575,7 +611,6 @@ def check_batch_inputs(controller, params, x0s, keys, ref, n_steps, *, window=DE
             )
 
 
-@partial(jax.jit, static_argnames=_STATIC + ("tile",))
 def rollout_batch(
     controller,
     params: SimParams,
@@ -585,11 +620,11 @@ def rollout_batch(
     n_steps: int,
     *,
     window: int = DEFAULT_WINDOW,
-    noisy: bool | None = None,
+    noisy: bool | Features | None = None,
     keep_trajectory: bool = False,
     noise_kind: str = "gaussian",
     unroll: int = DEFAULT_UNROLL,
-    tile: int = DEFAULT_TILE,
+    tile: int | None = DEFAULT_TILE,
     z=None,
 ) -> Rollout:
     """`rollout` vmapped over starts and keys, jitted, spread over every device.
@@ -600,7 +635,8 @@ def rollout_batch(
             one program: `padded_rows`).
         keys: (S, 2) per-sample noise keys (see `disturbances.sample_keys`).
         unroll, tile: steps per loop iteration and samples per device per tile (static;
-            speed only, results do not depend on them).
+            speed only, results do not depend on them); tile None is the device's
+            (`devices.rollout_settings`: 16,384 on a CPU, a whole shard on a GPU).
         noisy: per-step noise; left out it follows `params.disturbance` (see `rollout`).
         z: (S, dim) explicit standard-normal draws instead of `keys` (which may then be
             None): see `latent.rollout_z`, which also maps z's start columns onto x0s.
@@ -659,7 +695,7 @@ def rollout_batch(
     def local(x0_local, keys_local, data):
         tile_fn = jax.vmap(lambda x0, k: one(x0, k, data), axis_name=_TILE_AXIS)
         n = x0_local.shape[0]
-        size = min(tile, n)
+        size = min(tile or rollout_settings(platform()).tile, n)
         n_tiles = -(-n // size)
         cut = lambda a: _pad_rows(a, n_tiles * size - n).reshape((n_tiles, size) + a.shape[1:])
         out = jax.lax.map(lambda a: tile_fn(*a), (cut(x0_local), cut(keys_local)))
@@ -679,4 +715,4 @@ def rollout_batch(
     return jax.tree_util.tree_map(lambda a: a[:s], out) if pad else out
 
 
-rollout_batch = _follow_noise(rollout_batch, pad_small=True)
+rollout_batch = _follow_noise(rollout_batch, _STATIC + ("tile",), pad_small=True)

@@ -17,6 +17,8 @@ import os
 import socket
 import threading
 import time
+from types import MappingProxyType
+from typing import NamedTuple
 
 import jax
 import numpy as np
@@ -177,6 +179,51 @@ def _wait_for(start, timeout: float, on_wait, late: str) -> None:
 def is_writer() -> bool:
     """Only process 0 writes files."""
     return jax.process_index() == 0
+
+
+class RolloutSettings(NamedTuple):
+    """How rollouts are cut up and compiled for one kind of device (speed only: no result
+    depends on any of it; the tile, chunk and device invariance tests are bitwise).
+
+    Attributes:
+        tile: samples per device per tile of `closed_loop.rollout_batch` (its loop runs over
+            the tiles of a device's shard one after the other).
+        chunk: samples per batch of a study (`study.DEFAULT_CHUNK` on a CPU).
+        compiler_options: XLA options of the jitted rollouts (`jax.jit(compiler_options=...)`).
+    """
+
+    tile: int
+    chunk: int
+    compiler_options: tuple = ()
+
+
+# A CPU: tiles of 16,384 samples (measured against 2,048-32,768 with `bench`: fewer, longer
+# fusions per step beat a carry that fits L2 once the loop runs 512-bit vectors), and LLVM told to
+# prefer 512-bit vectors where the CPU has them (XLA's default, 256, halved the CLF's rate on an
+# AVX-512 machine; on a CPU without AVX-512 the preference is capped by the ISA).  The same
+# operations in another vector width: the rollouts are bitwise the same.
+# A GPU: one tile holds a device's whole shard (a tile's samples are the threads in flight; the
+# loop over tiles would only serialise them), and studies hand it batches of 2^20 samples.
+SETTINGS = MappingProxyType(
+    {
+        "cpu": RolloutSettings(tile=16384, chunk=16384, compiler_options=(("xla_cpu_prefer_vector_width", 512),)),
+        "gpu": RolloutSettings(tile=2**20, chunk=2**20),
+        "tpu": RolloutSettings(tile=2**20, chunk=2**20),
+    }
+)
+"""Platform ("cpu", "gpu", "tpu") → its `RolloutSettings`."""
+
+
+def platform() -> str:
+    """The platform of JAX's default devices, as `SETTINGS` names it ("cuda" and "rocm" are "gpu")."""
+    name = jax.devices()[0].platform
+    return "gpu" if name in ("cuda", "rocm", "gpu") else name
+
+
+def rollout_settings(name: str | None = None) -> RolloutSettings:
+    """The `RolloutSettings` of platform `name` (default: the default devices'); an unknown
+    platform gets the GPU's."""
+    return SETTINGS.get(name or platform(), SETTINGS["gpu"])
 
 
 def _sharding():

@@ -91,6 +91,43 @@ def metrics_update(m: MetricsCarry, i, s_next, u, lag_error, orbit: Orbit, delta
     )
 
 
+def metrics_unseen(s0) -> MetricsCarry:
+    """The carry before any state is accounted for (`band_update` of s_0 at index 0 then gives
+    `metrics_init`'s carry, bitwise)."""
+    zero = jnp.zeros((), s0.dtype)
+    none = jnp.asarray(-1, jnp.int32)
+    return MetricsCarry(
+        reach_index=none, last_out=none, cost=zero, lag_sum=zero, lag_count=zero, finite=_all_finite(s0)
+    )
+
+
+def band_update(m: MetricsCarry, index, state, orbit: Orbit, delta) -> MetricsCarry:
+    """Account for s_index's place in the band: the reach and last-outside indices alone.
+
+    With `step_update` this is `metrics_update` taken apart: `metrics_update(m, i, s_next, ...)`
+    is `band_update(step_update(m, i, u, ...), i + 1, s_next, ...)`, bitwise.  The rollout
+    accounts for s_i at the start of step i, from the carried state, so that the band test reads
+    the state the step has already written instead of recomputing it (on a CPU, XLA recomputes
+    a step's elementwise work in every fusion that needs it)."""
+    inb = in_band(state, orbit, delta)
+    return m._replace(
+        reach_index=jnp.where((m.reach_index < 0) & inb, index, m.reach_index).astype(jnp.int32),
+        last_out=jnp.where(inb, m.last_out, index).astype(jnp.int32),
+    )
+
+
+def step_update(m: MetricsCarry, i, u, lag_error, dt, n_steps: int) -> MetricsCarry:
+    """Account for step i's control cost and lag (the rest of `metrics_update`, see `band_update`):
+    the cost counts while s_0..s_i are all outside the band."""
+    not_yet = m.reach_index < 0
+    in_last_quarter = (i + 1) > (n_steps - n_steps // 4)
+    return m._replace(
+        cost=m.cost + jnp.where(not_yet, u * u * dt, 0.0),
+        lag_sum=m.lag_sum + jnp.where(in_last_quarter, jnp.abs(lag_error), 0.0),
+        lag_count=m.lag_count + jnp.where(in_last_quarter, 1.0, 0.0),
+    )
+
+
 def metrics_finalize(m: MetricsCarry, s_final, orbit: Orbit, delta, dt, n_steps: int) -> Metrics:
     """Turn the carry into `Metrics` at the horizon."""
     nan = jnp.asarray(jnp.nan, s_final.dtype)

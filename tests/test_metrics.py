@@ -93,3 +93,24 @@ def test_the_lag_metric_is_measured_from_the_true_state_under_measurement_noise(
         )
         expected = np.mean(np.abs(np.asarray(lag))[:, last], axis=1)
         np.testing.assert_allclose(np.asarray(out.metrics.lag), expected, rtol=2e-5, err_msg=controller)
+
+
+def test_the_band_taken_apart_accounts_as_metrics_update():
+    # The rollout accounts for s_i's band at the start of step i (`band_update`) and for the cost
+    # and lag apart (`step_update`): against `metrics_update` on a flight in, out and in again.
+    from dubins_jax.frames import Orbit
+    from dubins_jax.metrics import band_update, metrics_init, metrics_unseen, metrics_update, step_update
+
+    orbit, delta, dt, n = Orbit(), 0.5, 0.05, 8
+    xs = np.array([5.0, 2.2, 1.9, 4.0, 2.1, 2.0, 2.3, 9.0, 2.0], np.float32)
+    states = [jnp.asarray([x, 0.0, 1.0], jnp.float32) for x in xs]
+    us = jnp.linspace(-0.5, 0.5, n, dtype=jnp.float32)
+    lags = jnp.linspace(0.1, 0.9, n, dtype=jnp.float32)
+    a = metrics_init(states[0], orbit, delta)
+    b = band_update(metrics_unseen(states[0]), 0, states[0], orbit, delta)
+    assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b))
+    for i in range(n):
+        a = metrics_update(a, i, states[i + 1], us[i], lags[i], orbit, delta, dt, n)
+        b = band_update(step_update(b, i, us[i], lags[i], dt, n), i + 1, states[i + 1], orbit, delta)
+        assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(a, b)), i
+    assert int(a.reach_index) == 1 and int(a.last_out) == 7

@@ -26,6 +26,7 @@ from dubins_jax import (
 )
 from dubins_jax.closed_loop import padded_rows
 from dubins_jax.config import Config
+from dubins_jax.devices import rollout_settings
 from dubins_jax.study import run_samples
 
 # The disturbance, horizon and batch size of test_vmap_equals_python_loop's programs, which the
@@ -178,7 +179,9 @@ def test_tiles_devices_and_search_skipping_change_nothing(controller, paper_plan
     x0s = jnp.asarray(PAPER_X0, jnp.float32) + jnp.array([3.0, 3.0, 1.0]) * jax.random.normal(keys.start, (5, 3))
     nkeys = sample_keys(keys.noise, np.arange(5))
     params, ref = as_params(SimParams(disturbance=NOISE)), paper_plan.reference()
-    outs = [rollout_batch(controller, params, x0s, nkeys, ref, STEPS, noisy=True, tile=t).metrics for t in (2, 3, 4096)]
+    # None: the device's tile (one tile here); and a GPU's settings, run on this CPU
+    tiles = (2, 3, None, rollout_settings("gpu").tile)
+    outs = [rollout_batch(controller, params, x0s, nkeys, ref, STEPS, noisy=True, tile=t).metrics for t in tiles]
     for other in outs[1:]:
         for name in other._fields:
             np.testing.assert_array_equal(
