@@ -139,6 +139,45 @@ def sincos(a):
     return sin, cos
 
 
+_ATAN = (8.05374449538e-2, -1.38776856032e-1, 1.99777106478e-1, -3.33329491539e-1)  # Cephes atanf
+_TAN_PI_8 = 0.4142135623730950488
+
+
+def arctan2(y, x):
+    """atan2(y, x) in (−π, π], shapes broadcast; vectorised in float32, `jnp.arctan2` in float64.
+
+    XLA's CPU backend evaluates `jnp.arctan2` one element at a time (24 ns each on our machine,
+    40x `exp`), as it does `sin`.  In float32 this is Cephes' `atanf` on t = min(|x|, |y|) /
+    max(|x|, |y|) ∈ [0, 1] (reduced by π/4 above tan(π/8), a degree-4 polynomial in t²), then
+    unfolded to the octant and quadrant: within 3 ulp of the float64 `numpy.arctan2` (`tests/test_dynamics.py`),
+    atan2(±0, +0) = ±0 and atan2(±0, −0) = ±π as numpy; NaN in, NaN out.  float64 keeps XLA's
+    own function, so ground truths computed in float64 do not move.
+    """
+    y, x = jnp.asarray(y), jnp.asarray(x)
+    dtype = jnp.result_type(y, x)
+    if not jnp.issubdtype(dtype, jnp.floating) or np.dtype(dtype).itemsize >= 8:
+        return jnp.arctan2(y, x)
+    y, x = y.astype(dtype), x.astype(dtype)
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    big, small = jnp.maximum(ax, ay), jnp.minimum(ax, ay)
+    t = small / jnp.where(big == 0, 1, big)
+    high = t > _TAN_PI_8
+    r = jnp.where(high, (t - 1) / (t + 1), t)
+    z = r * r
+    a = _horner(z, _ATAN) * z * r + r
+    a = jnp.where(high, a + np.pi / 4, a)
+    a = jnp.where(ay > ax, np.pi / 2 - a, a)
+    a = jnp.where(jnp.signbit(x), np.pi - a, a)
+    a = jnp.where(jnp.signbit(y), -a, a)
+    return jnp.where(jnp.isnan(x) | jnp.isnan(y), jnp.nan, a).astype(dtype)
+
+
+def arctan(a):
+    """atan(a) (shapes broadcast): `arctan2(a, 1)`, vectorised in float32 (see `arctan2`)."""
+    a = jnp.asarray(a)
+    return arctan2(a, jnp.ones_like(a))
+
+
 def plain_sincos(a):
     """(jnp.sin a, jnp.cos a): XLA's own functions, for code that is differentiated.
 

@@ -85,3 +85,23 @@ def test_sincos_matches_numpy_to_a_few_ulp():
         )
         ds = jax.jit(jax.vmap(jax.grad(lambda a: sincos(a)[0])))(jnp.array([0.3, 2.0, -7.0]))
         np.testing.assert_allclose(ds, np.cos([0.3, 2.0, -7.0]), rtol=1e-12)
+
+
+def test_arctan2_matches_numpy_to_a_few_ulp_and_its_edge_cases():
+    from dubins_jax.dynamics import arctan, arctan2
+
+    rng = np.random.default_rng(0)
+    n = 100_000
+    y = (rng.normal(size=n) * 10 ** rng.uniform(-6, 6, n)).astype(np.float32)
+    x = (rng.normal(size=n) * 10 ** rng.uniform(-6, 6, n)).astype(np.float32)
+    ref = np.arctan2(y.astype(np.float64), x.astype(np.float64))
+    ulp = np.abs(np.asarray(arctan2(y, x)) - ref) / np.spacing(np.abs(ref).astype(np.float32))
+    assert ulp.max() <= 3.0, ulp.max()
+    edge_y = np.array([0.0, -0.0, 0.0, -0.0, 1.0, -1.0, 0.0, 0.0, np.inf, 1.0, np.nan], np.float32)
+    edge_x = np.array([0.0, 0.0, -0.0, -0.0, 0.0, 0.0, 1.0, -1.0, 1.0, np.nan, 1.0], np.float32)
+    np.testing.assert_array_equal(np.asarray(arctan2(edge_y, edge_x)), np.arctan2(edge_y, edge_x))
+    a = (rng.normal(size=n) * 100).astype(np.float32)
+    assert np.max(np.abs(np.asarray(arctan(a)) - np.arctan(a.astype(np.float64)))) <= 2.4e-7
+    with jax.enable_x64(True):  # float64 is XLA's own function
+        y64, x64_ = jnp.asarray(y[:100], jnp.float64), jnp.asarray(x[:100], jnp.float64)
+        np.testing.assert_array_equal(np.asarray(arctan2(y64, x64_)), np.asarray(jnp.arctan2(y64, x64_)))

@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from ..dynamics import Vehicle, clip_rate, sincos, wrap_angle
+from ..dynamics import Vehicle, arctan, arctan2, clip_rate, sincos, wrap_angle
 from ..frames import Orbit
 from .contract import Controller
 
@@ -45,8 +45,8 @@ def desired_course(state, orbit: Orbit, gains: VectorFieldGains):
     c = jnp.asarray(orbit.center)
     dx, dy = state[0] - c[0], state[1] - c[1]
     d = jnp.sqrt(dx * dx + dy * dy)
-    gamma = jnp.arctan2(dy, dx)
-    chi_d = gamma + (0.5 * jnp.pi + jnp.arctan(gains.k_orbit * (d - orbit.radius) / orbit.radius))
+    gamma = arctan2(dy, dx)  # vectorised (XLA's CPU arctan2 and arctan run element by element)
+    chi_d = gamma + (0.5 * jnp.pi + arctan(gains.k_orbit * (d - orbit.radius) / orbit.radius))
     return chi_d, d, gamma
 
 
