@@ -6,9 +6,11 @@ the paper's start, and a reference of 1,200 points (the nominal plan, then the o
 Every JAX controller runs in float32 and float64 on the same starts and reference;
 compilation (`lower().compile()`) is timed apart from the runs.  Side by side, the
 same loiter-CLF loop runs as NumPy, as Numba (if installed) and as one fused
-elementwise XLA step over all S·N elements at once (no scan: the ceiling of the
-arithmetic on this machine).  A run's time is the median of `repeats` runs after one
-warm-up run.
+elementwise XLA step over all S·N elements at once (no scan), and as `roofline_clf`, a
+C kernel compiled for this machine when the benchmark runs (`roofline`: the machine's limit
+for this arithmetic, which the CLF's rate is measured against).  Every built-in is timed
+against the CLF (its time per step over the CLF's).  A run's time is the median of `repeats`
+runs after one warm-up run.
 """
 
 from __future__ import annotations
@@ -31,8 +33,10 @@ from ..metrics import metrics_init
 from ..reference import Reference
 from ..study import centred, nominal_plan, sim_params
 from .baselines import constants, numba_available, numba_clf, numpy_clf
+from .roofline import Kernel, compiler
 
-CONTROLLERS = ("clf", "user_clf", "mclf", "open_loop")
+BUILTIN_NAMES = ("mclf", "mclf_paper", "tvlqr", "pure_pursuit", "vector_field", "kanayama_v")
+CONTROLLERS = ("clf", "user_clf", *BUILTIN_NAMES, "open_loop")
 
 
 def _user_clf_act(gains, obs, carry):
@@ -52,10 +56,13 @@ TARGETS = {
     "clf_over_numpy": 3.0,
     "clf_over_numba": 1.0,
     "clf_over_fused": 0.6,
+    "clf_over_roofline": 0.5,
+    "roofline_over_best_baseline": 1.0,
     "user_clf_over_clf": 0.95,
-    "mclf_time_per_step_over_clf": 2.0,
+    **{f"{name}_time_per_step_over_clf": 2.0 for name in BUILTIN_NAMES},
     "compile_s": 5.0,
     "summary_rel_diff": 1e-3,
+    "summary_rel_diff_float32": 1e-4,
 }
 
 
@@ -204,6 +211,26 @@ def bench_baseline(name, params, x0s, n_steps, repeats):
     }
 
 
+def bench_roofline(params, x0s, n_steps, repeats):
+    """`roofline_clf`: the C kernel (`roofline`) in the dtype of `x0s`; build time as its compile time."""
+    c = constants(params)
+    t0 = time.perf_counter()
+    kernel = Kernel(x0s.dtype)
+    compile_s = time.perf_counter() - t0
+    try:
+        seconds, result = _median_time(lambda: kernel(x0s, n_steps, c), repeats)
+    finally:
+        kernel.close()
+    return {
+        "steps_per_s": x0s.shape[0] * n_steps / seconds,
+        "compile_s": compile_s,
+        "seconds": seconds,
+        "summary": _summary(_baseline_metrics(result, n_steps, float(params.dt))),
+        "compiler": kernel.flags,
+        "threads": int(os.environ.get("OMP_NUM_THREADS") or os.cpu_count() or 1),
+    }
+
+
 def machine() -> dict:
     model = platform.processor() or platform.machine()
     try:
@@ -267,6 +294,11 @@ def bench_rollouts(
                 say(f"xla_fused_clf {dtype}")
                 results["xla_fused_clf" + suffix] = {"dtype": dtype, **bench_fused(params, ref, x0s, n_steps, repeats)}
         host = x0s32.astype(dtype)
+        say(f"roofline_clf {dtype}")
+        if compiler() is None:
+            results["roofline_clf" + suffix] = {"dtype": dtype, "skipped": "no C compiler (gcc or cc, or $CC)"}
+        else:
+            results["roofline_clf" + suffix] = {"dtype": dtype, **bench_roofline(params32, host, n_steps, repeats)}
         for name in ("numpy_clf", "numba_clf"):
             if name == "numba_clf" and not numba_available():
                 results[name + suffix] = {"dtype": dtype, "skipped": "numba is not installed (pip install '.[bench]')"}
@@ -304,7 +336,12 @@ def ratios(results: dict) -> dict:
         out["clf_over_numpy" + suffix] = div(clf, _sps(results, "numpy_clf" + suffix))
         out["clf_over_numba" + suffix] = div(clf, _sps(results, "numba_clf" + suffix))
         out["clf_over_fused" + suffix] = div(clf, _sps(results, "xla_fused_clf" + suffix))
-        out["mclf_time_per_step_over_clf" + suffix] = div(clf, _sps(results, "mclf" + suffix))
+        out["clf_over_roofline" + suffix] = div(clf, _sps(results, "roofline_clf" + suffix))
+        others = [_sps(results, n + suffix) for n in ("numpy_clf", "numba_clf", "xla_fused_clf", "clf")]
+        best = max((v for v in others if v), default=None)
+        out["roofline_over_best_baseline" + suffix] = div(_sps(results, "roofline_clf" + suffix), best)
+        for name in BUILTIN_NAMES:
+            out[f"{name}_time_per_step_over_clf" + suffix] = div(clf, _sps(results, name + suffix))
         pair = results.get("user_clf_pair" + suffix)  # measured alternately: the less noisy ratio
         out["user_clf_over_clf" + suffix] = pair["ratio"] if pair else div(_sps(results, "user_clf" + suffix), clf)
         out["open_loop_time_per_step_over_clf" + suffix] = div(clf, _sps(results, "open_loop" + suffix))
@@ -318,6 +355,17 @@ def ratios(results: dict) -> dict:
                 if d >= worst[0]:
                     worst = (d, f"{c}.{k}")
     out["summary_rel_diff_max"], out["summary_rel_diff_where"] = worst
+    # the float32 summaries of the formulations that change round-off (the roofline kernel's
+    # exponential, NumPy's and Numba's sin/cos/exp) against the JAX CLF's float64 ones
+    worst = (0.0, None)
+    for c in ("roofline_clf", "numpy_clf", "numba_clf"):
+        a, b = results.get(c, {}).get("summary"), results.get("clf:float64", {}).get("summary")
+        for k in a or {}:
+            if b and k != "t_reach_median" and np.isfinite(a[k]) and np.isfinite(b[k]):
+                d = abs(a[k] - b[k]) / max(1.0, abs(b[k]))
+                if d >= worst[0]:
+                    worst = (d, f"{c}.{k}")
+    out["summary_rel_diff_float32_max"], out["summary_rel_diff_float32_where"] = worst
     return out
 
 
@@ -360,7 +408,19 @@ def format_rollouts(report: dict) -> str:
     lines.append("  " + ratio("clf_over_numpy", t["clf_over_numpy"], "{:.2f}x", ">="))
     lines.append("  " + ratio("clf_over_numba", t["clf_over_numba"], "{:.2f}x", ">="))
     lines.append("  " + ratio("clf_over_fused", t["clf_over_fused"], "{:.0%}", ">="))
-    lines.append("  " + ratio("mclf_time_per_step_over_clf", t["mclf_time_per_step_over_clf"], "{:.2f}x", "<="))
+    lines.append(
+        "  "
+        + ratio("clf_over_roofline", t["clf_over_roofline"], "{:.0%}", ">=")
+        + " [the CLF against the compiled C kernel of the same arithmetic]"
+    )
+    lines.append(
+        "  "
+        + ratio("roofline_over_best_baseline", t["roofline_over_best_baseline"], "{:.2f}x", ">=")
+        + " [the kernel against the fastest of numpy, numba, fused XLA and clf]"
+    )
+    for name in BUILTIN_NAMES:
+        key = f"{name}_time_per_step_over_clf"
+        lines.append("  " + ratio(key, t[key], "{:.2f}x", "<="))
     lines.append(
         "  "
         + ratio("user_clf_over_clf", t["user_clf_over_clf"], "{:.2f}x", ">=")
@@ -371,6 +431,12 @@ def format_rollouts(report: dict) -> str:
         "  "
         + ratio("summary_rel_diff_max", t["summary_rel_diff"], "{:.1e}", "<=")
         + f" [float32 vs float64, largest at {q['summary_rel_diff_where']}]"
+    )
+    lines.append(
+        "  "
+        + ratio("summary_rel_diff_float32_max", t["summary_rel_diff_float32"], "{:.1e}", "<=")
+        + " [float32 kernels of another round-off vs the float64 CLF, largest at "
+        + f"{q['summary_rel_diff_float32_where']}]"
     )
     f64 = [f"{k.split(':')[0]} {v:.2f}x" for k, v in q.items() if k.endswith(":float64") and v]
     lines.append("ratios, float64: " + ", ".join(f64))
