@@ -12,8 +12,12 @@ How the batched rollout is laid out for speed (none of it changes a result; see
 `dubins-jax bench` and the docs' Benchmarks page):
   * the scan carries x, y and θ as three scalars, so that vmapped they are three
     contiguous (S,) arrays rather than one (S, 3) array read with stride 3;
-  * the batch is cut into tiles of `tile` samples (`lax.map(batch_size=...)`), so the
-    carry of one tile stays in the core's L2 cache for all n_steps steps;
+  * the batch is cut into tiles of `tile` samples (`lax.map`), the device's
+    (`devices.rollout_settings`: 16,384 on a CPU, 4,096 for a tracker; a whole shard on a GPU);
+  * the top-level programs are compiled with `COMPILER_OPTIONS` (512-bit vectors on a CPU
+    that has them);
+  * the band test of s_i is made at the start of step i, from the carried state, so that
+    it does not recompute the step that wrote it (`metrics.band_update`);
   * with several devices (one per core: XLA host devices on a CPU) each device runs
     the tiles of its own shard (`shard_map`), with no communication during the loop;
   * `unroll` steps are fused into one loop iteration, amortising the loop's overhead.
@@ -483,6 +487,50 @@ def _tracing() -> bool:
     return not trace_state_clean()
 
 
+# XLA's CPU code generator in jaxlib 0.10 miscompiles `atan` (`jnp.arctan`, and `jnp.arctan2(a, 1)`,
+# which it simplifies to it) for 512-bit vectors: wrong beyond the first vector of an array (errors
+# of 2.9 rad).  Of 25 elementwise functions checked, only it differs at all.  So the options are
+# used for a program with no atan or atan2 in it, unless XLA passes `_atan_ok`'s check.
+_ATAN = frozenset({"atan", "atan2"})
+_OPTIONS_OK: dict = {}  # a call's static arguments and argument types → whether it may carry them
+
+
+@functools.cache
+def _atan_ok() -> bool:
+    """Whether XLA computes atan alike with and without `COMPILER_OPTIONS` (on 4,096 elements)."""
+    x = np.linspace(-5.0, 5.0, 4096, dtype=np.float32)
+    with_options = jax.jit(jnp.arctan, compiler_options=dict(COMPILER_OPTIONS))(x)
+    return bool(np.array_equal(np.asarray(with_options), np.asarray(jax.jit(jnp.arctan)(x))))
+
+
+def _primitives(jaxpr) -> set:
+    """The names of the primitives of a jaxpr and of every jaxpr inside it (scan, cond, ...)."""
+    names = set()
+    for eqn in jaxpr.eqns:
+        names.add(eqn.primitive.name)
+        for v in eqn.params.values():
+            for sub in v if isinstance(v, tuple | list) else (v,):
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    names |= _primitives(inner)
+    return names
+
+
+def _options_ok(fn, bound, static_argnames) -> bool:
+    """Whether the call `bound` of `fn` may be compiled with `COMPILER_OPTIONS` (see `_ATAN`):
+    decided once per static arguments and argument types, from the call's jaxpr."""
+    if _atan_ok():
+        return True
+    static = {k: v for k, v in bound.arguments.items() if k in static_argnames}
+    dynamic = {k: v for k, v in bound.arguments.items() if k not in static_argnames}
+    leaves, tree = jax.tree_util.tree_flatten(dynamic)
+    key = (tuple(sorted(static.items())), tree, tuple((np.shape(x), jnp.result_type(x)) for x in leaves))
+    if key not in _OPTIONS_OK:
+        jaxpr = jax.make_jaxpr(lambda d: fn(**static, **d))(dynamic)
+        _OPTIONS_OK[key] = not (_primitives(jaxpr.jaxpr) & _ATAN)
+    return _OPTIONS_OK[key]
+
+
 def _follow_noise(fn, static_argnames, pad_small: bool = False):
     """`fn` (a rollout) jitted, with its static `noisy` resolved by `noise_flag` and a
     user's `Controller` by `_with_gains`, at the Python boundary, before the cache lookup;
@@ -508,7 +556,7 @@ def _follow_noise(fn, static_argnames, pad_small: bool = False):
     @functools.wraps(fn)
     def call(*args, **kwargs):
         bound = resolve(args, kwargs)
-        jitted = nested if _tracing() else top
+        jitted = nested if _tracing() or not _options_ok(fn, bound, static_argnames) else top
         s = _batch_size(bound.arguments) if pad_small else None
         if s is None:
             return jitted(*bound.args, **bound.kwargs)
@@ -528,7 +576,8 @@ def _follow_noise(fn, static_argnames, pad_small: bool = False):
     def lower(*args, **kwargs):
         # as given: the compiled program is then called with the same dynamic arguments
         bound = resolve(args, kwargs, defaults=False)
-        return (nested if _tracing() else top).lower(*bound.args, **bound.kwargs)
+        plain = _tracing() or not _options_ok(fn, resolve(args, kwargs), static_argnames)
+        return (nested if plain else top).lower(*bound.args, **bound.kwargs)
 
     # the jitted function's own attributes, on its wrapper (functools.wraps types it as a plain callable)
     call.lower, call._cache_size, call.jitted = lower, top._cache_size, top  # type: ignore[attr-defined]
@@ -636,7 +685,8 @@ def rollout_batch(
         keys: (S, 2) per-sample noise keys (see `disturbances.sample_keys`).
         unroll, tile: steps per loop iteration and samples per device per tile (static;
             speed only, results do not depend on them); tile None is the device's
-            (`devices.rollout_settings`: 16,384 on a CPU, a whole shard on a GPU).
+            (`devices.rollout_settings`: on a CPU 16,384, or 4,096 for a controller that uses a
+            reference; a whole shard on a GPU).
         noisy: per-step noise; left out it follows `params.disturbance` (see `rollout`).
         z: (S, dim) explicit standard-normal draws instead of `keys` (which may then be
             None): see `latent.rollout_z`, which also maps z's start columns onto x0s.
@@ -695,7 +745,8 @@ def rollout_batch(
     def local(x0_local, keys_local, data):
         tile_fn = jax.vmap(lambda x0, k: one(x0, k, data), axis_name=_TILE_AXIS)
         n = x0_local.shape[0]
-        size = min(tile or rollout_settings(platform()).tile, n)
+        settings = rollout_settings(platform())
+        size = min(tile or (settings.reference_tile if ctrl.uses_reference else settings.tile), n)
         n_tiles = -(-n // size)
         cut = lambda a: _pad_rows(a, n_tiles * size - n).reshape((n_tiles, size) + a.shape[1:])
         out = jax.lax.map(lambda a: tile_fn(*a), (cut(x0_local), cut(keys_local)))

@@ -188,17 +188,23 @@ class RolloutSettings(NamedTuple):
     Attributes:
         tile: samples per device per tile of `closed_loop.rollout_batch` (its loop runs over
             the tiles of a device's shard one after the other).
+        reference_tile: the same for a controller that uses a reference: the trackers skip
+            their nearest-point search once every sample of a tile is close, which smaller
+            tiles reach sooner.
         chunk: samples per batch of a study (`study.DEFAULT_CHUNK` on a CPU).
         compiler_options: XLA options of the jitted rollouts (`jax.jit(compiler_options=...)`).
     """
 
     tile: int
+    reference_tile: int
     chunk: int
     compiler_options: tuple = ()
 
 
 # A CPU: tiles of 16,384 samples (measured against 2,048-32,768 with `bench`: fewer, longer
-# fusions per step beat a carry that fits L2 once the loop runs 512-bit vectors), and LLVM told to
+# fusions per step beat a carry that fits L2 once the loop runs 512-bit vectors; the mclf, whose
+# search a tile skips once all its samples are close, ran 20% slower at 16,384 than at 4,096,
+# so a controller with a reference keeps 4,096), and LLVM told to
 # prefer 512-bit vectors where the CPU has them (XLA's default, 256, halved the CLF's rate on an
 # AVX-512 machine; on a CPU without AVX-512 the preference is capped by the ISA).  The same
 # operations in another vector width: the rollouts are bitwise the same.
@@ -206,9 +212,9 @@ class RolloutSettings(NamedTuple):
 # loop over tiles would only serialise them), and studies hand it batches of 2^20 samples.
 SETTINGS = MappingProxyType(
     {
-        "cpu": RolloutSettings(tile=16384, chunk=16384, compiler_options=(("xla_cpu_prefer_vector_width", 512),)),
-        "gpu": RolloutSettings(tile=2**20, chunk=2**20),
-        "tpu": RolloutSettings(tile=2**20, chunk=2**20),
+        "cpu": RolloutSettings(16384, 4096, 16384, compiler_options=(("xla_cpu_prefer_vector_width", 512),)),
+        "gpu": RolloutSettings(tile=2**20, reference_tile=2**20, chunk=2**20),
+        "tpu": RolloutSettings(tile=2**20, reference_tile=2**20, chunk=2**20),
     }
 )
 """Platform ("cpu", "gpu", "tpu") → its `RolloutSettings`."""

@@ -22,7 +22,7 @@ import numpy as np
 from . import planning
 from .closed_loop import SimParams, as_params, rollout_batch
 from .config import Config, builtin_gains, group_name, load_toml, user_controllers
-from .devices import gather, round_chunk, shard_samples
+from .devices import gather, rollout_settings, round_chunk, shard_samples
 from .disturbances import Disturbance, disturbed_starts, has_step_noise, sample_keys, study_keys
 from .dynamics import Vehicle
 from .frames import Orbit
@@ -31,7 +31,8 @@ from .planning import Plan, PlannerOptions, plan_gap, plan_jit
 from .reference import Reference
 from .starts import read_starts, resolve
 
-DEFAULT_CHUNK = 16384  # samples per batch; results do not depend on it
+# samples per batch on a CPU (`devices.SETTINGS`; a GPU's are larger); results do not depend on it
+DEFAULT_CHUNK = 16384
 
 
 # Every study runs in coordinates centred on the orbit (CONTRIBUTING.md, "Numbers that must hold
@@ -253,9 +254,10 @@ def chunk_ranges(cfg: Config, *, n_samples: int | None = None, chunk: int | None
 
 
 def _chunk_size(n: int, chunk: int | None) -> int:
-    """Samples per batch of a study of n samples: `chunk` (at most n) rounded up to a
-    multiple of the device count; every chunk, the last one padded, has this length."""
-    return round_chunk(int(min(chunk or DEFAULT_CHUNK, n)))
+    """Samples per batch of a study of n samples: `chunk` (default the device's,
+    `devices.rollout_settings`) at most n, rounded up to a multiple of the device count;
+    every chunk, the last one padded, has this length."""
+    return round_chunk(int(min(chunk or rollout_settings().chunk, n)))
 
 
 def iter_chunks(
@@ -279,7 +281,7 @@ def iter_chunks(
         keys: `StudyKeys` (start and noise subkeys).
         controllers: names (default cfg.controllers).
         n_samples: S (default cfg.samples).
-        chunk: samples per batch (default `DEFAULT_CHUNK`), rounded up to a multiple of the
+        chunk: samples per batch (default the device's: `DEFAULT_CHUNK` on a CPU), rounded up to a multiple of the
             device count; the last chunk is padded so every chunk compiles once.
         first: index of the first sample (to resume or to split a study).
         keep_trajectories: the first K samples (of the whole study) also return their

@@ -1,6 +1,7 @@
 """Rollouts and metrics: known answers, vmap = loop, seeds, chunk invariance."""
 
 import dataclasses
+import os
 
 import jax
 import jax.numpy as jnp
@@ -346,3 +347,70 @@ def test_rollout_batch_names_a_dtype_mismatch(x64):
     x0s, keys = _batch(dtype=jnp.float64)
     with pytest.raises(TypeError, match="float32 but x0s has dtype float64"):
         rollout_batch("clf", as_params(SimParams(), jnp.float32), x0s, keys, dummy_reference(), 10)
+
+
+def test_each_platform_has_its_settings_and_the_top_level_programs_carry_the_options(paper_plan):
+    from dubins_jax.closed_loop import COMPILER_OPTIONS
+    from dubins_jax.devices import SETTINGS, platform
+
+    assert platform() == "cpu" and rollout_settings() == SETTINGS["cpu"]
+    assert rollout_settings("rocm_or_new") == SETTINGS["gpu"]  # an unknown platform: a GPU's
+    assert SETTINGS["gpu"].tile >= SETTINGS["cpu"].tile and SETTINGS["gpu"].chunk >= SETTINGS["cpu"].chunk
+    assert dict(COMPILER_OPTIONS) == {"xla_cpu_prefer_vector_width": 512}
+    # under an outer jit the rollout is traced without them (a nested jit may not carry options):
+    # test_vmap_equals_python_loop's program, traced, not compiled
+    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (2, 1))
+    keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
+    params = as_params(SimParams())
+    jax.make_jaxpr(lambda x: rollout_batch("clf", params, x, keys, dummy_reference(), 50, noisy=False).metrics)(x0s)
+
+
+def test_a_program_with_atan_is_compiled_without_the_compiler_options(monkeypatch):
+    # XLA's CPU miscompiles atan for 512-bit vectors (closed_loop._ATAN), under its full
+    # optimisation only (not the tests' cheap pipeline: test_the_vector_field_in_float64_...):
+    # a program with atan in it is then compiled without the options.
+    from dubins_jax import Controller
+    from dubins_jax.closed_loop import _ATAN, _primitives
+
+    cl = dj.closed_loop
+    monkeypatch.setattr(cl, "_atan_ok", lambda: False)
+    monkeypatch.setattr(cl, "_OPTIONS_OK", {})
+    law = Controller(act=lambda g, obs, c: (jnp.arctan(obs.state[0]), c), name="atan_law")
+    x0s = jnp.tile(jnp.asarray(PAPER_X0, jnp.float32), (2, 1))
+    keys = sample_keys(jax.random.PRNGKey(0), np.arange(2))
+    sig = cl.inspect.signature(cl.rollout_batch.__wrapped__)
+    for ctrl, has_atan in ((law, True), ("clf", False)):
+        bound = sig.bind(ctrl, as_params(SimParams()), x0s, keys, dummy_reference(), 20, noisy=False)
+        bound.apply_defaults()
+        ctrl_, params = cl.with_gains(ctrl, bound.arguments["params"])
+        bound.arguments["controller"] = ctrl if isinstance(ctrl, str) else cl._static(ctrl_)
+        bound.arguments["params"] = params
+        bound.arguments["noisy"] = cl.noise_flag(params.disturbance, False)
+        assert cl._options_ok(cl.rollout_batch.__wrapped__, bound, cl._STATIC + ("tile",)) is not has_atan
+    jaxpr = jax.make_jaxpr(lambda x: jax.lax.scan(lambda c, _: (jnp.arctan2(c, 1.0), None), x, None, 3)[0])(1.0)
+    assert _primitives(jaxpr.jaxpr) & _ATAN
+
+
+@pytest.mark.slow
+def test_the_vector_field_in_float64_is_right_under_xlas_full_optimisation():
+    # the vector field's float64 arctan is XLA's: compiled with the options, 74% of these starts
+    # were not captured (in a process of its own, with XLA's default pipeline and emitters)
+    import subprocess
+    import sys
+    import textwrap
+
+    code = textwrap.dedent(
+        """
+        import jax, jax.numpy as jnp, numpy as np
+        from dubins_jax.bench.rollouts import _cast, workload
+        from dubins_jax.closed_loop import dummy_reference, rollout_batch
+        _, p, _, x0s, keys = workload(2048, 400)
+        with jax.enable_x64(True):
+            m = rollout_batch("vector_field", _cast(p, "float64"), jnp.asarray(x0s, "float64"), jnp.asarray(keys),
+                              dummy_reference(2, jnp.float64), 400, noisy=False).metrics
+            print(float(np.mean(m.captured)))
+        """
+    )
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert float(out.stdout.split()[-1]) > 0.9, out.stdout

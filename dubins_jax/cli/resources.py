@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .. import results, study
+from ..devices import rollout_settings
 from .errors import Refused
 
 
@@ -43,7 +44,7 @@ def study_needs(cfg, keep: int = 0, chunk=None):
     the summaries read back plus one chunk of results and kept trajectories."""
     n_c = len(cfg.controllers)
     disk = results.study_bytes(n_c, cfg.samples, cfg.n_steps, keep, study.reference_steps(cfg))
-    per_chunk = min(chunk or study.DEFAULT_CHUNK, cfg.samples)
+    per_chunk = min(chunk or rollout_settings().chunk, cfg.samples)
     memory = (
         cfg.samples * 8 * 9
         + per_chunk * n_c * 200
