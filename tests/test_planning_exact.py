@@ -18,7 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dubins_jax import Orbit, PlannerOptions, Vehicle, plan_jit, step
-from dubins_jax.planning import WORDS, exact_join, exact_join_batch
+from dubins_jax.planning import WORDS, ExactSolution, exact_join, exact_join_batch
 from dubins_jax.planning.exact import WORD_SIGNS, _Model, breakpoint_phases, orbit_pose_np, word_lengths
 
 WALKER = [  # (start, r, R, minimum length over the joining phase by the reference above)
@@ -213,3 +213,47 @@ def test_exact_planner_inside_jit_uses_the_float64_solution():
     truth = exact_join(np.asarray(x0, np.float64), Vehicle(), Orbit()).time
     assert float(p.time_to_orbit) == pytest.approx(float(truth), rel=1e-6)
     assert bool(p.converged)
+
+
+def _mixed_starts(n, orbit, seed):
+    """n starts of every kind: far, inside C, 1e-9..1e-3 off C on both sides, on C with the
+    tangent heading (time 0), and the centre."""
+    rng = np.random.default_rng(seed)
+    c, big_r = np.asarray(orbit.center, float), float(orbit.radius)
+    kind = rng.integers(0, 5, n)
+    bearing, heading = rng.uniform(-np.pi, np.pi, (2, n))
+    rad = np.select(
+        [kind == 0, kind == 1, kind == 2, kind == 3],
+        [
+            rng.uniform(big_r, 7 * big_r, n),
+            rng.uniform(0.0, big_r, n),
+            big_r * (1 + rng.choice([-1.0, 1.0], n) * 10.0 ** rng.uniform(-9, -3, n)),
+            np.full(n, big_r),
+        ],
+        0.0,
+    )
+    heading = np.where(kind == 3, bearing + np.pi / 2, heading)
+    return np.column_stack([c[0] + rad * np.cos(bearing), c[1] + rad * np.sin(bearing), heading])
+
+
+def _fast_equals_reference(n, seed):
+    for m, (veh, orb) in enumerate(_MODELS):
+        x0s = _mixed_starts(n, orb, seed + m)
+        ref = exact_join(x0s, veh, orb, reference=True)
+        for threads in (1, 2):
+            fast = exact_join(x0s, veh, orb, threads=threads)
+            for name in ExactSolution._fields:
+                np.testing.assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
+
+
+def test_the_fast_path_gives_the_reference_numbers_to_the_bit(monkeypatch):
+    """The block solver (dense stage in sub-blocks, bisections and golden sections at once,
+    fixed points leaving the loops, blocks on threads) against the original chunk-of-128
+    code; small blocks here, so that several run on the threads."""
+    monkeypatch.setattr("dubins_jax.planning.exact._BLOCK", 8)
+    _fast_equals_reference(10, 11)
+
+
+@pytest.mark.slow
+def test_the_fast_path_gives_the_reference_numbers_to_the_bit_thorough():
+    _fast_equals_reference(1200, 101)

@@ -38,6 +38,9 @@ Segment controls: L = +u_max, S = 0, R = −u_max.
 
 from __future__ import annotations
 
+import itertools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -55,7 +58,9 @@ _BISECT = 48  # halvings of a breakpoint bracket: 2π/1024 · 2⁻⁴⁸ is belo
 _MARGIN = 0.25
 _GOLDEN = 44  # golden-section steps: a bracket of two grid steps shrinks to ~1e-12, the
 # length's error (quadratic in it at a stationary point) to far below round-off
-_CHUNK = 128  # starts per vectorised pass (memory: chunk × grid × 18 float64)
+_CHUNK = 128  # starts per vectorised pass of the reference (memory: chunk × grid × 18 float64)
+_BLOCK = 512  # starts per block of the fast path: its bisections and golden sections run at once
+_DENSE = 32  # starts per dense-sampling pass of the fast path (its temporaries stay in cache)
 
 
 class ExactSolution(NamedTuple):
@@ -267,7 +272,7 @@ def breakpoint_phases(x0, model: _Model):
     return np.stack(out, 1)
 
 
-def _solve_chunk(x0, model: _Model):
+def _solve_chunk_reference(x0, model: _Model):
     """(length/r (B,), word (B,), phase (B,)) of the minimum for starts x0 (B, 3)."""
     n = x0.shape[0]
     own = np.arctan2(x0[:, 1] - model.center[1], x0[:, 0] - model.center[0]) + 0.5 * np.pi
@@ -356,12 +361,313 @@ def _solve_chunk(x0, model: _Model):
     return v[r, best], np.concatenate(cand_w, 1)[r, best], np.concatenate(cand_p, 1)[r, best]
 
 
-def exact_join(x0, vehicle, orbit) -> ExactSolution:
+def _word_args(x, y, heading, phase, model: _Model):
+    """The closed forms' arguments from starts (x, y, heading) to g(phase), broadcast.
+
+    The same operations as `word_lengths(start, orbit_pose_np(phase, ...), rho)`, in the
+    same order, so the same numbers; without the stacking into (..., 3) poses and out of them.
+    """
+    phase = np.asarray(phase, np.float64)
+    dx = (model.center[0] + model.radius * np.sin(phase)) - x
+    dy = (model.center[1] - model.radius * np.cos(phase)) - y
+    d = np.hypot(dx, dy) / model.rho
+    th = np.where(d < 16.0 * np.finfo(np.float64).eps, heading, np.arctan2(dy, dx))
+    a = _mod2pi(heading - th)
+    b = _mod2pi(phase - th)
+    return (d, a, b, np.sin(a), np.cos(a), np.sin(b), np.cos(b), np.cos(a - b))
+
+
+def _word_segments(args, w):
+    """(t, p, q) of word w from `_word_args`, +inf where the word is infeasible."""
+    ok, t, p, q = _WORD_FNS[w](*args)
+    return np.where(ok, t, np.inf), np.where(ok, p, np.inf), np.where(ok, q, np.inf)
+
+
+def _one_word_sorted(x0, phase, groups, model: _Model, total: bool = False):
+    """`_one_word` for entries already sorted by word (`_slices`): one call per word, on
+    contiguous slices, without np.unique and boolean masks (the same numbers).  (n, 3)
+    segments, or (n,) their sums with `total` (`.sum(-1)` of three adds left to right)."""
+    out = np.empty(phase.shape[0]) if total else np.empty((phase.shape[0], 3))
+    with np.errstate(invalid="ignore"):
+        for w, a, b in groups:
+            t, p, q = _word_segments(_word_args(x0[a:b, 0], x0[a:b, 1], x0[a:b, 2], phase[a:b], model), w)
+            if total:
+                out[a:b] = t + p + q
+            else:
+                out[a:b, 0], out[a:b, 1], out[a:b, 2] = t, p, q
+    return out
+
+
+def _slices(ws):
+    """The slices (word, start, stop) of a word-sorted array of word indices."""
+    cuts = np.flatnonzero(np.diff(ws)) + 1
+    bounds = np.concatenate([[0], cuts, [ws.size]])
+    return [(int(ws[a]), int(a), int(b)) for a, b in itertools.pairwise(bounds) if b > a]
+
+
+def _same(a, b):
+    """Bitwise equality of float64 arrays, row by row (so −0 ≠ +0, and +inf = +inf)."""
+    eq = a.view(np.int64) == b.view(np.int64)
+    return eq if eq.ndim == 1 else eq.all(1)
+
+
+def _bisect_sorted(x0, lo, hi, s_lo, words, model: _Model):
+    """The reference's `_BISECT` halvings of breakpoint brackets (entries sorted by word).
+
+    An entry whose state (lo, hi, s_lo) comes out of a halving bitwise unchanged is at a
+    fixed point of the (deterministic) halving, so every later halving would leave it as it
+    is: it leaves the loop, and the result is the reference's to the bit.
+    """
+    lo, hi, s_lo = lo.copy(), hi.copy(), s_lo.copy()
+    act = np.arange(lo.size)
+    for _ in range(_BISECT):
+        if not act.size:
+            break
+        lo_a, hi_a, s_a = lo[act], hi[act], s_lo[act]
+        mid = 0.5 * (lo_a + hi_a)
+        s_mid = _one_word_sorted(x0[act], mid, _slices(words[act]), model)
+        left = _jump(s_a, s_mid)
+        hi_n = np.where(left, mid, hi_a)
+        lo_n = np.where(left, lo_a, mid)
+        s_n = np.where(left[:, None], s_a, s_mid)
+        moved = ~(_same(hi_n, hi_a) & _same(lo_n, lo_a) & _same(s_n, s_a))
+        lo[act], hi[act], s_lo[act] = lo_n, hi_n, s_n
+        act = act[moved]
+    return lo, hi
+
+
+def _golden_sorted(x0, lo, hi, words, model: _Model):
+    """`_golden` on entries sorted by word; (phase, length).  Entries at a fixed point of the
+    step (state bitwise unchanged) leave the loop, as in `_bisect_sorted`."""
+    g = 0.5 * (np.sqrt(5.0) - 1.0)
+    groups = _slices(words)
+    m1, m2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1 = _one_word_sorted(x0, m1, groups, model, total=True)
+    f2 = _one_word_sorted(x0, m2, groups, model, total=True)
+    lo, hi = lo.copy(), hi.copy()
+    act = np.arange(lo.size)
+    for _ in range(_GOLDEN):
+        if not act.size:
+            break
+        lo_a, hi_a, m1_a, m2_a, f1_a, f2_a = lo[act], hi[act], m1[act], m2[act], f1[act], f2[act]
+        left = f1_a <= f2_a  # keep [lo, m2]
+        hi_n = np.where(left, m2_a, hi_a)
+        lo_n = np.where(left, lo_a, m1_a)
+        new = np.where(left, hi_n - g * (hi_n - lo_n), lo_n + g * (hi_n - lo_n))
+        fn = _one_word_sorted(x0[act], new, _slices(words[act]), model, total=True)
+        m2_n, f2_n, m1_n, f1_n = (
+            np.where(left, m1_a, new),
+            np.where(left, f1_a, fn),
+            np.where(left, new, m2_a),
+            np.where(left, fn, f2_a),
+        )
+        moved = ~(
+            _same(lo_n, lo_a)
+            & _same(hi_n, hi_a)
+            & _same(m1_n, m1_a)
+            & _same(m2_n, m2_a)
+            & _same(f1_n, f1_a)
+            & _same(f2_n, f2_a)
+        )
+        lo[act], hi[act], m1[act], m2[act], f1[act], f2[act] = lo_n, hi_n, m1_n, m2_n, f1_n, f2_n
+        act = act[moved]
+    return np.where(f1 <= f2, m1, m2), np.minimum(f1, f2)
+
+
+class _Dense(NamedTuple):
+    """What the dense stage of `_solve_fast` keeps of a block of starts (flat entries in the
+    order np.nonzero gives them: by start, then phase, then word)."""
+
+    best_v: np.ndarray  # (B,) the first smallest sampled length of each start
+    best_w: np.ndarray
+    best_p: np.ndarray
+    b_i: np.ndarray  # breakpoints: start, word, bracket [lo, hi], first segments, golden ends
+    b_w: np.ndarray
+    b_lo: np.ndarray
+    b_hi: np.ndarray
+    b_s: np.ndarray
+    b_left: np.ndarray
+    b_right: np.ndarray
+    m_i: np.ndarray  # discrete minima: start, word, bracket
+    m_w: np.ndarray
+    m_lo: np.ndarray
+    m_hi: np.ndarray
+
+
+def _dense(x0, model: _Model) -> _Dense:
+    """The sampling stage of `_solve_chunk_reference`, reduced to what the later stages use.
+
+    Every word's three segments are kept as separate contiguous (B, K) arrays rather than
+    one (B, K, 6, 3) array: the same numbers (a sum of three is the same adds left to right),
+    without the strided writes and the reductions over short axes.
+    """
+    n = x0.shape[0]
+    xs, ys, hs = x0[:, 0:1], x0[:, 1:2], x0[:, 2:3]
+    own = np.arctan2(x0[:, 1] - model.center[1], x0[:, 0] - model.center[0]) + 0.5 * np.pi
+    uniform = own[:, None] - np.pi + np.arange(_GRID + 1)[None, :] * (_TWO_PI / _GRID)
+    with np.errstate(invalid="ignore"):
+        args = _word_args(xs, ys, hs, uniform, model)
+        coarse = np.full(uniform.shape, np.inf)
+        for w in range(6):
+            ok, t, p, q = _WORD_FNS[w](*args)
+            # = the sum of the three +inf-masked segments; min is exact in any order
+            np.minimum(coarse, np.where(ok, t + p + q, np.inf), out=coarse)
+    low = np.argsort(np.minimum(coarse[:, :-1], coarse[:, 1:]), axis=1)[:, :_TOP]
+    fine = (
+        np.take_along_axis(uniform, low, 1)[:, :, None] + (np.arange(1, _SUB) / _SUB * (_TWO_PI / _GRID))[None, None, :]
+    ).reshape(n, -1)
+    offsets = np.concatenate([-_NEAR[::-1], [0.0], _NEAR])
+    near = (breakpoint_phases(x0, model)[:, :, None] + offsets[None, None, :]).reshape(n, -1)
+    grid = np.sort(
+        own[:, None] - np.pi + _mod2pi(np.concatenate([uniform[:, :-1], fine, near], 1) - own[:, None] + np.pi), 1
+    )
+    grid = np.concatenate([grid, grid[:, :1] + _TWO_PI], 1)
+    k_all = grid.shape[1]
+    totals = np.empty((6, n, k_all))
+    brk = np.empty((6, n, k_all - 1), bool)
+    segs = []
+    with np.errstate(invalid="ignore"):
+        args = _word_args(xs, ys, hs, grid, model)
+        for w in range(6):
+            # The unmasked segments: `_jump` reads them only where the word is feasible on both
+            # sides (there they are finite), so its answer is the same as on the masked ones.
+            f, t, p, q = _WORD_FNS[w](*args)
+            segs.append((f, t, p, q))
+            np.copyto(totals[w], np.where(f, t + p + q, np.inf))
+            wrap = (np.abs(t[:, 1:] - t[:, :-1]) > np.pi) | (np.abs(p[:, 1:] - p[:, :-1]) > np.pi)
+            wrap |= np.abs(q[:, 1:] - q[:, :-1]) > np.pi
+            brk[w] = (f[:, :-1] != f[:, 1:]) | (f[:, :-1] & f[:, 1:] & wrap)
+    m = totals.min(0)  # (B, K)
+    k_best = np.argmin(m, 1)
+    r = np.arange(n)
+    w_best = np.argmax(totals[:, r, k_best] == m[r, k_best], 0)  # the first word at that phase
+    level = m.min(1)[:, None] + _MARGIN
+    bw, bi, bk = np.nonzero(brk)
+    o = np.lexsort((bw, bk, bi))  # np.nonzero's order of the reference's (B, K-1, 6) array
+    bw, bi, bk = bw[o], bi[o], bk[o]
+    inner = totals[:, :, 1:-1]
+    smooth = ~brk[:, :, :-1] & ~brk[:, :, 1:]
+    is_min = (inner <= level[None]) & smooth & (inner <= totals[:, :, :-2]) & (inner <= totals[:, :, 2:])
+    mw, mi, mk = np.nonzero(is_min)
+    o = np.lexsort((mw, mk, mi))
+    mw, mi, mk = mw[o], mi[o], mk[o]
+    b_s = np.empty((bi.size, 3))
+    for w in range(6):
+        rows = bw == w
+        ok = segs[w][0][bi[rows], bk[rows]]
+        for j in range(3):
+            b_s[rows, j] = np.where(ok, segs[w][j + 1][bi[rows], bk[rows]], np.inf)
+    return _Dense(
+        best_v=m[r, k_best],
+        best_w=w_best,
+        best_p=grid[r, k_best],
+        b_i=bi,
+        b_w=bw,
+        b_lo=grid[bi, bk],
+        b_hi=grid[bi, bk + 1],
+        b_s=b_s,
+        b_left=grid[bi, np.maximum(bk - 1, 0)],
+        b_right=grid[bi, np.minimum(bk + 2, k_all - 1)],
+        m_i=mi,
+        m_w=mw,
+        m_lo=grid[mi, mk],
+        m_hi=grid[mi, mk + 2],
+    )
+
+
+def _cat(parts, offsets, field):
+    """One field of the sub-blocks' `_Dense`s, concatenated (start indices shifted to the block's)."""
+    shift = field in ("b_i", "m_i")
+    return np.concatenate([getattr(p, field) + o if shift else getattr(p, field) for p, o in zip(parts, offsets)])
+
+
+def _first_min(n, start, v, p, w):
+    """Per start (n,), the first smallest of flat candidates (start, value, phase, word)
+    whose `start` is non-decreasing; +inf where a start has none (np.argmin's order)."""
+    bv, bp, bw = np.full(n, np.inf), np.zeros(n), np.zeros(n, np.int64)
+    if start.size:
+        order = np.lexsort((np.arange(start.size), v, start))
+        first = order[np.concatenate([[True], start[order][1:] != start[order][:-1]])]
+        s = start[first]
+        bv[s], bp[s], bw[s] = v[first], p[first], w[first]
+    return bv, bp, bw
+
+
+def _solve_fast(x0, model: _Model, dense_chunk: int = _DENSE):
+    """`_solve_chunk_reference` on a large block of starts, to the same numbers.
+
+    The dense sampling runs on small sub-blocks (its temporaries stay in cache), and keeps
+    only what the later stages read; the bisections and golden sections then run once for
+    the whole block, the entries sorted by word, which removes most of the per-call work.
+    The candidates are compared in the reference's order, so ties resolve the same way.
+    """
+    n = x0.shape[0]
+    parts = [_dense(x0[i : i + dense_chunk], model) for i in range(0, n, dense_chunk)]
+    offs = list(range(0, n, dense_chunk))
+    d = _Dense(*(_cat(parts, offs, f) for f in _Dense._fields))
+    cand = [(d.best_v, d.best_p, d.best_w)]
+    if d.b_i.size:
+        order = np.argsort(d.b_w, kind="stable")
+        bi, bw = d.b_i[order], d.b_w[order]
+        x_b = x0[bi]
+        lo, hi = _bisect_sorted(x_b, d.b_lo[order], d.b_hi[order], d.b_s[order], bw, model)
+        groups = _slices(bw)
+        v_lo = _one_word_sorted(x_b, lo, groups, model, total=True)
+        v_hi = _one_word_sorted(x_b, hi, groups, model, total=True)
+    nb = d.b_i.size
+    # The golden sections next to the breakpoints and inside the smooth pieces, in one pass.
+    g_x = np.concatenate([x0[bi], x0[bi], x0[d.m_i]]) if nb else x0[d.m_i]
+    g_lo = np.concatenate([d.b_left[order], hi, d.m_lo]) if nb else d.m_lo
+    g_hi = np.concatenate([lo, d.b_right[order], d.m_hi]) if nb else d.m_hi
+    g_w = np.concatenate([bw, bw, d.m_w]) if nb else d.m_w
+    if g_w.size:
+        g_order = np.argsort(g_w, kind="stable")
+        gp, gv = np.empty(g_w.size), np.empty(g_w.size)
+        gp[g_order], gv[g_order] = _golden_sorted(g_x[g_order], g_lo[g_order], g_hi[g_order], g_w[g_order], model)
+    if nb:
+        # back to np.nonzero's order (by start, then phase, then word), as the reference scatters
+        back = np.empty(nb, np.int64)
+        back[order] = np.arange(nb)
+        b_i = d.b_i
+        for p, v in ((lo, v_lo), (hi, v_hi), (gp[:nb], gv[:nb]), (gp[nb : 2 * nb], gv[nb : 2 * nb])):
+            cand.append(_first_min(n, b_i, v[back], p[back], d.b_w))
+    if d.m_i.size:
+        cand.append(_first_min(n, d.m_i, gv[2 * nb :], gp[2 * nb :], d.m_w))
+    cand.append(_on_c_candidate(x0, model))
+    v, p, w = cand[0]
+    v, p, w = v.copy(), p.copy(), w.copy()
+    for cv, cp, cw in cand[1:]:
+        better = cv < v  # strict: an earlier candidate wins a tie, as np.argmin's first index
+        v, p, w = np.where(better, cv, v), np.where(better, cp, p), np.where(better, cw, w)
+    return v, w, p
+
+
+def _on_c_candidate(x0, model: _Model):
+    """(value, phase, word) of "already on C": 0 where the start is its own joining pose to
+    round-off (there the closed forms are 0/0), +inf elsewhere."""
+    n = x0.shape[0]
+    own = np.arctan2(x0[:, 1] - model.center[1], x0[:, 0] - model.center[0]) + 0.5 * np.pi
+    scale = np.maximum.reduce(
+        [np.abs(x0[:, 0]), np.abs(x0[:, 1]), np.full(n, model.radius), np.full(n, np.abs(model.center).max())]
+    )
+    gap_pos = np.abs(np.hypot(x0[:, 0] - model.center[0], x0[:, 1] - model.center[1]) - model.radius)
+    gap_head = np.abs(_mod2pi(x0[:, 2] - own + np.pi) - np.pi)
+    on_c = (gap_pos <= 8 * np.finfo(np.float64).eps * scale) & (
+        gap_head <= 8 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(x0[:, 2]))
+    )
+    return np.where(on_c, 0.0, np.inf), own, np.zeros(n, np.int64)
+
+
+def exact_join(x0, vehicle, orbit, *, reference: bool = False, threads: int | None = None) -> ExactSolution:
     """Minimum-time join of C from x0, exact to round-off, in float64 (module docstring).
 
     Args:
         x0: (3,) start or (B, 3) starts (any array type; converted to float64).
         vehicle: the `Vehicle` (speed v, turn radius r); orbit: the `Orbit` (R ≥ r).
+        reference: solve with the original chunk-of-128 code (`_solve_chunk_reference`)
+            instead of the faster one (`_solve_fast`); the two give the same numbers.
+        threads: blocks of starts solved at once (NumPy releases the GIL in its loops);
+            default min(2, CPUs).  The result does not depend on it.
 
     Returns:
         `ExactSolution` of float64 NumPy arrays, scalars for one start, (B,) leading axis
@@ -378,7 +684,16 @@ def exact_join(x0, vehicle, orbit) -> ExactSolution:
         raise ValueError(f"exact_join: starts of shape {np.shape(x0)}, expected (3,) or (B, 3)")
     rho = float(vehicle.turn_radius)
     model = _Model(np.asarray(orbit.center, np.float64), float(orbit.radius), rho)
-    parts = [_solve_chunk(x[i : i + _CHUNK], model) for i in range(0, x.shape[0], _CHUNK)]
+    if reference:
+        parts = [_solve_chunk_reference(x[i : i + _CHUNK], model) for i in range(0, x.shape[0], _CHUNK)]
+    else:
+        blocks = [x[i : i + _BLOCK] for i in range(0, x.shape[0], _BLOCK)]
+        workers = min(len(blocks), threads or min(2, os.cpu_count() or 1))
+        if workers > 1:
+            with ThreadPoolExecutor(workers) as pool:
+                parts = list(pool.map(lambda b: _solve_fast(b, model), blocks))
+        else:
+            parts = [_solve_fast(b, model) for b in blocks]
     length = np.concatenate([p[0] for p in parts]) if parts else np.zeros(0)
     word = np.concatenate([p[1] for p in parts]).astype(np.int32) if parts else np.zeros(0, np.int32)
     phase = np.concatenate([p[2] for p in parts]) if parts else np.zeros(0)
