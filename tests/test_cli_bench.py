@@ -16,6 +16,8 @@ def test_bench_planner_smoke(capsys):
     assert res["exact"]["gap_max"] == 0.0
     assert res["shooting"]["failed"] == 0 and res["shooting"]["plans_per_s"] > 0
     assert "nlp_ipopt" in res  # measured when casadi is installed, else marked skipped
+    batch = report["exact_batch"]  # 10 x --starts in one batch (10⁵ from 1000); the block solver vs the reference
+    assert batch["starts"] == 80 and batch["reference_starts"] == 8 and batch["bitwise_equal"]
 
 
 def test_bench_rollouts_smoke(capsys):

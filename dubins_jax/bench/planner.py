@@ -25,7 +25,7 @@ import numpy as np
 
 from ..dynamics import Vehicle
 from ..frames import Orbit
-from ..planning import PlannerOptions, exact_join_batch, plan_starts
+from ..planning import PlannerOptions, exact_join, exact_join_batch, plan_starts
 from ..planning.evaluate import join_time
 
 
@@ -142,8 +142,15 @@ def bench_planner(
     command_sizes=(1, 1024),
 ) -> dict:
     """Plans per second and optimality gaps of shooting, exact and NLP, on the same starts;
-    then the wall time of the `plan` command on `command_sizes` starts, cold and warm."""
+    then exact plans per second on a batch of 10⁵ starts (10 · n_starts below 1000), with the block
+    solver against the reference side by side on min(n_starts, 1024) of them
+    (`exact_batch_timings`); then the wall time of the `plan` command on `command_sizes`
+    starts, cold and warm."""
     report = _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progress)
+    n_large = 100_000 if n_starts >= 1000 else 10 * n_starts  # quick runs (tests) stay quick
+    report["exact_batch"] = exact_batch_timings(n_large, min(n_starts, 1024), turn_radius, orbit_radius, seed)
+    if progress:
+        progress("exact_batch")
     if command_sizes:
         report["command"] = command_timings(command_sizes, seed, turn_radius, orbit_radius)
     return report
@@ -193,6 +200,42 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     if progress:
         progress("nlp_ipopt")
     return {"results": results, "starts": n_starts, "turn_radius": turn_radius, "orbit_radius": orbit_radius}
+
+
+def exact_batch_timings(
+    n_large: int, n_reference: int, turn_radius: float = 2.0, orbit_radius: float = 2.0, seed: int = 0
+) -> dict:
+    """Exact plans per second on a large batch (what a basin map needs: T* for every start),
+    and, on its first `n_reference` starts, the block solver against the original
+    chunk-of-128 code (`exact_join(..., reference=True)`) side by side, on one thread and on
+    the default threads, with whether the numbers agree to the bit.
+    """
+    vehicle, orbit = Vehicle(1.0, turn_radius), Orbit((0.0, 0.0), orbit_radius)
+    x0s = random_starts(n_large, seed, orbit=orbit)
+    sub = x0s[:n_reference]
+    t0 = time.perf_counter()
+    ref = exact_join(sub, vehicle, orbit, reference=True)
+    t_ref = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    one = exact_join(sub, vehicle, orbit, threads=1)
+    t_one = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fast = exact_join(sub, vehicle, orbit)
+    t_fast = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    exact_join(x0s, vehicle, orbit)
+    t_large = time.perf_counter() - t0
+    same = all(np.array_equal(getattr(a, f), getattr(ref, f)) for a in (one, fast) for f in ref._fields)
+    return {
+        "starts": int(n_large),
+        "plans_per_s": n_large / t_large,
+        "seconds": t_large,
+        "reference_starts": int(n_reference),
+        "reference_plans_per_s": n_reference / t_ref,
+        "one_thread_plans_per_s": n_reference / t_one,
+        "threads_plans_per_s": n_reference / t_fast,
+        "bitwise_equal": bool(same),
+    }
 
 
 def command_timings(sizes=(1, 1024), seed: int = 0, turn_radius: float = 2.0, orbit_radius: float = 2.0) -> dict:
@@ -271,6 +314,16 @@ def format_planner(report: dict) -> str:
         "gap: (join time of the plan flown with the exact arc step − the same for the exact "
         "solution) / exact time; failed: did not stay on C (2% R, 0.02 rad) for 2 s"
     )
+    eb = report.get("exact_batch")
+    if eb:
+        lines.append(
+            f"exact, {eb['starts']} starts in one batch: {eb['plans_per_s']:.1f} plans/s ({eb['seconds']:.1f} s); "
+            f"on {eb['reference_starts']} of them, side by side: reference (chunks of 128) "
+            f"{eb['reference_plans_per_s']:.1f}/s, blocks on one thread {eb['one_thread_plans_per_s']:.1f}/s "
+            f"({eb['one_thread_plans_per_s'] / eb['reference_plans_per_s']:.1f}x), on the default threads "
+            f"{eb['threads_plans_per_s']:.1f}/s ({eb['threads_plans_per_s'] / eb['reference_plans_per_s']:.1f}x), "
+            f"bitwise equal: {eb['bitwise_equal']}"
+        )
     for n, row in report.get("command", {}).items():
         lines.append(
             f"dubins-jax plan, {n} start(s), whole command: cold cache {row['cold_s']:.1f} s, "
