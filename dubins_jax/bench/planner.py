@@ -207,8 +207,8 @@ def exact_batch_timings(
 ) -> dict:
     """Exact plans per second on a large batch (what a basin map needs: T* for every start),
     and, on its first `n_reference` starts, the block solver against the original
-    chunk-of-128 code (`exact_join(..., reference=True)`) side by side, on one thread and on
-    the default threads, with whether the numbers agree to the bit.
+    chunk-of-128 code (`exact_join(..., reference=True)`) side by side, on one thread (the
+    default) and on two, with whether the numbers agree to the bit.
     """
     vehicle, orbit = Vehicle(1.0, turn_radius), Orbit((0.0, 0.0), orbit_radius)
     x0s = random_starts(n_large, seed, orbit=orbit)
@@ -220,7 +220,7 @@ def exact_batch_timings(
     one = exact_join(sub, vehicle, orbit, threads=1)
     t_one = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fast = exact_join(sub, vehicle, orbit)
+    fast = exact_join(sub, vehicle, orbit, threads=2)
     t_fast = time.perf_counter() - t0
     t0 = time.perf_counter()
     exact_join(x0s, vehicle, orbit)
@@ -233,7 +233,7 @@ def exact_batch_timings(
         "reference_starts": int(n_reference),
         "reference_plans_per_s": n_reference / t_ref,
         "one_thread_plans_per_s": n_reference / t_one,
-        "threads_plans_per_s": n_reference / t_fast,
+        "two_threads_plans_per_s": n_reference / t_fast,
         "bitwise_equal": bool(same),
     }
 
@@ -316,12 +316,13 @@ def format_planner(report: dict) -> str:
     )
     eb = report.get("exact_batch")
     if eb:
+        ref = eb["reference_plans_per_s"]
         lines.append(
             f"exact, {eb['starts']} starts in one batch: {eb['plans_per_s']:.1f} plans/s ({eb['seconds']:.1f} s); "
             f"on {eb['reference_starts']} of them, side by side: reference (chunks of 128) "
-            f"{eb['reference_plans_per_s']:.1f}/s, blocks on one thread {eb['one_thread_plans_per_s']:.1f}/s "
-            f"({eb['one_thread_plans_per_s'] / eb['reference_plans_per_s']:.1f}x), on the default threads "
-            f"{eb['threads_plans_per_s']:.1f}/s ({eb['threads_plans_per_s'] / eb['reference_plans_per_s']:.1f}x), "
+            f"{ref:.1f}/s, blocks on one thread {eb['one_thread_plans_per_s']:.1f}/s "
+            f"({eb['one_thread_plans_per_s'] / ref:.1f}x), on two threads "
+            f"{eb['two_threads_plans_per_s']:.1f}/s ({eb['two_threads_plans_per_s'] / ref:.1f}x), "
             f"bitwise equal: {eb['bitwise_equal']}"
         )
     for n, row in report.get("command", {}).items():

@@ -29,6 +29,14 @@ smooth piece.  The solver
    words at the same phase may be another branch).
 
 Everything is NumPy float64, whatever dtype the rollouts use: it is the ground truth.
+The steps above run in two forms that give the same numbers to the bit: the original, on
+chunks of 128 starts (`_solve_chunk_reference`, `exact_join(..., reference=True)`), and the
+default block solver (`_solve_fast`), several times faster on large batches.  It performs the
+same floating-point operations on the same values, only organised differently: the dense
+stage on sub-blocks of 32 starts with each word's segments in contiguous arrays, the
+bisections and golden sections once per block of 512 starts, sorted by word, an entry leaving
+the loop once a step leaves its state bitwise unchanged (a fixed point: every later step
+would too), and the candidates compared in the original order, so ties resolve the same way.
 Tested against a dense brute force over phases with every word's breakpoints included, and
 the word's segments flown with the exact step land on g(φ).  Inside jitted code (the
 `exact` planner) it is reached through `jax.pure_callback`.
@@ -39,7 +47,6 @@ Segment controls: L = +u_max, S = 0, R = −u_max.
 from __future__ import annotations
 
 import itertools
-import os
 from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
@@ -658,7 +665,7 @@ def _on_c_candidate(x0, model: _Model):
     return np.where(on_c, 0.0, np.inf), own, np.zeros(n, np.int64)
 
 
-def exact_join(x0, vehicle, orbit, *, reference: bool = False, threads: int | None = None) -> ExactSolution:
+def exact_join(x0, vehicle, orbit, *, reference: bool = False, threads: int = 1) -> ExactSolution:
     """Minimum-time join of C from x0, exact to round-off, in float64 (module docstring).
 
     Args:
@@ -666,8 +673,10 @@ def exact_join(x0, vehicle, orbit, *, reference: bool = False, threads: int | No
         vehicle: the `Vehicle` (speed v, turn radius r); orbit: the `Orbit` (R ≥ r).
         reference: solve with the original chunk-of-128 code (`_solve_chunk_reference`)
             instead of the faster one (`_solve_fast`); the two give the same numbers.
-        threads: blocks of starts solved at once (NumPy releases the GIL in its loops);
-            default min(2, CPUs).  The result does not depend on it.
+        threads: blocks of 512 starts solved at once on this many threads (NumPy releases
+            the GIL in its loops).  The result does not depend on it.  Default 1: on two
+            cores busy with other work, two threads were measured slower than one; on an
+            idle machine with several cores, more pay (`dubins-jax bench planner` shows both).
 
     Returns:
         `ExactSolution` of float64 NumPy arrays, scalars for one start, (B,) leading axis
@@ -688,7 +697,7 @@ def exact_join(x0, vehicle, orbit, *, reference: bool = False, threads: int | No
         parts = [_solve_chunk_reference(x[i : i + _CHUNK], model) for i in range(0, x.shape[0], _CHUNK)]
     else:
         blocks = [x[i : i + _BLOCK] for i in range(0, x.shape[0], _BLOCK)]
-        workers = min(len(blocks), threads or min(2, os.cpu_count() or 1))
+        workers = min(len(blocks), max(1, int(threads)))
         if workers > 1:
             with ThreadPoolExecutor(workers) as pool:
                 parts = list(pool.map(lambda b: _solve_fast(b, model), blocks))
