@@ -279,6 +279,25 @@ def breakpoint_phases(x0, model: _Model):
     return np.stack(out, 1)
 
 
+def _phase_grid(x0, own, uniform, coarse, model: _Model):
+    """The phases every word is sampled at (B, K), from the uniform grid (B, G+1) and each
+    start's lowest sample of any word there, `coarse` (B, G+1): the _TOP grid intervals with
+    the lowest sample subdivided _SUB times, and points geometrically close to each
+    closed-form breakpoint; unwrapped into one period [own − π, own + π], sorted, closed at
+    both ends."""
+    n = x0.shape[0]
+    low = np.argsort(np.minimum(coarse[:, :-1], coarse[:, 1:]), axis=1)[:, :_TOP]  # (B, TOP)
+    fine = (
+        np.take_along_axis(uniform, low, 1)[:, :, None] + (np.arange(1, _SUB) / _SUB * (_TWO_PI / _GRID))[None, None, :]
+    ).reshape(n, -1)
+    offsets = np.concatenate([-_NEAR[::-1], [0.0], _NEAR])
+    near = (breakpoint_phases(x0, model)[:, :, None] + offsets[None, None, :]).reshape(n, -1)
+    grid = np.sort(
+        own[:, None] - np.pi + _mod2pi(np.concatenate([uniform[:, :-1], fine, near], 1) - own[:, None] + np.pi), 1
+    )
+    return np.concatenate([grid, grid[:, :1] + _TWO_PI], 1)
+
+
 def _solve_chunk_reference(x0, model: _Model):
     """(length/r (B,), word (B,), phase (B,)) of the minimum for starts x0 (B, 3)."""
     n = x0.shape[0]
@@ -287,17 +306,7 @@ def _solve_chunk_reference(x0, model: _Model):
     # Refine where the optimum can be: the _TOP grid intervals with the lowest sample of any
     # word are subdivided _SUB times (narrow dips of CCC words hide between coarse samples).
     coarse = np.min(_segments(x0, uniform, model).sum(-1), axis=2)  # (B, G+1)
-    low = np.argsort(np.minimum(coarse[:, :-1], coarse[:, 1:]), axis=1)[:, :_TOP]  # (B, TOP)
-    fine = (
-        np.take_along_axis(uniform, low, 1)[:, :, None] + (np.arange(1, _SUB) / _SUB * (_TWO_PI / _GRID))[None, None, :]
-    ).reshape(n, -1)
-    offsets = np.concatenate([-_NEAR[::-1], [0.0], _NEAR])
-    near = (breakpoint_phases(x0, model)[:, :, None] + offsets[None, None, :]).reshape(n, -1)
-    # Phases unwrapped into one period [own − π, own + π], sorted, closed at both ends.
-    grid = np.sort(
-        own[:, None] - np.pi + _mod2pi(np.concatenate([uniform[:, :-1], fine, near], 1) - own[:, None] + np.pi), 1
-    )
-    grid = np.concatenate([grid, grid[:, :1] + _TWO_PI], 1)
+    grid = _phase_grid(x0, own, uniform, coarse, model)
     seg = _segments(x0, grid, model)  # (B, K, 6, 3)
     total = seg.sum(-1)  # (B, K, 6), inf where infeasible
     words = np.broadcast_to(np.arange(6), total.shape)
@@ -350,17 +359,8 @@ def _solve_chunk_reference(x0, model: _Model):
 
     # A start that is its own joining pose to round-off has time 0 (there the closed forms
     # are 0/0: the bearing between two coincident points is arbitrary).
-    scale = np.maximum.reduce(
-        [np.abs(x0[:, 0]), np.abs(x0[:, 1]), np.full(n, model.radius), np.full(n, np.abs(model.center).max())]
-    )
-    gap_pos = np.abs(np.hypot(x0[:, 0] - model.center[0], x0[:, 1] - model.center[1]) - model.radius)
-    gap_head = np.abs(_mod2pi(x0[:, 2] - own + np.pi) - np.pi)
-    on_c = (gap_pos <= 8 * np.finfo(np.float64).eps * scale) & (
-        gap_head <= 8 * np.finfo(np.float64).eps * np.maximum(1.0, np.abs(x0[:, 2]))
-    )
-    cand_v.append(np.where(on_c, 0.0, np.inf)[:, None])
-    cand_p.append(own[:, None])
-    cand_w.append(np.zeros((n, 1), int))
+    for cand, part in zip((cand_v, cand_p, cand_w), _on_c_candidate(x0, model)):
+        cand.append(part[:, None])
 
     v = np.concatenate(cand_v, 1)
     best = np.argmin(v, 1)
@@ -519,16 +519,7 @@ def _dense(x0, model: _Model) -> _Dense:
             ok, t, p, q = _WORD_FNS[w](*args)
             # = the sum of the three +inf-masked segments; min is exact in any order
             np.minimum(coarse, np.where(ok, t + p + q, np.inf), out=coarse)
-    low = np.argsort(np.minimum(coarse[:, :-1], coarse[:, 1:]), axis=1)[:, :_TOP]
-    fine = (
-        np.take_along_axis(uniform, low, 1)[:, :, None] + (np.arange(1, _SUB) / _SUB * (_TWO_PI / _GRID))[None, None, :]
-    ).reshape(n, -1)
-    offsets = np.concatenate([-_NEAR[::-1], [0.0], _NEAR])
-    near = (breakpoint_phases(x0, model)[:, :, None] + offsets[None, None, :]).reshape(n, -1)
-    grid = np.sort(
-        own[:, None] - np.pi + _mod2pi(np.concatenate([uniform[:, :-1], fine, near], 1) - own[:, None] + np.pi), 1
-    )
-    grid = np.concatenate([grid, grid[:, :1] + _TWO_PI], 1)
+    grid = _phase_grid(x0, own, uniform, coarse, model)
     k_all = grid.shape[1]
     totals = np.empty((6, n, k_all))
     brk = np.empty((6, n, k_all - 1), bool)
