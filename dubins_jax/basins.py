@@ -174,7 +174,7 @@ def _nominal(s: _Setting) -> tuple[Vehicle, float]:
 
 def _evaluate(s: _Setting, grid: Grid, lo: int, n: int) -> tuple[np.ndarray, dict]:
     """(starts (n, 3) orbit-centred float64, metrics {group: maps (n,)} plus {GRID_KEY: {t_star}})
-    of grid points [lo, lo + n).  The exact solver (NumPy, a few ms a start) is most of the time
+    of grid points [lo, lo + n).  The exact solver (NumPy, about 2 ms of CPU a start) is most of the time
     when T* is on; a run on 2 busy cores was measured slower with it in threads, so it is not."""
     starts = grid.points(lo, n)
     vehicle, radius = _nominal(s)
@@ -354,7 +354,7 @@ def basin(
         plan_steps: the plans' grid length (default H + 6·window + 2, covering the trackers'
             lookahead and search).
         chunk: grid points per batch (speed and memory only).
-        t_star: compute T* (float64, a few ms a point on one core); without it T* and
+        t_star: compute T* (float64, about 2 ms a point on one core); without it T* and
             time_ratio are NaN.
         dtype: the rollouts' float dtype (T* is float64 whatever it is).
         progress: called with the number of points of each chunk.

@@ -64,31 +64,13 @@ def in_band(state, orbit: Orbit, delta):
 
 def metrics_init(s0, orbit: Orbit, delta) -> MetricsCarry:
     """The carry before the first step, with s_0 already checked against the band."""
-    inb = in_band(s0, orbit, delta)
-    zero = jnp.zeros((), s0.dtype)
-    return MetricsCarry(
-        reach_index=jnp.where(inb, 0, -1).astype(jnp.int32),
-        last_out=jnp.where(inb, -1, 0).astype(jnp.int32),
-        cost=zero,
-        lag_sum=zero,
-        lag_count=zero,
-        finite=_all_finite(s0),
-    )
+    return band_update(metrics_unseen(s0), 0, s0, orbit, delta)
 
 
 def metrics_update(m: MetricsCarry, i, s_next, u, lag_error, orbit: Orbit, delta, dt, n_steps: int) -> MetricsCarry:
-    """Account for step i (from s_i to s_next = s_{i+1} under the applied rate u)."""
-    inb = in_band(s_next, orbit, delta)
-    not_yet = m.reach_index < 0
-    in_last_quarter = (i + 1) > (n_steps - n_steps // 4)
-    return MetricsCarry(
-        reach_index=jnp.where(not_yet & inb, i + 1, m.reach_index).astype(jnp.int32),
-        last_out=jnp.where(inb, m.last_out, i + 1).astype(jnp.int32),
-        cost=m.cost + jnp.where(not_yet, u * u * dt, 0.0),
-        lag_sum=m.lag_sum + jnp.where(in_last_quarter, jnp.abs(lag_error), 0.0),
-        lag_count=m.lag_count + jnp.where(in_last_quarter, 1.0, 0.0),
-        finite=m.finite,
-    )
+    """Account for step i (from s_i to s_next = s_{i+1} under the applied rate u): its cost
+    and lag (`step_update`), then s_{i+1}'s place in the band (`band_update`)."""
+    return band_update(step_update(m, i, u, lag_error, dt, n_steps), i + 1, s_next, orbit, delta)
 
 
 def metrics_unseen(s0) -> MetricsCarry:
@@ -104,11 +86,10 @@ def metrics_unseen(s0) -> MetricsCarry:
 def band_update(m: MetricsCarry, index, state, orbit: Orbit, delta) -> MetricsCarry:
     """Account for s_index's place in the band: the reach and last-outside indices alone.
 
-    With `step_update` this is `metrics_update` taken apart: `metrics_update(m, i, s_next, ...)`
-    is `band_update(step_update(m, i, u, ...), i + 1, s_next, ...)`, bitwise.  The rollout
-    accounts for s_i at the start of step i, from the carried state, so that the band test reads
-    the state the step has already written instead of recomputing it (on a CPU, XLA recomputes
-    a step's elementwise work in every fusion that needs it)."""
+    With `step_update` it makes `metrics_update`.  The rollout accounts for s_i at the start of
+    step i, from the carried state, so that the band test reads the state the step has already
+    written instead of recomputing it (on a CPU, XLA recomputes a step's elementwise work in
+    every fusion that needs it)."""
     inb = in_band(state, orbit, delta)
     return m._replace(
         reach_index=jnp.where((m.reach_index < 0) & inb, index, m.reach_index).astype(jnp.int32),

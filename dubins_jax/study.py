@@ -32,7 +32,7 @@ from .reference import Reference
 from .starts import read_starts, resolve
 
 # samples per batch on a CPU (`devices.SETTINGS`; a GPU's are larger); results do not depend on it
-DEFAULT_CHUNK = 16384
+DEFAULT_CHUNK = rollout_settings("cpu").chunk
 
 
 # Every study runs in coordinates centred on the orbit (CONTRIBUTING.md, "Numbers that must hold
