@@ -346,27 +346,28 @@ def ratios(results: dict) -> dict:
         out["user_clf_over_clf" + suffix] = pair["ratio"] if pair else div(_sps(results, "user_clf" + suffix), clf)
         out["open_loop_time_per_step_over_clf" + suffix] = div(clf, _sps(results, "open_loop" + suffix))
     out["compile_s_max"] = max(results[c + s]["compile_s"] for c in CONTROLLERS for s in ("", ":float64"))
-    worst: tuple[float, str | None] = (0.0, None)
-    for c in CONTROLLERS:
-        a, b = results[c]["summary"], results[c + ":float64"]["summary"]
-        for k in a:
-            if np.isfinite(a[k]) and np.isfinite(b[k]):
-                d = abs(a[k] - b[k]) / max(1.0, abs(b[k]))
-                if d >= worst[0]:
-                    worst = (d, f"{c}.{k}")
-    out["summary_rel_diff_max"], out["summary_rel_diff_where"] = worst
+    pairs = [(c, results[c]["summary"], results[c + ":float64"]["summary"]) for c in CONTROLLERS]
+    out["summary_rel_diff_max"], out["summary_rel_diff_where"] = _worst_rel_diff(pairs)
     # the float32 summaries of the formulations that change round-off (the roofline kernel's
     # exponential, NumPy's and Numba's sin/cos/exp) against the JAX CLF's float64 ones
-    worst = (0.0, None)
-    for c in ("roofline_clf", "numpy_clf", "numba_clf"):
-        a, b = results.get(c, {}).get("summary"), results.get("clf:float64", {}).get("summary")
-        for k in a or {}:
-            if b and k != "t_reach_median" and np.isfinite(a[k]) and np.isfinite(b[k]):
+    f64 = results.get("clf:float64", {}).get("summary")
+    pairs = [(c, results.get(c, {}).get("summary"), f64) for c in ("roofline_clf", "numpy_clf", "numba_clf")]
+    worst = _worst_rel_diff([p for p in pairs if p[1] and p[2]], skip=("t_reach_median",))
+    out["summary_rel_diff_float32_max"], out["summary_rel_diff_float32_where"] = worst
+    return out
+
+
+def _worst_rel_diff(pairs, skip=()) -> tuple[float, str | None]:
+    """The largest |a − b| / max(1, |b|) over the finite statistics of (name, a, b) summary pairs,
+    and where ("name.statistic"; None if there is none)."""
+    worst: tuple[float, str | None] = (0.0, None)
+    for c, a, b in pairs:
+        for k in a:
+            if k not in skip and np.isfinite(a[k]) and np.isfinite(b[k]):
                 d = abs(a[k] - b[k]) / max(1.0, abs(b[k]))
                 if d >= worst[0]:
                     worst = (d, f"{c}.{k}")
-    out["summary_rel_diff_float32_max"], out["summary_rel_diff_float32_where"] = worst
-    return out
+    return worst
 
 
 def format_rollouts(report: dict) -> str:
