@@ -64,6 +64,15 @@ class BasinConfig:
         return {k: list(getattr(self, k)) for k in AXES} | {"repeats": self.repeats, "t_star": self.t_star}
 
 
+def _count(v, said: str) -> int:
+    """v as an integer ≥ 1 (an integral float accepted), or `ConfigError` "<said> must be an integer ≥ 1"."""
+    if isinstance(v, float) and v.is_integer():
+        v = int(v)
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise ConfigError(f"{said} must be an integer ≥ 1")
+    return v
+
+
 def _axis(name: str, v) -> tuple:
     field = f"basin.{name}"
     if not isinstance(v, (list, tuple)) or len(v) != 3:
@@ -72,10 +81,7 @@ def _axis(name: str, v) -> tuple:
     for what, x in (("lo", lo), ("hi", hi)):
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(float(x)):
             raise ConfigError(f"{field} = {list(v)!r}: {what} = {x!r} must be a finite number ({_UNITS[name]})")
-    if isinstance(n, float) and n.is_integer():
-        n = int(n)
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ConfigError(f"{field} = {list(v)!r}: n = {n!r} must be an integer ≥ 1")
+    n = _count(n, f"{field} = {list(v)!r}: n = {n!r}")
     if not float(lo) < float(hi):
         raise ConfigError(f"{field} = {list(v)!r}: lo = {lo!r} must be below hi = {hi!r}")
     return (float(lo), float(hi), n)
@@ -100,11 +106,7 @@ def basin_config(table, *, force_size: bool = False) -> BasinConfig:
         if k in AXES:
             out[k] = _axis(k, v)
         elif k == "repeats":
-            if isinstance(v, float) and v.is_integer():
-                v = int(v)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ConfigError(f"basin.repeats = {v!r}: must be an integer ≥ 1")
-            out[k] = v
+            out[k] = _count(v, f"basin.repeats = {v!r}:")
         else:
             if not isinstance(v, bool):
                 raise ConfigError(f"basin.t_star = {v!r}: must be true or false")
