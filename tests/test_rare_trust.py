@@ -236,3 +236,56 @@ def test_high_dimensional_centres_move_along_the_failure_directions_only():
     moved = _shifted_means(points, np.ones(len(points)), centres, _span(centres))
     assert np.linalg.norm(points.mean(0)[1:]) > 0.5
     assert moved[0, 0] == pytest.approx(points[:, 0].mean()) and np.all(moved[0, 1:] == 0.0)
+
+
+def test_a_small_groups_noisy_tail_is_judged_in_the_pooled_fit_only():
+    """A k̂ fitted to the largest few of 40 light-tailed values exceeds 0.7 in about one draw
+    in twenty: a group fits its own k̂ only from `GROUP_FIT` values on, and below that counts in
+    the pooled fit alone."""
+    from dubins_jax.rare_events.trust import GROUP_FIT, pareto_khat
+
+    gen = np.random.default_rng(6)
+    big = gen.exponential(size=2000)
+    # the first draw of 40 exponentials whose own k̂ says heavy
+    small = next(x for x in (gen.exponential(size=40) for _ in range(1000)) if pareto_khat(x) > MAX_KHAT)
+    labels = np.concatenate([np.zeros(2000, int), np.ones(40, int)])
+    checks, reasons = weighted_checks(np.concatenate([big, 10.0 * small]), groups=labels)
+    assert 40 < GROUP_FIT and checks["khat"] < MAX_KHAT and not reasons
+
+
+def test_regions_checked_include_a_region_only_a_pilot_found():
+    """The modes all lie on the nearer region (greedy by ‖z‖); a fitted component far from
+    every mode (the farther region a pilot found) becomes a region of its own, one near a mode
+    does not."""
+    from dubins_jax.rare_events.auto_estimate import _checked_regions, _family
+
+    modes = np.array([[3.4, 0.0], [3.4, 1.5]])
+    fams = [
+        _family(np.array([[3.45, 0.2]]), np.eye(2), [0.5], True),
+        _family(np.array([[0.1, 4.2]]), np.eye(2), [0.5], True),
+    ]
+    regions = _checked_regions(modes, fams)
+    assert regions.shape == (3, 2) and np.array_equal(regions[:2], modes) and np.allclose(regions[2], [0.1, 4.2])
+
+
+def test_a_known_failure_whose_region_the_draws_never_fail_in_is_not_trusted():
+    """F = {z₁ ≥ 4} plus a ball of radius 1e-3 round (0, 2.5), far likelier per unit volume:
+    the mixture's draws never land in the ball, so its part of p is unknown (bounded by
+    φ/q there times the rule of three), and a known failure in it makes the draw untrusted."""
+    from dubins_jax.rare_events.auto_estimate import _family, _mixture_is
+    from dubins_jax.rare_events.limit_state import LimitState
+
+    ball = np.array([0.0, 2.5])
+
+    def g(z):
+        z = np.asarray(z, np.float64)
+        return np.minimum(4.0 - z[:, 0], np.linalg.norm(z - ball, axis=1) - 1e-3)
+
+    ls = LimitState(dim=2, g=g, value_and_grad=None, grad_cost=1.0, name="half-space and ball")
+    fams = [_family(np.zeros((1, 2)), np.eye(2), [0.1], False), _family(np.array([[4.2, 0.0]]), np.eye(2), [0.9], True)]
+    regions = np.array([ball, [4.0, 0.0]])
+    key = jax.random.PRNGKey(0)
+    est, _fz, _fv = _mixture_is(ls, key, 20_000, fams, 20_000, "is", regions, known=2)
+    assert not est.trusted and any("near the failure at |z| = 2.50" in r for r in est.diagnostics)
+    unknown, _fz, _fv = _mixture_is(ls, key, 20_000, fams, 20_000, "is", regions, known=0)
+    assert unknown.trusted and unknown.p == pytest.approx(normal_sf(4.0), rel=0.05)

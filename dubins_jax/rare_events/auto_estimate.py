@@ -268,16 +268,22 @@ def _draw(key, m: int, families, dim: int) -> np.ndarray:
     return z
 
 
-def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, regions=None):
+def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, regions=None, known: int = 0):
     """Importance sampling from `families`: (Estimate, failures z (≤ 20,000 rows), their v).
 
     With `regions` (K, D), each failure also counts for its nearest region: a region that
     gives ≥ `REGION_SHARE` of p̂ from fewer than `REGION_ESS` effective failures makes the estimate
-    untrusted (the mixture reaches that region too rarely for its share to be known)."""
+    untrusted (the mixture reaches that region too rarely for its share to be known). The
+    first `known` regions are failures seen before (a verified g ≤ 0): one of them whose region
+    drew fewer than `FEW_HITS` failures may still hold up to w·u(k)/n of p (w = φ/q at it, u(k)/n
+    the 95% Poisson bound on q's mass of F near it from its k failures); more than
+    `UNSEEN_SHARE` of p̂ is not trusted (a failure set so thin there that the mixture's draws
+    seldom land in it, so that its part of p is not known)."""
     d = ls.dim
     s1 = s2 = far = 0.0
     regions = np.zeros((0, d)) if regions is None else np.asarray(regions).reshape(-1, d)
     r1, r2 = np.zeros(len(regions)), np.zeros(len(regions))
+    hits = np.zeros(len(regions), int)
     vs: list[np.ndarray] = []
     fz: list[np.ndarray] = []
     kz: list[np.ndarray] = []
@@ -300,6 +306,7 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
             near = _nearest(z[f], regions)
             labels.append(near)
             r1 += np.bincount(near, weights=v, minlength=len(regions))
+            hits += np.bincount(near, minlength=len(regions))
             r2 += np.bincount(near, weights=v * v, minlength=len(regions))
         vs.append(v)
         fz.append(z[f][: max(0, 20_000 - n_fz)])
@@ -318,6 +325,16 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     if p == 0:
         reasons = [f"no failure among {n} samples"]
     far_share = far / s1 if s1 > 0 else 0.0
+    few = [j for j in range(min(known, len(regions))) if hits[j] < FEW_HITS]
+    if few and p > 0:
+        w_at = np.exp(_log_ratio(regions[few], families)[0])
+        bound = np.array([w * poisson_bounds(int(hits[j]), int(n), 0.05)[1] for w, j in zip(w_at, few)])
+        i = int(np.argmax(bound))
+        if bound[i] > UNSEEN_SHARE * p:
+            reasons.append(
+                f"only {hits[few[i]]} draws failed near the failure at |z| = {np.linalg.norm(regions[few[i]]):.2f}: "
+                f"its region may hold up to {bound[i]:.1e} ({bound[i] / p:.1f}× p)"
+            )
     for j in np.argsort(-r1):
         share, ess = r1[j] / s1 if s1 > 0 else 0.0, r1[j] ** 2 / r2[j] if r2[j] > 0 else 0.0
         if share >= REGION_SHARE and ess < REGION_ESS * share:
@@ -350,6 +367,9 @@ MIN_COV = 0.03  # the smallest CoV auto's answer states
 CONFIRM_ESS = 5.0  # the screen's effective failures that can confirm the subset runs
 REGION_ESS = 30.0  # effective failures a region giving ≥ `REGION_SHARE` of p needs
 REGION_SHARE = 0.1  # (below it, even a region whose weights are off by half moves p by 5%)
+FEW_HITS = 5  # a known failure's region with fewer failing draws is bounded, not estimated
+UNSEEN_SHARE = 0.5  # ... and that bound may not exceed this share of p̂ (a bound, not an estimate:
+# on the two-region system's slab the far modes' bounds reached 0.15 p̂, on mclf's tube 1.7–37 p̂)
 UNCOVERED = 0.1  # the share of p from failures where only the nominal and wide shares sample
 FIT_DIM = 20  # up to this D each mode's covariance is fitted to the failures
 FIT_ITERATIONS = 25
@@ -513,6 +533,20 @@ def _means(families) -> np.ndarray:
     return m[np.sort(first)]
 
 
+def _checked_regions(modes, mode_fams) -> np.ndarray:
+    """The regions a draw's failures are counted in: `modes`, and the fitted components' means
+    at least `SEPARATION` from them and from each other (nearest the origin first). A pilot
+    can find a region the modes miss (greedy by ‖z‖, at most `MAX_COMPONENTS`, they may all
+    lie on the nearer one); its failures would count for the nearest mode, and two regions
+    sampled at different rates, judged as one, show a tail that neither has."""
+    kept = [np.asarray(m, np.float64) for m in modes]
+    means = _means(mode_fams) if mode_fams else np.zeros((0, np.asarray(modes).shape[-1]))
+    for m in means[np.argsort(np.linalg.norm(means, axis=1), kind="stable")]:
+        if all(np.linalg.norm(m - q) > SEPARATION for q in kept):
+            kept.append(m)
+    return np.asarray(kept).reshape(-1, means.shape[1])
+
+
 def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int, design=None):
     """The defensive-mixture stage: (Estimate, its pilot Estimate) (see the module notes)."""
     d = ls.dim
@@ -536,9 +570,15 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int,
         mode_fams = []
     n_pilot = max(1, n // (2 * PILOTS))
     pts, wts = points, point_w / point_w.sum()
+    # the modes' own regions are bounded where the mixture is fitted round them; above
+    # FIT_DIM a mode is a raw failure whose φ/q is set by the D − r noise directions
+    n_known = len(modes) if fitted else 0
     for r in range(PILOTS):
         # each pilot refits the mixture to its own weighted failures, with the points before
-        pilot, fz, fv = _mixture_is(ls, fold(key, 2 + r), n_pilot, fams + mode_fams, chunk, "is pilot", modes)
+        regions = _checked_regions(modes, mode_fams) if fitted else modes
+        pilot, fz, fv = _mixture_is(
+            ls, fold(key, 2 + r), n_pilot, fams + mode_fams, chunk, "is pilot", regions, n_known
+        )
         if not ((fitted or high) and len(fz) >= 20):
             break
         pts = np.concatenate([fz, pts])
@@ -551,7 +591,8 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int,
         start = np.concatenate([_means(mode_fams), _regions([fz]).reshape(-1, d)])
         mode_fams = _fitted_families(pts, wts, start[:MAX_COMPONENTS], share)
     n_pilot *= r + 1
-    est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams + mode_fams, chunk, "is", modes)
+    regions = _checked_regions(modes, mode_fams) if fitted else modes
+    est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams + mode_fams, chunk, "is", regions, n_known)
     diag = list(est.diagnostics)
     # a few percent between two sharp draws is no sign of a missed region or a heavy tail
     if est.p > 0 and pilot.p > 0 and not agree(est.p, max(est.cov, AGREE_FLOOR), pilot.p, max(pilot.cov, AGREE_FLOOR)):

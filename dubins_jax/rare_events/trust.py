@@ -31,6 +31,7 @@ import numpy as np
 MIN_ESS = 20.0  # effective weighted failures below which an interval is not trusted
 MAX_KHAT = 0.7  # Pareto k̂ above which the weights' variance is effectively infinite
 BOUND_SPAN = 20.0  # a bound on the ratios this many times their mean leaves no tail to fit
+GROUP_FIT = 80  # values a group needs for a k̂ fit of its own (below, only the pooled fit)
 MAX_SHARE = 0.25  # the largest weight's share of the estimate above which it is not trusted
 Z95 = 1.959963984540054
 Z99 = 2.5758293035489004
@@ -125,7 +126,8 @@ def weighted_checks(values, min_ess: float = MIN_ESS, bound: float = math.inf, g
         parts = [v[labels == j] for j in np.unique(labels)]
         parts = [vj for vj in parts if vj.size >= 20 and vj.sum() >= 0.05 * s1]
         fits = [pareto_khat(np.concatenate([vj / vj.mean() for vj in parts]))] if parts else [pareto_khat(v)]
-        ks = [k for k in fits + [pareto_khat(vj) for vj in parts] if math.isfinite(k)]
+        own = [pareto_khat(vj) for vj in parts if vj.size >= GROUP_FIT]
+        ks = [k for k in fits + own if math.isfinite(k)]
         khat = max(ks) if ks else math.nan
     reasons = []
     if ess < min_ess:
