@@ -56,3 +56,42 @@ def test_grad_through_a_plan_raises_instead_of_nan(method):
         )
     )(1.0)
     assert float(g) == pytest.approx(EXACT_TIME, abs=1e-3)
+
+
+_TWO_DEVICE_SCRIPT = """
+import sys
+import numpy as np
+from dubins_jax import Orbit, Vehicle
+from dubins_jax.bench.planner import random_starts
+from dubins_jax.planning import plan_starts
+
+orbit = Orbit((0.0, 0.0), 2.0)
+p = plan_starts(random_starts(300, 0, orbit=orbit), Vehicle(1.0, 2.0), orbit, 0.05, 20)
+np.savez(sys.argv[1], **{f: np.asarray(getattr(p, f)) for f in p._fields})
+"""
+
+
+@pytest.mark.slow
+def test_hundreds_of_starts_on_two_host_devices_finish_and_match_one_device(tmp_path):
+    # The scenario that once hung (`planning.batch.BUCKETS`: a 256-start batch on two XLA CPU
+    # host devices deadlocks in the LAPACK solve): 300 starts, five chunks of 64, on two
+    # devices and on one, each in a process of its own (the count is fixed when JAX starts)
+    # with XLA's default flags, as the command line compiles.  Both finish, and a start's plan
+    # is bitwise the same with 32 starts a device as with 64.
+    import os
+    import subprocess
+    import sys
+
+    plans = []
+    for n in (2, 1):
+        out = tmp_path / f"plans_{n}.npz"
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={n}"}
+        r = subprocess.run(
+            [sys.executable, "-c", _TWO_DEVICE_SCRIPT, str(out)], env=env, capture_output=True, text=True, timeout=300
+        )
+        assert r.returncode == 0, r.stderr[-2000:]
+        plans.append(np.load(out))
+    two, one = plans
+    assert two["time_to_orbit"].shape == (300,)
+    for f in two.files:
+        assert np.array_equal(two[f], one[f]), f

@@ -21,9 +21,20 @@ from .dispatch import exact_plan_on_grid, plan_batch
 from .exact import exact_join
 from .solution import PlannerOptions
 
-#: batch sizes the planner is compiled for (rounded up to a multiple of the device count).
-#: Kept small: on two XLA CPU host devices a 256-start planner batch was seen to hang with both
-#: devices idle (64 never did); larger files loop over chunks of the largest bucket.
+#: batch sizes the planner is compiled for (rounded up to a multiple of the device count);
+#: larger files loop over chunks of the largest bucket.  At most 64, for three reasons measured
+#: with jaxlib 0.10.2 on this 2-core CPU:
+#: - 256 deadlocks on two host devices (its first run, with both pool threads waiting; 128, 64
+#:   a device, ran).  The Newton polish solves its 5×5 KKT systems with `jnp.linalg.solve`, a
+#:   LAPACK custom call.  Its CPU kernel splits a large enough batch (here 128 plans × 18
+#:   starts a device) into chunks that it schedules on XLA's intra-op pool, one thread per
+#:   core, and blocks its own thread until they are done: when both devices' calls run on the
+#:   pool's two threads, no thread is left for the chunks.
+#: - a start's bits depend on how many starts its device plans at once (XLA compiles the
+#:   vmapped program into other loops): 32 and 64 a device give the same bits, 128 and more
+#:   others; the bucket of 16 (8 a device) others again for about one start in six.
+#: - larger batches are not faster: the planner's arithmetic, not dispatch, is the cost
+#:   (about 1.3 ms of CPU a plan at 32 or 64 starts a device, no less at 128 to 1,024).
 BUCKETS = (16, 64)
 
 

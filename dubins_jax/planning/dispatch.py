@@ -169,6 +169,9 @@ def plan_batch(x0s, vehicle, orbit, dt, n_steps: int, *, options: PlannerOptions
     With several devices and B a multiple of their count, each device plans its own share
     (`shard_map`): no collectives, which XLA's CPU backend could leave waiting on each
     other under load (a 1,024-start plan once hung with both devices in a rendezvous).
+    With jaxlib 0.10.2 the shooting planner's batched LAPACK solve can still deadlock two CPU
+    host devices at 128 starts a device (`batch.BUCKETS` says why): `plan_starts` keeps every
+    batch at 64 starts.
     """
 
     def local(x, vehicle, orbit, dt):
