@@ -18,6 +18,19 @@ def test_bench_planner_smoke(capsys):
     assert "nlp_ipopt" in res  # measured when casadi is installed, else marked skipped
     batch = report["exact_batch"]  # 10 x --starts in one batch (10⁵ from 1000); the block solver vs the reference
     assert batch["starts"] == 80 and batch["reference_starts"] == 8 and batch["bitwise_equal"]
+    # the targets: the ratio to the NLP where it ran; no cold start measured without --command-starts 1
+    t = report["targets"]
+    assert t["shooting_over_nlp"]["target"] == 20.0
+    assert t["cold_plan_s"] == {"value": None, "target": 10.0, "met": False}
+    if "plans_per_s" in res["nlp_ipopt"]:
+        ratio = res["shooting"]["plans_per_s"] / res["nlp_ipopt"]["plans_per_s"]
+        assert t["shooting_over_nlp"]["value"] == pytest.approx(ratio)
+    from dubins_jax.bench import format_planner
+
+    out = format_planner(report)
+    assert "target: shooting plans/s over the NLP's" in out
+    assert ("(target >= 20x" in out) != ("no NLP" in out)
+    assert "target: one plan from a cold start" in out and "not measured" in out
 
 
 def test_bench_rollouts_smoke(capsys):

@@ -49,14 +49,28 @@ def _measure(x0s, knots_u, knots_t, vehicle, orbit):
     )
 
 
+# Targets, printed next to what is measured: the shooting planner's marginal plans/s (warm,
+# compilation excluded) against IPOPT's on the same starts, and the whole `plan` command on
+# one start with an empty compilation cache.
+TARGETS = {"shooting_over_nlp": 20.0, "cold_plan_s": 10.0}
+
+#: timed runs of the shooting planner after its warm-up; the median is reported.  Its run
+#: is about 2 s on two cores, where a burst of another job shows up whole; IPOPT's is a sum
+#: over a minute, which averages such bursts.
+SHOOTING_REPEATS = 5
+
+
 def _time(fn, repeats=1):
+    """(the result, the median seconds of `repeats` calls after a warm-up call)."""
     out = fn()  # compile / warm up
     jax.block_until_ready(out)
-    t0 = time.perf_counter()
+    times = []
     for _ in range(repeats):
+        t0 = time.perf_counter()
         out = fn()
         jax.block_until_ready(out)
-    return out, (time.perf_counter() - t0) / repeats
+        times.append(time.perf_counter() - t0)
+    return out, float(np.median(times))
 
 
 def nlp_plan(casadi, vehicle: Vehicle, orbit: Orbit, n: int = 100):
@@ -145,7 +159,7 @@ def bench_planner(
     then exact plans per second on a batch of 10⁵ starts (10 · n_starts below 1000), with the block
     solver against the reference side by side on min(n_starts, 1024) of them
     (`exact_batch_timings`); then the wall time of the `plan` command on `command_sizes`
-    starts, cold and warm."""
+    starts, cold and warm; and `targets` (the ratio to the NLP, the cold one-start command)."""
     report = _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progress)
     n_large = 100_000 if n_starts >= 1000 else 10 * n_starts  # quick runs (tests) stay quick
     report["exact_batch"] = exact_batch_timings(n_large, min(n_starts, 1024), turn_radius, orbit_radius, seed)
@@ -153,7 +167,24 @@ def bench_planner(
         progress("exact_batch")
     if command_sizes:
         report["command"] = command_timings(command_sizes, seed, turn_radius, orbit_radius)
+    report["targets"] = targets(report)
     return report
+
+
+def targets(report: dict) -> dict:
+    """Each of `TARGETS` as {"value", "target", "met"}; value None where it was not measured
+    (no NLP without casadi; no cold start without 1 in `command_sizes`)."""
+    res = report["results"]
+    nlp = res.get("nlp_ipopt", {}).get("plans_per_s")
+    ratio = res["shooting"]["plans_per_s"] / nlp if nlp else None
+    cold = report.get("command", {}).get("1", {}).get("cold_s")
+    out = {}
+    for key, value, met in (
+        ("shooting_over_nlp", ratio, ratio is not None and ratio >= TARGETS["shooting_over_nlp"]),
+        ("cold_plan_s", cold, cold is not None and cold <= TARGETS["cold_plan_s"]),
+    ):
+        out[key] = {"value": value, "target": TARGETS[key], "met": bool(met)}
+    return out
 
 
 def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progress) -> dict:
@@ -168,7 +199,9 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     results["exact"] = _stats("exact", n_starts, t_exact, exact_join_t, exact_join_t, exact_time)
     if progress:
         progress("exact")
-    shoot, t_shoot = _time(lambda: plan_starts(x0s, vehicle, orbit, 0.05, n_grid, options=PlannerOptions()))
+    shoot, t_shoot = _time(
+        lambda: plan_starts(x0s, vehicle, orbit, 0.05, n_grid, options=PlannerOptions()), SHOOTING_REPEATS
+    )
     j = _measure(x0s, shoot.knots_controls, shoot.knots_durations, vehicle, orbit)
     results["shooting"] = _stats(
         "shooting", n_starts, t_shoot, j, exact_join_t, exact_time, np.asarray(shoot.time_to_orbit)
@@ -311,6 +344,10 @@ def format_planner(report: dict) -> str:
             f"{r['gap_p95']:>10.2%}{r['gap_max']:>10.2%}{r['failed']:>8}{r['n']:>8}"
         )
     lines.append(
+        "plans/s: warm, compilation excluded (shooting: the median of "
+        f"{SHOOTING_REPEATS} runs on all {report['starts']} starts; NLP: one start at a time, summed)"
+    )
+    lines.append(
         "gap: (join time of the plan flown with the exact arc step − the same for the exact "
         "solution) / exact time; failed: did not stay on C (2% R, 0.02 rad) for 2 s"
     )
@@ -330,4 +367,14 @@ def format_planner(report: dict) -> str:
             f"dubins-jax plan, {n} start(s), whole command: cold cache {row['cold_s']:.1f} s, "
             f"warm {row['warm_s']:.1f} s, same result: {row['same_result']}"
         )
+    t = report.get("targets") or targets(report)
+    r, c = t["shooting_over_nlp"], t["cold_plan_s"]
+    ratio = "not measured (no NLP)"
+    if r["value"] is not None:
+        ratio = f"{r['value']:.1f}x (target >= {r['target']:g}x: {'met' if r['met'] else 'MISSED'})"
+    cold = "not measured (--command-starts without 1)"
+    if c["value"] is not None:
+        cold = f"{c['value']:.1f} s (target <= {c['target']:g} s: {'met' if c['met'] else 'MISSED'})"
+    lines.append(f"target: shooting plans/s over the NLP's: {ratio}")
+    lines.append(f"target: one plan from a cold start (the whole command, empty cache): {cold}")
     return "\n".join(lines)
