@@ -26,6 +26,7 @@ import jax.numpy as jnp
 
 from .dynamics import Vehicle, step
 from .frames import Orbit, orbit_pose, tangent_heading_error
+from .window_search import nearest
 
 DEFAULT_WINDOW = 20
 
@@ -76,28 +77,26 @@ def pose_at(ref: Reference, index):
     return jnp.stack([ref.states[:, 0][index], ref.states[:, 1][index], ref.states[:, 2][index]])
 
 
-def nearest_in_window(ref: Reference, pos, center, window: int):
+def nearest_in_window(ref: Reference, pos, center, window: int, *, skip=None):
     """Nearest reference point to `pos` among indices [center − W, center + W].
 
     The window is shifted to stay inside [0, M − 1]; ties go to the lower index (as
-    `argmin`).  Written as two plain reductions (the smallest distance, then the first
-    index that attains it) rather than `argmin`, whose variadic reduction XLA's CPU
-    backend runs 2.5x slower, and with the window looked up as 1-D columns rather than a
-    `dynamic_slice` of rows (vmapped, a gather of slices, 4x slower).
+    `argmin`).  On a CPU this runs a compiled kernel that reads each sample's window with
+    vector loads, elsewhere (or without a C++ compiler) the same search in jax.numpy, with
+    the same bits (`window_search.nearest`; `window_search.kernel_status()` says which).
+
+    Args:
+        ref: the `Reference` (M points).
+        pos: (2,) or (3,) position (x, y, ...) of the vehicle.
+        center: the window's centre index (int scalar).
+        window: W (static int).
+        skip: bool scalar or None: True where the result is not needed (it is then (center,
+            +inf), found without searching: vmapped, the kernel searches the other samples only).
 
     Returns:
-        (index, distance) scalars.
+        (index, distance) scalars (int32, the positions' dtype).
     """
-    m = ref.states.shape[0]
-    n = min(2 * window + 1, m)
-    start = jnp.clip(center - window, 0, m - n).astype(jnp.int32)
-    offsets = jnp.arange(n, dtype=jnp.int32)
-    idx = start + offsets
-    dx, dy = ref.states[:, 0][idx] - pos[0], ref.states[:, 1][idx] - pos[1]
-    d2 = dx * dx + dy * dy
-    best = jnp.min(d2)
-    k = jnp.min(jnp.where(d2 == best, offsets, n))
-    return start + jnp.minimum(k, n - 1), jnp.sqrt(best)
+    return nearest(ref.states[:, 0], ref.states[:, 1], pos[0], pos[1], center, window, skip=skip)
 
 
 def lookahead_target(
@@ -124,7 +123,8 @@ def lookahead_target(
     """
     m = ref.states.shape[0]
     clamp = lambda n: jnp.clip(n, 0, m - 1)
-    search = lambda: nearest_in_window(ref, state, la.j, window)
+    # a close sample's search result is never used: the kernel skips it (same bits: see `skip`)
+    search = lambda: nearest_in_window(ref, state, la.j, window, skip=la.close)
     if batch_axis is None:
         jn, dist = search()
     else:

@@ -42,6 +42,10 @@ def test_bench_rollouts_smoke(capsys):
 
     out = format_rollouts(report)
     assert "clf_over_numpy" in out and "mclf_time_per_step_over_clf" in out and "user_clf_over_clf" in out
+    # which window search the trackers ran, per dtype (the compiled kernel, or why not)
+    assert set(report["search"]) == {"float32", "float64"}
+    assert all(v.startswith(("compiled kernel", "pure JAX (")) for v in report["search"].values())
+    assert "trackers' window search: float32 " in out
 
 
 def test_bench_planner_refuses_a_bad_command_starts_list(capsys):

@@ -32,6 +32,7 @@ from ..frames import body_frame
 from ..metrics import metrics_init
 from ..reference import Reference
 from ..study import centred, nominal_plan, sim_params
+from ..window_search import kernel_status
 from .baselines import constants, numba_available, numba_clf, numpy_clf
 from .roofline import Kernel, compiler
 
@@ -319,7 +320,21 @@ def bench_rollouts(
         },
         "ratios": ratios(results),
         "targets": TARGETS,
+        "search": search_status(),
     }
+
+
+def search_status() -> dict:
+    """Which window search the trackers ran, per dtype: the compiled kernel or the pure-JAX search,
+    and why (`window_search.kernel_status`)."""
+    out = {}
+    for dtype in DTYPES:
+        with jax.enable_x64(dtype == "float64"):
+            if jax.default_backend() == "cpu":
+                out[dtype] = kernel_status(np.dtype(dtype))
+            else:
+                out[dtype] = f"pure JAX (the {jax.default_backend()} backend)"
+    return out
 
 
 def _sps(results, name):
@@ -377,8 +392,10 @@ def format_rollouts(report: dict) -> str:
         f"reference {w['reference_points']:,} points, median of {w['repeats']}",
         f"machine: {m['cpu']}, {m['cores']} cores, {m['backend']} backend with {m['devices']} "
         f"device(s); jax {m['jax']}, numpy {m['numpy']}, numba {m['numba'] or 'not installed'}",
-        f"{'name':<16}{'dtype':<10}{'M steps/s':>11}{'compile s':>11}{'captured':>10}{'err med':>10}",
     ]
+    if report.get("search"):
+        lines.append("trackers' window search: " + "; ".join(f"{d} {v}" for d, v in report["search"].items()))
+    lines.append(f"{'name':<16}{'dtype':<10}{'M steps/s':>11}{'compile s':>11}{'captured':>10}{'err med':>10}")
     for name, e in r.items():
         base = name.split(":")[0]
         if "skipped" in e:

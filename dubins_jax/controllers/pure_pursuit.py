@@ -18,6 +18,7 @@ import jax.numpy as jnp
 
 from ..dynamics import Vehicle, clip_rate, sincos
 from ..reference import Reference, nearest_in_window
+from ..window_search import first_beyond
 from .contract import Controller
 
 AHEAD_FACTOR = 4  # aim points are searched among the 4W points after the nearest one
@@ -33,15 +34,9 @@ class PurePursuitGains(NamedTuple):
 
 def pursuit_target(ref: Reference, j_prev, state, distance, window: int):
     """(aim index, nearest index j) for a vehicle at `state` (int scalars)."""
-    m = ref.states.shape[0]
     j, _ = nearest_in_window(ref, state, j_prev, window)
-    n = AHEAD_FACTOR * window
-    offsets = jnp.arange(n, dtype=jnp.int32)
-    idx = jnp.clip(j + offsets, 0, m - 1)
-    dx, dy = ref.states[:, 0][idx] - state[0], ref.states[:, 1][idx] - state[1]
-    far = dx * dx + dy * dy >= distance * distance
-    k = jnp.min(jnp.where(far, offsets, n - 1))
-    return idx[k], j
+    xs, ys = ref.states[:, 0], ref.states[:, 1]
+    return first_beyond(xs, ys, state[0], state[1], j, distance * distance, AHEAD_FACTOR * window), j
 
 
 def pure_pursuit_law(gains: PurePursuitGains, state, aim_xy, vehicle: Vehicle):
