@@ -97,6 +97,7 @@ nav:
           - frames: reference/api/frames.md
           - controllers: reference/api/controllers.md
           - reference: reference/api/reference.md
+          - window_search: reference/api/window_search.md
           - disturbances: reference/api/disturbances.md
           - latent: reference/api/latent.md
           - closed_loop: reference/api/closed_loop.md
