@@ -36,6 +36,7 @@ nearest point, d‖p − q‖ = ((q − p)·(dq − dp)) / ‖p − q‖, comput
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import functools
@@ -528,8 +529,9 @@ def _build(cxx: str) -> Path:
                 folder = None
         except OSError:
             folder = None
-    if folder is None:
+    if folder is None:  # this process's only: removed when it exits (a loaded library may be unlinked)
         folder = Path(tempfile.mkdtemp(prefix="dubins_jax_kernels_"))
+        atexit.register(shutil.rmtree, folder, True)
     lib = folder / f"window_search_{key}.so"
     if lib.exists():
         return lib
