@@ -13,7 +13,7 @@ with per-sample gathers, which XLA's CPU backend emits one element at a time, an
 most of a tracker's time per step.  On a CPU, a C++ kernel called through XLA's FFI
 (`jax.ffi`) reads each sample's window with contiguous vector loads.  It is built with the
 C++ compiler at the first search of a process (`g++ -O3 -march=native -ffp-contract=off`,
-against `jax.ffi.include_dir()`; about 2 s), kept in a cache folder for the next process
+against `jax.ffi.include_dir()`; about 5 CPU s), kept in a cache folder for the next process
 (`DUBINS_JAX_CACHE_DIR/kernels`, else the per-user cache folder, else a temporary one), and
 checked bit for bit against the pure-JAX search before it is used.  Without a compiler, when
 the build or the check fails, with `DUBINS_JAX_SEARCH_KERNEL=0`, or on another backend (a
@@ -535,6 +535,31 @@ def _build(cxx: str) -> Path:
     lib = folder / f"window_search_{key}.so"
     if lib.exists():
         return lib
+    with _build_lock(lib.with_name(f".{lib.name}.lock")):  # processes starting together build it once
+        if not lib.exists():
+            _compile(cxx, lib)
+    return lib
+
+
+@contextlib.contextmanager
+def _build_lock(path: Path):
+    """An exclusive lock on `path` where the platform has `fcntl` (else none: each builds)."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    try:
+        f = open(path, "a")
+    except OSError:
+        yield
+        return
+    with f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        yield
+
+
+def _compile(cxx: str, lib: Path) -> None:
     with tempfile.TemporaryDirectory(prefix="dubins_jax_build_") as tmp:
         src = Path(tmp) / "window_search.cc"
         src.write_text(_SOURCE)
@@ -546,7 +571,6 @@ def _build(cxx: str) -> Path:
         part = lib.with_name(f".{lib.name}.partial-{os.getpid()}")
         shutil.copyfile(out, part)
         os.replace(part, lib)
-    return lib
 
 
 _LOCK = threading.Lock()
