@@ -317,19 +317,28 @@ static ffi::Span<const int64_t> head(ffi::Span<const int64_t> dims) {
   return ffi::Span<const int64_t>(dims.begin(), dims.size() - 1);
 }
 
+// The reference's columns (..., M) and the position, checked and laid out against the output.
+static ffi::Error reference_of(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py,
+                               const Lead& l, int64_t* m, Operand* ox, Operand* oy, Operand* opx, Operand* opy) {
+  auto xd = xs.dimensions();
+  if (xd.size() < 1 || ys.dimensions().size() != xd.size()) return ffi::Error::InvalidArgument("xs, ys: rank");
+  *m = xd[xd.size() - 1];
+  if (*m < 1 || ys.dimensions()[xd.size() - 1] != *m) return ffi::Error::InvalidArgument("xs, ys: M");
+  if (!l.ok || !operand_of(l, head(xd), ox) || !operand_of(l, head(ys.dimensions()), oy) ||
+      !operand_of(l, px.dimensions(), opx) || !operand_of(l, py.dimensions(), opy))
+    return ffi::Error::InvalidArgument("operands do not broadcast to the output");
+  return ffi::Error::Success();
+}
+
 template <typename T>
 static ffi::Error nearest_typed(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py,
                                 ffi::AnyBuffer center, ffi::AnyBuffer skip, int64_t window, int64_t fma,
                                 ffi::AnyBuffer index, ffi::AnyBuffer dist) {
-  auto xd = xs.dimensions();
-  if (xd.size() < 1 || ys.dimensions().size() != xd.size()) return ffi::Error::InvalidArgument("xs, ys: rank");
-  const int64_t m = xd[xd.size() - 1];
-  if (m < 1 || ys.dimensions()[xd.size() - 1] != m) return ffi::Error::InvalidArgument("xs, ys: M");
+  int64_t m;
   Lead l = lead_of(index.dimensions());
   Operand ox, oy, opx, opy, oc, os;
-  if (!l.ok || !operand_of(l, head(xd), &ox) || !operand_of(l, head(ys.dimensions()), &oy) ||
-      !operand_of(l, px.dimensions(), &opx) || !operand_of(l, py.dimensions(), &opy) ||
-      !operand_of(l, center.dimensions(), &oc) || !operand_of(l, skip.dimensions(), &os))
+  if (ffi::Error e = reference_of(xs, ys, px, py, l, &m, &ox, &oy, &opx, &opy); e.failure()) return e;
+  if (!operand_of(l, center.dimensions(), &oc) || !operand_of(l, skip.dimensions(), &os))
     return ffi::Error::InvalidArgument("operands do not broadcast to the output");
   const T* X = xs.typed_data<T>();
   const T* Y = ys.typed_data<T>();
@@ -372,15 +381,11 @@ static ffi::Error nearest(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer p
 template <typename T>
 static ffi::Error beyond_typed(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py,
                                ffi::AnyBuffer j, ffi::AnyBuffer r2, int64_t n, int64_t fma, ffi::AnyBuffer index) {
-  auto xd = xs.dimensions();
-  if (xd.size() < 1 || ys.dimensions().size() != xd.size()) return ffi::Error::InvalidArgument("xs, ys: rank");
-  const int64_t m = xd[xd.size() - 1];
-  if (m < 1 || ys.dimensions()[xd.size() - 1] != m) return ffi::Error::InvalidArgument("xs, ys: M");
+  int64_t m;
   Lead l = lead_of(index.dimensions());
   Operand ox, oy, opx, opy, oj, orr;
-  if (!l.ok || !operand_of(l, head(xd), &ox) || !operand_of(l, head(ys.dimensions()), &oy) ||
-      !operand_of(l, px.dimensions(), &opx) || !operand_of(l, py.dimensions(), &opy) ||
-      !operand_of(l, j.dimensions(), &oj) || !operand_of(l, r2.dimensions(), &orr))
+  if (ffi::Error e = reference_of(xs, ys, px, py, l, &m, &ox, &oy, &opx, &opy); e.failure()) return e;
+  if (!operand_of(l, j.dimensions(), &oj) || !operand_of(l, r2.dimensions(), &orr))
     return ffi::Error::InvalidArgument("operands do not broadcast to the output");
   const T* X = xs.typed_data<T>();
   const T* Y = ys.typed_data<T>();
