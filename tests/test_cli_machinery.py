@@ -349,6 +349,26 @@ def test_sigterm_inside_a_garbage_collector_callback_is_143_and_one_line(
     assert listing(tmp_path) == ["small.toml"]
 
 
+def test_a_signal_met_in_a_weak_reference_callback_is_delivered_again():
+    """A collection also runs weak-reference callbacks (a `WeakValueDictionary` dropping a key,
+    a `weakref.finalize`), which ignore exceptions as gc callbacks do: a handler that meets a
+    signal below the standard library's weakref code delivers it again instead of raising it
+    there. A plain frame raises."""
+    import weakref
+
+    from dubins_jax.cli.signals import _swallowed_in
+
+    class Thing:
+        pass
+
+    seen = []
+    thing = Thing()
+    weakref.finalize(thing, lambda: seen.append(_swallowed_in(sys._getframe())))
+    del thing  # the finaliser runs now, called from weakref.py
+    assert seen == [True]
+    assert not _swallowed_in(sys._getframe())
+
+
 DUBINS_JAX = os.path.join(os.path.dirname(sys.executable), "dubins-jax")
 
 

@@ -52,14 +52,25 @@ def pending() -> KeyboardInterrupt:
     return Terminated() if signal.SIGTERM in _received else KeyboardInterrupt()
 
 
+_WEAKREF_FILES = ("weakref.py", "_weakrefset.py")  # their callbacks run where exceptions are ignored
+
+
 def _swallowed_in(frame) -> bool:
     """Whether an exception raised in `frame` would be swallowed and printed, not propagated: it
     runs (directly or further down) in a garbage-collector callback, such as JAX's
-    `_xla_gc_callback`, or in a finaliser (`__del__`)."""
+    `_xla_gc_callback`, in a finaliser (`__del__`), or in the standard library's weak-reference
+    code, whose callbacks (a `WeakValueDictionary` dropping a key while a collection runs) ignore
+    exceptions too. Counting all of that module's frames is safe: a signal met there is only
+    delivered again 50 ms later."""
     callbacks = {getattr(cb, "__code__", None) for cb in gc.callbacks}
     depth = 0
     while frame is not None and depth < 64:
-        if frame.f_code in callbacks or frame.f_code.co_name in ("_xla_gc_callback", "__del__"):
+        code = frame.f_code
+        if (
+            code in callbacks
+            or code.co_name in ("_xla_gc_callback", "__del__")
+            or code.co_filename.endswith(_WEAKREF_FILES)
+        ):
             return True
         frame, depth = frame.f_back, depth + 1
     return False
