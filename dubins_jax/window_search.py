@@ -44,7 +44,6 @@ import hashlib
 import os
 import shutil
 import subprocess
-import sys
 import tempfile
 import threading
 from pathlib import Path
@@ -53,8 +52,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .compile_cache import _OFF, cache_dir
+
 ENV_SWITCH = "DUBINS_JAX_SEARCH_KERNEL"  # "0" (or off/false/no): always the pure-JAX search
-_OFF = ("0", "off", "false", "no")
 _VERSION = 1  # in the targets' names and the cache key: bump when the source's meaning changes
 _NEAREST = f"dubins_jax_nearest_v{_VERSION}"
 _BEYOND = f"dubins_jax_first_beyond_v{_VERSION}"
@@ -494,16 +494,10 @@ def compiler() -> str | None:
 
 
 def _kernel_dir() -> Path | None:
-    """Where built kernels are kept between processes (None: a temporary folder)."""
-    if os.environ.get("DUBINS_JAX_CACHE", "").strip().lower() in _OFF:
-        return None
-    if os.environ.get("DUBINS_JAX_CACHE_DIR"):
-        return Path(os.environ["DUBINS_JAX_CACHE_DIR"]) / "kernels"
-    if sys.platform == "win32" and os.environ.get("LOCALAPPDATA"):
-        return Path(os.environ["LOCALAPPDATA"]) / "dubins_jax" / "kernels"
-    if sys.platform == "darwin":
-        return Path.home() / "Library" / "Caches" / "dubins_jax" / "kernels"
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "dubins_jax" / "kernels"
+    """Where built kernels are kept between processes: the package's cache folder's `kernels`
+    (`compile_cache.cache_dir`; None, a temporary folder, when the cache is off)."""
+    folder = cache_dir()
+    return None if folder is None else folder / "kernels"
 
 
 def _cpu_id() -> str:
