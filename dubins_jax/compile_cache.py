@@ -59,6 +59,15 @@ def cache_dir(flag_dir: str | None = None, disabled: bool = False) -> Path | Non
     return default_dir()
 
 
+_CHOSEN: list = []  # the folder the command line chose (None: the cache off), once it has
+
+
+def chosen_dir() -> Path | None:
+    """The folder the command line chose with `enable` (`--cache-dir`, `--no-cache`), else
+    `cache_dir()`: where the package's other caches (built kernels) go."""
+    return _CHOSEN[-1] if _CHOSEN else cache_dir()
+
+
 def enable(path: Path | None, on_write_error=None) -> Path | None:
     """Point JAX's persistent compilation cache at `path` (None: leave it off).
 
@@ -67,6 +76,7 @@ def enable(path: Path | None, on_write_error=None) -> Path | None:
     so is an entry that cannot be written: `on_write_error(err)` is called for the first
     (an OSError), and the run goes on.  Returns the folder in use, or None.
     """
+    _CHOSEN.append(path)
     if path is None:
         return None
     try:

@@ -52,7 +52,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .compile_cache import _OFF, cache_dir
+from .compile_cache import _OFF, chosen_dir
 
 ENV_SWITCH = "DUBINS_JAX_SEARCH_KERNEL"  # "0" (or off/false/no): always the pure-JAX search
 _VERSION = 1  # in the targets' names and the cache key: bump when the source's meaning changes
@@ -495,8 +495,9 @@ def compiler() -> str | None:
 
 def _kernel_dir() -> Path | None:
     """Where built kernels are kept between processes: the package's cache folder's `kernels`
-    (`compile_cache.cache_dir`; None, a temporary folder, when the cache is off)."""
-    folder = cache_dir()
+    (`compile_cache.chosen_dir`: the command line's `--cache-dir`, else the environment's or
+    the platform's; None, a temporary folder, when the cache is off)."""
+    folder = chosen_dir()
     return None if folder is None else folder / "kernels"
 
 

@@ -110,7 +110,7 @@ def test_enable_gives_jax_the_atomic_cache(tmp_path):
 
     from jax._src import compilation_cache as jcc
 
-    from dubins_jax.compile_cache import atomic_cache_class, enable
+    from dubins_jax.compile_cache import _CHOSEN, atomic_cache_class, enable
     from dubins_jax.results import partial_path  # the same names
 
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -138,4 +138,19 @@ def test_enable_gives_jax_the_atomic_cache(tmp_path):
         jcc.get_file_cache, jcc._cache = factory, cache
         for name, value in saved.items():
             jax.config.update(name, value)
+        _CHOSEN.clear()
     assert not stale.exists()
+
+
+def test_the_built_kernels_follow_the_command_lines_cache_folder(tmp_path, monkeypatch):
+    """`--cache-dir DIR` puts the built kernels in DIR/kernels and `--no-cache` in a
+    temporary folder, as the environment variables do."""
+    from dubins_jax import compile_cache, window_search
+
+    monkeypatch.setenv(compile_cache.ENV_DIR, str(tmp_path / "env"))
+    monkeypatch.setattr(compile_cache, "_CHOSEN", [])
+    assert window_search._kernel_dir() == tmp_path / "env" / "kernels"
+    compile_cache._CHOSEN.append(tmp_path / "flag")  # what `enable` records, here without JAX's settings
+    assert window_search._kernel_dir() == tmp_path / "flag" / "kernels"
+    compile_cache._CHOSEN.append(None)
+    assert window_search._kernel_dir() is None
