@@ -182,8 +182,8 @@ def compiler() -> str | None:
 
 
 class Kernel:
-    """The compiled kernel for one dtype (float32 or float64); the library lives in a temporary
-    directory removed when the kernel is closed."""
+    """The compiled kernel for one dtype (float32 or float64); the library is built in a
+    temporary directory, removed once it is loaded (POSIX) or when the kernel is closed."""
 
     def __init__(self, dtype) -> None:
         self.dtype = np.dtype(dtype)
@@ -201,6 +201,8 @@ class Kernel:
             shutil.rmtree(self._dir, ignore_errors=True)
             raise RuntimeError(f"{cc} failed: {done.stderr.strip().splitlines()[-1] if done.stderr else ''}")
         self._lib = ctypes.CDLL(lib)
+        if os.name == "posix":  # the loaded library outlives its file: nothing is left if the run is killed
+            shutil.rmtree(self._dir, ignore_errors=True)
         self._fn = self._lib.roofline_clf
         self._fn.restype = None
         self.flags = " ".join([cc, *FLAGS[:5], *defs])
