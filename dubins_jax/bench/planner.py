@@ -192,6 +192,9 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     x0s = random_starts(n_starts, seed, orbit=orbit)
     n_grid = 20  # plans are timed with a short rollout grid; the knots are what is measured
     results = {}
+    # the measuring process's devices (the table may be printed by another, from --json)
+    about = {"starts": n_starts, "turn_radius": turn_radius, "orbit_radius": orbit_radius}
+    about["devices"] = jax.device_count()
     exact, t_exact = _time(lambda: exact_join_batch(x0s, vehicle, orbit))  # float64, on the host
     exact_plan = plan_starts(x0s, vehicle, orbit, 0.05, n_grid, options=PlannerOptions(method="exact"))
     exact_join_t = _measure(x0s, exact_plan.knots_controls, exact_plan.knots_durations, vehicle, orbit)
@@ -213,7 +216,7 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
         import casadi
     except ImportError:
         results["nlp_ipopt"] = {"skipped": "casadi is not installed: pip install '.[bench]'"}
-        return {"results": results, "starts": n_starts, "turn_radius": turn_radius, "orbit_radius": orbit_radius}
+        return {"results": results, **about}
     m = n_starts if nlp_starts is None else min(nlp_starts, n_starts)
     solve = nlp_plan(casadi, vehicle, orbit)
     seconds, times, control_rows, solved = 0.0, [], [], []
@@ -232,7 +235,7 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     results["nlp_ipopt"]["solver_failed"] = int(m - np.sum(solved))
     if progress:
         progress("nlp_ipopt")
-    return {"results": results, "starts": n_starts, "turn_radius": turn_radius, "orbit_radius": orbit_radius}
+    return {"results": results, **about}
 
 
 def exact_batch_timings(
@@ -329,7 +332,7 @@ def format_planner(report: dict) -> str:
     )
     lines = [
         f"planner benchmark: r = {report['turn_radius']}, R = {report['orbit_radius']}, "
-        f"{report['starts']} random starts, {jax.device_count()} device(s)",
+        f"{report['starts']} random starts, {report.get('devices', jax.device_count())} device(s)",
         head,
         "-" * len(head),
     ]
