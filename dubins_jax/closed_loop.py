@@ -18,6 +18,9 @@ How the batched rollout is laid out for speed (none of it changes a result; see
     that has them);
   * the band test of s_i is made at the start of step i, from the carried state, so that
     it does not recompute the step that wrote it (`metrics.band_update`);
+  * a controller without a reference has step i + 1's command computed at the end of step
+    i and carried (`closed_loop_step`'s `pipelined` form), so that the fusions of the state
+    and the metrics read it instead of each recomputing the controller;
   * with several devices (one per core: XLA host devices on a CPU) each device runs
     the tiles of its own shard (`shard_map`), with no communication during the loop;
   * `unroll` steps are fused into one loop iteration, amortising the loop's overhead.
@@ -80,6 +83,9 @@ class Rollout(NamedTuple):
     metrics: Metrics
     states: jnp.ndarray | None
     controls: jnp.ndarray | None
+
+
+_PIPELINE = True  # see `rollout`; False only to compare the two forms (tests, benchmarks)
 
 
 def dummy_reference(n_points: int = 2, dtype=jnp.float32) -> Reference:
@@ -173,7 +179,12 @@ def rollout(
     """
     ctrl, params = with_gains(controller, params)
     feats = noise_flag(params.disturbance, noisy)
-    body = closed_loop_step(
+    # A controller without a reference computes step i + 1's command at the end of step i,
+    # from the state just written, and carries it: the state's fusions then read the command
+    # instead of each recomputing the controller (the CLF 1.4x faster, bitwise the same).
+    # For a tracker the command's gathers then recompute the step, which measured slower.
+    pipelined = _PIPELINE and not ctrl.uses_reference and not feats.measurement
+    parts = closed_loop_step(
         ctrl,
         params,
         ref,
@@ -186,17 +197,19 @@ def rollout(
         data=data,
         z_sample=z_sample,
         band_first=True,
+        pipelined=pipelined,
     )
+    first, body = parts if pipelined else ((lambda carry: carry), parts)
 
     def scan_body(carry, xs):
         carry, out = body(carry, xs)
         return carry, (out if keep_trajectory else None)
 
     xyt, c, _, a = initial_carry(ctrl, params, x0, feats, key=key, z_sample=z_sample)
-    init = (xyt, c, metrics_unseen(x0), a)  # s_0 is accounted for by step 0 (band_first)
+    init = first((xyt, c, metrics_unseen(x0), a))  # s_0 is accounted for by step 0 (band_first)
     idx = jnp.arange(n_steps, dtype=jnp.int32)
     xs = idx if z_steps is None else (idx, z_steps)
-    (xyt, _, m, _), traj = jax.lax.scan(scan_body, init, xs, unroll=max(1, min(unroll, n_steps)))
+    (xyt, _, m, *_), traj = jax.lax.scan(scan_body, init, xs, unroll=max(1, min(unroll, n_steps)))
     s_final = jnp.stack(xyt)
     m = band_update(m, n_steps, s_final, params.orbit, params.delta)
     metrics = metrics_finalize(m, s_final, params.orbit, params.delta, params.dt, n_steps)
@@ -252,8 +265,10 @@ def closed_loop_step(
     data=None,
     z_sample=None,
     band_first: bool = False,
+    pipelined: bool = False,
 ):
-    """The rollout's loop body: step i of one closed loop, as a function of the carry.
+    """The rollout's loop body: step i of one closed loop, as a function of the carry; with
+    `pipelined`, (first, body) of the pipelined form.
 
     The order within a step is the disturbance model's (see `disturbances`): measure,
     command, control noise, delay, lag, clip to the true limit, exact arc at the true
@@ -268,6 +283,16 @@ def closed_loop_step(
         the carry's metrics then start from `metrics.metrics_unseen` and the caller accounts
         for s_H after the last step, as `rollout` does.  The metrics are bitwise the same; the
         band test reads the state the previous step wrote instead of recomputing the step.
+
+        With `pipelined` (static; no measurement noise, band_first implied): first(carry)
+        adds step 0's (command, lag) to `initial_carry`'s carry, and body computes step i
+        from the carried command, then step i + 1's command from the state it wrote (after the
+        last step one command is computed that nothing uses).  The same operations on the same
+        values as the plain body, with the controller computed once per step instead of once
+        in every fusion that needs the command: bitwise the same results for the CLF under
+        every disturbance in float32 and float64 and for the vector field in float32 (tested);
+        the vector field in float64 with control noise and an actuator delay or lag differs in
+        its last bits (up to 4e-15 in final_error), as XLA compiles the new fusions.
     """
     ctrl, params = with_gains(controller, params)
     gains = params.gains[ctrl.name]
@@ -296,21 +321,20 @@ def closed_loop_step(
     must_clip = (not ctrl.clipped) or feats.step_noise or feats.mismatch or feats.delay or feats.lag
     limit = true_vehicle.u_max  # once, outside the loop (at a commanded speed: per step)
 
-    def body(carry, xs):
-        i, z = xs if isinstance(xs, tuple) else (xs, None)
-        xyt, c, m, a = carry
-        s = jnp.stack(xyt)
-        if band_first:
-            m = band_update(m, i, s, orbit, params.delta)
-        if feats.n_step:
-            z = step_draws(key, i, feats, noise_kind, s.dtype) if z is None else z
-        extra = z[4:] if feats.step_noise else z
+    def command(s, c, i, z):
+        """The controller's part of step i: (u_cmd, its carry after, the lag metric)."""
         seen = s
         if feats.measurement:
+            extra = z[4:] if feats.step_noise else z
             seen = s + jnp.asarray(dist.measurement_sigma, s.dtype) * extra[:3]
         obs = observe(ctrl, params, seen, ref, i, window, batch_axis, data)
         u_cmd, c = checked_act(ctrl, gains, obs, c)  # the contract, checked as it is traced
         lag = lag_of(gains, obs._replace(state=s), c)  # the metric is of the true state
+        return u_cmd, c, lag
+
+    def advance(s, m, a, u_cmd, lag, i, z):
+        """The rest of step i from the command: (the state after as three scalars, m, a, (s_{i+1}, u_i))."""
+        extra = z[4:] if feats.step_noise else z
         u, speed = (
             (jnp.asarray(u_cmd[0], s.dtype), jnp.asarray(u_cmd[1], s.dtype))
             if ctrl.commands_speed
@@ -346,9 +370,45 @@ def closed_loop_step(
             m = step_update(m, i, u, lag, dt, n_steps)
         else:
             m = metrics_update(m, i, s1, u, lag, orbit, params.delta, dt, n_steps)
-        return (xyt, c, m, a), (s1, u)
+        return xyt, m, a, (s1, u)
 
-    return body
+    def draws(i, z, dtype):
+        return step_draws(key, i, feats, noise_kind, dtype) if feats.n_step and z is None else z
+
+    def body(carry, xs):
+        i, z = xs if isinstance(xs, tuple) else (xs, None)
+        xyt, c, m, a = carry
+        s = jnp.stack(xyt)
+        if band_first:
+            m = band_update(m, i, s, orbit, params.delta)
+        z = draws(i, z, s.dtype)
+        u_cmd, c, lag = command(s, c, i, z)
+        xyt, m, a, out = advance(s, m, a, u_cmd, lag, i, z)
+        return (xyt, c, m, a), out
+
+    if not pipelined:
+        return body
+
+    def first(carry):
+        """The carry of the pipelined body: step 0's command computed before the loop."""
+        xyt, c, m, a = carry
+        u_cmd, c, lag = command(jnp.stack(xyt), c, jnp.asarray(0, jnp.int32), None)
+        return (xyt, c, m, a, (u_cmd, lag))
+
+    def pipelined_body(carry, xs):
+        # step i's command was computed at the end of step i - 1, from the state it wrote: the
+        # state's fusions read the command instead of recomputing the controller (on a CPU,
+        # XLA recomputes a step's elementwise work in every fusion that needs it)
+        i, z = xs if isinstance(xs, tuple) else (xs, None)
+        xyt, c, m, a, (u_cmd, lag) = carry
+        s = jnp.stack(xyt)
+        m = band_update(m, i, s, orbit, params.delta)
+        z = draws(i, z, s.dtype)
+        xyt, m, a, out = advance(s, m, a, u_cmd, lag, i, z)
+        u_cmd, c, lag = command(jnp.stack(xyt), c, i + 1, None)
+        return (xyt, c, m, a, (u_cmd, lag)), out
+
+    return first, pipelined_body
 
 
 def observe(

@@ -414,3 +414,43 @@ def test_the_vector_field_in_float64_is_right_under_xlas_full_optimisation():
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert float(out.stdout.split()[-1]) > 0.9, out.stdout
+
+
+@pytest.mark.parametrize("controller", ["clf", pytest.param("vector_field", marks=pytest.mark.slow)])
+def test_a_controller_without_a_reference_carries_its_command_bitwise(controller, monkeypatch, paper_plan):
+    """Step i + 1's command, computed at the end of step i and carried, gives the bits of the
+    plain loop, under every disturbance but measurement noise (which keeps the plain loop), and
+    the trackers keep the plain loop."""
+    cl = dj.closed_loop
+    dist = Disturbance(
+        control_sigma=0.05,
+        process_sigma=(0.01, 0.01, 0.005),
+        actuator_delay=1.0,
+        actuator_tau=0.1,
+        speed_sigma=0.05,
+        turn_radius_sigma=0.05,
+        wind_sigma=(0.05, 0.05),
+        gust_sigma=(0.1, 0.1),
+    )
+    params = as_params(SimParams(disturbance=dist))
+    keys = study_keys(5)
+    x0s = jnp.asarray(PAPER_X0, jnp.float32) + 0.5 * jax.random.normal(keys.start, (6, 3))
+    nkeys = sample_keys(keys.noise, np.arange(6))
+    forms, step, seen = [], cl.closed_loop_step, []
+    monkeypatch.setattr(cl, "closed_loop_step", lambda *a, **k: seen.append(k["pipelined"]) or step(*a, **k))
+
+    def batch(ctrl, p, ref, n, trace_only=False):  # a new function each time: traced anew
+        f = jax.vmap(lambda x0, k: cl.rollout(ctrl, p, x0, k, ref, n, keep_trajectory=not trace_only))
+        return jax.make_jaxpr(f)(x0s, nkeys) if trace_only else jax.jit(f)(x0s, nkeys)
+
+    for pipelined in (False, True):
+        monkeypatch.setattr(cl, "_PIPELINE", pipelined)
+        forms.append(batch(controller, params, dummy_reference(200), 120))
+    assert seen == [False, True]
+    for a, b in zip(jax.tree_util.tree_leaves(forms[0]), jax.tree_util.tree_leaves(forms[1])):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    seen.clear()
+    measured = params._replace(disturbance=params.disturbance._replace(measurement_sigma=jnp.full(3, 0.01)))
+    batch(controller, measured, dummy_reference(200), 20, trace_only=True)
+    batch("tvlqr", params, paper_plan.reference(), 20, trace_only=True)
+    assert seen == [False, False]
