@@ -285,9 +285,10 @@ def closed_loop_step(
         band test reads the state the previous step wrote instead of recomputing the step.
 
         With `pipelined` (static; no measurement noise, band_first implied): first(carry)
-        adds step 0's (command, lag) to `initial_carry`'s carry, and body computes step i
-        from the carried command, then step i + 1's command from the state it wrote (after the
-        last step one command is computed that nothing uses).  The same operations on the same
+        adds step 0's command to `initial_carry`'s carry, and body computes step i from the
+        carried command (its lag metric from the carried state), then step i + 1's command
+        from the state it wrote (after the last step one command is computed that nothing
+        uses).  The same operations on the same
         values as the plain body, with the controller computed once per step instead of once
         in every fusion that needs the command: bitwise the same results for the CLF under
         every disturbance in float32 and float64 and for the vector field in float32 (tested);
@@ -392,21 +393,23 @@ def closed_loop_step(
     def first(carry):
         """The carry of the pipelined body: step 0's command computed before the loop."""
         xyt, c, m, a = carry
-        u_cmd, c, lag = command(jnp.stack(xyt), c, jnp.asarray(0, jnp.int32), None)
-        return (xyt, c, m, a, (u_cmd, lag))
+        u_cmd, c, _lag = command(jnp.stack(xyt), c, jnp.asarray(0, jnp.int32), None)
+        return (xyt, c, m, a, u_cmd)
 
     def pipelined_body(carry, xs):
         # step i's command was computed at the end of step i - 1, from the state it wrote: the
         # state's fusions read the command instead of recomputing the controller (on a CPU,
-        # XLA recomputes a step's elementwise work in every fusion that needs it)
+        # XLA recomputes a step's elementwise work in every fusion that needs it); the lag
+        # metric is of s_i, read from the carry, with the controller's carry after step i's act
         i, z = xs if isinstance(xs, tuple) else (xs, None)
-        xyt, c, m, a, (u_cmd, lag) = carry
+        xyt, c, m, a, u_cmd = carry
         s = jnp.stack(xyt)
+        lag = lag_of(gains, observe(ctrl, params, s, ref, i, window, batch_axis, data), c)
         m = band_update(m, i, s, orbit, params.delta)
         z = draws(i, z, s.dtype)
         xyt, m, a, out = advance(s, m, a, u_cmd, lag, i, z)
-        u_cmd, c, lag = command(jnp.stack(xyt), c, i + 1, None)
-        return (xyt, c, m, a, (u_cmd, lag)), out
+        u_cmd, c, _lag = command(jnp.stack(xyt), c, i + 1, None)
+        return (xyt, c, m, a, u_cmd), out
 
     return first, pipelined_body
 
