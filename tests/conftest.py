@@ -19,6 +19,7 @@ the cache (it needs the `filelock` package, a test extra), which makes the shari
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -190,7 +191,38 @@ def pytest_pyfunc_call(pyfuncitem):
     return True
 
 
+# The trackers' window-search kernel (dubins_jax.window_search) is C++ that g++ builds once per
+# cache folder, so once per test run: ~10 s of one core, which the first tracker of each worker
+# (and of the four-device process) waited for, the other core idle behind the build's lock, at
+# the start of the run.  Under xdist the first process, which runs no test, starts the build (and
+# the kernel's check, whose programs go to the run's cache) in a process of its own as the run
+# begins, while the workers import and collect; they find the library built, or wait on the same
+# lock.  Its temporary files go to the run's folder; a run that ends first kills it (a killed
+# build leaves nothing that looks complete).
+_KERNEL_SCRIPT = "import numpy as np; from dubins_jax.window_search import kernel_status; kernel_status(np.float32)"
+_kernel_build = None
+
+
+def pytest_configure(config):
+    global _kernel_build
+    if not (_OWN_CACHE and getattr(config.option, "numprocesses", None)):
+        return
+    tmp = os.path.join(CACHE_DIR, "tmp")
+    os.makedirs(tmp, exist_ok=True)
+    _kernel_build = subprocess.Popen(
+        [sys.executable, "-c", _KERNEL_SCRIPT],
+        cwd=str(config.rootpath),
+        env={**os.environ, "TMPDIR": tmp},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,  # its own process group, the compiler's processes with it
+    )
+
+
 def pytest_unconfigure(config):
+    if _kernel_build is not None and _kernel_build.poll() is None:
+        os.killpg(_kernel_build.pid, signal.SIGKILL)
+        _kernel_build.wait()
     if _OWN_CACHE:  # not a worker's: the first process removes it once the workers are done
         shutil.rmtree(CACHE_DIR, ignore_errors=True)
 
