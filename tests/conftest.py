@@ -221,7 +221,10 @@ def pytest_configure(config):
 
 def pytest_unconfigure(config):
     if _kernel_build is not None and _kernel_build.poll() is None:
-        os.killpg(_kernel_build.pid, signal.SIGKILL)
+        if hasattr(os, "killpg"):
+            os.killpg(_kernel_build.pid, signal.SIGKILL)
+        else:  # no process groups (Windows)
+            _kernel_build.kill()
         _kernel_build.wait()
     if _OWN_CACHE:  # not a worker's: the first process removes it once the workers are done
         shutil.rmtree(CACHE_DIR, ignore_errors=True)
