@@ -1,12 +1,14 @@
 """The trackers' windowed searches over a reference, and a compiled CPU kernel for them.
 
 Notation: a reference's positions xs, ys (M,); a vehicle position (px, py); a window of n
-consecutive reference indices.  Two searches, each a function of one sample (vmap them):
+consecutive reference indices.  The searches, each a function of one sample (vmap them):
 
   * `nearest`: the nearest point among the 2W + 1 indices [c − W, c + W] (shifted to stay
     inside [0, M − 1]; ties to the lower index); (index, distance).
   * `first_beyond`: the first index of j, j + 1, ..., j + n − 1 (clamped to [0, M − 1])
     whose point is at least √r2 from the vehicle, the last of them if none is; (index).
+  * `nearest_then_beyond`: pure pursuit's two, `nearest` then `first_beyond` from its index,
+    in one call (the kernel reads each sample's position once); (index, aim index).
 
 Each has two implementations that give the same bits.  The pure-JAX one reads the window
 with per-sample gathers, which XLA's CPU backend emits one element at a time, and that is
@@ -55,9 +57,10 @@ import numpy as np
 from .compile_cache import _OFF, cache_dir
 
 ENV_SWITCH = "DUBINS_JAX_SEARCH_KERNEL"  # "0" (or off/false/no): always the pure-JAX search
-_VERSION = 1  # in the targets' names and the cache key: bump when the source's meaning changes
+_VERSION = 2  # in the targets' names and the cache key: bump when the source's meaning changes
 _NEAREST = f"dubins_jax_nearest_v{_VERSION}"
 _BEYOND = f"dubins_jax_first_beyond_v{_VERSION}"
+_PURSUIT = f"dubins_jax_pursuit_v{_VERSION}"
 FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC")
 
 _SOURCE = r"""
@@ -66,10 +69,13 @@ _SOURCE = r"""
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <type_traits>
 
 #include "xla/ffi/api/ffi.h"
 
 namespace ffi = xla::ffi;
+
+#define DUBINS_JAX_INLINE inline __attribute__((always_inline))
 
 // A finite d2 >= 0 or +inf orders like its bits as an integer; |bits| puts every NaN above +inf.
 template <typename T> struct Key;
@@ -146,10 +152,15 @@ template <> struct Simd<float> {
   static VI max(VI a, VI b) { return _mm512_max_epi32(a, b); }
   static VI iset1(int64_t a) { return _mm512_set1_epi32(static_cast<int32_t>(a)); }
   static int64_t rmin(VI a) { return _mm512_reduce_min_epi32(a); }
-  static int64_t rmax(VI a) { return _mm512_reduce_max_epi32(a); }
   static uint64_t eq(VI a, VI b) { return _mm512_cmpeq_epi32_mask(a, b); }
   static uint64_t ge(V a, V b) { return _mm512_cmp_ps_mask(a, b, _CMP_GE_OQ); }
-  static uint64_t nan(V a) { return _mm512_cmp_ps_mask(a, a, _CMP_UNORD_Q); }
+  static uint64_t lt(VI a, VI b) { return _mm512_cmplt_epi32_mask(a, b); }
+  static uint64_t gt(VI a, VI b) { return _mm512_cmpgt_epi32_mask(a, b); }
+  static VI lanes() { return _mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0); }
+  static VI mask_add(VI src, uint64_t k, VI a, VI b) {
+    return _mm512_mask_add_epi32(src, static_cast<__mmask16>(k), a, b);
+  }
+  static VI mask_mov(VI src, uint64_t k, VI a) { return _mm512_mask_mov_epi32(src, static_cast<__mmask16>(k), a); }
 };
 template <> struct Simd<double> {
   using V = __m512d;
@@ -166,19 +177,16 @@ template <> struct Simd<double> {
   static VI max(VI a, VI b) { return _mm512_max_epi64(a, b); }
   static VI iset1(int64_t a) { return _mm512_set1_epi64(a); }
   static int64_t rmin(VI a) { return _mm512_reduce_min_epi64(a); }
-  static int64_t rmax(VI a) { return _mm512_reduce_max_epi64(a); }
   static uint64_t eq(VI a, VI b) { return _mm512_cmpeq_epi64_mask(a, b); }
   static uint64_t ge(V a, V b) { return _mm512_cmp_pd_mask(a, b, _CMP_GE_OQ); }
-  static uint64_t nan(V a) { return _mm512_cmp_pd_mask(a, a, _CMP_UNORD_Q); }
+  static uint64_t lt(VI a, VI b) { return _mm512_cmplt_epi64_mask(a, b); }
+  static uint64_t gt(VI a, VI b) { return _mm512_cmpgt_epi64_mask(a, b); }
+  static VI lanes() { return _mm512_set_epi64(7, 6, 5, 4, 3, 2, 1, 0); }
+  static VI mask_add(VI src, uint64_t k, VI a, VI b) {
+    return _mm512_mask_add_epi64(src, static_cast<__mmask8>(k), a, b);
+  }
+  static VI mask_mov(VI src, uint64_t k, VI a) { return _mm512_mask_mov_epi64(src, static_cast<__mmask8>(k), a); }
 };
-
-// c + the first set lane of `hit`, or `none` when no lane is set, without a branch (a branch on
-// where the minimum lies is mispredicted often enough to double the kernel's time).
-static inline int64_t first_lane(uint64_t hit, int64_t c, int64_t none) {
-  const int64_t lane = __builtin_ctzll(hit | (1ULL << 63));
-  const int64_t empty = hit == 0;
-  return (c + lane) * (1 - empty) + none * empty;
-}
 
 template <typename T, bool Fma>
 static inline typename Simd<T>::V dist2v(const T* x, const T* y, typename Simd<T>::V px, typename Simd<T>::V py) {
@@ -189,9 +197,75 @@ static inline typename Simd<T>::V dist2v(const T* x, const T* y, typename Simd<T
 }
 #endif
 
+#if defined(__AVX512F__) && !defined(DUBINS_JAX_PORTABLE)
+// A window of N <= n <= 64 points as NC chunks, NC known when compiled, so that every chunk's keys
+// stay in a register: the smallest key (lo), the largest (hi: above +inf's when a d2 is NaN), and
+// the first index that holds the smallest, from a 64-bit mask with one bit per index (a chunk
+// at offset c sets bits c..c + N - 1; the overlapping last chunk sets bits already set or not,
+// as the keys they stand for are the same).  No branch on the data.
+template <typename T, bool Fma, int NC>
+static DUBINS_JAX_INLINE void nearest_chunks(const T* x, const T* y, int64_t n, T px, T py, typename Key<T>::I* lo,
+                                  typename Key<T>::I* hi, typename Key<T>::I* first) {
+  using I = typename Key<T>::I;
+  using S = Simd<T>;
+  const auto vx = S::set1(px), vy = S::set1(py);
+  typename S::VI k[NC];
+  int64_t off[NC];
+  for (int i = 0; i < NC; ++i) {
+    off[i] = i + 1 == NC ? n - S::N : i * S::N;
+    k[i] = S::keys(dist2v<T, Fma>(x + off[i], y + off[i], vx, vy));
+  }
+  auto vlo = k[0], vhi = k[0];
+  for (int i = 1; i < NC; ++i) vlo = S::min(vlo, k[i]), vhi = S::max(vhi, k[i]);
+  *lo = static_cast<I>(S::rmin(vlo));
+  *hi = S::gt(vhi, S::iset1(Key<T>::kInf)) ? Key<T>::kInf + 1 : 0;
+  const auto target = S::iset1(*lo);
+  uint64_t at = 0;
+  for (int i = 0; i < NC; ++i) at |= S::eq(k[i], target) << off[i];
+  *first = static_cast<I>(__builtin_ctzll(at | (1ULL << 63)));  // a bit is set unless lo is a NaN's
+}
+
+// A longer window in one pass: per lane, the smallest key seen and the first index that attains
+// it (a later chunk replaces them only with a smaller key); then the smallest key over the lanes
+// and the lowest index among the lanes that hold it.
 template <typename T, bool Fma>
-static void nearest_one(const T* xs, const T* ys, int64_t m, T px, T py, int64_t center, int64_t window,
-                        int32_t* out_index, T* out_dist) {
+static void nearest_pass(const T* x, const T* y, int64_t n, T px, T py, typename Key<T>::I* lo,
+                         typename Key<T>::I* hi, typename Key<T>::I* first) {
+  using I = typename Key<T>::I;
+  using S = Simd<T>;
+  const auto vx = S::set1(px), vy = S::set1(py);
+  auto vlo = S::iset1(std::numeric_limits<I>::max()), vhi = S::iset1(0), vidx = S::iset1(n);
+  const auto lane = S::lanes();
+  for (int64_t base = 0;; base += S::N) {  // no branch on the data: the trip count depends on n alone
+    const int64_t c = std::min<int64_t>(base, n - S::N);
+    const auto k = S::keys(dist2v<T, Fma>(x + c, y + c, vx, vy));
+    vidx = S::mask_add(vidx, S::lt(k, vlo), lane, S::iset1(c));
+    vlo = S::min(vlo, k);
+    vhi = S::max(vhi, k);
+    if (c == n - S::N) break;
+  }
+  *lo = static_cast<I>(S::rmin(vlo));
+  *hi = S::gt(vhi, S::iset1(Key<T>::kInf)) ? Key<T>::kInf + 1 : 0;
+  *first = static_cast<I>(S::rmin(S::mask_mov(S::iset1(n), S::eq(vlo, S::iset1(*lo)), vidx)));
+}
+#endif
+
+// How many chunks a window of n points takes in `nearest_chunks` (0: another loop reads it).
+template <typename T>
+static int chunks_of(int64_t n) {
+#if defined(__AVX512F__) && !defined(DUBINS_JAX_PORTABLE)
+  constexpr int64_t N = Simd<T>::N;
+  return n >= N && n <= 64 ? static_cast<int>((n + N - 1) / N) : 0;
+#else
+  return 0;
+#endif
+}
+
+// One sample's nearest point; NC = chunks_of<T>(n), the same for every sample of a call (the batch
+// loop is compiled once per NC, so that each sample's search is inlined into it).
+template <typename T, bool Fma, int NC>
+static DUBINS_JAX_INLINE void nearest_one(const T* xs, const T* ys, int64_t m, T px, T py, int64_t center,
+                                          int64_t window, int32_t* out_index, T* out_dist) {
   using I = typename Key<T>::I;
   const int64_t n = std::min<int64_t>(2 * window + 1, m);
   const int64_t start = std::clamp<int64_t>(center - window, 0, m - n);
@@ -199,30 +273,9 @@ static void nearest_one(const T* xs, const T* ys, int64_t m, T px, T py, int64_t
   const T* y = ys + start;
   I lo, hi, first;
 #if defined(__AVX512F__) && !defined(DUBINS_JAX_PORTABLE)
-  using S = Simd<T>;
-  if (n >= S::N) {  // no branch on the data: every loop's trip count depends on n alone
-    const auto vx = S::set1(px), vy = S::set1(py);
-    auto vlo = S::iset1(std::numeric_limits<I>::max());
-    uint64_t nan = 0;
-    for (int64_t base = 0;; base += S::N) {
-      const int64_t c = std::min<int64_t>(base, n - S::N);
-      auto d2 = dist2v<T, Fma>(x + c, y + c, vx, vy);
-      vlo = S::min(vlo, S::keys(d2));
-      nan |= S::nan(d2);
-      if (c == n - S::N) break;
-    }
-    lo = static_cast<I>(S::rmin(vlo)), hi = nan ? Key<T>::kInf + 1 : 0;
-    const auto target = S::iset1(lo);
-    int64_t f = n;
-    for (int64_t base = 0;; base += S::N) {  // the first lane that holds the minimum
-      const int64_t c = std::min<int64_t>(base, n - S::N);
-      f = std::min(f, first_lane(S::eq(S::keys(dist2v<T, Fma>(x + c, y + c, vx, vy)), target), c, n));
-      if (c == n - S::N) break;
-    }
-    first = static_cast<I>(f);
-  } else {
-    nearest_loop<T, Fma>(x, y, n, px, py, &lo, &hi, &first);
-  }
+  if constexpr (NC > 0) nearest_chunks<T, Fma, NC>(x, y, n, px, py, &lo, &hi, &first);
+  else if (n >= Simd<T>::N) nearest_pass<T, Fma>(x, y, n, px, py, &lo, &hi, &first);
+  else nearest_loop<T, Fma>(x, y, n, px, py, &lo, &hi, &first);
 #else
   nearest_loop<T, Fma>(x, y, n, px, py, &lo, &hi, &first);
 #endif
@@ -237,21 +290,63 @@ static void nearest_one(const T* xs, const T* ys, int64_t m, T px, T py, int64_t
   *out_dist = std::sqrt(best);
 }
 
+// f(Fma, NC) with both as compile-time constants (std::integral_constant).
+template <typename T, typename F>
+static void dispatch(int64_t fma, int64_t n, F&& f) {
+  auto go = [&](auto Fma) {
+    switch (chunks_of<T>(n)) {
+      case 1: return f(Fma, std::integral_constant<int, 1>{});
+      case 2: return f(Fma, std::integral_constant<int, 2>{});
+      case 3: return f(Fma, std::integral_constant<int, 3>{});
+      case 4: return f(Fma, std::integral_constant<int, 4>{});
+      case 5: return f(Fma, std::integral_constant<int, 5>{});
+      case 6: return f(Fma, std::integral_constant<int, 6>{});
+      case 7: return f(Fma, std::integral_constant<int, 7>{});
+      case 8: return f(Fma, std::integral_constant<int, 8>{});
+      default: return f(Fma, std::integral_constant<int, 0>{});
+    }
+  };
+  if (fma) go(std::true_type{});
+  else go(std::false_type{});
+}
+
+constexpr int64_t kHead = 48;  // indices the aim search reads before its first branch (at most 64 - 16)
+
 template <typename T, bool Fma>
-static int32_t beyond_one(const T* xs, const T* ys, int64_t m, T px, T py, int64_t j, T r2, int64_t n) {
+static DUBINS_JAX_INLINE int32_t beyond_one(const T* xs, const T* ys, int64_t m, T px, T py, int64_t j, T r2,
+                                            int64_t n) {
   int64_t first = n - 1;
 #if defined(__AVX512F__) && !defined(DUBINS_JAX_PORTABLE)
   using S = Simd<T>;
   if (j >= 0 && j + n <= m && n >= S::N) {  // the whole window inside the reference: contiguous
     const auto vx = S::set1(px), vy = S::set1(py), vr = S::set1(r2);
-    for (int64_t base = 0;; base += S::N) {  // the first chunk with a point that far, its first lane
-      const int64_t c = std::min<int64_t>(base, n - S::N);
-      uint64_t hit = S::ge(dist2v<T, Fma>(xs + j + c, ys + j + c, vx, vy), vr);
-      if (hit) {  // the aim point is typically in the same chunk step after step: well predicted
-        first = std::min<int64_t>(c + __builtin_ctzll(hit), first);
-        break;
+    // The first kHead indices without a branch on the data: one bit per index of a 64-bit mask
+    // (a chunk at offset c sets bits c..c + N - 1; the overlapping last chunk sets bits already
+    // known).  Which chunk holds the aim point changes from sample to sample (the lookahead
+    // distance is not a whole number of reference steps), so a branch per chunk was
+    // mispredicted often; the one branch left, whether the head holds it, is predicted.
+    uint64_t hit = 0;
+    int64_t base = 0;
+    if (n >= kHead) {  // the usual case: a loop of a known count, unrolled
+      for (int i = 0; i < kHead / S::N; ++i, base += S::N)
+        hit |= S::ge(dist2v<T, Fma>(xs + j + base, ys + j + base, vx, vy), vr) << base;
+    } else {
+      for (; base < n; base += S::N) {
+        const int64_t c = std::min<int64_t>(base, n - S::N);
+        hit |= S::ge(dist2v<T, Fma>(xs + j + c, ys + j + c, vx, vy), vr) << c;
       }
-      if (c == n - S::N) break;
+    }
+    if (hit) {
+      first = __builtin_ctzll(hit);
+    } else {
+      for (; base < n; base += S::N) {  // beyond the head: the first chunk with a point that far
+        const int64_t c = std::min<int64_t>(base, n - S::N);
+        uint64_t far = S::ge(dist2v<T, Fma>(xs + j + c, ys + j + c, vx, vy), vr);
+        if (far) {
+          first = std::min<int64_t>(c + __builtin_ctzll(far), first);
+          break;
+        }
+      }
     }
   } else {
     first = beyond_loop<T, Fma>(xs, ys, m, px, py, j, r2, n);
@@ -348,19 +443,18 @@ static ffi::Error nearest_typed(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBu
   const bool* K = static_cast<const bool*>(skip.untyped_data());
   int32_t* I = index.typed_data<int32_t>();
   T* D = dist.typed_data<T>();
-  for (int64_t o = 0; o < l.size; ++o) {
-    if (K[os.offset(o)]) {  // a sample whose search is not needed: (center, +inf), as nearest_jax
-      I[o] = C[oc.offset(o)];
-      D[o] = std::numeric_limits<T>::infinity();
-      continue;
+  dispatch<T>(fma, std::min<int64_t>(2 * window + 1, m), [&](auto Fma, auto NC) {
+    for (int64_t o = 0; o < l.size; ++o) {
+      if (K[os.offset(o)]) {  // a sample whose search is not needed: (center, +inf), as nearest_jax
+        I[o] = C[oc.offset(o)];
+        D[o] = std::numeric_limits<T>::infinity();
+        continue;
+      }
+      const T* x = X + ox.offset(o) * m;
+      const T* y = Y + oy.offset(o) * m;
+      nearest_one<T, Fma, NC>(x, y, m, PX[opx.offset(o)], PY[opy.offset(o)], C[oc.offset(o)], window, I + o, D + o);
     }
-    const T* x = X + ox.offset(o) * m;
-    const T* y = Y + oy.offset(o) * m;
-    T a = PX[opx.offset(o)], b = PY[opy.offset(o)];
-    int64_t c = C[oc.offset(o)];
-    if (fma) nearest_one<T, true>(x, y, m, a, b, c, window, I + o, D + o);
-    else nearest_one<T, false>(x, y, m, a, b, c, window, I + o, D + o);
-  }
+  });
   return ffi::Error::Success();
 }
 
@@ -417,6 +511,61 @@ static ffi::Error beyond(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px
   }
 }
 
+// Both searches of pure pursuit in one pass over the batch: the nearest index j in the window
+// around `center` (as `nearest`), then the first index from j on at least sqrt(r2) away (as
+// `beyond`), the same bits as the two calls.
+template <typename T>
+static ffi::Error pursuit_typed(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py,
+                                ffi::AnyBuffer center, ffi::AnyBuffer r2, int64_t window, int64_t n, int64_t fma,
+                                ffi::AnyBuffer index, ffi::AnyBuffer aim) {
+  int64_t m;
+  Lead l = lead_of(index.dimensions());
+  Operand ox, oy, opx, opy, oc, orr;
+  if (ffi::Error e = reference_of(xs, ys, px, py, l, &m, &ox, &oy, &opx, &opy); e.failure()) return e;
+  if (!operand_of(l, center.dimensions(), &oc) || !operand_of(l, r2.dimensions(), &orr))
+    return ffi::Error::InvalidArgument("operands do not broadcast to the output");
+  const T* X = xs.typed_data<T>();
+  const T* Y = ys.typed_data<T>();
+  const T* PX = px.typed_data<T>();
+  const T* PY = py.typed_data<T>();
+  const int32_t* C = center.typed_data<int32_t>();
+  const T* R = r2.typed_data<T>();
+  int32_t* J = index.typed_data<int32_t>();
+  int32_t* A = aim.typed_data<int32_t>();
+  dispatch<T>(fma, std::min<int64_t>(2 * window + 1, m), [&](auto Fma, auto NC) {
+    // In blocks: the nearest indices of a block, then its aim indices, so that no sample's aim
+    // search waits for its own nearest search to finish (the block's data stays in cache).
+    constexpr int64_t kBlock = 256;
+    for (int64_t o0 = 0; o0 < l.size; o0 += kBlock) {
+      const int64_t o1 = std::min<int64_t>(o0 + kBlock, l.size);
+      for (int64_t o = o0; o < o1; ++o) {
+        T d;
+        nearest_one<T, Fma, NC>(X + ox.offset(o) * m, Y + oy.offset(o) * m, m, PX[opx.offset(o)], PY[opy.offset(o)],
+                                C[oc.offset(o)], window, J + o, &d);
+      }
+      for (int64_t o = o0; o < o1; ++o)
+        A[o] = beyond_one<T, Fma>(X + ox.offset(o) * m, Y + oy.offset(o) * m, m, PX[opx.offset(o)],
+                                  PY[opy.offset(o)], J[o], R[orr.offset(o)], n);
+    }
+  });
+  return ffi::Error::Success();
+}
+
+static ffi::Error pursuit(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py,
+                          ffi::AnyBuffer center, ffi::AnyBuffer r2, int64_t window, int64_t n, int64_t fma,
+                          ffi::Result<ffi::AnyBuffer> index, ffi::Result<ffi::AnyBuffer> aim) {
+  if (window < 0) return ffi::Error::InvalidArgument("window < 0");
+  if (n < 1) return ffi::Error::InvalidArgument("n < 1");
+  if (center.element_type() != ffi::DataType::S32 || index->element_type() != ffi::DataType::S32 ||
+      aim->element_type() != ffi::DataType::S32)
+    return ffi::Error::InvalidArgument("center, index and aim must be int32");
+  switch (xs.element_type()) {
+    case ffi::DataType::F32: return pursuit_typed<float>(xs, ys, px, py, center, r2, window, n, fma, *index, *aim);
+    case ffi::DataType::F64: return pursuit_typed<double>(xs, ys, px, py, center, r2, window, n, fma, *index, *aim);
+    default: return ffi::Error::InvalidArgument("xs: float32 or float64 only");
+  }
+}
+
 XLA_FFI_DEFINE_HANDLER_SYMBOL(DubinsJaxNearest, nearest,
                               ffi::Ffi::Bind()
                                   .Arg<ffi::AnyBuffer>()
@@ -440,6 +589,20 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(DubinsJaxFirstBeyond, beyond,
                                   .Arg<ffi::AnyBuffer>()
                                   .Attr<int64_t>("n")
                                   .Attr<int64_t>("fma")
+                                  .Ret<ffi::AnyBuffer>());
+
+XLA_FFI_DEFINE_HANDLER_SYMBOL(DubinsJaxPursuit, pursuit,
+                              ffi::Ffi::Bind()
+                                  .Arg<ffi::AnyBuffer>()
+                                  .Arg<ffi::AnyBuffer>()
+                                  .Arg<ffi::AnyBuffer>()
+                                  .Arg<ffi::AnyBuffer>()
+                                  .Arg<ffi::AnyBuffer>()
+                                  .Arg<ffi::AnyBuffer>()
+                                  .Attr<int64_t>("window")
+                                  .Attr<int64_t>("n")
+                                  .Attr<int64_t>("fma")
+                                  .Ret<ffi::AnyBuffer>()
                                   .Ret<ffi::AnyBuffer>());
 """
 
@@ -479,6 +642,12 @@ def first_beyond_jax(xs, ys, px, py, j, r2, n: int):
     far = dx * dx + dy * dy >= r2
     k = jnp.min(jnp.where(far, offsets, n - 1))
     return idx[k]
+
+
+def pursuit_jax(xs, ys, px, py, center, window: int, r2, n: int):
+    """`nearest_then_beyond` in jax.numpy."""
+    j, _ = nearest_jax(xs, ys, px, py, center, window)
+    return j, first_beyond_jax(xs, ys, px, py, j, r2, n)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -593,6 +762,7 @@ def _load():
             lib = ctypes.CDLL(str(path))
             jax.ffi.register_ffi_target(_NEAREST, jax.ffi.pycapsule(lib.DubinsJaxNearest), platform="cpu")
             jax.ffi.register_ffi_target(_BEYOND, jax.ffi.pycapsule(lib.DubinsJaxFirstBeyond), platform="cpu")
+            jax.ffi.register_ffi_target(_PURSUIT, jax.ffi.pycapsule(lib.DubinsJaxPursuit), platform="cpu")
         except Exception as err:  # a speed-up only: any failure leaves the pure-JAX search
             _STATE["error"] = f"build failed: {str(err).splitlines()[0] if str(err) else type(err).__name__}"
             return None
@@ -614,6 +784,12 @@ def _beyond_ffi(xs, ys, px, py, j, r2, n: int, fma: int):
     return call(xs, ys, px, py, j, r2, n=np.int64(n), fma=np.int64(fma))
 
 
+def _pursuit_ffi(xs, ys, px, py, center, r2, window: int, n: int, fma: int):
+    out = jax.ShapeDtypeStruct(jnp.shape(center), jnp.int32)
+    call = jax.ffi.ffi_call(_PURSUIT, (out, out), vmap_method="expand_dims")
+    return call(xs, ys, px, py, center, r2, window=np.int64(window), n=np.int64(n), fma=np.int64(fma))
+
+
 def _check_data(dtype):
     """A reference and positions on which the two forms of d2 differ often (a hard check)."""
     rng = np.random.default_rng(0)
@@ -632,17 +808,22 @@ def _check_data(dtype):
 
 def _matching_form(dtype) -> int | None:
     """Which form of d2 (1: fma, 0: plain) makes the kernel give XLA's bits for both searches
-    in this process, on `_check_data`; None when neither does (then the kernel is not used)."""
+    (and the two in one call), on `_check_data`; None when neither does (then the kernel is not used)."""
     xs, ys, px, py, center, r2 = (jnp.asarray(v) for v in _check_data(dtype))
     window, n = 20, 80
     skip = jnp.arange(px.shape[0]) % 7 == 3
     near = jax.jit(jax.vmap(lambda a, b, c, s: nearest_jax(xs, ys, a, b, c, window, s)))
     far = jax.jit(jax.vmap(lambda a, b, c, r: first_beyond_jax(xs, ys, a, b, c, r, n)))
-    want = [np.asarray(v) for v in (*near(px, py, center, skip), far(px, py, center, r2))]
+    both = jax.jit(jax.vmap(lambda a, b, c, r: pursuit_jax(xs, ys, a, b, c, window, r, n)))
+    want = [np.asarray(v) for v in (*near(px, py, center, skip), far(px, py, center, r2), *both(px, py, center, r2))]
     for fma in (1, 0):
         k_near = jax.jit(jax.vmap(lambda a, b, c, s, f=fma: _nearest_ffi(xs, ys, a, b, c, s, window, f)))
         k_far = jax.jit(jax.vmap(lambda a, b, c, r, f=fma: _beyond_ffi(xs, ys, a, b, c, r, n, f)))
-        got = [np.asarray(v) for v in (*k_near(px, py, center, skip), k_far(px, py, center, r2))]
+        k_both = jax.jit(jax.vmap(lambda a, b, c, r, f=fma: _pursuit_ffi(xs, ys, a, b, c, r, window, n, f)))
+        got = [
+            np.asarray(v)
+            for v in (*k_near(px, py, center, skip), k_far(px, py, center, r2), *k_both(px, py, center, r2))
+        ]
         if all(np.array_equal(g, w, equal_nan=True) for g, w in zip(got, want)):
             return fma
     return None
@@ -798,3 +979,27 @@ def first_beyond(xs, ys, px, py, j, r2, n: int):
     kernel = lambda x, y, a, b, c, r: _beyond_ffi(stop(x), stop(y), stop(a), stop(b), c, stop(r), n, fma)
     default = lambda x, y, a, b, c, r: first_beyond_jax(x, y, a, b, c, r, n)
     return _platform_dependent(args, kernel, default)
+
+
+def nearest_then_beyond(xs, ys, px, py, center, window: int, r2, n: int):
+    """Pure pursuit's two searches: j, the nearest index among [center − W, center + W]
+    (`nearest`), then the aim index `first_beyond(xs, ys, px, py, j, r2, n)`; the same bits
+    as the two calls, in one pass of the kernel over the batch where it runs.
+
+    Args:
+        xs, ys: (M,) reference positions; px, py: the position; center: int32 scalar;
+            window: W (static int ≥ 0); r2: the squared distance (a scalar of the positions'
+            dtype); n: how many indices the aim search reads (static int ≥ 1).
+
+    Returns:
+        (j, aim index), int32 scalars (they have no derivative).
+    """
+    center = jnp.asarray(center, jnp.int32)
+    fma = _form(xs.dtype) if _same_dtype(xs, ys, px, py, r2) and not _PURE_JAX[0] else None
+    if fma is None:  # each search as it would run alone (one of them may still take the kernel)
+        j, _ = nearest(xs, ys, px, py, center, window)
+        return j, first_beyond(xs, ys, px, py, j, r2, n)
+    stop = jax.lax.stop_gradient  # integer results: no derivative to carry
+    kernel = lambda x, y, a, b, c, r: _pursuit_ffi(stop(x), stop(y), stop(a), stop(b), c, stop(r), window, n, fma)
+    default = lambda x, y, a, b, c, r: pursuit_jax(x, y, a, b, c, window, r, n)
+    return _platform_dependent((xs, ys, px, py, center, r2), kernel, default)

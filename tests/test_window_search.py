@@ -58,6 +58,28 @@ def test_the_kernel_gives_the_pure_jax_searchs_bits(dtype):
 
 
 @needs_kernel
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_every_window_length_and_both_searches_in_one_call_give_the_pure_jax_bits(dtype):
+    # W = 5, 12, 40: windows of one, two or four vectors in registers, and one too long for
+    # them (n > 64: the one-pass loop); aim searches shorter and longer than the kernel's head
+    with jax.enable_x64(dtype == "float64"):
+        xs, ys, px, py, center = (jnp.asarray(v) for v in _data(dtype))
+        px, py = px.at[3].set(jnp.nan), py.at[4].set(jnp.inf)
+        r2 = jnp.asarray(np.linspace(0.0, 9.0, px.shape[0]), dtype)
+        for window in (5, 12, 40):
+            n = 4 * window
+            both = lambda f, w=window, n=n: jax.jit(jax.vmap(lambda a, b, c, r: f(xs, ys, a, b, c, w, r, n)))
+            got = both(ws.nearest_then_beyond)(px, py, center, r2)
+            want = both(ws.pursuit_jax)(px, py, center, r2)
+            for g, w in zip(got, want):
+                np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+            near = lambda f, w=window: jax.jit(jax.vmap(lambda a, b, c: f(xs, ys, a, b, c, w)))
+            finite = (px[5:], py[5:], center[5:])
+            for g, w in zip(near(ws.nearest)(*finite), near(ws.nearest_jax)(*finite)):
+                np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+
+
+@needs_kernel
 def test_a_non_finite_position_gives_the_windows_last_index_and_is_never_close():
     xs, ys, *_ = (jnp.asarray(v) for v in _data("float32"))
     for p in (jnp.nan, jnp.inf):

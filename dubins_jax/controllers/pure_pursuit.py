@@ -17,8 +17,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from ..dynamics import Vehicle, clip_rate, sincos
-from ..reference import Reference, nearest_in_window
-from ..window_search import first_beyond
+from ..reference import Reference
+from ..window_search import nearest_then_beyond
 from .contract import Controller
 
 AHEAD_FACTOR = 4  # aim points are searched among the 4W points after the nearest one
@@ -34,9 +34,9 @@ class PurePursuitGains(NamedTuple):
 
 def pursuit_target(ref: Reference, j_prev, state, distance, window: int):
     """(aim index, nearest index j) for a vehicle at `state` (int scalars)."""
-    j, _ = nearest_in_window(ref, state, j_prev, window)
     xs, ys = ref.states[:, 0], ref.states[:, 1]
-    return first_beyond(xs, ys, state[0], state[1], j, distance * distance, AHEAD_FACTOR * window), j
+    j, aim = nearest_then_beyond(xs, ys, state[0], state[1], j_prev, window, distance * distance, AHEAD_FACTOR * window)
+    return aim, j
 
 
 def pure_pursuit_law(gains: PurePursuitGains, state, aim_xy, vehicle: Vehicle):
