@@ -41,18 +41,18 @@ def pursuit_target(ref: Reference, j_prev, state, distance, window: int):
 
 
 @jax.custom_jvp
-def aim_point(states, aim):
+def _aim_point(states, aim):
     """(x, y) of `states[aim]` ((M, 3) states, int scalar index), as two scalar lookups: vmapped,
     a row lookup is a gather of slices, slower on a CPU.  Its derivative is the row lookup's, so
     that a gradient through the reference has the same bits as with the row."""
     return states[:, 0][aim], states[:, 1][aim]
 
 
-@aim_point.defjvp
+@_aim_point.defjvp
 def _aim_point_jvp(primals, tangents):
     states, aim = primals
     row = tangents[0][aim]
-    return aim_point(states, aim), (row[0], row[1])
+    return _aim_point(states, aim), (row[0], row[1])
 
 
 def pure_pursuit_law(gains: PurePursuitGains, state, aim_xy, vehicle: Vehicle):
@@ -71,7 +71,7 @@ def _init():
 
 def _act(gains: PurePursuitGains, obs, carry):
     aim, j = pursuit_target(obs.ref, carry, obs.state, gains.distance, obs.window)
-    return pure_pursuit_law(gains, obs.state, aim_point(obs.ref.states, aim), obs.vehicle), j.astype(jnp.int32)
+    return pure_pursuit_law(gains, obs.state, _aim_point(obs.ref.states, aim), obs.vehicle), j.astype(jnp.int32)
 
 
 PURE_PURSUIT = Controller(
