@@ -152,3 +152,7 @@ def test_another_backend_lowers_the_pure_jax_search():
     assert "dubins_jax_nearest" in f.lower(px, py, center).as_text()
     exported = jax.export.export(f, platforms=["cuda"])(px, py, center)
     assert "dubins_jax_nearest" not in exported.mlir_module()
+    r2 = jnp.float32(2.0)
+    both = jax.jit(jax.vmap(lambda a, b, c: ws.nearest_then_beyond(xs, ys, a, b, c, 20, r2, 80)))
+    assert "dubins_jax_pursuit" in both.lower(px, py, center).as_text()
+    assert "dubins_jax_pursuit" not in jax.export.export(both, platforms=["cuda"])(px, py, center).mlir_module()
