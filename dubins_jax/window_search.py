@@ -198,7 +198,7 @@ static inline typename Simd<T>::V dist2v(const T* x, const T* y, typename Simd<T
 #endif
 
 #if defined(__AVX512F__) && !defined(DUBINS_JAX_PORTABLE)
-// A window of N <= n <= 64 points as NC chunks, NC known when compiled, so that every chunk's keys
+// A window of N <= n <= 4N points as NC chunks, NC known when compiled, so that every chunk's keys
 // stay in a register: the smallest key (lo), the largest (hi: above +inf's when a d2 is NaN), and
 // the first index that holds the smallest, from a 64-bit mask with one bit per index (a chunk
 // at offset c sets bits c..c + N - 1; the overlapping last chunk sets bits already set or not,
@@ -250,12 +250,13 @@ static void nearest_pass(const T* x, const T* y, int64_t n, T px, T py, typename
 }
 #endif
 
-// How many chunks a window of n points takes in `nearest_chunks` (0: another loop reads it).
+// How many chunks a window of n points takes in `nearest_chunks` (0: another loop reads it).  Up
+// to four: with six (41 doubles) the one-pass loop was faster (10 against 12 ns per sample).
 template <typename T>
 static int chunks_of(int64_t n) {
 #if defined(__AVX512F__) && !defined(DUBINS_JAX_PORTABLE)
   constexpr int64_t N = Simd<T>::N;
-  return n >= N && n <= 64 ? static_cast<int>((n + N - 1) / N) : 0;
+  return n >= N && n <= 4 * N ? static_cast<int>((n + N - 1) / N) : 0;
 #else
   return 0;
 #endif
@@ -299,10 +300,6 @@ static void dispatch(int64_t fma, int64_t n, F&& f) {
       case 2: return f(Fma, std::integral_constant<int, 2>{});
       case 3: return f(Fma, std::integral_constant<int, 3>{});
       case 4: return f(Fma, std::integral_constant<int, 4>{});
-      case 5: return f(Fma, std::integral_constant<int, 5>{});
-      case 6: return f(Fma, std::integral_constant<int, 6>{});
-      case 7: return f(Fma, std::integral_constant<int, 7>{});
-      case 8: return f(Fma, std::integral_constant<int, 8>{});
       default: return f(Fma, std::integral_constant<int, 0>{});
     }
   };

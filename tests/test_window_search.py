@@ -60,8 +60,9 @@ def test_the_kernel_gives_the_pure_jax_searchs_bits(dtype):
 @needs_kernel
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
 def test_every_window_length_and_both_searches_in_one_call_give_the_pure_jax_bits(dtype):
-    # W = 5, 12, 40: windows of one, two or four vectors in registers, and one too long for
-    # them (n > 64: the one-pass loop); aim searches shorter and longer than the kernel's head
+    # W = 5, 12, 40 (n = 11, 25, 81): shorter than a vector of floats (the scalar loops), two or
+    # four vectors in registers, and too long for them (the one-pass loop); aim searches shorter
+    # and longer than the kernel's head of 48 points
     with jax.enable_x64(dtype == "float64"):
         xs, ys, px, py, center = (jnp.asarray(v) for v in _data(dtype))
         px, py = px.at[3].set(jnp.nan), py.at[4].set(jnp.inf)
