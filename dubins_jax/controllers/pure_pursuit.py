@@ -14,11 +14,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from ..dynamics import Vehicle, clip_rate, sincos
-from ..reference import Reference, nearest_in_window
-from ..window_search import first_beyond
+from ..reference import Reference
+from ..window_search import nearest_then_beyond
 from .contract import Controller
 
 AHEAD_FACTOR = 4  # aim points are searched among the 4W points after the nearest one
@@ -34,9 +35,24 @@ class PurePursuitGains(NamedTuple):
 
 def pursuit_target(ref: Reference, j_prev, state, distance, window: int):
     """(aim index, nearest index j) for a vehicle at `state` (int scalars)."""
-    j, _ = nearest_in_window(ref, state, j_prev, window)
     xs, ys = ref.states[:, 0], ref.states[:, 1]
-    return first_beyond(xs, ys, state[0], state[1], j, distance * distance, AHEAD_FACTOR * window), j
+    j, aim = nearest_then_beyond(xs, ys, state[0], state[1], j_prev, window, distance * distance, AHEAD_FACTOR * window)
+    return aim, j
+
+
+@jax.custom_jvp
+def _aim_point(states, aim):
+    """(x, y) of `states[aim]` ((M, 3) states, int scalar index), as two scalar lookups: vmapped,
+    a row lookup is a gather of slices, slower on a CPU.  Its derivative is the row lookup's, so
+    that a gradient through the reference has the same bits as with the row."""
+    return states[:, 0][aim], states[:, 1][aim]
+
+
+@_aim_point.defjvp
+def _aim_point_jvp(primals, tangents):
+    states, aim = primals
+    row = tangents[0][aim]
+    return _aim_point(states, aim), (row[0], row[1])
 
 
 def pure_pursuit_law(gains: PurePursuitGains, state, aim_xy, vehicle: Vehicle):
@@ -55,7 +71,7 @@ def _init():
 
 def _act(gains: PurePursuitGains, obs, carry):
     aim, j = pursuit_target(obs.ref, carry, obs.state, gains.distance, obs.window)
-    return pure_pursuit_law(gains, obs.state, obs.ref.states[aim], obs.vehicle), j.astype(jnp.int32)
+    return pure_pursuit_law(gains, obs.state, _aim_point(obs.ref.states, aim), obs.vehicle), j.astype(jnp.int32)
 
 
 PURE_PURSUIT = Controller(
