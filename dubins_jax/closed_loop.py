@@ -18,9 +18,10 @@ How the batched rollout is laid out for speed (none of it changes a result; see
     that has them);
   * the band test of s_i is made at the start of step i, from the carried state, so that
     it does not recompute the step that wrote it (`metrics.band_update`);
-  * a controller without a reference has step i + 1's command computed at the end of step
-    i and carried (`closed_loop_step`'s `pipelined` form), so that the fusions of the state
-    and the metrics read it instead of each recomputing the controller;
+  * a controller without a reference, or one that opts in (`Controller.carry_command`), has
+    step i + 1's command computed at the end of step i and carried (`closed_loop_step`'s
+    `pipelined` form), so that the fusions of the state and the metrics read it instead of
+    each recomputing the controller;
   * with several devices (one per core: XLA host devices on a CPU) each device runs
     the tiles of its own shard (`shard_map`), with no communication during the loop;
   * `unroll` steps are fused into one loop iteration, amortising the loop's overhead.
@@ -179,11 +180,11 @@ def rollout(
     """
     ctrl, params = with_gains(controller, params)
     feats = noise_flag(params.disturbance, noisy)
-    # A controller without a reference computes step i + 1's command at the end of step i,
-    # from the state just written, and carries it: the state's fusions then read the command
-    # instead of each recomputing the controller (the CLF 1.4x faster, bitwise the same).
-    # For a tracker the command's gathers then recompute the step, which measured slower.
-    pipelined = _PIPELINE and not ctrl.uses_reference and not feats.measurement
+    # Step i + 1's command computed at the end of step i, from the state just written, and
+    # carried (`Controller.carry_command`; by default for a controller without a reference):
+    # the state's fusions then read the command instead of each recomputing the controller.
+    carry = (not ctrl.uses_reference) if ctrl.carry_command is None else ctrl.carry_command
+    pipelined = _PIPELINE and carry and not feats.measurement
     parts = closed_loop_step(
         ctrl,
         params,
@@ -290,10 +291,10 @@ def closed_loop_step(
         from the state it wrote (after the last step one command is computed that nothing
         uses).  The same operations on the same
         values as the plain body, with the controller computed once per step instead of once
-        in every fusion that needs the command: bitwise the same results for the CLF under
-        every disturbance in float32 and float64 and for the vector field in float32 (tested);
-        the vector field in float64 with control noise and an actuator delay or lag differs in
-        its last bits (up to 4e-15 in final_error), as XLA compiles the new fusions.
+        in every fusion that needs the command: bitwise the same results for the CLF and
+        `kanayama_v` under every disturbance in float32 and float64 and for the vector field in
+        float32 (tested for the CLF); the vector field in float64 differs in its last bits (up
+        to 7e-15 in final_error), as XLA compiles the new fusions.
     """
     ctrl, params = with_gains(controller, params)
     gains = params.gains[ctrl.name]

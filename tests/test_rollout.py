@@ -416,11 +416,13 @@ def test_the_vector_field_in_float64_is_right_under_xlas_full_optimisation():
     assert float(out.stdout.split()[-1]) > 0.9, out.stdout
 
 
-@pytest.mark.parametrize("controller", ["clf", pytest.param("vector_field", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    "controller", ["clf", *(pytest.param(c, marks=pytest.mark.slow) for c in ("vector_field", "kanayama_v"))]
+)
 def test_a_controller_without_a_reference_carries_its_command_bitwise(controller, monkeypatch, paper_plan):
     """Step i + 1's command, computed at the end of step i and carried, gives the bits of the
-    plain loop, under every disturbance but measurement noise (which keeps the plain loop), and
-    the trackers keep the plain loop."""
+    plain loop, under every disturbance but measurement noise (which keeps the plain loop); the
+    trackers keep the plain loop unless they opt in (`Controller.carry_command`)."""
     cl = dj.closed_loop
     dist = Disturbance(
         control_sigma=0.05,
@@ -445,7 +447,8 @@ def test_a_controller_without_a_reference_carries_its_command_bitwise(controller
 
     for pipelined in (False, True):
         monkeypatch.setattr(cl, "_PIPELINE", pipelined)
-        forms.append(batch(controller, params, dummy_reference(200), 120))
+        ref = paper_plan.reference() if controller == "kanayama_v" else dummy_reference(200)
+        forms.append(batch(controller, params, ref, 120))
     assert seen == [False, True]
     for a, b in zip(jax.tree_util.tree_leaves(forms[0]), jax.tree_util.tree_leaves(forms[1])):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -453,4 +456,9 @@ def test_a_controller_without_a_reference_carries_its_command_bitwise(controller
     measured = params._replace(disturbance=params.disturbance._replace(measurement_sigma=jnp.full(3, 0.01)))
     batch(controller, measured, dummy_reference(200), 20, trace_only=True)
     batch("tvlqr", params, paper_plan.reference(), 20, trace_only=True)
-    assert seen == [False, False]
+    batch("kanayama_v", params, paper_plan.reference(), 20, trace_only=True)  # opted in
+    plain = dj.Controller(act=lambda g, obs, c: (0.1 * obs.state[0], c), name="plain", carry_command=False)
+    batch(plain, params, dummy_reference(200), 20, trace_only=True)
+    assert seen == [False, False, True, False]
+    with pytest.raises(TypeError, match="carry_command must be True, False or None"):
+        dj.controllers.check_controller(plain._replace(carry_command="yes"))

@@ -110,6 +110,11 @@ class Controller(NamedTuple):
         lag: optional lag(gains, obs, carry) -> the along-track error x̃ recorded by the `lag`
             metric, given the *true* state and the carry `act` returned.  Without it: x̃
             against the time-synchronous plan point when `uses_reference`, else NaN.
+        carry_command: speed only, never a result: whether the rollout computes step i + 1's
+            command at the end of step i and carries it (`closed_loop.closed_loop_step`'s
+            pipelined form).  None (the default): when the controller reads no reference.
+            It pays when `act` costs more than the step (the CLF 1.3-1.7x faster), and not for
+            a cheap law (`tvlqr` 0.84x).
     """
 
     act: Callable
@@ -121,6 +126,7 @@ class Controller(NamedTuple):
     commands_speed: bool = False
     clipped: bool = False
     lag: Callable | None = None
+    carry_command: bool | None = None
 
     @property
     def key(self) -> str:
@@ -156,6 +162,8 @@ def check_controller(controller: Controller) -> None:
     for part in ("prepare", "lag"):
         if getattr(controller, part) is not None and not callable(getattr(controller, part)):
             raise TypeError(f"controller {controller.key!r}: {part} must be a callable or None")
+    if controller.carry_command not in (None, True, False):
+        raise TypeError(f"controller {controller.key!r}: carry_command must be True, False or None")
     check_gains(controller)
 
 

@@ -159,5 +159,6 @@ KANAYAMA_V = Controller(
     uses_reference=True,
     commands_speed=True,
     clipped=True,
+    carry_command=True,  # its law costs more than the step: 1.4x faster carried, the same bits
 )
 """Kanayama's full law (v, ω) on the time-indexed plan: needs speed authority to use v."""
