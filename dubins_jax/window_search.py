@@ -422,34 +422,51 @@ static ffi::Error reference_of(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuf
   return ffi::Error::Success();
 }
 
+// The reference and the position of a call, checked (`reference_of`), with each sample's rows.
+template <typename T>
+struct View {
+  int64_t m;
+  Operand ox, oy, opx, opy;
+  const T *X, *Y, *PX, *PY;
+  const T* x(int64_t o) const { return X + ox.offset(o) * m; }
+  const T* y(int64_t o) const { return Y + oy.offset(o) * m; }
+  T px(int64_t o) const { return PX[opx.offset(o)]; }
+  T py(int64_t o) const { return PY[opy.offset(o)]; }
+};
+
+template <typename T>
+static ffi::Error view_of(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py, const Lead& l,
+                          View<T>* v) {
+  if (ffi::Error e = reference_of(xs, ys, px, py, l, &v->m, &v->ox, &v->oy, &v->opx, &v->opy); e.failure()) return e;
+  v->X = xs.typed_data<T>();
+  v->Y = ys.typed_data<T>();
+  v->PX = px.typed_data<T>();
+  v->PY = py.typed_data<T>();
+  return ffi::Error::Success();
+}
+
 template <typename T>
 static ffi::Error nearest_typed(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py,
                                 ffi::AnyBuffer center, ffi::AnyBuffer skip, int64_t window, int64_t fma,
                                 ffi::AnyBuffer index, ffi::AnyBuffer dist) {
-  int64_t m;
   Lead l = lead_of(index.dimensions());
-  Operand ox, oy, opx, opy, oc, os;
-  if (ffi::Error e = reference_of(xs, ys, px, py, l, &m, &ox, &oy, &opx, &opy); e.failure()) return e;
+  View<T> r;
+  Operand oc, os;
+  if (ffi::Error e = view_of(xs, ys, px, py, l, &r); e.failure()) return e;
   if (!operand_of(l, center.dimensions(), &oc) || !operand_of(l, skip.dimensions(), &os))
     return ffi::Error::InvalidArgument("operands do not broadcast to the output");
-  const T* X = xs.typed_data<T>();
-  const T* Y = ys.typed_data<T>();
-  const T* PX = px.typed_data<T>();
-  const T* PY = py.typed_data<T>();
   const int32_t* C = center.typed_data<int32_t>();
   const bool* K = static_cast<const bool*>(skip.untyped_data());
   int32_t* I = index.typed_data<int32_t>();
   T* D = dist.typed_data<T>();
-  dispatch<T>(fma, std::min<int64_t>(2 * window + 1, m), [&](auto Fma, auto NC) {
+  dispatch<T>(fma, std::min<int64_t>(2 * window + 1, r.m), [&](auto Fma, auto NC) {
     for (int64_t o = 0; o < l.size; ++o) {
       if (K[os.offset(o)]) {  // a sample whose search is not needed: (center, +inf), as nearest_jax
         I[o] = C[oc.offset(o)];
         D[o] = std::numeric_limits<T>::infinity();
         continue;
       }
-      const T* x = X + ox.offset(o) * m;
-      const T* y = Y + oy.offset(o) * m;
-      nearest_one<T, Fma, NC>(x, y, m, PX[opx.offset(o)], PY[opy.offset(o)], C[oc.offset(o)], window, I + o, D + o);
+      nearest_one<T, Fma, NC>(r.x(o), r.y(o), r.m, r.px(o), r.py(o), C[oc.offset(o)], window, I + o, D + o);
     }
   });
   return ffi::Error::Success();
@@ -472,25 +489,21 @@ static ffi::Error nearest(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer p
 template <typename T>
 static ffi::Error beyond_typed(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py,
                                ffi::AnyBuffer j, ffi::AnyBuffer r2, int64_t n, int64_t fma, ffi::AnyBuffer index) {
-  int64_t m;
   Lead l = lead_of(index.dimensions());
-  Operand ox, oy, opx, opy, oj, orr;
-  if (ffi::Error e = reference_of(xs, ys, px, py, l, &m, &ox, &oy, &opx, &opy); e.failure()) return e;
+  View<T> v;
+  Operand oj, orr;
+  if (ffi::Error e = view_of(xs, ys, px, py, l, &v); e.failure()) return e;
   if (!operand_of(l, j.dimensions(), &oj) || !operand_of(l, r2.dimensions(), &orr))
     return ffi::Error::InvalidArgument("operands do not broadcast to the output");
-  const T* X = xs.typed_data<T>();
-  const T* Y = ys.typed_data<T>();
-  const T* PX = px.typed_data<T>();
-  const T* PY = py.typed_data<T>();
   const int32_t* J = j.typed_data<int32_t>();
   const T* R = r2.typed_data<T>();
   int32_t* I = index.typed_data<int32_t>();
   for (int64_t o = 0; o < l.size; ++o) {
-    const T* x = X + ox.offset(o) * m;
-    const T* y = Y + oy.offset(o) * m;
-    T a = PX[opx.offset(o)], b = PY[opy.offset(o)], r = R[orr.offset(o)];
+    const T* x = v.x(o);
+    const T* y = v.y(o);
+    T a = v.px(o), b = v.py(o), r = R[orr.offset(o)];
     int64_t jj = J[oj.offset(o)];
-    I[o] = fma ? beyond_one<T, true>(x, y, m, a, b, jj, r, n) : beyond_one<T, false>(x, y, m, a, b, jj, r, n);
+    I[o] = fma ? beyond_one<T, true>(x, y, v.m, a, b, jj, r, n) : beyond_one<T, false>(x, y, v.m, a, b, jj, r, n);
   }
   return ffi::Error::Success();
 }
@@ -515,21 +528,17 @@ template <typename T>
 static ffi::Error pursuit_typed(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBuffer px, ffi::AnyBuffer py,
                                 ffi::AnyBuffer center, ffi::AnyBuffer r2, int64_t window, int64_t n, int64_t fma,
                                 ffi::AnyBuffer index, ffi::AnyBuffer aim) {
-  int64_t m;
   Lead l = lead_of(index.dimensions());
-  Operand ox, oy, opx, opy, oc, orr;
-  if (ffi::Error e = reference_of(xs, ys, px, py, l, &m, &ox, &oy, &opx, &opy); e.failure()) return e;
+  View<T> v;
+  Operand oc, orr;
+  if (ffi::Error e = view_of(xs, ys, px, py, l, &v); e.failure()) return e;
   if (!operand_of(l, center.dimensions(), &oc) || !operand_of(l, r2.dimensions(), &orr))
     return ffi::Error::InvalidArgument("operands do not broadcast to the output");
-  const T* X = xs.typed_data<T>();
-  const T* Y = ys.typed_data<T>();
-  const T* PX = px.typed_data<T>();
-  const T* PY = py.typed_data<T>();
   const int32_t* C = center.typed_data<int32_t>();
   const T* R = r2.typed_data<T>();
   int32_t* J = index.typed_data<int32_t>();
   int32_t* A = aim.typed_data<int32_t>();
-  dispatch<T>(fma, std::min<int64_t>(2 * window + 1, m), [&](auto Fma, auto NC) {
+  dispatch<T>(fma, std::min<int64_t>(2 * window + 1, v.m), [&](auto Fma, auto NC) {
     // In blocks: the nearest indices of a block, then its aim indices, so that no sample's aim
     // search waits for its own nearest search to finish (the block's data stays in cache).
     constexpr int64_t kBlock = 256;
@@ -537,12 +546,10 @@ static ffi::Error pursuit_typed(ffi::AnyBuffer xs, ffi::AnyBuffer ys, ffi::AnyBu
       const int64_t o1 = std::min<int64_t>(o0 + kBlock, l.size);
       for (int64_t o = o0; o < o1; ++o) {
         T d;
-        nearest_one<T, Fma, NC>(X + ox.offset(o) * m, Y + oy.offset(o) * m, m, PX[opx.offset(o)], PY[opy.offset(o)],
-                                C[oc.offset(o)], window, J + o, &d);
+        nearest_one<T, Fma, NC>(v.x(o), v.y(o), v.m, v.px(o), v.py(o), C[oc.offset(o)], window, J + o, &d);
       }
       for (int64_t o = o0; o < o1; ++o)
-        A[o] = beyond_one<T, Fma>(X + ox.offset(o) * m, Y + oy.offset(o) * m, m, PX[opx.offset(o)],
-                                  PY[opy.offset(o)], J[o], R[orr.offset(o)], n);
+        A[o] = beyond_one<T, Fma>(v.x(o), v.y(o), v.m, v.px(o), v.py(o), J[o], R[orr.offset(o)], n);
     }
   });
   return ffi::Error::Success();
