@@ -289,12 +289,11 @@ def closed_loop_step(
         adds step 0's command to `initial_carry`'s carry, and body computes step i from the
         carried command (its lag metric from the carried state), then step i + 1's command
         from the state it wrote (after the last step one command is computed that nothing
-        uses).  The same operations on the same
-        values as the plain body, with the controller computed once per step instead of once
-        in every fusion that needs the command: bitwise the same results for the CLF and
-        `kanayama_v` under every disturbance in float32 and float64 and for the vector field in
-        float32 (tested for the CLF); the vector field in float64 differs in its last bits (up
-        to 7e-15 in final_error), as XLA compiles the new fusions.
+        uses).  The same operations on the same values as the plain body, with the controller
+        computed once per step instead of once in every fusion that needs the command: bitwise
+        the same results for the CLF and `kanayama_v` under every disturbance in float32 and
+        float64 and for the vector field in float32 (tested); the vector field in float64
+        differs in its last bits (up to 7e-15 in final_error), as XLA compiles the new fusions.
     """
     ctrl, params = with_gains(controller, params)
     gains = params.gains[ctrl.name]
@@ -320,19 +319,22 @@ def closed_loop_step(
         if feats.wind:
             j = 2 * feats.mismatch
             wind = wind + jnp.asarray(dist.wind_sigma) * zs[j : j + 2]  # the mean is in `wind` already
+    band_first = band_first or pipelined  # the pipelined body accounts for s_i at its start
     must_clip = (not ctrl.clipped) or feats.step_noise or feats.mismatch or feats.delay or feats.lag
     limit = true_vehicle.u_max  # once, outside the loop (at a commanded speed: per step)
 
     def command(s, c, i, z):
-        """The controller's part of step i: (u_cmd, its carry after, the lag metric)."""
+        """The controller's part of step i: (u_cmd, its carry after)."""
         seen = s
         if feats.measurement:
             extra = z[4:] if feats.step_noise else z
             seen = s + jnp.asarray(dist.measurement_sigma, s.dtype) * extra[:3]
         obs = observe(ctrl, params, seen, ref, i, window, batch_axis, data)
-        u_cmd, c = checked_act(ctrl, gains, obs, c)  # the contract, checked as it is traced
-        lag = lag_of(gains, obs._replace(state=s), c)  # the metric is of the true state
-        return u_cmd, c, lag
+        return checked_act(ctrl, gains, obs, c)  # the contract, checked as it is traced
+
+    def lag_at(s, i, c):
+        """The lag metric of step i: of the true state s_i, with the carry after step i's act."""
+        return lag_of(gains, observe(ctrl, params, s, ref, i, window, batch_axis, data), c)
 
     def advance(s, m, a, u_cmd, lag, i, z):
         """The rest of step i from the command: (the state after as three scalars, m, a, (s_{i+1}, u_i))."""
@@ -384,8 +386,8 @@ def closed_loop_step(
         if band_first:
             m = band_update(m, i, s, orbit, params.delta)
         z = draws(i, z, s.dtype)
-        u_cmd, c, lag = command(s, c, i, z)
-        xyt, m, a, out = advance(s, m, a, u_cmd, lag, i, z)
+        u_cmd, c = command(s, c, i, z)
+        xyt, m, a, out = advance(s, m, a, u_cmd, lag_at(s, i, c), i, z)
         return (xyt, c, m, a), out
 
     if not pipelined:
@@ -394,22 +396,20 @@ def closed_loop_step(
     def first(carry):
         """The carry of the pipelined body: step 0's command computed before the loop."""
         xyt, c, m, a = carry
-        u_cmd, c, _lag = command(jnp.stack(xyt), c, jnp.asarray(0, jnp.int32), None)
+        u_cmd, c = command(jnp.stack(xyt), c, jnp.asarray(0, jnp.int32), None)
         return (xyt, c, m, a, u_cmd)
 
     def pipelined_body(carry, xs):
         # step i's command was computed at the end of step i - 1, from the state it wrote: the
         # state's fusions read the command instead of recomputing the controller (on a CPU,
-        # XLA recomputes a step's elementwise work in every fusion that needs it); the lag
-        # metric is of s_i, read from the carry, with the controller's carry after step i's act
+        # XLA recomputes a step's elementwise work in every fusion that needs it)
         i, z = xs if isinstance(xs, tuple) else (xs, None)
         xyt, c, m, a, u_cmd = carry
         s = jnp.stack(xyt)
-        lag = lag_of(gains, observe(ctrl, params, s, ref, i, window, batch_axis, data), c)
         m = band_update(m, i, s, orbit, params.delta)
         z = draws(i, z, s.dtype)
-        xyt, m, a, out = advance(s, m, a, u_cmd, lag, i, z)
-        u_cmd, c, _lag = command(jnp.stack(xyt), c, i + 1, None)
+        xyt, m, a, out = advance(s, m, a, u_cmd, lag_at(s, i, c), i, z)
+        u_cmd, c = command(jnp.stack(xyt), c, i + 1, None)
         return (xyt, c, m, a, u_cmd), out
 
     return first, pipelined_body

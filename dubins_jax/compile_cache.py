@@ -59,7 +59,7 @@ def cache_dir(flag_dir: str | None = None, disabled: bool = False) -> Path | Non
     return default_dir()
 
 
-_CHOSEN: list = []  # the folder the command line chose (None: the cache off), once it has
+_CHOSEN: list = []  # [the folder the command line chose (None: the cache off)], once it has
 
 
 def chosen_dir() -> Path | None:
@@ -76,7 +76,7 @@ def enable(path: Path | None, on_write_error=None) -> Path | None:
     so is an entry that cannot be written: `on_write_error(err)` is called for the first
     (an OSError), and the run goes on.  Returns the folder in use, or None.
     """
-    _CHOSEN.append(path)
+    _CHOSEN[:] = [path]
     if path is None:
         return None
     try:

@@ -193,8 +193,12 @@ def _bench_methods(n_starts, nlp_starts, turn_radius, orbit_radius, seed, progre
     n_grid = 20  # plans are timed with a short rollout grid; the knots are what is measured
     results = {}
     # the measuring process's devices (the table may be printed by another, from --json)
-    about = {"starts": n_starts, "turn_radius": turn_radius, "orbit_radius": orbit_radius}
-    about["devices"] = jax.device_count()
+    about = {
+        "starts": n_starts,
+        "turn_radius": turn_radius,
+        "orbit_radius": orbit_radius,
+        "devices": jax.device_count(),
+    }
     exact, t_exact = _time(lambda: exact_join_batch(x0s, vehicle, orbit))  # float64, on the host
     exact_plan = plan_starts(x0s, vehicle, orbit, 0.05, n_grid, options=PlannerOptions(method="exact"))
     exact_join_t = _measure(x0s, exact_plan.knots_controls, exact_plan.knots_durations, vehicle, orbit)
