@@ -34,6 +34,14 @@ Each stage spends a share of B and hands what it found to the next:
                16); each component is drawn twice, as fitted (covariance + 0.03·I: sharp
                where F is thin) and widened (+ 0.25·I: its tails outlast φ's where a fit
                from few points came out narrow).
+             For D ≤ 3 (`cells`) the q_k are replaced by one share of φ restricted to a set C
+             of grid cells: every cell within one of a point's own (width 0.25), grown by
+             each pilot round the failures it drew. Inside C the ratio is at most P(C)/that
+             share, so a failure set thinner than any Gaussian's spread (a sliver, a band, a
+             curve of clusters) is sampled at φ's own rate across its whole extent (on the
+             mclf loop's sliver of starts a fitted mixture was trusted on no seed, the cells
+             on all 10), and the design points' N(μ_j, S_j) keep covering a region's smooth
+             tails beyond C (a half-space's, the linear case's).
              The ratios are bounded by 1/α₀, so a region every component missed enters at
              its plain-sampling rate and shows as a heavy weight instead of vanishing. Two
              pilots, each n/4, refit the mixture to their own weighted failures (the design
@@ -60,6 +68,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..statistics import wilson_interval
+from .cells import CELL_DIM, Cells, cells_around, draw, grow, lookup
 from .estimators import (
     KEEP_SAMPLES,
     Estimate,
@@ -238,13 +247,25 @@ def _log_terms(z, fam: _Family):
     return fam.log_w[None, :] - 0.5 * sq - fam.log_det + 0.5 * np.sum(z * z, 1)[:, None], sq
 
 
-def _log_ratio(z, families) -> tuple[np.ndarray, np.ndarray]:
+class _CellShare(NamedTuple):
+    """φ restricted to the cells C (`cells`: q_C = φ·1_C/P(C)) and its log share of the mixture."""
+
+    cells: Cells
+    log_w: float
+
+
+def _log_ratio(z, families, cells: _CellShare | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(log φ(z)/q(z) (S,), the share of q(z) that the nominal and wide families give (S,))."""
     terms, mode = [], []
     for fam in families:
         t, _sq = _log_terms(z, fam)
         terms.append(t)
         mode.append(np.full(t.shape[1], fam.mode))
+    if cells is not None:  # q_C/φ = 1/P(C) inside C, 0 outside
+        inside = lookup(cells.cells, z) >= 0
+        log_in = cells.log_w - math.log(float(cells.cells.mass.sum()))
+        terms.append(np.where(inside, log_in, -np.inf)[:, None])
+        mode.append(np.ones(1, bool))
     a = np.concatenate(terms, axis=1)
     is_mode = np.concatenate(mode)
     top = a.max(axis=1, keepdims=True)
@@ -253,9 +274,9 @@ def _log_ratio(z, families) -> tuple[np.ndarray, np.ndarray]:
     return -(top[:, 0] + np.log(total)), e[:, ~is_mode].sum(axis=1) / total
 
 
-def _draw(key, m: int, families, dim: int) -> np.ndarray:
-    """m rows from the mixture of `families`."""
-    w = np.exp(np.concatenate([f.log_w for f in families]))
+def _draw(key, m: int, families, dim: int, cells: _CellShare | None = None) -> np.ndarray:
+    """m rows from the mixture of `families` (and `cells`)."""
+    w = np.exp(np.concatenate([f.log_w for f in families] + ([[cells.log_w]] if cells is not None else [])))
     comp = np.minimum(np.searchsorted(np.cumsum(w), rng(fold(key, 0)).random(m) * w.sum()), len(w) - 1)
     xi = _normal(fold(key, 1), m, dim)
     z = np.empty((m, dim))
@@ -265,10 +286,14 @@ def _draw(key, m: int, families, dim: int) -> np.ndarray:
         sel = (comp >= lo) & (comp < lo + k)
         z[sel] = fam.means[comp[sel] - lo] + xi[sel] @ fam.chol.T
         lo += k
+    if cells is not None:
+        sel = comp == lo
+        c = cells.cells
+        z[sel] = draw(rng(fold(key, 2)), c, c.mass / c.mass.sum(), int(sel.sum()))
     return z
 
 
-def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, regions=None, known: int = 0):
+def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, regions=None, known: int = 0, cells=None):
     """Importance sampling from `families`: (Estimate, failures z (≤ 20,000 rows), their v).
 
     With `regions` (K, D), each failure also counts for its nearest region: a region that
@@ -278,7 +303,11 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     drew fewer than `FEW_HITS` failures may still hold up to w·u(k)/n of p (w = φ/q at it, u(k)/n
     the 95% Poisson bound on q's mass of F near it from its k failures); more than
     `UNSEEN_SHARE` of p̂ is not trusted (a failure set so thin there that the mixture's draws
-    seldom land in it, so that its part of p is not known)."""
+    seldom land in it, so that its part of p is not known). With `cells` (a `_CellShare`) the
+    mixture holds φ restricted to them too: a failure inside them has a ratio of at most
+    P(C)/(their share), where every failure's ratio is that small k̂ is not fitted, and the two
+    region checks count only the failures outside them (inside, a region is drawn at the rate
+    φ is, however thin it is, and the pooled effective number stands for it)."""
     d = ls.dim
     s1 = s2 = far = 0.0
     regions = np.zeros((0, d)) if regions is None else np.asarray(regions).reshape(-1, d)
@@ -291,11 +320,11 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     kw: list[np.ndarray] = []
     labels: list[np.ndarray] = []
     kept = n_fz = 0
-    has_modes = any(f.mode and len(f.means) for f in families)
+    has_modes = cells is not None or any(f.mode and len(f.means) for f in families)
     for c, (_lo, m) in enumerate(_chunks(int(n), chunk)):
-        z = _draw(fold(key, c), m, families, d)
+        z = _draw(fold(key, c), m, families, d, cells)
         g = ls.g(z)
-        lr, defensive = _log_ratio(z, families)
+        lr, defensive = _log_ratio(z, families, cells)
         f = g <= 0
         v = np.exp(lr[f])
         s1 += float(v.sum())
@@ -305,9 +334,10 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
         if len(regions) and len(v):
             near = _nearest(z[f], regions)
             labels.append(near)
-            r1 += np.bincount(near, weights=v, minlength=len(regions))
-            hits += np.bincount(near, minlength=len(regions))
-            r2 += np.bincount(near, weights=v * v, minlength=len(regions))
+            out = lookup(cells.cells, z[f]) < 0 if cells is not None else np.ones(len(v), bool)
+            r1 += np.bincount(near[out], weights=v[out], minlength=len(regions))
+            hits += np.bincount(near[out], minlength=len(regions))
+            r2 += np.bincount(near[out], weights=v[out] ** 2, minlength=len(regions))
         vs.append(v)
         fz.append(z[f][: max(0, 20_000 - n_fz)])
         n_fz += len(fz[-1])
@@ -321,13 +351,19 @@ def _mixture_is(ls: LimitState, key, n: int, families, chunk: int, name: str, re
     v = np.concatenate(vs)
     # φ/q ≤ 1/α₀, but the typical ratio is near p: k̂ still says much, region by region
     groups = np.concatenate(labels) if len(regions) and labels else None
-    checks, reasons = weighted_checks(v, groups=groups if groups is not None and len(groups) == len(v) else None)
+    cap = float(cells.cells.mass.sum()) / math.exp(cells.log_w) if cells is not None else math.inf
+    checks, reasons = weighted_checks(
+        v,
+        bound=cap if v.size and v.max() <= cap else math.inf,
+        groups=groups if groups is not None and len(groups) == len(v) else None,
+    )
     if p == 0:
         reasons = [f"no failure among {n} samples"]
     far_share = far / s1 if s1 > 0 else 0.0
-    few = [j for j in range(min(known, len(regions))) if hits[j] < FEW_HITS]
+    covered = lookup(cells.cells, regions) >= 0 if cells is not None else np.zeros(len(regions), bool)
+    few = [j for j in range(min(known, len(regions))) if hits[j] < FEW_HITS and not covered[j]]
     if few and p > 0:
-        w_at = np.exp(_log_ratio(regions[few], families)[0])
+        w_at = np.exp(_log_ratio(regions[few], families, cells)[0])
         bound = np.array([w * poisson_bounds(int(hits[j]), int(n), 0.05)[1] for w, j in zip(w_at, few)])
         i = int(np.argmax(bound))
         if bound[i] > UNSEEN_SHARE * p:
@@ -557,11 +593,16 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int,
     if len(design):
         fams = fams + _design_families(points, point_w, design, DESIGN_SHARE, basis=basis)
     share = 1.0 - sum(float(np.exp(f.log_w).sum()) for f in fams)
-    fitted = d <= FIT_DIM and len(modes) >= 1 and len(points) >= 2
+    cells = None
+    if d <= CELL_DIM and len(points):  # φ restricted to the cells round every point, in the modes' place
+        cells = _CellShare(cells_around(np.concatenate([points, design])), math.log(share))
+    fitted = cells is None and d <= FIT_DIM and len(modes) >= 1 and len(points) >= 2
     if fitted:
         mode_fams = _fitted_families(points, point_w, modes, share)
     elif high:
         mode_fams = [_modes_family(_shifted_means(points, point_w, modes, basis), d, share)]
+    elif cells is not None:
+        mode_fams = []
     elif len(modes):
         mode_fams = [_modes_family(modes, d, share)]
     else:  # nothing found: the nominal and wide shares alone
@@ -577,9 +618,11 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int,
         # each pilot refits the mixture to its own weighted failures, with the points before
         regions = _checked_regions(modes, mode_fams) if fitted else modes
         pilot, fz, fv = _mixture_is(
-            ls, fold(key, 2 + r), n_pilot, fams + mode_fams, chunk, "is pilot", regions, n_known
+            ls, fold(key, 2 + r), n_pilot, fams + mode_fams, chunk, "is pilot", regions, n_known, cells
         )
-        if not ((fitted or high) and len(fz) >= 20):
+        if cells is not None and len(fz):  # a failure outside the cells: a region the points missed
+            cells = cells._replace(cells=grow(cells.cells, fz))
+        if not ((fitted or high or cells is not None) and len(fz) >= 20):
             break
         pts = np.concatenate([fz, pts])
         wts = np.concatenate([fv / fv.sum(), 0.5 * wts])
@@ -588,17 +631,21 @@ def _importance(ls: LimitState, key, n: int, points, point_w, modes, chunk: int,
         if high:
             mode_fams = [_modes_family(_shifted_means(pts, wts, modes, basis), d, share)]
             continue
+        if cells is not None:
+            continue
         start = np.concatenate([_means(mode_fams), _regions([fz]).reshape(-1, d)])
         mode_fams = _fitted_families(pts, wts, start[:MAX_COMPONENTS], share)
     n_pilot *= r + 1
     regions = _checked_regions(modes, mode_fams) if fitted else modes
-    est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams + mode_fams, chunk, "is", regions, n_known)
+    est, _fz, _fv = _mixture_is(ls, fold(key, 1), n - n_pilot, fams + mode_fams, chunk, "is", regions, n_known, cells)
     diag = list(est.diagnostics)
     # a few percent between two sharp draws is no sign of a missed region or a heavy tail
     if est.p > 0 and pilot.p > 0 and not agree(est.p, max(est.cov, AGREE_FLOOR), pilot.p, max(pilot.cov, AGREE_FLOOR)):
         diag.insert(0, f"the pilot ({pilot.p:.2e}) and the final draw ({est.p:.2e}) disagree")
     comps = _means(mode_fams) if mode_fams else np.zeros((0, d))
     info = {**est.info, "components": comps, "pilot_p": pilot.p, "pilot_cov": pilot.cov, "fitted": fitted}
+    if cells is not None:
+        info.update(cells=len(cells.cells.mass), cell_mass=float(cells.cells.mass.sum()))
     est = est._replace(rollouts=float(n), info=info, trusted=not diag, diagnostics=tuple(diag))
     return est, pilot
 
