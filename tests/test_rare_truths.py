@@ -40,3 +40,23 @@ def test_truth_is_recomputed_exactly(name):
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=1"}
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert int(r.stdout.split()[-1]) == CASES[name].truth.k, r.stderr[-2000:]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_auto_is_trusted_and_right_on_the_rollout_cases(name):
+    """`auto` at 10⁵ rollouts, 5 seeds: trusted on each, its interval meeting the truth's own
+    (87 failures in 10⁷ leave mclf_start's p known to ±20%), its CoV at most 0.3 (about 12 s a
+    run). On mclf_start's sliver it draws from cells; on mclf_noise the screen chooses plain
+    sampling."""
+    import jax
+
+    from dubins_jax.rare_events.auto_estimate import auto
+
+    ls = limit_state(name)
+    lo, hi = CASES[name].truth.ci
+    for seed in range(5):
+        est = auto(ls, jax.random.PRNGKey(seed), 100_000)
+        assert est.trusted, (seed, est.diagnostics)
+        assert est.ci[0] <= hi and lo <= est.ci[1], (seed, est.line())
+        assert est.cov <= 0.3, (seed, est.line())
