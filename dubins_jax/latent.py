@@ -130,7 +130,7 @@ def rollout_z(
         >>> z = jax.random.normal(jax.random.PRNGKey(0), (8, lay.dim))
         >>> x0 = jnp.array([10.0, 1.0, jnp.pi - 0.2])
         >>> loss = lambda z: rollout_z("clf", params, x0, z, dummy_reference(), 50).metrics.final_error.sum()
-        >>> jax.grad(loss)(z).shape == z.shape
+        >>> jax.jit(jax.grad(loss))(z).shape == z.shape
         True
     """
     feats = noise_flag(params.disturbance, noisy)

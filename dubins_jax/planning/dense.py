@@ -141,7 +141,8 @@ def plan_dense(
         sign, last-turn sign and tanh amplitude of the winning initial guess.
 
     Example:
-        >>> p = plan_dense(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 300)
+        >>> x0 = jnp.array([10., 1., jnp.pi - 0.2])
+        >>> p = jax.jit(plan_dense, static_argnums=4)(x0, Vehicle(), Orbit(), 0.05, 300)  # one program, N static
         >>> abs(float(p.time_to_orbit) - 8.6895) < 0.05   # ≈ 8.698, the exact optimum 8.6895
         True
     """

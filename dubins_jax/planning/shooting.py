@@ -238,7 +238,8 @@ def plan_shooting(
         `direction` holds the winning start's signs (3,); `word` its word index.
 
     Example:
-        >>> p = plan_shooting(jnp.array([10., 1., jnp.pi - 0.2]), Vehicle(), Orbit(), 0.05, 300)
+        >>> x0 = jnp.array([10., 1., jnp.pi - 0.2])
+        >>> p = jax.jit(plan_shooting, static_argnums=4)(x0, Vehicle(), Orbit(), 0.05, 300)  # one program, N static
         >>> abs(float(p.time_to_orbit) - 8.6895) < 1e-3   # the exact optimum
         True
     """
