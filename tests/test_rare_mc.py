@@ -14,7 +14,7 @@ from dubins_jax.rare_events.estimators import KEEP_SAMPLES, monte_carlo
 from dubins_jax.rare_events.limit_state import keep_rows, mc_normal
 from dubins_jax.statistics import wilson_interval
 
-CHUNK = 4096
+CHUNK = 2048
 # mclf over 10 s with per-step control noise (D = 803): about 1.5% never reach the band
 CFG = {"horizon": 10.0, "controllers": ["mclf"], "disturbance": {"control_sigma": 0.05}}
 
