@@ -336,11 +336,14 @@ def _weighted_fraction(z, g, scale: float) -> float:
     return float(np.sum(w * (g <= 0)) / np.sum(w))
 
 
-def _distinct(z, separation: float) -> np.ndarray:
+def _distinct(z, separation: float, limit: int | None = None) -> np.ndarray:
     """Indices of the rows of z (sorted by ‖z‖) kept greedily, each at least `separation`
-    from every kept one."""
+    from every kept one; only the first `limit` of them when given (the same as the first
+    `limit` of all: a row is kept or not by the rows kept before it)."""
     kept: list[int] = []
     for i in range(len(z)):
+        if limit is not None and len(kept) >= limit:
+            break
         if all(np.linalg.norm(z[i] - z[j]) >= separation for j in kept):
             kept.append(i)
     return np.asarray(kept, np.int64)
@@ -353,9 +356,9 @@ def _starts(zs, gs, r: int, o: FalsifyOptions, gen, d: int):
     screen in many dimensions (‖z‖ ≈ 2.5·√D) never is."""
     failed = gs <= 0  # distinct starts, the nearest-to-failing first (separation apart)
     fz = zs[failed][np.argsort(np.linalg.norm(zs[failed], axis=1), kind="stable")]
-    take = fz[_distinct(fz, o.separation)][: (r + 3) // 4]
+    take = fz[_distinct(fz, o.separation, (r + 3) // 4)]
     near = zs[~failed][np.argsort(gs[~failed], kind="stable")]
-    rest = near[_distinct(near[: 64 * r], o.separation)][: (r + 1) // 2 - len(take)]
+    rest = near[_distinct(near[: 64 * r], o.separation, max(0, (r + 1) // 2 - len(take)))]
     z = np.concatenate([take, rest])
     return np.concatenate([z, o.init_scale * gen.standard_normal((r - len(z), d))])
 
