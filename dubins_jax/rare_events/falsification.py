@@ -496,8 +496,9 @@ def _components(z, separation: float) -> np.ndarray:
     sq = np.sum(z * z, axis=1)
     near = (sq[:, None] + sq[None, :] - 2.0 * (z @ z.T)) < separation**2
     lab = np.arange(n)
+    small = np.min_scalar_type(n)  # labels are <= n: the S × S minimum in 1-2 bytes a label, not 8
     while True:
-        m = np.where(near, lab[None, :], n).min(axis=1)
+        m = np.where(near, lab.astype(small)[None, :], small.type(n)).min(axis=1).astype(lab.dtype)
         new = lab.copy()
         np.minimum.at(new, lab, m)
         new = np.minimum(new, m)
