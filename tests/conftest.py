@@ -160,6 +160,37 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=rank)  # stable: the order within a rank is the collection's
 
 
+def pytest_runtest_setup(item):
+    _no_eviction_scan()
+
+
+def _no_eviction_scan():
+    """With a size limit, JAX's cache (and the package's, its subclass) looks for entries to
+    evict before every write: it lists the whole folder and reads every entry's access time,
+    under the lock that every other process of the run waits on, so each write costs in
+    proportion to the entries already written (the run writes thousands).  The limit set above
+    is never reached, so that search never evicts anything: in the test processes it is
+    skipped, from the first test that finds jax imported on.  The lock, its point, is kept.
+    The command-line subprocesses, which do not read this file, still search."""
+    if not _LOCKED or "jax" not in sys.modules:
+        return
+    try:
+        from jax._src.lru_cache import LRUCache
+    except ImportError:  # a JAX laid out otherwise: it keeps its search
+        return
+    search = getattr(LRUCache, "_evict_if_needed", None)
+    if search is None or getattr(search, "skipped", False):
+        return
+    bound = int(_LOCKED["JAX_COMPILATION_CACHE_MAX_SIZE"])
+
+    def evict_if_needed(self, *, additional_size=0):
+        if getattr(self, "max_size", None) != bound:  # a cache with a limit of its own: searched
+            search(self, additional_size=additional_size)
+
+    evict_if_needed.skipped = True
+    LRUCache._evict_if_needed = evict_if_needed
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_pyfunc_call(pyfuncitem):
     """A test marked `fusion_emitters` runs in a pytest subprocess with XLA's default emitters
