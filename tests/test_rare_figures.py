@@ -79,3 +79,24 @@ def test_most_likely_failure_names_the_capture_band_edges_in_its_legend(figs):
     assert radii == pytest.approx([radius - delta, radius + delta])
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert f"capture band edges, R ± δ (δ = {delta:g} m)" in labels
+
+
+def test_a_trusted_answer_is_labelled_trusted_with_its_own_note_not_a_stage_reason(tmp_path):
+    """An auto file whose answer is trusted though one stage is not: the answer's row says
+    "trusted" and its first note of its own, and the stage's reason stays on the stage's row."""
+    path = tmp_path / "auto.h5"
+    stage_reason = "screen not trusted: only 3.6 effective weighted failures (need 20)"
+    note = "subset (6.0e-06) lies below 8.4e-06: its runs missed a region the mixture covers"
+    with h5py.File(path, "w") as fh:
+        fh.attrs.update(config=Config().to_json(), spec="final_error>1.85", controller="mclf", kind="failure")
+        f = fh.create_group("failure")
+        f.attrs.update(method="auto", p=8.4e-6, ci=[6.6e-6, 1.06e-5], trusted=True, rollouts=1e5)
+        f.attrs["diagnostics"] = json.dumps([stage_reason, note])
+        for name, p, ok, why in [("screen", 2e-5, False, [stage_reason.split(": ", 1)[1]]), ("is", 9e-6, True, [])]:
+            s = f.create_group(f"stages/{name}")
+            s.attrs.update(p=p, ci=[p / 2, p * 2], trusted=ok, diagnostics=json.dumps(why))
+    fig = build_rare_figures(path)["estimates"]
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    assert texts[0].startswith("trusted: subset (6.0e-06) lies below") and "screen not trusted" not in texts[0]
+    assert texts[1:] == ["trusted", "not trusted: only 3.6 effective weighted failures (need 20)"]  # is, screen
+    plt.close(fig)

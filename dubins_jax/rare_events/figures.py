@@ -184,6 +184,8 @@ def _estimates(g, controller: str, spec: str):
             runs = st["run_p"][()]
             ax.plot(runs[runs > 0], np.full((runs > 0).sum(), y - 0.22), "|", color=color, ms=8)
         why = json.loads(at.get("diagnostics", "[]"))
+        if i == 0 and ok:  # a trusted answer's notes, less the stages' own reasons (on their rows)
+            why = [w for w in why if not any(w.startswith(f"{n} not trusted:") for n, _, _ in stages)]
         label = ("trusted" if ok else "not trusted") + (f": {why[0]}" if why and not (ok and i) else "")
         ax.annotate(
             textwrap.shorten(label, 95), (1.0, y), xycoords=("axes fraction", "data"), xytext=(6, 0),
