@@ -289,3 +289,16 @@ def test_a_known_failure_whose_region_the_draws_never_fail_in_is_not_trusted():
     assert not est.trusted and any("near the failure at |z| = 2.50" in r for r in est.diagnostics)
     unknown, _fz, _fv = _mixture_is(ls, key, 20_000, fams, 20_000, "is", regions, known=0)
     assert unknown.trusted and unknown.p == pytest.approx(normal_sf(4.0), rel=0.05)
+
+
+def test_auto_whose_budget_falsify_spends_answers_untrusted_instead_of_raising():
+    """Failure as data: a falsify that leaves no budget for importance sampling (16 restarts of
+    400 steps, about 19,000 rollouts, in a budget of 10,000) gives the screen's and the subset
+    runs' answer, not trusted, and says why."""
+    from dubins_jax.rare_events.falsification import FalsifyOptions
+
+    ls = linear_limit_state(3.5, 3)
+    est = auto(ls, jax.random.PRNGKey(0), 10_000, falsify_options=FalsifyOptions(restarts=16, steps=400))
+    assert not est.trusted and "spent before importance sampling" in est.diagnostics[0]
+    assert set(est.info["stages"]) == {"screen", "subset"} and est.info["is_rollouts"] == 0.0
+    assert est.p > 0 and est.ci[0] <= normal_sf(3.5) <= est.ci[1], est.line()

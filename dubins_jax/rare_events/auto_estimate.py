@@ -810,7 +810,9 @@ def auto(
     Returns:
         `Estimate` (method "auto"); info: stages (name → that stage's Estimate: screen,
         subset, is, is pilot), components (K, D), the falsify result's beta, the screen's
-        bounds, and the shares spent.
+        bounds, and the shares spent. When falsify leaves fewer than 100 rollouts for
+        importance sampling, the answer is the screen's and the subset runs' (stages screen
+        and subset), not trusted, its first diagnostic saying so; no exception.
 
     Example:
         >>> from dubins_jax.rare_events import linear_limit_state
@@ -861,22 +863,33 @@ def auto(
     modes = _regions([screen.samples, _falsify_points(fal), sub_fail], beta_cap=_beta_index(known))
     modes = modes.reshape(-1, ls.dim)
     n_is = int(budget - spent)
-    if n_is < 100:
-        raise RuntimeError(f"auto: the budget ({budget}) is spent before importance sampling; raise --budget")
-    is_est, pilot = _importance(ls, fold(key, 3), n_is, points, point_w, modes, chunk, _design(fal))
-    spent += is_est.rollouts
-    stages = {"screen": screen, "subset": sub, "is": is_est}
-    p, ci, cov, trusted, diag = _combine(stages, bounds)
+    fal_n = float(fal.rollouts) if fal is not None else 0.0
+    if n_is >= 100:
+        is_est, pilot = _importance(ls, fold(key, 3), n_is, points, point_w, modes, chunk, _design(fal))
+        spent += is_est.rollouts
+        stages = {"screen": screen, "subset": sub, "is": is_est}
+        p, ci, cov, trusted, diag = _combine(stages, bounds)
+        shown, extra = is_est, {"is pilot": pilot}
+    else:  # failure as data: what the screen and the subset runs say, not trusted
+        stages = {"screen": screen, "subset": sub}
+        p, ci, cov, _ok, diag = _combine(stages, bounds)
+        trusted = False
+        diag.insert(
+            0,
+            f"the budget ({budget}) was spent before importance sampling (falsify took {fal_n:.0f} "
+            "rollouts): only the screen and the subset runs answer; raise --budget",
+        )
+        shown, extra = sub, {}
     info = {
-        "stages": {**stages, "is pilot": pilot},
+        "stages": {**stages, **extra},
         "components": modes,
         "beta": fal.beta if fal is not None else math.inf,
         "lower_bound": bounds[0],
         "upper_bound": bounds[1],
         "screen_rollouts": float(n_screen),
-        "falsify_rollouts": float(fal.rollouts) if fal is not None else 0.0,
+        "falsify_rollouts": fal_n,
         "subset_rollouts": sub.rollouts,
-        "is_rollouts": is_est.rollouts,
+        "is_rollouts": stages["is"].rollouts if "is" in stages else 0.0,
     }
     return Estimate(
         p,
@@ -884,9 +897,9 @@ def auto(
         cov,
         float(spent),
         "auto",
-        is_est.samples,
-        is_est.g,
-        is_est.weights,
+        shown.samples,
+        shown.g,
+        shown.weights,
         info,
         trusted=trusted,
         diagnostics=tuple(diag),
