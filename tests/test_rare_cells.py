@@ -81,9 +81,8 @@ def test_cells_hold_their_points_grow_and_give_the_ratio_of_their_mass():
     assert np.all(lookup(c, far) == -1)
     c2 = grow(c, far[:1])
     assert len(c2.mass) == 3 * 27 and lookup(c2, far[:1])[0] >= 0
-    share = c.mass / c.mass.sum()
-    z = draw(np.random.default_rng(5), c, share, 2000)
-    ratio, where = density_ratio(c, share, z)
+    z = draw(np.random.default_rng(5), c, 2000)
+    ratio, where = density_ratio(c, z)
     assert np.all(where >= 0)
     assert np.allclose(ratio, 1.0 / c.mass.sum())  # q_C/φ = 1/P(C) inside C
     with pytest.raises(ValueError, match="D ≤"):

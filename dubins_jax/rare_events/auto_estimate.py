@@ -68,7 +68,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..statistics import wilson_interval
-from .cells import CELL_DIM, Cells, cells_around, draw, grow, lookup
+from .cells import CELL_DIM, Cells, cells_around, density_ratio, draw, grow, lookup
 from .estimators import (
     KEEP_SAMPLES,
     Estimate,
@@ -262,7 +262,7 @@ def _log_ratio(z, families, cells: _CellShare | None = None) -> tuple[np.ndarray
         terms.append(t)
         mode.append(np.full(t.shape[1], fam.mode))
     if cells is not None:  # q_C/φ = 1/P(C) inside C, 0 outside
-        inside = lookup(cells.cells, z) >= 0
+        inside = density_ratio(cells.cells, z)[0] > 0
         log_in = cells.log_w - math.log(float(cells.cells.mass.sum()))
         terms.append(np.where(inside, log_in, -np.inf)[:, None])
         mode.append(np.ones(1, bool))
@@ -288,8 +288,7 @@ def _draw(key, m: int, families, dim: int, cells: _CellShare | None = None) -> n
         lo += k
     if cells is not None:
         sel = comp == lo
-        c = cells.cells
-        z[sel] = draw(rng(fold(key, 2)), c, c.mass / c.mass.sum(), int(sel.sum()))
+        z[sel] = draw(rng(fold(key, 2)), cells.cells, int(sel.sum()))
     return z
 
 

@@ -193,19 +193,18 @@ def lookup(cells: Cells, z) -> np.ndarray:
     return np.where(inside & (cells.keys[pos] == key), pos, -1)
 
 
-def draw(gen: np.random.Generator, cells: Cells, share, m: int) -> np.ndarray:
-    """m rows of q_C with cell shares `share` (K,) (Σ = 1)."""
+def draw(gen: np.random.Generator, cells: Cells, m: int) -> np.ndarray:
+    """m rows of q_C: a cell with probability P(c)/P(C), then φ truncated to it."""
+    share = cells.mass / cells.mass.sum()
     which = np.minimum(np.searchsorted(np.cumsum(share), gen.random(m) * float(np.sum(share))), len(share) - 1)
     lo = cells.width * cells.ids[which]
     return truncated_normal(gen, lo, lo + cells.width)
 
 
-def density_ratio(cells: Cells, share, z) -> tuple[np.ndarray, np.ndarray]:
-    """(q_C(z)/φ(z) (S,), the cell of each row (S,), −1 outside C): π_c/P(c) inside c, else 0."""
+def density_ratio(cells: Cells, z) -> tuple[np.ndarray, np.ndarray]:
+    """(q_C(z)/φ(z) (S,): 1/P(C) inside C, else 0; the cell of each row (S,), −1 outside C)."""
     where = lookup(cells, z)
-    inside = where >= 0
-    at = np.where(inside, where, 0)
-    return np.where(inside, np.asarray(share)[at] / cells.mass[at], 0.0), where
+    return np.where(where >= 0, 1.0 / float(cells.mass.sum()), 0.0), where
 
 
 __all__ = [
