@@ -2,14 +2,14 @@
 
 Notation: z ∈ R^D, D ≤ `CELL_DIM`, φ the standard-normal density; a cell is the box
 [h·i, h·(i + 1)) of an integer vector i, h = `CELL_WIDTH`; P(c) = ∏_d (Φ(b_d) − Φ(a_d)) its
-φ-mass, exact (erfc, accurate far in the tail); C a set of cells and π_c (Σ π_c = 1) a share
-per cell.  The proposal on C draws a cell c with probability π_c and then φ truncated to c,
-coordinate by coordinate (φ factorises, and so does the box):
+φ-mass, exact (erfc, accurate far in the tail); C a set of cells, P(C) = Σ_c P(c).  The
+proposal on C draws a cell c with probability P(c)/P(C) and then φ truncated to c, coordinate
+by coordinate (φ factorises, and so does the box):
 
-    q_C(z) = Σ_c π_c φ(z) 1_c(z) / P(c),      so that      φ(z)/q_C(z) = P(c)/π_c inside c.
+    q_C(z) = φ(z) 1_C(z) / P(C),      so that      φ(z)/q_C(z) = P(C) inside C.
 
-With π_c = P(c)/P(C) the ratio is P(C) at every draw: importance sampling from q_C is P(C)
-times the failing share of the draws, a binomial proportion with no tail to fit, however
+The ratio is P(C) at every draw: importance sampling from q_C is P(C) times the failing share
+of the draws, a binomial proportion with no tail to fit, however
 thin or curved the failure set is inside C.  That is what a Gaussian mixture cannot do on a
 sliver: its ratios φ/q vary across the sliver by orders of magnitude.  The price: C must hold
 the failure set, so C is built from points that surround it (the failures seen and a subset
