@@ -14,6 +14,7 @@ from dubins_jax.rare_events.methods import estimate
 from dubins_jax.rare_events.trust import (
     MAX_KHAT,
     agree,
+    bounded_above,
     chi2_quantile,
     lognormal_interval,
     pareto_khat,
@@ -55,6 +56,30 @@ def test_poisson_bounds_are_exact_at_their_level():
             p_lt = sum(math.exp(i * math.log(lam_lo) - lam_lo - math.lgamma(i + 1)) for i in range(k))
             assert 1 - p_lt == pytest.approx(alpha, rel=1e-6)
     assert poisson_bounds(0, 1000)[0] == 0.0
+
+
+def _binomial_tail(k: int, n: int, q: float) -> float:
+    """P(X ≥ k), X ~ Binomial(n, q), summed exactly in log space."""
+    log_c = math.lgamma(n + 1)
+    terms = [
+        log_c - math.lgamma(i + 1) - math.lgamma(n - i + 1) + i * math.log(q) + (n - i) * math.log1p(-q)
+        for i in range(k, min(n, k + 400) + 1)
+    ]
+    top = max(terms)
+    return math.exp(top) * sum(math.exp(t - top) for t in terms)
+
+
+@pytest.mark.parametrize("p0", [1e-5, 3e-5, 1e-4, 1e-3])
+def test_bounded_above_keeps_its_level_for_the_worst_bounded_terms(p0):
+    """Terms in [0, B] with mean p0 have the largest upper tail as B·Bernoulli(p0/B): the
+    smallest count flagged must be one that such terms reach with probability ≤ α (exact
+    binomial sums), and the count below it one they reach more often than α/100."""
+    n, b, alpha = 15_000, 2.0, 0.01
+    k = next(k for k in range(1, n) if bounded_above(b * k / n, n, b, p0, alpha))
+    assert _binomial_tail(k, n, p0 / b) <= alpha
+    assert not bounded_above(b * (k - 1) / n, n, b, p0, alpha)
+    assert _binomial_tail(k - 1, n, p0 / b) > alpha / 100 or k == 1
+    assert not bounded_above(p0, n, b, p0) and not bounded_above(0.5 * p0, n, b, p0)
 
 
 def test_weighted_checks_flag_few_or_dominated_weights():

@@ -84,7 +84,7 @@ from .estimators import (
 from .falsification import Falsification, FalsifyOptions, falsify, normal_sf
 from .host_rng import rng
 from .limit_state import LimitState
-from .trust import Z95, agree, log_sd, poisson_bounds, weighted_checks
+from .trust import Z95, Z99, agree, bounded_above, log_sd, poisson_bounds, weighted_checks
 
 SCREEN_SHARE = 0.15
 SUBSET_SHARE = 0.30
@@ -131,7 +131,7 @@ def _screen(ls: LimitState, key, n: int, chunk: int):
     k_plain = int(f[:n_plain].sum())
     lo_bound = poisson_bounds(k_plain, n_plain)[0]
     hi_bound = min(1.0, poisson_bounds(int(f.sum()), n)[1] / a)
-    info = {**checks, "failures": int(f.sum()), "plain_failures": k_plain, "wide_scale": sw}
+    info = {**checks, "failures": int(f.sum()), "plain_failures": k_plain, "wide_scale": sw, "ratio_bound": 1.0 / a}
     info.update(lower_bound=lo_bound, upper_bound=hi_bound)
     if not f.any():
         reasons = [f"no failure among {n} screening samples"]
@@ -731,10 +731,18 @@ def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]
     if problems:  # an interval that spans every trusted stage's
         ci = (min(e.ci[0] for e in usable.values()), max(e.ci[1] for e in usable.values()))
     # the bounded-ratio stages err low when they err (a missed region, a heavy weight not yet
-    # drawn): one that is not trusted yet lies above the answer says the answer misses mass
+    # drawn): one that is not trusted yet lies above the answer says the answer misses mass.
+    # The screen's ratios are at most 2, so its few failures are judged by Bennett's bound
+    # against the answer's upper 99% point, not by the CoV they cannot give
     for k in ("screen", "is"):
         e = stages.get(k)
-        if e is not None and k not in pooled and e.p > p and math.isfinite(e.cov) and not agree(e.p, e.cov, p, cov):
+        if e is None or k in pooled or not e.p > p or not math.isfinite(e.cov):
+            continue
+        if k == "screen" and "ratio_bound" in e.info:
+            above = bounded_above(e.p, e.rollouts, e.info["ratio_bound"], p * math.exp(Z99 * s))
+        else:
+            above = not agree(e.p, e.cov, p, cov)
+        if above:
             problems.append(f"{k} ({e.p:.2e}, not trusted) lies above the answer: a region the answer misses")
     sub = stages.get("subset")
     if sub is not None and "run_p" in sub.info:

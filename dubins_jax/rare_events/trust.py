@@ -17,6 +17,12 @@ w = φ/q the likelihood ratios; among the k failures their integrand values v = 
             what their CoVs allow (one run's chains found a region the others did not).
     agree   two independent estimates a, b agree when
             |log p̂_a − log p̂_b| ≤ 2.576·√(s_a² + s_b²) (99%), s = √log(1 + CoV²).
+    above   a mean p̂ of n terms in [0, B] (ratios bounded by B, as the screen's) lies above
+            p₀ beyond chance when Bennett's bound on P(p̂ ≥ p̂_observed | mean p₀) is below α:
+            exp(−n·(σ²/B²)·h(B·t/σ²)), t = p̂ − p₀, σ² = B·p₀ (a term's variance is at most
+            B times its mean), h(u) = (1 + u)·log(1 + u) − u. It needs no CoV, which a few
+            failures do not give: two failures with ratio 2 among 15,000 (p̂ = 2.7e-4, CoV 0.7)
+            are not above p₀ = 3e-5 (bound 0.08), three or more are.
 
 No SciPy: the χ² quantile is Wilson–Hilferty's (within 1% for 2 or more degrees of freedom),
 Student's t a table.
@@ -172,6 +178,25 @@ def poisson_bounds(k: int, n: int, alpha: float = 1e-3) -> tuple[float, float]:
     return (lo / n, min(1.0, hi / n))
 
 
+def bounded_above(p_hat: float, n: float, bound: float, p0: float, alpha: float = 0.01) -> bool:
+    """Whether the mean `p_hat` of `n` terms in [0, `bound`] lies above `p0` beyond chance at
+    level `alpha` (Bennett's inequality; see the module notes).
+
+    Example:
+        >>> bounded_above(2 * 2 / 15_000, 15_000, 2.0, 3e-5), bounded_above(3 * 2 / 15_000, 15_000, 2.0, 3e-5)
+        (False, True)
+    """
+    t = p_hat - p0
+    if not t > 0:
+        return False
+    if not p0 > 0:
+        return True
+    var = bound * p0
+    u = bound * t / var
+    log_tail = -n * var / (bound * bound) * ((1.0 + u) * math.log1p(u) - u)
+    return log_tail < math.log(alpha)
+
+
 def log_sd(cov: float) -> float:
     """The sd of log p̂ for a CoV (the log-normal's √log(1 + CoV²))."""
     return math.sqrt(math.log1p(cov * cov)) if math.isfinite(cov) else math.inf
@@ -214,5 +239,6 @@ __all__ = [
     "log_sd",
     "lognormal_interval",
     "agree",
+    "bounded_above",
     "spread_statistic",
 ]
