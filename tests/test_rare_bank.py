@@ -235,7 +235,7 @@ def test_auto_is_trusted_on_the_easy_cases_and_right_whenever_trusted(honesty):
     a trusted `auto` interval holds the truth in ≥ 90% of its runs (the test above) and is
     never off by more than 3×. Where it is not trusted its diagnostics say why. (Trusted on
     every case and seed is not reached: 20 of 20 on the two-region system and on the D = 3 band,
-    which `auto` draws from cells, but 16 of 20 on the D = 500 band; the guide has the table.)"""
+    which `auto` draws from cells, but 17 of 20 on the D = 500 band; the guide has the table.)"""
     runs = [r for r in honesty["runs"] if r["method"] == "auto"]
     easy = [r for r in runs if r["case"] in ("linear", "parabolic")]
     assert all(r["trusted"] for r in easy), [(r["case"], r["seed"], r["diagnostics"]) for r in easy]
