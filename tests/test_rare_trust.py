@@ -71,7 +71,7 @@ def _binomial_tail(k: int, n: int, q: float) -> float:
 
 @pytest.mark.parametrize("p0", [1e-5, 3e-5, 1e-4, 1e-3])
 def test_bounded_above_keeps_its_level_for_the_worst_bounded_terms(p0):
-    """Terms in [0, B] with mean p0 have the largest upper tail as B·Bernoulli(p0/B): the
+    """B·Bernoulli(p0/B) has the largest variance of any terms in [0, B] with mean p0: the
     smallest count flagged must be one that such terms reach with probability ≤ α (exact
     binomial sums), and the count below it one they reach more often than α/100."""
     n, b, alpha = 15_000, 2.0, 0.01

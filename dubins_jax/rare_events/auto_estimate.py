@@ -127,11 +127,12 @@ def _screen(ls: LimitState, key, n: int, chunk: int):
     p = float(v.sum() / n)
     var = max(float((v * v).sum()) / n - p * p, 0.0) / n
     cov = math.sqrt(var) / p if p > 0 else math.inf
-    checks, reasons = weighted_checks(v, bound=1.0 / a)  # φ/q ≤ 1/a, and the failures' ratios lie near 1
+    bound = 1.0 / a  # φ/q ≤ 1/a
+    checks, reasons = weighted_checks(v, bound=bound)  # and the failures' ratios lie near 1
     k_plain = int(f[:n_plain].sum())
     lo_bound = poisson_bounds(k_plain, n_plain)[0]
     hi_bound = min(1.0, poisson_bounds(int(f.sum()), n)[1] / a)
-    info = {**checks, "failures": int(f.sum()), "plain_failures": k_plain, "wide_scale": sw, "ratio_bound": 1.0 / a}
+    info = {**checks, "failures": int(f.sum()), "plain_failures": k_plain, "wide_scale": sw, "ratio_bound": bound}
     info.update(lower_bound=lo_bound, upper_bound=hi_bound)
     if not f.any():
         reasons = [f"no failure among {n} screening samples"]
@@ -738,7 +739,7 @@ def _combine(stages: dict, bounds) -> tuple[float, tuple, float, bool, list[str]
         e = stages.get(k)
         if e is None or k in pooled or not e.p > p or not math.isfinite(e.cov):
             continue
-        if k == "screen" and "ratio_bound" in e.info:
+        if k == "screen":
             above = bounded_above(e.p, e.rollouts, e.info["ratio_bound"], p * math.exp(Z99 * s))
         else:
             above = not agree(e.p, e.cov, p, cov)
